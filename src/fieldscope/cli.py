@@ -1,0 +1,243 @@
+"""The ``fieldscope`` command line: render, info, compare (the contract is in DESIGN.md).
+
+Every failure a user can fix prints one line, ``fieldscope: error: ...``, on stderr and exits with 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+from pydantic import ValidationError
+
+from .errors import FieldscopeError, InvalidParameterError
+
+EPILOG_RENDER = """examples:
+  fieldscope render -o demo.png                           built-in demo, defaults everywhere
+  fieldscope render head_128x256x256_uint8.raw --tf bone --camera-azimuth 90 -o head.png
+  fieldscope render ct.nii.gz --mode mip --json -o mip.png
+  fieldscope render --session head.png --width 1024 --height 1024 -o head_big.png
+
+Unset options take sensible defaults: the camera frames the data, the transfer-function range is the
+1st-99th percentile of the field, the step is half a voxel. The PNG embeds the full scene, so
+--session IMAGE.png reproduces it exactly.
+"""
+
+
+def _points(text: str, n: int, what: str) -> list[tuple[float, ...]]:
+    try:
+        pts = [tuple(float(x) for x in p.split(":")) for p in text.split(",") if p.strip()]
+    except ValueError:
+        raise InvalidParameterError(f"{what}: expected numbers like {'0:0,1:1' if n == 2 else 'c:w:h'}") from None
+    if not pts or any(len(p) != n for p in pts):
+        raise InvalidParameterError(f"{what}: each point needs {n} numbers separated by ':'")
+    return pts
+
+
+def _render_parser(sub) -> None:
+    p = sub.add_parser("render", help="render a field to a PNG", epilog=EPILOG_RENDER,
+                       formatter_class=argparse.RawDescriptionHelpFormatter,
+                       description="Render a field (a file, a built-in demo, or a saved session) to a PNG.")
+    src = p.add_argument_group("data")
+    src.add_argument("file", nargs="?", help="data file (.raw, .npy, .nrrd/.nhdr, .nii[.gz], file.h5:/dataset)")
+    src.add_argument("--demo", help="built-in demo: shells (default), marschner_lobb")
+    src.add_argument("--session", metavar="S", help="scene to reproduce: a .json session or a fieldscope PNG")
+    src.add_argument("--field", help="field (dataset) name, for files with several")
+    src.add_argument("--part", choices=["gas", "dm", "stars"], help="particle type (particle files)")
+    how = p.add_argument_group("rendering")
+    how.add_argument("--mode", choices=["dvr", "mip", "projection", "slice"], help="image kind (default dvr)")
+    how.add_argument("--renderer", help="renderer name (default: the best for the field and mode)")
+    how.add_argument("--preset", choices=["exact", "quality", "fast"], help="step preset (default quality)")
+    how.add_argument("--interpolation", choices=["nearest", "trilinear"], help="grid sampling (default trilinear)")
+    how.add_argument("--step", type=float, help="ray-marching step in field length units (default: preset)")
+    how.add_argument("--no-skip-empty", action="store_true", help="disable empty-space skipping")
+    how.add_argument("--slice-axis", choices=["x", "y", "z"], help="slice normal (mode slice, default z)")
+    how.add_argument("--slice-position", type=float, help="slice plane coordinate (default: the centre)")
+    how.add_argument("--frames", type=int, help="progressive frames averaged (jittered; default 1)")
+    how.add_argument("--seed", type=int, help="random seed of the jitter")
+    how.add_argument("--device", default="auto", help="auto (default: cuda:0 if present), cpu, cuda:N")
+    cam = p.add_argument_group("camera")
+    cam.add_argument("--width", type=int, help="image width in pixels (default 512)")
+    cam.add_argument("--height", type=int, help="image height in pixels (default 512)")
+    cam.add_argument("--camera", choices=["perspective", "ortho"],
+                     help="projection (default: perspective for dvr, ortho otherwise)")
+    cam.add_argument("--camera-azimuth", type=float, metavar="DEG", help="orbit azimuth; 0 looks along -z")
+    cam.add_argument("--camera-elevation", type=float, metavar="DEG", help="orbit elevation; 90 looks down -y")
+    cam.add_argument("--up", choices=["+x", "-x", "+y", "-y", "+z", "-z"],
+                     help="world axis shown up in the image (default +y; +z or -z for most CT volumes)")
+    cam.add_argument("--zoom", type=float, help="magnification of the auto-framed view (default 1)")
+    cam.add_argument("--fov", type=float, metavar="DEG", help="vertical field of view (default 30)")
+    tf = p.add_argument_group("transfer function")
+    tf.add_argument("--tf", metavar="COLORMAP", help="matplotlib colormap (default inferno)")
+    tf.add_argument("--vmin", type=float, help="bottom of the value range (default: 1st percentile)")
+    tf.add_argument("--vmax", type=float, help="top of the value range (default: 99th percentile)")
+    tf.add_argument("--log", action="store_true", help="logarithmic value axis")
+    tf.add_argument("--opacity", metavar="S:A,...", help="opacity control points on [0,1] (default 0:0,1:1)")
+    tf.add_argument("--gaussian", action="append", metavar="C:W:H", help="add an opacity bump (repeatable)")
+    tf.add_argument("--unit-distance", type=float,
+                    help="length over which opacity 1 gives optical depth 1 (default: 4 voxels)")
+    tf.add_argument("--background", metavar="R,G,B", help="background colour in [0,1] (default 0,0,0)")
+    out = p.add_argument_group("output")
+    out.add_argument("-o", "--output", required=True, help="PNG to write (the scene is embedded)")
+    out.add_argument("--save-raw", metavar="OUT.npy", help="also save the linear float image")
+    out.add_argument("--save-session", metavar="S.json", help="also save the resolved scene as JSON")
+    out.add_argument("--json", action="store_true", help="print timing and image facts as one JSON object")
+
+
+def _scene_from_args(a):
+    from .scene import DataSource, Scene
+
+    scene = _load_session(a.session) if a.session else Scene()
+    upd_data = {}
+    if a.file and a.demo:
+        raise InvalidParameterError("give a FILE or --demo, not both")
+    if a.file:
+        upd_data = dict(path=str(Path(a.file).expanduser().resolve()) if ":" not in a.file else a.file, demo=None)
+    elif a.demo:
+        upd_data = dict(path=None, demo=a.demo)
+    if a.field is not None:
+        upd_data["field"] = a.field
+    if a.part is not None:
+        upd_data["part"] = a.part
+    new_data = bool(a.file or a.demo)
+    data = scene.data.model_copy(update=upd_data) if upd_data else scene.data
+    if new_data:  # framing and range saved for other data no longer apply
+        data = DataSource(**{**data.model_dump(), **upd_data})
+
+    r = {k: v for k, v in dict(
+        mode=a.mode, renderer=a.renderer, preset=a.preset, interpolation=a.interpolation, step=a.step,
+        slice_axis=a.slice_axis, slice_position=a.slice_position, frames=a.frames, seed=a.seed,
+        width=a.width, height=a.height,
+    ).items() if v is not None}
+    if a.no_skip_empty:
+        r["skip_empty"] = False
+    if a.background:
+        r["background"] = tuple(_points(a.background.replace(",", ":"), 3, "--background")[0])
+    if a.preset is not None or a.mode is not None:
+        r.setdefault("step", None)
+    c = {k: v for k, v in dict(projection=a.camera, azimuth=a.camera_azimuth, elevation=a.camera_elevation,
+                               zoom=a.zoom, fov=a.fov, up=a.up).items() if v is not None}
+    if new_data or {"zoom", "fov", "projection", "up"} & c.keys() or {"width", "height"} & r.keys():
+        c.update(distance=None, ortho_height=None)
+    if new_data:
+        c["target"] = None
+    t = {k: v for k, v in dict(colormap=a.tf, vmin=a.vmin, vmax=a.vmax, unit_distance=a.unit_distance).items()
+         if v is not None}
+    if a.log:
+        t["scale"] = "log"
+    if a.opacity:
+        t["opacity"] = _points(a.opacity, 2, "--opacity")
+    if a.gaussian:
+        t["gaussians"] = [p for g in a.gaussian for p in _points(g, 3, "--gaussian")]
+    if new_data or a.log:
+        t.setdefault("vmin", None)
+        t.setdefault("vmax", None)
+    if new_data:
+        t.setdefault("unit_distance", None)
+    try:
+        return Scene.model_validate({
+            **scene.model_dump(),
+            "data": data.model_dump(),
+            "render": {**scene.render.model_dump(), **r},
+            "camera": {**scene.camera.model_dump(), **c},
+            "transfer": {**scene.transfer.model_dump(), **t},
+        })
+    except ValidationError as e:
+        err = e.errors()[0]
+        raise InvalidParameterError(f"{'.'.join(str(x) for x in err['loc'])}: {err['msg']}") from None
+
+
+def _load_session(path):
+    from .scene import Scene
+
+    return Scene.load(path)
+
+
+def cmd_render(a) -> int:
+    from .render.renderer import render
+
+    scene = _scene_from_args(a)
+    result = render(scene, device=a.device, progress=True)
+    result.save(a.output)
+    if a.save_raw:
+        np.save(a.save_raw, result.raw)
+    if a.save_session:
+        result.scene.save(a.save_session)
+    if a.json:
+        print(json.dumps({**result.info(), "output": str(a.output)}))
+    return 0
+
+
+def cmd_info(a) -> int:
+    from .io import describe
+
+    d = describe(a.file)
+    if a.json:
+        print(json.dumps(d))
+    else:
+        for k, v in d.items():
+            if isinstance(v, dict):
+                print(f"{k}:")
+                for kk, vv in v.items():
+                    print(f"  {kk}: {vv}")
+            else:
+                print(f"{k}: {v}")
+    return 0
+
+
+def cmd_compare(a) -> int:
+    from .metrics import compare
+
+    m = compare(a.a, a.b, error_image=a.error_map)
+    if a.json:
+        print(json.dumps(m))
+    else:
+        if m["rmse_255"] is not None:
+            print(f"RMSE (0-255): {m['rmse_255']:.4f}")
+        print(f"RMSE (linear): {m['rmse_linear']:.6g}")
+        print(f"PSNR: {m['psnr']:.2f} dB")
+        print(f"SSIM: {m['ssim']:.5f}")
+        if a.error_map:
+            print(f"error map: {a.error_map}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="fieldscope",
+        description="Volume rendering of scalar fields on and off grids (CPU and NVIDIA GPU, one Warp source).",
+    )
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    _render_parser(sub)
+    i = sub.add_parser("info", help="describe a data file: kind, dimensions, fields, units, bounds",
+                       description="Describe a data file: kind, dimensions, fields, units, bounds, value range.")
+    i.add_argument("file", help="data file (or file.h5 to list its datasets)")
+    i.add_argument("--json", action="store_true", help="print one JSON object")
+    c = sub.add_parser("compare", help="RMSE, PSNR and SSIM between two images",
+                       description="Compare image A against reference B (PNG, or .npy from --save-raw): "
+                       "RMSE on the 0-255 scale and linear, PSNR, SSIM.")
+    c.add_argument("a", help="image to assess")
+    c.add_argument("b", help="reference image")
+    c.add_argument("--json", action="store_true", help="print one JSON object")
+    c.add_argument("--error-map", metavar="OUT.png", help="write |A-B| as a colour image")
+    return p
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    handler = {"render": cmd_render, "info": cmd_info, "compare": cmd_compare}[args.command]
+    try:
+        return handler(args)
+    except FieldscopeError as e:
+        print(f"fieldscope: error: {e}", file=sys.stderr)
+        return 2
+    except MemoryError:
+        print("fieldscope: error: out of memory (try a smaller image or a smaller dataset)", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

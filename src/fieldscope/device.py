@@ -1,0 +1,208 @@
+"""Compute devices: Warp initialisation, device choice and the tiled CPU launcher.
+
+Warp executes a CPU launch on a single thread. :func:`launch` therefore splits a CPU launch of ``n``
+independent work items (pixels, particles...) into contiguous tiles and runs them concurrently from a
+thread pool; Warp's CPU launches release the GIL, so the tiles run on all cores. Every kernel launched
+this way takes ``offset: int`` as its first argument and works on item ``wp.tid() + offset``. Items are
+independent, so the tiled result equals a single launch bit for bit (a test proves it).
+
+Kernels are built by *kernel factories* (functions closing over ``@wp.func`` samplers and returning a
+kernel). :func:`kernel_factory` caches them and records every variant, so that :func:`compile_aot` can
+compile every kernel module for CUDA ahead of time on a machine without a GPU.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import functools
+import importlib
+import itertools
+import os
+import sys
+import tempfile
+import threading
+from collections.abc import Callable, Iterable, Sequence
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import warp as wp
+
+from .errors import DeviceError
+
+_init_lock = threading.Lock()
+_initialised = False
+_pool: ThreadPoolExecutor | None = None
+
+#: Modules that define kernel factories; imported by :func:`all_kernels`.
+KERNEL_MODULES = (
+    "fieldscope.render.integrators.grid_march",
+    "fieldscope.render.integrators.projection",
+)
+
+_FACTORIES: list[tuple[Callable, Callable[[], Iterable[tuple]]]] = []
+
+
+def init() -> None:
+    """Initialise Warp once, quietly: its banner, its module-load timings and its "no CUDA driver"
+    notice on CPU-only machines would pollute ``--json`` output; later warnings still show."""
+    global _initialised
+    with _init_lock:
+        if not _initialised:
+            wp.config.log_level = wp.LOG_ERROR
+            with _native_stderr_captured() as captured:
+                try:
+                    wp.init()
+                except Exception:
+                    os.write(2, captured())
+                    raise
+            wp.config.log_level = wp.LOG_WARNING
+            _initialised = True
+
+
+@contextlib.contextmanager
+def _native_stderr_captured():
+    """Send file descriptor 2 to a temporary file (Warp's native library prints there directly)."""
+    sys.stderr.flush()
+    saved = os.dup(2)
+    with tempfile.TemporaryFile() as tmp:
+        os.dup2(tmp.fileno(), 2)
+
+        def captured() -> bytes:
+            tmp.seek(0)
+            return tmp.read()
+
+        try:
+            yield captured
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+
+
+def cpu_workers() -> int:
+    """Number of CPU threads used by :func:`launch` (``FIELDSCOPE_THREADS`` overrides)."""
+    env = os.environ.get("FIELDSCOPE_THREADS")
+    if env:
+        return max(1, int(env))
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # pragma: no cover - non-Linux
+        return max(1, os.cpu_count() or 1)
+
+
+def cuda_available() -> bool:
+    init()
+    return wp.get_cuda_device_count() > 0
+
+
+def available_devices() -> list[str]:
+    """Names of the devices fieldscope can run on: ``cpu`` and every ``cuda:N``."""
+    init()
+    return ["cpu"] + [f"cuda:{i}" for i in range(wp.get_cuda_device_count())]
+
+
+def resolve(name: str | None = "auto") -> str:
+    """Turn ``auto``, ``cpu``, ``cuda`` or ``cuda:N`` into a Warp device name.
+
+    ``auto`` picks ``cuda:0`` when a CUDA device is present and ``cpu`` otherwise.
+    """
+    init()
+    name = (name or "auto").strip().lower()
+    if name == "auto":
+        return "cuda:0" if cuda_available() else "cpu"
+    if name == "cuda":
+        name = "cuda:0"
+    if name not in available_devices():
+        have = ", ".join(available_devices())
+        raise DeviceError(f"device '{name}' is not available (available: {have})")
+    return name
+
+
+def _executor() -> ThreadPoolExecutor:
+    global _pool
+    if _pool is None:
+        _pool = ThreadPoolExecutor(max_workers=cpu_workers(), thread_name_prefix="fieldscope-cpu")
+    return _pool
+
+
+def tiles(n: int, workers: int, per_worker: int = 16) -> list[tuple[int, int]]:
+    """Split ``range(n)`` into contiguous ``(offset, count)`` tiles.
+
+    Several tiles per worker balance the load when items cost unequal time (rays that terminate early).
+    """
+    count = max(1, min(n, workers * per_worker))
+    size = -(-n // count)
+    return [(o, min(size, n - o)) for o in range(0, n, size)]
+
+
+def launch(kernel: wp.Kernel, n: int, inputs: Sequence, device: str, tiled: bool = True) -> None:
+    """Launch ``kernel(offset, *inputs)`` over ``n`` items on ``device``.
+
+    On the CPU with ``tiled`` (the default) the launch is split into tiles run concurrently on all cores;
+    on CUDA it is one launch. The call returns when the work is done.
+    """
+    if n <= 0:
+        return
+    if device != "cpu":
+        wp.launch(kernel, dim=n, inputs=[0, *inputs], device=device)
+        return
+    workers = cpu_workers()
+    if not tiled or workers == 1:
+        wp.launch(kernel, dim=n, inputs=[0, *inputs], device=device)
+        return
+    # Compile/load before fanning out, so the threads never race to build the module.
+    wp.load_module(kernel.module, device=device)
+    parts = tiles(n, workers)
+    futures = [
+        _executor().submit(wp.launch, kernel, dim=c, inputs=[o, *inputs], device=device) for o, c in parts
+    ]
+    for f in futures:
+        f.result()
+
+
+def kernel_factory(variants: Callable[[], Iterable[tuple]]):
+    """Decorate a kernel factory: cache its kernels and record ``variants`` for AOT compilation.
+
+    Parameters
+    ----------
+    variants
+        Callable returning every argument tuple the factory can be called with.
+    """
+
+    def wrap(factory: Callable) -> Callable:
+        cached = functools.lru_cache(maxsize=None)(factory)
+        _FACTORIES.append((cached, variants))
+        return functools.wraps(factory)(cached)
+
+    return wrap
+
+
+def product(*choices: Iterable) -> Callable[[], list[tuple]]:
+    """Helper for :func:`kernel_factory`: every combination of the given choices."""
+    return lambda: list(itertools.product(*choices))
+
+
+def all_kernels() -> list[wp.Kernel]:
+    """Every kernel every factory can make (one per variant)."""
+    for name in KERNEL_MODULES:
+        importlib.import_module(name)
+    kernels = []
+    for factory, variants in _FACTORIES:
+        for args in variants():
+            kernels.append(factory(*args))
+    return kernels
+
+
+def compile_aot(arch: int = 90, module_dir: str | os.PathLike | None = None) -> list[Path]:
+    """Compile every kernel module for CUDA ``sm_<arch>`` ahead of time (no GPU needed).
+
+    Returns the compiled artifact paths. A CUDA-only compile error raises here.
+    """
+    init()
+    paths: list[Path] = []
+    seen = set()
+    for k in all_kernels():
+        if k.module.name in seen:
+            continue
+        seen.add(k.module.name)
+        paths += wp.compile_aot_module(k.module, device=None, arch=arch, module_dir=module_dir)
+    return paths

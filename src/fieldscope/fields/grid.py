@@ -1,0 +1,230 @@
+"""Regular grids: cell-centred voxels, nearest and trilinear sampling, macrocell majorants.
+
+Voxel ``(i, j, k)`` of a grid with ``origin`` o and ``spacing`` s is centred at
+``o + (i + ½, j + ½, k + ½)·s``; the grid's bounds are ``[o, o + n·s]``. Samples outside the outer
+voxel centres clamp to the edge. Values are indexed ``values[x, y, z]`` (the order yt uses), so a
+raw file with x fastest, read as a C array of shape (nz, ny, nx), is transposed on load.
+
+Empty-space skipping uses *macrocells*: bricks of ``BRICK``³ voxels with the minimum and maximum of the
+values a sample inside the brick can interpolate (the brick plus a one-voxel apron). A brick whose
+[min, max] maps to zero opacity under the current transfer function is skipped whole (Levoy 1990,
+"Efficient ray tracing of volume data"); because only samples that would add nothing are skipped, the
+image equals the unskipped one.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import warp as wp
+
+from ..errors import DataError, InvalidParameterError
+from .base import Field
+
+BRICK = 8
+
+
+@wp.struct
+class GridData:
+    """Device-side grid."""
+
+    values: wp.array3d(dtype=wp.float32)
+    origin: wp.vec3
+    spacing: wp.vec3
+    inv_spacing: wp.vec3
+    dims: wp.vec3i
+    lo: wp.vec3
+    hi: wp.vec3
+    empty: wp.array3d(dtype=wp.uint8)  # 1 = brick transparent under the current TF
+    brick: int
+
+
+@wp.func
+def grid_bounds(g: GridData):
+    return g.lo, g.hi
+
+
+@wp.func
+def sample_nearest(g: GridData, p: wp.vec3) -> float:
+    """Value of the voxel containing ``p``."""
+    c = wp.cw_mul(p - g.origin, g.inv_spacing)
+    i = wp.clamp(int(wp.floor(c[0])), 0, g.dims[0] - 1)
+    j = wp.clamp(int(wp.floor(c[1])), 0, g.dims[1] - 1)
+    k = wp.clamp(int(wp.floor(c[2])), 0, g.dims[2] - 1)
+    return g.values[i, j, k]
+
+
+@wp.func
+def _axis(c: float, n: int):
+    x = wp.clamp(c - 0.5, 0.0, float(n - 1))
+    i0 = wp.min(int(x), n - 1)
+    return i0, wp.min(i0 + 1, n - 1), x - float(i0)
+
+
+@wp.func
+def sample_trilinear(g: GridData, p: wp.vec3) -> float:
+    """Trilinear interpolation between the eight voxel centres around ``p``."""
+    c = wp.cw_mul(p - g.origin, g.inv_spacing)
+    i0, i1, fx = _axis(c[0], g.dims[0])
+    j0, j1, fy = _axis(c[1], g.dims[1])
+    k0, k1, fz = _axis(c[2], g.dims[2])
+    v = g.values
+    c00 = v[i0, j0, k0] * (1.0 - fx) + v[i1, j0, k0] * fx
+    c10 = v[i0, j1, k0] * (1.0 - fx) + v[i1, j1, k0] * fx
+    c01 = v[i0, j0, k1] * (1.0 - fx) + v[i1, j0, k1] * fx
+    c11 = v[i0, j1, k1] * (1.0 - fx) + v[i1, j1, k1] * fx
+    c0 = c00 * (1.0 - fy) + c10 * fy
+    c1 = c01 * (1.0 - fy) + c11 * fy
+    return c0 * (1.0 - fz) + c1 * fz
+
+
+@wp.func
+def brick_of(g: GridData, p: wp.vec3) -> wp.vec3i:
+    c = wp.cw_mul(p - g.origin, g.inv_spacing)
+    nb = wp.vec3i(g.empty.shape[0], g.empty.shape[1], g.empty.shape[2])
+    return wp.vec3i(
+        wp.clamp(int(wp.floor(c[0])) // g.brick, 0, nb[0] - 1),
+        wp.clamp(int(wp.floor(c[1])) // g.brick, 0, nb[1] - 1),
+        wp.clamp(int(wp.floor(c[2])) // g.brick, 0, nb[2] - 1),
+    )
+
+
+@wp.func
+def brick_box(g: GridData, b: wp.vec3i):
+    """World-space corners of brick ``b``."""
+    lo = g.origin + wp.cw_mul(wp.vec3(float(b[0]), float(b[1]), float(b[2])) * float(g.brick), g.spacing)
+    hi = lo + g.spacing * float(g.brick)
+    return lo, wp.min(hi, g.hi)
+
+
+SAMPLERS = {"nearest": sample_nearest, "trilinear": sample_trilinear}
+
+
+def _dilate(a: np.ndarray, op) -> np.ndarray:
+    """``op`` (np.minimum / np.maximum) over each voxel's 3×3×3 neighbourhood, edges clamped."""
+    out = a
+    for axis in range(3):
+        p = np.pad(out, [(1, 1) if ax == axis else (0, 0) for ax in range(3)], mode="edge")
+        n = out.shape[axis]
+        sl = [slice(None)] * 3
+        parts = []
+        for s in (0, 1, 2):
+            sl[axis] = slice(s, s + n)
+            parts.append(p[tuple(sl)])
+        out = op(op(parts[0], parts[1]), parts[2])
+    return out
+
+
+def _block_reduce(a: np.ndarray, b: int, op) -> np.ndarray:
+    pad = [(0, (-s) % b) for s in a.shape]
+    a = np.pad(a, pad, mode="edge")
+    nx, ny, nz = (s // b for s in a.shape)
+    return op.reduce(op.reduce(op.reduce(a.reshape(nx, b, ny, b, nz, b), axis=5), axis=3), axis=1)
+
+
+class GridField(Field):
+    """A scalar field on a regular grid.
+
+    Parameters
+    ----------
+    values
+        Array indexed ``[x, y, z]``; any real dtype (stored as float32 on the device).
+    spacing
+        Voxel size along x, y, z in field length units.
+    origin
+        Lower corner of the grid's bounds.
+    name, units
+        Name and units of the value.
+    """
+
+    kind = "grid"
+
+    def __init__(self, values, spacing=(1.0, 1.0, 1.0), origin=(0.0, 0.0, 0.0), name="value", units="",
+                 length_units="", source: str | None = None, meta: dict | None = None):
+        values = np.asarray(values)
+        if values.ndim != 3:
+            raise DataError(f"a grid must be 3-D (got shape {values.shape})")
+        if min(values.shape) < 1:
+            raise DataError(f"grid has an empty axis (shape {values.shape})")
+        if not np.issubdtype(values.dtype, np.number) or np.issubdtype(values.dtype, np.complexfloating):
+            raise DataError(f"grid values must be real numbers (got dtype {values.dtype})")
+        if np.issubdtype(values.dtype, np.floating):
+            bad = int(np.count_nonzero(~np.isfinite(values)))
+            if bad:
+                raise DataError(f"grid '{name}' has {bad} NaN/inf values; mask or fill them first")
+        spacing = np.asarray(spacing, dtype=np.float64).reshape(3)
+        if not np.all(np.isfinite(spacing)) or np.any(spacing <= 0):
+            raise InvalidParameterError(f"voxel spacing must be positive (got {spacing.tolist()})")
+        self.values = values
+        self.spacing = spacing
+        self.origin = np.asarray(origin, dtype=np.float64).reshape(3)
+        self.dims = np.array(values.shape, dtype=np.int64)
+        self.bounds = np.stack([self.origin, self.origin + self.dims * self.spacing])
+        self.name, self.units, self.length_units = name, units, length_units
+        self.source = source
+        self.meta = dict(meta or {})
+        self._device_values: dict[str, wp.array] = {}
+        self._macro: tuple[np.ndarray, np.ndarray] | None = None
+        self._sample: np.ndarray | None = None
+
+    def sample_values(self) -> np.ndarray:
+        if self._sample is None:
+            flat = self.values.reshape(-1)
+            stride = max(1, flat.size // 4_000_000)  # percentiles from ≤ 4 M voxels, deterministically
+            self._sample = np.asarray(flat[::stride], dtype=np.float64)
+        return self._sample
+
+    def value_range(self) -> tuple[float, float]:
+        return float(self.values.min()), float(self.values.max())
+
+    def default_unit_distance(self) -> float:
+        return float(4.0 * self.spacing.mean())
+
+    def default_step(self) -> float:
+        return float(0.5 * self.spacing.min())
+
+    def describe(self) -> dict:
+        d = super().describe()
+        d.update(
+            dims=[int(x) for x in self.dims],
+            dtype=str(self.values.dtype),
+            spacing=[float(x) for x in self.spacing],
+            origin=[float(x) for x in self.origin],
+            length_units=self.length_units,
+        )
+        d.update(self.meta)
+        return d
+
+    # ------------------------------------------------------------------ macrocells
+    def macrocells(self) -> tuple[np.ndarray, np.ndarray]:
+        """Per-brick (min, max) over the values a sample inside each brick can interpolate."""
+        if self._macro is None:
+            v = self.values.astype(np.float32, copy=False)
+            lo = _block_reduce(_dilate(v, np.minimum), BRICK, np.minimum)
+            hi = _block_reduce(_dilate(v, np.maximum), BRICK, np.maximum)
+            self._macro = (lo, hi)
+        return self._macro
+
+    # ------------------------------------------------------------------ device
+    def device_values(self, device: str) -> wp.array:
+        if device not in self._device_values:
+            host = np.ascontiguousarray(self.values, dtype=np.float32)
+            self._device_values[device] = wp.array(host, dtype=wp.float32, device=device)
+        return self._device_values[device]
+
+    def device_data(self, device: str, transfer=None) -> GridData:
+        """The device struct; with ``transfer``, bricks it makes transparent are flagged empty."""
+        g = GridData()
+        g.values = self.device_values(device)
+        g.origin = wp.vec3(*self.origin)
+        g.spacing = wp.vec3(*self.spacing)
+        g.inv_spacing = wp.vec3(*(1.0 / self.spacing))
+        g.dims = wp.vec3i(*(int(x) for x in self.dims))
+        g.lo = wp.vec3(*self.bounds[0])
+        g.hi = wp.vec3(*self.bounds[1])
+        g.brick = BRICK
+        lo, hi = self.macrocells()
+        flags = np.zeros(lo.shape, dtype=np.uint8)
+        if transfer is not None:
+            flags = transfer.is_transparent(lo, hi).astype(np.uint8)
+        g.empty = wp.array(flags, dtype=wp.uint8, device=device)
+        return g

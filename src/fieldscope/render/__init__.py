@@ -1,0 +1,1 @@
+"""Rendering: camera, transfer function, film and the integrators that walk rays through fields."""

@@ -1,0 +1,173 @@
+"""Cameras: perspective and orthographic, orbiting a target, framing a field's bounds.
+
+Conventions (DESIGN.md): azimuth 0 and elevation 0 look along −z with +x to the right and +y up in the
+image; row 0 of an image is its top. Azimuth turns the eye about +y towards +x, elevation lifts it
+towards +y. :class:`Camera` is the JSON-serialisable description; :meth:`Camera.params` turns it into the
+device struct read by :func:`generate_ray`.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Literal
+
+import numpy as np
+import warp as wp
+from pydantic import BaseModel, ConfigDict, Field
+
+from ..errors import InvalidParameterError
+
+
+@wp.struct
+class CameraParams:
+    """Device-side camera: an orthonormal frame and the image-plane half extents."""
+
+    eye: wp.vec3
+    right: wp.vec3
+    up: wp.vec3
+    forward: wp.vec3
+    half_w: float  # perspective: tan(half horizontal fov); ortho: half image width in world units
+    half_h: float
+    ortho: int
+    width: int
+    height: int
+
+
+@wp.func
+def generate_ray(cam: CameraParams, x: float, y: float):
+    """Ray through image position (``x``, ``y``) in pixels from the top-left corner.
+
+    Returns the origin and the unit direction.
+    """
+    u = (2.0 * x / float(cam.width) - 1.0) * cam.half_w
+    v = (1.0 - 2.0 * y / float(cam.height)) * cam.half_h
+    if cam.ortho != 0:
+        return cam.eye + cam.right * u + cam.up * v, cam.forward
+    d = cam.forward + cam.right * u + cam.up * v
+    return cam.eye, wp.normalize(d)
+
+
+#: Rotations taking the canonical frame (y up) to one whose up is the named world axis (columns are the
+#: images of x, y, z; all proper rotations, so the camera frame stays right-handed).
+_UP_ROTATIONS = {
+    "+y": np.eye(3),
+    "-y": np.array([[-1.0, 0, 0], [0, -1, 0], [0, 0, 1]]),
+    "+z": np.array([[1.0, 0, 0], [0, 0, -1], [0, 1, 0]]),
+    "-z": np.array([[1.0, 0, 0], [0, 0, 1], [0, -1, 0]]),
+    "+x": np.array([[0.0, 1, 0], [-1, 0, 0], [0, 0, 1]]),
+    "-x": np.array([[0.0, -1, 0], [1, 0, 0], [0, 0, 1]]),
+}
+
+
+class Camera(BaseModel):
+    """An orbit camera around ``target``.
+
+    Parameters
+    ----------
+    projection
+        ``perspective`` or ``ortho``; ``None`` = the render mode's default (perspective for DVR).
+    azimuth, elevation
+        Orbit angles in degrees (see the module docstring); ``None`` = the mode's default view
+        (0, 0; a slice looks along its axis).
+    zoom
+        Magnification relative to the auto-framed view (2 = objects twice as large).
+    fov
+        Vertical field of view in degrees (perspective).
+    up
+        World axis that is "up" in the image at elevation 0; the orbit turns about it. With ``+y`` (the
+        default) azimuth 0 looks along −z; with ``+z`` (medical and simulation volumes with z up)
+        it looks along +y with +x to the right.
+    target
+        Point looked at, in field units; ``None`` = centre of the field's bounds.
+    distance
+        Eye distance from the target in field units; ``None`` = frame the bounding sphere.
+    ortho_height
+        Height of the orthographic image in field units; ``None`` = frame the bounding sphere.
+    """
+
+    model_config = ConfigDict(extra="forbid")
+
+    projection: Literal["perspective", "ortho"] | None = None
+    azimuth: float | None = None
+    elevation: float | None = None
+    zoom: float = Field(1.0, gt=0)
+    fov: float = Field(30.0, gt=0, lt=180)
+    up: Literal["+x", "-x", "+y", "-y", "+z", "-z"] = "+y"
+    target: tuple[float, float, float] | None = None
+    distance: float | None = Field(None, gt=0)
+    ortho_height: float | None = Field(None, gt=0)
+
+    def framed(self, bounds: np.ndarray, aspect: float) -> Camera:
+        """A copy with ``target``, ``distance`` and ``ortho_height`` filled in to frame ``bounds``.
+
+        The bounding sphere of the box (plus 8 %) fits in the view (for any orbit angle) at ``zoom`` 1.
+        """
+        bounds = np.asarray(bounds, dtype=np.float64)
+        centre = 0.5 * (bounds[0] + bounds[1])
+        # A small margin keeps the framed sphere off the image border.
+        radius = 0.54 * float(np.linalg.norm(bounds[1] - bounds[0]))
+        if not np.isfinite(radius) or radius <= 0:
+            raise InvalidParameterError("cannot frame a field with empty or non-finite bounds")
+        projection = self.projection or "perspective"
+        target = self.target if self.target is not None else tuple(float(c) for c in centre)
+        half_v = math.radians(self.fov) / 2
+        half_min = min(half_v, math.atan(math.tan(half_v) * aspect))
+        distance = self.distance
+        if distance is None:
+            if projection == "perspective":
+                distance = radius / math.sin(half_min) / self.zoom
+            else:
+                distance = 2.0 * radius
+        ortho_height = self.ortho_height
+        if ortho_height is None:
+            ortho_height = 2.0 * radius / min(1.0, aspect) / self.zoom
+        return self.model_copy(update=dict(
+            projection=projection, azimuth=self.azimuth or 0.0, elevation=self.elevation or 0.0,
+            target=target, distance=distance, ortho_height=ortho_height,
+        ))
+
+    def frame(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Eye position and the (right, up, forward) unit vectors, float64."""
+        if self.target is None or self.distance is None or self.azimuth is None or self.elevation is None:
+            raise InvalidParameterError("camera has no target/distance: call framed(bounds, aspect) first")
+        az, el = math.radians(self.azimuth), math.radians(self.elevation)
+        rot = _UP_ROTATIONS[self.up]
+        back = rot @ np.array([math.sin(az) * math.cos(el), math.sin(el), math.cos(az) * math.cos(el)])
+        eye = np.asarray(self.target, dtype=np.float64) + self.distance * back
+        forward = -back
+        # The image's right vector stays horizontal; at the poles it follows the azimuth.
+        right = rot @ np.array([math.cos(az), 0.0, -math.sin(az)])
+        up = np.cross(right, forward)
+        return eye, right, up / np.linalg.norm(up), forward
+
+    def params(self, width: int, height: int) -> CameraParams:
+        """The device struct for an image of ``width`` × ``height`` pixels."""
+        eye, right, up, forward = self.frame()
+        p = CameraParams()
+        p.eye = wp.vec3(*eye)
+        p.right = wp.vec3(*right)
+        p.up = wp.vec3(*up)
+        p.forward = wp.vec3(*forward)
+        aspect = width / height
+        if self.projection == "perspective":
+            p.half_h = math.tan(math.radians(self.fov) / 2)
+            p.ortho = 0
+        else:
+            if self.ortho_height is None:
+                raise InvalidParameterError("orthographic camera has no ortho_height: frame it first")
+            p.half_h = self.ortho_height / 2
+            p.ortho = 1
+        p.half_w = p.half_h * aspect
+        p.width = width
+        p.height = height
+        return p
+
+    def extent(self, width: int, height: int) -> list[float] | None:
+        """Orthographic footprint ``[x0, x1, y0, y1]`` in the image's right/up coordinates (field units)."""
+        if self.projection != "ortho":
+            return None
+        eye, right, up, _ = self.frame()
+        half_h = self.ortho_height / 2
+        half_w = half_h * width / height
+        cx, cy = float(np.dot(eye, right)), float(np.dot(eye, up))
+        return [cx - half_w, cx + half_w, cy - half_h, cy + half_h]

@@ -1,0 +1,1 @@
+"""Integrators: one module per way of walking a ray through a field."""

@@ -1,0 +1,61 @@
+"""Device pieces every integrator shares: march settings, ray–box clipping, per-pixel random streams."""
+
+from __future__ import annotations
+
+import warp as wp
+
+from ..camera import CameraParams, generate_ray
+
+
+@wp.struct
+class MarchParams:
+    """Per-frame ray-marching settings."""
+
+    step: float  # segment length along the ray, field units
+    frame: int
+    seed: int
+    jitter: int  # 0: pixel centres and segment midpoints; 1: random offsets per (pixel, frame)
+    min_transmittance: float  # early ray termination threshold
+    slice_axis: int
+    slice_position: float  # world coordinate of the slice plane
+
+
+@wp.func
+def ray_box(o: wp.vec3, d: wp.vec3, lo: wp.vec3, hi: wp.vec3):
+    """Parametric entry and exit of ray ``o + t d`` through the box (t_enter > t_exit if missed)."""
+    t0 = -1.0e30
+    t1 = 1.0e30
+    for a in range(3):
+        if wp.abs(d[a]) < 1.0e-20:
+            if o[a] < lo[a] or o[a] > hi[a]:
+                t0 = 1.0e30
+                t1 = -1.0e30
+        else:
+            inv = 1.0 / d[a]
+            ta = (lo[a] - o[a]) * inv
+            tb = (hi[a] - o[a]) * inv
+            t0 = wp.max(t0, wp.min(ta, tb))
+            t1 = wp.min(t1, wp.max(ta, tb))
+    return t0, t1
+
+
+@wp.func
+def pixel_ray(cam: CameraParams, mp: MarchParams, pid: int):
+    """Camera ray of pixel ``pid`` and the step offset in [0, 1) for this frame.
+
+    Without jitter the ray passes through the pixel centre and samples sit at segment midpoints.
+    With jitter, the sub-pixel position and the step offset come from a counter-based stream seeded
+    by (seed, frame, pixel), so every device gives the same image and frames are independent.
+    """
+    px = pid % cam.width
+    py = pid // cam.width
+    jx = 0.5
+    jy = 0.5
+    js = 0.5
+    if mp.jitter != 0:
+        rng = wp.rand_init(mp.seed * 1000003 + mp.frame * 7919 + 17, pid)
+        jx = wp.randf(rng)
+        jy = wp.randf(rng)
+        js = wp.randf(rng)
+    o, d = generate_ray(cam, float(px) + jx, float(py) + jy)
+    return o, d, js

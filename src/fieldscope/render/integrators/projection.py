@@ -1,0 +1,72 @@
+"""Scalar images of any field: maximum intensity projection, line integral (projection) and slices.
+
+* ``mip``: the largest sampled value along the ray (NaN where the ray misses the data).
+* ``projection``: ∫ f dt along the ray, midpoint rule on segments of ``step`` (in field units × length).
+* ``slice``: the value where the ray crosses the plane ``x[slice_axis] = slice_position``.
+
+The kernels are built per sampler: a field kind registers ``(data struct, sampler, bounds)``
+in :data:`SAMPLERS`, and the factory closes over them, so one source serves every field and device.
+"""
+
+from __future__ import annotations
+
+import warp as wp
+
+from ...device import kernel_factory
+from ...fields import grid
+from ..camera import CameraParams
+from .common import MarchParams, pixel_ray, ray_box
+
+#: (field kind, interpolation) -> (device struct, sampler @wp.func, bounds @wp.func)
+SAMPLERS = {
+    ("grid", "nearest"): (grid.GridData, grid.sample_nearest, grid.grid_bounds),
+    ("grid", "trilinear"): (grid.GridData, grid.sample_trilinear, grid.grid_bounds),
+}
+
+MODES = ("mip", "projection", "slice")
+
+
+@kernel_factory(variants=lambda: [(*key, mode) for key in SAMPLERS for mode in MODES])
+def scalar_kernel(kind: str, interpolation: str, mode: str) -> wp.Kernel:
+    """Kernel ``(offset, cam, data, march, accum)`` adding one scalar frame into ``accum``."""
+    data_type, sample, bounds = SAMPLERS[(kind, interpolation)]
+    m = MODES.index(mode)
+
+    @wp.kernel(module="unique")
+    def scalar_image(
+        offset: int,
+        cam: CameraParams,
+        data: data_type,
+        mp: MarchParams,
+        accum: wp.array(dtype=wp.float32),
+    ):
+        pid = wp.tid() + offset
+        o, d, js = pixel_ray(cam, mp, pid)
+        lo, hi = bounds(data)
+        t0, t1 = ray_box(o, d, lo, hi)
+        t0 = wp.max(t0, 0.0)
+        result = float(wp.nan)
+        if wp.static(m == 2):
+            a = mp.slice_axis
+            if wp.abs(d[a]) > 1.0e-20:
+                t = (mp.slice_position - o[a]) / d[a]
+                if t >= t0 and t <= t1:
+                    result = sample(data, o + d * t)
+        elif t1 > t0:
+            dt = mp.step
+            nseg = int(wp.ceil((t1 - t0) / dt))
+            acc = 0.0
+            if wp.static(m == 0):
+                acc = -float(wp.inf)
+            for k in range(nseg):
+                ts = t0 + float(k) * dt
+                seg = wp.min(ts + dt, t1) - ts
+                v = sample(data, o + d * (ts + js * seg))
+                if wp.static(m == 0):
+                    acc = wp.max(acc, v)
+                else:
+                    acc = acc + v * seg
+            result = acc
+        accum[pid] = accum[pid] + result
+
+    return scalar_image

@@ -1,0 +1,210 @@
+"""The render pipeline: scene -> field -> resolved defaults -> integrator frames -> film -> image.
+
+Renderers are looked up in :data:`RENDERERS` by name; each names the field kinds and modes it serves,
+and :func:`default_renderer` picks one when the scene does not. All frames of a render accumulate on the
+device; the result carries the linear image, the 8-bit picture and the timing.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass
+from dataclasses import field as dc_field
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from .. import device as devices
+from ..errors import InvalidParameterError
+from ..scene import DataSource, Scene
+from .film import Film, check_size, rgba_to_rgb8, to_uint8, write_png
+from .integrators.common import MarchParams
+from .integrators.grid_march import grid_dvr_kernel
+from .integrators.projection import SAMPLERS as SCALAR_SAMPLERS
+from .integrators.projection import scalar_kernel
+
+#: name -> (field kinds, modes)
+RENDERERS = {
+    "grid_march": (("grid",), ("dvr",)),
+    "projection": (tuple(sorted({k for k, _ in SCALAR_SAMPLERS})), ("mip", "projection", "slice")),
+}
+
+
+def default_renderer(kind: str, mode: str) -> str:
+    for name, (kinds, modes) in RENDERERS.items():
+        if kind in kinds and mode in modes:
+            return name
+    raise InvalidParameterError(f"no renderer draws '{mode}' images of {kind} fields yet")
+
+
+_FIELD_CACHE: dict[str, object] = {}
+_FIELD_CACHE_SIZE = 4
+
+
+def load_field(source: DataSource):
+    """Load (and cache, keyed by path, modification time and options) the field a scene names."""
+    from .. import datasets, io
+
+    if source.path is None:
+        key = json.dumps(["demo", source.demo, source.options], sort_keys=True)
+    else:
+        file, _ = io.split_dataset_path(source.path)
+        mtime = file.stat().st_mtime_ns if file.exists() else None
+        key = json.dumps([source.path, mtime, source.field, source.part, source.options], sort_keys=True)
+    if key not in _FIELD_CACHE:
+        if source.path is None:
+            f = datasets.load_demo(source.demo, **source.options)
+        else:
+            f = io.load(source.path, field=source.field, part=source.part, **source.options)
+        while len(_FIELD_CACHE) >= _FIELD_CACHE_SIZE:
+            _FIELD_CACHE.pop(next(iter(_FIELD_CACHE)))
+        _FIELD_CACHE[key] = f
+    return _FIELD_CACHE[key]
+
+
+@dataclass
+class RenderResult:
+    """A finished render.
+
+    Attributes
+    ----------
+    scene
+        The resolved scene (every default filled in); saving it reproduces the image.
+    raw
+        Linear image: H×W×4 premultiplied RGBA for ``dvr``, H×W float for the scalar modes
+        (``projection`` is the line integral in field units × length units).
+    seconds
+        Wall-clock time of the frames (excluding file loading), and ``cpu_seconds`` the process CPU time.
+    """
+
+    scene: Scene
+    raw: np.ndarray
+    seconds: float
+    cpu_seconds: float
+    device: str
+    renderer: str
+    field_name: str
+    units: str
+    load_seconds: float = 0.0
+    extra: dict = dc_field(default_factory=dict)
+
+    def rgb8(self) -> np.ndarray:
+        """The 8-bit picture, H×W×3."""
+        r = self.scene.render
+        if r.mode == "dvr":
+            return rgba_to_rgb8(self.raw, r.background)
+        return to_uint8(self.display_transfer().map_scalar(self.raw, r.background))
+
+    def display_transfer(self):
+        """The transfer function that colours a scalar image (its range fits the image for projections)."""
+        tf = self.scene.transfer
+        if self.scene.render.mode != "projection":
+            return tf
+        v = self.raw[np.isfinite(self.raw)]
+        v = v[v > 0] if tf.scale == "log" else v
+        if v.size == 0:
+            return tf
+        lo, hi = (float(x) for x in np.percentile(v, (1.0, 99.0)))
+        return tf.model_copy(update=dict(vmin=lo, vmax=hi if hi > lo else lo + abs(lo) + 1.0))
+
+    def info(self) -> dict:
+        """The ``--json`` record of this render."""
+        r = self.scene.render
+        d = {
+            "seconds": self.seconds,
+            "cpu_seconds": self.cpu_seconds,
+            "load_seconds": self.load_seconds,
+            "device": self.device,
+            "width": r.width,
+            "height": r.height,
+            "renderer": self.renderer,
+            "frames": r.frames,
+            "mode": r.mode,
+            "field": self.field_name,
+            "units": self.units,
+            "vmin": self.scene.transfer.vmin,
+            "vmax": self.scene.transfer.vmax,
+        }
+        ext = self.scene.camera.extent(r.width, r.height)
+        if ext is not None:
+            d["extent"] = ext
+        d.update(self.extra)
+        return d
+
+    def save(self, path: str | Path) -> Path:
+        """Write the PNG with the scene embedded."""
+        meta = {"field": self.field_name, "units": self.units, "render": self.info()}
+        return write_png(path, self.rgb8(), self.scene.to_json(indent=None), extra=meta)
+
+
+def _march_params(scene: Scene, frame: int) -> MarchParams:
+    r = scene.render
+    mp = MarchParams()
+    mp.step = float(r.step)
+    mp.frame = frame
+    mp.seed = int(r.seed)
+    mp.jitter = 1 if r.frames > 1 else 0
+    mp.min_transmittance = float(r.min_transmittance)
+    mp.slice_axis = "xyz".index(r.slice_axis)
+    mp.slice_position = float(r.slice_position or 0.0)
+    return mp
+
+
+def render(scene: Scene | None = None, field=None, device: str = "auto", progress: bool = False,
+           tiled: bool = True) -> RenderResult:
+    """Render ``scene`` (its data loaded from ``scene.data`` unless ``field`` is given).
+
+    Parameters
+    ----------
+    scene
+        What to draw; ``None`` = the default scene (the built-in demo).
+    field
+        A field object to draw instead of loading ``scene.data``.
+    device
+        ``auto``, ``cpu`` or ``cuda:N``.
+    progress
+        Show a progress bar over frames.
+    tiled
+        Split CPU launches over all cores (turn off only to test that tiling changes nothing).
+    """
+    scene = scene or Scene()
+    dev = devices.resolve(device)
+    check_size(scene.render.width, scene.render.height, 4 if scene.render.mode == "dvr" else 1, dev)
+    t_load = time.perf_counter()
+    if field is None:
+        field = load_field(scene.data)
+    load_seconds = time.perf_counter() - t_load
+    scene = scene.resolved(field)
+    r = scene.render
+    name = r.renderer or default_renderer(field.kind, r.mode)
+    if name not in RENDERERS:
+        raise InvalidParameterError(f"unknown renderer '{name}' (available: {', '.join(RENDERERS)})")
+    kinds, modes = RENDERERS[name]
+    if field.kind not in kinds or r.mode not in modes:
+        raise InvalidParameterError(f"renderer '{name}' cannot draw '{r.mode}' images of {field.kind} fields")
+
+    film = Film(r.width, r.height, 4 if r.mode == "dvr" else 1, dev)
+    cam = scene.camera.params(r.width, r.height)
+    if r.mode == "dvr":
+        kernel = grid_dvr_kernel(r.interpolation, r.skip_empty)
+        tf = scene.transfer.params(dev)
+        data = field.device_data(dev, scene.transfer if r.skip_empty else None)
+        fixed = [cam, data, tf]
+    else:
+        kernel = scalar_kernel(field.kind, r.interpolation, r.mode)
+        fixed = [cam, field.device_data(dev)]
+    devices.launch(kernel, 1, [*fixed, _march_params(scene, 0), film.accum], dev)  # compile + warm up
+    film.accum.zero_()
+
+    t0, c0 = time.perf_counter(), time.process_time()
+    frames = tqdm(range(r.frames), desc="rendering", unit="frame", disable=not progress or r.frames < 2,
+                  leave=False)
+    for frame in frames:
+        devices.launch(kernel, film.pixels, [*fixed, _march_params(scene, frame), film.accum], dev, tiled=tiled)
+        film.frames += 1
+    raw = film.mean()  # synchronises with the device
+    seconds, cpu = time.perf_counter() - t0, time.process_time() - c0
+    return RenderResult(scene=scene, raw=raw, seconds=seconds, cpu_seconds=cpu, device=dev, renderer=name,
+                        field_name=field.name, units=field.units, load_seconds=load_seconds)

@@ -1,0 +1,214 @@
+"""Transfer functions: scalar value -> emitted colour and extinction, baked to a LUT on the device.
+
+A transfer function has a colour part (a named matplotlib colormap or explicit colour points) and an
+opacity part (piecewise-linear control points plus Gaussians), both defined on the normalised axis
+``s ∈ [0, 1]`` that spans ``[vmin, vmax]`` linearly or, with ``scale="log"``, in log10. Values outside
+the range are clamped to its ends. Opacity is turned into an extinction coefficient
+
+    σ(v) = opacity(s(v)) / unit_distance      [1 / field length unit]
+
+so a material of opacity 1 has optical depth 1 over ``unit_distance``; the integrators composite with
+α = 1 − exp(−σ Δt), which is exact for any step Δt (Max 1995, "Optical models for direct volume
+rendering"). Unset ``vmin``/``vmax`` default to the 1st and 99th percentiles of the field's histogram.
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+import numpy as np
+import warp as wp
+from pydantic import BaseModel, ConfigDict, Field, field_validator
+
+from ..errors import InvalidParameterError
+
+#: Smallest positive value used on a log axis (values <= 0 map to the bottom of the range).
+LOG_FLOOR = 1e-30
+
+
+@wp.struct
+class TransferParams:
+    """Device-side transfer function: LUT of (r, g, b, σ) over the normalised axis."""
+
+    lut: wp.array(dtype=wp.vec4)
+    lo: float  # vmin on the mapped (linear or log10) axis
+    inv_range: float  # 1 / (vmax - vmin) on the mapped axis
+    log: int
+    n: int
+
+
+@wp.func
+def transfer_coordinate(tf: TransferParams, v: float) -> float:
+    """Normalised coordinate s ∈ [0, 1] of value ``v``."""
+    x = v
+    if tf.log != 0:
+        x = wp.log10(wp.max(v, 1.0e-30))
+    return wp.clamp((x - tf.lo) * tf.inv_range, 0.0, 1.0)
+
+
+@wp.func
+def classify(tf: TransferParams, v: float) -> wp.vec4:
+    """(r, g, b, σ) of value ``v``, linearly interpolated in the LUT."""
+    u = transfer_coordinate(tf, v) * float(tf.n - 1)
+    i = wp.min(int(u), tf.n - 2)
+    f = u - float(i)
+    return tf.lut[i] * (1.0 - f) + tf.lut[i + 1] * f
+
+
+def _named_colormap(name: str):
+    import matplotlib
+
+    try:
+        return matplotlib.colormaps[name]
+    except KeyError:
+        raise InvalidParameterError(
+            f"unknown colormap '{name}' (try viridis, inferno, magma, plasma, gray, bone, coolwarm)"
+        ) from None
+
+
+class TransferFunction(BaseModel):
+    """Colour and opacity as functions of the field value.
+
+    Parameters
+    ----------
+    colormap
+        A matplotlib colormap name, used when ``colors`` is empty.
+    colors
+        Explicit colour points ``(s, r, g, b)`` with s, r, g, b in [0, 1].
+    opacity
+        Piecewise-linear opacity control points ``(s, opacity)``.
+    gaussians
+        Opacity bumps ``(centre s, width σ_s, height)`` added to the control points.
+    scale
+        ``linear`` or ``log`` value axis.
+    vmin, vmax
+        Value range in field units; ``None`` = 1st / 99th percentile of the field.
+    unit_distance
+        Length (field units) over which opacity 1 gives optical depth 1; ``None`` = the field's
+        default (a few voxel sizes for a grid).
+    resolution
+        Number of LUT entries.
+    """
+
+    model_config = ConfigDict(extra="forbid")
+
+    colormap: str = "inferno"
+    colors: list[tuple[float, float, float, float]] = Field(default_factory=list)
+    opacity: list[tuple[float, float]] = Field(default_factory=lambda: [(0.0, 0.0), (1.0, 1.0)])
+    gaussians: list[tuple[float, float, float]] = Field(default_factory=list)
+    scale: Literal["linear", "log"] = "linear"
+    vmin: float | None = None
+    vmax: float | None = None
+    unit_distance: float | None = Field(None, gt=0)
+    resolution: int = Field(1024, ge=2, le=65536)
+
+    @field_validator("colormap")
+    @classmethod
+    def _known_colormap(cls, name: str) -> str:
+        _named_colormap(name)
+        return name
+
+    @field_validator("opacity")
+    @classmethod
+    def _sorted_points(cls, pts):
+        if not pts:
+            raise ValueError("opacity needs at least one control point")
+        return sorted(pts)
+
+    # ------------------------------------------------------------------ host side
+    def resolved(self, field) -> TransferFunction:
+        """A copy with ``vmin``, ``vmax`` and ``unit_distance`` filled in from ``field``."""
+        vmin, vmax = self.vmin, self.vmax
+        if vmin is None or vmax is None:
+            lo, hi = field.percentiles((1.0, 99.0), positive=self.scale == "log")
+            vmin = lo if vmin is None else vmin
+            vmax = hi if vmax is None else vmax
+        if not (np.isfinite(vmin) and np.isfinite(vmax)):
+            raise InvalidParameterError(f"transfer-function range [{vmin}, {vmax}] is not finite")
+        if vmax <= vmin:
+            # A constant field: open the range symmetrically so the value sits in the middle.
+            pad = abs(vmin) * 0.5 or 0.5
+            vmin, vmax = vmin - pad, vmax + pad
+        if self.scale == "log" and vmin <= 0:
+            raise InvalidParameterError(f"log scale needs vmin > 0 (got vmin={vmin:g})")
+        unit = self.unit_distance if self.unit_distance is not None else field.default_unit_distance()
+        return self.model_copy(update=dict(vmin=float(vmin), vmax=float(vmax), unit_distance=float(unit)))
+
+    def axis(self) -> tuple[float, float]:
+        """(lo, hi) of the range on the mapped axis (log10 for log scale)."""
+        if self.vmin is None or self.vmax is None:
+            raise InvalidParameterError("transfer function has no range: resolve it against a field first")
+        if self.scale == "log":
+            return float(np.log10(self.vmin)), float(np.log10(self.vmax))
+        return float(self.vmin), float(self.vmax)
+
+    def normalise(self, values: np.ndarray) -> np.ndarray:
+        """Normalised coordinate s ∈ [0, 1] of ``values`` (host version of the device lookup)."""
+        lo, hi = self.axis()
+        x = np.asarray(values, dtype=np.float64)
+        if self.scale == "log":
+            x = np.log10(np.maximum(x, LOG_FLOOR))
+        return np.clip((x - lo) / (hi - lo), 0.0, 1.0)
+
+    def colour(self, s: np.ndarray) -> np.ndarray:
+        """RGB in [0, 1] at normalised coordinates ``s`` (shape (..., 3))."""
+        s = np.asarray(s, dtype=np.float64)
+        if self.colors:
+            pts = np.array(sorted(self.colors), dtype=np.float64)
+            return np.stack([np.interp(s, pts[:, 0], pts[:, c]) for c in (1, 2, 3)], axis=-1)
+        return np.asarray(_named_colormap(self.colormap)(s))[..., :3]
+
+    def opacity_at(self, s: np.ndarray) -> np.ndarray:
+        """Opacity (dimensionless, ≥ 0) at normalised coordinates ``s``."""
+        s = np.asarray(s, dtype=np.float64)
+        pts = np.array(self.opacity, dtype=np.float64)
+        a = np.interp(s, pts[:, 0], pts[:, 1])
+        for centre, width, height in self.gaussians:
+            a = a + height * np.exp(-0.5 * ((s - centre) / width) ** 2)
+        return np.maximum(a, 0.0)
+
+    def bake(self) -> np.ndarray:
+        """The LUT: ``resolution`` × 4 float32 of (r, g, b, σ) over s ∈ [0, 1]."""
+        if self.unit_distance is None:
+            raise InvalidParameterError("transfer function has no unit_distance: resolve it first")
+        s = np.linspace(0.0, 1.0, self.resolution)
+        lut = np.empty((self.resolution, 4), dtype=np.float64)
+        lut[:, :3] = self.colour(s)
+        lut[:, 3] = self.opacity_at(s) / self.unit_distance
+        return lut.astype(np.float32)
+
+    def zero_opacity_bins(self) -> np.ndarray:
+        """Prefix count of LUT entries with σ > 0 (length resolution + 1), for empty-space tests."""
+        return np.concatenate([[0], np.cumsum(self.bake()[:, 3] > 0)])
+
+    def is_transparent(self, vlo: np.ndarray, vhi: np.ndarray) -> np.ndarray:
+        """True where every value in ``[vlo, vhi]`` classifies to σ = 0 (elementwise, conservative).
+
+        One LUT bin of margin on each side absorbs float32 rounding on the device.
+        """
+        n = self.resolution
+        count = self.zero_opacity_bins()
+        ilo = np.clip(np.floor(self.normalise(vlo) * (n - 1)).astype(np.int64) - 1, 0, n - 1)
+        ihi = np.clip(np.ceil(self.normalise(vhi) * (n - 1)).astype(np.int64) + 1, 0, n - 1)
+        return (count[ihi + 1] - count[ilo]) == 0
+
+    def params(self, device: str) -> TransferParams:
+        """Upload the LUT and return the device struct."""
+        lo, hi = self.axis()
+        p = TransferParams()
+        p.lut = wp.array(self.bake(), dtype=wp.vec4, device=device)
+        p.lo = lo
+        p.inv_range = 1.0 / (hi - lo)
+        p.log = 1 if self.scale == "log" else 0
+        p.n = self.resolution
+        return p
+
+    def map_scalar(self, image: np.ndarray, background=(0.0, 0.0, 0.0)) -> np.ndarray:
+        """Colour a scalar image (MIP, projection, slice) with the colormap: H×W×3 float in [0, 1].
+
+        Non-finite pixels (rays that missed the data) get ``background``.
+        """
+        finite = np.isfinite(image)
+        rgb = self.colour(self.normalise(np.where(finite, image, self.vmin)))
+        rgb[~finite] = background
+        return rgb

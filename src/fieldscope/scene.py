@@ -1,0 +1,132 @@
+"""The scene / session: one pydantic model shared by the Python API, the CLI and the explorer.
+
+A :class:`Scene` names its data, its transfer function, its camera and its render settings. Values left
+``None`` are filled in from the data by :meth:`Scene.resolved` (camera framing, TF range, step), and the
+resolved scene is what images embed, so ``fieldscope render --session image.png`` (or a saved ``.json``)
+reproduces an image exactly, whatever later versions choose as defaults.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+from .errors import DataError, InvalidParameterError
+from .render.camera import Camera
+from .render.transfer import TransferFunction
+
+SCHEMA_VERSION = 1
+
+#: Step multipliers of the presets, relative to the field's default step.
+PRESET_STEP = {"exact": 0.5, "quality": 1.0, "fast": 2.0}
+
+
+class DataSource(BaseModel):
+    """Where the field comes from: a file (``path``) or a built-in demo (``demo``)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    path: str | None = None
+    demo: str | None = None
+    field: str | None = None
+    part: str | None = None
+    options: dict = Field(default_factory=dict)
+
+
+class RenderSettings(BaseModel):
+    """How to render: mode, renderer, image size, sampling."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    mode: Literal["dvr", "mip", "projection", "slice"] = "dvr"
+    renderer: str | None = None
+    preset: Literal["exact", "quality", "fast"] = "quality"
+    interpolation: Literal["nearest", "trilinear"] = "trilinear"
+    width: int = Field(512, gt=0)
+    height: int = Field(512, gt=0)
+    frames: int = Field(1, ge=1)
+    seed: int = 0
+    step: float | None = Field(None, gt=0)
+    skip_empty: bool = True
+    min_transmittance: float = Field(1e-4, ge=0, lt=1)
+    slice_axis: Literal["x", "y", "z"] = "z"
+    slice_position: float | None = None
+    background: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+
+class Scene(BaseModel):
+    """Everything needed to reproduce an image."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    version: int = SCHEMA_VERSION
+    data: DataSource = Field(default_factory=DataSource)
+    transfer: TransferFunction = Field(default_factory=TransferFunction)
+    camera: Camera = Field(default_factory=Camera)
+    render: RenderSettings = Field(default_factory=RenderSettings)
+
+    # ------------------------------------------------------------------ (de)serialisation
+    def to_json(self, indent: int | None = 2) -> str:
+        return self.model_dump_json(indent=indent)
+
+    @classmethod
+    def from_json(cls, text: str, origin: str = "scene") -> Scene:
+        try:
+            raw = json.loads(text)
+        except json.JSONDecodeError as e:
+            raise DataError(f"{origin}: not valid JSON ({e.msg}, line {e.lineno})") from None
+        if isinstance(raw, dict) and raw.get("version", SCHEMA_VERSION) > SCHEMA_VERSION:
+            raise DataError(f"{origin}: scene version {raw['version']} is newer than this fieldscope")
+        try:
+            return cls.model_validate(raw)
+        except ValidationError as e:
+            err = e.errors()[0]
+            where = ".".join(str(x) for x in err["loc"])
+            raise InvalidParameterError(f"{origin}: {where}: {err['msg']}") from None
+
+    def save(self, path: str | Path) -> Path:
+        path = Path(path)
+        path.write_text(self.to_json())
+        return path
+
+    @classmethod
+    def load(cls, path: str | Path) -> Scene:
+        """Read a scene from ``.json`` or from the metadata of a fieldscope PNG."""
+        from .render.film import read_png_scene
+
+        path = Path(path)
+        if not path.exists():
+            raise DataError(f"{path}: no such session file")
+        if path.suffix.lower() == ".png":
+            return cls.from_json(read_png_scene(path), origin=str(path))
+        return cls.from_json(path.read_text(), origin=str(path))
+
+    # ------------------------------------------------------------------ defaults from the data
+    def resolved(self, field) -> Scene:
+        """A copy with every ``None`` default filled in from ``field``."""
+        r = self.render
+        cam = self.camera
+        mode = r.mode
+        updates = {}
+        if cam.projection is None:
+            updates["projection"] = "perspective" if mode == "dvr" else "ortho"
+        view = {"x": (90.0, 0.0), "y": (0.0, 90.0), "z": (0.0, 0.0)}[r.slice_axis] if mode == "slice" else (0, 0)
+        if cam.azimuth is None:
+            updates["azimuth"] = float(view[0])
+        if cam.elevation is None:
+            updates["elevation"] = float(view[1])
+        cam = cam.model_copy(update=updates).framed(field.bounds, r.width / r.height)
+        render_updates = {}
+        if r.step is None:
+            render_updates["step"] = field.default_step() * PRESET_STEP[r.preset]
+        if mode == "slice" and r.slice_position is None:
+            a = "xyz".index(r.slice_axis)
+            render_updates["slice_position"] = float(np.mean(field.bounds[:, a]))
+        tf = self.transfer.resolved(field)
+        return self.model_copy(
+            update=dict(camera=cam, transfer=tf, render=r.model_copy(update=render_updates))
+        )
