@@ -1,6 +1,6 @@
 """Device pieces every integrator shares: march settings, ray–box clipping, per-pixel random streams."""
 
-from __future__ import annotations
+# No "from __future__ import annotations": Warp evaluates kernel annotations, closures included.
 
 import warp as wp
 
@@ -23,8 +23,8 @@ class MarchParams:
 @wp.func
 def ray_box(o: wp.vec3, d: wp.vec3, lo: wp.vec3, hi: wp.vec3):
     """Parametric entry and exit of ray ``o + t d`` through the box (t_enter > t_exit if missed)."""
-    t0 = -1.0e30
-    t1 = 1.0e30
+    t0 = float(-1.0e30)
+    t1 = float(1.0e30)
     for a in range(3):
         if wp.abs(d[a]) < 1.0e-20:
             if o[a] < lo[a] or o[a] > hi[a]:
@@ -49,9 +49,9 @@ def pixel_ray(cam: CameraParams, mp: MarchParams, pid: int):
     """
     px = pid % cam.width
     py = pid // cam.width
-    jx = 0.5
-    jy = 0.5
-    js = 0.5
+    jx = float(0.5)
+    jy = float(0.5)
+    js = float(0.5)
     if mp.jitter != 0:
         rng = wp.rand_init(mp.seed * 1000003 + mp.frame * 7919 + 17, pid)
         jx = wp.randf(rng)

@@ -9,7 +9,7 @@ transparent (:mod:`fieldscope.fields.grid`), to the first sample past the brick,
 unchanged.
 """
 
-from __future__ import annotations
+# No "from __future__ import annotations": Warp evaluates kernel annotations, closures included.
 
 import warp as wp
 
@@ -40,32 +40,34 @@ def grid_dvr_kernel(interpolation: str, skip_empty: bool) -> wp.Kernel:
         t0, t1 = ray_box(o, d, g.lo, g.hi)
         t0 = wp.max(t0, 0.0)
         colour = wp.vec3(0.0)
-        trans = 1.0
+        trans = float(1.0)
         if t1 > t0:
             dt = mp.step
             nseg = int(wp.ceil((t1 - t0) / dt))
-            k = 0
+            k = int(0)
             while k < nseg:
                 ts = t0 + float(k) * dt
                 seg = wp.min(ts + dt, t1) - ts
                 p = o + d * (ts + js * seg)
+                k_next = k + 1
+                transparent = bool(False)
                 if wp.static(skip == 1):
                     b = brick_of(g, p)
                     if g.empty[b[0], b[1], b[2]] != wp.uint8(0):
+                        transparent = True
                         blo, bhi = brick_box(g, b)
                         bt0, bt1 = ray_box(o, d, blo, bhi)
                         # First segment whose sample lies past the brick; one earlier absorbs rounding.
-                        kn = int(wp.ceil((bt1 - t0) / dt - js)) - 1
-                        k = wp.max(k + 1, kn)
-                        continue
-                e = classify(tf, sample(g, p))
-                if e[3] > 0.0:
-                    a = 1.0 - wp.exp(-e[3] * seg)
-                    colour = colour + wp.vec3(e[0], e[1], e[2]) * (trans * a)
-                    trans = trans * (1.0 - a)
-                    if trans < mp.min_transmittance:
-                        break
-                k = k + 1
+                        k_next = wp.max(k_next, int(wp.ceil((bt1 - t0) / dt - js)) - 1)
+                if not transparent:
+                    e = classify(tf, sample(g, p))
+                    if e[3] > 0.0:
+                        a = 1.0 - wp.exp(-e[3] * seg)
+                        colour = colour + wp.vec3(e[0], e[1], e[2]) * (trans * a)
+                        trans = trans * (1.0 - a)
+                        if trans < mp.min_transmittance:
+                            k_next = nseg
+                k = k_next
         accum[pid] = accum[pid] + wp.vec4(colour[0], colour[1], colour[2], 1.0 - trans)
 
     return grid_dvr

@@ -8,7 +8,7 @@ The kernels are built per sampler: a field kind registers ``(data struct, sample
 in :data:`SAMPLERS`, and the factory closes over them, so one source serves every field and device.
 """
 
-from __future__ import annotations
+# No "from __future__ import annotations": Warp evaluates kernel annotations, closures included.
 
 import warp as wp
 
@@ -55,7 +55,7 @@ def scalar_kernel(kind: str, interpolation: str, mode: str) -> wp.Kernel:
         elif t1 > t0:
             dt = mp.step
             nseg = int(wp.ceil((t1 - t0) / dt))
-            acc = 0.0
+            acc = float(0.0)
             if wp.static(m == 0):
                 acc = -float(wp.inf)
             for k in range(nseg):

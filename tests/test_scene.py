@@ -1,0 +1,56 @@
+"""Sessions: JSON round trip, PNG embedding, and bit-identical re-rendering."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import fieldscope as fs
+from fieldscope.errors import DataError, InvalidParameterError
+from fieldscope.render.film import read_image
+
+from .conftest import data_file
+
+
+def test_scene_json_round_trip(tmp_path):
+    scene = fs.Scene(
+        data=fs.DataSource(demo="marschner_lobb"),
+        transfer=fs.TransferFunction(colormap="viridis", gaussians=[(0.5, 0.05, 2.0)], scale="log", vmin=0.1, vmax=1),
+        camera=fs.Camera(azimuth=33, elevation=-12, zoom=1.5, up="+z"),
+        render=fs.RenderSettings(width=64, height=48, frames=3, seed=9, mode="dvr"),
+    )
+    path = scene.save(tmp_path / "s.json")
+    assert fs.Scene.load(path) == scene
+
+
+def test_session_reproduces_the_image_bit_for_bit(tmp_path, device):
+    ct = data_file("grid/vis_male_128x256x256_uint8.raw")
+    scene = fs.Scene(data=fs.DataSource(path=str(ct)), camera=fs.Camera(up="-z", azimuth=60),
+                     render=fs.RenderSettings(width=64, height=64, frames=2))
+    first = fs.render(scene, device=device)
+    png = first.save(tmp_path / "head.png")
+    again = fs.render(fs.Scene.load(png), device=device)
+    assert again.raw.tobytes() == first.raw.tobytes()
+    assert again.scene == first.scene
+    json_path = first.scene.save(tmp_path / "head.json")
+    third = fs.render(fs.Scene.load(json_path), device=device)
+    assert third.raw.tobytes() == first.raw.tobytes()
+    np.testing.assert_array_equal(read_image(png), first.rgb8())
+
+
+def test_resolved_scene_is_a_fixed_point():
+    field = fs.load(data_file("grid/tooth_103x94x161_uint8.raw"))
+    once = fs.Scene(render=fs.RenderSettings(mode="slice", slice_axis="y")).resolved(field)
+    assert once.resolved(field) == once
+    assert once.camera.elevation == 90 and once.transfer.vmin is not None
+
+
+def test_bad_sessions_are_clear_errors(tmp_path):
+    (tmp_path / "bad.json").write_text("{ not json")
+    with pytest.raises(DataError, match="not valid JSON"):
+        fs.Scene.load(tmp_path / "bad.json")
+    (tmp_path / "wrong.json").write_text('{"render": {"width": -3}}')
+    with pytest.raises(InvalidParameterError, match="render.width"):
+        fs.Scene.load(tmp_path / "wrong.json")
+    with pytest.raises(DataError, match="no such session"):
+        fs.Scene.load(tmp_path / "missing.json")
