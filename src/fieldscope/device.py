@@ -39,6 +39,10 @@ KERNEL_MODULES = (
     "fieldscope.render.integrators.projection",
 )
 
+#: Warp module options of every fieldscope kernel: forward-only (no adjoints to compile) and -O3 on
+#: the CPU (Warp's CPU default is -O2; CUDA builds use -O3 already).
+KERNEL_OPTIONS = {"enable_backward": False, "optimization_level": 3}
+
 _FACTORIES: list[tuple[Callable, Callable[[], Iterable[tuple]]]] = []
 
 

@@ -95,15 +95,21 @@ class Scene(BaseModel):
 
     @classmethod
     def load(cls, path: str | Path) -> Scene:
-        """Read a scene from ``.json`` or from the metadata of a fieldscope PNG."""
+        """Read a scene from ``.json`` or from the metadata of a fieldscope PNG.
+
+        A relative data path is taken relative to the session file, so sessions can travel with their data.
+        """
         from .render.film import read_png_scene
 
         path = Path(path)
         if not path.exists():
             raise DataError(f"{path}: no such session file")
-        if path.suffix.lower() == ".png":
-            return cls.from_json(read_png_scene(path), origin=str(path))
-        return cls.from_json(path.read_text(), origin=str(path))
+        text = read_png_scene(path) if path.suffix.lower() == ".png" else path.read_text()
+        scene = cls.from_json(text, origin=str(path))
+        if scene.data.path and not Path(scene.data.path).is_absolute():
+            data = (path.parent / scene.data.path).resolve()
+            scene = scene.model_copy(update=dict(data=scene.data.model_copy(update=dict(path=str(data)))))
+        return scene
 
     # ------------------------------------------------------------------ defaults from the data
     def resolved(self, field) -> Scene:

@@ -25,9 +25,15 @@ BRICK = 8
 
 @wp.struct
 class GridData:
-    """Device-side grid."""
+    """Device-side grid.
 
-    values: wp.array3d(dtype=wp.float32)
+    ``values`` is flat, x slowest and z fastest, padded by one edge-replicated voxel at the top of each
+    axis so that the trilinear neighbour ``i + 1`` never needs a clamp.
+    """
+
+    values: wp.array(dtype=wp.float32)
+    stride_x: int
+    stride_y: int
     origin: wp.vec3
     spacing: wp.vec3
     inv_spacing: wp.vec3
@@ -44,42 +50,58 @@ def grid_bounds(g: GridData):
 
 
 @wp.func
-def sample_nearest(g: GridData, p: wp.vec3) -> float:
-    """Value of the voxel containing ``p``."""
-    c = wp.cw_mul(p - g.origin, g.inv_spacing)
-    i = wp.clamp(int(wp.floor(c[0])), 0, g.dims[0] - 1)
-    j = wp.clamp(int(wp.floor(c[1])), 0, g.dims[1] - 1)
-    k = wp.clamp(int(wp.floor(c[2])), 0, g.dims[2] - 1)
-    return g.values[i, j, k]
+def to_voxel(g: GridData, p: wp.vec3) -> wp.vec3:
+    """Continuous voxel coordinates of world point ``p`` (voxel i spans [i, i + 1))."""
+    return wp.cw_mul(p - g.origin, g.inv_spacing)
 
 
 @wp.func
-def _axis(c: float, n: int):
-    x = wp.clamp(c - 0.5, 0.0, float(n - 1))
-    i0 = wp.min(int(x), n - 1)
-    return i0, wp.min(i0 + 1, n - 1), x - float(i0)
+def nearest_voxel(g: GridData, c: wp.vec3) -> float:
+    """Value of the voxel containing voxel-space point ``c``."""
+    i = wp.clamp(int(wp.floor(c[0])), 0, g.dims[0] - 1)
+    j = wp.clamp(int(wp.floor(c[1])), 0, g.dims[1] - 1)
+    k = wp.clamp(int(wp.floor(c[2])), 0, g.dims[2] - 1)
+    return g.values[i * g.stride_x + j * g.stride_y + k]
+
+
+@wp.func
+def trilinear_voxel(g: GridData, c: wp.vec3) -> float:
+    """Trilinear interpolation between the eight voxel centres around voxel-space point ``c``."""
+    x = wp.clamp(c[0] - 0.5, 0.0, float(g.dims[0] - 1))
+    y = wp.clamp(c[1] - 0.5, 0.0, float(g.dims[1] - 1))
+    z = wp.clamp(c[2] - 0.5, 0.0, float(g.dims[2] - 1))
+    i = int(x)
+    j = int(y)
+    k = int(z)
+    fx = x - float(i)
+    fy = y - float(j)
+    fz = z - float(k)
+    n = i * g.stride_x + j * g.stride_y + k
+    v = g.values
+    sx = g.stride_x
+    sy = g.stride_y
+    c00 = wp.lerp(v[n], v[n + sx], fx)
+    c10 = wp.lerp(v[n + sy], v[n + sx + sy], fx)
+    c01 = wp.lerp(v[n + 1], v[n + sx + 1], fx)
+    c11 = wp.lerp(v[n + sy + 1], v[n + sx + sy + 1], fx)
+    return wp.lerp(wp.lerp(c00, c10, fy), wp.lerp(c01, c11, fy), fz)
+
+
+@wp.func
+def sample_nearest(g: GridData, p: wp.vec3) -> float:
+    """Value of the voxel containing world point ``p``."""
+    return nearest_voxel(g, to_voxel(g, p))
 
 
 @wp.func
 def sample_trilinear(g: GridData, p: wp.vec3) -> float:
-    """Trilinear interpolation between the eight voxel centres around ``p``."""
-    c = wp.cw_mul(p - g.origin, g.inv_spacing)
-    i0, i1, fx = _axis(c[0], g.dims[0])
-    j0, j1, fy = _axis(c[1], g.dims[1])
-    k0, k1, fz = _axis(c[2], g.dims[2])
-    v = g.values
-    c00 = v[i0, j0, k0] * (1.0 - fx) + v[i1, j0, k0] * fx
-    c10 = v[i0, j1, k0] * (1.0 - fx) + v[i1, j1, k0] * fx
-    c01 = v[i0, j0, k1] * (1.0 - fx) + v[i1, j0, k1] * fx
-    c11 = v[i0, j1, k1] * (1.0 - fx) + v[i1, j1, k1] * fx
-    c0 = c00 * (1.0 - fy) + c10 * fy
-    c1 = c01 * (1.0 - fy) + c11 * fy
-    return c0 * (1.0 - fz) + c1 * fz
+    """Trilinear interpolation at world point ``p``."""
+    return trilinear_voxel(g, to_voxel(g, p))
 
 
 @wp.func
-def brick_of(g: GridData, p: wp.vec3) -> wp.vec3i:
-    c = wp.cw_mul(p - g.origin, g.inv_spacing)
+def brick_of(g: GridData, c: wp.vec3) -> wp.vec3i:
+    """Macrocell containing voxel-space point ``c`` (clamped to the grid)."""
     nb = wp.vec3i(g.empty.shape[0], g.empty.shape[1], g.empty.shape[2])
     return wp.vec3i(
         wp.clamp(int(wp.floor(c[0])) // g.brick, 0, nb[0] - 1),
@@ -90,13 +112,14 @@ def brick_of(g: GridData, p: wp.vec3) -> wp.vec3i:
 
 @wp.func
 def brick_box(g: GridData, b: wp.vec3i):
-    """World-space corners of brick ``b``."""
-    lo = g.origin + wp.cw_mul(wp.vec3(float(b[0]), float(b[1]), float(b[2])) * float(g.brick), g.spacing)
-    hi = lo + g.spacing * float(g.brick)
-    return lo, wp.min(hi, g.hi)
+    """Voxel-space corners of brick ``b``."""
+    lo = wp.vec3(float(b[0]), float(b[1]), float(b[2])) * float(g.brick)
+    hi = lo + wp.vec3(float(g.brick))
+    return lo, hi
 
 
 SAMPLERS = {"nearest": sample_nearest, "trilinear": sample_trilinear}
+VOXEL_SAMPLERS = {"nearest": nearest_voxel, "trilinear": trilinear_voxel}
 
 
 def _dilate(a: np.ndarray, op) -> np.ndarray:
@@ -206,15 +229,19 @@ class GridField(Field):
 
     # ------------------------------------------------------------------ device
     def device_values(self, device: str) -> wp.array:
+        """The padded flat float32 copy on ``device`` (uploaded once)."""
         if device not in self._device_values:
-            host = np.ascontiguousarray(self.values, dtype=np.float32)
-            self._device_values[device] = wp.array(host, dtype=wp.float32, device=device)
+            host = np.pad(np.asarray(self.values, dtype=np.float32), [(0, 1)] * 3, mode="edge")
+            self._device_values[device] = wp.array(host.reshape(-1), dtype=wp.float32, device=device)
         return self._device_values[device]
 
     def device_data(self, device: str, transfer=None) -> GridData:
         """The device struct; with ``transfer``, bricks it makes transparent are flagged empty."""
         g = GridData()
         g.values = self.device_values(device)
+        nx, ny, nz = (int(x) + 1 for x in self.dims)
+        g.stride_y = nz
+        g.stride_x = ny * nz
         g.origin = wp.vec3(*self.origin)
         g.spacing = wp.vec3(*self.spacing)
         g.inv_spacing = wp.vec3(*(1.0 / self.spacing))

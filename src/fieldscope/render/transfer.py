@@ -125,6 +125,8 @@ class TransferFunction(BaseModel):
             vmax = hi if vmax is None else vmax
         if not (np.isfinite(vmin) and np.isfinite(vmax)):
             raise InvalidParameterError(f"transfer-function range [{vmin}, {vmax}] is not finite")
+        if vmax <= vmin and self.vmin is not None and self.vmax is not None:
+            raise InvalidParameterError(f"vmin ({vmin:g}) must be below vmax ({vmax:g})")
         if vmax <= vmin:
             # A constant field: open the range symmetrically so the value sits in the middle.
             pad = abs(vmin) * 0.5 or 0.5

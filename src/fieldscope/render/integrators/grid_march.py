@@ -13,8 +13,8 @@ unchanged.
 
 import warp as wp
 
-from ...device import kernel_factory, product
-from ...fields.grid import SAMPLERS, GridData, brick_box, brick_of
+from ...device import KERNEL_OPTIONS, kernel_factory, product
+from ...fields.grid import VOXEL_SAMPLERS, GridData, brick_box, brick_of, to_voxel
 from ..camera import CameraParams
 from ..transfer import TransferParams, classify
 from .common import MarchParams, pixel_ray, ray_box
@@ -23,10 +23,10 @@ from .common import MarchParams, pixel_ray, ray_box
 @kernel_factory(variants=product(("nearest", "trilinear"), (False, True)))
 def grid_dvr_kernel(interpolation: str, skip_empty: bool) -> wp.Kernel:
     """Kernel ``(offset, cam, grid, tf, march, accum)`` adding one DVR frame into ``accum``."""
-    sample = SAMPLERS[interpolation]
+    sample = VOXEL_SAMPLERS[interpolation]
     skip = 1 if skip_empty else 0
 
-    @wp.kernel(module="unique")
+    @wp.kernel(module="unique", module_options=KERNEL_OPTIONS)
     def grid_dvr(
         offset: int,
         cam: CameraParams,
@@ -42,32 +42,40 @@ def grid_dvr_kernel(interpolation: str, skip_empty: bool) -> wp.Kernel:
         colour = wp.vec3(0.0)
         trans = float(1.0)
         if t1 > t0:
+            # March in voxel coordinates: c(t) = ov + dv t.
+            ov = to_voxel(g, o)
+            dv = wp.cw_mul(d, g.inv_spacing)
             dt = mp.step
             nseg = int(wp.ceil((t1 - t0) / dt))
             k = int(0)
             while k < nseg:
-                ts = t0 + float(k) * dt
-                seg = wp.min(ts + dt, t1) - ts
-                p = o + d * (ts + js * seg)
-                k_next = k + 1
-                transparent = bool(False)
+                k_end = nseg
                 if wp.static(skip == 1):
-                    b = brick_of(g, p)
+                    # One macrocell at a time: skip it whole if transparent, else march its samples.
+                    ts = t0 + float(k) * dt
+                    c = ov + dv * (ts + js * (wp.min(ts + dt, t1) - ts))
+                    b = brick_of(g, c)
+                    blo, bhi = brick_box(g, b)
+                    bt0, bt1 = ray_box(ov, dv, blo, bhi)
+                    past = int(wp.ceil((bt1 - t0) / dt - js))  # first sample beyond the brick
                     if g.empty[b[0], b[1], b[2]] != wp.uint8(0):
-                        transparent = True
-                        blo, bhi = brick_box(g, b)
-                        bt0, bt1 = ray_box(o, d, blo, bhi)
-                        # First segment whose sample lies past the brick; one earlier absorbs rounding.
-                        k_next = wp.max(k_next, int(wp.ceil((bt1 - t0) / dt - js)) - 1)
-                if not transparent:
-                    e = classify(tf, sample(g, p))
+                        # One sample early, so that rounding never skips a sample outside the brick.
+                        k_end = k
+                        k = wp.clamp(past - 1, k + 1, nseg)
+                    else:
+                        k_end = wp.clamp(past, k + 1, nseg)
+                while k < k_end:
+                    ts = t0 + float(k) * dt
+                    seg = wp.min(ts + dt, t1) - ts
+                    e = classify(tf, sample(g, ov + dv * (ts + js * seg)))
                     if e[3] > 0.0:
                         a = 1.0 - wp.exp(-e[3] * seg)
                         colour = colour + wp.vec3(e[0], e[1], e[2]) * (trans * a)
                         trans = trans * (1.0 - a)
                         if trans < mp.min_transmittance:
-                            k_next = nseg
-                k = k_next
+                            k_end = k
+                            k = nseg
+                    k = k + 1
         accum[pid] = accum[pid] + wp.vec4(colour[0], colour[1], colour[2], 1.0 - trans)
 
     return grid_dvr

@@ -12,7 +12,7 @@ in :data:`SAMPLERS`, and the factory closes over them, so one source serves ever
 
 import warp as wp
 
-from ...device import kernel_factory
+from ...device import KERNEL_OPTIONS, kernel_factory
 from ...fields import grid
 from ..camera import CameraParams
 from .common import MarchParams, pixel_ray, ray_box
@@ -32,7 +32,7 @@ def scalar_kernel(kind: str, interpolation: str, mode: str) -> wp.Kernel:
     data_type, sample, bounds = SAMPLERS[(kind, interpolation)]
     m = MODES.index(mode)
 
-    @wp.kernel(module="unique")
+    @wp.kernel(module="unique", module_options=KERNEL_OPTIONS)
     def scalar_image(
         offset: int,
         cam: CameraParams,

@@ -1,0 +1,128 @@
+"""Grid DVR speed: fieldscope (with and without empty-space skipping) against yt's volume renderer.
+
+Renders the Visible Male CT head (128×256×256, ../shared/data/grid) at 512×512 with the bone/skin
+transfer function of ``examples/sessions/vis_male_bone_skin.json``, orthographic, looking along −x.
+Both renderers take the same number of steps per ray: yt samples each cell ``sub_samples`` times (its
+default, 5), so fieldscope's step is the x voxel size / 5. Prints seconds per frame (median of ``--runs``),
+CPU-seconds per wall-second, and the ratio yt / fieldscope, all measured in this run.
+
+    python benchmarks/bench_grid.py [--runs 3] [--size 512] [--device cpu] [--no-yt] [--out DIR]
+
+yt is a benchmark-only dependency: ``pip install -e '.[bench]'``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import time
+from pathlib import Path
+
+import numpy as np
+
+import fieldscope as fs
+from fieldscope.render.film import write_png
+
+ROOT = Path(__file__).resolve().parents[1]
+SESSION = ROOT / "examples" / "sessions" / "vis_male_bone_skin.json"
+SUB_SAMPLES = 5
+
+
+def fieldscope_scene(size: int, spacing_x: float, skip: bool, height: float) -> fs.Scene:
+    base = fs.Scene.load(SESSION)
+    cam = fs.Camera(projection="ortho", up="-z", azimuth=90, elevation=0, ortho_height=height)
+    settings = fs.RenderSettings(width=size, height=size, step=spacing_x / SUB_SAMPLES, skip_empty=skip)
+    return base.model_copy(update=dict(camera=cam, render=settings))
+
+
+def time_fieldscope(field, scene, device: str, runs: int):
+    fs.render(scene, field=field, device=device)  # compile and upload once
+    walls, ratios, result = [], [], None
+    for _ in range(runs):
+        result = fs.render(scene, field=field, device=device)
+        walls.append(result.seconds)
+        ratios.append(result.cpu_seconds / result.seconds)
+    return statistics.median(walls), statistics.median(ratios), result
+
+
+def time_yt(field, tf: fs.TransferFunction, size: int, height: float, runs: int):
+    import yt
+
+    yt.set_log_level(40)
+    lo, hi = field.bounds
+    ds = yt.load_uniform_grid({"density": (field.values.astype(np.float64), "")}, field.values.shape,
+                              bbox=np.stack([lo, hi], axis=1), nprocs=1)
+    sc = yt.create_scene(ds, ("stream", "density"))
+    source = sc[0]
+    source.set_log(False)
+    source.set_use_ghost_zones(False)
+    ytf = yt.ColorTransferFunction((tf.vmin, tf.vmax), nbins=tf.resolution)
+    s = np.linspace(0, 1, tf.resolution)
+    rgb = tf.colour(s)
+    for channel, values in zip((ytf.red, ytf.green, ytf.blue), rgb.T):
+        channel.y[:] = values
+    ytf.alpha.y[:] = tf.opacity_at(s) / tf.unit_distance
+    source.set_transfer_function(ytf)
+    cam = sc.camera
+    cam.resolution = (size, size)
+    centre = 0.5 * (lo + hi)
+    cam.set_width(ds.arr([height, height, hi[0] - lo[0]], "code_length"))
+    cam.set_position(ds.arr(centre + [2 * (hi[0] - lo[0]), 0, 0], "code_length"), north_vector=[0, 0, -1])
+    cam.focus = ds.arr(centre, "code_length")
+    cam.lens.sub_samples = SUB_SAMPLES
+    sc.render()  # builds the kd-tree once
+    walls, ratios = [], []
+    for _ in range(runs):
+        t, c = time.perf_counter(), time.process_time()
+        image = sc.render()
+        w = time.perf_counter() - t
+        walls.append(w)
+        ratios.append((time.process_time() - c) / w)
+    return statistics.median(walls), statistics.median(ratios), np.asarray(image)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--runs", type=int, default=3)
+    ap.add_argument("--size", type=int, default=512)
+    ap.add_argument("--device", default="cpu")
+    ap.add_argument("--no-yt", action="store_true", help="skip the yt comparison")
+    ap.add_argument("--out", type=Path, default=ROOT / "out" / "bench_grid")
+    ap.add_argument("--json", action="store_true", help="also print the rows as JSON")
+    a = ap.parse_args()
+
+    field = fs.load(fs.Scene.load(SESSION).data.path)
+    height = 1.02 * float(max(field.bounds[1][1:] - field.bounds[0][1:]))
+    rows = []
+    images = {}
+    for skip in (True, False):
+        scene = fieldscope_scene(a.size, field.spacing[0], skip, height)
+        wall, ratio, result = time_fieldscope(field, scene, a.device, a.runs)
+        name = f"fieldscope {'+' if skip else '-'}ESS ({result.device})"
+        rows.append(dict(renderer=name, seconds=wall, cpu_per_wall=ratio))
+        images[name] = result
+    fs_wall = rows[0]["seconds"]
+    if not a.no_yt:
+        tf = images[rows[0]["renderer"]].scene.transfer
+        wall, ratio, yt_image = time_yt(field, tf, a.size, height, a.runs)
+        rows.append(dict(renderer=f"yt {__import__('yt').__version__} (cpu)", seconds=wall, cpu_per_wall=ratio))
+        a.out.mkdir(parents=True, exist_ok=True)
+        write_png(a.out / "yt.png", np.clip(np.rint(yt_image[..., :3] * 255), 0, 255).astype(np.uint8))
+    a.out.mkdir(parents=True, exist_ok=True)
+    for name, result in images.items():
+        result.save(a.out / ("fieldscope_ess.png" if "+ESS" in name else "fieldscope_noess.png"))
+
+    print(f"Visible Male CT {tuple(int(d) for d in field.dims)}, {a.size}x{a.size} DVR, "
+          f"{SUB_SAMPLES} samples per cell, median of {a.runs}")
+    print(f"{'renderer':<28} {'s/frame':>9} {'CPU-s/wall':>11} {'vs fieldscope +ESS':>19}")
+    for r in rows:
+        print(f"{r['renderer']:<28} {r['seconds']:>9.3f} {r['cpu_per_wall']:>11.2f} {r['seconds'] / fs_wall:>18.1f}x")
+    if not a.no_yt:
+        print(f"yt / fieldscope (+ESS) = {rows[-1]['seconds'] / fs_wall:.1f}x")
+    if a.json:
+        print(json.dumps(rows))
+
+
+if __name__ == "__main__":
+    main()
