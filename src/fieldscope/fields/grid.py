@@ -65,26 +65,46 @@ def nearest_voxel(g: GridData, c: wp.vec3) -> float:
 
 
 @wp.func
-def trilinear_voxel(g: GridData, c: wp.vec3) -> float:
-    """Trilinear interpolation between the eight voxel centres around voxel-space point ``c``."""
+def trilinear_cell(g: GridData, c: wp.vec3):
+    """The cell of the trilinear stencil around voxel-space point ``c``: the flat index of its lower
+    corner and the fractional position inside it (clamped to the outer voxel centres)."""
     x = wp.clamp(c[0] - 0.5, 0.0, float(g.dims[0] - 1))
     y = wp.clamp(c[1] - 0.5, 0.0, float(g.dims[1] - 1))
     z = wp.clamp(c[2] - 0.5, 0.0, float(g.dims[2] - 1))
     i = int(x)
     j = int(y)
     k = int(z)
-    fx = x - float(i)
-    fy = y - float(j)
-    fz = z - float(k)
-    n = i * g.stride_x + j * g.stride_y + k
+    return i * g.stride_x + j * g.stride_y + k, wp.vec3(x - float(i), y - float(j), z - float(k))
+
+
+@wp.func
+def cell_corners(g: GridData, n: int):
+    """The eight values of the cell at flat index ``n``: (z = k corners, z = k + 1 corners), each
+    ordered (i, j), (i + 1, j), (i, j + 1), (i + 1, j + 1)."""
     v = g.values
     sx = g.stride_x
     sy = g.stride_y
-    c00 = wp.lerp(v[n], v[n + sx], fx)
-    c10 = wp.lerp(v[n + sy], v[n + sx + sy], fx)
-    c01 = wp.lerp(v[n + 1], v[n + sx + 1], fx)
-    c11 = wp.lerp(v[n + sy + 1], v[n + sx + sy + 1], fx)
-    return wp.lerp(wp.lerp(c00, c10, fy), wp.lerp(c01, c11, fy), fz)
+    low = wp.vec4(v[n], v[n + sx], v[n + sy], v[n + sx + sy])
+    high = wp.vec4(v[n + 1], v[n + sx + 1], v[n + sy + 1], v[n + sx + sy + 1])
+    return low, high
+
+
+@wp.func
+def interpolate_cell(low: wp.vec4, high: wp.vec4, f: wp.vec3) -> float:
+    """Trilinear interpolation of a cell's corners at fractional position ``f``."""
+    c00 = wp.lerp(low[0], low[1], f[0])
+    c10 = wp.lerp(low[2], low[3], f[0])
+    c01 = wp.lerp(high[0], high[1], f[0])
+    c11 = wp.lerp(high[2], high[3], f[0])
+    return wp.lerp(wp.lerp(c00, c10, f[1]), wp.lerp(c01, c11, f[1]), f[2])
+
+
+@wp.func
+def trilinear_voxel(g: GridData, c: wp.vec3) -> float:
+    """Trilinear interpolation between the eight voxel centres around voxel-space point ``c``."""
+    n, f = trilinear_cell(g, c)
+    low, high = cell_corners(g, n)
+    return interpolate_cell(low, high, f)
 
 
 @wp.func

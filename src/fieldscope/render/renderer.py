@@ -189,7 +189,7 @@ def render(scene: Scene | None = None, field=None, device: str = "auto", progres
     cam = scene.camera.params(r.width, r.height)
     if r.mode == "dvr":
         kernel = grid_dvr_kernel(r.interpolation, r.skip_empty)
-        tf = scene.transfer.params(dev)
+        tf = scene.transfer.params(dev, step=r.step)
         data = field.device_data(dev, scene.transfer if r.skip_empty else None)
         fixed = [cam, data, tf]
     else:

@@ -31,6 +31,7 @@ class TransferParams:
     """Device-side transfer function: LUT of (r, g, b, σ) over the normalised axis."""
 
     lut: wp.array(dtype=wp.vec4)
+    step_lut: wp.array(dtype=wp.vec4)  # (c·α, α) with α = 1 − exp(−σ·step): one full step, premultiplied
     lo: float  # vmin on the mapped (linear or log10) axis
     inv_range: float  # 1 / (vmax - vmin) on the mapped axis
     log: int
@@ -52,7 +53,21 @@ def classify(tf: TransferParams, v: float) -> wp.vec4:
     u = transfer_coordinate(tf, v) * float(tf.n - 1)
     i = wp.min(int(u), tf.n - 2)
     f = u - float(i)
-    return tf.lut[i] * (1.0 - f) + tf.lut[i + 1] * f
+    return wp.lerp(tf.lut[i], tf.lut[i + 1], f)
+
+
+@wp.func
+def classify_step(tf: TransferParams, v: float) -> wp.vec4:
+    """Premultiplied (c·α, α) of value ``v`` over one full step, linearly interpolated in the step LUT.
+
+    Baking α = 1 − exp(−σ Δt) per LUT entry (opacity correction, Engel et al. 2006, "Real-Time Volume
+    Graphics", §9.1) saves an exponential per sample; with 1024 entries the interpolation differs from
+    exp of the interpolated σ by O((Δσ·Δt)²), far below float32 image precision.
+    """
+    u = transfer_coordinate(tf, v) * float(tf.n - 1)
+    i = wp.min(int(u), tf.n - 2)
+    f = u - float(i)
+    return wp.lerp(tf.step_lut[i], tf.step_lut[i + 1], f)
 
 
 def _named_colormap(name: str):
@@ -194,11 +209,19 @@ class TransferFunction(BaseModel):
         ihi = np.clip(np.ceil(self.normalise(vhi) * (n - 1)).astype(np.int64) + 1, 0, n - 1)
         return (count[ihi + 1] - count[ilo]) == 0
 
-    def params(self, device: str) -> TransferParams:
-        """Upload the LUT and return the device struct."""
+    def step_lut(self, step: float) -> np.ndarray:
+        """The LUT premultiplied for one step of ``step`` field units: (c·α, α), α = 1 − exp(−σ·step)."""
+        lut = self.bake().astype(np.float64)
+        alpha = -np.expm1(-lut[:, 3] * step)
+        return np.concatenate([lut[:, :3] * alpha[:, None], alpha[:, None]], axis=1).astype(np.float32)
+
+    def params(self, device: str, step: float | None = None) -> TransferParams:
+        """Upload the LUTs (the step LUT for ``step``, when given) and return the device struct."""
         lo, hi = self.axis()
         p = TransferParams()
-        p.lut = wp.array(self.bake(), dtype=wp.vec4, device=device)
+        lut = self.bake()
+        p.lut = wp.array(lut, dtype=wp.vec4, device=device)
+        p.step_lut = wp.array(self.step_lut(step) if step else lut, dtype=wp.vec4, device=device)
         p.lo = lo
         p.inv_range = 1.0 / (hi - lo)
         p.log = 1 if self.scale == "log" else 0

@@ -14,16 +14,25 @@ unchanged.
 import warp as wp
 
 from ...device import KERNEL_OPTIONS, kernel_factory, product
-from ...fields.grid import VOXEL_SAMPLERS, GridData, brick_box, brick_of, to_voxel
+from ...fields.grid import (
+    GridData,
+    brick_box,
+    brick_of,
+    cell_corners,
+    interpolate_cell,
+    nearest_voxel,
+    to_voxel,
+    trilinear_cell,
+)
 from ..camera import CameraParams
-from ..transfer import TransferParams, classify
+from ..transfer import TransferParams, classify, classify_step
 from .common import MarchParams, pixel_ray, ray_box
 
 
 @kernel_factory(variants=product(("nearest", "trilinear"), (False, True)))
 def grid_dvr_kernel(interpolation: str, skip_empty: bool) -> wp.Kernel:
     """Kernel ``(offset, cam, grid, tf, march, accum)`` adding one DVR frame into ``accum``."""
-    sample = VOXEL_SAMPLERS[interpolation]
+    trilinear = interpolation == "trilinear"
     skip = 1 if skip_empty else 0
 
     @wp.kernel(module="unique", module_options=KERNEL_OPTIONS)
@@ -48,6 +57,9 @@ def grid_dvr_kernel(interpolation: str, skip_empty: bool) -> wp.Kernel:
             dt = mp.step
             nseg = int(wp.ceil((t1 - t0) / dt))
             k = int(0)
+            cell = int(-1)
+            low = wp.vec4()
+            high = wp.vec4()
             while k < nseg:
                 k_end = nseg
                 if wp.static(skip == 1):
@@ -67,14 +79,29 @@ def grid_dvr_kernel(interpolation: str, skip_empty: bool) -> wp.Kernel:
                 while k < k_end:
                     ts = t0 + float(k) * dt
                     seg = wp.min(ts + dt, t1) - ts
-                    e = classify(tf, sample(g, ov + dv * (ts + js * seg)))
-                    if e[3] > 0.0:
+                    c = ov + dv * (ts + js * seg)
+                    v = float(0.0)
+                    if wp.static(trilinear):
+                        # Several samples fall in each cell: fetch its corners only when the cell changes.
+                        n, f = trilinear_cell(g, c)
+                        if n != cell:
+                            cell = n
+                            low, high = cell_corners(g, n)
+                        v = interpolate_cell(low, high, f)
+                    else:
+                        v = nearest_voxel(g, c)
+                    e = wp.vec4()
+                    if seg < dt:  # the shortened last segment
+                        e = classify(tf, v)
                         a = 1.0 - wp.exp(-e[3] * seg)
-                        colour = colour + wp.vec3(e[0], e[1], e[2]) * (trans * a)
-                        trans = trans * (1.0 - a)
-                        if trans < mp.min_transmittance:
-                            k_end = k
-                            k = nseg
+                        e = wp.vec4(e[0] * a, e[1] * a, e[2] * a, a)
+                    else:
+                        e = classify_step(tf, v)
+                    colour = colour + wp.vec3(e[0], e[1], e[2]) * trans
+                    trans = trans * (1.0 - e[3])
+                    if trans < mp.min_transmittance:
+                        k_end = k
+                        k = nseg
                     k = k + 1
         accum[pid] = accum[pid] + wp.vec4(colour[0], colour[1], colour[2], 1.0 - trans)
 
