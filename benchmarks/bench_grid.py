@@ -57,12 +57,16 @@ def time_yt(field, tf: fs.TransferFunction, size: int, height: float, runs: int)
     source = sc[0]
     source.set_log(False)
     source.set_use_ghost_zones(False)
-    ytf = yt.ColorTransferFunction((tf.vmin, tf.vmax), nbins=tf.resolution)
+    # yt's grey-opacity model is dI = (ε − σ I) dt with the colour tables weighted by the alpha table
+    # (ε = c·σ, as ours). Its ray parameter runs over [0, 1] across the camera's depth, so σ is given
+    # per depth width.
+    depth = float(hi[0] - lo[0])
+    ytf = yt.ColorTransferFunction((tf.vmin, tf.vmax), nbins=tf.resolution, grey_opacity=True)
     s = np.linspace(0, 1, tf.resolution)
-    rgb = tf.colour(s)
-    for channel, values in zip((ytf.red, ytf.green, ytf.blue), rgb.T):
+    sigma = tf.opacity_at(s) / tf.unit_distance * depth
+    for channel, values in zip((ytf.red, ytf.green, ytf.blue), tf.colour(s).T):
         channel.y[:] = values
-    ytf.alpha.y[:] = tf.opacity_at(s) / tf.unit_distance
+    ytf.alpha.y[:] = sigma
     source.set_transfer_function(ytf)
     cam = sc.camera
     cam.resolution = (size, size)
@@ -79,7 +83,8 @@ def time_yt(field, tf: fs.TransferFunction, size: int, height: float, runs: int)
         w = time.perf_counter() - t
         walls.append(w)
         ratios.append((time.process_time() - c) / w)
-    return statistics.median(walls), statistics.median(ratios), np.asarray(image)
+    # yt's image is indexed (x, y) of the image plane: transpose to rows × columns.
+    return statistics.median(walls), statistics.median(ratios), np.asarray(image).transpose(1, 0, 2)
 
 
 def main() -> None:
@@ -108,7 +113,9 @@ def main() -> None:
         wall, ratio, yt_image = time_yt(field, tf, a.size, height, a.runs)
         rows.append(dict(renderer=f"yt {__import__('yt').__version__} (cpu)", seconds=wall, cpu_per_wall=ratio))
         a.out.mkdir(parents=True, exist_ok=True)
-        write_png(a.out / "yt.png", np.clip(np.rint(yt_image[..., :3] * 255), 0, 255).astype(np.uint8))
+        yt_rgb8 = np.clip(np.rint(yt_image[..., :3] * 255), 0, 255).astype(np.uint8)
+        write_png(a.out / "yt.png", yt_rgb8)
+        agreement = fs.compare(images[rows[0]["renderer"]].rgb8(), yt_rgb8)
     a.out.mkdir(parents=True, exist_ok=True)
     for name, result in images.items():
         result.save(a.out / ("fieldscope_ess.png" if "+ESS" in name else "fieldscope_noess.png"))
@@ -119,7 +126,8 @@ def main() -> None:
     for r in rows:
         print(f"{r['renderer']:<28} {r['seconds']:>9.3f} {r['cpu_per_wall']:>11.2f} {r['seconds'] / fs_wall:>18.1f}x")
     if not a.no_yt:
-        print(f"yt / fieldscope (+ESS) = {rows[-1]['seconds'] / fs_wall:.1f}x")
+        print(f"yt / fieldscope (+ESS) = {rows[-1]['seconds'] / fs_wall:.1f}x; images agree to "
+              f"RMSE {agreement['rmse_255']:.2f} (0-255), SSIM {agreement['ssim']:.3f}")
     if a.json:
         print(json.dumps(rows))
 
