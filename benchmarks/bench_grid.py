@@ -51,8 +51,12 @@ def time_yt(field, tf: fs.TransferFunction, size: int, height: float, runs: int)
 
     yt.set_log_level(40)
     lo, hi = field.bounds
-    ds = yt.load_uniform_grid({"density": (field.values.astype(np.float64), "")}, field.values.shape,
-                              bbox=np.stack([lo, hi], axis=1), nprocs=1)
+    ds = yt.load_uniform_grid(
+        {"density": (field.values.astype(np.float64), "")},
+        field.values.shape,
+        bbox=np.stack([lo, hi], axis=1),
+        nprocs=1,
+    )
     sc = yt.create_scene(ds, ("stream", "density"))
     source = sc[0]
     source.set_log(False)
@@ -64,7 +68,7 @@ def time_yt(field, tf: fs.TransferFunction, size: int, height: float, runs: int)
     ytf = yt.ColorTransferFunction((tf.vmin, tf.vmax), nbins=tf.resolution, grey_opacity=True)
     s = np.linspace(0, 1, tf.resolution)
     sigma = tf.opacity_at(s) / tf.unit_distance * depth
-    for channel, values in zip((ytf.red, ytf.green, ytf.blue), tf.colour(s).T):
+    for channel, values in zip((ytf.red, ytf.green, ytf.blue), tf.colour(s).T, strict=True):
         channel.y[:] = values
     ytf.alpha.y[:] = sigma
     source.set_transfer_function(ytf)
@@ -120,14 +124,18 @@ def main() -> None:
     for name, result in images.items():
         result.save(a.out / ("fieldscope_ess.png" if "+ESS" in name else "fieldscope_noess.png"))
 
-    print(f"Visible Male CT {tuple(int(d) for d in field.dims)}, {a.size}x{a.size} DVR, "
-          f"{SUB_SAMPLES} samples per cell, median of {a.runs}")
+    print(
+        f"Visible Male CT {tuple(int(d) for d in field.dims)}, {a.size}x{a.size} DVR, "
+        f"{SUB_SAMPLES} samples per cell, median of {a.runs}"
+    )
     print(f"{'renderer':<28} {'s/frame':>9} {'CPU-s/wall':>11} {'vs fieldscope +ESS':>19}")
     for r in rows:
         print(f"{r['renderer']:<28} {r['seconds']:>9.3f} {r['cpu_per_wall']:>11.2f} {r['seconds'] / fs_wall:>18.1f}x")
     if not a.no_yt:
-        print(f"yt / fieldscope (+ESS) = {rows[-1]['seconds'] / fs_wall:.1f}x; images agree to "
-              f"RMSE {agreement['rmse_255']:.2f} (0-255), SSIM {agreement['ssim']:.3f}")
+        print(
+            f"yt / fieldscope (+ESS) = {rows[-1]['seconds'] / fs_wall:.1f}x; images agree to "
+            f"RMSE {agreement['rmse_255']:.2f} (0-255), SSIM {agreement['ssim']:.3f}"
+        )
     if a.json:
         print(json.dumps(rows))
 

@@ -41,8 +41,22 @@ def test_render_ct_head_modes_and_raw_output(tmp_path, capsys):
     ct = data_file("grid/vis_male_128x256x256_uint8.raw")
     for mode, shape in [("dvr", (40, 50, 4)), ("mip", (40, 50)), ("projection", (40, 50)), ("slice", (40, 50))]:
         raw = tmp_path / f"{mode}.npy"
-        code, stdout, err = run(capsys, "render", str(ct), "--mode", mode, "--width", "50", "--height", "40",
-                                "--save-raw", str(raw), "--json", "-o", str(tmp_path / f"{mode}.png"))
+        code, stdout, err = run(
+            capsys,
+            "render",
+            str(ct),
+            "--mode",
+            mode,
+            "--width",
+            "50",
+            "--height",
+            "40",
+            "--save-raw",
+            str(raw),
+            "--json",
+            "-o",
+            str(tmp_path / f"{mode}.png"),
+        )
         assert code == 0, err
         assert np.load(raw).shape == shape
         info = json.loads(stdout)
@@ -52,8 +66,24 @@ def test_render_ct_head_modes_and_raw_output(tmp_path, capsys):
 def test_projection_extent_gives_the_mass_in_view(tmp_path, capsys):
     ct = data_file("grid/tooth_103x94x161_uint8.raw")
     raw = tmp_path / "p.npy"
-    code, stdout, _ = run(capsys, "render", str(ct), "--mode", "projection", "--width", "200", "--height", "200",
-                          "--step", "0.25", "--save-raw", str(raw), "--json", "-o", str(tmp_path / "p.png"))
+    code, stdout, _ = run(
+        capsys,
+        "render",
+        str(ct),
+        "--mode",
+        "projection",
+        "--width",
+        "200",
+        "--height",
+        "200",
+        "--step",
+        "0.25",
+        "--save-raw",
+        str(raw),
+        "--json",
+        "-o",
+        str(tmp_path / "p.png"),
+    )
     assert code == 0
     x0, x1, y0, y1 = json.loads(stdout)["extent"]
     image = np.load(raw)
@@ -66,8 +96,27 @@ def test_projection_extent_gives_the_mass_in_view(tmp_path, capsys):
 
 def test_session_reproduces_png_exactly(tmp_path, capsys):
     first = tmp_path / "a.png"
-    assert run(capsys, "render", "--demo", "marschner_lobb", "--width", "48", "--height", "48", "--tf", "viridis",
-               "--camera-azimuth", "40", "--frames", "2", "-o", str(first))[0] == 0
+    assert (
+        run(
+            capsys,
+            "render",
+            "--demo",
+            "marschner_lobb",
+            "--width",
+            "48",
+            "--height",
+            "48",
+            "--tf",
+            "viridis",
+            "--camera-azimuth",
+            "40",
+            "--frames",
+            "2",
+            "-o",
+            str(first),
+        )[0]
+        == 0
+    )
     second = tmp_path / "b.png"
     assert run(capsys, "render", "--session", str(first), "-o", str(second))[0] == 0
     assert np.array_equal(np.asarray(Image.open(first)), np.asarray(Image.open(second)))
@@ -89,19 +138,22 @@ def test_info_and_compare(tmp_path, capsys):
     assert (tmp_path / "e.png").exists()
 
 
-@pytest.mark.parametrize("args,message", [
-    (["render", "MISSING.raw"], "no such file"),
-    (["render", "--demo", "nope"], "unknown demo 'nope'"),
-    (["render", "--tf", "notacolormap"], "unknown colormap 'notacolormap'"),
-    (["render", "--width", "200000", "--height", "200000"], "image 200000x200000 needs about"),
-    (["render", "--width", "0"], "render.width"),
-    (["render", "--vmin", "-1", "--vmax", "1", "--log"], "log scale needs vmin > 0"),
-    (["render", "--vmin", "5", "--vmax", "1"], "vmin (5) must be below vmax (1)"),
-    (["render", "--device", "cuda:7"], "device 'cuda:7' is not available"),
-    (["render", "--opacity", "0:0,1"], "--opacity: each point needs 2 numbers"),
-    (["compare", "MISSING_A.png", "MISSING_B.png"], "no such file"),
-    (["info", "MISSING.nii.gz"], "no such file"),
-])
+@pytest.mark.parametrize(
+    "args,message",
+    [
+        (["render", "MISSING.raw"], "no such file"),
+        (["render", "--demo", "nope"], "unknown demo 'nope'"),
+        (["render", "--tf", "notacolormap"], "unknown colormap 'notacolormap'"),
+        (["render", "--width", "200000", "--height", "200000"], "image 200000x200000 needs about"),
+        (["render", "--width", "0"], "render.width"),
+        (["render", "--vmin", "-1", "--vmax", "1", "--log"], "log scale needs vmin > 0"),
+        (["render", "--vmin", "5", "--vmax", "1"], "vmin (5) must be below vmax (1)"),
+        (["render", "--device", "cuda:7"], "device 'cuda:7' is not available"),
+        (["render", "--opacity", "0:0,1"], "--opacity: each point needs 2 numbers"),
+        (["compare", "MISSING_A.png", "MISSING_B.png"], "no such file"),
+        (["info", "MISSING.nii.gz"], "no such file"),
+    ],
+)
 def test_bad_input_is_one_line_and_exit_2(tmp_path, capsys, args, message):
     if args[0] == "render":
         args = [*args, "-o", str(tmp_path / "x.png")]
@@ -119,6 +171,8 @@ def test_bad_files_through_the_cli(tmp_path, capsys):
     assert code == 2 and "truncated" in err
     code, _, err = run(capsys, "render", str(raw), "--field", "pressure", "-o", str(tmp_path / "x.png"))
     assert code == 2 and "no field 'pressure'" in err
+    code, _, err = run(capsys, "render", str(raw), "--part", "gas", "-o", str(tmp_path / "x.png"))
+    assert code == 2 and "--part gas applies to particle files" in err
     bad = tmp_path / "bad_0x10x10_uint8.raw"
     bad.write_bytes(b"")
     code, _, err = run(capsys, "render", str(bad), "-o", str(tmp_path / "x.png"))
@@ -130,6 +184,7 @@ def test_console_script_help_and_exit_status(tmp_path):
     for sub in ([], ["render"], ["info"], ["compare"]):
         r = subprocess.run([*exe, *sub, "--help"], capture_output=True, text=True)
         assert r.returncode == 0 and "usage:" in r.stdout
-    r = subprocess.run([*exe, "render", str(tmp_path / "none.npy"), "-o", str(tmp_path / "o.png")],
-                       capture_output=True, text=True)
+    r = subprocess.run(
+        [*exe, "render", str(tmp_path / "none.npy"), "-o", str(tmp_path / "o.png")], capture_output=True, text=True
+    )
     assert r.returncode == 2 and r.stderr.strip().endswith("no such file") and r.stdout == ""

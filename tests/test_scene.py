@@ -25,8 +25,11 @@ def test_scene_json_round_trip(tmp_path):
 
 def test_session_reproduces_the_image_bit_for_bit(tmp_path, device):
     ct = data_file("grid/vis_male_128x256x256_uint8.raw")
-    scene = fs.Scene(data=fs.DataSource(path=str(ct)), camera=fs.Camera(up="-z", azimuth=60),
-                     render=fs.RenderSettings(width=64, height=64, frames=2))
+    scene = fs.Scene(
+        data=fs.DataSource(path=str(ct)),
+        camera=fs.Camera(up="-z", azimuth=60),
+        render=fs.RenderSettings(width=64, height=64, frames=2),
+    )
     first = fs.render(scene, device=device)
     png = first.save(tmp_path / "head.png")
     again = fs.render(fs.Scene.load(png), device=device)

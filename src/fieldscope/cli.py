@@ -38,9 +38,13 @@ def _points(text: str, n: int, what: str) -> list[tuple[float, ...]]:
 
 
 def _render_parser(sub) -> None:
-    p = sub.add_parser("render", help="render a field to a PNG", epilog=EPILOG_RENDER,
-                       formatter_class=argparse.RawDescriptionHelpFormatter,
-                       description="Render a field (a file, a built-in demo, or a saved session) to a PNG.")
+    p = sub.add_parser(
+        "render",
+        help="render a field to a PNG",
+        epilog=EPILOG_RENDER,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        description="Render a field (a file, a built-in demo, or a saved session) to a PNG.",
+    )
     src = p.add_argument_group("data")
     src.add_argument("file", nargs="?", help="data file (.raw, .npy, .nrrd/.nhdr, .nii[.gz], file.h5:/dataset)")
     src.add_argument("--demo", help="built-in demo: shells (default), marschner_lobb")
@@ -62,12 +66,16 @@ def _render_parser(sub) -> None:
     cam = p.add_argument_group("camera")
     cam.add_argument("--width", type=int, help="image width in pixels (default 512)")
     cam.add_argument("--height", type=int, help="image height in pixels (default 512)")
-    cam.add_argument("--camera", choices=["perspective", "ortho"],
-                     help="projection (default: perspective for dvr, ortho otherwise)")
+    cam.add_argument(
+        "--camera", choices=["perspective", "ortho"], help="projection (default: perspective for dvr, ortho otherwise)"
+    )
     cam.add_argument("--camera-azimuth", type=float, metavar="DEG", help="orbit azimuth; 0 looks along -z")
     cam.add_argument("--camera-elevation", type=float, metavar="DEG", help="orbit elevation; 90 looks down -y")
-    cam.add_argument("--up", choices=["+x", "-x", "+y", "-y", "+z", "-z"],
-                     help="world axis shown up in the image (default +y; +z or -z for most CT volumes)")
+    cam.add_argument(
+        "--up",
+        choices=["+x", "-x", "+y", "-y", "+z", "-z"],
+        help="world axis shown up in the image (default +y; +z or -z for most CT volumes)",
+    )
     cam.add_argument("--zoom", type=float, help="magnification of the auto-framed view (default 1)")
     cam.add_argument("--fov", type=float, metavar="DEG", help="vertical field of view (default 30)")
     tf = p.add_argument_group("transfer function")
@@ -77,8 +85,9 @@ def _render_parser(sub) -> None:
     tf.add_argument("--log", action="store_true", help="logarithmic value axis")
     tf.add_argument("--opacity", metavar="S:A,...", help="opacity control points on [0,1] (default 0:0,1:1)")
     tf.add_argument("--gaussian", action="append", metavar="C:W:H", help="add an opacity bump (repeatable)")
-    tf.add_argument("--unit-distance", type=float,
-                    help="length over which opacity 1 gives optical depth 1 (default: 4 voxels)")
+    tf.add_argument(
+        "--unit-distance", type=float, help="length over which opacity 1 gives optical depth 1 (default: 4 voxels)"
+    )
     tf.add_argument("--background", metavar="R,G,B", help="background colour in [0,1] (default 0,0,0)")
     out = p.add_argument_group("output")
     out.add_argument("-o", "--output", required=True, help="PNG to write (the scene is embedded)")
@@ -107,25 +116,45 @@ def _scene_from_args(a):
     if new_data:  # framing and range saved for other data no longer apply
         data = DataSource(**{**data.model_dump(), **upd_data})
 
-    r = {k: v for k, v in dict(
-        mode=a.mode, renderer=a.renderer, preset=a.preset, interpolation=a.interpolation, step=a.step,
-        slice_axis=a.slice_axis, slice_position=a.slice_position, frames=a.frames, seed=a.seed,
-        width=a.width, height=a.height,
-    ).items() if v is not None}
+    r = {
+        k: v
+        for k, v in dict(
+            mode=a.mode,
+            renderer=a.renderer,
+            preset=a.preset,
+            interpolation=a.interpolation,
+            step=a.step,
+            slice_axis=a.slice_axis,
+            slice_position=a.slice_position,
+            frames=a.frames,
+            seed=a.seed,
+            width=a.width,
+            height=a.height,
+        ).items()
+        if v is not None
+    }
     if a.no_skip_empty:
         r["skip_empty"] = False
     if a.background:
         r["background"] = tuple(_points(a.background.replace(",", ":"), 3, "--background")[0])
     if a.preset is not None or a.mode is not None:
         r.setdefault("step", None)
-    c = {k: v for k, v in dict(projection=a.camera, azimuth=a.camera_azimuth, elevation=a.camera_elevation,
-                               zoom=a.zoom, fov=a.fov, up=a.up).items() if v is not None}
+    c = {
+        k: v
+        for k, v in dict(
+            projection=a.camera, azimuth=a.camera_azimuth, elevation=a.camera_elevation, zoom=a.zoom, fov=a.fov, up=a.up
+        ).items()
+        if v is not None
+    }
     if new_data or {"zoom", "fov", "projection", "up"} & c.keys() or {"width", "height"} & r.keys():
         c.update(distance=None, ortho_height=None)
     if new_data:
         c["target"] = None
-    t = {k: v for k, v in dict(colormap=a.tf, vmin=a.vmin, vmax=a.vmax, unit_distance=a.unit_distance).items()
-         if v is not None}
+    t = {
+        k: v
+        for k, v in dict(colormap=a.tf, vmin=a.vmin, vmax=a.vmax, unit_distance=a.unit_distance).items()
+        if v is not None
+    }
     if a.log:
         t["scale"] = "log"
     if a.opacity:
@@ -138,13 +167,15 @@ def _scene_from_args(a):
     if new_data:
         t.setdefault("unit_distance", None)
     try:
-        return Scene.model_validate({
-            **scene.model_dump(),
-            "data": data.model_dump(),
-            "render": {**scene.render.model_dump(), **r},
-            "camera": {**scene.camera.model_dump(), **c},
-            "transfer": {**scene.transfer.model_dump(), **t},
-        })
+        return Scene.model_validate(
+            {
+                **scene.model_dump(),
+                "data": data.model_dump(),
+                "render": {**scene.render.model_dump(), **r},
+                "camera": {**scene.camera.model_dump(), **c},
+                "transfer": {**scene.transfer.model_dump(), **t},
+            }
+        )
     except ValidationError as e:
         err = e.errors()[0]
         raise InvalidParameterError(f"{'.'.join(str(x) for x in err['loc'])}: {err['msg']}") from None
@@ -212,13 +243,19 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
     _render_parser(sub)
-    i = sub.add_parser("info", help="describe a data file: kind, dimensions, fields, units, bounds",
-                       description="Describe a data file: kind, dimensions, fields, units, bounds, value range.")
+    i = sub.add_parser(
+        "info",
+        help="describe a data file: kind, dimensions, fields, units, bounds",
+        description="Describe a data file: kind, dimensions, fields, units, bounds, value range.",
+    )
     i.add_argument("file", help="data file (or file.h5 to list its datasets)")
     i.add_argument("--json", action="store_true", help="print one JSON object")
-    c = sub.add_parser("compare", help="RMSE, PSNR and SSIM between two images",
-                       description="Compare image A against reference B (PNG, or .npy from --save-raw): "
-                       "RMSE on the 0-255 scale and linear, PSNR, SSIM.")
+    c = sub.add_parser(
+        "compare",
+        help="RMSE, PSNR and SSIM between two images",
+        description="Compare image A against reference B (PNG, or .npy from --save-raw): "
+        "RMSE on the 0-255 scale and linear, PSNR, SSIM.",
+    )
     c.add_argument("a", help="image to assess")
     c.add_argument("b", help="reference image")
     c.add_argument("--json", action="store_true", help="print one JSON object")

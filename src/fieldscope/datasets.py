@@ -28,8 +28,14 @@ def marschner_lobb(n: int = 128, f_m: float = 6.0, alpha: float = 0.25) -> GridF
     rho = (1 - np.sin(np.pi * z / 2) + alpha * (1 + np.cos(2 * np.pi * f_m * np.cos(np.pi * r / 2)))) / (
         2 * (1 + alpha)
     )
-    return GridField(rho.astype(np.float32), spacing=(2.0 / n,) * 3, origin=(-1.0, -1.0, -1.0),
-                     name="density", source="demo:marschner_lobb", meta={"demo": "marschner_lobb"})
+    return GridField(
+        rho.astype(np.float32),
+        spacing=(2.0 / n,) * 3,
+        origin=(-1.0, -1.0, -1.0),
+        name="density",
+        source="demo:marschner_lobb",
+        meta={"demo": "marschner_lobb"},
+    )
 
 
 def shells(n: int = 128) -> GridField:
@@ -42,8 +48,14 @@ def shells(n: int = 128) -> GridField:
     for radius, amp, lobes in ((0.3, 1.0, 0), (0.55, 0.7, 3), (0.8, 0.45, 4)):
         window = 1.0 if lobes == 0 else np.clip(1.5 * np.cos(lobes * phi) * np.sin(theta) + 0.5, 0, 1)
         v += amp * window * np.exp(-0.5 * ((r - radius) / 0.04) ** 2)
-    return GridField(v.astype(np.float32), spacing=(2.0 / n,) * 3, origin=(-1.0, -1.0, -1.0),
-                     name="density", source="demo:shells", meta={"demo": "shells"})
+    return GridField(
+        v.astype(np.float32),
+        spacing=(2.0 / n,) * 3,
+        origin=(-1.0, -1.0, -1.0),
+        name="density",
+        source="demo:shells",
+        meta={"demo": "shells"},
+    )
 
 
 DEMOS = {"marschner_lobb": marschner_lobb, "shells": shells}

@@ -156,9 +156,7 @@ def launch(kernel: wp.Kernel, n: int, inputs: Sequence, device: str, tiled: bool
     # Compile/load before fanning out, so the threads never race to build the module.
     wp.load_module(kernel.module, device=device)
     parts = tiles(n, workers)
-    futures = [
-        _executor().submit(wp.launch, kernel, dim=c, inputs=[o, *inputs], device=device) for o, c in parts
-    ]
+    futures = [_executor().submit(wp.launch, kernel, dim=c, inputs=[o, *inputs], device=device) for o, c in parts]
     for f in futures:
         f.result()
 

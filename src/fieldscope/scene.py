@@ -133,6 +133,4 @@ class Scene(BaseModel):
             a = "xyz".index(r.slice_axis)
             render_updates["slice_position"] = float(np.mean(field.bounds[:, a]))
         tf = self.transfer.resolved(field)
-        return self.model_copy(
-            update=dict(camera=cam, transfer=tf, render=r.model_copy(update=render_updates))
-        )
+        return self.model_copy(update=dict(camera=cam, transfer=tf, render=r.model_copy(update=render_updates)))

@@ -17,8 +17,7 @@ from ..conftest import data_file
 
 # (file, dims, dtype, spacing, sum of all values, value at [10, 20, 30], value at the centre voxel)
 REAL = [
-    ("grid/vis_male_128x256x256_uint8.raw", (128, 256, 256), "uint8", (1.57774, 0.995861, 1.00797),
-     297362282, 1, 72),
+    ("grid/vis_male_128x256x256_uint8.raw", (128, 256, 256), "uint8", (1.57774, 0.995861, 1.00797), 297362282, 1, 72),
     ("grid/tooth_103x94x161_uint8.raw", (103, 94, 161), "uint8", (1.0, 1.0, 1.0), 161505574, 78, 162),
     ("grid/headsq/quarter.nhdr", (64, 64, 93), "int16", (3.2, 3.2, 1.5), 193392317, 861, 122),
     ("grid/colin27_t1_ch2.nii.gz", (181, 217, 181), "uint8", (1.0, 1.0, 1.0), 317151210, 0, 33),
@@ -56,8 +55,13 @@ def test_nrrd_attached_and_detached_headers(tmp_path):
     ref = fs.load(data_file("grid/headsq/quarter.nhdr"))
     header = {"spacings": [3.2, 3.2, 1.5], "encoding": "gzip"}
     nrrd.write(str(tmp_path / "attached.nrrd"), ref.values, header, index_order="F")
-    nrrd.write(str(tmp_path / "detached.nhdr"), ref.values, {"spacings": [3.2, 3.2, 1.5]},
-               detached_header=True, index_order="F")
+    nrrd.write(
+        str(tmp_path / "detached.nhdr"),
+        ref.values,
+        {"spacings": [3.2, 3.2, 1.5]},
+        detached_header=True,
+        index_order="F",
+    )
     for name in ("attached.nrrd", "detached.nhdr"):
         g = fs.load(tmp_path / name)
         np.testing.assert_array_equal(g.values, ref.values)

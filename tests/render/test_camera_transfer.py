@@ -52,8 +52,11 @@ def test_camera_sees_what_it_should(device):
     v[13, 8, 8] = 1.0  # +x
     v[8, 13, 8] = 0.5  # +y
     f = GridField(v)
-    r = fs.render(fs.Scene(render=fs.RenderSettings(mode="mip", width=32, height=32, interpolation="nearest")),
-                  field=f, device=device)
+    r = fs.render(
+        fs.Scene(render=fs.RenderSettings(mode="mip", width=32, height=32, interpolation="nearest")),
+        field=f,
+        device=device,
+    )
     iy, ix = np.unravel_index(np.nanargmax(r.raw), r.raw.shape)
     assert ix > 20 and 12 <= iy <= 19
     half = np.argwhere(np.isclose(r.raw, 0.5))
@@ -79,8 +82,9 @@ def test_log_scale_uses_positive_values_and_rejects_bad_range():
 
 
 def test_bake_and_gaussians():
-    tf = fs.TransferFunction(opacity=[(0, 0), (1, 0)], gaussians=[(0.5, 0.1, 2.0)], vmin=0, vmax=1, unit_distance=0.5,
-                             resolution=101)
+    tf = fs.TransferFunction(
+        opacity=[(0, 0), (1, 0)], gaussians=[(0.5, 0.1, 2.0)], vmin=0, vmax=1, unit_distance=0.5, resolution=101
+    )
     lut = tf.bake()
     assert lut.shape == (101, 4) and lut.dtype == np.float32
     assert lut[50, 3] == pytest.approx(4.0)  # height 2 / unit distance 0.5

@@ -18,8 +18,13 @@ def slab(rho: float = 0.5, depth: float = 1.0) -> GridField:
 
 
 def slab_scene(kappa: float, step: float, **render) -> fs.Scene:
-    tf = TransferFunction(colors=[(0.0, *COLOUR), (1.0, *COLOUR)], opacity=[(0.0, 0.0), (1.0, 1.0)],
-                          vmin=0.0, vmax=1.0, unit_distance=1.0 / kappa)
+    tf = TransferFunction(
+        colors=[(0.0, *COLOUR), (1.0, *COLOUR)],
+        opacity=[(0.0, 0.0), (1.0, 1.0)],
+        vmin=0.0,
+        vmax=1.0,
+        unit_distance=1.0 / kappa,
+    )
     cam = fs.Camera(projection="ortho", azimuth=0, elevation=0, ortho_height=0.5, target=(0.5, 0.5, 0.5))
     settings = dict(width=16, height=16, step=step, min_transmittance=0.0)
     settings.update(render)
@@ -46,8 +51,7 @@ def test_slab_with_nearest_interpolation(device):
 def test_perspective_ray_length_through_slab(device):
     """The centre ray of a perspective camera on the axis crosses the slab's full depth."""
     scene = slab_scene(1.0, 0.01, width=15, height=15)
-    scene.camera = fs.Camera(projection="perspective", azimuth=0, elevation=0, target=(0.5, 0.5, 0.5),
-                             distance=3.0)
+    scene.camera = fs.Camera(projection="perspective", azimuth=0, elevation=0, target=(0.5, 0.5, 0.5), distance=3.0)
     result = fs.render(scene, field=slab(0.5), device=device)
     np.testing.assert_allclose(result.raw[7, 7, 3], 1.0 - np.exp(-0.5), rtol=1e-5)
 
@@ -62,7 +66,8 @@ def test_early_termination_stops_opaque_rays(device):
 BONE_SKIN = TransferFunction(
     colors=[(0.0, 0.3, 0.1, 0.05), (0.25, 0.9, 0.6, 0.45), (0.4, 0.95, 0.9, 0.85), (1.0, 1.0, 1.0, 1.0)],
     opacity=[(0.0, 0.0), (0.2, 0.0), (0.25, 0.08), (0.33, 0.02), (0.4, 0.0), (0.45, 0.5), (0.8, 1.0), (1.0, 1.0)],
-    vmin=0.0, vmax=255.0,
+    vmin=0.0,
+    vmax=255.0,
 )
 
 
@@ -70,10 +75,12 @@ def test_empty_space_skipping_changes_nothing_on_ct_head(device, ct_head):
     field = fs.load(ct_head)
     base = dict(width=160, height=160, min_transmittance=1e-4)
     scene = fs.Scene(transfer=BONE_SKIN, camera=fs.Camera(up="-z", azimuth=90, elevation=15))
-    on = fs.render(scene.model_copy(update=dict(render=fs.RenderSettings(**base, skip_empty=True))),
-                   field=field, device=device)
-    off = fs.render(scene.model_copy(update=dict(render=fs.RenderSettings(**base, skip_empty=False))),
-                    field=field, device=device)
+    on = fs.render(
+        scene.model_copy(update=dict(render=fs.RenderSettings(**base, skip_empty=True))), field=field, device=device
+    )
+    off = fs.render(
+        scene.model_copy(update=dict(render=fs.RenderSettings(**base, skip_empty=False))), field=field, device=device
+    )
     assert np.abs(on.raw - off.raw).max() <= 1e-5
     assert on.raw[..., 3].max() > 0.9  # the head is really there
     empty = BONE_SKIN.resolved(field).is_transparent(*field.macrocells())
@@ -82,8 +89,11 @@ def test_empty_space_skipping_changes_nothing_on_ct_head(device, ct_head):
 
 def test_tiled_cpu_launch_equals_single_launch(ct_head):
     field = fs.load(ct_head)
-    scene = fs.Scene(transfer=BONE_SKIN, camera=fs.Camera(up="-z", azimuth=30),
-                     render=fs.RenderSettings(width=97, height=61, frames=2))
+    scene = fs.Scene(
+        transfer=BONE_SKIN,
+        camera=fs.Camera(up="-z", azimuth=30),
+        render=fs.RenderSettings(width=97, height=61, frames=2),
+    )
     tiled = fs.render(scene, field=field, device="cpu", tiled=True)
     single = fs.render(scene, field=field, device="cpu", tiled=False)
     assert tiled.raw.tobytes() == single.raw.tobytes()
@@ -106,9 +116,11 @@ def test_progressive_frames_are_deterministic_and_converge(device):
     a = fs.render(scene, field=field, device=device)
     b = fs.render(scene, field=field, device=device)
     assert a.raw.tobytes() == b.raw.tobytes()
-    other = fs.render(scene.model_copy(update=dict(render=scene.render.model_copy(update=dict(seed=4)))),
-                      field=field, device=device)
+    other = fs.render(
+        scene.model_copy(update=dict(render=scene.render.model_copy(update=dict(seed=4)))), field=field, device=device
+    )
     assert not np.array_equal(a.raw, other.raw)
-    one = fs.render(scene.model_copy(update=dict(render=scene.render.model_copy(update=dict(frames=1)))),
-                    field=field, device=device)
+    one = fs.render(
+        scene.model_copy(update=dict(render=scene.render.model_copy(update=dict(frames=1)))), field=field, device=device
+    )
     assert np.abs(a.raw - one.raw).mean() < 0.02  # jittered average stays near the centred frame

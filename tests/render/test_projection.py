@@ -13,7 +13,7 @@ COEF = np.array([2.0, -0.5, 3.0])
 
 def linear_grid(dims=(16, 12, 10), spacing=(0.5, 1.0, 0.8), origin=(-1.0, 2.0, 0.0)) -> GridField:
     """f = 1 + 2x − 0.5y + 3z sampled at voxel centres."""
-    axes = [o + (np.arange(n) + 0.5) * s for n, s, o in zip(dims, spacing, origin)]
+    axes = [o + (np.arange(n) + 0.5) * s for n, s, o in zip(dims, spacing, origin, strict=True)]
     x, y, z = np.meshgrid(*axes, indexing="ij")
     return GridField((1 + COEF[0] * x + COEF[1] * y + COEF[2] * z).astype(np.float32), spacing, origin)
 
@@ -55,8 +55,12 @@ def test_nearest_reproduces_voxel_values(device):
     field = GridField(values, spacing=(0.5, 0.5, 2.0))
     k = 4
     cam = fs.Camera(projection="ortho", azimuth=0, elevation=0, ortho_height=4.0, target=(3.0, 2.0, 5.0))
-    scene = fs.Scene(camera=cam, render=fs.RenderSettings(mode="slice", interpolation="nearest", width=12,
-                                                          height=8, slice_axis="z", slice_position=(k + 0.5) * 2))
+    scene = fs.Scene(
+        camera=cam,
+        render=fs.RenderSettings(
+            mode="slice", interpolation="nearest", width=12, height=8, slice_axis="z", slice_position=(k + 0.5) * 2
+        ),
+    )
     r = fs.render(scene, field=field, device=device)
     np.testing.assert_array_equal(r.raw, values[:, ::-1, k].T)
 
@@ -100,8 +104,11 @@ def test_projection_integrates_along_the_ray_and_conserves_mass(device):
 
 def test_slice_views_along_its_axis_by_default(device):
     field = linear_grid()
-    r = fs.render(fs.Scene(render=fs.RenderSettings(mode="slice", slice_axis="x", width=32, height=32)),
-                  field=field, device=device)
+    r = fs.render(
+        fs.Scene(render=fs.RenderSettings(mode="slice", slice_axis="x", width=32, height=32)),
+        field=field,
+        device=device,
+    )
     assert r.scene.camera.azimuth == 90 and r.scene.camera.projection == "ortho"
     assert r.scene.render.slice_position == pytest.approx(field.bounds[:, 0].mean())
     # Looking along −x, f varies with y (up) and z (image left → right is −z).

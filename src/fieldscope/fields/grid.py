@@ -181,8 +181,17 @@ class GridField(Field):
 
     kind = "grid"
 
-    def __init__(self, values, spacing=(1.0, 1.0, 1.0), origin=(0.0, 0.0, 0.0), name="value", units="",
-                 length_units="", source: str | None = None, meta: dict | None = None):
+    def __init__(
+        self,
+        values,
+        spacing=(1.0, 1.0, 1.0),
+        origin=(0.0, 0.0, 0.0),
+        name="value",
+        units="",
+        length_units="",
+        source: str | None = None,
+        meta: dict | None = None,
+    ):
         values = np.asarray(values)
         if values.ndim != 3:
             raise DataError(f"a grid must be 3-D (got shape {values.shape})")

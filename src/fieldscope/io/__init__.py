@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ..errors import DataError
+from ..errors import DataError, InvalidParameterError
 from . import grid_formats
 
 __all__ = ["load", "describe", "split_dataset_path"]
@@ -51,6 +51,9 @@ def load(path: str | Path, field: str | None = None, **options):
     reader = grid_formats.reader_for(file)
     if reader is None:
         raise DataError(f"{file}: unrecognised file format (supported: {grid_formats.SUPPORTED})")
+    part = options.pop("part", None)
+    if part is not None:
+        raise InvalidParameterError(f"{file}: --part {part} applies to particle files; this is a regular grid")
     return reader(file, dataset=dataset, field=field, **options)
 
 

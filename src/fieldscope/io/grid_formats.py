@@ -106,7 +106,11 @@ def read_raw(path: Path, dataset=None, field=None, spacing=None, dims=None, dtyp
     name = meta.get("name") or (m.group("stem") if m else path.stem)
     _checked_name(path, field, "value")
     return GridField(
-        data, spacing=_spacing(spacing, meta), name="value", units=meta.get("units", ""), source=str(path),
+        data,
+        spacing=_spacing(spacing, meta),
+        name="value",
+        units=meta.get("units", ""),
+        source=str(path),
         meta={"format": "raw", "title": name, "category": meta.get("category", "")},
     )
 
@@ -121,8 +125,14 @@ def read_npy(path: Path, dataset=None, field=None, spacing=None, **_):
         raise DataError(f"{path}: expected a 3-D array, found shape {data.shape}")
     meta = _sidecar(path)
     _checked_name(path, field, "value")
-    return GridField(np.asarray(data), spacing=_spacing(spacing, meta), name="value",
-                     units=meta.get("units", ""), source=str(path), meta={"format": "npy"})
+    return GridField(
+        np.asarray(data),
+        spacing=_spacing(spacing, meta),
+        name="value",
+        units=meta.get("units", ""),
+        source=str(path),
+        meta={"format": "npy"},
+    )
 
 
 # --------------------------------------------------------------------------- NRRD
@@ -174,8 +184,14 @@ def read_nrrd(path: Path, dataset=None, field=None, spacing=None, **_):
             spacing = [float(np.linalg.norm(v)) for v in np.asarray(header["space directions"], dtype=float)]
     origin = [float(x) for x in header.get("space origin", (0.0, 0.0, 0.0))]
     _checked_name(path, field, "value")
-    return GridField(np.asarray(data), spacing=_spacing(spacing, {}), origin=origin, name="value",
-                     source=str(path), meta={"format": "nrrd"})
+    return GridField(
+        np.asarray(data),
+        spacing=_spacing(spacing, {}),
+        origin=origin,
+        name="value",
+        source=str(path),
+        meta={"format": "nrrd"},
+    )
 
 
 def _read_nrrd_slices(path: Path, header: dict, sizes: list[int], files: list[Path]) -> np.ndarray:
@@ -221,8 +237,14 @@ def read_nifti(path: Path, dataset=None, field=None, spacing=None, **_):
     zooms = img.header.get_zooms()[:3]
     units = img.header.get_xyzt_units()[0] if hasattr(img.header, "get_xyzt_units") else ""
     _checked_name(path, field, "value")
-    return GridField(data, spacing=_spacing(spacing, {"spacing": zooms}), name="value",
-                     length_units=units or "", source=str(path), meta={"format": "nifti"})
+    return GridField(
+        data,
+        spacing=_spacing(spacing, {"spacing": zooms}),
+        name="value",
+        length_units=units or "",
+        source=str(path),
+        meta={"format": "nifti"},
+    )
 
 
 # --------------------------------------------------------------------------- HDF5
@@ -279,8 +301,14 @@ def read_hdf5(path: Path, dataset=None, field=None, spacing=None, **_):
             spacing = attrs.get("spacing", attrs.get("element_size_um"))
         units = attrs.get("units", "")
         units = units.decode() if isinstance(units, bytes) else str(units)
-    return GridField(data, spacing=_spacing(spacing, {}), name=key.rsplit("/", 1)[-1], units=units,
-                     source=f"{path}:{key}", meta={"format": "hdf5", "dataset": key})
+    return GridField(
+        data,
+        spacing=_spacing(spacing, {}),
+        name=key.rsplit("/", 1)[-1],
+        units=units,
+        source=f"{path}:{key}",
+        meta={"format": "hdf5", "dataset": key},
+    )
 
 
 def describe_hdf5(path: Path) -> dict:

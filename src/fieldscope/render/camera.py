@@ -121,10 +121,16 @@ class Camera(BaseModel):
         ortho_height = self.ortho_height
         if ortho_height is None:
             ortho_height = 2.0 * radius / min(1.0, aspect) / self.zoom
-        return self.model_copy(update=dict(
-            projection=projection, azimuth=self.azimuth or 0.0, elevation=self.elevation or 0.0,
-            target=target, distance=distance, ortho_height=ortho_height,
-        ))
+        return self.model_copy(
+            update=dict(
+                projection=projection,
+                azimuth=self.azimuth or 0.0,
+                elevation=self.elevation or 0.0,
+                target=target,
+                distance=distance,
+                ortho_height=ortho_height,
+            )
+        )
 
     def frame(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Eye position and the (right, up, forward) unit vectors, float64."""

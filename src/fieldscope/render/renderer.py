@@ -57,7 +57,8 @@ def load_field(source: DataSource):
         if source.path is None:
             f = datasets.load_demo(source.demo, **source.options)
         else:
-            f = io.load(source.path, field=source.field, part=source.part, **source.options)
+            extra = {"part": source.part} if source.part else {}
+            f = io.load(source.path, field=source.field, **extra, **source.options)
         while len(_FIELD_CACHE) >= _FIELD_CACHE_SIZE:
             _FIELD_CACHE.pop(next(iter(_FIELD_CACHE)))
         _FIELD_CACHE[key] = f
@@ -95,19 +96,7 @@ class RenderResult:
         r = self.scene.render
         if r.mode == "dvr":
             return rgba_to_rgb8(self.raw, r.background)
-        return to_uint8(self.display_transfer().map_scalar(self.raw, r.background))
-
-    def display_transfer(self):
-        """The transfer function that colours a scalar image (its range fits the image for projections)."""
-        tf = self.scene.transfer
-        if self.scene.render.mode != "projection":
-            return tf
-        v = self.raw[np.isfinite(self.raw)]
-        v = v[v > 0] if tf.scale == "log" else v
-        if v.size == 0:
-            return tf
-        lo, hi = (float(x) for x in np.percentile(v, (1.0, 99.0)))
-        return tf.model_copy(update=dict(vmin=lo, vmax=hi if hi > lo else lo + abs(lo) + 1.0))
+        return to_uint8(self.scene.transfer.map_scalar(self.raw, r.background))
 
     def info(self) -> dict:
         """The ``--json`` record of this render."""
@@ -139,6 +128,25 @@ class RenderResult:
         return write_png(path, self.rgb8(), self.scene.to_json(indent=None), extra=meta)
 
 
+def _image_range(tf, image: np.ndarray, auto_lo: bool, auto_hi: bool):
+    """The transfer function with its unset ends moved to the 1st/99th percentile of a scalar image.
+
+    MIP and projection values are maxima and line integrals, not field values: their colour scale must
+    come from the image itself.
+    """
+    v = image[np.isfinite(image)]
+    if tf.scale == "log":
+        v = v[v > 0]
+    if v.size == 0:
+        return tf
+    lo, hi = (float(x) for x in np.percentile(v, (1.0, 99.0)))
+    lo = lo if auto_lo else tf.vmin
+    hi = hi if auto_hi else tf.vmax
+    if hi <= lo:
+        hi = lo + (abs(lo) or 1.0)
+    return tf.model_copy(update=dict(vmin=lo, vmax=hi))
+
+
 def _march_params(scene: Scene, frame: int) -> MarchParams:
     r = scene.render
     mp = MarchParams()
@@ -152,8 +160,9 @@ def _march_params(scene: Scene, frame: int) -> MarchParams:
     return mp
 
 
-def render(scene: Scene | None = None, field=None, device: str = "auto", progress: bool = False,
-           tiled: bool = True) -> RenderResult:
+def render(
+    scene: Scene | None = None, field=None, device: str = "auto", progress: bool = False, tiled: bool = True
+) -> RenderResult:
     """Render ``scene`` (its data loaded from ``scene.data`` unless ``field`` is given).
 
     Parameters
@@ -176,6 +185,7 @@ def render(scene: Scene | None = None, field=None, device: str = "auto", progres
     if field is None:
         field = load_field(scene.data)
     load_seconds = time.perf_counter() - t_load
+    auto_range = (scene.transfer.vmin is None, scene.transfer.vmax is None)
     scene = scene.resolved(field)
     r = scene.render
     name = r.renderer or default_renderer(field.kind, r.mode)
@@ -199,12 +209,22 @@ def render(scene: Scene | None = None, field=None, device: str = "auto", progres
     film.accum.zero_()
 
     t0, c0 = time.perf_counter(), time.process_time()
-    frames = tqdm(range(r.frames), desc="rendering", unit="frame", disable=not progress or r.frames < 2,
-                  leave=False)
+    frames = tqdm(range(r.frames), desc="rendering", unit="frame", disable=not progress or r.frames < 2, leave=False)
     for frame in frames:
         devices.launch(kernel, film.pixels, [*fixed, _march_params(scene, frame), film.accum], dev, tiled=tiled)
         film.frames += 1
     raw = film.mean()  # synchronises with the device
     seconds, cpu = time.perf_counter() - t0, time.process_time() - c0
-    return RenderResult(scene=scene, raw=raw, seconds=seconds, cpu_seconds=cpu, device=dev, renderer=name,
-                        field_name=field.name, units=field.units, load_seconds=load_seconds)
+    if r.mode in ("mip", "projection") and (auto_range[0] or auto_range[1]):
+        scene = scene.model_copy(update=dict(transfer=_image_range(scene.transfer, raw, *auto_range)))
+    return RenderResult(
+        scene=scene,
+        raw=raw,
+        seconds=seconds,
+        cpu_seconds=cpu,
+        device=dev,
+        renderer=name,
+        field_name=field.name,
+        units=field.units,
+        load_seconds=load_seconds,
+    )

@@ -1,0 +1,62 @@
+"""Render the README gallery from the real volumes in ../shared/data/grid.
+
+    python examples/gallery.py [--size 512] [--out docs/gallery] [--device auto]
+
+Each image embeds its scene: ``fieldscope render --session docs/gallery/NAME.png -o copy.png`` redraws it.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import fieldscope as fs
+
+ROOT = Path(__file__).resolve().parents[1]
+GRID = ROOT.parent / "shared" / "data" / "grid"
+
+
+def scenes(size: int) -> dict[str, fs.Scene]:
+    head = fs.Scene.load(ROOT / "examples" / "sessions" / "vis_male_bone_skin.json")
+    square = dict(width=size, height=size)
+    return {
+        "vis_male_dvr": head.model_copy(update=dict(render=head.render.model_copy(update=square))),
+        "tooth_dvr": fs.Scene(
+            data=fs.DataSource(path=str(GRID / "tooth_103x94x161_uint8.raw")),
+            transfer=fs.TransferFunction(colormap="bone", opacity=[(0, 0), (0.35, 0), (0.5, 0.3), (1, 1)]),
+            camera=fs.Camera(up="-z", azimuth=30, elevation=20, zoom=1.3),
+            render=fs.RenderSettings(frames=4, **square),
+        ),
+        "headsq_mip": fs.Scene(
+            data=fs.DataSource(path=str(GRID / "headsq" / "quarter.nhdr")),
+            transfer=fs.TransferFunction(colormap="gray"),
+            camera=fs.Camera(up="-z", azimuth=0, zoom=1.4),
+            render=fs.RenderSettings(mode="mip", frames=2, **square),
+        ),
+        "colin27_slice": fs.Scene(
+            data=fs.DataSource(path=str(GRID / "colin27_t1_ch2.nii.gz")),
+            transfer=fs.TransferFunction(colormap="magma"),
+            render=fs.RenderSettings(mode="slice", slice_axis="z", **square),
+        ),
+        "demo_shells": fs.Scene(
+            camera=fs.Camera(azimuth=20, elevation=20, zoom=1.5), render=fs.RenderSettings(frames=4, **square)
+        ),
+    }
+
+
+def main(argv=None) -> list[Path]:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--size", type=int, default=512)
+    ap.add_argument("--out", type=Path, default=ROOT / "docs" / "gallery")
+    ap.add_argument("--device", default="auto")
+    a = ap.parse_args(argv)
+    written = []
+    for name, scene in scenes(a.size).items():
+        result = fs.render(scene, device=a.device)
+        written.append(result.save(a.out / f"{name}.png"))
+        print(f"{name}: {result.seconds:.2f} s on {result.device}")
+    return written
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,50 @@
+"""The examples run, at small sizes, and produce what they promise."""
+
+from __future__ import annotations
+
+import importlib.util
+import sys
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from .conftest import ROOT, data_file
+
+
+def load_example(name: str):
+    spec = importlib.util.spec_from_file_location(name, ROOT / "examples" / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[name] = module
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_quickstart(tmp_path):
+    data_file("grid/vis_male_128x256x256_uint8.raw")
+    metrics = load_example("quickstart").main(["--size", "64", "--out", str(tmp_path)])
+    assert (tmp_path / "head_exact.png").exists()
+    assert 0 < metrics["rmse_255"] < 10 and metrics["ssim"] > 0.9  # fast preset stays close to exact
+
+
+def test_gallery(tmp_path):
+    for name in (
+        "vis_male_128x256x256_uint8.raw",
+        "tooth_103x94x161_uint8.raw",
+        "headsq/quarter.nhdr",
+        "colin27_t1_ch2.nii.gz",
+    ):
+        data_file(f"grid/{name}")
+    written = load_example("gallery").main(["--size", "48", "--out", str(tmp_path)])
+    assert len(written) == 5
+    for path in written:
+        image = np.asarray(Image.open(path))
+        assert image.shape[:2] == (48, 48) and image.max() > 60, path  # not blank
+
+
+@pytest.mark.parametrize("session", sorted((ROOT / "examples" / "sessions").glob("*.json")))
+def test_example_sessions_load(session):
+    import fieldscope as fs
+
+    scene = fs.Scene.load(session)
+    assert scene.data.path is None or data_file(scene.data.path.split("shared/data/")[-1]).exists()
