@@ -1,7 +1,8 @@
 """Grid DVR speed: fieldscope (with and without empty-space skipping) against yt's volume renderer.
 
-Renders the Visible Male CT head (128×256×256, ../shared/data/grid) at 512×512 with the bone/skin
-transfer function of ``examples/sessions/vis_male_bone_skin.json``, orthographic, looking along −x.
+Renders the Visible Male CT head (128×256×256, ../shared/data/grid) at 512×512, orthographic, looking
+along −x, with two bone/skin transfer functions: the translucent one of
+``examples/sessions/vis_male_bone_skin.json`` (few rays terminate early) and one with opaque bone.
 Both renderers take the same number of steps per ray: yt samples each cell ``sub_samples`` times (its
 default, 5), so fieldscope's step is the x voxel size / 5. Prints seconds per frame (median of ``--runs``),
 CPU-seconds per wall-second, and the ratio yt / fieldscope, all measured in this run.
@@ -29,11 +30,22 @@ SESSION = ROOT / "examples" / "sessions" / "vis_male_bone_skin.json"
 SUB_SAMPLES = 5
 
 
-def fieldscope_scene(size: int, spacing_x: float, skip: bool, height: float) -> fs.Scene:
-    base = fs.Scene.load(SESSION)
+def transfer_functions() -> dict[str, fs.TransferFunction]:
+    """The gallery's translucent bone/skin TF, and the same colours with bone opaque within a voxel or two."""
+    translucent = fs.Scene.load(SESSION).transfer
+    opaque = translucent.model_copy(
+        update=dict(
+            opacity=[(0, 0), (0.2, 0), (0.25, 0.08), (0.33, 0.02), (0.4, 0), (0.45, 0.6), (0.6, 1), (1, 1)],
+            unit_distance=1.0,
+        )
+    )
+    return {"translucent": translucent, "opaque-bone": opaque}
+
+
+def fieldscope_scene(tf: fs.TransferFunction, size: int, spacing_x: float, skip: bool, height: float) -> fs.Scene:
     cam = fs.Camera(projection="ortho", up="-z", azimuth=90, elevation=0, ortho_height=height)
     settings = fs.RenderSettings(width=size, height=size, step=spacing_x / SUB_SAMPLES, skip_empty=skip)
-    return base.model_copy(update=dict(camera=cam, render=settings))
+    return fs.Scene(transfer=tf, camera=cam, render=settings)
 
 
 def time_fieldscope(field, scene, device: str, runs: int):
@@ -103,39 +115,43 @@ def main() -> None:
 
     field = fs.load(fs.Scene.load(SESSION).data.path)
     height = 1.02 * float(max(field.bounds[1][1:] - field.bounds[0][1:]))
-    rows = []
-    images = {}
-    for skip in (True, False):
-        scene = fieldscope_scene(a.size, field.spacing[0], skip, height)
-        wall, ratio, result = time_fieldscope(field, scene, a.device, a.runs)
-        name = f"fieldscope {'+' if skip else '-'}ESS ({result.device})"
-        rows.append(dict(renderer=name, seconds=wall, cpu_per_wall=ratio))
-        images[name] = result
-    fs_wall = rows[0]["seconds"]
-    if not a.no_yt:
-        tf = images[rows[0]["renderer"]].scene.transfer
-        wall, ratio, yt_image = time_yt(field, tf, a.size, height, a.runs)
-        rows.append(dict(renderer=f"yt {__import__('yt').__version__} (cpu)", seconds=wall, cpu_per_wall=ratio))
-        a.out.mkdir(parents=True, exist_ok=True)
-        yt_rgb8 = np.clip(np.rint(yt_image[..., :3] * 255), 0, 255).astype(np.uint8)
-        write_png(a.out / "yt.png", yt_rgb8)
-        agreement = fs.compare(images[rows[0]["renderer"]].rgb8(), yt_rgb8)
     a.out.mkdir(parents=True, exist_ok=True)
-    for name, result in images.items():
-        result.save(a.out / ("fieldscope_ess.png" if "+ESS" in name else "fieldscope_noess.png"))
+    rows, notes = [], []
+    for tf_name, tf in transfer_functions().items():
+        first = None
+        for skip in (True, False):
+            scene = fieldscope_scene(tf, a.size, field.spacing[0], skip, height)
+            wall, ratio, result = time_fieldscope(field, scene, a.device, a.runs)
+            name = f"fieldscope {'+' if skip else '-'}ESS ({result.device})"
+            rows.append(dict(tf=tf_name, renderer=name, seconds=wall, cpu_per_wall=ratio))
+            result.save(a.out / f"fieldscope_{tf_name}_{'ess' if skip else 'noess'}.png")
+            first = first or result
+        if not a.no_yt:
+            import yt
+
+            wall, ratio, yt_image = time_yt(field, first.scene.transfer, a.size, height, a.runs)
+            rows.append(dict(tf=tf_name, renderer=f"yt {yt.__version__} (cpu)", seconds=wall, cpu_per_wall=ratio))
+            yt_rgb8 = np.clip(np.rint(yt_image[..., :3] * 255), 0, 255).astype(np.uint8)
+            write_png(a.out / f"yt_{tf_name}.png", yt_rgb8)
+            agree = fs.compare(first.rgb8(), yt_rgb8)
+            notes.append(
+                f"{tf_name}: yt / fieldscope (+ESS) = {wall / rows[-3]['seconds']:.1f}x; images agree to "
+                f"RMSE {agree['rmse_255']:.2f} (0-255), SSIM {agree['ssim']:.3f}"
+            )
 
     print(
         f"Visible Male CT {tuple(int(d) for d in field.dims)}, {a.size}x{a.size} DVR, "
         f"{SUB_SAMPLES} samples per cell, median of {a.runs}"
     )
-    print(f"{'renderer':<28} {'s/frame':>9} {'CPU-s/wall':>11} {'vs fieldscope +ESS':>19}")
+    print(f"{'transfer function':<18} {'renderer':<28} {'s/frame':>9} {'CPU-s/wall':>11} {'vs fieldscope +ESS':>19}")
     for r in rows:
-        print(f"{r['renderer']:<28} {r['seconds']:>9.3f} {r['cpu_per_wall']:>11.2f} {r['seconds'] / fs_wall:>18.1f}x")
-    if not a.no_yt:
+        base = next(x for x in rows if x["tf"] == r["tf"])["seconds"]
         print(
-            f"yt / fieldscope (+ESS) = {rows[-1]['seconds'] / fs_wall:.1f}x; images agree to "
-            f"RMSE {agreement['rmse_255']:.2f} (0-255), SSIM {agreement['ssim']:.3f}"
+            f"{r['tf']:<18} {r['renderer']:<28} {r['seconds']:>9.3f} {r['cpu_per_wall']:>11.2f} "
+            f"{r['seconds'] / base:>18.1f}x"
         )
+    for note in notes:
+        print(note)
     if a.json:
         print(json.dumps(rows))
 
