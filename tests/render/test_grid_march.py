@@ -124,3 +124,14 @@ def test_progressive_frames_are_deterministic_and_converge(device):
         scene.model_copy(update=dict(render=scene.render.model_copy(update=dict(frames=1)))), field=field, device=device
     )
     assert np.abs(a.raw - one.raw).mean() < 0.02  # jittered average stays near the centred frame
+
+
+def test_too_large_grids_are_refused_before_allocation(monkeypatch):
+    from fieldscope.errors import ResourceError
+    from fieldscope.render import film
+
+    with pytest.raises(ResourceError, match="more than 2\\^31 voxels"):
+        GridField(np.broadcast_to(np.uint8(0), (2048, 2048, 1024)))
+    monkeypatch.setattr(film, "_available_bytes", lambda device: 100_000)  # a machine with 100 kB free
+    with pytest.raises(ResourceError, match="grid field 'value' needs .* GiB on cpu"):
+        fs.render(fs.Scene(render=fs.RenderSettings(width=8, height=8)), field=GridField(np.ones((64, 64, 64))))

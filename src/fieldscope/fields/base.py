@@ -51,6 +51,10 @@ class Field:
         """Ray-marching step for quality rendering (field units)."""
         return float(np.linalg.norm(self.bounds[1] - self.bounds[0])) / 512.0
 
+    def device_bytes(self) -> int:
+        """Estimate of the device memory the field's upload needs (bytes)."""
+        return 0
+
     def describe(self) -> dict:
         """What ``fieldscope info`` prints."""
         lo, hi = self.value_range()

@@ -17,7 +17,7 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
-from ..errors import DataError, InvalidParameterError
+from ..errors import DataError, InvalidParameterError, ResourceError
 from .base import Field
 
 BRICK = 8
@@ -203,6 +203,10 @@ class GridField(Field):
             bad = int(np.count_nonzero(~np.isfinite(values)))
             if bad:
                 raise DataError(f"grid '{name}' has {bad} NaN/inf values; mask or fill them first")
+        if np.prod(np.array(values.shape, dtype=np.int64) + 1) >= 2**31:
+            raise ResourceError(
+                f"grid {'x'.join(map(str, values.shape))} has more than 2^31 voxels: downsample it or split it"
+            )
         spacing = np.asarray(spacing, dtype=np.float64).reshape(3)
         if not np.all(np.isfinite(spacing)) or np.any(spacing <= 0):
             raise InvalidParameterError(f"voxel spacing must be positive (got {spacing.tolist()})")
@@ -257,6 +261,9 @@ class GridField(Field):
         return self._macro
 
     # ------------------------------------------------------------------ device
+    def device_bytes(self) -> int:
+        return int(np.prod(self.dims + 1)) * 4 + int(np.prod(-(-self.dims // BRICK)))
+
     def device_values(self, device: str) -> wp.array:
         """The padded flat float32 copy on ``device`` (uploaded once)."""
         if device not in self._device_values:

@@ -36,6 +36,13 @@ def check_size(width: int, height: int, channels: int, device: str) -> None:
         )
 
 
+def check_memory(need: int, device: str, what: str) -> None:
+    """Refuse an upload of ``need`` bytes that would not fit on ``device``."""
+    limit = _available_bytes(device)
+    if need > limit:
+        raise ResourceError(f"{what} needs {need / 2**30:.1f} GiB on {device}, only {limit / 2**30:.1f} GiB free")
+
+
 def _available_bytes(device: str) -> int:
     if device == "cpu":
         try:

@@ -19,8 +19,8 @@ from tqdm import tqdm
 from .. import device as devices
 from ..errors import InvalidParameterError
 from ..scene import DataSource, Scene
-from .film import Film, check_size, rgba_to_rgb8, to_uint8, write_png
-from .integrators.common import MarchParams
+from .film import Film, check_memory, check_size, rgba_to_rgb8, to_uint8, write_png
+from .integrators.common import MarchParams, work_items
 from .integrators.grid_march import grid_dvr_kernel
 from .integrators.projection import SAMPLERS as SCALAR_SAMPLERS
 from .integrators.projection import scalar_kernel
@@ -185,6 +185,7 @@ def render(
     if field is None:
         field = load_field(scene.data)
     load_seconds = time.perf_counter() - t_load
+    check_memory(field.device_bytes(), dev, f"{field.kind} field '{field.name}'")
     auto_range = (scene.transfer.vmin is None, scene.transfer.vmax is None)
     scene = scene.resolved(field)
     r = scene.render
@@ -211,7 +212,9 @@ def render(
     t0, c0 = time.perf_counter(), time.process_time()
     frames = tqdm(range(r.frames), desc="rendering", unit="frame", disable=not progress or r.frames < 2, leave=False)
     for frame in frames:
-        devices.launch(kernel, film.pixels, [*fixed, _march_params(scene, frame), film.accum], dev, tiled=tiled)
+        devices.launch(
+            kernel, work_items(r.width, r.height), [*fixed, _march_params(scene, frame), film.accum], dev, tiled=tiled
+        )
         film.frames += 1
     raw = film.mean()  # synchronises with the device
     seconds, cpu = time.perf_counter() - t0, time.process_time() - c0

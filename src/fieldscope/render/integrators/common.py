@@ -39,6 +39,30 @@ def ray_box(o: wp.vec3, d: wp.vec3, lo: wp.vec3, hi: wp.vec3):
     return t0, t1
 
 
+#: Work items walk the image in BLOCK × BLOCK pixel blocks: neighbouring rays read neighbouring voxels, so a
+#: CPU thread (and a CUDA warp) keeps its voxels in cache; a row-major walk evicts them between rows.
+BLOCK = 8
+
+
+def work_items(width: int, height: int) -> int:
+    """Number of work items covering a ``width`` × ``height`` image in whole blocks."""
+    return -(-width // BLOCK) * -(-height // BLOCK) * BLOCK * BLOCK
+
+
+@wp.func
+def block_pixel(cam: CameraParams, item: int) -> int:
+    """Pixel index (row-major) of work item ``item``, or −1 for items past the image edge."""
+    blocks_x = (cam.width + BLOCK - 1) // BLOCK
+    b = item // (BLOCK * BLOCK)
+    w = item % (BLOCK * BLOCK)
+    px = (b % blocks_x) * BLOCK + w % BLOCK
+    py = (b // blocks_x) * BLOCK + w // BLOCK
+    pid = py * cam.width + px
+    if px >= cam.width or py >= cam.height:
+        pid = -1
+    return pid
+
+
 @wp.func
 def pixel_ray(cam: CameraParams, mp: MarchParams, pid: int):
     """Camera ray of pixel ``pid`` and the step offset in [0, 1) for this frame.

@@ -26,7 +26,7 @@ from ...fields.grid import (
 )
 from ..camera import CameraParams
 from ..transfer import TransferParams, classify, classify_step
-from .common import MarchParams, pixel_ray, ray_box
+from .common import MarchParams, block_pixel, pixel_ray, ray_box
 
 
 @kernel_factory(variants=product(("nearest", "trilinear"), (False, True)))
@@ -44,7 +44,9 @@ def grid_dvr_kernel(interpolation: str, skip_empty: bool) -> wp.Kernel:
         mp: MarchParams,
         accum: wp.array(dtype=wp.vec4),
     ):
-        pid = wp.tid() + offset
+        pid = block_pixel(cam, wp.tid() + offset)
+        if pid < 0:
+            return
         o, d, js = pixel_ray(cam, mp, pid)
         t0, t1 = ray_box(o, d, g.lo, g.hi)
         t0 = wp.max(t0, 0.0)

@@ -15,7 +15,7 @@ import warp as wp
 from ...device import KERNEL_OPTIONS, kernel_factory
 from ...fields import grid
 from ..camera import CameraParams
-from .common import MarchParams, pixel_ray, ray_box
+from .common import MarchParams, block_pixel, pixel_ray, ray_box
 
 #: (field kind, interpolation) -> (device struct, sampler @wp.func, bounds @wp.func)
 SAMPLERS = {
@@ -40,7 +40,9 @@ def scalar_kernel(kind: str, interpolation: str, mode: str) -> wp.Kernel:
         mp: MarchParams,
         accum: wp.array(dtype=wp.float32),
     ):
-        pid = wp.tid() + offset
+        pid = block_pixel(cam, wp.tid() + offset)
+        if pid < 0:
+            return
         o, d, js = pixel_ray(cam, mp, pid)
         lo, hi = bounds(data)
         t0, t1 = ray_box(o, d, lo, hi)
