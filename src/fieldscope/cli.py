@@ -199,6 +199,12 @@ def cmd_render(a) -> int:
         result.scene.save(a.save_session)
     if a.json:
         print(json.dumps({**result.info(), "output": str(a.output)}))
+    else:
+        r = result.scene.render
+        print(
+            f"wrote {a.output}: {r.width}x{r.height} {r.mode} of '{result.field_name}', {r.frames} frame(s) "
+            f"in {result.seconds:.2f} s on {result.device}"
+        )
     return 0
 
 
