@@ -123,6 +123,12 @@ def test_session_reproduces_png_exactly(tmp_path, capsys):
     session = tmp_path / "s.json"
     assert run(capsys, "render", "--session", str(first), "--save-session", str(session), "-o", str(second))[0] == 0
     assert json.loads(session.read_text())["camera"]["azimuth"] == 40
+    proj = tmp_path / "p.png"
+    assert run(capsys, "render", "--session", str(first), "--mode", "projection", "--json", "-o", str(proj))[0] == 0
+    from fieldscope import Scene
+
+    switched = Scene.load(proj)
+    assert switched.camera.projection == "ortho" and switched.camera.azimuth == 40  # mode default, kept angle
     third = tmp_path / "c.png"
     assert run(capsys, "render", "--session", str(session), "-o", str(third))[0] == 0
     assert np.array_equal(np.asarray(Image.open(first)), np.asarray(Image.open(third)))

@@ -99,7 +99,7 @@ def _render_parser(sub) -> None:
 def _scene_from_args(a):
     from .scene import DataSource, Scene
 
-    scene = _load_session(a.session) if a.session else Scene()
+    scene = Scene.load(a.session) if a.session else Scene()
     upd_data = {}
     if a.file and a.demo:
         raise InvalidParameterError("give a FILE or --demo, not both")
@@ -146,6 +146,11 @@ def _scene_from_args(a):
         ).items()
         if v is not None
     }
+    if a.mode is not None and a.mode != scene.render.mode:  # the new mode's own view and colour range
+        c.setdefault("projection", None)
+        if a.mode == "slice":
+            c.setdefault("azimuth", None)
+            c.setdefault("elevation", None)
     if new_data or {"zoom", "fov", "projection", "up"} & c.keys() or {"width", "height"} & r.keys():
         c.update(distance=None, ortho_height=None)
     if new_data:
@@ -161,7 +166,7 @@ def _scene_from_args(a):
         t["opacity"] = _points(a.opacity, 2, "--opacity")
     if a.gaussian:
         t["gaussians"] = [p for g in a.gaussian for p in _points(g, 3, "--gaussian")]
-    if new_data or a.log:
+    if new_data or a.log or (a.mode is not None and a.mode != scene.render.mode):
         t.setdefault("vmin", None)
         t.setdefault("vmax", None)
     if new_data:
@@ -179,12 +184,6 @@ def _scene_from_args(a):
     except ValidationError as e:
         err = e.errors()[0]
         raise InvalidParameterError(f"{'.'.join(str(x) for x in err['loc'])}: {err['msg']}") from None
-
-
-def _load_session(path):
-    from .scene import Scene
-
-    return Scene.load(path)
 
 
 def cmd_render(a) -> int:

@@ -71,6 +71,14 @@ def test_default_range_is_the_1st_to_99th_percentile():
     assert tf.vmin == pytest.approx(lo, rel=1e-6) and tf.vmax == pytest.approx(hi, rel=1e-6)
 
 
+def test_histogram_counts_every_value():
+    values = np.arange(1000, dtype=np.float32).reshape(10, 10, 10)
+    counts, edges = GridField(values).histogram(bins=10)
+    assert counts.sum() == 1000 and np.all(counts == 100) and edges[0] == 0 and edges[-1] == 999
+    log_counts, log_edges = GridField(values).histogram(bins=3, log=True)
+    assert log_counts.sum() == 999 and log_edges[0] == 0  # log10 of the positive values: 1 .. 999
+
+
 def test_log_scale_uses_positive_values_and_rejects_bad_range():
     values = np.concatenate([np.zeros(500), np.logspace(-3, 3, 1500)]).reshape(20, 10, 10)
     tf = fs.TransferFunction(scale="log").resolved(GridField(values))

@@ -139,7 +139,6 @@ def brick_box(g: GridData, b: wp.vec3i):
 
 
 SAMPLERS = {"nearest": sample_nearest, "trilinear": sample_trilinear}
-VOXEL_SAMPLERS = {"nearest": nearest_voxel, "trilinear": trilinear_voxel}
 
 
 def _dilate(a: np.ndarray, op) -> np.ndarray:

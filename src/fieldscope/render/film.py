@@ -76,10 +76,6 @@ class Film:
         self.accum = wp.zeros(width * height, dtype=dtype, device=device)
         self.frames = 0
 
-    @property
-    def pixels(self) -> int:
-        return self.width * self.height
-
     def mean(self) -> np.ndarray:
         """The average of the accumulated frames: H×W×4 or H×W float32 (row 0 is the top)."""
         data = self.accum.numpy().astype(np.float32) / np.float32(max(self.frames, 1))
