@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
+from fieldscope import Scene
 from fieldscope.cli import main
 from fieldscope.render.film import SCENE_KEY
 
@@ -125,8 +126,6 @@ def test_session_reproduces_png_exactly(tmp_path, capsys):
     assert json.loads(session.read_text())["camera"]["azimuth"] == 40
     proj = tmp_path / "p.png"
     assert run(capsys, "render", "--session", str(first), "--mode", "projection", "--json", "-o", str(proj))[0] == 0
-    from fieldscope import Scene
-
     switched = Scene.load(proj)
     assert switched.camera.projection == "ortho" and switched.camera.azimuth == 40  # mode default, kept angle
     third = tmp_path / "c.png"
