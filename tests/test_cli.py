@@ -14,7 +14,7 @@ from fieldscope import Scene
 from fieldscope.cli import main
 from fieldscope.render.film import SCENE_KEY
 
-from .conftest import data_file
+from .conftest import ROOT, data_file
 
 
 def run(capsys, *args) -> tuple[int, str, str]:
@@ -196,3 +196,19 @@ def test_console_script_help_and_exit_status(tmp_path):
         [*exe, "render", str(tmp_path / "none.npy"), "-o", str(tmp_path / "o.png")], capture_output=True, text=True
     )
     assert r.returncode == 2 and r.stderr.strip().endswith("no such file") and r.stdout == ""
+
+
+def test_hdf5_dataset_through_the_cli_and_its_session(tmp_path, capsys, monkeypatch):
+    import h5py
+
+    with h5py.File(tmp_path / "sim.h5", "w") as h5:
+        h5.create_dataset("fields/density", data=np.random.default_rng(0).random((12, 10, 8)))
+    monkeypatch.chdir(tmp_path)
+    out = tmp_path / "out" / "d.png"
+    code, stdout, err = run(capsys, "render", "sim.h5:/fields/density", "--mode", "mip", "--json", "-o", str(out))
+    assert code == 0, err
+    assert json.loads(stdout)["field"] == "density"
+    assert Scene.load(out).data.path == f"{tmp_path / 'sim.h5'}:/fields/density"
+    monkeypatch.chdir(ROOT)
+    assert run(capsys, "render", "--session", str(out), "-o", str(tmp_path / "again.png"))[0] == 0
+    assert np.array_equal(np.asarray(Image.open(out)), np.asarray(Image.open(tmp_path / "again.png")))

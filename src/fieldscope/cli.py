@@ -8,7 +8,6 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from pathlib import Path
 
 import numpy as np
 from pydantic import ValidationError
@@ -97,6 +96,7 @@ def _render_parser(sub) -> None:
 
 
 def _scene_from_args(a):
+    from .io import split_dataset_path
     from .scene import DataSource, Scene
 
     scene = Scene.load(a.session) if a.session else Scene()
@@ -104,7 +104,9 @@ def _scene_from_args(a):
     if a.file and a.demo:
         raise InvalidParameterError("give a FILE or --demo, not both")
     if a.file:
-        upd_data = dict(path=str(Path(a.file).expanduser().resolve()) if ":" not in a.file else a.file, demo=None)
+        file, dataset = split_dataset_path(a.file)
+        path = str(file.expanduser().resolve()) + (f":{dataset}" if dataset else "")
+        upd_data = dict(path=path, demo=None)
     elif a.demo:
         upd_data = dict(path=None, demo=a.demo)
     if a.field is not None:

@@ -107,8 +107,11 @@ class Scene(BaseModel):
         text = read_png_scene(path) if path.suffix.lower() == ".png" else path.read_text()
         scene = cls.from_json(text, origin=str(path))
         if scene.data.path and not Path(scene.data.path).is_absolute():
-            data = (path.parent / scene.data.path).resolve()
-            scene = scene.model_copy(update=dict(data=scene.data.model_copy(update=dict(path=str(data)))))
+            from .io import split_dataset_path
+
+            file, dataset = split_dataset_path(scene.data.path)
+            data = str((path.parent / file).resolve()) + (f":{dataset}" if dataset else "")
+            scene = scene.model_copy(update=dict(data=scene.data.model_copy(update=dict(path=data))))
         return scene
 
     # ------------------------------------------------------------------ defaults from the data
