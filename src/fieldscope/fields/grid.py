@@ -27,8 +27,9 @@ BRICK = 8
 class GridData:
     """Device-side grid.
 
-    ``values`` is flat, x slowest and z fastest, padded by one edge-replicated voxel at the top of each
-    axis so that the trilinear neighbour ``i + 1`` never needs a clamp.
+    ``values`` is flat, x slowest and z fastest, padded by one edge-replicated voxel on both sides of
+    each axis (voxel i of the grid is entry i + 1): interpolating into the pad reproduces clamp-to-edge
+    exactly, so the trilinear stencil needs no clamp on its weights.
     """
 
     values: wp.array(dtype=wp.float32)
@@ -58,22 +59,22 @@ def to_voxel(g: GridData, p: wp.vec3) -> wp.vec3:
 @wp.func
 def nearest_voxel(g: GridData, c: wp.vec3) -> float:
     """Value of the voxel containing voxel-space point ``c``."""
-    i = wp.clamp(int(wp.floor(c[0])), 0, g.dims[0] - 1)
-    j = wp.clamp(int(wp.floor(c[1])), 0, g.dims[1] - 1)
-    k = wp.clamp(int(wp.floor(c[2])), 0, g.dims[2] - 1)
+    i = wp.clamp(int(wp.floor(c[0])), 0, g.dims[0] - 1) + 1
+    j = wp.clamp(int(wp.floor(c[1])), 0, g.dims[1] - 1) + 1
+    k = wp.clamp(int(wp.floor(c[2])), 0, g.dims[2] - 1) + 1
     return g.values[i * g.stride_x + j * g.stride_y + k]
 
 
 @wp.func
 def trilinear_cell(g: GridData, c: wp.vec3):
     """The cell of the trilinear stencil around voxel-space point ``c``: the flat index of its lower
-    corner and the fractional position inside it (clamped to the outer voxel centres)."""
-    x = wp.clamp(c[0] - 0.5, 0.0, float(g.dims[0] - 1))
-    y = wp.clamp(c[1] - 0.5, 0.0, float(g.dims[1] - 1))
-    z = wp.clamp(c[2] - 0.5, 0.0, float(g.dims[2] - 1))
-    i = int(x)
-    j = int(y)
-    k = int(z)
+    corner in the padded array and the position inside it (in [0, 1] for points inside the grid)."""
+    x = c[0] + 0.5  # padded index space: the centre of grid voxel i sits at i + 1.5
+    y = c[1] + 0.5
+    z = c[2] + 0.5
+    i = wp.clamp(int(wp.floor(x)), 0, g.dims[0])
+    j = wp.clamp(int(wp.floor(y)), 0, g.dims[1])
+    k = wp.clamp(int(wp.floor(z)), 0, g.dims[2])
     return i * g.stride_x + j * g.stride_y + k, wp.vec3(x - float(i), y - float(j), z - float(k))
 
 
@@ -97,6 +98,54 @@ def interpolate_cell(low: wp.vec4, high: wp.vec4, f: wp.vec3) -> float:
     c01 = wp.lerp(high[0], high[1], f[0])
     c11 = wp.lerp(high[2], high[3], f[0])
     return wp.lerp(wp.lerp(c00, c10, f[1]), wp.lerp(c01, c11, f[1]), f[2])
+
+
+@wp.func
+def ray_cubic(low: wp.vec4, high: wp.vec4, a: wp.vec3, b: wp.vec3) -> wp.vec4:
+    """A cell's trilinear interpolant along a ray, as the cubic p0 + p1 τ + p2 τ² + p3 τ³.
+
+    On the ray the cell coordinates are affine, ``a + b τ``, so the interpolant of the corners
+    (``low``/``high`` as from :func:`cell_corners`) is exactly a cubic in τ: inside a cell a sample
+    costs one Horner evaluation instead of a stencil.
+    """
+    c0 = low[0]
+    cx = low[1] - c0
+    cy = low[2] - c0
+    cz = high[0] - c0
+    cxy = low[3] - low[1] - low[2] + c0
+    cxz = high[1] - low[1] - high[0] + c0
+    cyz = high[2] - low[2] - high[0] + c0
+    cxyz = high[3] - high[1] - high[2] - low[3] + low[1] + low[2] + high[0] - c0
+    ax = a[0]
+    ay = a[1]
+    az = a[2]
+    bx = b[0]
+    by = b[1]
+    bz = b[2]
+    p0 = c0 + cx * ax + cy * ay + cz * az + cxy * ax * ay + cxz * ax * az + cyz * ay * az + cxyz * ax * ay * az
+    p1 = (
+        cx * bx
+        + cy * by
+        + cz * bz
+        + cxy * (ax * by + bx * ay)
+        + cxz * (ax * bz + bx * az)
+        + cyz * (ay * bz + by * az)
+        + cxyz * (ax * ay * bz + ax * by * az + bx * ay * az)
+    )
+    p2 = cxy * bx * by + cxz * bx * bz + cyz * by * bz + cxyz * (ax * by * bz + bx * ay * bz + bx * by * az)
+    return wp.vec4(p0, p1, p2, cxyz * bx * by * bz)
+
+
+@wp.func
+def cell_exit(a: wp.vec3, b: wp.vec3) -> float:
+    """τ at which ``a + b τ`` leaves the unit cell (a inside it)."""
+    e = float(1.0e30)
+    for i in range(3):
+        if b[i] > 0.0:
+            e = wp.min(e, (1.0 - a[i]) / b[i])
+        elif b[i] < 0.0:
+            e = wp.min(e, -a[i] / b[i])
+    return e
 
 
 @wp.func
@@ -202,7 +251,7 @@ class GridField(Field):
             bad = int(np.count_nonzero(~np.isfinite(values)))
             if bad:
                 raise DataError(f"grid '{name}' has {bad} NaN/inf values; mask or fill them first")
-        if np.prod(np.array(values.shape, dtype=np.int64) + 1) >= 2**31:
+        if np.prod(np.array(values.shape, dtype=np.int64) + 2) >= 2**31:
             raise ResourceError(
                 f"grid {'x'.join(map(str, values.shape))} has more than 2^31 voxels: downsample it or split it"
             )
@@ -261,12 +310,12 @@ class GridField(Field):
 
     # ------------------------------------------------------------------ device
     def device_bytes(self) -> int:
-        return int(np.prod(self.dims + 1)) * 4 + int(np.prod(-(-self.dims // BRICK)))
+        return int(np.prod(self.dims + 2)) * 4 + int(np.prod(-(-self.dims // BRICK)))
 
     def device_values(self, device: str) -> wp.array:
         """The padded flat float32 copy on ``device`` (uploaded once)."""
         if device not in self._device_values:
-            host = np.pad(np.asarray(self.values, dtype=np.float32), [(0, 1)] * 3, mode="edge")
+            host = np.pad(np.asarray(self.values, dtype=np.float32), [(1, 1)] * 3, mode="edge")
             self._device_values[device] = wp.array(host.reshape(-1), dtype=wp.float32, device=device)
         return self._device_values[device]
 
@@ -274,7 +323,7 @@ class GridField(Field):
         """The device struct; with ``transfer``, bricks it makes transparent are flagged empty."""
         g = GridData()
         g.values = self.device_values(device)
-        nx, ny, nz = (int(x) + 1 for x in self.dims)
+        nx, ny, nz = (int(x) + 2 for x in self.dims)
         g.stride_y = nz
         g.stride_x = ny * nz
         g.origin = wp.vec3(*self.origin)

@@ -19,8 +19,9 @@ from ...fields.grid import (
     brick_box,
     brick_of,
     cell_corners,
-    interpolate_cell,
+    cell_exit,
     nearest_voxel,
+    ray_cubic,
     to_voxel,
     trilinear_cell,
 )
@@ -59,9 +60,9 @@ def grid_dvr_kernel(interpolation: str, skip_empty: bool) -> wp.Kernel:
             dt = mp.step
             nseg = int(wp.ceil((t1 - t0) / dt))
             k = int(0)
-            cell = int(-1)
-            low = wp.vec4()
-            high = wp.vec4()
+            t_ref = float(0.0)
+            tau_exit = float(-1.0)  # no cell yet
+            cubic = wp.vec4()
             while k < nseg:
                 k_end = nseg
                 if wp.static(skip == 1):
@@ -81,17 +82,22 @@ def grid_dvr_kernel(interpolation: str, skip_empty: bool) -> wp.Kernel:
                 while k < k_end:
                     ts = t0 + float(k) * dt
                     seg = wp.min(ts + dt, t1) - ts
-                    c = ov + dv * (ts + js * seg)
+                    t = ts + js * seg
                     v = float(0.0)
                     if wp.static(trilinear):
-                        # Several samples fall in each cell: fetch its corners only when the cell changes.
-                        n, f = trilinear_cell(g, c)
-                        if n != cell:
-                            cell = n
+                        # Inside a cell the interpolant along the ray is a cubic in t (ray_cubic):
+                        # rebuild it only when the ray leaves the cell.
+                        tau = t - t_ref
+                        if tau >= tau_exit:
+                            n, frac = trilinear_cell(g, ov + dv * t)
                             low, high = cell_corners(g, n)
-                        v = interpolate_cell(low, high, f)
+                            cubic = ray_cubic(low, high, frac, dv)
+                            tau_exit = cell_exit(frac, dv)
+                            t_ref = t
+                            tau = 0.0
+                        v = ((cubic[3] * tau + cubic[2]) * tau + cubic[1]) * tau + cubic[0]
                     else:
-                        v = nearest_voxel(g, c)
+                        v = nearest_voxel(g, ov + dv * t)
                     e = wp.vec4()
                     if seg < dt:  # the shortened last segment
                         e = classify(tf, v)
