@@ -26,12 +26,17 @@ from ..errors import InvalidParameterError
 LOG_FLOOR = 1e-30
 
 
+vec8 = wp.types.vector(length=8, dtype=wp.float32)
+
+
 @wp.struct
 class TransferParams:
     """Device-side transfer function: LUT of (r, g, b, σ) over the normalised axis."""
 
     lut: wp.array(dtype=wp.vec4)
-    step_lut: wp.array(dtype=wp.vec4)  # (c·α, α) with α = 1 − exp(−σ·step): one full step, premultiplied
+    # Entry i: (c·α, α) of LUT bin i and its difference to bin i + 1, with α = 1 − exp(−σ·step) for one
+    # full step (premultiplied): one contiguous load serves a linear interpolation.
+    step_lut: wp.array(dtype=vec8)
     lo: float  # vmin on the mapped (linear or log10) axis
     inv_range: float  # 1 / (vmax - vmin) on the mapped axis
     log: int
@@ -67,7 +72,8 @@ def classify_step(tf: TransferParams, v: float) -> wp.vec4:
     u = transfer_coordinate(tf, v) * float(tf.n - 1)
     i = wp.min(int(u), tf.n - 2)
     f = u - float(i)
-    return wp.lerp(tf.step_lut[i], tf.step_lut[i + 1], f)
+    b = tf.step_lut[i]
+    return wp.vec4(b[0] + f * b[4], b[1] + f * b[5], b[2] + f * b[6], b[3] + f * b[7])
 
 
 def _named_colormap(name: str):
@@ -221,7 +227,10 @@ class TransferFunction(BaseModel):
         p = TransferParams()
         lut = self.bake()
         p.lut = wp.array(lut, dtype=wp.vec4, device=device)
-        p.step_lut = wp.array(self.step_lut(step) if step else lut, dtype=wp.vec4, device=device)
+        steps = self.step_lut(step) if step else lut
+        p.step_lut = wp.array(
+            np.concatenate([steps, np.diff(steps, axis=0, append=steps[-1:])], axis=1), dtype=vec8, device=device
+        )
         p.lo = lo
         p.inv_range = 1.0 / (hi - lo)
         p.log = 1 if self.scale == "log" else 0

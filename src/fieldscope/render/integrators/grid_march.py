@@ -59,6 +59,7 @@ def grid_dvr_kernel(interpolation: str, skip_empty: bool) -> wp.Kernel:
             dv = wp.cw_mul(d, g.inv_spacing)
             dt = mp.step
             nseg = int(wp.ceil((t1 - t0) / dt))
+            nfull = int((t1 - t0) / dt)  # segments of full length; a last shorter one if nfull < nseg
             k = int(0)
             t_ref = float(0.0)
             tau_exit = float(-1.0)  # no cell yet
@@ -80,9 +81,11 @@ def grid_dvr_kernel(interpolation: str, skip_empty: bool) -> wp.Kernel:
                     else:
                         k_end = wp.clamp(past, k + 1, nseg)
                 while k < k_end:
-                    ts = t0 + float(k) * dt
-                    seg = wp.min(ts + dt, t1) - ts
-                    t = ts + js * seg
+                    t = t0 + (float(k) + js) * dt
+                    seg = dt
+                    if k >= nfull:  # the last segment ends at the exit, shortened
+                        seg = t1 - (t0 + float(k) * dt)
+                        t = t1 - (1.0 - js) * seg
                     v = float(0.0)
                     if wp.static(trilinear):
                         # Inside a cell the interpolant along the ray is a cubic in t (ray_cubic):
@@ -99,7 +102,7 @@ def grid_dvr_kernel(interpolation: str, skip_empty: bool) -> wp.Kernel:
                     else:
                         v = nearest_voxel(g, ov + dv * t)
                     e = wp.vec4()
-                    if seg < dt:  # the shortened last segment
+                    if k >= nfull:
                         e = classify(tf, v)
                         a = 1.0 - wp.exp(-e[3] * seg)
                         e = wp.vec4(e[0] * a, e[1] * a, e[2] * a, a)
