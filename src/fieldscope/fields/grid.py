@@ -137,14 +137,14 @@ def ray_cubic(low: wp.vec4, high: wp.vec4, a: wp.vec3, b: wp.vec3) -> wp.vec4:
 
 
 @wp.func
-def cell_exit(a: wp.vec3, b: wp.vec3) -> float:
-    """τ at which ``a + b τ`` leaves the unit cell (a inside it)."""
+def cell_exit(a: wp.vec3, b: wp.vec3, inv_b: wp.vec3) -> float:
+    """τ at which ``a + b τ`` leaves the unit cell (a inside it); ``inv_b`` = 1 / b, per ray."""
     e = float(1.0e30)
     for i in range(3):
         if b[i] > 0.0:
-            e = wp.min(e, (1.0 - a[i]) / b[i])
+            e = wp.min(e, (1.0 - a[i]) * inv_b[i])
         elif b[i] < 0.0:
-            e = wp.min(e, -a[i] / b[i])
+            e = wp.min(e, -a[i] * inv_b[i])
     return e
 
 

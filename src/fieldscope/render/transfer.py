@@ -37,28 +37,27 @@ class TransferParams:
     # Entry i: (c·α, α) of LUT bin i and its difference to bin i + 1, with α = 1 − exp(−σ·step) for one
     # full step (premultiplied): one contiguous load serves a linear interpolation.
     step_lut: wp.array(dtype=vec8)
-    lo: float  # vmin on the mapped (linear or log10) axis
-    inv_range: float  # 1 / (vmax - vmin) on the mapped axis
+    scale: float  # LUT position u = x·scale + bias, x the value on the mapped (linear or log10) axis
+    bias: float
     log: int
     n: int
 
 
 @wp.func
-def transfer_coordinate(tf: TransferParams, v: float) -> float:
-    """Normalised coordinate s ∈ [0, 1] of value ``v``."""
+def lut_position(tf: TransferParams, v: float) -> float:
+    """Position u ∈ [0, n − 1] of value ``v`` in the LUT (entry i sits at s = i / (n − 1))."""
     x = v
     if tf.log != 0:
         x = wp.log10(wp.max(v, 1.0e-30))
-    return wp.clamp((x - tf.lo) * tf.inv_range, 0.0, 1.0)
+    return wp.clamp(x * tf.scale + tf.bias, 0.0, float(tf.n - 1))
 
 
 @wp.func
 def classify(tf: TransferParams, v: float) -> wp.vec4:
     """(r, g, b, σ) of value ``v``, linearly interpolated in the LUT."""
-    u = transfer_coordinate(tf, v) * float(tf.n - 1)
+    u = lut_position(tf, v)
     i = wp.min(int(u), tf.n - 2)
-    f = u - float(i)
-    return wp.lerp(tf.lut[i], tf.lut[i + 1], f)
+    return wp.lerp(tf.lut[i], tf.lut[i + 1], u - float(i))
 
 
 @wp.func
@@ -69,8 +68,8 @@ def classify_step(tf: TransferParams, v: float) -> wp.vec4:
     Graphics", §9.1) saves an exponential per sample; with 1024 entries the interpolation differs from
     exp of the interpolated σ by O((Δσ·Δt)²), far below float32 image precision.
     """
-    u = transfer_coordinate(tf, v) * float(tf.n - 1)
-    i = wp.min(int(u), tf.n - 2)
+    u = lut_position(tf, v)
+    i = int(u)  # the last entry's slope is 0, so u = n − 1 needs no clamp
     f = u - float(i)
     b = tf.step_lut[i]
     return wp.vec4(b[0] + f * b[4], b[1] + f * b[5], b[2] + f * b[6], b[3] + f * b[7])
@@ -231,8 +230,8 @@ class TransferFunction(BaseModel):
         p.step_lut = wp.array(
             np.concatenate([steps, np.diff(steps, axis=0, append=steps[-1:])], axis=1), dtype=vec8, device=device
         )
-        p.lo = lo
-        p.inv_range = 1.0 / (hi - lo)
+        p.scale = (self.resolution - 1) / (hi - lo)
+        p.bias = -lo * p.scale
         p.log = 1 if self.scale == "log" else 0
         p.n = self.resolution
         return p

@@ -57,6 +57,7 @@ def grid_dvr_kernel(interpolation: str, skip_empty: bool) -> wp.Kernel:
             # March in voxel coordinates: c(t) = ov + dv t.
             ov = to_voxel(g, o)
             dv = wp.cw_mul(d, g.inv_spacing)
+            inv_dv = wp.vec3(1.0 / dv[0], 1.0 / dv[1], 1.0 / dv[2])  # inf on axis-parallel rays: unused there
             dt = mp.step
             nseg = int(wp.ceil((t1 - t0) / dt))
             nfull = int((t1 - t0) / dt)  # segments of full length; a last shorter one if nfull < nseg
@@ -95,7 +96,7 @@ def grid_dvr_kernel(interpolation: str, skip_empty: bool) -> wp.Kernel:
                             n, frac = trilinear_cell(g, ov + dv * t)
                             low, high = cell_corners(g, n)
                             cubic = ray_cubic(low, high, frac, dv)
-                            tau_exit = cell_exit(frac, dv)
+                            tau_exit = cell_exit(frac, dv, inv_dv)
                             t_ref = t
                             tau = 0.0
                         v = ((cubic[3] * tau + cubic[2]) * tau + cubic[1]) * tau + cubic[0]
