@@ -39,6 +39,18 @@ def ray_box(o: wp.vec3, d: wp.vec3, lo: wp.vec3, hi: wp.vec3):
     return t0, t1
 
 
+@wp.func
+def box_exit(o: wp.vec3, d: wp.vec3, inv_d: wp.vec3, lo: wp.vec3, hi: wp.vec3) -> float:
+    """Parametric exit of ray ``o + t d`` from a box it is inside; ``inv_d`` = 1 / d."""
+    t = float(1.0e30)
+    for a in range(3):
+        if d[a] > 0.0:
+            t = wp.min(t, (hi[a] - o[a]) * inv_d[a])
+        elif d[a] < 0.0:
+            t = wp.min(t, (lo[a] - o[a]) * inv_d[a])
+    return t
+
+
 #: Work items walk the image in BLOCK × BLOCK pixel blocks: neighbouring rays read neighbouring voxels, so a
 #: CPU thread (and a CUDA warp) keeps its voxels in cache; a row-major walk evicts them between rows.
 BLOCK = 8

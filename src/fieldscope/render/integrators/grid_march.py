@@ -27,7 +27,7 @@ from ...fields.grid import (
 )
 from ..camera import CameraParams
 from ..transfer import TransferParams, classify, classify_step
-from .common import MarchParams, block_pixel, pixel_ray, ray_box
+from .common import MarchParams, block_pixel, box_exit, pixel_ray, ray_box
 
 
 @kernel_factory(variants=product(("nearest", "trilinear"), (False, True)))
@@ -73,7 +73,7 @@ def grid_dvr_kernel(interpolation: str, skip_empty: bool) -> wp.Kernel:
                     c = ov + dv * (ts + js * (wp.min(ts + dt, t1) - ts))
                     b = brick_of(g, c)
                     blo, bhi = brick_box(g, b)
-                    bt0, bt1 = ray_box(ov, dv, blo, bhi)
+                    bt1 = box_exit(ov, dv, inv_dv, blo, bhi)
                     past = int(wp.ceil((bt1 - t0) / dt - js))  # first sample beyond the brick
                     if g.empty[b[0], b[1], b[2]] != wp.uint8(0):
                         # One sample early, so that rounding never skips a sample outside the brick.
