@@ -53,7 +53,7 @@ def main(argv=None) -> list[Path]:
     written = []
     for name, scene in scenes(a.size).items():
         result = fs.render(scene, device=a.device)
-        written.append(result.save(a.out / f"{name}.png"))
+        written.append(result.save(a.out / f"{name}.png", relative_data=True))
         print(f"{name}: {result.seconds:.2f} s on {result.device}")
     return written
 

@@ -40,6 +40,20 @@ def test_gallery(tmp_path):
     for path in written:
         image = np.asarray(Image.open(path))
         assert image.shape[:2] == (48, 48) and image.max() > 60, path  # not blank
+    # The gallery's sessions point at the data relatively, and redraw their images exactly.
+    import fieldscope as fs
+
+    scene = fs.Scene.load(written[0])
+    assert np.array_equal(fs.render(scene).rgb8(), np.asarray(Image.open(written[0])))
+
+
+def test_committed_gallery_redraws_exactly():
+    import fieldscope as fs
+
+    png = ROOT / "docs" / "gallery" / "headsq_mip.png"
+    data_file("grid/headsq/quarter.nhdr")
+    scene = fs.Scene.load(png)
+    assert np.array_equal(fs.render(scene, device="cpu").rgb8(), np.asarray(Image.open(png)))
 
 
 @pytest.mark.parametrize("session", sorted((ROOT / "examples" / "sessions").glob("*.json")))

@@ -8,6 +8,7 @@ device; the result carries the linear image, the 8-bit picture and the timing.
 from __future__ import annotations
 
 import json
+import os
 import time
 from dataclasses import dataclass
 from dataclasses import field as dc_field
@@ -122,10 +123,21 @@ class RenderResult:
         d.update(self.extra)
         return d
 
-    def save(self, path: str | Path) -> Path:
-        """Write the PNG with the scene embedded."""
+    def save(self, path: str | Path, relative_data: bool = False) -> Path:
+        """Write the PNG with the scene embedded.
+
+        With ``relative_data`` the embedded data path is relative to the PNG's folder, so an image and its
+        data can move together (as the README gallery does with ``../shared/data``).
+        """
+        scene = self.scene
+        if relative_data and scene.data.path:
+            from ..io import split_dataset_path
+
+            file, dataset = split_dataset_path(scene.data.path)
+            rel = os.path.relpath(file, Path(path).resolve().parent) + (f":{dataset}" if dataset else "")
+            scene = scene.model_copy(update=dict(data=scene.data.model_copy(update=dict(path=rel))))
         meta = {"field": self.field_name, "units": self.units, "render": self.info()}
-        return write_png(path, self.rgb8(), self.scene.to_json(indent=None), extra=meta)
+        return write_png(path, self.rgb8(), scene.to_json(indent=None), extra=meta)
 
 
 def _image_range(tf, image: np.ndarray, auto_lo: bool, auto_hi: bool):
