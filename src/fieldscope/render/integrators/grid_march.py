@@ -3,10 +3,15 @@
 Each ray is cut into segments of length ``step`` (the last one shortened to end at the exit of the
 bounds); one sample per segment is classified by the transfer function into colour c and extinction σ and
 composited front to back with α = 1 − exp(−σ Δt) (exact for piecewise-constant σ, so the result does
-not depend on the step for a constant slab). Rays stop when the transmittance drops below
-``min_transmittance``. With ``skip_empty`` the walk jumps over macrocells whose value range is
-transparent (:mod:`fieldscope.fields.grid`), to the first sample past the brick, so the image is
-unchanged.
+not depend on the step for a constant slab). Full-length segments read α from the step LUT baked for Δt
+(:func:`~fieldscope.render.transfer.classify_step`); the last, shorter one computes it. Rays stop when
+the transmittance drops below ``min_transmittance``.
+
+With ``skip_empty`` the walk goes one macrocell at a time and jumps over those whose value range is
+transparent (:mod:`fieldscope.fields.grid`) to the first sample past them, so the image is unchanged.
+Trilinear samples inside one cell of the stencil come from the cell's exact cubic along the ray
+(:func:`~fieldscope.fields.grid.ray_cubic`), rebuilt only when the ray leaves the cell (Amanatides & Woo
+1987 for the cell exits).
 """
 
 # No "from __future__ import annotations": Warp evaluates kernel annotations, closures included.
