@@ -212,3 +212,44 @@ def test_hdf5_dataset_through_the_cli_and_its_session(tmp_path, capsys, monkeypa
     monkeypatch.chdir(ROOT)
     assert run(capsys, "render", "--session", str(out), "-o", str(tmp_path / "again.png"))[0] == 0
     assert np.array_equal(np.asarray(Image.open(out)), np.asarray(Image.open(tmp_path / "again.png")))
+
+
+def test_session_with_its_own_file_keeps_its_transfer_function(tmp_path, capsys):
+    session = ROOT / "examples" / "sessions" / "vis_male_bone_skin.json"
+    ct = data_file("grid/vis_male_128x256x256_uint8.raw")
+    out = tmp_path / "h.png"
+    code, stdout, _ = run(
+        capsys,
+        "render",
+        str(ct),
+        "--session",
+        str(session),
+        "--frames",
+        "1",
+        "--width",
+        "32",
+        "--height",
+        "32",
+        "--json",
+        "-o",
+        str(out),
+    )
+    assert code == 0 and (json.loads(stdout)["vmin"], json.loads(stdout)["vmax"]) == (0.0, 255.0)
+    tooth = data_file("grid/tooth_103x94x161_uint8.raw")  # other data: the range is the new data's own
+    code, stdout, _ = run(
+        capsys,
+        "render",
+        str(tooth),
+        "--session",
+        str(session),
+        "--frames",
+        "1",
+        "--width",
+        "32",
+        "--height",
+        "32",
+        "--json",
+        "-o",
+        str(out),
+    )
+    assert code == 0 and json.loads(stdout)["vmax"] != 255.0

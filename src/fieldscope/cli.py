@@ -113,10 +113,9 @@ def _scene_from_args(a):
         upd_data["field"] = a.field
     if a.part is not None:
         upd_data["part"] = a.part
-    new_data = bool(a.file or a.demo)
-    data = scene.data.model_copy(update=upd_data) if upd_data else scene.data
-    if new_data:  # framing and range saved for other data no longer apply
-        data = DataSource(**{**data.model_dump(), **upd_data})
+    data = DataSource(**{**scene.data.model_dump(), **upd_data})
+    # Framing and range saved in a session for other data no longer apply; for the same data they do.
+    new_data = data.model_dump() != scene.data.model_dump()
 
     r = {
         k: v
