@@ -49,7 +49,7 @@ def _render_parser(sub) -> None:
     src.add_argument("--demo", help="built-in demo: shells (default), marschner_lobb")
     src.add_argument("--session", metavar="S", help="scene to reproduce: a .json session or a fieldscope PNG")
     src.add_argument("--field", help="field (dataset) name, for files with several")
-    src.add_argument("--part", choices=["gas", "dm", "stars"], help="particle type (particle files)")
+    src.add_argument("--part", help="particle type: gas (default), dm, stars; PySPH: an array name or all")
     how = p.add_argument_group("rendering")
     how.add_argument("--mode", choices=["dvr", "mip", "projection", "slice"], help="image kind (default dvr)")
     how.add_argument("--renderer", help="renderer name (default: the best for the field and mode)")

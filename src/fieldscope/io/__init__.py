@@ -1,8 +1,8 @@
 """Readers, chosen by sniffing the file.
 
 ``load(path)`` returns a :class:`~fieldscope.fields.Field`; ``describe(path)`` returns what
-``fieldscope info`` prints. Grid formats live in :mod:`.grid_formats`; particle and cell formats join
-here as their field kinds arrive.
+``fieldscope info`` prints. Grid formats live in :mod:`.grid_formats`, SPH particle formats in
+:mod:`.sph_formats`.
 """
 
 from __future__ import annotations
@@ -10,7 +10,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from ..errors import DataError, InvalidParameterError
-from . import grid_formats
+from . import grid_formats, sph_formats
 
 __all__ = ["load", "describe", "split_dataset_path"]
 
@@ -48,20 +48,52 @@ def load(path: str | Path, field: str | None = None, **options):
     """
     file, dataset = split_dataset_path(path)
     _check_exists(file)
+    reader = _particle_reader(file) if dataset is None else None
+    if reader is not None:
+        return reader(file, field=field, **options)
     reader = grid_formats.reader_for(file)
     if reader is None:
-        raise DataError(f"{file}: unrecognised file format (supported: {grid_formats.SUPPORTED})")
+        raise DataError(f"{file}: unrecognised file format (supported: {SUPPORTED})")
     part = options.pop("part", None)
     if part is not None:
         raise InvalidParameterError(f"{file}: --part {part} applies to particle files; this is a regular grid")
     return reader(file, dataset=dataset, field=field, **options)
 
 
+SUPPORTED = "SWIFT/Gadget/Arepo HDF5, PySPH HDF5, TIPSY, Gadget-2 binary; " + grid_formats.SUPPORTED
+
+
+def _particle_reader(file: Path):
+    """The SPH reader for ``file``, or None when it is not a particle file."""
+    if grid_formats.is_hdf5(file):
+        import h5py
+
+        try:
+            with h5py.File(file, "r") as h5:
+                if sph_formats.is_gadget_hdf5(h5):
+                    return sph_formats.read_gadget_hdf5
+                if sph_formats.is_pysph(h5):
+                    return sph_formats.read_pysph
+        except OSError as e:
+            raise DataError(f"{file}: cannot open HDF5 file ({e})") from None
+        return None
+    if grid_formats.reader_for(file) is not None:
+        return None
+    if sph_formats.gadget_binary_format(file):
+        return sph_formats.read_gadget_binary
+    if sph_formats.tipsy_header(file):
+        return sph_formats.read_tipsy
+    return None
+
+
 def describe(path: str | Path) -> dict:
     """A summary of ``path``: kind, dimensions, fields, units, bounds."""
     file, dataset = split_dataset_path(path)
     _check_exists(file)
-    if grid_formats.is_hdf5(file) and dataset is None:
+    reader = _particle_reader(file) if dataset is None else None
+    if reader is sph_formats.read_gadget_hdf5:
+        return {"file": str(file), **sph_formats.describe_gadget_hdf5(file), **load(path).describe()}
+    if reader is None and grid_formats.is_hdf5(file) and dataset is None:
         return grid_formats.describe_hdf5(file)
     d = load(path).describe()
     d["file"] = str(file)

@@ -1,0 +1,444 @@
+"""SPH particle readers: SWIFT and Gadget/Arepo HDF5, Gadget-2 binary (formats 1 and 2), PySPH HDF5, TIPSY.
+
+Each returns a :class:`~fieldscope.fields.sph.SphField` for one particle type (``part``: ``gas``, ``dm``,
+``stars``; for PySPH the particle array's name, or ``all`` for every array with its index as phase id),
+with smoothing lengths converted to kernel support radii by the code's convention
+(:mod:`fieldscope.sph.kernels`) and units recorded as the file defines them.
+"""
+
+from __future__ import annotations
+
+import struct
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import DataError, FieldNotFoundError, InvalidParameterError
+from ..fields.sph import SphField
+from ..sph.kernels import SUPPORT, check_kernel, swift_support
+
+PART_TYPES = {"gas": 0, "dm": 1, "stars": 4}
+_SKIP = {"particleids", "coordinates", "masses", "smoothinglength", "smoothinglengths", "densities", "density"}
+
+#: Gadget-2's default internal units (Springel 2005): kpc/h, 1e10 Msun/h, km/s.
+GADGET_UNITS = {
+    "length": "kpc/h",
+    "masses": "1e10 Msun/h",
+    "density": "1e10 Msun/h / (kpc/h)^3",
+    "velocities": "km/s",
+    "internal_energy": "(km/s)^2",
+    "smoothing_length": "kpc/h",
+}
+
+
+def _part_index(part: str | None) -> tuple[str, int]:
+    part = (part or "gas").lower()
+    if part not in PART_TYPES:
+        raise InvalidParameterError(f"unknown particle type '{part}' (use gas, dm or stars)")
+    return part, PART_TYPES[part]
+
+
+# --------------------------------------------------------------------------------------- HDF5 (Gadget family)
+def is_gadget_hdf5(h5) -> bool:
+    return "Header" in h5 and any(k.startswith("PartType") for k in h5)
+
+
+def _cgs_units(h5) -> dict:
+    """Units of a SWIFT snapshot from its ``Units`` group (cgs factors), as readable strings."""
+    attrs = {k: float(np.ravel(v)[0]) for k, v in h5["Units"].attrs.items()}
+    length = attrs.get("Unit length in cgs (U_L)", 1.0)
+    mass = attrs.get("Unit mass in cgs (U_M)", 1.0)
+    time = attrs.get("Unit time in cgs (U_t)", 1.0)
+    names = {3.0857e21: "kpc", 3.0857e24: "Mpc", 3.0857e18: "pc", 1.0: "cm"}
+    lname = next((n for v, n in names.items() if abs(length / v - 1) < 2e-3), f"{length:.6g} cm")
+    mnames = {1.989e43: "1e10 Msun", 1.989e33: "Msun", 1.0: "g"}
+    mname = next((n for v, n in mnames.items() if abs(mass / v - 1) < 2e-3), f"{mass:.6g} g")
+    vel = length / time
+    vname = "km/s" if abs(vel / 1e5 - 1) < 2e-3 else f"{vel:.6g} cm/s"
+    return {
+        "length": lname,
+        "masses": mname,
+        "density": f"{mname} / {lname}^3",
+        "velocities": vname,
+        "internal_energy": f"({vname})^2",
+        "smoothing_length": lname,
+    }
+
+
+def _swift_kernel(h5) -> str:
+    text = ""
+    for group in ("HydroScheme", "Parameters"):
+        if group in h5:
+            text = str(h5[group].attrs.get("Kernel function", b"")).lower()
+            if text:
+                break
+    for key, name in (
+        ("wendland c2", "wendland_c2"),
+        ("wendland c4", "wendland_c4"),
+        ("wendland c6", "wendland_c6"),
+        ("quartic", "quartic"),
+        ("quintic", "quintic"),
+    ):
+        if key in text:
+            return name
+    return "cubic"
+
+
+def read_gadget_hdf5(
+    path: Path, part: str | None = None, field: str | None = None, kernel: str | None = None, **_
+) -> SphField:
+    """SWIFT, Gadget and Arepo HDF5 snapshots (``PartType<N>`` groups)."""
+    import h5py
+
+    part, index = _part_index(part)
+    try:
+        h5 = h5py.File(path, "r")
+    except OSError as e:
+        raise DataError(f"{path}: cannot open HDF5 file ({e})") from None
+    with h5:
+        group = f"PartType{index}"
+        present = [k for k in h5 if k.startswith("PartType")]
+        if group not in h5:
+            have = ", ".join(n for n, i in PART_TYPES.items() if f"PartType{i}" in h5) or "none"
+            raise DataError(f"{path}: no {part} particles ({group}); particle types present: {have}")
+        g = h5[group]
+        swift = "Units" in h5
+        units = _cgs_units(h5) if swift else dict(GADGET_UNITS)
+        header = dict(h5["Header"].attrs)
+        try:
+            data = {name.lower(): g[name][...] for name in g if isinstance(g[name], h5py.Dataset)}
+        except OSError as e:
+            raise DataError(f"{path}: {group} cannot be read (truncated or corrupt: {e})") from None
+        if "coordinates" not in data:
+            raise DataError(f"{path}: {group} has no Coordinates")
+        n = len(data["coordinates"])
+        if "masses" in data:
+            masses = data["masses"]
+        else:
+            table = np.ravel(header.get("MassTable", np.zeros(6)))
+            if index >= len(table) or table[index] == 0:
+                raise DataError(f"{path}: {group} has no Masses and MassTable gives none")
+            masses = np.full(n, float(table[index]))
+        densities = data.get("densities", data.get("density"))
+        h = data.get("smoothinglength", data.get("smoothinglengths"))
+        meta = {"format": "swift" if swift else "gadget-hdf5", "parts_in_file": present}
+        if swift:
+            kernel = check_kernel(kernel or _swift_kernel(h5))
+            factor = swift_support(kernel)
+            convention = f"SWIFT: H = {factor} h ({kernel})"
+        else:
+            kernel = check_kernel(kernel or "cubic")
+            factor = SUPPORT["gadget"]
+            convention = "Gadget/Arepo: H = h"
+        if h is not None:
+            support = factor * np.asarray(h, dtype=np.float64)
+        elif densities is not None:
+            # Arepo gas cells as particles: the sphere of the cell's volume, doubled (yt's convention).
+            volume = np.asarray(masses, dtype=np.float64) / np.asarray(densities, dtype=np.float64)
+            support = 2.0 * (3.0 * volume / (4.0 * np.pi)) ** (1.0 / 3.0)
+            convention = "Arepo cells: H = 2 (3V / 4π)^(1/3), V = m / ρ"
+        else:
+            raise DataError(f"{path}: {group} has no SmoothingLength (and no Density to derive one)")
+        attributes = {k: v for k, v in data.items() if k not in _SKIP and v.ndim in (1, 2) and len(v) == n}
+        box = header.get("BoxSize")
+        meta.update(support_convention=convention, redshift=float(np.ravel(header.get("Redshift", [0.0]))[0]))
+    return SphField(
+        data["coordinates"],
+        support,
+        masses,
+        attributes=attributes,
+        densities=densities,
+        kernel=kernel,
+        field=field,
+        units=units,
+        length_units=units["length"],
+        box=None if box is None else np.ravel(box),
+        part=part,
+        source=str(path),
+        meta=meta,
+    )
+
+
+def describe_gadget_hdf5(path: Path) -> dict:
+    import h5py
+
+    with h5py.File(path, "r") as h5:
+        parts = {
+            name: int(h5[f"PartType{i}/Coordinates"].shape[0])
+            for name, i in PART_TYPES.items()
+            if f"PartType{i}/Coordinates" in h5
+        }
+    return {"parts": parts}
+
+
+# --------------------------------------------------------------------------------------- PySPH
+def is_pysph(h5) -> bool:
+    return "particles" in h5 and all("arrays" in h5["particles"][k] for k in h5["particles"])
+
+
+def read_pysph(
+    path: Path, part: str | None = None, field: str | None = None, kernel: str | None = None, **_
+) -> SphField:
+    """PySPH HDF5 output: ``particles/<array>/arrays/<prop>``; ``part`` = an array name or ``all``.
+
+    The default part is ``fluid`` when present (``gas`` is taken to mean it too). With ``all`` every array
+    with particles is read and its position in the file becomes the phase id.
+    """
+    import h5py
+
+    with h5py.File(path, "r") as h5:
+        arrays = {k: h5["particles"][k]["arrays"] for k in h5["particles"]}
+        nonempty = [k for k, a in arrays.items() if "x" in a and a["x"].shape[0] > 0]
+        wanted = (part or "fluid").lower()
+        if wanted == "gas":
+            wanted = "fluid"
+        names = nonempty if wanted == "all" else [k for k in nonempty if k.lower() == wanted]
+        if not names:
+            raise DataError(f"{path}: no particle array '{part or 'fluid'}' (arrays: {', '.join(nonempty)}, all)")
+        chunks = []
+        for phase, name in enumerate(names):
+            a = arrays[name]
+            for req in ("x", "y", "z", "h", "m"):
+                if req not in a or a[req].shape[0] != a["x"].shape[0]:
+                    raise DataError(f"{path}: particle array '{name}' has no property '{req}'")
+            n = a["x"].shape[0]
+            props = {
+                k: a[k][...] for k in a if a[k].shape[:1] == (n,) and k not in ("x", "y", "z", "gid", "pid", "tag")
+            }
+            chunks.append((phase, nonempty.index(name), np.stack([a["x"][...], a["y"][...], a["z"][...]], 1), props))
+    common = set.intersection(*(set(p) for _, _, _, p in chunks))
+    cat = {k: np.concatenate([p[k] for *_, p in chunks]) for k in common}
+    positions = np.concatenate([c[2] for c in chunks])
+    phase = np.concatenate([np.full(len(c[2]), c[1], dtype=np.int32) for c in chunks])
+    kernel = check_kernel(kernel or "cubic")
+    densities = cat.pop("rho", None)
+    support = SUPPORT["pysph"] * cat.pop("h")
+    masses = cat.pop("m")
+    attributes = {k: v for k, v in cat.items() if v.ndim == 1}
+    if {"u", "v", "w"} <= attributes.keys():
+        attributes["velocities"] = np.stack([attributes.pop("u"), attributes.pop("v"), attributes.pop("w")], 1)
+    if "p" in attributes:
+        attributes["pressure"] = attributes.pop("p")
+    meta = {
+        "format": "pysph",
+        "arrays": nonempty,
+        "support_convention": "PySPH: H = 2 h",
+        "phase_names": {int(nonempty.index(n)): n for n in names},
+    }
+    return SphField(
+        positions,
+        support,
+        masses,
+        attributes=attributes,
+        densities=densities,
+        phase=phase if len(names) > 1 else None,
+        kernel=kernel,
+        field=field,
+        part=wanted,
+        source=str(path),
+        meta=meta,
+    )
+
+
+# --------------------------------------------------------------------------------------- TIPSY
+_TIPSY_GAS = ["mass", "x", "y", "z", "vx", "vy", "vz", "rho", "temp", "hsmooth", "metals", "phi"]
+_TIPSY_DARK = ["mass", "x", "y", "z", "vx", "vy", "vz", "eps", "phi"]
+_TIPSY_STAR = ["mass", "x", "y", "z", "vx", "vy", "vz", "metals", "tform", "eps", "phi"]
+
+
+def tipsy_header(path: Path):
+    """(endian, header size, nsph, ndark, nstar) of a TIPSY file, or None if it is not one."""
+    size = path.stat().st_size
+    with open(path, "rb") as f:
+        raw = f.read(32)
+    if len(raw) < 28:
+        return None
+    for endian in (">", "<"):
+        _, nbodies, ndim, nsph, ndark, nstar = struct.unpack(endian + "diiiii", raw[:28])
+        if ndim == 3 and nbodies == nsph + ndark + nstar and min(nsph, ndark, nstar) >= 0:
+            body = nsph * 48 + ndark * 36 + nstar * 44
+            for header in (32, 28):
+                if size == header + body:
+                    return endian, header, nsph, ndark, nstar
+            raise DataError(f"{path}: TIPSY file is {size} bytes, its header says {32 + body} (truncated?)")
+    return None
+
+
+def read_tipsy(
+    path: Path, part: str | None = None, field: str | None = None, kernel: str | None = None, **_
+) -> SphField:
+    """TIPSY standard binary, either endianness (gas: mass, pos, vel, rho, temp, hsmooth, metals, phi)."""
+    info = tipsy_header(path)
+    if info is None:
+        raise DataError(f"{path}: not a TIPSY file")
+    endian, header, nsph, ndark, nstar = info
+    part, _ = _part_index(part)
+    layout = {
+        "gas": (_TIPSY_GAS, 0, nsph),
+        "dm": (_TIPSY_DARK, nsph * 48, ndark),
+        "stars": (_TIPSY_STAR, nsph * 48 + ndark * 36, nstar),
+    }[part]
+    names, offset, n = layout
+    if n == 0:
+        raise DataError(f"{path}: no {part} particles (gas {nsph}, dm {ndark}, stars {nstar})")
+    dt = np.dtype([(k, endian + "f4") for k in names])
+    rec = np.fromfile(path, dtype=dt, count=n, offset=header + offset)
+    positions = np.stack([rec["x"], rec["y"], rec["z"]], 1)
+    if part != "gas":
+        raise DataError(f"{path}: {part} particles have no smoothing lengths in TIPSY (only gas does)")
+    kernel = check_kernel(kernel or "cubic")
+    attributes = {
+        "velocities": np.stack([rec["vx"], rec["vy"], rec["vz"]], 1),
+        "temperature": rec["temp"],
+        "metals": rec["metals"],
+        "potential": rec["phi"],
+    }
+    return SphField(
+        positions,
+        SUPPORT["changa"] * rec["hsmooth"].astype(np.float64),
+        rec["mass"],
+        attributes=attributes,
+        densities=rec["rho"],
+        kernel=kernel,
+        field=field,
+        part=part,
+        units={"temperature": "K"},
+        source=str(path),
+        meta={
+            "format": f"tipsy ({'big' if endian == '>' else 'little'}-endian)",
+            "support_convention": "ChaNGa/Gasoline: H = 2 hsmooth",
+        },
+    )
+
+
+# --------------------------------------------------------------------------------------- Gadget-2 binary
+def gadget_binary_format(path: Path) -> int | None:
+    """1 or 2 for a Gadget-2 binary snapshot, None otherwise."""
+    with open(path, "rb") as f:
+        raw = f.read(16)
+    if len(raw) >= 4:
+        first = struct.unpack("<i", raw[:4])[0]
+        if first == 256:
+            return 1
+        if first == 8 and raw[4:8] == b"HEAD":
+            return 2
+    return None
+
+
+def _records(path: Path):
+    """Fortran records of a little-endian Gadget file: list of (offset, size)."""
+    data = path.read_bytes()
+    out, off = [], 0
+    while off < len(data):
+        if off + 4 > len(data):
+            raise DataError(f"{path}: file ends inside a record marker (truncated)")
+        size = struct.unpack("<i", data[off : off + 4])[0]
+        end = off + 4 + size
+        if size < 0 or end + 4 > len(data) or struct.unpack("<i", data[end : end + 4])[0] != size:
+            raise DataError(f"{path}: Fortran record at byte {off} is truncated or corrupt")
+        out.append((off + 4, size))
+        off = end + 4
+    return data, out
+
+
+def read_gadget_binary(
+    path: Path, part: str | None = None, field: str | None = None, kernel: str | None = None, **_
+) -> SphField:
+    """Gadget-2 binary snapshot, format 1 (unnamed blocks in Springel's order) or 2 (named blocks)."""
+    fmt = gadget_binary_format(path)
+    data, recs = _records(path)
+    if fmt == 2:  # (label record, block record) pairs
+        blocks = {
+            data[o : o + 4].decode("ascii", "replace").strip(): recs[i + 1]
+            for i, (o, s) in enumerate(recs[:-1])
+            if s == 8 and i % 2 == 0
+        }
+        head = blocks.pop("HEAD")
+        order = list(blocks)
+    else:
+        head, rest = recs[0], recs[1:]
+        order, blocks = [], {}
+    o, _ = head
+    npart = np.array(struct.unpack("<6i", data[o : o + 24]))
+    massarr = np.array(struct.unpack("<6d", data[o + 24 : o + 72]))
+    redshift = struct.unpack("<d", data[o + 80 : o + 88])[0]
+    box = struct.unpack("<d", data[o + 128 : o + 136])[0]
+    ntot = int(npart.sum())
+    if fmt == 1:
+        names = ["POS", "VEL", "ID"]
+        if np.any((massarr == 0) & (npart > 0)):
+            names.append("MASS")
+        names += ["U", "RHO", "HSML"]
+        for i, rec in enumerate(rest):
+            blocks[names[i] if i < len(names) else f"BLOCK{i + 1}"] = rec
+        order = list(blocks)
+    part, index = _part_index(part)
+    n = int(npart[index])
+    if n == 0:
+        have = ", ".join(f"{k} {npart[i]}" for k, i in PART_TYPES.items())
+        raise DataError(f"{path}: no {part} particles ({have})")
+    first = int(npart[:index].sum())
+
+    def block(name, per_particle_of):
+        if name not in blocks:
+            raise FieldNotFoundError(f"{path}: no {name} block (blocks: {', '.join(order)})")
+        off, size = blocks[name]
+        count = int(per_particle_of.sum())
+        width = size // count
+        if size % count:
+            raise DataError(f"{path}: block {name} has {size} bytes for {count} particles")
+        return off, width
+
+    off, width = block("POS", npart)
+    dtype = "<f8" if width == 24 else "<f4"
+    pos = np.frombuffer(data, dtype=dtype, count=3 * ntot, offset=off).reshape(ntot, 3)[first : first + n]
+    if massarr[index] > 0:
+        masses = np.full(n, massarr[index])
+    else:
+        with_mass = np.where(massarr == 0, npart, 0)
+        off, width = block("MASS", with_mass)
+        m = np.frombuffer(data, dtype="<f8" if width == 8 else "<f4", count=int(with_mass.sum()), offset=off)
+        start = int(with_mass[:index].sum())
+        masses = m[start : start + n]
+    attributes = {}
+    off, width = block("VEL", npart)
+    attributes["velocities"] = np.frombuffer(data, dtype=dtype, count=3 * ntot, offset=off).reshape(ntot, 3)[
+        first : first + n
+    ]
+    if index != 0:
+        raise DataError(f"{path}: {part} particles have no smoothing lengths in Gadget-2 files (only gas does)")
+    extra = {}
+    for name in order:
+        if name in ("POS", "VEL", "ID", "MASS"):
+            continue
+        off, size = blocks[name]
+        if size in (4 * n, 8 * n):
+            extra[name] = np.frombuffer(data, dtype="<f4" if size == 4 * n else "<f8", count=n, offset=off)
+    for required in ("RHO", "HSML"):
+        if required not in extra:
+            raise FieldNotFoundError(f"{path}: gas has no {required} block (blocks: {', '.join(order)})")
+    if "U" in extra:
+        attributes["internal_energy"] = extra.pop("U")
+    densities = extra.pop("RHO")
+    support = SUPPORT["gadget"] * extra.pop("HSML").astype(np.float64)
+    attributes.update({k.lower(): v for k, v in extra.items()})
+    return SphField(
+        pos,
+        support,
+        masses,
+        attributes=attributes,
+        densities=densities,
+        kernel=check_kernel(kernel or "cubic"),
+        field=field,
+        units=dict(GADGET_UNITS),
+        length_units="kpc/h",
+        box=box,
+        part=part,
+        source=str(path),
+        meta={
+            "format": f"gadget-2 binary (format {fmt})",
+            "redshift": redshift,
+            "support_convention": "Gadget: H = h",
+            "blocks": order,
+        },
+    )

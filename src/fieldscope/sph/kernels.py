@@ -1,0 +1,206 @@
+"""SPH smoothing kernels: 3-D normalised, written once for the host (numpy) and the device (Warp).
+
+Every kernel is expressed on its **support radius** H: W(r, H) = σ w(r/H) / H³ with w = 0 for r ≥ H and
+∫ W dV = 1. Codes differ in what they store as "smoothing length" h, so a reader converts its h to H with
+the code's convention (:data:`SUPPORT`): Gadget and Arepo store H itself; Phantom, Splash, sarracen, PySPH and
+ChaNGa/Gasoline use H = 2h for the cubic spline; SWIFT stores h with H = γ_K h (γ_K from Dehnen & Aly 2012,
+Table 1, as SWIFT's kernel_hydro.h uses).
+
+Kernels (Dehnen & Aly 2012, MNRAS 425, 1068; Monaghan 1985 for the B-splines; Wendland 1995):
+
+* ``cubic`` (M4), ``quartic`` (M5), ``quintic`` (M6) B-splines;
+* ``wendland_c2``, ``wendland_c4``, ``wendland_c6``.
+
+Projections need the kernel's line integral F(b) = ∫ w(√(b² + z²)) dz through impact parameter b (in units
+of H), so that a particle's column density is m F(b/H) σ / H². :func:`line_integral_table` tabulates σF.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import warp as wp
+
+from ..errors import InvalidParameterError
+
+
+def _pos(x):
+    return np.maximum(x, 0.0)
+
+
+def _cubic(q):
+    return np.where(q < 0.5, 1 - 6 * q**2 + 6 * q**3, 2 * _pos(1 - q) ** 3)
+
+
+def _quartic(q):
+    return _pos(1 - q) ** 4 - 5 * _pos(0.6 - q) ** 4 + 10 * _pos(0.2 - q) ** 4
+
+
+def _quintic(q):
+    return _pos(1 - q) ** 5 - 6 * _pos(2 / 3 - q) ** 5 + 15 * _pos(1 / 3 - q) ** 5
+
+
+def _wendland_c2(q):
+    return _pos(1 - q) ** 4 * (1 + 4 * q)
+
+
+def _wendland_c4(q):
+    return _pos(1 - q) ** 6 * (1 + 6 * q + 35 / 3 * q**2)
+
+
+def _wendland_c6(q):
+    return _pos(1 - q) ** 8 * (1 + 8 * q + 25 * q**2 + 32 * q**3)
+
+
+#: name -> (w(q) on the host, 3-D normalisation σ, SWIFT's γ_K = H / h)
+KERNELS = {
+    "cubic": (_cubic, 8 / math.pi, 1.825742),
+    "quartic": (_quartic, 2.5**7 / (20 * math.pi), 2.018932),
+    "quintic": (_quintic, 3.0**8 / (120 * math.pi), 2.195775),
+    "wendland_c2": (_wendland_c2, 21 / (2 * math.pi), 1.936492),
+    "wendland_c4": (_wendland_c4, 495 / (32 * math.pi), 2.207940),
+    "wendland_c6": (_wendland_c6, 1365 / (64 * math.pi), 2.449490),
+}
+
+#: Support conventions: what each code's smoothing length means, as H / h for its default kernel.
+SUPPORT = {
+    "gadget": 1.0,  # Gadget-2/3/4, Arepo: h is the support radius
+    "phantom": 2.0,  # Phantom, Splash, sarracen: support 2h
+    "pysph": 2.0,  # PySPH CubicSpline: radius_scale 2
+    "changa": 2.0,  # ChaNGa / Gasoline TIPSY hsmooth: support 2h
+}
+
+
+def check_kernel(name: str) -> str:
+    if name not in KERNELS:
+        raise InvalidParameterError(f"unknown SPH kernel '{name}' (available: {', '.join(KERNELS)})")
+    return name
+
+
+def swift_support(kernel: str) -> float:
+    """SWIFT's H / h for ``kernel``."""
+    return KERNELS[check_kernel(kernel)][2]
+
+
+def w(kernel: str, q) -> np.ndarray:
+    """Normalised kernel σ w(q) (float64): W(r, H) = w(kernel, r / H) / H³."""
+    fn, sigma, _ = KERNELS[check_kernel(kernel)]
+    q = np.asarray(q, dtype=np.float64)
+    return np.where(q < 1.0, sigma * fn(np.minimum(q, 1.0)), 0.0)
+
+
+def line_integral(kernel: str, b) -> np.ndarray:
+    """σ F(b): the normalised kernel integrated along a line at impact parameter ``b`` (units of H).
+
+    Gauss–Legendre quadrature in z between the points where r = √(b² + z²) crosses the kernels'
+    breakpoints, so each piece is a polynomial-like smooth integrand (float64, ~1e-12 relative).
+    """
+    b = np.atleast_1d(np.asarray(b, dtype=np.float64))
+    breaks = np.array([0.0, 0.2, 1 / 3, 0.5, 0.6, 2 / 3, 1.0])
+    x, wts = np.polynomial.legendre.leggauss(64)
+    out = np.zeros_like(b)
+    for i, bi in enumerate(b):
+        if bi >= 1.0:
+            continue
+        zs = np.sqrt(np.maximum(breaks[breaks > bi] ** 2 - bi * bi, 0.0))
+        edges = np.unique(np.concatenate([[0.0], zs]))
+        for lo, hi in zip(edges[:-1], edges[1:], strict=True):
+            z = lo + 0.5 * (x + 1.0) * (hi - lo)
+            out[i] += np.sum(w(kernel, np.sqrt(bi * bi + z * z)) * wts) * 0.5 * (hi - lo)
+    return 2.0 * out
+
+
+def line_integral_table(kernel: str, n: int = 1024) -> np.ndarray:
+    """σF tabulated at b = i / (n − 1), i = 0 … n − 1 (float32), for linear interpolation on the device."""
+    return line_integral(kernel, np.linspace(0.0, 1.0, n)).astype(np.float32)
+
+
+# ----------------------------------------------------------------------------------------------- device
+@wp.func
+def w_cubic(q: float) -> float:
+    """σ w(q) of the M4 cubic spline (support q < 1)."""
+    r = float(0.0)
+    if q < 0.5:
+        r = 1.0 - 6.0 * q * q + 6.0 * q * q * q
+    elif q < 1.0:
+        t = 1.0 - q
+        r = 2.0 * t * t * t
+    return r * 2.5464790894703255  # 8 / π
+
+
+@wp.func
+def w_quartic(q: float) -> float:
+    """σ w(q) of the M5 quartic spline."""
+    r = float(0.0)
+    if q < 1.0:
+        t = 1.0 - q
+        r = t * t * t * t
+        if q < 0.6:
+            t = 0.6 - q
+            r = r - 5.0 * t * t * t * t
+            if q < 0.2:
+                t = 0.2 - q
+                r = r + 10.0 * t * t * t * t
+    return r * 9.71404681957369  # 2.5⁷ / (20 π)
+
+
+@wp.func
+def w_quintic(q: float) -> float:
+    """σ w(q) of the M6 quintic spline."""
+    r = float(0.0)
+    if q < 1.0:
+        t = 1.0 - q
+        r = t * t * t * t * t
+        if q < 2.0 / 3.0:
+            t = 2.0 / 3.0 - q
+            r = r - 6.0 * t * t * t * t * t
+            if q < 1.0 / 3.0:
+                t = 1.0 / 3.0 - q
+                r = r + 15.0 * t * t * t * t * t
+    return r * 17.403593027098758  # 3⁸ / (120 π)
+
+
+@wp.func
+def w_wendland_c2(q: float) -> float:
+    """σ w(q) of the Wendland C2 kernel."""
+    r = float(0.0)
+    if q < 1.0:
+        t = 1.0 - q
+        t2 = t * t
+        r = t2 * t2 * (1.0 + 4.0 * q)
+    return r * 3.3422538049298023  # 21 / (2 π)
+
+
+@wp.func
+def w_wendland_c4(q: float) -> float:
+    """σ w(q) of the Wendland C4 kernel."""
+    r = float(0.0)
+    if q < 1.0:
+        t = 1.0 - q
+        t2 = t * t
+        r = t2 * t2 * t2 * (1.0 + 6.0 * q + 35.0 / 3.0 * q * q)
+    return r * 4.923856051905513  # 495 / (32 π)
+
+
+@wp.func
+def w_wendland_c6(q: float) -> float:
+    """σ w(q) of the Wendland C6 kernel."""
+    r = float(0.0)
+    if q < 1.0:
+        t = 1.0 - q
+        t2 = t * t
+        t4 = t2 * t2
+        r = t4 * t4 * (1.0 + 8.0 * q + 25.0 * q * q + 32.0 * q * q * q)
+    return r * 6.78895304126366  # 1365 / (64 π)
+
+
+#: name -> device function σ w(q), for the integrators' kernel factories
+DEVICE_KERNELS = {
+    "cubic": w_cubic,
+    "quartic": w_quartic,
+    "quintic": w_quintic,
+    "wendland_c2": w_wendland_c2,
+    "wendland_c4": w_wendland_c4,
+    "wendland_c6": w_wendland_c6,
+}

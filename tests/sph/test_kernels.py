@@ -1,0 +1,61 @@
+"""SPH kernels: normalisation, line integrals, and the device functions against the host ones."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import warp as wp
+
+from fieldscope import device as devices
+from fieldscope.sph import kernels as K
+
+
+@pytest.mark.parametrize("name", list(K.KERNELS))
+def test_kernel_integrates_to_one(name):
+    q = np.linspace(0.0, 1.0, 400001)
+    integral = np.trapezoid(4 * np.pi * q * q * K.w(name, q), q)
+    assert integral == pytest.approx(1.0, abs=1e-8)
+    assert K.w(name, np.array([1.0, 1.5]))[0] == 0.0 and K.w(name, np.array([1.5]))[0] == 0.0
+
+
+@pytest.mark.parametrize("name", list(K.KERNELS))
+def test_line_integral_matches_quadrature_and_projects_to_one(name):
+    for b in (0.0, 0.13, 0.45, 0.77, 0.99):
+        z = np.linspace(-np.sqrt(1 - b * b), np.sqrt(1 - b * b), 200001)
+        direct = np.trapezoid(K.w(name, np.sqrt(b * b + z * z)), z)
+        assert K.line_integral(name, b)[0] == pytest.approx(direct, rel=1e-7, abs=1e-12)
+    b = np.linspace(0.0, 1.0, 4001)
+    assert np.trapezoid(2 * np.pi * b * K.line_integral(name, b), b) == pytest.approx(1.0, abs=2e-6)
+    table = K.line_integral_table(name, 64)
+    assert table.dtype == np.float32 and table[-1] == 0.0
+
+
+def test_support_conventions():
+    assert K.swift_support("cubic") == pytest.approx(1.825742) and K.swift_support("wendland_c2") == pytest.approx(
+        1.936492
+    )
+    assert K.SUPPORT["gadget"] == 1.0 and K.SUPPORT["phantom"] == 2.0
+    with pytest.raises(Exception, match="unknown SPH kernel 'gauss'"):
+        K.check_kernel("gauss")
+
+
+@wp.kernel
+def _eval_all(q: wp.array(dtype=float), out: wp.array2d(dtype=float)):
+    i = wp.tid()
+    out[0, i] = K.w_cubic(q[i])
+    out[1, i] = K.w_quartic(q[i])
+    out[2, i] = K.w_quintic(q[i])
+    out[3, i] = K.w_wendland_c2(q[i])
+    out[4, i] = K.w_wendland_c4(q[i])
+    out[5, i] = K.w_wendland_c6(q[i])
+
+
+def test_device_kernels_equal_host_kernels(device):
+    devices.init()
+    q = np.linspace(0.0, 1.2, 1201).astype(np.float32)
+    out = wp.zeros((6, len(q)), dtype=float, device=device)
+    wp.launch(_eval_all, dim=len(q), inputs=[wp.array(q, dtype=float, device=device), out], device=device)
+    got = out.numpy()
+    assert list(K.DEVICE_KERNELS) == list(K.KERNELS)
+    for row, name in enumerate(K.KERNELS):
+        np.testing.assert_allclose(got[row], K.w(name, q.astype(np.float64)), rtol=2e-5, atol=2e-6)
