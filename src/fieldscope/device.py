@@ -37,6 +37,8 @@ _pool: ThreadPoolExecutor | None = None
 KERNEL_MODULES = (
     "fieldscope.render.integrators.grid_march",
     "fieldscope.render.integrators.projection",
+    "fieldscope.render.integrators.sph_march",
+    "fieldscope.resample.points",
 )
 
 #: Warp module options of every fieldscope kernel: forward-only (no adjoints to compile) and -O3 on

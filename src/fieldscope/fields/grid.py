@@ -187,7 +187,10 @@ def brick_box(g: GridData, b: wp.vec3i):
     return lo, hi
 
 
-SAMPLERS = {"nearest": sample_nearest, "trilinear": sample_trilinear}
+SAMPLERS = {
+    "nearest": (GridData, sample_nearest, grid_bounds),
+    "trilinear": (GridData, sample_trilinear, grid_bounds),
+}
 
 
 def _dilate(a: np.ndarray, op) -> np.ndarray:
@@ -318,6 +321,10 @@ class GridField(Field):
             host = np.pad(np.asarray(self.values, dtype=np.float32), [(1, 1)] * 3, mode="edge")
             self._device_values[device] = wp.array(host.reshape(-1), dtype=wp.float32, device=device)
         return self._device_values[device]
+
+    def sampler_key(self, settings) -> tuple[str, str]:
+        """The :data:`fieldscope.fields.SAMPLERS` entry drawing this field under render ``settings``."""
+        return ("grid", settings.interpolation)
 
     def device_data(self, device: str, transfer=None) -> GridData:
         """The device struct; with ``transfer``, bricks it makes transparent are flagged empty."""

@@ -8,11 +8,67 @@ kernel's **support radius** H: readers convert each code's h with its convention
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
+import warp as wp
 
 from ..errors import DataError, FieldNotFoundError
-from ..sph.kernels import check_kernel
+from ..sph.cellgrid import ParticleGrid
+from ..sph.kernels import DEVICE_KERNELS, check_kernel
 from .base import Field
+
+
+@wp.struct
+class SphData:
+    """Device-side particles, sorted by support level (:mod:`fieldscope.sph.cellgrid`)."""
+
+    x: wp.array(dtype=wp.vec3)
+    inv_h: wp.array(dtype=wp.float32)  # 1 / H
+    a: wp.array(dtype=wp.float32)  # m_j A_j / ρ_j (m_j for density)
+    w: wp.array(dtype=wp.float32)  # m_j / ρ_j, the Shepard weights
+    grids: wp.array(dtype=wp.uint64)
+    offsets: wp.array(dtype=wp.int32)
+    radii: wp.array(dtype=wp.float32)
+    levels: int
+    shepard: int
+    lo: wp.vec3
+    hi: wp.vec3
+
+
+@wp.func
+def sph_bounds(s: SphData):
+    return s.lo, s.hi
+
+
+@functools.cache
+def make_sampler(kernel: str):
+    """The device sampler A(x) = Σ_j a_j W(|x − x_j|, H_j) (÷ Σ_j w_j W with Shepard) for ``kernel``."""
+    w_kernel = DEVICE_KERNELS[kernel]
+
+    @wp.func
+    def sample_sph(s: SphData, p: wp.vec3) -> float:
+        acc = float(0.0)
+        norm = float(0.0)
+        for level in range(s.levels):
+            query = wp.hash_grid_query(s.grids[level], p, s.radii[level])
+            i = int(0)
+            while wp.hash_grid_query_next(query, i):
+                j = i + s.offsets[level]
+                ih = s.inv_h[j]
+                q = wp.length(p - s.x[j]) * ih
+                if q < 1.0:
+                    wk = w_kernel(q) * ih * ih * ih
+                    acc = acc + s.a[j] * wk
+                    norm = norm + s.w[j] * wk
+        if s.shepard != 0 and norm > 0.0:
+            acc = acc / norm
+        return acc
+
+    return sample_sph
+
+
+SAMPLERS = {k: (SphData, make_sampler(k), sph_bounds) for k in DEVICE_KERNELS}
 
 #: canonical name -> names codes use (matched case-insensitively)
 ALIASES = {
@@ -159,6 +215,73 @@ class SphField(Field):
 
     def default_step(self) -> float:
         return float(0.25 * np.percentile(self.support, 10))
+
+    # ------------------------------------------------------------------ device
+    def sampler_key(self, settings) -> tuple[str, str]:
+        """The :data:`fieldscope.fields.SAMPLERS` entry drawing this field (its kernel)."""
+        return ("sph", self.kernel)
+
+    def device_bytes(self) -> int:
+        return len(self.positions) * 48
+
+    def particle_grid(self, device: str) -> ParticleGrid:
+        """The neighbour-search hierarchy on ``device`` (built once)."""
+        from .. import device as devices
+
+        devices.init()
+        grids = self.__dict__.setdefault("_grids", {})
+        if device not in grids:
+            grids[device] = ParticleGrid(self.positions, self.support, device)
+        return grids[device]
+
+    def device_data(self, device: str, transfer=None, values=None, shepard: bool = False) -> SphData:
+        """The device struct for the selected field (or per-particle ``values`` A_j)."""
+        pg = self.particle_grid(device)
+        order = pg.order
+        m = self.masses[order]
+        if values is None and self.name == "density":
+            a, w = m, m / self.summed_densities(device)[order]
+        else:
+            rho = self.summed_densities(device)[order]
+            vals = self.particle_values() if values is None else np.asarray(values)
+            a, w = m * np.asarray(vals, dtype=np.float64)[order] / rho, m / rho
+        s = SphData()
+        s.x = pg.points
+        s.inv_h = wp.array((1.0 / self.support[order]).astype(np.float32), dtype=wp.float32, device=device)
+        s.a = wp.array(a.astype(np.float32), dtype=wp.float32, device=device)
+        s.w = wp.array(w.astype(np.float32), dtype=wp.float32, device=device)
+        s.grids, s.offsets, s.radii, s.levels = pg.ids, pg.offsets, pg.radii, pg.levels
+        s.shepard = 1 if shepard else 0
+        s.lo = wp.vec3(*self.bounds[0])
+        s.hi = wp.vec3(*self.bounds[1])
+        return s
+
+    def summed_densities(self, device: str) -> np.ndarray:
+        """The file's densities, or ρ_i = Σ_j m_j W(|x_i − x_j|, H_j) where it has none (or any ρ ≤ 0)."""
+        if self.densities is not None and np.all(self.densities > 0):
+            return np.asarray(self.densities, dtype=np.float64)
+        if "_summed" not in self.__dict__:
+            from ..resample.points import sample_points
+
+            mass_field = self.device_data_for_mass(device)
+            self._summed = sample_points(("sph", self.kernel), mass_field, self.positions, device)
+            self.meta["density_source"] = "SPH summation"
+        return self._summed
+
+    def device_data_for_mass(self, device: str) -> SphData:
+        """Device struct whose field is density Σ_j m_j W (needs no densities)."""
+        pg = self.particle_grid(device)
+        m = self.masses[pg.order]
+        s = SphData()
+        s.x = pg.points
+        s.inv_h = wp.array((1.0 / self.support[pg.order]).astype(np.float32), dtype=wp.float32, device=device)
+        s.a = wp.array(m.astype(np.float32), dtype=wp.float32, device=device)
+        s.w = s.a
+        s.grids, s.offsets, s.radii, s.levels = pg.ids, pg.offsets, pg.radii, pg.levels
+        s.shepard = 0
+        s.lo = wp.vec3(*self.bounds[0])
+        s.hi = wp.vec3(*self.bounds[1])
+        return s
 
     def describe(self) -> dict:
         fields = {}

@@ -19,17 +19,19 @@ from tqdm import tqdm
 
 from .. import device as devices
 from ..errors import InvalidParameterError
+from ..fields import SAMPLERS
 from ..scene import DataSource, Scene
 from .film import Film, check_memory, check_size, rgba_to_rgb8, to_uint8, write_png
 from .integrators.common import MarchParams, work_items
 from .integrators.grid_march import grid_dvr_kernel
-from .integrators.projection import SAMPLERS as SCALAR_SAMPLERS
 from .integrators.projection import scalar_kernel
+from .integrators.sph_march import sph_dvr_kernel
 
 #: name -> (field kinds, modes)
 RENDERERS = {
     "grid_march": (("grid",), ("dvr",)),
-    "projection": (tuple(sorted({k for k, _ in SCALAR_SAMPLERS})), ("mip", "projection", "slice")),
+    "exact": (("sph",), ("dvr",)),
+    "projection": (tuple(sorted({k for k, _ in SAMPLERS})), ("mip", "projection", "slice")),
 }
 
 
@@ -210,13 +212,18 @@ def render(
 
     film = Film(r.width, r.height, 4 if r.mode == "dvr" else 1, dev)
     cam = scene.camera.params(r.width, r.height)
+    key = field.sampler_key(r)
     if r.mode == "dvr":
-        kernel = grid_dvr_kernel(r.interpolation, r.skip_empty)
         tf = scene.transfer.params(dev, step=r.step)
-        data = field.device_data(dev, scene.transfer if r.skip_empty else None)
+        if field.kind == "grid":
+            kernel = grid_dvr_kernel(r.interpolation, r.skip_empty)
+            data = field.device_data(dev, scene.transfer if r.skip_empty else None)
+        else:
+            kernel = sph_dvr_kernel(key)
+            data = field.device_data(dev)
         fixed = [cam, data, tf]
     else:
-        kernel = scalar_kernel(field.kind, r.interpolation, r.mode)
+        kernel = scalar_kernel(*key, r.mode)
         fixed = [cam, field.device_data(dev)]
     devices.launch(kernel, 1, [*fixed, _march_params(scene, 0), film.accum], dev)  # compile + warm up
     film.accum.zero_()

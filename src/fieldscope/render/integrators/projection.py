@@ -4,8 +4,9 @@
 * ``projection``: ∫ f dt along the ray, midpoint rule on segments of ``step`` (in field units × length).
 * ``slice``: the value where the ray crosses the plane ``x[slice_axis] = slice_position``.
 
-The kernels are built per sampler: a field kind registers ``(data struct, sampler, bounds)``
-in :data:`SAMPLERS`, and the factory closes over them, so one source serves every field and device.
+The kernels are built per sampler: a field kind registers ``(data struct, sampler, bounds)`` in
+:data:`fieldscope.fields.SAMPLERS`, and the factory closes over them, so one source serves every field and
+device.
 """
 
 # No "from __future__ import annotations": Warp evaluates kernel annotations, closures included.
@@ -13,23 +14,17 @@ in :data:`SAMPLERS`, and the factory closes over them, so one source serves ever
 import warp as wp
 
 from ...device import KERNEL_OPTIONS, kernel_factory
-from ...fields import grid
+from ...fields import SAMPLERS
 from ..camera import CameraParams
 from .common import MarchParams, block_pixel, pixel_ray, ray_box
-
-#: (field kind, interpolation) -> (device struct, sampler @wp.func, bounds @wp.func)
-SAMPLERS = {
-    ("grid", "nearest"): (grid.GridData, grid.sample_nearest, grid.grid_bounds),
-    ("grid", "trilinear"): (grid.GridData, grid.sample_trilinear, grid.grid_bounds),
-}
 
 MODES = ("mip", "projection", "slice")
 
 
 @kernel_factory(variants=lambda: [(*key, mode) for key in SAMPLERS for mode in MODES])
-def scalar_kernel(kind: str, interpolation: str, mode: str) -> wp.Kernel:
+def scalar_kernel(kind: str, variant: str, mode: str) -> wp.Kernel:
     """Kernel ``(offset, cam, data, march, accum)`` adding one scalar frame into ``accum``."""
-    data_type, sample, bounds = SAMPLERS[(kind, interpolation)]
+    data_type, sample, bounds = SAMPLERS[(kind, variant)]
     m = MODES.index(mode)
 
     @wp.kernel(module="unique", module_options=KERNEL_OPTIONS)

@@ -1,0 +1,1 @@
+"""Resampling fields to points and regular grids (SPH → grid, Voronoi → grid)."""

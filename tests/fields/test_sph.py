@@ -1,0 +1,122 @@
+"""SPH field oracles: lattice density, summation against brute force, exact DVR against numpy."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import fieldscope as fs
+from fieldscope.fields import SphField
+from fieldscope.resample.points import sample_points
+from fieldscope.sph import kernels as K
+from fieldscope.sph.cellgrid import level_of
+
+
+def lattice(n=12, spacing=0.1, rho0=2.0, h_factor=2.4):
+    c = (np.arange(n) + 0.5) * spacing
+    pos = np.stack(np.meshgrid(c, c, c, indexing="ij"), -1).reshape(-1, 3)
+    m = rho0 * spacing**3
+    return SphField(
+        pos,
+        np.full(len(pos), h_factor * spacing),
+        np.full(len(pos), m),
+        densities=np.full(len(pos), rho0),
+        kernel="wendland_c2",
+    ), n * spacing
+
+
+@pytest.mark.parametrize("kernel", ["cubic", "wendland_c2", "quintic"])
+def test_shepard_density_of_a_uniform_lattice_is_rho0(device, kernel):
+    field, size = lattice()
+    field.kernel = kernel
+    H = field.support[0]
+    pts = np.random.default_rng(1).uniform(H, size - H, (500, 3))  # inside: full support
+    shepard = sample_points(("sph", kernel), field.device_data(device, shepard=True), pts, device)
+    np.testing.assert_allclose(shepard, 2.0, rtol=1e-5)
+    plain = sample_points(("sph", kernel), field.device_data(device), pts, device)
+    np.testing.assert_allclose(plain, 2.0, rtol=0.05)  # Σ m W ripples around ρ0 without normalisation
+
+
+def brute_density(pos, h, m, kernel, at):
+    r = np.linalg.norm(at[:, None, :] - pos[None, :, :], axis=2) / h[None, :]
+    return (m[None, :] * K.w(kernel, r) / h[None, :] ** 3).sum(axis=1)
+
+
+def clustered(n=600, seed=3):
+    """A clump in a sparse background, support radii spanning > 2 decades (several levels)."""
+    rng = np.random.default_rng(seed)
+    pos = np.concatenate([rng.normal(0.5, 0.03, (n // 2, 3)), rng.uniform(0, 1, (n - n // 2, 3))])
+    h = np.concatenate([rng.uniform(0.004, 0.02, n // 2), rng.uniform(0.1, 0.8, n - n // 2)])
+    return pos, h, rng.uniform(0.5, 1.5, n)
+
+
+def test_summation_density_equals_brute_force_across_levels(device):
+    pos, h, m = clustered()
+    assert len(np.unique(level_of(h))) >= 3
+    field = SphField(pos, h, m, kernel="cubic")
+    rho = field.summed_densities(device)
+    # float32 positions limit the match: δr ≈ 3e-8 against H ≈ 4e-3 in the clump
+    np.testing.assert_allclose(rho, brute_density(pos, h, m, "cubic", pos), rtol=1e-4)
+    assert field.meta["density_source"] == "SPH summation"
+
+
+def numpy_dvr(field, scene):
+    """Plain reference: every pixel, every sample, every particle (float64)."""
+    r = scene.render
+    cam = scene.camera
+    eye, right, up, forward = cam.frame()
+    half_h = cam.ortho_height / 2
+    half_w = half_h * r.width / r.height
+    lo, hi = field.bounds
+    tf = scene.transfer
+    step_lut = tf.step_lut(r.step).astype(np.float64)
+    lut = tf.bake().astype(np.float64)
+    n = tf.resolution
+    image = np.zeros((r.height, r.width, 4))
+    for py in range(r.height):
+        for px in range(r.width):
+            u = (2 * (px + 0.5) / r.width - 1) * half_w
+            v = (1 - 2 * (py + 0.5) / r.height) * half_h
+            o = eye + right * u + up * v
+            with np.errstate(divide="ignore"):
+                ta, tb = (lo - o) / forward, (hi - o) / forward
+            t0 = max(np.max(np.minimum(ta, tb)), 0.0)
+            t1 = np.min(np.maximum(ta, tb))
+            colour, trans = np.zeros(3), 1.0
+            if t1 > t0:
+                nseg, nfull = int(np.ceil((t1 - t0) / r.step)), int((t1 - t0) / r.step)
+                for k in range(nseg):
+                    seg = r.step if k < nfull else t1 - (t0 + k * r.step)
+                    t = t0 + (k + 0.5) * r.step if k < nfull else t1 - 0.5 * seg
+                    val = brute_density(
+                        field.positions, field.support, field.masses, field.kernel, (o + forward * t)[None]
+                    )[0]
+                    uu = tf.normalise(val) * (n - 1)
+                    i = min(int(uu), n - 2)
+                    f = uu - i
+                    if k < nfull:
+                        e = step_lut[i] * (1 - f) + step_lut[i + 1] * f
+                    else:
+                        e = lut[i] * (1 - f) + lut[i + 1] * f
+                        a = 1 - np.exp(-e[3] * seg)
+                        e = np.array([e[0] * a, e[1] * a, e[2] * a, a])
+                    colour += e[:3] * trans
+                    trans *= 1 - e[3]
+            image[py, px] = [*colour, 1 - trans]
+    return image
+
+
+def test_exact_dvr_equals_the_numpy_reference(device):
+    pos, h, m = clustered(150, seed=5)
+    field = SphField(pos, h, m, kernel="cubic")
+    field.densities = brute_density(pos, h, m, "cubic", pos)
+    scene = fs.Scene(
+        transfer=fs.TransferFunction(colormap="viridis", scale="log", vmin=1.0, vmax=3e4, unit_distance=0.3),
+        camera=fs.Camera(projection="ortho", azimuth=30, elevation=20),
+        render=fs.RenderSettings(width=12, height=10, step=0.02, min_transmittance=0.0),
+    )
+    result = fs.render(scene, field=field, device=device)
+    assert result.renderer == "exact"
+    reference = numpy_dvr(field, result.scene)
+    assert reference[..., 3].max() > 0.2  # the clump is really drawn
+    np.testing.assert_allclose(result.raw, reference, atol=1e-5, rtol=1e-4)
