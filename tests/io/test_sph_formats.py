@@ -20,14 +20,16 @@ def test_swift_mw_galaxy_has_no_density():
     assert gas.densities is None and gas.particle_values("density") is None  # computed by summation
     with h5py.File(path) as h5:
         h = h5["PartType0/SmoothingLength"][...]
-        np.testing.assert_allclose(gas.support, swift_support("cubic") * h, rtol=1e-7)
         np.testing.assert_array_equal(gas.positions, h5["PartType0/Coordinates"][...])
+    # These initial conditions carry placeholder h (0.05 kpc, no neighbour within): from the neighbours.
+    assert np.all(h == h[0]) and "placeholder" in gas.meta["smoothing"]
+    assert np.all(gas.support > 10 * swift_support("cubic") * h[0])
     assert gas.field_units["masses"] == "1e10 Msun" and gas.length_units == "kpc"
     assert gas.box is not None and gas.box[0] == pytest.approx(1500.32945615)
     stars = fs.load(path, part="stars")
     assert len(stars.positions) == 1875 and "birthtime" in stars.field_names()
-    with pytest.raises(DataError, match="no SmoothingLength"):
-        fs.load(path, part="dm")
+    dm = fs.load(path, part="dm")  # no smoothing lengths: from the 48 nearest neighbours
+    assert len(dm.positions) == 17969 and "none in the file" in dm.meta["smoothing"]
     info = fs.describe(path)
     assert info["parts"] == {"gas": 391, "dm": 17969, "stars": 1875}
     assert info["fields"]["density"]["derived"] == "SPH summation"
@@ -47,7 +49,12 @@ def test_gadget2_binary_format1():
     assert len(gas.positions) == 9160 and gas.meta["format"] == "gadget-2 binary (format 1)"
     assert gas.masses[0] == pytest.approx(0.0010856521548703313)
     assert gas.densities.min() == pytest.approx(2.848356e-11, rel=1e-5)
-    assert gas.support.max() == pytest.approx(945.992, rel=1e-5)  # Gadget: H = h
+    # Gadget: H = h, but this snapshot is a 1-in-~500 subsample of its run (IDs reach 5.3 M): the run's
+    # smoothing lengths enclose a median of 1 particle here, so the support comes from the neighbours.
+    assert gas.attributes["file_support"].max() == pytest.approx(945.992, rel=1e-5)
+    assert "subsampled" in gas.meta["smoothing"] and np.median(gas.support) > 5 * np.median(
+        gas.attributes["file_support"]
+    )
     assert gas.box[0] == 1e5 and gas.meta["redshift"] == pytest.approx(0, abs=1e-12)
     assert gas.positions[0] == pytest.approx([-1294.4883, -2217.0977, -9655.496])
 
@@ -92,7 +99,10 @@ def test_tipsy_both_endiannesses(tmp_path):
     path = data_file("sph/changa_shocktube.tipsy")
     gas = fs.load(path)
     assert len(gas.positions) == 20000 and gas.meta["format"] == "tipsy (big-endian)"
-    assert gas.support[0] == pytest.approx(2 * 2.7027e-3, rel=1e-4) and gas.field_units["temperature"] == "K"
+    assert gas.field_units["temperature"] == "K"
+    # Initial conditions: hsmooth is a placeholder (support 2 hsmooth holds no neighbour), so H is recomputed.
+    assert gas.attributes["file_support"][0] == pytest.approx(2 * 2.7027e-3, rel=1e-4)
+    assert "placeholders" in gas.meta["smoothing"]
     # The same particles written little-endian.
     raw = np.fromfile(path, dtype=">f4", offset=32)
     head = np.fromfile(path, dtype=np.dtype([("t", ">f8"), ("n", ">i4", 6)]), count=1)
@@ -131,7 +141,6 @@ def test_bad_particle_data_is_a_clear_error(tmp_path):
             "2 particles have smoothing length <= 0",
         ),
         (snapshot("nomass.hdf5", Masses=None), "no Masses and MassTable gives none"),
-        (snapshot("noh.hdf5", SmoothingLength=None), "no SmoothingLength"),
     ]
     for path, message in cases:
         with pytest.raises(DataError, match=message):

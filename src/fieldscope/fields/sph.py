@@ -16,6 +16,7 @@ import warp as wp
 from ..errors import DataError, FieldNotFoundError
 from ..sph.cellgrid import ParticleGrid
 from ..sph.kernels import DEVICE_KERNELS, check_kernel
+from ..sph.smoothing import usable_support
 from .base import Field
 
 
@@ -98,7 +99,9 @@ class SphField(Field):
     positions
         (N, 3) particle positions (file length units).
     support
-        (N,) kernel support radii H (file length units), already converted from the file's h.
+        (N,) kernel support radii H (file length units), already converted from the file's h; ``None``
+        (or placeholders enclosing no neighbour) = from the nearest neighbours
+        (:mod:`fieldscope.sph.smoothing`).
     masses
         (N,) particle masses (file mass units).
     attributes
@@ -143,21 +146,30 @@ class SphField(Field):
             raise DataError(f"particle positions must be N x 3 (got shape {positions.shape})")
         if n == 0:
             raise DataError(f"no {part} particles in {source or 'the data'}")
-        support = np.broadcast_to(np.asarray(support, dtype=np.float64), (n,))
         masses = np.broadcast_to(np.asarray(masses, dtype=np.float64), (n,))
         for name, arr in (("positions", positions), ("smoothing lengths", support), ("masses", masses)):
-            bad = int(np.count_nonzero(~np.isfinite(arr)))
+            bad = 0 if arr is None else int(np.count_nonzero(~np.isfinite(arr)))
             if bad:
                 raise DataError(f"{source or 'particles'}: {bad} NaN/inf values in {name}")
-        nonpos = int(np.count_nonzero(support <= 0))
-        if nonpos:
-            raise DataError(f"{source or 'particles'}: {nonpos} particles have smoothing length <= 0")
+        if support is not None:
+            support = np.broadcast_to(np.asarray(support, dtype=np.float64), (n,))
+            nonpos = int(np.count_nonzero(support <= 0))
+            if nonpos:
+                raise DataError(f"{source or 'particles'}: {nonpos} particles have smoothing length <= 0")
+        meta = dict(meta or {})
+        attributes = dict(attributes or {})
+        file_support = support
+        support, note = usable_support(positions, support)
+        if note:
+            meta["smoothing"] = note
+            if file_support is not None:
+                attributes["file_support"] = np.asarray(file_support)
         self.positions = positions
         self.support = support
         self.masses = masses
         self.densities = None if densities is None else np.asarray(densities)
         self.phase = None if phase is None else np.asarray(phase)
-        self.attributes = {canonical(k): np.asarray(v) for k, v in (attributes or {}).items()}
+        self.attributes = {canonical(k): np.asarray(v) for k, v in attributes.items()}
         for k, v in self.attributes.items():
             if len(v) != n:
                 raise DataError(f"{source or 'particles'}: field '{k}' has {len(v)} values for {n} particles")
@@ -167,7 +179,7 @@ class SphField(Field):
         self.box = None if box is None else np.broadcast_to(np.asarray(box, dtype=np.float64), (3,)).copy()
         self.part = part
         self.source = source
-        self.meta = dict(meta or {})
+        self.meta = meta
         lo = (positions - support[:, None]).min(axis=0)
         hi = (positions + support[:, None]).max(axis=0)
         self.bounds = np.stack([lo, hi]).astype(np.float64)

@@ -138,7 +138,7 @@ def read_gadget_hdf5(
             support = 2.0 * (3.0 * volume / (4.0 * np.pi)) ** (1.0 / 3.0)
             convention = "Arepo cells: H = 2 (3V / 4π)^(1/3), V = m / ρ"
         else:
-            raise DataError(f"{path}: {group} has no SmoothingLength (and no Density to derive one)")
+            support, convention = None, "from the nearest neighbours"
         attributes = {k: v for k, v in data.items() if k not in _SKIP and v.ndim in (1, 2) and len(v) == n}
         box = header.get("BoxSize")
         meta.update(support_convention=convention, redshift=float(np.ravel(header.get("Redshift", [0.0]))[0]))
@@ -284,30 +284,28 @@ def read_tipsy(
     dt = np.dtype([(k, endian + "f4") for k in names])
     rec = np.fromfile(path, dtype=dt, count=n, offset=header + offset)
     positions = np.stack([rec["x"], rec["y"], rec["z"]], 1)
-    if part != "gas":
-        raise DataError(f"{path}: {part} particles have no smoothing lengths in TIPSY (only gas does)")
     kernel = check_kernel(kernel or "cubic")
-    attributes = {
-        "velocities": np.stack([rec["vx"], rec["vy"], rec["vz"]], 1),
-        "temperature": rec["temp"],
-        "metals": rec["metals"],
-        "potential": rec["phi"],
+    attributes = {"velocities": np.stack([rec["vx"], rec["vy"], rec["vz"]], 1), "potential": rec["phi"]}
+    attributes.update({k: rec[k] for k in ("temp", "metals", "tform", "eps") if k in names})
+    if "temp" in attributes:
+        attributes["temperature"] = attributes.pop("temp")
+    gas = part == "gas"
+    meta = {
+        "format": f"tipsy ({'big' if endian == '>' else 'little'}-endian)",
+        "support_convention": "ChaNGa/Gasoline: H = 2 hsmooth" if gas else "nearest neighbours",
     }
     return SphField(
         positions,
-        SUPPORT["changa"] * rec["hsmooth"].astype(np.float64),
+        SUPPORT["changa"] * rec["hsmooth"].astype(np.float64) if gas else None,
         rec["mass"],
         attributes=attributes,
-        densities=rec["rho"],
+        densities=rec["rho"] if gas else None,
         kernel=kernel,
         field=field,
         part=part,
         units={"temperature": "K"},
         source=str(path),
-        meta={
-            "format": f"tipsy ({'big' if endian == '>' else 'little'}-endian)",
-            "support_convention": "ChaNGa/Gasoline: H = 2 hsmooth",
-        },
+        meta=meta,
     )
 
 
@@ -405,8 +403,22 @@ def read_gadget_binary(
     attributes["velocities"] = np.frombuffer(data, dtype=dtype, count=3 * ntot, offset=off).reshape(ntot, 3)[
         first : first + n
     ]
-    if index != 0:
-        raise DataError(f"{path}: {part} particles have no smoothing lengths in Gadget-2 files (only gas does)")
+    meta = {"format": f"gadget-2 binary (format {fmt})", "redshift": redshift, "blocks": order}
+    if index != 0:  # only gas has smoothing lengths and thermodynamics in Gadget-2 files
+        return SphField(
+            pos,
+            None,
+            masses,
+            attributes=attributes,
+            kernel=check_kernel(kernel or "cubic"),
+            field=field,
+            units=dict(GADGET_UNITS),
+            length_units="kpc/h",
+            box=box,
+            part=part,
+            source=str(path),
+            meta={**meta, "support_convention": "nearest neighbours"},
+        )
     extra = {}
     for name in order:
         if name in ("POS", "VEL", "ID", "MASS"):
