@@ -81,7 +81,13 @@ def _render_parser(sub) -> None:
     tf.add_argument("--tf", metavar="COLORMAP", help="matplotlib colormap (default inferno)")
     tf.add_argument("--vmin", type=float, help="bottom of the value range (default: 1st percentile)")
     tf.add_argument("--vmax", type=float, help="top of the value range (default: 99th percentile)")
-    tf.add_argument("--log", action="store_true", help="logarithmic value axis")
+    axis = tf.add_mutually_exclusive_group()
+    axis.add_argument("--log", action="store_true", help="logarithmic value axis")
+    axis.add_argument(
+        "--linear",
+        action="store_true",
+        help="linear value axis (default: log when the field spans more than 3 decades)",
+    )
     tf.add_argument("--opacity", metavar="S:A,...", help="opacity control points on [0,1] (default 0:0,1:1)")
     tf.add_argument("--gaussian", action="append", metavar="C:W:H", help="add an opacity bump (repeatable)")
     tf.add_argument(
@@ -161,13 +167,13 @@ def _scene_from_args(a):
         for k, v in dict(colormap=a.tf, vmin=a.vmin, vmax=a.vmax, unit_distance=a.unit_distance).items()
         if v is not None
     }
-    if a.log:
-        t["scale"] = "log"
+    if a.log or a.linear:
+        t["scale"] = "log" if a.log else "linear"
     if a.opacity:
         t["opacity"] = _points(a.opacity, 2, "--opacity")
     if a.gaussian:
         t["gaussians"] = [p for g in a.gaussian for p in _points(g, 3, "--gaussian")]
-    if new_data or a.log or (a.mode is not None and a.mode != scene.render.mode):
+    if new_data or a.log or a.linear or (a.mode is not None and a.mode != scene.render.mode):
         t.setdefault("vmin", None)
         t.setdefault("vmax", None)
     if new_data:

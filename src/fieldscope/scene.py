@@ -128,7 +128,7 @@ class Scene(BaseModel):
             updates["azimuth"] = float(view[0])
         if cam.elevation is None:
             updates["elevation"] = float(view[1])
-        cam = cam.model_copy(update=updates).framed(field.bounds, r.width / r.height)
+        cam = cam.model_copy(update=updates).framed(field.view_bounds(), r.width / r.height)
         render_updates = {}
         if r.step is None:
             render_updates["step"] = field.default_step() * PRESET_STEP[r.preset]

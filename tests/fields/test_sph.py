@@ -43,10 +43,10 @@ def brute_density(pos, h, m, kernel, at):
 
 
 def clustered(n=600, seed=3):
-    """A clump in a sparse background, support radii spanning > 2 decades (several levels)."""
+    """A clump in a sparse background, support radii spanning 1.6 decades (three levels)."""
     rng = np.random.default_rng(seed)
     pos = np.concatenate([rng.normal(0.5, 0.03, (n // 2, 3)), rng.uniform(0, 1, (n - n // 2, 3))])
-    h = np.concatenate([rng.uniform(0.004, 0.02, n // 2), rng.uniform(0.1, 0.8, n - n // 2)])
+    h = np.concatenate([rng.uniform(0.02, 0.06, n // 2), rng.uniform(0.1, 0.8, n - n // 2)])
     return pos, h, rng.uniform(0.5, 1.5, n)
 
 
@@ -54,10 +54,10 @@ def test_summation_density_equals_brute_force_across_levels(device):
     pos, h, m = clustered()
     assert len(np.unique(level_of(h))) >= 3
     field = SphField(pos, h, m, kernel="cubic")
+    assert "smoothing" not in field.meta  # the supports given are the supports used
     rho = field.summed_densities(device)
-    # float32 positions limit the match: δr ≈ 3e-8 against H ≈ 4e-3 in the clump
+    # float32 positions limit the match: δr ≈ 3e-8 against H ≈ 2e-2 in the clump
     np.testing.assert_allclose(rho, brute_density(pos, h, m, "cubic", pos), rtol=1e-4)
-    assert field.meta["density_source"] == "SPH summation"
 
 
 def numpy_dvr(field, scene):
@@ -108,8 +108,8 @@ def numpy_dvr(field, scene):
 
 def test_exact_dvr_equals_the_numpy_reference(device):
     pos, h, m = clustered(150, seed=5)
-    field = SphField(pos, h, m, kernel="cubic")
-    field.densities = brute_density(pos, h, m, "cubic", pos)
+    field = SphField(pos, h, m, kernel="cubic", densities=brute_density(pos, h, m, "cubic", pos))
+    assert "smoothing" not in field.meta
     scene = fs.Scene(
         transfer=fs.TransferFunction(colormap="viridis", scale="log", vmin=1.0, vmax=3e4, unit_distance=0.3),
         camera=fs.Camera(projection="ortho", azimuth=30, elevation=20),

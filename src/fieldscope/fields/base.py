@@ -19,6 +19,10 @@ class Field:
     #: ``(2, 3)`` array: lower and upper corner in field length units.
     bounds: np.ndarray
 
+    def view_bounds(self) -> np.ndarray:
+        """The box an automatic camera frames (the bounds, unless a kind knows better)."""
+        return self.bounds
+
     def sample_values(self) -> np.ndarray:
         """Representative values (all of them, or a deterministic subset) as a flat array."""
         raise NotImplementedError

@@ -218,9 +218,18 @@ class SphField(Field):
 
     def sample_values(self) -> np.ndarray:
         v = self.particle_values()
-        if v is None:  # density before summation: a per-particle estimate m / H³ sets the range
-            v = self.masses / self.support**3
+        if v is None:  # density from summation, on the default device
+            from .. import device as devices
+
+            v = self.summed_densities(devices.resolve("auto"))
         return np.asarray(v, dtype=np.float64)
+
+    def view_bounds(self) -> np.ndarray:
+        """The central 98 % of the particles on each axis, so a few outliers with large supports (halo
+        or background particles) do not shrink the object of interest to a dot."""
+        lo, hi = np.percentile(self.positions, [1.0, 99.0], axis=0)
+        pad = np.median(self.support)
+        return np.stack([lo - pad, hi + pad]).astype(np.float64)
 
     def default_unit_distance(self) -> float:
         return float(np.median(self.support))
@@ -247,37 +256,49 @@ class SphField(Field):
         return grids[device]
 
     def device_data(self, device: str, transfer=None, values=None, shepard: bool = False) -> SphData:
-        """The device struct for the selected field (or per-particle ``values`` A_j)."""
+        """The device struct for the selected field (or per-particle ``values`` A_j).
+
+        The interpolation weights m_j / ρ_j use :meth:`weight_densities`. Density without file densities is
+        the summation Σ m_j W itself; with them it is their interpolant, which is the same thing when the
+        file's supports are used and keeps the file's values when the supports were recomputed.
+        """
         pg = self.particle_grid(device)
         order = pg.order
         m = self.masses[order]
-        if values is None and self.name == "density":
-            a, w = m, m / self.summed_densities(device)[order]
+        rho = self.weight_densities(device)[order]
+        if values is None and self.name == "density" and not self._file_densities_valid():
+            a = m
         else:
-            rho = self.summed_densities(device)[order]
             vals = self.particle_values() if values is None else np.asarray(values)
-            a, w = m * np.asarray(vals, dtype=np.float64)[order] / rho, m / rho
+            a = m * np.asarray(vals, dtype=np.float64)[order] / rho
         s = SphData()
         s.x = pg.points
         s.inv_h = wp.array((1.0 / self.support[order]).astype(np.float32), dtype=wp.float32, device=device)
         s.a = wp.array(a.astype(np.float32), dtype=wp.float32, device=device)
-        s.w = wp.array(w.astype(np.float32), dtype=wp.float32, device=device)
+        s.w = wp.array((m / rho).astype(np.float32), dtype=wp.float32, device=device)
         s.grids, s.offsets, s.radii, s.levels = pg.ids, pg.offsets, pg.radii, pg.levels
         s.shepard = 1 if shepard else 0
         s.lo = wp.vec3(*self.bounds[0])
         s.hi = wp.vec3(*self.bounds[1])
         return s
 
-    def summed_densities(self, device: str) -> np.ndarray:
-        """The file's densities, or ρ_i = Σ_j m_j W(|x_i − x_j|, H_j) where it has none (or any ρ ≤ 0)."""
-        if self.densities is not None and np.all(self.densities > 0):
+    def _file_densities_valid(self) -> bool:
+        return self.densities is not None and bool(np.all(self.densities > 0))
+
+    def weight_densities(self, device: str) -> np.ndarray:
+        """ρ_j in the weights m_j / ρ_j: the file's densities when they belong to the supports in use,
+        else the summation with the supports in use (self-consistent)."""
+        if self._file_densities_valid() and "smoothing" not in self.meta:
             return np.asarray(self.densities, dtype=np.float64)
+        return self.summed_densities(device)
+
+    def summed_densities(self, device: str) -> np.ndarray:
+        """ρ_i = Σ_j m_j W(|x_i − x_j|, H_j) with the supports in use (computed once, on ``device``)."""
         if "_summed" not in self.__dict__:
             from ..resample.points import sample_points
 
             mass_field = self.device_data_for_mass(device)
             self._summed = sample_points(("sph", self.kernel), mass_field, self.positions, device)
-            self.meta["density_source"] = "SPH summation"
         return self._summed
 
     def device_data_for_mass(self, device: str) -> SphData:

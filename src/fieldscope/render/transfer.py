@@ -100,7 +100,8 @@ class TransferFunction(BaseModel):
     gaussians
         Opacity bumps ``(centre s, width σ_s, height)`` added to the control points.
     scale
-        ``linear`` or ``log`` value axis.
+        ``linear`` or ``log`` value axis; ``None`` = log when the field is positive and its 1st–99th
+        percentiles span more than three decades (typical of astrophysical densities), else linear.
     vmin, vmax
         Value range in field units; ``None`` = 1st / 99th percentile of the field.
     unit_distance
@@ -116,7 +117,7 @@ class TransferFunction(BaseModel):
     colors: list[tuple[float, float, float, float]] = Field(default_factory=list)
     opacity: list[tuple[float, float]] = Field(default_factory=lambda: [(0.0, 0.0), (1.0, 1.0)])
     gaussians: list[tuple[float, float, float]] = Field(default_factory=list)
-    scale: Literal["linear", "log"] = "linear"
+    scale: Literal["linear", "log"] | None = None
     vmin: float | None = None
     vmax: float | None = None
     unit_distance: float | None = Field(None, gt=0)
@@ -137,10 +138,14 @@ class TransferFunction(BaseModel):
 
     # ------------------------------------------------------------------ host side
     def resolved(self, field) -> TransferFunction:
-        """A copy with ``vmin``, ``vmax`` and ``unit_distance`` filled in from ``field``."""
+        """A copy with ``scale``, ``vmin``, ``vmax`` and ``unit_distance`` filled in from ``field``."""
+        scale = self.scale
+        if scale is None:
+            lo, hi = field.percentiles((1.0, 99.0))
+            scale = "log" if lo > 0 and hi > 1e3 * lo else "linear"
         vmin, vmax = self.vmin, self.vmax
         if vmin is None or vmax is None:
-            lo, hi = field.percentiles((1.0, 99.0), positive=self.scale == "log")
+            lo, hi = field.percentiles((1.0, 99.0), positive=scale == "log")
             vmin = lo if vmin is None else vmin
             vmax = hi if vmax is None else vmax
         if not (np.isfinite(vmin) and np.isfinite(vmax)):
@@ -151,10 +156,10 @@ class TransferFunction(BaseModel):
             # A constant field: open the range symmetrically so the value sits in the middle.
             pad = abs(vmin) * 0.5 or 0.5
             vmin, vmax = vmin - pad, vmax + pad
-        if self.scale == "log" and vmin <= 0:
+        if scale == "log" and vmin <= 0:
             raise InvalidParameterError(f"log scale needs vmin > 0 (got vmin={vmin:g})")
         unit = self.unit_distance if self.unit_distance is not None else field.default_unit_distance()
-        return self.model_copy(update=dict(vmin=float(vmin), vmax=float(vmax), unit_distance=float(unit)))
+        return self.model_copy(update=dict(scale=scale, vmin=float(vmin), vmax=float(vmax), unit_distance=float(unit)))
 
     def axis(self) -> tuple[float, float]:
         """(lo, hi) of the range on the mapped axis (log10 for log scale)."""
