@@ -38,6 +38,7 @@ KERNEL_MODULES = (
     "fieldscope.render.integrators.grid_march",
     "fieldscope.render.integrators.projection",
     "fieldscope.render.integrators.sph_march",
+    "fieldscope.render.integrators.sph_projection",
     "fieldscope.resample.points",
 )
 

@@ -316,6 +316,40 @@ class SphField(Field):
         s.hi = wp.vec3(*self.bounds[1])
         return s
 
+    def projection_data(self, camera, width: int, height: int, device: str, weights=None):
+        """Device struct of the particles projected on ``camera``'s (orthographic) image plane.
+
+        ``weights`` (per particle, default the masses) is what is projected: masses give column density.
+        """
+        from ..errors import InvalidParameterError
+        from ..render.integrators.sph_projection import ProjectionData
+        from ..sph.kernels import line_integral_table
+
+        if camera.projection != "ortho":
+            raise InvalidParameterError("SPH projections need an orthographic camera (--camera ortho)")
+        eye, right, up, _ = camera.frame()
+        x0, x1, y0, y1 = camera.extent(width, height)
+        rel = self.positions.astype(np.float64) - eye
+        # Image-plane coordinates relative to the image's top-left corner keep float32 precise.
+        u = rel @ right + (np.dot(eye, right) - x0)
+        v = rel @ up + (np.dot(eye, up) - y1)
+        c = np.stack([u, v, np.zeros_like(u)], axis=1)
+        pg = ParticleGrid(c, self.support, device)
+        order = pg.order
+        w = self.masses if weights is None else np.asarray(weights, dtype=np.float64)
+        p = ProjectionData()
+        p.c = pg.points
+        p.h = wp.array(self.support[order].astype(np.float32), dtype=wp.float32, device=device)
+        p.m = wp.array(w[order].astype(np.float32), dtype=wp.float32, device=device)
+        p.norm = wp.zeros(len(order), dtype=wp.float32, device=device)
+        p.table = wp.array(line_integral_table(self.kernel), dtype=wp.float32, device=device)
+        p.grids, p.offsets, p.radii, p.levels = pg.ids, pg.offsets, pg.radii, pg.levels
+        p.u0, p.v1 = 0.0, 0.0
+        p.pixel = (x1 - x0) / width
+        p.width, p.height = width, height
+        self.__dict__["_projection_grid"] = pg  # the struct holds hash-grid ids: keep the grids alive
+        return p
+
     def describe(self) -> dict:
         fields = {}
         for name in self.field_names():

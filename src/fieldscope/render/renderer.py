@@ -15,6 +15,7 @@ from dataclasses import field as dc_field
 from pathlib import Path
 
 import numpy as np
+import warp as wp
 from tqdm import tqdm
 
 from .. import device as devices
@@ -26,16 +27,22 @@ from .integrators.common import MarchParams, work_items
 from .integrators.grid_march import grid_dvr_kernel
 from .integrators.projection import scalar_kernel
 from .integrators.sph_march import sph_dvr_kernel
+from .integrators.sph_projection import normaliser_kernel, projection_kernel
 
 #: name -> (field kinds, modes)
 RENDERERS = {
     "grid_march": (("grid",), ("dvr",)),
-    "exact": (("sph",), ("dvr",)),
+    "exact": (("sph",), ("dvr", "projection")),
     "projection": (tuple(sorted({k for k, _ in SAMPLERS})), ("mip", "projection", "slice")),
 }
 
+#: Renderers a field kind prefers for a mode (before the first match in RENDERERS).
+PREFERRED = {("sph", "projection"): "exact"}
+
 
 def default_renderer(kind: str, mode: str) -> str:
+    if (kind, mode) in PREFERRED:
+        return PREFERRED[(kind, mode)]
     for name, (kinds, modes) in RENDERERS.items():
         if kind in kinds and mode in modes:
             return name
@@ -225,6 +232,8 @@ def render(
     else:
         kernel = scalar_kernel(*key, r.mode)
         fixed = [cam, field.device_data(dev)]
+    if field.kind == "sph" and r.mode == "projection" and name == "exact":
+        return _finish(scene, field, dev, name, load_seconds, auto_range, *_sph_projection(scene, field, dev, film))
     devices.launch(kernel, 1, [*fixed, _march_params(scene, 0), film.accum], dev)  # compile + warm up
     film.accum.zero_()
 
@@ -235,6 +244,38 @@ def render(
             kernel, work_items(r.width, r.height), [*fixed, _march_params(scene, frame), film.accum], dev, tiled=tiled
         )
         film.frames += 1
+    return _finish(scene, field, dev, name, load_seconds, auto_range, film, t0, c0)
+
+
+def _sph_projection(scene: Scene, field, dev: str, film: Film):
+    """Exact pixel-averaged SPH projection: column density, or the mass-weighted mean of an attribute."""
+    r = scene.render
+    t0, c0 = time.perf_counter(), time.process_time()
+    column = field.name in ("density", "masses")
+
+    def project(weights):
+        data = field.projection_data(scene.camera, r.width, r.height, dev, weights)
+        devices.launch(normaliser_kernel(), len(field.positions), [data], dev)
+        out = wp.zeros(r.width * r.height, dtype=wp.float32, device=dev)
+        devices.launch(projection_kernel(), r.width * r.height, [data, out], dev)
+        return out
+
+    mass = project(None)
+    if column:
+        film.accum = mass
+    else:
+        num = project(field.masses * field.particle_values())
+        film.accum = wp.array(
+            np.where(mass.numpy() > 0, num.numpy() / np.maximum(mass.numpy(), 1e-38), np.nan).astype(np.float32),
+            dtype=wp.float32,
+            device=dev,
+        )
+    film.frames = 1
+    return film, t0, c0
+
+
+def _finish(scene, field, dev, name, load_seconds, auto_range, film, t0, c0) -> RenderResult:
+    r = scene.render
     raw = film.mean()  # synchronises with the device
     seconds, cpu = time.perf_counter() - t0, time.process_time() - c0
     if r.mode in ("mip", "projection") and (auto_range[0] or auto_range[1]):

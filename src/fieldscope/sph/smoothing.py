@@ -46,6 +46,8 @@ def usable_support(positions: np.ndarray, support: np.ndarray | None) -> tuple[n
     """The support radii to use, and a note when they had to be computed from the neighbours."""
     if support is None:
         return knn_support(positions), f"support radii from the {N_NGB} nearest neighbours (none in the file)"
+    if len(positions) <= 2 * N_NGB:  # too few particles to judge: the given supports stand
+        return np.asarray(support, dtype=np.float64), None
     median = median_neighbours(positions, support)
     if median < MIN_MEDIAN_NEIGHBOURS:
         note = (

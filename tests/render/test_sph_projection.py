@@ -1,0 +1,105 @@
+"""Exact SPH projections: mass conservation, the analytic column, pixel averaging, weighted means."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import fieldscope as fs
+from fieldscope.fields import SphField
+from fieldscope.sph import kernels as K
+
+
+def one_particle(h, kernel="cubic", at=(0.5, 0.5, 0.5), mass=2.0):
+    return SphField(np.array([at]), np.array([h]), np.array([mass]), densities=np.array([1.0]), kernel=kernel)
+
+
+def project(field, device, size=64, height=1.0):
+    cam = fs.Camera(
+        projection="ortho", target=(0.5, 0.5, 0.5), ortho_height=height, distance=2.0, azimuth=0, elevation=0
+    )
+    return fs.render(
+        fs.Scene(camera=cam, render=fs.RenderSettings(mode="projection", width=size, height=size)),
+        field=field,
+        device=device,
+    )
+
+
+@pytest.mark.parametrize("kernel", list(K.KERNELS))
+@pytest.mark.parametrize("h", [0.3, 0.05, 0.011, 0.002])
+def test_one_particle_projects_to_its_mass(device, kernel, h):
+    r = project(one_particle(h, kernel), device)
+    assert r.renderer == "exact"
+    x0, x1, y0, y1 = r.info()["extent"]
+    assert np.nansum(r.raw) * (x1 - x0) * (y1 - y0) / r.raw.size == pytest.approx(2.0, rel=1e-4)
+
+
+_B = np.linspace(0.0, 1.0, 20001)
+_F = {}
+
+
+def exact_pixel_mean(h, offset, pixel, mass=2.0, n=400, kernel="cubic"):
+    """The average of m σF(b/H)/H² over a pixel whose centre is ``offset`` from the particle (n² points)."""
+    if kernel not in _F:
+        _F[kernel] = K.line_integral(kernel, _B)
+    g = (np.arange(n) + 0.5) / n * pixel - pixel / 2
+    b = np.sqrt((g[:, None] + offset[0]) ** 2 + (g[None, :] + offset[1]) ** 2) / h
+    return mass * np.interp(b, _B, _F[kernel], right=0.0).mean() / h**2
+
+
+def test_column_through_the_centre_is_analytic(device):
+    pixel = 1.0 / 64
+    centre = 0.5 + 0.5 * pixel  # the centre of pixel (32, 31)
+    h = 0.3
+    r = project(one_particle(h, at=(centre, centre, 0.5)), device)
+    analytic = 2.0 * K.line_integral("cubic", 0.0)[0] / h**2
+    assert r.raw[31, 32] == pytest.approx(analytic, rel=3e-3)  # pixel average vs centre: O((Δ/H)²)
+    assert r.raw[31, 32] == pytest.approx(exact_pixel_mean(h, (0, 0), pixel), rel=3e-3)
+
+
+def test_pixels_hold_the_average_not_the_centre_sample(device):
+    """A particle of 1.5 pixels: point sampling at pixel centres is off by tens of %, the average is not."""
+    pixel = 1.0 / 64
+    h = 1.5 * pixel
+    at = 0.5 + 0.3 * pixel
+    r = project(one_particle(h, at=(at, at, 0.5)), device)
+    peak = float(r.raw.max())
+    for dx, dy in [(0, 0), (1, 0), (-1, 1), (1, 1)]:
+        px, py = 32 + dx, 31 - dy
+        offset = ((px + 0.5) * pixel - at, (1 - (py + 0.5) * pixel) - at)
+        exact = exact_pixel_mean(h, offset, pixel)
+        centre_sample = 2.0 * K.line_integral("cubic", np.hypot(*offset) / h)[0] / h**2
+        ours = abs(float(r.raw[py, px]) - exact)
+        assert ours < 0.01 * peak and ours < abs(centre_sample - exact) / 3
+
+
+def test_sub_pixel_particles_keep_their_mass_in_their_pixel(device):
+    r = project(one_particle(0.0002, at=(0.503, 0.29, 0.5)), device)
+    ys, xs = np.nonzero(r.raw)
+    assert len(xs) == 1 and (xs[0], ys[0]) == (int(0.503 * 64), int((1 - 0.29) * 64))
+
+
+def test_mass_weighted_projection_of_an_attribute(device):
+    rng = np.random.default_rng(2)
+    pos = rng.uniform(0.3, 0.7, (300, 3))
+    temperature = np.full(300, 7.5)
+    f = SphField(
+        pos,
+        np.full(300, 0.08),
+        np.ones(300),
+        attributes={"temperature": temperature},
+        densities=np.ones(300),
+        field="temperature",
+    )
+    r = project(f, device, size=32)
+    finite = np.isfinite(r.raw)
+    assert finite.sum() > 100
+    np.testing.assert_allclose(r.raw[finite], 7.5, rtol=1e-5)  # a constant attribute projects to itself
+
+
+def test_projection_needs_an_orthographic_camera(device):
+    from fieldscope.errors import InvalidParameterError
+
+    scene = fs.Scene(camera=fs.Camera(projection="perspective"), render=fs.RenderSettings(mode="projection"))
+    with pytest.raises(InvalidParameterError, match="orthographic camera"):
+        fs.render(scene, field=one_particle(0.1), device=device)
