@@ -14,6 +14,7 @@ import fieldscope as fs
 
 ROOT = Path(__file__).resolve().parents[1]
 GRID = ROOT.parent / "shared" / "data" / "grid"
+SPH = ROOT.parent / "shared" / "data" / "sph"
 
 
 def scenes(size: int) -> dict[str, fs.Scene]:
@@ -37,6 +38,18 @@ def scenes(size: int) -> dict[str, fs.Scene]:
             data=fs.DataSource(path=str(GRID / "colin27_t1_ch2.nii.gz")),
             transfer=fs.TransferFunction(colormap="magma"),
             render=fs.RenderSettings(mode="slice", slice_axis="z", **square),
+        ),
+        "gadget2_projection": fs.Scene(
+            data=fs.DataSource(path=str(SPH / "gadget2_cosmo_z00.dat")),
+            transfer=fs.TransferFunction(colormap="magma", scale="log", vmin=1e-10, vmax=1e-6),
+            camera=fs.Camera(zoom=1.1),
+            render=fs.RenderSettings(mode="projection", **square),
+        ),
+        "dam_break_dvr": fs.Scene(
+            data=fs.DataSource(path=str(SPH / "pysph_dam_break_3d_00891.hdf5"), field="velocities"),
+            transfer=fs.TransferFunction(colormap="viridis", opacity=[(0, 0), (0.1, 0.3), (1, 1)]),
+            camera=fs.Camera(up="+z", azimuth=-30, elevation=30, zoom=1.1),
+            render=fs.RenderSettings(frames=2, **square),
         ),
         "demo_shells": fs.Scene(
             camera=fs.Camera(azimuth=20, elevation=20, zoom=1.5), render=fs.RenderSettings(frames=4, **square)
