@@ -8,6 +8,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from pathlib import Path
 
 import numpy as np
 from pydantic import ValidationError
@@ -49,6 +50,7 @@ def _render_parser(sub) -> None:
     src.add_argument("--demo", help="built-in demo: shells (default), marschner_lobb")
     src.add_argument("--session", metavar="S", help="scene to reproduce: a .json session or a fieldscope PNG")
     src.add_argument("--field", help="field (dataset) name, for files with several")
+    src.add_argument("--kernel", help="SPH kernel: cubic, quartic, quintic, wendland_c2/c4/c6 (default: the code's)")
     src.add_argument("--part", help="particle type: gas (default), dm, stars; PySPH: an array name or all")
     how = p.add_argument_group("rendering")
     how.add_argument("--mode", choices=["dvr", "mip", "projection", "slice"], help="image kind (default dvr)")
@@ -119,6 +121,8 @@ def _scene_from_args(a):
         upd_data["field"] = a.field
     if a.part is not None:
         upd_data["part"] = a.part
+    if a.kernel is not None:
+        upd_data["options"] = {**scene.data.options, "kernel": a.kernel}
     data = DataSource(**{**scene.data.model_dump(), **upd_data})
     # Framing and range saved in a session for other data no longer apply; for the same data they do.
     new_data = data.model_dump() != scene.data.model_dump()
@@ -214,6 +218,40 @@ def cmd_render(a) -> int:
     return 0
 
 
+def cmd_resample(a) -> int:
+    from .io import load
+    from .resample.sph_grid import resample
+
+    extra = {"part": a.part} if a.part else {}
+    if a.kernel:
+        extra["kernel"] = a.kernel
+    field = load(a.file, field=a.field, **extra)
+    if field.kind != "sph":
+        raise InvalidParameterError(f"{a.file}: resampling needs particles; this is a {field.kind} field")
+    grid = resample(field, a.grid, a.method, a.device)
+    out = Path(a.output)
+    if out.suffix.lower() != ".npy":
+        raise InvalidParameterError(f"{out}: the output must be a .npy file")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    np.save(out, grid.values)
+    sidecar = {
+        "spacing": [float(x) for x in grid.spacing],
+        "origin": [float(x) for x in grid.origin],
+        "field": grid.name,
+        "units": grid.units,
+        "length_units": grid.length_units,
+        "method": a.method,
+        "source": str(a.file),
+    }
+    out.with_suffix(".json").write_text(json.dumps(sidecar, indent=2))
+    total = float(grid.values.astype(np.float64).sum() * np.prod(grid.spacing))
+    summary = {"output": str(out), "dims": [int(x) for x in grid.dims], **sidecar}
+    if grid.name == "density":
+        summary.update(mass_grid=total, mass_particles=float(field.masses.sum()))
+    print(json.dumps(summary) if a.json else f"wrote {out}: {'x'.join(map(str, grid.dims))} {a.method} {grid.name}")
+    return 0
+
+
 def cmd_info(a) -> int:
     from .io import describe
 
@@ -255,6 +293,22 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
     _render_parser(sub)
+    rs = sub.add_parser(
+        "resample",
+        help="resample SPH particles onto a regular grid (.npy + JSON sidecar)",
+        description="Resample an SPH field onto a regular grid: 'exact' integrates each particle's kernel over "
+        "every voxel (mass conserved), 'point' samples voxel centres. The .npy (indexed [x, y, z]) and its .json "
+        "sidecar load back with fieldscope render.",
+    )
+    rs.add_argument("file", help="particle file")
+    rs.add_argument("--grid", type=int, required=True, metavar="N", help="voxels along the longest side")
+    rs.add_argument("--method", choices=["exact", "point"], default="exact", help="default exact")
+    rs.add_argument("--field", help="field to resample (default density)")
+    rs.add_argument("--part", help="particle type: gas (default), dm, stars")
+    rs.add_argument("--kernel", help="SPH kernel (default: the file's code's)")
+    rs.add_argument("--device", default="auto", help="auto, cpu, cuda:N")
+    rs.add_argument("--json", action="store_true", help="print one JSON object")
+    rs.add_argument("-o", "--output", required=True, help="output .npy")
     i = sub.add_parser(
         "info",
         help="describe a data file: kind, dimensions, fields, units, bounds",
@@ -277,7 +331,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
-    handler = {"render": cmd_render, "info": cmd_info, "compare": cmd_compare}[args.command]
+    handler = {"render": cmd_render, "info": cmd_info, "compare": cmd_compare, "resample": cmd_resample}[args.command]
     try:
         return handler(args)
     except FieldscopeError as e:

@@ -40,6 +40,7 @@ KERNEL_MODULES = (
     "fieldscope.render.integrators.sph_march",
     "fieldscope.render.integrators.sph_projection",
     "fieldscope.resample.points",
+    "fieldscope.resample.sph_grid",
 )
 
 #: Warp module options of every fieldscope kernel: forward-only (no adjoints to compile) and -O3 on

@@ -116,7 +116,8 @@ def read_raw(path: Path, dataset=None, field=None, spacing=None, dims=None, dtyp
 
 
 def read_npy(path: Path, dataset=None, field=None, spacing=None, **_):
-    """A 3-D ``.npy`` array indexed ``[x, y, z]``; optional ``<stem>.json`` with ``spacing``."""
+    """A 3-D ``.npy`` array indexed ``[x, y, z]``; optional ``<stem>.json`` with ``spacing``, ``origin``,
+    ``field``, ``units`` (as ``fieldscope resample`` writes)."""
     try:
         data = np.load(path, mmap_mode="r", allow_pickle=False)
     except (ValueError, OSError, EOFError) as e:
@@ -124,12 +125,15 @@ def read_npy(path: Path, dataset=None, field=None, spacing=None, **_):
     if data.ndim != 3:
         raise DataError(f"{path}: expected a 3-D array, found shape {data.shape}")
     meta = _sidecar(path)
-    _checked_name(path, field, "value")
+    name = meta.get("field", "value")
+    _checked_name(path, field, name)
     return GridField(
         np.asarray(data),
         spacing=_spacing(spacing, meta),
-        name="value",
+        origin=meta.get("origin", (0.0, 0.0, 0.0)),
+        name=name,
         units=meta.get("units", ""),
+        length_units=meta.get("length_units", ""),
         source=str(path),
         meta={"format": "npy"},
     )

@@ -1,0 +1,63 @@
+"""SPH → grid: exact resampling conserves mass; point sampling converges to it; CLI round trip."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+import fieldscope as fs
+from fieldscope.cli import main
+from fieldscope.fields import SphField
+from fieldscope.resample.sph_grid import resample
+
+from ..conftest import data_file
+
+
+def clump(n=400, seed=7):
+    rng = np.random.default_rng(seed)
+    pos = np.concatenate([rng.normal(0.5, 0.05, (n // 2, 3)), rng.uniform(0.1, 0.9, (n - n // 2, 3))])
+    h = np.concatenate([rng.uniform(0.01, 0.05, n // 2), rng.uniform(0.08, 0.3, n - n // 2)])
+    return SphField(pos, h, rng.uniform(0.5, 2.0, n), kernel="wendland_c2")
+
+
+@pytest.mark.parametrize("n", [8, 24, 64])
+def test_exact_resampling_conserves_mass(device, n):
+    field = clump()
+    grid = resample(field, n, "exact", device)
+    mass = grid.values.astype(np.float64).sum() * grid.spacing[0] ** 3
+    assert mass == pytest.approx(field.masses.sum(), rel=1e-6)
+    assert grid.meta["resampled"] == "exact" and grid.name == "density"
+
+
+def test_point_sampling_converges_to_the_mass(device):
+    field = clump()
+    errors = []
+    for n in (12, 24, 48, 96):
+        grid = resample(field, n, "point", device)
+        errors.append(abs(grid.values.astype(np.float64).sum() * grid.spacing[0] ** 3 / field.masses.sum() - 1))
+    assert errors[-1] < 1e-2 and errors == sorted(errors, reverse=True)  # 30 %, 11 %, 2.5 %, 0.8 %
+
+
+def test_resampled_attribute_is_its_mass_weighted_mean(device):
+    field = clump()
+    field.attributes["temperature"] = np.full(len(field.positions), 42.0)
+    field.select("temperature")
+    grid = resample(field, 24, "exact", device)
+    inside = grid.values > 0
+    np.testing.assert_allclose(grid.values[inside], 42.0, rtol=1e-5)
+
+
+def test_resample_cli_round_trip(tmp_path, capsys):
+    src = data_file("sph/pysph_dam_break_3d_00891.hdf5")
+    out = tmp_path / "dam.npy"
+    assert main(["resample", str(src), "--grid", "40", "--json", "-o", str(out)]) == 0
+    info = json.loads(capsys.readouterr().out)
+    assert info["mass_grid"] == pytest.approx(info["mass_particles"], rel=1e-6)
+    grid = fs.load(out)  # the sidecar carries spacing, origin and the field's name
+    assert grid.name == "density" and grid.spacing[0] == pytest.approx(info["spacing"][0])
+    np.testing.assert_allclose(grid.origin, info["origin"])
+    assert main(["render", str(out), "--width", "32", "--height", "32", "-o", str(tmp_path / "d.png")]) == 0
+    assert main(["resample", str(data_file("grid/tooth_103x94x161_uint8.raw")), "--grid", "8", "-o", str(out)]) == 2
+    assert "resampling needs particles" in capsys.readouterr().err
