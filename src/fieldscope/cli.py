@@ -47,7 +47,7 @@ def _render_parser(sub) -> None:
     )
     src = p.add_argument_group("data")
     src.add_argument("file", nargs="?", help="data file (.raw, .npy, .nrrd/.nhdr, .nii[.gz], file.h5:/dataset)")
-    src.add_argument("--demo", help="built-in demo: shells (default), marschner_lobb")
+    src.add_argument("--demo", help="built-in demo: shells (default), marschner_lobb, sph_clumps, bubble")
     src.add_argument("--session", metavar="S", help="scene to reproduce: a .json session or a fieldscope PNG")
     src.add_argument("--field", help="field (dataset) name, for files with several")
     src.add_argument("--kernel", help="SPH kernel: cubic, quartic, quintic, wendland_c2/c4/c6 (default: the code's)")

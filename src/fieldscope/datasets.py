@@ -1,5 +1,13 @@
 """Deterministic built-in demo data, so every command works with no file at all.
 
+SPH demos (support radii from the 48 nearest neighbours, densities by summation):
+
+* ``sph_clumps`` — Plummer spheres (Plummer 1911) of log-uniform scale radii in a uniform background, in
+  the unit cube: clustered like a cosmological or star-forming region, with supports spanning decades;
+  ``n`` sets the particle count (1e4 … 1e7), ``seed`` the realisation.
+* ``bubble`` — a gas bubble (phase 1, 1/100 the density) rising in a liquid (phase 0) in a unit cube,
+  particles on a jittered lattice: the two-phase set of the stochastic renderer.
+
 Grid demos:
 
 * ``marschner_lobb`` — the Marschner & Lobb (1994) test signal on [−1, 1]³, the classic probe of
@@ -58,7 +66,67 @@ def shells(n: int = 128) -> GridField:
     )
 
 
-DEMOS = {"marschner_lobb": marschner_lobb, "shells": shells}
+def sph_clumps(n: int = 100_000, clumps: int = 16, background: float = 0.3, seed: int = 0):
+    """Plummer clumps in a uniform background: ``n`` particles of equal mass (total 1) in [0, 1]³."""
+    from .fields.sph import SphField
+
+    rng = np.random.default_rng(seed)
+    nb = int(n * background)
+    centres = rng.uniform(0.2, 0.8, (clumps, 3))
+    scales = np.exp(rng.uniform(np.log(0.005), np.log(0.05), clumps))
+    weights = rng.uniform(0.5, 1.5, clumps)
+    owner = rng.choice(clumps, size=n - nb, p=weights / weights.sum())
+    u = rng.uniform(1e-3, 0.999, n - nb)  # Plummer radii: r = a (u^(-2/3) − 1)^(-1/2), cut at 1e3 u
+    r = scales[owner] / np.sqrt(u ** (-2.0 / 3.0) - 1.0)
+    direction = rng.normal(size=(n - nb, 3))
+    direction /= np.linalg.norm(direction, axis=1, keepdims=True)
+    inner = centres[owner] + direction * np.minimum(r, 0.25)[:, None]
+    pos = np.clip(np.concatenate([inner, rng.uniform(0, 1, (nb, 3))]), 0.0, 1.0)
+    # A temperature that falls into the clumps (hot diffuse gas, cold cores), for colouring by attribute.
+    d = np.full(n, np.inf)
+    for c, a in zip(centres, scales, strict=True):
+        d = np.minimum(d, np.linalg.norm(pos - c, axis=1) / a)
+    temperature = 1e4 * (1.0 + 100.0 * d / (1.0 + d))
+    return SphField(
+        pos,
+        None,
+        np.full(n, 1.0 / n),
+        attributes={"temperature": temperature},
+        kernel="wendland_c2",
+        units={"temperature": "K"},
+        source="demo:sph_clumps",
+        meta={"demo": "sph_clumps", "n": n},
+    )
+
+
+def bubble(n: int = 64_000, radius: float = 0.2, contrast: float = 0.01, seed: int = 0):
+    """A spherical gas bubble (phase 1) in liquid (phase 0): jittered lattice of about ``n`` particles."""
+    from .fields.sph import SphField
+
+    rng = np.random.default_rng(seed)
+    side = max(4, round(n ** (1 / 3)))
+    spacing = 1.0 / side
+    c = (np.arange(side) + 0.5) * spacing
+    pos = np.stack(np.meshgrid(c, c, c, indexing="ij"), -1).reshape(-1, 3)
+    pos += rng.uniform(-0.15, 0.15, pos.shape) * spacing
+    centre = np.array([0.5, 0.5, 0.35])
+    gas = np.linalg.norm(pos - centre, axis=1) < radius
+    rho = np.where(gas, contrast, 1.0)
+    masses = rho * spacing**3
+    return SphField(
+        pos,
+        np.full(len(pos), 2.0 * spacing),
+        masses,
+        densities=rho,
+        phase=gas.astype(np.int32),
+        attributes={"phase": gas.astype(np.float32)},
+        kernel="wendland_c2",
+        source="demo:bubble",
+        meta={"demo": "bubble", "phase_names": {0: "liquid", 1: "gas"}},
+    )
+
+
+DEMOS = {"marschner_lobb": marschner_lobb, "shells": shells, "sph_clumps": sph_clumps, "bubble": bubble}
 DEFAULT_DEMO = "shells"
 
 

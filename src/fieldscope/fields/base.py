@@ -19,6 +19,14 @@ class Field:
     #: ``(2, 3)`` array: lower and upper corner in field length units.
     bounds: np.ndarray
 
+    def select(self, field: str | None):
+        """Choose the field to draw; a single-field kind accepts its own name and common aliases."""
+        from ..errors import FieldNotFoundError
+
+        if field is not None and field.lower() not in (self.name.lower(), "value", "density", "intensity"):
+            raise FieldNotFoundError(f"{self.source or self.kind}: no field '{field}' (it holds '{self.name}')")
+        return self
+
     def view_bounds(self) -> np.ndarray:
         """The box an automatic camera frames (the bounds, unless a kind knows better)."""
         return self.bounds

@@ -235,7 +235,9 @@ class SphField(Field):
         return float(np.median(self.support))
 
     def default_step(self) -> float:
-        return float(0.25 * np.percentile(self.support, 10))
+        """A quarter of the median support: finer structure (dense cores) is resolved by jittered frames
+        or the ``exact`` preset, without paying the smallest particles' step everywhere."""
+        return float(0.25 * np.median(self.support))
 
     # ------------------------------------------------------------------ device
     def sampler_key(self, settings) -> tuple[str, str]:

@@ -65,7 +65,7 @@ def load_field(source: DataSource):
         key = json.dumps([source.path, mtime, source.field, source.part, source.options], sort_keys=True)
     if key not in _FIELD_CACHE:
         if source.path is None:
-            f = datasets.load_demo(source.demo, **source.options)
+            f = datasets.load_demo(source.demo, **source.options).select(source.field)
         else:
             extra = {"part": source.part} if source.part else {}
             f = io.load(source.path, field=source.field, **extra, **source.options)

@@ -3,7 +3,9 @@
 Real SPH data has support radii H spanning decades. A single grid whose cell is the largest H makes every
 query in the dense regions visit thousands of far particles; one whose cell is the smallest H makes the
 large particles span thousands of cells. So particles are binned by H into levels a factor
-``LEVEL_RATIO`` apart (at most ``MAX_LEVELS``); each level is a Warp ``HashGrid`` (a counting sort of the
+``LEVEL_RATIO`` = 2 apart (at most ``MAX_LEVELS``, enough for three decades): a query then visits at
+most ~50× the particles that overlap it in a level (27 cells of (2H)³ against a sphere of radius H), where
+a ratio of 4 visits up to ~400×; each level is a Warp ``HashGrid`` (a counting sort of the
 level's particles by hashed cell) with its cell edge equal to the level's largest H, so a query of radius
 H_max(level) visits the 27 cells around a point and finds every particle whose support contains it.
 Particles are stored sorted by level; ``offsets[L]`` is the first particle of level L.
@@ -14,8 +16,8 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
-LEVEL_RATIO = 4.0
-MAX_LEVELS = 4
+LEVEL_RATIO = 2.0
+MAX_LEVELS = 10
 
 
 def level_of(support: np.ndarray) -> np.ndarray:
