@@ -1,0 +1,50 @@
+"""Built-in demos are deterministic and have the structure their docs promise."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from fieldscope import datasets
+from fieldscope.cli import main
+
+
+def test_sph_clumps_is_deterministic_and_clustered():
+    a, b = datasets.sph_clumps(20_000, seed=4), datasets.sph_clumps(20_000, seed=4)
+    np.testing.assert_array_equal(a.positions, b.positions)
+    assert not np.array_equal(a.positions, datasets.sph_clumps(20_000, seed=5).positions)
+    assert abs(a.masses.sum() - 1.0) < 1e-12
+    spread = np.percentile(a.support, 99) / np.percentile(a.support, 1)
+    assert spread > 20  # clumps and background: supports span more than a decade
+    assert "temperature" in a.field_names() and a.field_units["temperature"] == "K"
+
+
+def test_bubble_has_two_phases_and_a_light_bubble():
+    b = datasets.bubble(8000)
+    counts = np.bincount(b.phase)
+    assert len(counts) == 2 and 0 < counts[1] < counts[0]
+    assert b.densities[b.phase == 1].max() < 0.05 * b.densities[b.phase == 0].min()
+
+
+def test_demo_field_selection_through_the_cli(tmp_path, capsys):
+    out = tmp_path / "b.png"
+    assert (
+        main(
+            [
+                "render",
+                "--demo",
+                "bubble",
+                "--field",
+                "phase",
+                "--width",
+                "24",
+                "--height",
+                "24",
+                "--json",
+                "-o",
+                str(out),
+            ]
+        )
+        == 0
+    )
+    assert '"field": "phase"' in capsys.readouterr().out
+    assert main(["render", "--demo", "shells", "--field", "pressure", "-o", str(out)]) == 2
