@@ -75,6 +75,20 @@ def classify_step(tf: TransferParams, v: float) -> wp.vec4:
     return wp.vec4(b[0] + f * b[4], b[1] + f * b[5], b[2] + f * b[6], b[3] + f * b[7])
 
 
+@wp.func
+def segment_emission(tf: TransferParams, v: float, seg: float, shortened: bool) -> wp.vec4:
+    """Premultiplied (c·α, α) of a ray segment of length ``seg`` whose sample is ``v``: from the step LUT
+    for full-length segments, with α = 1 − exp(−σ seg) for the ``shortened`` last one."""
+    e = wp.vec4()
+    if shortened:
+        e = classify(tf, v)
+        a = 1.0 - wp.exp(-e[3] * seg)
+        e = wp.vec4(e[0] * a, e[1] * a, e[2] * a, a)
+    else:
+        e = classify_step(tf, v)
+    return e
+
+
 def _named_colormap(name: str):
     import matplotlib
 

@@ -31,7 +31,7 @@ from ...fields.grid import (
     trilinear_cell,
 )
 from ..camera import CameraParams
-from ..transfer import TransferParams, classify, classify_step
+from ..transfer import TransferParams, segment_emission
 from .common import MarchParams, block_pixel, box_exit, pixel_ray, ray_box
 
 
@@ -107,13 +107,7 @@ def grid_dvr_kernel(interpolation: str, skip_empty: bool) -> wp.Kernel:
                         v = ((cubic[3] * tau + cubic[2]) * tau + cubic[1]) * tau + cubic[0]
                     else:
                         v = nearest_voxel(g, ov + dv * t)
-                    e = wp.vec4()
-                    if k >= nfull:
-                        e = classify(tf, v)
-                        a = 1.0 - wp.exp(-e[3] * seg)
-                        e = wp.vec4(e[0] * a, e[1] * a, e[2] * a, a)
-                    else:
-                        e = classify_step(tf, v)
+                    e = segment_emission(tf, v, seg, k >= nfull)
                     colour = colour + wp.vec3(e[0], e[1], e[2]) * trans
                     trans = trans * (1.0 - e[3])
                     if trans < mp.min_transmittance:

@@ -13,7 +13,7 @@ import warp as wp
 from ...device import KERNEL_OPTIONS, kernel_factory
 from ...fields import SAMPLERS
 from ..camera import CameraParams
-from ..transfer import TransferParams, classify, classify_step
+from ..transfer import TransferParams, segment_emission
 from .common import MarchParams, block_pixel, pixel_ray, ray_box
 
 
@@ -52,13 +52,7 @@ def sph_dvr_kernel(key: tuple) -> wp.Kernel:
                     seg = t1 - (t0 + float(k) * dt)
                     t = t1 - (1.0 - js) * seg
                 v = sample(s, o + d * t)
-                e = wp.vec4()
-                if k >= nfull:
-                    e = classify(tf, v)
-                    a = 1.0 - wp.exp(-e[3] * seg)
-                    e = wp.vec4(e[0] * a, e[1] * a, e[2] * a, a)
-                else:
-                    e = classify_step(tf, v)
+                e = segment_emission(tf, v, seg, k >= nfull)
                 colour = colour + wp.vec3(e[0], e[1], e[2]) * trans
                 trans = trans * (1.0 - e[3])
                 if trans < mp.min_transmittance:
