@@ -149,3 +149,17 @@ def test_bad_particle_data_is_a_clear_error(tmp_path):
         fs.load(snapshot("ok.hdf5"), field="pressure")
     with pytest.raises(FieldscopeError, match="unknown particle type 'bh'"):
         fs.load(snapshot("ok2.hdf5"), part="bh")
+
+
+def test_temperature_is_derived_from_internal_energy():
+    from fieldscope.io.sph_formats import temperature
+
+    # The oracles of ALGORITHMS.md §3 (μ from the electron abundance, X_H = 0.76, γ = 5/3).
+    assert temperature(1e4, 1.157) == pytest.approx(4.75e5, rel=2e-3)
+    assert temperature(100.0, 0.0) == pytest.approx(9.85e3, rel=2e-3)
+    arepo = fs.load(data_file("voronoi/arepo_sfbox_L8n32_z15.hdf5"), field="temperature")
+    with h5py.File(data_file("voronoi/arepo_sfbox_L8n32_z15.hdf5")) as h5:
+        u = h5["PartType0/InternalEnergy"][...]
+        xe = h5["PartType0/ElectronAbundance"][...]
+    np.testing.assert_allclose(arepo.particle_values(), temperature(u, xe), rtol=1e-6)
+    assert arepo.units == "K" and "temperature" in fs.load(data_file("sph/gadget2_cosmo_z00.dat")).field_names()

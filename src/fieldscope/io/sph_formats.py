@@ -31,6 +31,24 @@ GADGET_UNITS = {
 }
 
 
+#: Hydrogen mass fraction of primordial gas, and the physical constants of the temperature (cgs).
+X_H = 0.76
+PROTON_MASS = 1.67262192e-24
+BOLTZMANN = 1.380649e-16
+
+
+def temperature(internal_energy, electron_abundance=None, gamma: float = 5.0 / 3.0) -> np.ndarray:
+    """Gas temperature in K from the specific internal energy u in (km/s)².
+
+    T = (γ − 1) u 10¹⁰ μ m_p / k_B with μ = 4 / (1 + 3 X_H + 4 X_H x_e) (x_e electrons per hydrogen atom;
+    fully ionised primordial gas, x_e = 1 + (1 − X_H) / (2 X_H), when the file has no ElectronAbundance) —
+    the convention of Gadget, Arepo and IllustrisTNG.
+    """
+    x_e = (1.0 + (1.0 - X_H) / (2.0 * X_H)) if electron_abundance is None else np.asarray(electron_abundance)
+    mu = 4.0 / (1.0 + 3.0 * X_H + 4.0 * X_H * x_e)
+    return (gamma - 1.0) * np.asarray(internal_energy, dtype=np.float64) * 1e10 * mu * PROTON_MASS / BOLTZMANN
+
+
 def _part_index(part: str | None) -> tuple[str, int]:
     part = (part or "gas").lower()
     if part not in PART_TYPES:
@@ -140,6 +158,11 @@ def read_gadget_hdf5(
         else:
             support, convention = None, "from the nearest neighbours"
         attributes = {k: v for k, v in data.items() if k not in _SKIP and v.ndim in (1, 2) and len(v) == n}
+        u = attributes.get("internalenergy", attributes.get("internalenergies"))
+        if u is not None and units["internal_energy"] == "(km/s)^2" and "temperature" not in attributes:
+            attributes["temperature"] = temperature(u, attributes.get("electronabundance"))
+            units["temperature"] = "K"
+            meta["derived"] = ["temperature"]
         box = header.get("BoxSize")
         meta.update(support_convention=convention, redshift=float(np.ravel(header.get("Redshift", [0.0]))[0]))
     return SphField(
@@ -431,6 +454,7 @@ def read_gadget_binary(
             raise FieldNotFoundError(f"{path}: gas has no {required} block (blocks: {', '.join(order)})")
     if "U" in extra:
         attributes["internal_energy"] = extra.pop("U")
+        attributes["temperature"] = temperature(attributes["internal_energy"])
     densities = extra.pop("RHO")
     support = SUPPORT["gadget"] * extra.pop("HSML").astype(np.float64)
     attributes.update({k.lower(): v for k, v in extra.items()})
@@ -442,7 +466,7 @@ def read_gadget_binary(
         densities=densities,
         kernel=check_kernel(kernel or "cubic"),
         field=field,
-        units=dict(GADGET_UNITS),
+        units={**GADGET_UNITS, "temperature": "K"},
         length_units="kpc/h",
         box=box,
         part=part,
