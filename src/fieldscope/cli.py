@@ -54,7 +54,17 @@ def _render_parser(sub) -> None:
     src.add_argument("--part", help="particle type: gas (default), dm, stars; PySPH: an array name or all")
     how = p.add_argument_group("rendering")
     how.add_argument("--mode", choices=["dvr", "mip", "projection", "slice"], help="image kind (default dvr)")
-    how.add_argument("--renderer", help="renderer name (default: the best for the field and mode)")
+    how.add_argument(
+        "--renderer",
+        help="grid_march, exact (SPH), resampled (SPH → grid, then the grid renderer), "
+        "projection; default: the best for the field and mode",
+    )
+    how.add_argument(
+        "--resample-grid",
+        type=int,
+        metavar="N",
+        help="voxels along the longest side for --renderer resampled (default 256)",
+    )
     how.add_argument("--preset", choices=["exact", "quality", "fast"], help="step preset (default quality)")
     how.add_argument("--interpolation", choices=["nearest", "trilinear"], help="grid sampling (default trilinear)")
     how.add_argument("--step", type=float, help="ray-marching step in field length units (default: preset)")
@@ -141,6 +151,7 @@ def _scene_from_args(a):
             seed=a.seed,
             width=a.width,
             height=a.height,
+            resample_grid=a.resample_grid,
         ).items()
         if v is not None
     }

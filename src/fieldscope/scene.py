@@ -52,6 +52,7 @@ class RenderSettings(BaseModel):
     seed: int = 0
     step: float | None = Field(None, gt=0)
     skip_empty: bool = True
+    resample_grid: int = Field(256, ge=8, le=4096)
     min_transmittance: float = Field(1e-4, ge=0, lt=1)
     slice_axis: Literal["x", "y", "z"] = "z"
     slice_position: float | None = None

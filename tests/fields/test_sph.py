@@ -120,3 +120,29 @@ def test_exact_dvr_equals_the_numpy_reference(device):
     reference = numpy_dvr(field, result.scene)
     assert reference[..., 3].max() > 0.2  # the clump is really drawn
     np.testing.assert_allclose(result.raw, reference, atol=1e-5, rtol=1e-4)
+
+
+def test_resampled_renderer_approaches_the_exact_one(device):
+    """Piochowiak et al.'s resampling baseline: a fine enough grid draws nearly the exact SPH image."""
+    rng = np.random.default_rng(11)
+    pos = rng.normal(0.5, 0.12, (3000, 3))
+    field = SphField(pos, np.full(3000, 0.15), np.full(3000, 1 / 3000), kernel="wendland_c2")
+    scene = fs.Scene(
+        transfer=fs.TransferFunction(colormap="magma", vmin=0.0, vmax=40.0, unit_distance=0.5),
+        camera=fs.Camera(azimuth=20, elevation=10),
+        render=fs.RenderSettings(width=48, height=48, step=0.01),
+    )
+    exact = fs.render(scene, field=field, device=device)
+    coarse, fine = (
+        fs.render(
+            scene.model_copy(
+                update=dict(render=scene.render.model_copy(update=dict(renderer="resampled", resample_grid=n)))
+            ),
+            field=field,
+            device=device,
+        )
+        for n in (16, 96)
+    )
+    assert fine.renderer == "resampled" and exact.renderer == "exact"
+    err = [np.abs(img.raw - exact.raw).mean() for img in (coarse, fine)]
+    assert err[1] < 0.01 and err[1] < err[0] / 2

@@ -33,6 +33,7 @@ from .integrators.sph_projection import normaliser_kernel, projection_kernel
 RENDERERS = {
     "grid_march": (("grid",), ("dvr",)),
     "exact": (("sph",), ("dvr", "projection")),
+    "resampled": (("sph",), ("dvr", "mip", "projection", "slice")),
     "projection": (tuple(sorted({k for k, _ in SAMPLERS})), ("mip", "projection", "slice")),
 }
 
@@ -219,6 +220,9 @@ def render(
 
     film = Film(r.width, r.height, 4 if r.mode == "dvr" else 1, dev)
     cam = scene.camera.params(r.width, r.height)
+    if name == "resampled":
+        # Piochowiak et al.'s "volume resampling" baseline: exact kernel-volume resampling, then the grid.
+        field = _resampled(field, r.resample_grid, dev)
     key = field.sampler_key(r)
     if r.mode == "dvr":
         tf = scene.transfer.params(dev, step=r.step)
@@ -232,7 +236,7 @@ def render(
     else:
         kernel = scalar_kernel(*key, r.mode)
         fixed = [cam, field.device_data(dev)]
-    if field.kind == "sph" and r.mode == "projection" and name == "exact":
+    if field.kind == "sph" and r.mode == "projection":
         return _finish(scene, field, dev, name, load_seconds, auto_range, *_sph_projection(scene, field, dev, film))
     devices.launch(kernel, 1, [*fixed, _march_params(scene, 0), film.accum], dev)  # compile + warm up
     film.accum.zero_()
@@ -245,6 +249,18 @@ def render(
         )
         film.frames += 1
     return _finish(scene, field, dev, name, load_seconds, auto_range, film, t0, c0)
+
+
+def _resampled(field, n: int, dev: str):
+    """The field's exact resampling to ``n`` voxels along its longest side (cached on the field)."""
+    from ..resample.sph_grid import resample
+
+    cache = field.__dict__.setdefault("_resampled", {})
+    key = (field.name, n, dev)
+    if key not in cache:
+        cache.clear()
+        cache[key] = resample(field, n, "exact", dev)
+    return cache[key]
 
 
 def _sph_projection(scene: Scene, field, dev: str, film: Film):
