@@ -151,17 +151,22 @@ class RenderResult:
 
 
 def _image_range(tf, image: np.ndarray, auto_lo: bool, auto_hi: bool):
-    """The transfer function with its unset ends moved to the 1st/99th percentile of a scalar image.
+    """The transfer function with its unset ends moved to percentiles of a scalar image.
 
     MIP and projection values are maxima and line integrals, not field values: their colour scale must
-    come from the image itself.
+    come from the image itself. Linear: the 1st to 99th percentile. Log: up to the 99.5th percentile, at most
+    four decades down (kernel tails reach far below anything worth a colour, and dense cores are rare).
     """
     v = image[np.isfinite(image)]
     if tf.scale == "log":
         v = v[v > 0]
     if v.size == 0:
         return tf
-    lo, hi = (float(x) for x in np.percentile(v, (1.0, 99.0)))
+    if tf.scale == "log":
+        lo, hi = (float(x) for x in np.percentile(v, (1.0, 99.5)))
+        lo = max(lo, hi * 1e-4)
+    else:
+        lo, hi = (float(x) for x in np.percentile(v, (1.0, 99.0)))
     lo = lo if auto_lo else tf.vmin
     hi = hi if auto_hi else tf.vmax
     if hi <= lo:
