@@ -42,6 +42,37 @@ def sph_bounds(s: SphData):
     return s.lo, s.hi
 
 
+#: Screen tiles of the projection gather: each pixel reads the particles listed for its tile.
+TILE = 8
+
+
+def _bin_by_tile(u, v, support, pixel, width, height):
+    """Particles listed per TILE × TILE screen tile their projected support reaches, in particle order.
+
+    ``v`` runs downwards from the image's top edge at 0 (negative below it). Returns the flat list, the
+    start of each tile's run (length tiles + 1) and the number of tiles across.
+    """
+    from ..errors import ResourceError
+
+    tiles_x, tiles_y = -(-width // TILE), -(-height // TILE)
+    span = TILE * pixel
+    tx0 = np.maximum(np.floor((u - support) / span).astype(np.int64), 0)
+    tx1 = np.minimum(np.floor((u + support) / span).astype(np.int64), tiles_x - 1)
+    ty0 = np.maximum(np.floor((-v - support) / span).astype(np.int64), 0)
+    ty1 = np.minimum(np.floor((-v + support) / span).astype(np.int64), tiles_y - 1)
+    wx, wy = np.maximum(tx1 - tx0 + 1, 0), np.maximum(ty1 - ty0 + 1, 0)
+    count = wx * wy
+    total = int(count.sum())
+    if total > 1 << 31:
+        raise ResourceError(f"projection needs {total:,} particle-tile pairs: use fewer pixels or particles")
+    owner = np.repeat(np.arange(len(u)), count)
+    k = np.arange(total) - np.repeat(np.cumsum(count) - count, count)
+    tile = (ty0[owner] + k // wx[owner]) * tiles_x + tx0[owner] + k % wx[owner]
+    order = np.argsort(tile, kind="stable")
+    start = np.searchsorted(tile[order], np.arange(tiles_x * tiles_y + 1))
+    return owner[order].astype(np.int32), start.astype(np.int32), tiles_x
+
+
 @functools.cache
 def make_sampler(kernel: str):
     """The device sampler A(x) = Σ_j a_j W(|x − x_j|, H_j) (÷ Σ_j w_j W with Shepard) for ``kernel``."""
@@ -336,20 +367,22 @@ class SphField(Field):
         u = rel @ right + (np.dot(eye, right) - x0)
         v = rel @ up + (np.dot(eye, up) - y1)
         c = np.stack([u, v, np.zeros_like(u)], axis=1)
-        pg = ParticleGrid(c, self.support, device)
-        order = pg.order
+        pixel = (x1 - x0) / width
+        tile_particles, tile_start, tiles_x = _bin_by_tile(u, v, self.support, pixel, width, height)
         w = self.masses if weights is None else np.asarray(weights, dtype=np.float64)
         p = ProjectionData()
-        p.c = pg.points
-        p.h = wp.array(self.support[order].astype(np.float32), dtype=wp.float32, device=device)
-        p.m = wp.array(w[order].astype(np.float32), dtype=wp.float32, device=device)
-        p.norm = wp.zeros(len(order), dtype=wp.float32, device=device)
+        p.c = wp.array(c.astype(np.float32), dtype=wp.vec3, device=device)
+        p.h = wp.array(self.support.astype(np.float32), dtype=wp.float32, device=device)
+        p.m = wp.array(w.astype(np.float32), dtype=wp.float32, device=device)
+        p.norm = wp.zeros(len(w), dtype=wp.float32, device=device)
         p.table = wp.array(line_integral_table(self.kernel), dtype=wp.float32, device=device)
-        p.grids, p.offsets, p.radii, p.levels = pg.ids, pg.offsets, pg.radii, pg.levels
+        p.tile_particles = wp.array(tile_particles, dtype=wp.int32, device=device)
+        p.tile_start = wp.array(tile_start, dtype=wp.int32, device=device)
+        p.tiles_x = tiles_x
+        p.tile = TILE
         p.u0, p.v1 = 0.0, 0.0
-        p.pixel = (x1 - x0) / width
+        p.pixel = pixel
         p.width, p.height = width, height
-        self.__dict__["_projection_grid"] = pg  # the struct holds hash-grid ids: keep the grids alive
         return p
 
     def describe(self) -> dict:

@@ -9,8 +9,8 @@ and each particle's pixel masses are normalised to sum to m, so mass in view is 
 Particles under Δ/16 put their mass in the pixel holding their centre.
 
 Two passes, both deterministic (no atomics): per particle, the normaliser of its footprint; per pixel,
-a gather over the particles whose support reaches it, from a level hierarchy of hash grids built on the
-projected positions (:mod:`fieldscope.sph.cellgrid`).
+a gather over the particles listed for its 8 × 8-pixel screen tile (those whose projected support
+reaches the tile, in particle order: tiled splatting as in rasterisers).
 """
 
 # No "from __future__ import annotations": Warp evaluates kernel annotations, closures included.
@@ -24,17 +24,17 @@ MAX_SUB = 16
 
 @wp.struct
 class ProjectionData:
-    """Projected particles (image-plane coordinates u, v in field units; sorted by level)."""
+    """Projected particles (image-plane coordinates u, v in field units) and their screen-tile lists."""
 
     c: wp.array(dtype=wp.vec3)  # (u, v, 0)
     h: wp.array(dtype=wp.float32)  # support radius H
     m: wp.array(dtype=wp.float32)  # mass (or mass × attribute)
     norm: wp.array(dtype=wp.float32)  # Σ over the footprint of the pixel fractions (pass 1)
     table: wp.array(dtype=wp.float32)  # σF(b), b = i / (n − 1)
-    grids: wp.array(dtype=wp.uint64)
-    offsets: wp.array(dtype=wp.int32)
-    radii: wp.array(dtype=wp.float32)
-    levels: int
+    tile_particles: wp.array(dtype=wp.int32)
+    tile_start: wp.array(dtype=wp.int32)
+    tiles_x: int
+    tile: int  # tile edge in pixels
     u0: float  # image left edge
     v1: float  # image top edge
     pixel: float  # pixel size (square pixels)
@@ -113,26 +113,23 @@ def projection_kernel() -> wp.Kernel:
         px = pid % p.width
         py = pid // p.width
         centre = wp.vec3(p.u0 + (float(px) + 0.5) * p.pixel, p.v1 - (float(py) + 0.5) * p.pixel, 0.0)
-        reach = 0.7072 * p.pixel  # half the pixel diagonal
         acc = float(0.0)
-        for level in range(p.levels):
-            query = wp.hash_grid_query(p.grids[level], centre, p.radii[level] + reach)
-            i = int(0)
-            while wp.hash_grid_query_next(query, i):
-                j = i + p.offsets[level]
-                h = p.h[j]
-                cj = p.c[j]
-                du = wp.abs(cj[0] - centre[0])
-                dv = wp.abs(cj[1] - centre[1])
-                if du < h + 0.5 * p.pixel and dv < h + 0.5 * p.pixel:
-                    if is_tiny(p, h):
-                        # The whole mass to the pixel that holds the centre (half-open pixel bounds).
-                        qx = int(wp.floor((cj[0] - p.u0) / p.pixel))
-                        qy = int(wp.floor((p.v1 - cj[1]) / p.pixel))
-                        if qx == px and qy == py:
-                            acc = acc + p.m[j]
-                    elif p.norm[j] > 0.0:
-                        acc = acc + p.m[j] * pixel_fraction(p, j, px, py) / p.norm[j]
+        tile = (py // p.tile) * p.tiles_x + px // p.tile
+        for e in range(p.tile_start[tile], p.tile_start[tile + 1]):
+            j = p.tile_particles[e]
+            h = p.h[j]
+            cj = p.c[j]
+            du = wp.abs(cj[0] - centre[0])
+            dv = wp.abs(cj[1] - centre[1])
+            if du < h + 0.5 * p.pixel and dv < h + 0.5 * p.pixel:
+                if is_tiny(p, h):
+                    # The whole mass to the pixel that holds the centre (half-open pixel bounds).
+                    qx = int(wp.floor((cj[0] - p.u0) / p.pixel))
+                    qy = int(wp.floor((p.v1 - cj[1]) / p.pixel))
+                    if qx == px and qy == py:
+                        acc = acc + p.m[j]
+                elif p.norm[j] > 0.0:
+                    acc = acc + p.m[j] * pixel_fraction(p, j, px, py) / p.norm[j]
         out[pid] = out[pid] + acc / (p.pixel * p.pixel)
 
     return project
