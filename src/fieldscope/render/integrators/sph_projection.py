@@ -128,6 +128,11 @@ def projection_kernel() -> wp.Kernel:
                     qy = int(wp.floor((p.v1 - cj[1]) / p.pixel))
                     if qx == px and qy == py:
                         acc = acc + p.m[j]
+                elif h >= 8.0 * p.pixel:
+                    # One sample resolves the pixel (norm is 1 for these): the centre value × pixel area.
+                    q = wp.sqrt(du * du + dv * dv) / h
+                    if q < 1.0:
+                        acc = acc + p.m[j] * column(p, q) * p.pixel * p.pixel / (h * h)
                 elif p.norm[j] > 0.0:
                     acc = acc + p.m[j] * pixel_fraction(p, j, px, py) / p.norm[j]
         out[pid] = out[pid] + acc / (p.pixel * p.pixel)
