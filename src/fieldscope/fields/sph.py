@@ -304,11 +304,15 @@ class SphField(Field):
         else:
             vals = self.particle_values() if values is None else np.asarray(values)
             a = m * np.asarray(vals, dtype=np.float64)[order] / rho
+        return self._sph_struct(pg, a, m / rho, shepard, device)
+
+    def _sph_struct(self, pg: ParticleGrid, a: np.ndarray, w: np.ndarray, shepard: bool, device: str) -> SphData:
+        """SphData over ``pg`` with level-ordered per-particle values ``a`` and weights ``w``."""
         s = SphData()
         s.x = pg.points
-        s.inv_h = wp.array((1.0 / self.support[order]).astype(np.float32), dtype=wp.float32, device=device)
+        s.inv_h = wp.array((1.0 / self.support[pg.order]).astype(np.float32), dtype=wp.float32, device=device)
         s.a = wp.array(a.astype(np.float32), dtype=wp.float32, device=device)
-        s.w = wp.array((m / rho).astype(np.float32), dtype=wp.float32, device=device)
+        s.w = wp.array(w.astype(np.float32), dtype=wp.float32, device=device)
         s.grids, s.offsets, s.radii, s.levels = pg.ids, pg.offsets, pg.radii, pg.levels
         s.shepard = 1 if shepard else 0
         s.lo = wp.vec3(*self.bounds[0])
@@ -338,16 +342,7 @@ class SphField(Field):
         """Device struct whose field is density Σ_j m_j W (needs no densities)."""
         pg = self.particle_grid(device)
         m = self.masses[pg.order]
-        s = SphData()
-        s.x = pg.points
-        s.inv_h = wp.array((1.0 / self.support[pg.order]).astype(np.float32), dtype=wp.float32, device=device)
-        s.a = wp.array(m.astype(np.float32), dtype=wp.float32, device=device)
-        s.w = s.a
-        s.grids, s.offsets, s.radii, s.levels = pg.ids, pg.offsets, pg.radii, pg.levels
-        s.shepard = 0
-        s.lo = wp.vec3(*self.bounds[0])
-        s.hi = wp.vec3(*self.bounds[1])
-        return s
+        return self._sph_struct(pg, m, m, False, device)
 
     def projection_data(self, camera, width: int, height: int, device: str, weights=None):
         """Device struct of the particles projected on ``camera``'s (orthographic) image plane.

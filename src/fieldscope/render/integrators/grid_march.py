@@ -87,6 +87,8 @@ def grid_dvr_kernel(interpolation: str, skip_empty: bool) -> wp.Kernel:
                     else:
                         k_end = wp.clamp(past, k + 1, nseg)
                 while k < k_end:
+                    # Inline on purpose (sph_march has the same lines): as a tuple-returning @wp.func this
+                    # segment arithmetic made the CPU kernel 70 % slower.
                     t = t0 + (float(k) + js) * dt
                     seg = dt
                     if k >= nfull:  # the last segment ends at the exit, shortened
