@@ -25,6 +25,7 @@ from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
+import numpy as np
 import warp as wp
 
 from .errors import DeviceError
@@ -163,6 +164,33 @@ def launch(kernel: wp.Kernel, n: int, inputs: Sequence, device: str, tiled: bool
     futures = [_executor().submit(wp.launch, kernel, dim=c, inputs=[o, *inputs], device=device) for o, c in parts]
     for f in futures:
         f.result()
+
+
+def scatter(kernel: wp.Kernel, n: int, inputs: Sequence, size: int, device: str) -> wp.array:
+    """Launch the scatter ``kernel(offset, *inputs, out)`` over ``n`` items and return ``out`` (``size`` floats).
+
+    The kernel adds into ``out`` with ``wp.atomic_add``. On CUDA that is one launch into one array; on the
+    CPU, where Warp's atomics are plain additions, every thread adds into its own private copy and the
+    copies are summed at the end, so the result is the same without races.
+    """
+    if device != "cpu" or cpu_workers() == 1:
+        out = wp.zeros(size, dtype=wp.float32, device=device)
+        if n > 0:
+            wp.launch(kernel, dim=n, inputs=[0, *inputs, out], device=device)
+        return out
+    wp.load_module(kernel.module, device=device)
+    private: dict[int, wp.array] = {}
+
+    def run(o: int, c: int) -> None:
+        key = threading.get_ident()
+        if key not in private:
+            private[key] = wp.zeros(size, dtype=wp.float32, device=device)
+        wp.launch(kernel, dim=c, inputs=[o, *inputs, private[key]], device=device)
+
+    for f in [_executor().submit(run, o, c) for o, c in tiles(n, cpu_workers())]:
+        f.result()
+    total = np.sum([buf.numpy() for buf in private.values()], axis=0, dtype=np.float32)
+    return wp.array(total, dtype=wp.float32, device=device, copy=False)
 
 
 def kernel_factory(variants: Callable[[], Iterable[tuple]]):

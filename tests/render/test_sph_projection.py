@@ -14,21 +14,21 @@ def one_particle(h, kernel="cubic", at=(0.5, 0.5, 0.5), mass=2.0):
     return SphField(np.array([at]), np.array([h]), np.array([mass]), densities=np.array([1.0]), kernel=kernel)
 
 
-def project(field, device, size=64, height=1.0):
+def project(field, device, size=64, height=1.0, preset="quality"):
     cam = fs.Camera(
         projection="ortho", target=(0.5, 0.5, 0.5), ortho_height=height, distance=2.0, azimuth=0, elevation=0
     )
-    return fs.render(
-        fs.Scene(camera=cam, render=fs.RenderSettings(mode="projection", width=size, height=size)),
-        field=field,
-        device=device,
-    )
+    settings = fs.RenderSettings(mode="projection", width=size, height=size, preset=preset)
+    return fs.render(fs.Scene(camera=cam, render=settings), field=field, device=device)
 
 
+@pytest.mark.parametrize("preset", ["quality", "fast"])
 @pytest.mark.parametrize("kernel", list(K.KERNELS))
-@pytest.mark.parametrize("h", [0.3, 0.05, 0.011, 0.002])
-def test_one_particle_projects_to_its_mass(device, kernel, h):
-    r = project(one_particle(h, kernel), device)
+@pytest.mark.parametrize("h", [0.3, 0.1, 0.05, 0.011, 0.002])
+def test_one_particle_projects_to_its_mass(device, kernel, h, preset):
+    """Every path conserves mass: exact pixel integrals telescope, point samples are divided by their
+    lattice sum, and the pyramid's refinement preserves lattice sums."""
+    r = project(one_particle(h, kernel), device, preset=preset)
     assert r.renderer == "exact"
     x0, x1, y0, y1 = r.info()["extent"]
     assert np.nansum(r.raw) * (x1 - x0) * (y1 - y0) / r.raw.size == pytest.approx(2.0, rel=1e-4)
@@ -47,14 +47,17 @@ def exact_pixel_mean(h, offset, pixel, mass=2.0, n=400, kernel="cubic"):
     return mass * np.interp(b, _B, _F[kernel], right=0.0).mean() / h**2
 
 
-def test_column_through_the_centre_is_analytic(device):
+@pytest.mark.parametrize(("preset", "tolerance"), [("exact", 3e-3), ("quality", 3e-2)])
+def test_column_through_the_centre_is_analytic(device, preset, tolerance):
+    """The exact preset integrates the pixel; the pyramid (19 pixels = 4.8 spacings of its third level)
+    interpolates the peak to a few per cent for a lone particle."""
     pixel = 1.0 / 64
     centre = 0.5 + 0.5 * pixel  # the centre of pixel (32, 31)
     h = 0.3
-    r = project(one_particle(h, at=(centre, centre, 0.5)), device)
+    r = project(one_particle(h, at=(centre, centre, 0.5)), device, preset=preset)
     analytic = 2.0 * K.line_integral("cubic", 0.0)[0] / h**2
-    assert r.raw[31, 32] == pytest.approx(analytic, rel=3e-3)  # pixel average vs centre: O((Δ/H)²)
-    assert r.raw[31, 32] == pytest.approx(exact_pixel_mean(h, (0, 0), pixel), rel=3e-3)
+    assert r.raw[31, 32] == pytest.approx(analytic, rel=tolerance)  # pixel average vs centre: O((Δ/H)²)
+    assert r.raw[31, 32] == pytest.approx(exact_pixel_mean(h, (0, 0), pixel), rel=tolerance)
 
 
 def test_pixels_hold_the_average_not_the_centre_sample(device):
@@ -103,3 +106,48 @@ def test_projection_needs_an_orthographic_camera(device):
     scene = fs.Scene(camera=fs.Camera(projection="perspective"), render=fs.RenderSettings(mode="projection"))
     with pytest.raises(InvalidParameterError, match="orthographic camera"):
         fs.render(scene, field=one_particle(0.1), device=device)
+
+
+def _chords(camera, size, lo, hi):
+    """Length of each pixel-centre ray's chord through the box [lo, hi] (numpy, float64)."""
+    eye, right, up, forward = camera.frame()
+    x0, x1, y0, y1 = camera.extent(size, size)
+    u = x0 + (np.arange(size) + 0.5) * (x1 - x0) / size
+    v = y1 - (np.arange(size) + 0.5) * (y1 - y0) / size
+    origin = u[None, :, None] * right + v[:, None, None] * up + (np.dot(eye, forward) * forward)[None, None, :]
+    with np.errstate(divide="ignore"):
+        inv = 1.0 / forward
+    ta, tb = (lo - origin) * inv, (hi - origin) * inv
+    t0 = np.minimum(ta, tb).max(axis=2)
+    t1 = np.maximum(ta, tb).min(axis=2)
+    return np.maximum(t1 - t0, 0.0)
+
+
+def test_periodic_box_projects_its_chords_for_a_rotated_view(device):
+    """A uniform lattice filling a periodic box: seen from an oblique direction, every pixel's column is
+    ρ0 × (the ray's chord through the box). Particles a face cuts must wrap their cut-off parts back in,
+    or the columns near every face come out short."""
+    n, rho0 = 16, 3.0
+    g = (np.arange(n) + 0.5) / n
+    pos = np.stack(np.meshgrid(g, g, g, indexing="ij"), axis=-1).reshape(-1, 3)
+    mass = np.full(len(pos), rho0 / n**3)
+    support = np.full(len(pos), 2.5 / n)
+    cam = fs.Camera(
+        projection="ortho", target=(0.5, 0.5, 0.5), ortho_height=2.0, distance=3.0, azimuth=30, elevation=20
+    )
+    size = 96
+    settings = fs.RenderSettings(mode="projection", width=size, height=size)
+    chords = _chords(cam, size, np.zeros(3), np.ones(3))
+    inside = chords > 0.25
+    images = {}
+    for box in (1.0, None):
+        f = SphField(pos, support, mass, densities=np.full(len(pos), rho0), box=box, kernel="cubic")
+        images[box] = fs.render(fs.Scene(camera=cam, render=settings), field=f, device=device).raw
+    pixel_area = (2.0 / size) ** 2
+    # Every particle's mass lands once, all of it inside the box's silhouette.
+    assert images[1.0].sum() * pixel_area == pytest.approx(rho0, rel=2e-3)
+    assert np.abs(images[1.0][chords == 0]).max() < 1e-3 * rho0
+    np.testing.assert_allclose(images[1.0][inside], rho0 * chords[inside], rtol=0.03)
+    # Without the wrap the particles near the faces spill out of the silhouette.
+    relative = np.abs(images[None][inside] / (rho0 * chords[inside]) - 1.0)
+    assert relative.max() > 0.1

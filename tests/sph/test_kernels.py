@@ -26,8 +26,31 @@ def test_line_integral_matches_quadrature_and_projects_to_one(name):
         assert K.line_integral(name, b)[0] == pytest.approx(direct, rel=1e-7, abs=1e-12)
     b = np.linspace(0.0, 1.0, 4001)
     assert np.trapezoid(2 * np.pi * b * K.line_integral(name, b), b) == pytest.approx(1.0, abs=2e-6)
-    table = K.line_integral_table(name, 64)
-    assert table.dtype == np.float32 and table[-1] == 0.0
+
+
+@pytest.mark.parametrize("name", list(K.KERNELS))
+def test_projection_tables(name):
+    """The device tables are what they claim: F and ∇²F in b², the area CDF, partial line integrals,
+    and lattice sums that are Riemann sums of F."""
+    col = K.column_table(name)
+    b = np.sqrt(np.linspace(0.0, 1.0, col.shape[1]))
+    np.testing.assert_allclose(col[0, ::97], K.line_integral(name, b[::97]), atol=2e-6)
+    # The Laplacian integrates to zero over the disc (F's flux vanishes at the edge) and equals the
+    # numerical one at a few radii.
+    assert np.trapezoid(np.pi * col[1], b * b) == pytest.approx(0.0, abs=1e-3)  # 2πb db = π d(b²)
+    for q in (0.2, 0.5, 0.8):
+        e = 1e-3
+        f = lambda x: K.line_integral(name, x)[0]  # noqa: E731
+        numeric = (f(q + e) - 2 * f(q) + f(q - e)) / e**2 + (f(q + e) - f(q - e)) / (2 * e) / q
+        assert np.interp(q * q, b * b, col[1]) == pytest.approx(numeric, rel=1e-2, abs=1e-2)
+    area = K.area_table(name)
+    assert area[0].max() == 0.0 and area[:, 0].max() == 0.0 and area[-1, -1] == 1.0
+    assert area[area.shape[0] // 2, -1] == pytest.approx(0.5, abs=1e-6)  # half the mass below y = 0
+    depth = K.depth_table(name)
+    np.testing.assert_allclose(depth[:, -1], K.line_integral(name, np.linspace(0, 1, depth.shape[0])), atol=1e-4)
+    np.testing.assert_allclose(depth[:, depth.shape[1] // 2], depth[:, -1] / 2, atol=1e-4)  # symmetric in z
+    sums = K.lattice_sum_table(name, 3.0, 6.0)
+    assert np.abs(sums[0] - 1).max() < 3e-3  # Riemann sums of a unit integral on 3–6 points per H
 
 
 def test_support_conventions():

@@ -42,35 +42,28 @@ def sph_bounds(s: SphData):
     return s.lo, s.hi
 
 
-#: Screen tiles of the projection gather: each pixel reads the particles listed for its tile.
-TILE = 8
+def _periodic_images(pos, support, weights, box):
+    """Particles of a periodic box with those a box face cuts replaced by their images overlapping the box.
 
-
-def _bin_by_tile(u, v, support, pixel, width, height):
-    """Particles listed per TILE × TILE screen tile their projected support reaches, in particle order.
-
-    ``v`` runs downwards from the image's top edge at 0 (negative below it). Returns the flat list, the
-    start of each tile's run (length tiles + 1) and the number of tiles across.
+    Positions are wrapped into [0, box). Returns positions, supports, weights and a mask of the images
+    the box cuts (which a projection integrates inside the box only).
     """
-    from ..errors import ResourceError
-
-    tiles_x, tiles_y = -(-width // TILE), -(-height // TILE)
-    span = TILE * pixel
-    tx0 = np.maximum(np.floor((u - support) / span).astype(np.int64), 0)
-    tx1 = np.minimum(np.floor((u + support) / span).astype(np.int64), tiles_x - 1)
-    ty0 = np.maximum(np.floor((-v - support) / span).astype(np.int64), 0)
-    ty1 = np.minimum(np.floor((-v + support) / span).astype(np.int64), tiles_y - 1)
-    wx, wy = np.maximum(tx1 - tx0 + 1, 0), np.maximum(ty1 - ty0 + 1, 0)
-    count = wx * wy
-    total = int(count.sum())
-    if total > 1 << 31:
-        raise ResourceError(f"projection needs {total:,} particle-tile pairs: use fewer pixels or particles")
-    owner = np.repeat(np.arange(len(u)), count)
-    k = np.arange(total) - np.repeat(np.cumsum(count) - count, count)
-    tile = (ty0[owner] + k // wx[owner]) * tiles_x + tx0[owner] + k % wx[owner]
-    order = np.argsort(tile, kind="stable")
-    start = np.searchsorted(tile[order], np.arange(tiles_x * tiles_y + 1))
-    return owner[order].astype(np.int32), start.astype(np.int32), tiles_x
+    box = np.asarray(box, dtype=np.float64)
+    pos = np.mod(pos, box)
+    h = support[:, None]
+    straddles = np.any((pos - h < 0.0) | (pos + h > box), axis=1)
+    keep = ~straddles
+    out_p, out_h, out_w = [pos[keep]], [support[keep]], [weights[keep]]
+    sp, sh, sw = pos[straddles], support[straddles], weights[straddles]
+    for shift in np.array(np.meshgrid([-1, 0, 1], [-1, 0, 1], [-1, 0, 1], indexing="ij")).reshape(3, -1).T:
+        q = sp + shift * box
+        hits = np.all((q - sh[:, None] < box) & (q + sh[:, None] > 0.0), axis=1)
+        out_p.append(q[hits])
+        out_h.append(sh[hits])
+        out_w.append(sw[hits])
+    cut = np.zeros(sum(len(x) for x in out_h), dtype=bool)
+    cut[int(keep.sum()) :] = True
+    return np.concatenate(out_p), np.concatenate(out_h), np.concatenate(out_w), cut
 
 
 @functools.cache
@@ -344,41 +337,79 @@ class SphField(Field):
         m = self.masses[pg.order]
         return self._sph_struct(pg, m, m, False, device)
 
-    def projection_data(self, camera, width: int, height: int, device: str, weights=None):
-        """Device struct of the particles projected on ``camera``'s (orthographic) image plane.
+    def projection_data(self, camera, width: int, height: int, device: str, weights=None, coarse: float | None = 4.0):
+        """Device structs of the particles projected on ``camera``'s (orthographic) image plane.
 
         ``weights`` (per particle, default the masses) is what is projected: masses give column density.
+        ``coarse`` is the support, in lattice spacings, from which particles move up the pyramid
+        (:mod:`fieldscope.render.integrators.sph_projection`); ``None`` gives every particle the exact
+        pixel integral on the image lattice (the reference). Returns the regular particles, the periodic images a box
+        face cuts (``None`` without a box) and the number of lattice floats.
         """
         from ..errors import InvalidParameterError
-        from ..render.integrators.sph_projection import ProjectionData
-        from ..sph.kernels import line_integral_table
+        from ..render.integrators.sph_projection import MARGIN, ProjectionData
+        from ..sph.kernels import area_table, column_table, depth_table, lattice_sum_table
 
         if camera.projection != "ortho":
             raise InvalidParameterError("SPH projections need an orthographic camera (--camera ortho)")
-        eye, right, up, _ = camera.frame()
+        eye, right, up, forward = camera.frame()
         x0, x1, y0, y1 = camera.extent(width, height)
-        rel = self.positions.astype(np.float64) - eye
-        # Image-plane coordinates relative to the image's top-left corner keep float32 precise.
-        u = rel @ right + (np.dot(eye, right) - x0)
-        v = rel @ up + (np.dot(eye, up) - y1)
-        c = np.stack([u, v, np.zeros_like(u)], axis=1)
         pixel = (x1 - x0) / width
-        tile_particles, tile_start, tiles_x = _bin_by_tile(u, v, self.support, pixel, width, height)
         w = self.masses if weights is None else np.asarray(weights, dtype=np.float64)
-        p = ProjectionData()
-        p.c = wp.array(c.astype(np.float32), dtype=wp.vec3, device=device)
-        p.h = wp.array(self.support.astype(np.float32), dtype=wp.float32, device=device)
-        p.m = wp.array(w.astype(np.float32), dtype=wp.float32, device=device)
-        p.norm = wp.zeros(len(w), dtype=wp.float32, device=device)
-        p.table = wp.array(line_integral_table(self.kernel), dtype=wp.float32, device=device)
-        p.tile_particles = wp.array(tile_particles, dtype=wp.int32, device=device)
-        p.tile_start = wp.array(tile_start, dtype=wp.int32, device=device)
-        p.tiles_x = tiles_x
-        p.tile = TILE
-        p.u0, p.v1 = 0.0, 0.0
-        p.pixel = pixel
-        p.width, p.height = width, height
-        return p
+        pos, support, cut = self.positions, self.support, None
+        if self.box is not None:
+            pos, support, w, cut = _periodic_images(pos, support, w, self.box)
+        # The image's top-left corner on the eye plane (the extent is in world right/up coordinates).
+        corner = x0 * right + y1 * up + np.dot(eye, forward) * forward
+
+        axes = np.stack([right, up, forward], axis=1)
+
+        def particles(sel):
+            # Image-plane coordinates from the top-left corner (in float64, then float32: stays precise).
+            uvd = pos[sel] @ axes - corner @ axes
+            return uvd.astype(np.float32), support[sel].astype(np.float32), w[sel].astype(np.float32)
+
+        levels = 1
+        if coarse is not None:
+            while levels < 12 and float(support.max(initial=0.0)) >= coarse * pixel * 2**levels:
+                levels += 1
+        nx = [-(-width // 2**k) + 2 * MARGIN for k in range(levels)]
+        ny = [-(-height // 2**k) + 2 * MARGIN for k in range(levels)]
+        start = np.concatenate([[0], np.cumsum(np.multiply(nx, ny))])
+        threshold = 1.0e30 if coarse is None else coarse
+        shared = dict(
+            column=wp.array(column_table(self.kernel), dtype=wp.float32, device=device),
+            area=wp.array(area_table(self.kernel), dtype=wp.float32, device=device),
+            depth=wp.array(depth_table(self.kernel), dtype=wp.float32, device=device),
+            sums=wp.array(
+                lattice_sum_table(self.kernel, coarse, 2.0 * coarse) if coarse else np.ones((2, 2, 2, 2), np.float32),
+                dtype=wp.float32,
+                device=device,
+            ),
+            level_start=wp.array(start[:-1].astype(np.int32), dtype=wp.int32, device=device),
+            level_nx=wp.array(np.array(nx, np.int32), dtype=wp.int32, device=device),
+            level_ny=wp.array(np.array(ny, np.int32), dtype=wp.int32, device=device),
+        )
+        lo, hi = (np.zeros(3), self.box) if self.box is not None else (np.zeros(3), np.zeros(3))
+
+        def struct(sel):
+            c, h, m = particles(sel)
+            p = ProjectionData()
+            p.c = wp.array(c, dtype=wp.vec3, device=device)
+            p.h = wp.array(h, dtype=wp.float32, device=device)
+            p.m = wp.array(m, dtype=wp.float32, device=device)
+            for k, v in shared.items():
+                setattr(p, k, v)
+            p.levels = levels
+            p.pixel = pixel
+            p.coarse = threshold
+            p.corner, p.right, p.up, p.forward = (wp.vec3(*map(float, x)) for x in (corner, right, up, forward))
+            p.box_lo, p.box_hi = wp.vec3(*map(float, lo)), wp.vec3(*map(float, hi))
+            return p
+
+        if cut is None:
+            return struct(slice(None)), None, int(start[-1])
+        return struct(~cut), struct(cut), int(start[-1])
 
     def describe(self) -> dict:
         fields = {}

@@ -27,7 +27,7 @@ from .integrators.common import MarchParams, work_items
 from .integrators.grid_march import grid_dvr_kernel
 from .integrators.projection import scalar_kernel
 from .integrators.sph_march import sph_dvr_kernel
-from .integrators.sph_projection import normaliser_kernel, projection_kernel
+from .integrators.sph_projection import project
 
 #: name -> (field kinds, modes)
 RENDERERS = {
@@ -274,23 +274,13 @@ def _sph_projection(scene: Scene, field, dev: str, film: Film):
     t0, c0 = time.perf_counter(), time.process_time()
     column = field.name in ("density", "masses")
 
-    def project(weights):
-        data = field.projection_data(scene.camera, r.width, r.height, dev, weights)
-        devices.launch(normaliser_kernel(), len(field.positions), [data], dev)
-        out = wp.zeros(r.width * r.height, dtype=wp.float32, device=dev)
-        devices.launch(projection_kernel(), r.width * r.height, [data, out], dev)
-        return out
-
-    mass = project(None)
+    mass = project(field, scene.camera, r.width, r.height, dev, preset=r.preset)
     if column:
-        film.accum = mass
+        image = mass
     else:
-        num = project(field.masses * field.particle_values())
-        film.accum = wp.array(
-            np.where(mass.numpy() > 0, num.numpy() / np.maximum(mass.numpy(), 1e-38), np.nan).astype(np.float32),
-            dtype=wp.float32,
-            device=dev,
-        )
+        num = project(field, scene.camera, r.width, r.height, dev, field.masses * field.particle_values(), r.preset)
+        image = np.where(mass > 0, num / np.maximum(mass, 1e-38), np.nan)
+    film.accum = wp.array(image.astype(np.float32).ravel(), dtype=wp.float32, device=dev)
     film.frames = 1
     return film, t0, c0
 

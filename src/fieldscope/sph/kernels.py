@@ -12,11 +12,13 @@ Kernels (Dehnen & Aly 2012, MNRAS 425, 1068; Monaghan 1985 for the B-splines; We
 * ``wendland_c2``, ``wendland_c4``, ``wendland_c6``.
 
 Projections need the kernel's line integral F(b) = ∫ w(√(b² + z²)) dz through impact parameter b (in units
-of H), so that a particle's column density is m F(b/H) σ / H². :func:`line_integral_table` tabulates σF.
+of H), so that a particle's column density is m F(b/H) σ / H². :func:`column_table` tabulates σF for the device;
+the projection's other tables (:func:`area_table`, :func:`depth_table`, :func:`lattice_sum_table`) derive from it.
 """
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -111,9 +113,77 @@ def line_integral(kernel: str, b) -> np.ndarray:
     return 2.0 * out
 
 
-def line_integral_table(kernel: str, n: int = 1024) -> np.ndarray:
-    """σF tabulated at b = i / (n − 1), i = 0 … n − 1 (float32), for linear interpolation on the device."""
-    return line_integral(kernel, np.linspace(0.0, 1.0, n)).astype(np.float32)
+@functools.cache
+def column_table(kernel: str, n: int = 2048) -> np.ndarray:
+    """σF and its 2-D Laplacian tabulated against b², shape (2, n) float32: entry i is at b = √(i / (n − 1)).
+
+    Interpolating in b² saves a square root per pixel (F is even in b, so smooth in b²). The Laplacian
+    ∇²F = F'' + F'/b (units of H⁻²) corrects a pixel-centre sample to the pixel's average:
+    ⟨F⟩ = F + (Δ²/24) ∇²F + O(Δ⁴) for a square pixel of side Δ.
+    """
+    t = np.linspace(0.0, 1.0, n)  # t = b²: F(b) = g(t), and ∇²F = 4 g' + 4 t g'' is regular at b = 0
+    g = line_integral(kernel, np.sqrt(t))
+    d1 = np.gradient(g, t, edge_order=2)
+    lap = 4.0 * d1 + 4.0 * t * np.gradient(d1, t, edge_order=2)
+    return np.stack([g, lap]).astype(np.float32)
+
+
+@functools.cache
+def lattice_sum_table(kernel: str, lo: float, hi: float, nr: int = 65, nd: int = 9) -> np.ndarray:
+    """Riemann sums of the projected kernel on a unit lattice, shape (2, nr, nd, nd) float32.
+
+    Entry [0, i, a, b] is Σ_lattice σF(|(m − δx, n − δy)| / r) / r² for r = lo + i (hi − lo) / (nr − 1)
+    and centre offsets δx = a / (2 (nd − 1)), δy likewise in [0, ½] (the sum is even in each offset and
+    1-periodic); entry [1] the same sum of the Laplacian (:func:`column_table`). A particle sampled at
+    cell centres, divided by its sum, deposits its mass exactly (the sum differs from 1 by ~1e-3 at r = 3).
+    """
+    tab = column_table(kernel).astype(np.float64)
+    t = np.linspace(0.0, 1.0, tab.shape[1])
+    d = np.linspace(0.0, 0.5, nd)
+    i = np.arange(-int(np.ceil(hi)) - 1, int(np.ceil(hi)) + 2)
+    out = np.zeros((2, nr, nd, nd))
+    for a, r in enumerate(np.linspace(lo, hi, nr)):
+        x2 = ((i[None, :] - d[:, None]) / r) ** 2
+        q2 = np.minimum(x2[:, None, :, None] + x2[None, :, None, :], 1.0)
+        for k in range(2):
+            out[k, a] = np.interp(q2, t, tab[k]).sum(axis=(2, 3)) / r**2
+    return out.astype(np.float32)
+
+
+@functools.cache
+def area_table(kernel: str, n: int = 257) -> np.ndarray:
+    """The projected kernel's cumulative area integral A(x, y) = ∫_{-1}^{x} ∫_{-1}^{y} σF(√(x'² + y'²)) dy' dx'.
+
+    Tabulated on an n × n lattice over [-1, 1]² (units of H, float32, indexed ``[y, x]``), normalised so
+    A(1, 1) = 1. The mass fraction of a particle in an axis-aligned rectangle is A's four-corner difference,
+    and differences telescope: a particle's fractions over any tiling of its support sum to exactly 1.
+    Built by midpoint quadrature on an 8× finer lattice (~1e-6).
+    """
+    fine = 8 * (n - 1)
+    g = -1.0 + (np.arange(fine) + 0.5) * (2.0 / fine)
+    col = column_table(kernel)[0].astype(np.float64)
+    f = np.interp(np.minimum(g[:, None] ** 2 + g[None, :] ** 2, 1.0), np.linspace(0.0, 1.0, len(col)), col)
+    cells = f.reshape(n - 1, 8, n - 1, 8).sum(axis=(1, 3))
+    a = np.zeros((n, n))
+    a[1:, 1:] = np.cumsum(np.cumsum(cells, axis=0), axis=1)
+    return (a / a[-1, -1]).astype(np.float32)
+
+
+@functools.cache
+def depth_table(kernel: str, n: int = 257) -> np.ndarray:
+    """The partial line integral G(b, ζ) = ∫_{-1}^{ζ} σw(√(b² + z²)) dz on an n × n lattice over
+    b ∈ [0, 1] (rows) and ζ ∈ [-1, 1] (columns), in units of H (float32).
+
+    G(b, 1) = σF(b); a line that enters the support at depth ζ₀ and leaves at ζ₁ collects G(b, ζ₁) − G(b, ζ₀).
+    Periodic projections use it for the parts of particles a box face cuts.
+    """
+    fine = 64 * (n - 1)
+    z = -1.0 + (np.arange(fine) + 0.5) * (2.0 / fine)
+    b = np.linspace(0.0, 1.0, n)
+    f = w(kernel, np.hypot(b[:, None], z[None, :])) * (2.0 / fine)
+    g = np.zeros((n, n))
+    g[:, 1:] = np.cumsum(f.reshape(n, n - 1, 64).sum(axis=2), axis=1)
+    return g.astype(np.float32)
 
 
 # ----------------------------------------------------------------------------------------------- device

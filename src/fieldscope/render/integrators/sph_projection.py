@@ -1,140 +1,350 @@
-"""Exact, pixel-averaged SPH projections (column density and mass-weighted attributes), orthographic.
+"""Pixel-averaged SPH projections (column density and mass-weighted attributes), orthographic.
 
 A particle of mass m and support H at image-plane position c adds m σF(b/H)/H² to the column density at
 distance b from c (F the kernel's line integral, :func:`fieldscope.sph.kernels.line_integral`). Sampling that
-at pixel centres is wrong for particles near or below the pixel size (yt#4993, py-sphviewer#16): here
-each pixel receives the particle's **average over the pixel**, by s × s sub-pixel midpoint quadrature
-with s = ⌈8 Δ / H⌉ (≤ 16; sub-samples never farther apart than H / 8, so the average is within ~0.5 %),
-and each particle's pixel masses are normalised to sum to m, so mass in view is conserved to rounding.
-Particles under Δ/16 put their mass in the pixel holding their centre.
+at pixel centres is wrong for particles near or below the pixel size (yt#4993, py-sphviewer#16); what each
+pixel should hold is the particle's **average over the pixel**. With ``c`` the preset's threshold
+(:data:`COARSE`: 4 for ``quality``, 3 for ``fast``), particles are scattered by size:
 
-Two passes, both deterministic (no atomics): per particle, the normaliser of its footprint; per pixel,
-a gather over the particles listed for its 8 × 8-pixel screen tile (those whose projected support
-reaches the tile, in particle order: tiled splatting as in rasterisers).
+* H < c pixels: the exact pixel integral, the four-corner difference of the projected kernel's cumulative
+  area table (:func:`~fieldscope.sph.kernels.area_table`). The fractions telescope, so the particle's mass
+  in view is conserved to float rounding, down to particles far below a pixel.
+* c ≤ H < 2c pixels: the value at the pixel centre plus (Δ²/24)∇²F, the pixel average to O((Δ/H)⁴).
+* H ≥ 2c pixels: the same samples on the coarser lattice of a pyramid where the particle spans c to 2c
+  spacings, and the lattices are added finest-ward by Catmull–Rom interpolation. A particle then costs
+  ~π(1.5 c)² samples however large it is: what makes a 1e6-particle projection with supports spanning
+  decades cheap. The error is that of interpolating F from c to 2c samples per H: a few per cent at the
+  peak of an isolated particle at c = 3–4, ~1e-3 (L1) on a clustered set where many particles overlap.
+
+Point samples are divided by their lattice sum (:func:`~fieldscope.sph.kernels.lattice_sum_table`), and
+Catmull–Rom refinement preserves lattice sums (its weights are a partition of unity at both half-phases),
+so every path conserves each particle's mass. The interpolation can ring slightly below zero just outside
+an isolated particle's support. The ``exact`` preset puts every particle on the image lattice with exact
+pixel integrals: slow, the reference the benchmark measures errors against.
+
+Every lattice carries a margin of :data:`MARGIN` points beyond the image, so interpolation at the image edge
+sees the particles just outside it. Periodic boxes: particles whose support a box face cuts are replaced by
+their periodic images, each integrated only along the part of every ray inside the box (the partial line
+integral table :func:`~fieldscope.sph.kernels.depth_table`), so a particle straddling a face contributes its
+mass once, for any view direction.
+
+Scattering adds into the lattices with atomics on CUDA and into one private copy per thread on the CPU
+(:func:`fieldscope.device.scatter`).
 """
 
 # No "from __future__ import annotations": Warp evaluates kernel annotations, closures included.
 
+import numpy as np
 import warp as wp
 
+from ... import device as devices
 from ...device import KERNEL_OPTIONS, kernel_factory
+from .common import ray_box
 
-MAX_SUB = 16
+#: Lattice points beyond the image on every side: Catmull–Rom needs two coarse points past the last fine one.
+MARGIN = 3
+
+#: Corner values of one row of an exactly integrated particle, kept in registers (footprints ≤ 11 pixels).
+CORNERS = 12
+Corners = wp.types.vector(length=CORNERS, dtype=wp.float32)
 
 
 @wp.struct
 class ProjectionData:
-    """Projected particles (image-plane coordinates u, v in field units) and their screen-tile lists."""
+    """Projected particles (image-plane u right, v up from the image's top-left corner; field units) and
+    the pyramid of lattices they scatter into."""
 
-    c: wp.array(dtype=wp.vec3)  # (u, v, 0)
+    c: wp.array(dtype=wp.vec3)  # (u, v, depth along the view direction)
     h: wp.array(dtype=wp.float32)  # support radius H
     m: wp.array(dtype=wp.float32)  # mass (or mass × attribute)
-    norm: wp.array(dtype=wp.float32)  # Σ over the footprint of the pixel fractions (pass 1)
-    table: wp.array(dtype=wp.float32)  # σF(b), b = i / (n − 1)
-    tile_particles: wp.array(dtype=wp.int32)
-    tile_start: wp.array(dtype=wp.int32)
-    tiles_x: int
-    tile: int  # tile edge in pixels
-    u0: float  # image left edge
-    v1: float  # image top edge
+    column: wp.array2d(dtype=wp.float32)  # σF(√t) and its Laplacian, t = b² = i / (n − 1)
+    area: wp.array2d(dtype=wp.float32)  # cumulative area table A[y, x] over [-1, 1]²
+    depth: wp.array2d(dtype=wp.float32)  # partial line integrals G[b, ζ]
+    sums: wp.array4d(dtype=wp.float32)  # lattice sums of σF and ∇²σF over r ∈ [coarse, 2 coarse]
+    level_start: wp.array(dtype=wp.int32)  # flat offset of each lattice
+    level_nx: wp.array(dtype=wp.int32)
+    level_ny: wp.array(dtype=wp.int32)
+    levels: int
     pixel: float  # pixel size (square pixels)
-    width: int
-    height: int
+    coarse: float  # H / spacing below which a pixel integral is exact, and from which a particle moves up
+    # Periodic clipping: the image plane's top-left corner in the world, its axes, and the box.
+    corner: wp.vec3
+    right: wp.vec3
+    up: wp.vec3
+    forward: wp.vec3
+    box_lo: wp.vec3
+    box_hi: wp.vec3
 
 
 @wp.func
-def column(p: ProjectionData, b: float) -> float:
-    """σF(b) for b in units of H (0 beyond the support)."""
-    n = p.table.shape[0]
-    x = wp.min(b, 1.0) * float(n - 1)
-    i = wp.min(int(x), n - 2)
-    return wp.lerp(p.table[i], p.table[i + 1], x - float(i))
+def table2(t: wp.array2d(dtype=wp.float32), x: float, y: float) -> float:
+    """Bilinear lookup of ``t[y, x]`` at x, y ∈ [0, 1] (clamped) in units of the table's extent."""
+    n = t.shape[0]
+    fx = wp.clamp(x, 0.0, 1.0) * float(n - 1)
+    fy = wp.clamp(y, 0.0, 1.0) * float(n - 1)
+    i = wp.min(int(fx), n - 2)
+    j = wp.min(int(fy), n - 2)
+    ax = fx - float(i)
+    ay = fy - float(j)
+    lo = wp.lerp(t[j, i], t[j, i + 1], ax)
+    hi = wp.lerp(t[j + 1, i], t[j + 1, i + 1], ax)
+    return wp.lerp(lo, hi, ay)
 
 
 @wp.func
-def subsamples(p: ProjectionData, h: float) -> int:
-    return wp.clamp(int(wp.ceil(8.0 * p.pixel / h)), 1, MAX_SUB)
+def lattice_sum(p: ProjectionData, k: int, r: float, dx: float, dy: float) -> float:
+    """Trilinear lookup of lattice sum ``k`` at support ``r`` (lattice spacings) and offsets dx, dy ∈ [0, 1)."""
+    nr = p.sums.shape[1]
+    nd = p.sums.shape[2]
+    fr = wp.clamp((r - p.coarse) / p.coarse, 0.0, 1.0) * float(nr - 1)
+    fx = wp.min(dx, 1.0 - dx) * 2.0 * float(nd - 1)
+    fy = wp.min(dy, 1.0 - dy) * 2.0 * float(nd - 1)
+    i = wp.min(int(fr), nr - 2)
+    a = wp.min(int(fx), nd - 2)
+    b = wp.min(int(fy), nd - 2)
+    tr = fr - float(i)
+    tx = fx - float(a)
+    ty = fy - float(b)
+    lo = wp.lerp(
+        wp.lerp(p.sums[k, i, a, b], p.sums[k, i, a + 1, b], tx),
+        wp.lerp(p.sums[k, i, a, b + 1], p.sums[k, i, a + 1, b + 1], tx),
+        ty,
+    )
+    hi = wp.lerp(
+        wp.lerp(p.sums[k, i + 1, a, b], p.sums[k, i + 1, a + 1, b], tx),
+        wp.lerp(p.sums[k, i + 1, a, b + 1], p.sums[k, i + 1, a + 1, b + 1], tx),
+        ty,
+    )
+    return wp.lerp(lo, hi, tr)
 
 
 @wp.func
-def pixel_fraction(p: ProjectionData, j: int, px: int, py: int) -> float:
-    """The fraction of particle j's projected mass in pixel (px, py): mean of σF/H² over s × s points × area."""
-    h = p.h[j]
-    cj = p.c[j]
-    s = subsamples(p, h)
-    step = p.pixel / float(s)
-    u_first = p.u0 + float(px) * p.pixel + 0.5 * step
-    v_first = p.v1 - float(py) * p.pixel - 0.5 * step
-    acc = float(0.0)
-    for a in range(s):
-        for bb in range(s):
-            du = u_first + float(bb) * step - cj[0]
-            dv = v_first - float(a) * step - cj[1]
-            acc = acc + column(p, wp.sqrt(du * du + dv * dv) / h)
-    return acc * step * step / (h * h)
+def level_of(p: ProjectionData, h: float) -> int:
+    """The pyramid level a particle of support ``h`` scatters into."""
+    k = int(0)
+    spacing = p.pixel
+    while k + 1 < p.levels and h >= p.coarse * 2.0 * spacing:
+        k += 1
+        spacing = spacing * 2.0
+    return k
 
 
 @wp.func
-def is_tiny(p: ProjectionData, h: float) -> bool:
-    return h * float(MAX_SUB) < p.pixel
+def area_strip(p: ProjectionData, x: float, y_lo: float, y_hi: float) -> float:
+    """A(x, y_hi) − A(x, y_lo): the fraction left of x between y_lo and y_hi (units of H, centred)."""
+    return table2(p.area, 0.5 * x + 0.5, 0.5 * y_hi + 0.5) - table2(p.area, 0.5 * x + 0.5, 0.5 * y_lo + 0.5)
 
 
 @kernel_factory(variants=lambda: [()])
-def normaliser_kernel() -> wp.Kernel:
-    """Kernel ``(offset, proj)``: norm[j] = Σ over particle j's footprint of its pixel fractions."""
+def scatter_kernel() -> wp.Kernel:
+    """Kernel ``(offset, proj, out)``: add every particle's column density into its pyramid lattice.
+
+    Level 0 holds pixel averages, coarser levels point values at their lattice points.
+    """
 
     @wp.kernel(module="unique", module_options=KERNEL_OPTIONS)
-    def normalise(offset: int, p: ProjectionData):
+    def scatter(offset: int, p: ProjectionData, out: wp.array(dtype=wp.float32)):
         j = wp.tid() + offset
         h = p.h[j]
-        total = float(1.0)  # large particles: the Riemann sum of a unit integral is 1
-        if not is_tiny(p, h) and h < 8.0 * p.pixel:
-            cj = p.c[j]
-            x0 = int(wp.floor((cj[0] - h - p.u0) / p.pixel))
-            x1 = int(wp.floor((cj[0] + h - p.u0) / p.pixel))
-            y0 = int(wp.floor((p.v1 - cj[1] - h) / p.pixel))
-            y1 = int(wp.floor((p.v1 - cj[1] + h) / p.pixel))
-            total = float(0.0)
-            for py in range(y0, y1 + 1):
-                for px in range(x0, x1 + 1):
-                    total = total + pixel_fraction(p, j, px, py)
-        p.norm[j] = total
+        cj = p.c[j]
+        k = level_of(p, h)
+        spacing = p.pixel * float(1 << k)
+        nx = p.level_nx[k]
+        ny = p.level_ny[k]
+        base = p.level_start[k]
+        # Lattice index a has its cell on [(a − MARGIN) s, (a − MARGIN + 1) s] in u (and −v downwards).
+        gu = cj[0] / spacing + float(MARGIN)
+        gv = -cj[1] / spacing + float(MARGIN)
+        r = h / spacing
+        a0 = wp.max(int(wp.floor(gu - r)), 0)
+        a1 = wp.min(int(wp.floor(gu + r)), nx - 1)
+        b0 = wp.max(int(wp.floor(gv - r)), 0)
+        b1 = wp.min(int(wp.floor(gv + r)), ny - 1)
+        mj = p.m[j]
+        if k == 0 and r < p.coarse and a1 - a0 < CORNERS - 1:
+            # Exact pixel integrals from the corner values of A, each looked up once: the previous row of
+            # corners stays in registers. u, v in units of H from the particle, y pointing up.
+            scale = mj / (p.pixel * p.pixel)
+            inv = 1.0 / r
+            upper = Corners()
+            y = (gv - float(b0)) * inv
+            for a in range(a0, a1 + 2):
+                upper[a - a0] = table2(p.area, 0.5 * (float(a) - gu) * inv + 0.5, 0.5 * y + 0.5)
+            for b in range(b0, b1 + 1):
+                y = y - inv
+                below_left = table2(p.area, 0.5 * (float(a0) - gu) * inv + 0.5, 0.5 * y + 0.5)
+                for a in range(a0, a1 + 1):
+                    i = a - a0
+                    below = table2(p.area, 0.5 * (float(a + 1) - gu) * inv + 0.5, 0.5 * y + 0.5)
+                    frac = (upper[i + 1] - upper[i]) - (below - below_left)
+                    if frac != 0.0:
+                        wp.atomic_add(out, base + b * nx + a, scale * frac)
+                    upper[i] = below_left
+                    below_left = below
+                upper[a1 - a0 + 1] = below_left
+        elif k == 0 and r < p.coarse:
+            # The same integrals for particles too wide for the register row (the exact reference only).
+            scale = mj / (p.pixel * p.pixel)
+            inv = 1.0 / r
+            for b in range(b0, b1 + 1):
+                y_hi = (gv - float(b)) * inv
+                y_lo = y_hi - inv
+                left = area_strip(p, (float(a0) - gu) * inv, y_lo, y_hi)
+                for a in range(a0, a1 + 1):
+                    right = area_strip(p, (float(a + 1) - gu) * inv, y_lo, y_hi)
+                    if right != left:
+                        wp.atomic_add(out, base + b * nx + a, scale * (right - left))
+                    left = right
+        else:
+            # Values at cell centres (level 0: the midpoint rule; coarser: the lattice's point samples),
+            # row by row over the cells inside the support only.
+            inv = 1.0 / r
+            table = p.column
+            last = float(table.shape[1] - 1)
+            # The Laplacian term turns centre samples into fine-pixel averages to O((Δ/H)⁴).
+            blur = p.pixel * p.pixel / (24.0 * h * h)
+            # Dividing by the samples' lattice sum makes them deposit exactly the particle's mass.
+            dx = gu - 0.5 - wp.floor(gu - 0.5)
+            dy = gv - 0.5 - wp.floor(gv - 0.5)
+            total = lattice_sum(p, 0, r, dx, dy) + blur * lattice_sum(p, 1, r, dx, dy)
+            scale = mj / (h * h * total)
+            for b in range(b0, b1 + 1):
+                dv = (float(b) + 0.5 - gv) * inv
+                half = 1.0 - dv * dv
+                if half > 0.0:
+                    reach = wp.sqrt(half) * r
+                    row = base + b * nx
+                    # The hot loop, inline; a while loop compiles tighter than range() on the CPU.
+                    a = wp.max(int(wp.ceil(gu - reach - 0.5)), a0)
+                    a_end = wp.min(int(gu + reach - 0.5), a1)
+                    while a <= a_end:
+                        du = (float(a) + 0.5 - gu) * inv
+                        # σF by linear interpolation in q² (no square root).
+                        x = wp.min((du * du + dv * dv) * last, last)
+                        i = wp.min(int(x), int(last) - 1)
+                        f = x - float(i)
+                        value = wp.lerp(table[0, i], table[0, i + 1], f)
+                        value = value + blur * wp.lerp(table[1, i], table[1, i + 1], f)
+                        wp.atomic_add(out, row + a, scale * value)
+                        a += 1
 
-    return normalise
+    return scatter
 
 
 @kernel_factory(variants=lambda: [()])
-def projection_kernel() -> wp.Kernel:
-    """Kernel ``(offset, proj, out)``: out[pixel] += Σ_j m_j × fraction_j(pixel) / norm_j / pixel area."""
+def clipped_kernel() -> wp.Kernel:
+    """Kernel ``(offset, proj, out)``: periodic images cut by the box, integrated inside the box only.
+
+    Scattered into level 0 as pixel averages of s × s sub-pixel rays (s = ⌈4 Δ / H⌉ ≤ 8).
+    """
 
     @wp.kernel(module="unique", module_options=KERNEL_OPTIONS)
-    def project(offset: int, p: ProjectionData, out: wp.array(dtype=wp.float32)):
-        pid = wp.tid() + offset
-        px = pid % p.width
-        py = pid // p.width
-        centre = wp.vec3(p.u0 + (float(px) + 0.5) * p.pixel, p.v1 - (float(py) + 0.5) * p.pixel, 0.0)
-        acc = float(0.0)
-        tile = (py // p.tile) * p.tiles_x + px // p.tile
-        for e in range(p.tile_start[tile], p.tile_start[tile + 1]):
-            j = p.tile_particles[e]
-            h = p.h[j]
-            cj = p.c[j]
-            du = wp.abs(cj[0] - centre[0])
-            dv = wp.abs(cj[1] - centre[1])
-            if du < h + 0.5 * p.pixel and dv < h + 0.5 * p.pixel:
-                if is_tiny(p, h):
-                    # The whole mass to the pixel that holds the centre (half-open pixel bounds).
-                    qx = int(wp.floor((cj[0] - p.u0) / p.pixel))
-                    qy = int(wp.floor((p.v1 - cj[1]) / p.pixel))
-                    if qx == px and qy == py:
-                        acc = acc + p.m[j]
-                elif h >= 8.0 * p.pixel:
-                    # One sample resolves the pixel (norm is 1 for these): the centre value × pixel area.
-                    q = wp.sqrt(du * du + dv * dv) / h
-                    if q < 1.0:
-                        acc = acc + p.m[j] * column(p, q) * p.pixel * p.pixel / (h * h)
-                elif p.norm[j] > 0.0:
-                    acc = acc + p.m[j] * pixel_fraction(p, j, px, py) / p.norm[j]
-        out[pid] = out[pid] + acc / (p.pixel * p.pixel)
+    def clipped(offset: int, p: ProjectionData, out: wp.array(dtype=wp.float32)):
+        j = wp.tid() + offset
+        h = p.h[j]
+        cj = p.c[j]
+        nx = p.level_nx[0]
+        ny = p.level_ny[0]
+        gu = cj[0] / p.pixel + float(MARGIN)
+        gv = -cj[1] / p.pixel + float(MARGIN)
+        r = h / p.pixel
+        a0 = wp.max(int(wp.floor(gu - r)), 0)
+        a1 = wp.min(int(wp.floor(gu + r)), nx - 1)
+        b0 = wp.max(int(wp.floor(gv - r)), 0)
+        b1 = wp.min(int(wp.floor(gv + r)), ny - 1)
+        s = wp.clamp(int(wp.ceil(4.0 / r)), 1, 8)
+        scale = p.m[j] / (h * h * float(s * s))
+        for b in range(b0, b1 + 1):
+            for a in range(a0, a1 + 1):
+                acc = float(0.0)
+                for sy in range(s):
+                    for sx in range(s):
+                        # Sub-pixel position in pixels from the lattice origin, then in field units.
+                        fu = float(a) + (float(sx) + 0.5) / float(s)
+                        fv = float(b) + (float(sy) + 0.5) / float(s)
+                        du = (fu - gu) / r
+                        dv = (fv - gv) / r
+                        q = wp.sqrt(du * du + dv * dv)
+                        if q < 1.0:
+                            u = (fu - float(MARGIN)) * p.pixel
+                            v = -(fv - float(MARGIN)) * p.pixel
+                            o = p.corner + u * p.right + v * p.up
+                            t0, t1 = ray_box(o, p.forward, p.box_lo, p.box_hi)
+                            z0 = (t0 - cj[2]) / h
+                            z1 = (t1 - cj[2]) / h
+                            if z1 > z0:
+                                acc = acc + table2(p.depth, 0.5 * z1 + 0.5, q) - table2(p.depth, 0.5 * z0 + 0.5, q)
+                if acc != 0.0:
+                    wp.atomic_add(out, b * nx + a, scale * acc)
 
-    return project
+    return clipped
+
+
+@wp.func
+def catmull_rom(t: float, i: int) -> float:
+    """Catmull–Rom weight of the i-th of the four points at offsets −1, 0, 1, 2 for position t ∈ [0, 1)."""
+    t2 = t * t
+    t3 = t2 * t
+    w = 0.5 * (t3 - t2)
+    if i == 0:
+        w = 0.5 * (-t3 + 2.0 * t2 - t)
+    elif i == 1:
+        w = 0.5 * (3.0 * t3 - 5.0 * t2 + 2.0)
+    elif i == 2:
+        w = 0.5 * (-3.0 * t3 + 4.0 * t2 + t)
+    return w
+
+
+@kernel_factory(variants=lambda: [()])
+def refine_kernel() -> wp.Kernel:
+    """Kernel ``(offset, proj, level, out)``: add lattice ``level + 1`` into lattice ``level``, Catmull–Rom."""
+
+    @wp.kernel(module="unique", module_options=KERNEL_OPTIONS)
+    def refine(offset: int, p: ProjectionData, level: int, out: wp.array(dtype=wp.float32)):
+        i = wp.tid() + offset
+        nx = p.level_nx[level]
+        a = i % nx
+        b = i // nx
+        cnx = p.level_nx[level + 1]
+        cny = p.level_ny[level + 1]
+        cbase = p.level_start[level + 1]
+        # Fine centre (a − M + ½) s in units of the coarse spacing 2s, relative to the coarse centres.
+        gx = 0.5 * (float(a - MARGIN) + 0.5) + float(MARGIN) - 0.5
+        gy = 0.5 * (float(b - MARGIN) + 0.5) + float(MARGIN) - 0.5
+        ix = int(wp.floor(gx))
+        iy = int(wp.floor(gy))
+        tx = gx - float(ix)
+        ty = gy - float(iy)
+        acc = float(0.0)
+        for dy in range(4):
+            y = wp.clamp(iy - 1 + dy, 0, cny - 1)
+            row = float(0.0)
+            for dx in range(4):
+                x = wp.clamp(ix - 1 + dx, 0, cnx - 1)
+                row = row + catmull_rom(tx, dx) * out[cbase + y * cnx + x]
+            acc = acc + catmull_rom(ty, dy) * row
+        out[p.level_start[level] + i] = out[p.level_start[level] + i] + acc
+
+    return refine
+
+
+#: Support (lattice spacings) from which particles move up the pyramid, per render preset; ``exact`` gives
+#: every particle the exact pixel integral (slow: the reference the benchmark measures errors against).
+COARSE = {"exact": None, "quality": 4.0, "fast": 3.0}
+
+
+def project(field, camera, width: int, height: int, device: str, weights=None, preset: str = "quality") -> np.ndarray:
+    """The pixel-averaged projection of ``weights`` (default masses: column density), ``(height, width)``."""
+    regular, cut, size = field.projection_data(camera, width, height, device, weights, COARSE[preset])
+    out = devices.scatter(scatter_kernel(), regular.h.shape[0], [regular], size, device)
+    if cut is not None and cut.h.shape[0]:
+        out = wp.array(
+            out.numpy() + devices.scatter(clipped_kernel(), cut.h.shape[0], [cut], size, device).numpy(),
+            dtype=wp.float32,
+            device=device,
+        )
+    nx, ny = regular.level_nx.numpy(), regular.level_ny.numpy()
+    for level in range(regular.levels - 2, -1, -1):
+        devices.launch(refine_kernel(), int(nx[level] * ny[level]), [regular, level, out], device)
+    finest = out.numpy()[: nx[0] * ny[0]].reshape(ny[0], nx[0])
+    return finest[MARGIN : MARGIN + height, MARGIN : MARGIN + width].copy()
