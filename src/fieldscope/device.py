@@ -25,7 +25,6 @@ from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
-import numpy as np
 import warp as wp
 
 from .errors import DeviceError
@@ -42,6 +41,7 @@ KERNEL_MODULES = (
     "fieldscope.render.integrators.sph_projection",
     "fieldscope.resample.points",
     "fieldscope.resample.sph_grid",
+    "fieldscope.sph.pyramid",
 )
 
 #: Warp module options of every fieldscope kernel: forward-only (no adjoints to compile) and -O3 on
@@ -189,8 +189,11 @@ def scatter(kernel: wp.Kernel, n: int, inputs: Sequence, size: int, device: str)
 
     for f in [_executor().submit(run, o, c) for o, c in tiles(n, cpu_workers())]:
         f.result()
-    total = np.sum([buf.numpy() for buf in private.values()], axis=0, dtype=np.float32)
-    return wp.array(total, dtype=wp.float32, device=device, copy=False)
+    first, *rest = private.values()
+    total = first.numpy()  # a view: the sum accumulates in place
+    for buf in rest:
+        total += buf.numpy()
+    return first
 
 
 def kernel_factory(variants: Callable[[], Iterable[tuple]]):

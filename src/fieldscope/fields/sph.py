@@ -271,6 +271,19 @@ class SphField(Field):
     def device_bytes(self) -> int:
         return len(self.positions) * 48
 
+    def spatial_order(self) -> np.ndarray:
+        """Particle indices along a 3-D Morton curve (10 bits per axis; computed once): scatters that walk
+        particles in this order touch the same cache lines in turn."""
+        if "_morton" not in self.__dict__:
+            lo, hi = self.bounds
+            q = ((self.positions - lo) / np.maximum(hi - lo, 1e-30) * 1023).astype(np.uint64)
+            code = np.zeros(len(q), dtype=np.uint64)
+            for bit in range(10):
+                for axis in range(3):
+                    code |= ((q[:, axis] >> np.uint64(bit)) & np.uint64(1)) << np.uint64(3 * bit + axis)
+            self.__dict__["_morton"] = np.argsort(code, kind="stable")
+        return self.__dict__["_morton"]
+
     def particle_grid(self, device: str) -> ParticleGrid:
         """The neighbour-search hierarchy on ``device`` (built once)."""
         from .. import device as devices
@@ -347,7 +360,8 @@ class SphField(Field):
         face cuts (``None`` without a box) and the number of lattice floats.
         """
         from ..errors import InvalidParameterError
-        from ..render.integrators.sph_projection import MARGIN, ProjectionData
+        from ..render.integrators.sph_projection import ProjectionData
+        from ..sph import pyramid
         from ..sph.kernels import area_table, column_table, depth_table, lattice_sum_table
 
         if camera.projection != "ortho":
@@ -369,13 +383,10 @@ class SphField(Field):
             uvd = pos[sel] @ axes - corner @ axes
             return uvd.astype(np.float32), support[sel].astype(np.float32), w[sel].astype(np.float32)
 
-        levels = 1
-        if coarse is not None:
-            while levels < 12 and float(support.max(initial=0.0)) >= coarse * pixel * 2**levels:
-                levels += 1
-        nx = [-(-width // 2**k) + 2 * MARGIN for k in range(levels)]
-        ny = [-(-height // 2**k) + 2 * MARGIN for k in range(levels)]
-        start = np.concatenate([[0], np.cumsum(np.multiply(nx, ny))])
+        levels = 1 if coarse is None else pyramid.levels_for(float(support.max(initial=0.0)) / pixel, coarse)
+        level_dims = pyramid.dims((width, height), levels)
+        start = pyramid.starts(level_dims)
+        nx, ny = [d[0] for d in level_dims], [d[1] for d in level_dims]
         threshold = 1.0e30 if coarse is None else coarse
         shared = dict(
             column=wp.array(column_table(self.kernel), dtype=wp.float32, device=device),

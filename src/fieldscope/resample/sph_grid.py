@@ -1,11 +1,22 @@
-"""SPH → regular grid: point sampling at voxel centres, or the exact kernel integral over each voxel.
+"""SPH → regular grid: point sampling at voxel centres, or the kernel integrated over each voxel.
 
-``exact`` gives voxel v the mass Σ_j m_j f_j(v), f_j(v) = ∫_v W(|x − x_j|, H_j) dV, by s³ sub-voxel midpoint
-quadrature (s = ⌈4 Δ / H⌉ ≤ 8) normalised per particle so that Σ_v f_j(v) = 1: total mass is conserved to
-rounding, and particles under Δ/8 put their mass in the voxel holding their centre. Density is mass / voxel
-volume; an attribute A is resampled as its mass-weighted mean Σ m A f / Σ m f. This is the "volume
-resampling" baseline of Piochowiak, Rapp & Dachsbacher (2020). Both passes gather (no atomics), so the
-result is the same on every run and device.
+``exact`` gives voxel v the mass Σ_j m_j f_j(v), f_j(v) = ∫_v W(|x − x_j|, H_j) dV, scattered per particle:
+
+* H < :data:`COARSE` voxels: the eight-corner difference of the kernel's cumulative volume table
+  (:func:`~fieldscope.sph.kernels.volume_table`), exact to the table's interpolation (~1e-4 of the
+  particle's mass per voxel); the fractions telescope, so Σ_v f_j(v) = 1 to rounding, for particles far
+  below a voxel too.
+* larger particles: the cell-centre value plus (Δ²/24)∇²W, the cell average to O((Δ/H)⁴), divided by the
+  particle's sum over all its cells, so Σ_v f_j(v) = 1 again; particles over 2 × COARSE voxels are sampled
+  so on the level of a pyramid (:mod:`fieldscope.sph.pyramid`) where they span COARSE to 2 × COARSE cells,
+  and the levels are refined into the grid by Catmull–Rom interpolation, which preserves lattice sums.
+
+When the grid holds every support (the default bounds), the lattices' margins are wide enough for
+everything interpolation puts past the edge, and the edge voxels take it back: total mass is conserved to
+rounding. Density is mass / voxel volume; an attribute A is resampled as its mass-weighted mean
+Σ m A f / Σ m f. This is the "volume resampling" baseline of Piochowiak, Rapp & Dachsbacher (2020).
+Scattering adds with atomics on CUDA and into per-thread copies on the CPU
+(:func:`fieldscope.device.scatter`), walking particles in Morton order.
 """
 
 # No "from __future__ import annotations": Warp evaluates kernel annotations, closures included.
@@ -16,105 +27,160 @@ import warp as wp
 from .. import device as devices
 from ..device import KERNEL_OPTIONS, kernel_factory
 from ..errors import InvalidParameterError, ResourceError
-from ..sph.kernels import DEVICE_KERNELS
+from ..sph import pyramid
+from ..sph.kernels import kernel_table, volume_table
 from .points import sample_points
 
-MAX_SUB = 8
+#: Supports (in cells) under which cell integrals come from the cumulative volume table, and from which
+#: particles move up the pyramid (:mod:`fieldscope.sph.pyramid`), where they span COARSE to 2 COARSE cells.
+COARSE = 3.0
+
+#: One plane of the corner values of V for a table-integrated particle (≤ 8 × 8 corners: H < 3 voxels).
+Plane = wp.types.vector(length=64, dtype=wp.float32)
 
 
 @wp.struct
 class VoxelData:
-    x: wp.array(dtype=wp.vec3)  # particle positions, level-sorted
-    h: wp.array(dtype=wp.float32)
+    x: wp.array(dtype=wp.vec3)  # particle positions in voxel units from the grid origin
+    h: wp.array(dtype=wp.float32)  # support radius in voxels
     m: wp.array(dtype=wp.float32)  # what is deposited (mass, or mass × attribute)
-    norm: wp.array(dtype=wp.float64)
-    grids: wp.array(dtype=wp.uint64)
-    offsets: wp.array(dtype=wp.int32)
-    radii: wp.array(dtype=wp.float32)
+    kernel: wp.array2d(dtype=wp.float32)  # σw and ∇²σw against q²
+    volume: wp.array3d(dtype=wp.float32)  # cumulative volume table V[z, y, x]
+    level_start: wp.array(dtype=wp.int32)  # flat offset of each pyramid lattice
+    level_dims: wp.array(dtype=wp.vec3i)
+    level_margin: wp.array(dtype=wp.int32)
     levels: int
-    origin: wp.vec3
-    voxel: float
-    nx: int
-    ny: int
-    nz: int
 
 
-def _voxel_funcs(kernel: str):
-    w_kernel = DEVICE_KERNELS[kernel]
+@wp.func
+def cumulative(g: VoxelData, x: float, y: float, z: float) -> float:
+    """Trilinear lookup of V at x, y, z ∈ [-1, 1] (clamped), units of H."""
+    n = g.volume.shape[0]
+    fx = wp.clamp(0.5 * x + 0.5, 0.0, 1.0) * float(n - 1)
+    fy = wp.clamp(0.5 * y + 0.5, 0.0, 1.0) * float(n - 1)
+    fz = wp.clamp(0.5 * z + 0.5, 0.0, 1.0) * float(n - 1)
+    i = wp.min(int(fx), n - 2)
+    j = wp.min(int(fy), n - 2)
+    k = wp.min(int(fz), n - 2)
+    tx = fx - float(i)
+    ty = fy - float(j)
+    tz = fz - float(k)
+    v = g.volume
+    lo = wp.lerp(wp.lerp(v[k, j, i], v[k, j, i + 1], tx), wp.lerp(v[k, j + 1, i], v[k, j + 1, i + 1], tx), ty)
+    hi = wp.lerp(
+        wp.lerp(v[k + 1, j, i], v[k + 1, j, i + 1], tx), wp.lerp(v[k + 1, j + 1, i], v[k + 1, j + 1, i + 1], tx), ty
+    )
+    return wp.lerp(lo, hi, tz)
 
-    @wp.func
-    def fraction(g: VoxelData, j: int, i: int, k: int, l: int) -> wp.float64:
-        """∫ W over voxel (i, k, l) of particle j, by s³ midpoint quadrature."""
-        h = g.h[j]
-        s = wp.clamp(int(wp.ceil(4.0 * g.voxel / h)), 1, MAX_SUB)
-        step = g.voxel / float(s)
-        first = g.origin + wp.vec3(float(i), float(k), float(l)) * g.voxel + wp.vec3(0.5 * step)
-        acc = wp.float64(0.0)  # float64 sums: the fractions must add up to 1 to ~1e-7
-        ih = 1.0 / h
-        for a in range(s):
-            for b in range(s):
-                for c in range(s):
-                    p = first + wp.vec3(float(a), float(b), float(c)) * step
-                    acc = acc + wp.float64(w_kernel(wp.length(p - g.x[j]) * ih))
-        return acc * wp.float64(step * step * step * ih * ih * ih)
 
-    return fraction
+@wp.func
+def smoothed(tab: wp.array2d(dtype=wp.float32), last: float, q2: float, blur: float) -> float:
+    """σw(q) + blur ∇²σw(q) from the q² table ``tab`` (0 beyond the support); ``last`` = entries − 1."""
+    x = wp.min(q2, 1.0) * last
+    i = wp.min(int(x), int(last) - 1)
+    f = x - float(i)
+    return wp.lerp(tab[0, i], tab[0, i + 1], f) + blur * wp.lerp(tab[1, i], tab[1, i + 1], f)
 
 
-@kernel_factory(variants=lambda: [(k,) for k in DEVICE_KERNELS])
-def voxel_normaliser_kernel(kernel: str) -> wp.Kernel:
-    """Kernel ``(offset, grid)``: norm[j] = Σ over particle j's voxels of its fractions (1 if large)."""
-    fraction = _voxel_funcs(kernel)
+@kernel_factory(variants=lambda: [()])
+def deposit_kernel() -> wp.Kernel:
+    """Kernel ``(offset, grid, out)``: add every particle's voxel masses into ``out`` (x fastest)."""
 
     @wp.kernel(module="unique", module_options=KERNEL_OPTIONS)
-    def normalise(offset: int, g: VoxelData):
+    def deposit(offset: int, g: VoxelData, out: wp.array(dtype=wp.float32)):
         j = wp.tid() + offset
-        h = g.h[j]
-        total = wp.float64(1.0)
-        if h * float(MAX_SUB) >= g.voxel and h < 8.0 * g.voxel:
-            lo = (g.x[j] - wp.vec3(h) - g.origin) / g.voxel
-            hi = (g.x[j] + wp.vec3(h) - g.origin) / g.voxel
-            total = wp.float64(0.0)
-            for i in range(int(wp.floor(lo[0])), int(wp.floor(hi[0])) + 1):
-                for k in range(int(wp.floor(lo[1])), int(wp.floor(hi[1])) + 1):
-                    for l in range(int(wp.floor(lo[2])), int(wp.floor(hi[2])) + 1):
-                        total = total + fraction(g, j, i, k, l)
-        g.norm[j] = total
+        # The pyramid level where the particle spans under 2 × COARSE cells (level 0 for anything smaller).
+        level = int(0)
+        shrink = float(1.0)
+        while level + 1 < g.levels and g.h[j] >= COARSE * 2.0 * shrink:
+            level += 1
+            shrink = shrink * 2.0
+        dims = g.level_dims[level]
+        base = g.level_start[level]
+        # Cell coordinates on this level's lattice (margin included); deposits in mass per level-0 voxel.
+        c = g.x[j] / shrink + wp.vec3(float(g.level_margin[level]))
+        r = g.h[j] / shrink
+        mj = g.m[j] / (shrink * shrink * shrink)
+        inv = 1.0 / r
+        x0 = int(wp.floor(c[0] - r))
+        x1 = int(wp.floor(c[0] + r))
+        y0 = int(wp.floor(c[1] - r))
+        y1 = int(wp.floor(c[1] + r))
+        z0 = int(wp.floor(c[2] - r))
+        z1 = int(wp.floor(c[2] + r))
+        nx = dims[0]
+        ny = dims[1]
+        nz = dims[2]
+        if x1 < 0 or y1 < 0 or z1 < 0 or x0 >= nx or y0 >= ny or z0 >= nz:
+            return
+        if r < COARSE:
+            # Eight-corner differences; the previous plane of corners stays in registers.
+            below = Plane()
+            above = Plane()
+            w = x1 - x0 + 2
+            for b in range(y1 - y0 + 2):
+                for a in range(w):
+                    below[b * w + a] = cumulative(
+                        g, (float(x0 + a) - c[0]) * inv, (float(y0 + b) - c[1]) * inv, (float(z0) - c[2]) * inv
+                    )
+            for k in range(z0, z1 + 1):
+                zt = (float(k + 1) - c[2]) * inv
+                for b in range(y1 - y0 + 2):
+                    for a in range(w):
+                        above[b * w + a] = cumulative(g, (float(x0 + a) - c[0]) * inv, (float(y0 + b) - c[1]) * inv, zt)
+                if k >= 0 and k < nz:
+                    for jj in range(y0, y1 + 1):
+                        if jj >= 0 and jj < ny:
+                            b = jj - y0
+                            for i in range(wp.max(x0, 0), wp.min(x1, nx - 1) + 1):
+                                a = i - x0
+                                p = b * w + a
+                                q = p + w
+                                frac = (above[q + 1] - above[q] - above[p + 1] + above[p]) - (
+                                    below[q + 1] - below[q] - below[p + 1] + below[p]
+                                )
+                                if frac != 0.0:
+                                    wp.atomic_add(out, base + (k * ny + jj) * nx + i, mj * frac)
+                below = above
+        else:
+            # Voxel-centre samples with the Laplacian term, normalised by their sum over the whole support.
+            blur = inv * inv / 24.0
+            tab = g.kernel
+            last = float(tab.shape[1] - 1)
+            total = float(0.0)
+            for k in range(z0, z1 + 1):
+                dz = (float(k) + 0.5 - c[2]) * inv
+                for jj in range(y0, y1 + 1):
+                    dy = (float(jj) + 0.5 - c[1]) * inv
+                    rest = 1.0 - dy * dy - dz * dz
+                    if rest > 0.0:
+                        reach = wp.sqrt(rest) * r
+                        i = int(wp.ceil(c[0] - reach - 0.5))
+                        i_end = int(c[0] + reach - 0.5)
+                        while i <= i_end:
+                            dx = (float(i) + 0.5 - c[0]) * inv
+                            total += smoothed(tab, last, dx * dx + dy * dy + dz * dz, blur)
+                            i += 1
+            if total > 0.0:
+                scale = mj / total
+                for k in range(wp.max(z0, 0), wp.min(z1, nz - 1) + 1):
+                    dz = (float(k) + 0.5 - c[2]) * inv
+                    for jj in range(wp.max(y0, 0), wp.min(y1, ny - 1) + 1):
+                        dy = (float(jj) + 0.5 - c[1]) * inv
+                        rest = 1.0 - dy * dy - dz * dz
+                        if rest > 0.0:
+                            reach = wp.sqrt(rest) * r
+                            i = wp.max(int(wp.ceil(c[0] - reach - 0.5)), 0)
+                            i_end = wp.min(int(c[0] + reach - 0.5), nx - 1)
+                            row = base + (k * ny + jj) * nx
+                            while i <= i_end:
+                                dx = (float(i) + 0.5 - c[0]) * inv
+                                wp.atomic_add(
+                                    out, row + i, scale * smoothed(tab, last, dx * dx + dy * dy + dz * dz, blur)
+                                )
+                                i += 1
 
-    return normalise
-
-
-@kernel_factory(variants=lambda: [(k,) for k in DEVICE_KERNELS])
-def voxel_gather_kernel(kernel: str) -> wp.Kernel:
-    """Kernel ``(offset, grid, out)``: out[voxel] = Σ_j m_j f_j(voxel) / norm_j."""
-    fraction = _voxel_funcs(kernel)
-
-    @wp.kernel(module="unique", module_options=KERNEL_OPTIONS)
-    def gather(offset: int, g: VoxelData, out: wp.array(dtype=wp.float64)):
-        vid = wp.tid() + offset
-        l = vid % g.nz
-        k = (vid // g.nz) % g.ny
-        i = vid // (g.nz * g.ny)
-        centre = g.origin + (wp.vec3(float(i), float(k), float(l)) + wp.vec3(0.5)) * g.voxel
-        reach = 0.867 * g.voxel  # half the voxel diagonal
-        acc = wp.float64(0.0)
-        for level in range(g.levels):
-            query = wp.hash_grid_query(g.grids[level], centre, g.radii[level] + reach)
-            n = int(0)
-            while wp.hash_grid_query_next(query, n):
-                j = n + g.offsets[level]
-                h = g.h[j]
-                d = wp.abs(g.x[j] - centre)
-                if d[0] < h + 0.5 * g.voxel and d[1] < h + 0.5 * g.voxel and d[2] < h + 0.5 * g.voxel:
-                    if h * float(MAX_SUB) < g.voxel:  # under Δ/8: all of it to the voxel of its centre
-                        c = (g.x[j] - g.origin) / g.voxel
-                        if int(wp.floor(c[0])) == i and int(wp.floor(c[1])) == k and int(wp.floor(c[2])) == l:
-                            acc = acc + wp.float64(g.m[j])
-                    elif g.norm[j] > wp.float64(0.0):
-                        acc = acc + wp.float64(g.m[j]) * fraction(g, j, i, k, l) / g.norm[j]
-        out[vid] = acc
-
-    return gather
+    return deposit
 
 
 def grid_geometry(bounds: np.ndarray, n: int) -> tuple[np.ndarray, float, tuple[int, int, int]]:
@@ -147,7 +213,7 @@ def resample(field, n: int, method: str = "exact", device: str = "auto", bounds=
     elif method == "exact":
         mass = _deposit(field, None, origin, voxel, dims, dev)
         if field.name in ("density", "masses"):
-            values = mass / voxel**3 if field.name == "density" else mass
+            values = mass * np.float32(1.0 / voxel**3) if field.name == "density" else mass
         else:
             weighted = _deposit(field, field.masses * field.particle_values(), origin, voxel, dims, dev)
             with np.errstate(invalid="ignore", divide="ignore"):
@@ -155,7 +221,7 @@ def resample(field, n: int, method: str = "exact", device: str = "auto", bounds=
     else:
         raise InvalidParameterError(f"unknown resampling method '{method}' (use exact or point)")
     return GridField(
-        values.astype(np.float32),
+        values.astype(np.float32, copy=False),
         spacing=(voxel,) * 3,
         origin=origin,
         name=field.name,
@@ -167,19 +233,37 @@ def resample(field, n: int, method: str = "exact", device: str = "auto", bounds=
 
 
 def _deposit(field, weights, origin, voxel, dims, dev) -> np.ndarray:
-    pg = field.particle_grid(dev)
-    order = pg.order
+    """Voxel masses (or weights) as a float32 array of ``dims`` ([x, y, z])."""
     w = field.masses if weights is None else np.asarray(weights, dtype=np.float64)
+    # Particles in space-filling-curve order: neighbours in a thread's run touch the same grid rows.
+    order = field.spatial_order()
+    support = field.support[order] / voxel
+    levels = pyramid.levels_for(float(support.max(initial=0.0)), COARSE)
+    margin = pyramid.margins(levels, conserving=True)
+    level_dims = pyramid.dims(dims, levels, margin)
+    start = pyramid.starts(level_dims)
     g = VoxelData()
-    g.x = pg.points
-    g.h = wp.array(field.support[order].astype(np.float32), dtype=wp.float32, device=dev)
+    g.x = wp.array(((field.positions[order] - origin) / voxel).astype(np.float32), dtype=wp.vec3, device=dev)
+    g.h = wp.array(support.astype(np.float32), dtype=wp.float32, device=dev)
     g.m = wp.array(w[order].astype(np.float32), dtype=wp.float32, device=dev)
-    g.norm = wp.zeros(len(order), dtype=wp.float64, device=dev)
-    g.grids, g.offsets, g.radii, g.levels = pg.ids, pg.offsets, pg.radii, pg.levels
-    g.origin = wp.vec3(*origin)
-    g.voxel = voxel
-    g.nx, g.ny, g.nz = dims
-    devices.launch(voxel_normaliser_kernel(field.kernel), len(order), [g], dev)
-    out = wp.zeros(int(np.prod(dims)), dtype=wp.float64, device=dev)
-    devices.launch(voxel_gather_kernel(field.kernel), int(np.prod(dims)), [g, out], dev)
-    return out.numpy().astype(np.float64).reshape(dims)
+    g.kernel = wp.array(kernel_table(field.kernel), dtype=wp.float32, device=dev)
+    g.volume = wp.array(volume_table(field.kernel), dtype=wp.float32, device=dev)
+    g.level_start = wp.array(start[:-1].astype(np.int32), dtype=wp.int32, device=dev)
+    g.level_dims = wp.array(np.array(level_dims, dtype=np.int32), dtype=wp.vec3i, device=dev)
+    g.level_margin = wp.array(np.array(margin, dtype=np.int32), dtype=wp.int32, device=dev)
+    g.levels = levels
+    out = devices.scatter(deposit_kernel(), len(w), [g], int(start[-1]), dev)
+    pyramid.refine(out, level_dims, dev, margin)
+    nx, ny, nz = level_dims[0]
+    # The lattice is x-fastest ([z, y, x] in memory); grids are indexed [x, y, z].
+    finest = out.numpy()[: nx * ny * nz].reshape(nz, ny, nx)
+    m = margin[0]
+    lo, hi = origin, origin + voxel * np.asarray(dims)
+    if np.all(field.bounds[0] >= lo - 1e-9 * voxel) and np.all(field.bounds[1] <= hi + 1e-9 * voxel):
+        # Every support is inside the grid, so the margin holds only the interpolation's ringing past
+        # the edge: the edge cells take it back and the grid keeps the total to rounding.
+        for axis, n in zip((2, 1, 0), dims, strict=True):
+            view = np.moveaxis(finest, axis, 0)
+            view[m] += view[:m].sum(axis=0)
+            view[m + n - 1] += view[m + n :].sum(axis=0)
+    return finest[m : m + dims[2], m : m + dims[1], m : m + dims[0]].transpose(2, 1, 0)

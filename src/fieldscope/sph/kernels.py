@@ -186,6 +186,44 @@ def depth_table(kernel: str, n: int = 257) -> np.ndarray:
     return g.astype(np.float32)
 
 
+@functools.cache
+def kernel_table(kernel: str, n: int = 2048) -> np.ndarray:
+    """σw and its 3-D Laplacian tabulated against q², shape (2, n) float32: entry i is at q = √(i / (n − 1)).
+
+    ∇²w = w'' + 2w'/q = 6 g' + 4 t g'' with g(t) = w(√t) (units of H⁻²) turns a voxel-centre sample into the
+    voxel's average: ⟨w⟩ = w + (Δ²/24) ∇²w + O(Δ⁴) for a cube of side Δ.
+    """
+    t = np.linspace(0.0, 1.0, n)
+    g = w(kernel, np.sqrt(t))
+    d1 = np.gradient(g, t, edge_order=2)
+    lap = 6.0 * d1 + 4.0 * t * np.gradient(d1, t, edge_order=2)
+    return np.stack([g, lap]).astype(np.float32)
+
+
+@functools.cache
+def volume_table(kernel: str, n: int = 65) -> np.ndarray:
+    """The kernel's cumulative volume integral V(x, y, z) = ∫_{-1}^{x}∫_{-1}^{y}∫_{-1}^{z} σw dz' dy' dx'.
+
+    Tabulated on an n³ lattice over [-1, 1]³ (units of H, float32, indexed ``[z, y, x]``), normalised so
+    V(1, 1, 1) = 1: a particle's mass fraction in a box is V's eight-corner difference, and the fractions over
+    any tiling of its support telescope to exactly 1. Built by midpoint quadrature on a 4× finer lattice
+    (n odd, so the octants mirror each other).
+    """
+    half = 2 * (n - 1)  # fine points on [0, 1]; the octants mirror each other
+    g = (np.arange(half) + 0.5) / half
+    x2 = (g * g).astype(np.float32)
+    q2 = np.minimum(x2[:, None, None] + x2[None, :, None] + x2[None, None, :], 1.0)
+    tab = kernel_table(kernel)[0]
+    octant = np.interp(q2, np.linspace(0.0, 1.0, len(tab)), tab).reshape(n // 2, 4, n // 2, 4, n // 2, 4)
+    octant = octant.sum(axis=(1, 3, 5), dtype=np.float64)
+    cells = np.concatenate([octant[::-1], octant], axis=0)
+    cells = np.concatenate([cells[:, ::-1], cells], axis=1)
+    cells = np.concatenate([cells[:, :, ::-1], cells], axis=2)
+    v = np.zeros((n, n, n))
+    v[1:, 1:, 1:] = cells.cumsum(0).cumsum(1).cumsum(2)
+    return (v / v[-1, -1, -1]).astype(np.float32)
+
+
 # ----------------------------------------------------------------------------------------------- device
 @wp.func
 def w_cubic(q: float) -> float:

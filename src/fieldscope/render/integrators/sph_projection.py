@@ -6,27 +6,28 @@ at pixel centres is wrong for particles near or below the pixel size (yt#4993, p
 pixel should hold is the particle's **average over the pixel**. With ``c`` the preset's threshold
 (:data:`COARSE`: 4 for ``quality``, 3 for ``fast``), particles are scattered by size:
 
-* H < c pixels: the exact pixel integral, the four-corner difference of the projected kernel's cumulative
-  area table (:func:`~fieldscope.sph.kernels.area_table`). The fractions telescope, so the particle's mass
-  in view is conserved to float rounding, down to particles far below a pixel.
+* H < c pixels: the exact pixel integral, the four-corner difference of the projected kernel's cumulative area
+  table (:func:`~fieldscope.sph.kernels.area_table`). The fractions telescope, so the particle's mass in view
+  is conserved to float rounding, down to particles far below a pixel.
 * c ≤ H < 2c pixels: the value at the pixel centre plus (Δ²/24)∇²F, the pixel average to O((Δ/H)⁴).
 * H ≥ 2c pixels: the same samples on the coarser lattice of a pyramid where the particle spans c to 2c
-  spacings, and the lattices are added finest-ward by Catmull–Rom interpolation. A particle then costs
-  ~π(1.5 c)² samples however large it is: what makes a 1e6-particle projection with supports spanning
-  decades cheap. The error is that of interpolating F from c to 2c samples per H: a few per cent at the
-  peak of an isolated particle at c = 3–4, ~1e-3 (L1) on a clustered set where many particles overlap.
+  spacings, and the lattices are added finest-ward by Catmull–Rom interpolation
+  (:mod:`fieldscope.sph.pyramid`). A particle then costs ~π(1.5 c)² samples however large it is: what makes a
+  1e6-particle projection with supports spanning decades cheap. The error is that of interpolating F from c to
+  2c samples per H: a few per cent at the peak of an isolated particle at c = 3–4, ~1e-3 (L1) on a clustered
+  set where many particles overlap.
 
 Point samples are divided by their lattice sum (:func:`~fieldscope.sph.kernels.lattice_sum_table`), and
-Catmull–Rom refinement preserves lattice sums (its weights are a partition of unity at both half-phases),
-so every path conserves each particle's mass. The interpolation can ring slightly below zero just outside
-an isolated particle's support. The ``exact`` preset puts every particle on the image lattice with exact
-pixel integrals: slow, the reference the benchmark measures errors against.
+Catmull–Rom refinement preserves lattice sums (its weights are a partition of unity at both half-phases), so
+every path conserves each particle's mass. The interpolation can ring slightly below zero just outside an
+isolated particle's support. The ``exact`` preset puts every particle on the image lattice with exact pixel
+integrals: slow, the reference the benchmark measures errors against.
 
-Every lattice carries a margin of :data:`MARGIN` points beyond the image, so interpolation at the image edge
-sees the particles just outside it. Periodic boxes: particles whose support a box face cuts are replaced by
-their periodic images, each integrated only along the part of every ray inside the box (the partial line
-integral table :func:`~fieldscope.sph.kernels.depth_table`), so a particle straddling a face contributes its
-mass once, for any view direction.
+Every lattice carries a margin of :data:`~fieldscope.sph.pyramid.MARGIN` points beyond the image, so
+interpolation at the image edge sees the particles just outside it. Periodic boxes: particles whose support a
+box face cuts are replaced by their periodic images, each integrated only along the part of every ray inside
+the box (the partial line integral table :func:`~fieldscope.sph.kernels.depth_table`), so a particle
+straddling a face contributes its mass once, for any view direction.
 
 Scattering adds into the lattices with atomics on CUDA and into one private copy per thread on the CPU
 (:func:`fieldscope.device.scatter`).
@@ -39,10 +40,9 @@ import warp as wp
 
 from ... import device as devices
 from ...device import KERNEL_OPTIONS, kernel_factory
+from ...sph import pyramid
+from ...sph.pyramid import MARGIN
 from .common import ray_box
-
-#: Lattice points beyond the image on every side: Catmull–Rom needs two coarse points past the last fine one.
-MARGIN = 3
 
 #: Corner values of one row of an exactly integrated particle, kept in registers (footprints ≤ 11 pixels).
 CORNERS = 12
@@ -280,54 +280,6 @@ def clipped_kernel() -> wp.Kernel:
     return clipped
 
 
-@wp.func
-def catmull_rom(t: float, i: int) -> float:
-    """Catmull–Rom weight of the i-th of the four points at offsets −1, 0, 1, 2 for position t ∈ [0, 1)."""
-    t2 = t * t
-    t3 = t2 * t
-    w = 0.5 * (t3 - t2)
-    if i == 0:
-        w = 0.5 * (-t3 + 2.0 * t2 - t)
-    elif i == 1:
-        w = 0.5 * (3.0 * t3 - 5.0 * t2 + 2.0)
-    elif i == 2:
-        w = 0.5 * (-3.0 * t3 + 4.0 * t2 + t)
-    return w
-
-
-@kernel_factory(variants=lambda: [()])
-def refine_kernel() -> wp.Kernel:
-    """Kernel ``(offset, proj, level, out)``: add lattice ``level + 1`` into lattice ``level``, Catmull–Rom."""
-
-    @wp.kernel(module="unique", module_options=KERNEL_OPTIONS)
-    def refine(offset: int, p: ProjectionData, level: int, out: wp.array(dtype=wp.float32)):
-        i = wp.tid() + offset
-        nx = p.level_nx[level]
-        a = i % nx
-        b = i // nx
-        cnx = p.level_nx[level + 1]
-        cny = p.level_ny[level + 1]
-        cbase = p.level_start[level + 1]
-        # Fine centre (a − M + ½) s in units of the coarse spacing 2s, relative to the coarse centres.
-        gx = 0.5 * (float(a - MARGIN) + 0.5) + float(MARGIN) - 0.5
-        gy = 0.5 * (float(b - MARGIN) + 0.5) + float(MARGIN) - 0.5
-        ix = int(wp.floor(gx))
-        iy = int(wp.floor(gy))
-        tx = gx - float(ix)
-        ty = gy - float(iy)
-        acc = float(0.0)
-        for dy in range(4):
-            y = wp.clamp(iy - 1 + dy, 0, cny - 1)
-            row = float(0.0)
-            for dx in range(4):
-                x = wp.clamp(ix - 1 + dx, 0, cnx - 1)
-                row = row + catmull_rom(tx, dx) * out[cbase + y * cnx + x]
-            acc = acc + catmull_rom(ty, dy) * row
-        out[p.level_start[level] + i] = out[p.level_start[level] + i] + acc
-
-    return refine
-
-
 #: Support (lattice spacings) from which particles move up the pyramid, per render preset; ``exact`` gives
 #: every particle the exact pixel integral (slow: the reference the benchmark measures errors against).
 COARSE = {"exact": None, "quality": 4.0, "fast": 3.0}
@@ -343,8 +295,8 @@ def project(field, camera, width: int, height: int, device: str, weights=None, p
             dtype=wp.float32,
             device=device,
         )
-    nx, ny = regular.level_nx.numpy(), regular.level_ny.numpy()
-    for level in range(regular.levels - 2, -1, -1):
-        devices.launch(refine_kernel(), int(nx[level] * ny[level]), [regular, level, out], device)
-    finest = out.numpy()[: nx[0] * ny[0]].reshape(ny[0], nx[0])
+    level_dims = pyramid.dims((width, height), regular.levels)
+    pyramid.refine(out, level_dims, device)
+    nx, ny, _ = level_dims[0]
+    finest = out.numpy()[: nx * ny].reshape(ny, nx)
     return finest[MARGIN : MARGIN + height, MARGIN : MARGIN + width].copy()
