@@ -35,6 +35,10 @@ class SphData:
     shepard: int
     lo: wp.vec3
     hi: wp.vec3
+    occupancy: wp.array(dtype=wp.uint8)  # per level, [z, y, x] (:mod:`fieldscope.sph.cellgrid`)
+    occupancy_lo: wp.vec3
+    occupancy_inv_cell: float
+    occupancy_dims: wp.vec3i
 
 
 @wp.func
@@ -323,6 +327,10 @@ class SphField(Field):
         s.shepard = 1 if shepard else 0
         s.lo = wp.vec3(*self.bounds[0])
         s.hi = wp.vec3(*self.bounds[1])
+        s.occupancy = pg.occupancy
+        s.occupancy_lo = wp.vec3(*pg.occupancy_lo)
+        s.occupancy_inv_cell = 1.0 / pg.occupancy_cell
+        s.occupancy_dims = wp.vec3i(*map(int, pg.occupancy_dims))
         return s
 
     def _file_densities_valid(self) -> bool:

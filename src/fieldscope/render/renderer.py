@@ -229,15 +229,17 @@ def render(
         # Piochowiak et al.'s "volume resampling" baseline: exact kernel-volume resampling, then the grid.
         field = _resampled(field, r.resample_grid, dev)
     key = field.sampler_key(r)
+    evals = None  # per-pixel kernel evaluation counts, where the integrator counts them
     if r.mode == "dvr":
         tf = scene.transfer.params(dev, step=r.step)
         if field.kind == "grid":
             kernel = grid_dvr_kernel(r.interpolation, r.skip_empty)
             data = field.device_data(dev, scene.transfer if r.skip_empty else None)
+            fixed = [cam, data, tf]
         else:
             kernel = sph_dvr_kernel(key)
-            data = field.device_data(dev)
-        fixed = [cam, data, tf]
+            evals = wp.zeros(r.width * r.height, dtype=wp.int32, device=dev)
+            fixed = [cam, field.device_data(dev), tf, evals]
     else:
         kernel = scalar_kernel(*key, r.mode)
         fixed = [cam, field.device_data(dev)]
@@ -245,6 +247,8 @@ def render(
         return _finish(scene, field, dev, name, load_seconds, auto_range, *_sph_projection(scene, field, dev, film))
     devices.launch(kernel, 1, [*fixed, _march_params(scene, 0), film.accum], dev)  # compile + warm up
     film.accum.zero_()
+    if evals is not None:
+        evals.zero_()
 
     t0, c0 = time.perf_counter(), time.process_time()
     frames = tqdm(range(r.frames), desc="rendering", unit="frame", disable=not progress or r.frames < 2, leave=False)
@@ -253,7 +257,10 @@ def render(
             kernel, work_items(r.width, r.height), [*fixed, _march_params(scene, frame), film.accum], dev, tiled=tiled
         )
         film.frames += 1
-    return _finish(scene, field, dev, name, load_seconds, auto_range, film, t0, c0)
+    result = _finish(scene, field, dev, name, load_seconds, auto_range, film, t0, c0)
+    if evals is not None:
+        result.extra["kernel_evaluations"] = int(evals.numpy().sum(dtype=np.int64))
+    return result
 
 
 def _resampled(field, n: int, dev: str):

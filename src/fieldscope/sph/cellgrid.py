@@ -9,6 +9,11 @@ a ratio of 4 visits up to ~400×; each level is a Warp ``HashGrid`` (a counting 
 level's particles by hashed cell) with its cell edge equal to the level's largest H, so a query of radius
 H_max(level) visits the 27 cells around a point and finds every particle whose support contains it.
 Particles are stored sorted by level; ``offsets[L]`` is the first particle of level L.
+
+Each level also has an occupancy map on a coarse lattice over the particles' bounds (:data:`OCCUPANCY`
+cells along the longest side): a cell is marked when a particle of the level lies within 1.5 H_L of it,
+so a ray piece of length ≤ H_L centred in an unmarked cell has no neighbour of that level and its query
+can be skipped (empty-space skipping).
 """
 
 from __future__ import annotations
@@ -18,6 +23,7 @@ import warp as wp
 
 LEVEL_RATIO = 2.0
 MAX_LEVELS = 10
+OCCUPANCY = 64
 
 
 def level_of(support: np.ndarray) -> np.ndarray:
@@ -67,3 +73,26 @@ class ParticleGrid:
         self.radii = wp.array(np.array(radii, dtype=np.float32), dtype=wp.float32, device=device)
         self.levels = len(used)
         self.counts = [int(counts[L]) for L in used]
+        self._occupancy(sorted_pos, starts, used, radii, device)
+
+    def _occupancy(self, pos: np.ndarray, starts: np.ndarray, used: list[int], radii: list[float], device: str):
+        from scipy.ndimage import maximum_filter
+
+        # The lattice covers everything within 1.5 H_max of a particle: outside it, no level has neighbours.
+        pad = 1.5 * max(radii)
+        lo = (pos.min(axis=0) if len(pos) else np.zeros(3)) - pad
+        extent = (np.ptp(pos, axis=0) if len(pos) else np.zeros(3)) + 2 * pad
+        cell = float(extent.max()) / OCCUPANCY
+        dims = np.maximum(np.ceil(extent / cell).astype(int), 1)
+        maps = []
+        for L, radius in zip(used, radii, strict=True):
+            a, b = int(starts[L]), int(starts[L + 1])
+            idx = np.minimum(((pos[a:b] - lo) / cell).astype(np.int64), dims - 1)
+            occ = np.zeros(dims[::-1], dtype=np.uint8)  # [z, y, x]
+            occ[idx[:, 2], idx[:, 1], idx[:, 0]] = 1
+            reach = int(np.ceil(1.5 * radius / cell)) + 1
+            maps.append(maximum_filter(occ, size=2 * reach + 1, mode="constant").ravel())
+        self.occupancy = wp.array(np.concatenate(maps), dtype=wp.uint8, device=device)
+        self.occupancy_lo = lo
+        self.occupancy_cell = cell
+        self.occupancy_dims = dims
