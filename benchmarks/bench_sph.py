@@ -201,8 +201,9 @@ def bench_dvr(a, results):
     results["dvr"] = rows
 
 
-def child_dvr(kind: str, n: int, size: int) -> dict:
-    """One DVR in this process (run by the scaling sections in a fresh interpreter)."""
+def child_dvr(kind: str, n: int, size: int, runs: int) -> dict:
+    """Build one set and time ``runs`` DVRs of it in this process (the scaling sections run it in a fresh
+    interpreter, so its peak memory is the set's own)."""
     import resource
 
     if kind == "clumps":
@@ -217,7 +218,8 @@ def child_dvr(kind: str, n: int, size: int) -> dict:
             pos = 0.5 + r[:, None] * v / np.linalg.norm(v, axis=1, keepdims=True)
         field = SphField(pos, None, np.full(n, 1.0 / n), kernel="wendland_c2")
     dvr_once(field, 16)
-    r = dvr_once(field, size)
+    done = sorted((dvr_once(field, size) for _ in range(runs)), key=lambda x: x.seconds)
+    r = done[len(done) // 2]
     return {
         "seconds": r.seconds,
         "evals": r.extra["kernel_evaluations"],
@@ -226,8 +228,8 @@ def child_dvr(kind: str, n: int, size: int) -> dict:
     }
 
 
-def in_child(kind, n, size):
-    code = f"import json, bench_sph; print(json.dumps(bench_sph.child_dvr({kind!r}, {n}, {size})))"
+def in_child(kind, n, size, runs):
+    code = f"import json, bench_sph; print(json.dumps(bench_sph.child_dvr({kind!r}, {n}, {size}, {runs})))"
     env = {**os.environ, "PYTHONPATH": str(Path(__file__).parent)}
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True)
     return json.loads(out.stdout.strip().splitlines()[-1])
@@ -235,12 +237,12 @@ def in_child(kind, n, size):
 
 def bench_scaling(a, results):
     sizes = [100_000, 1_000_000, 10_000_000]
-    runs = {n: [in_child("clumps", n, 128) for _ in range(a.runs)] for n in sizes}
-    t = {n: statistics.median(r["seconds"] for r in runs[n]) for n in sizes}
+    runs = {n: in_child("clumps", n, 128, a.runs) for n in sizes}
+    t = {n: runs[n]["seconds"] for n in sizes}
     slope = float(np.polyfit(np.log10(sizes), np.log10([t[n] for n in sizes]), 1)[0])
-    rss = {n: max(r["rss_bytes"] for r in runs[n]) for n in sizes}
+    rss = {n: runs[n]["rss_bytes"] for n in sizes}
     per_particle = (rss[sizes[-1]] - rss[sizes[-2]]) / (sizes[-1] - sizes[-2])
-    rows = [(f"N = {n:,}", t[n], runs[n][0]["evals"] / t[n], rss[n] / 2**20) for n in sizes]
+    rows = [(f"N = {n:,}", t[n], runs[n]["evals"] / t[n], rss[n] / 2**20) for n in sizes]
     header = [("set", 16), ("seconds", 9), ("kernel evals / s", 17), ("peak RSS MiB", 13)]
     table(
         f"exact DVR 128² scaling (median of {a.runs}); log–log slope {slope:.2f}; "
@@ -253,13 +255,12 @@ def bench_scaling(a, results):
 
 def bench_decades(a, results):
     n = 1_000_000
-    uniform = [in_child("uniform", n, 128) for _ in range(a.runs)]
-    cusp = [in_child("cusp", n, 128) for _ in range(a.runs)]
-    tu = statistics.median(r["seconds"] for r in uniform)
-    tc = statistics.median(r["seconds"] for r in cusp)
+    uniform = in_child("uniform", n, 128, a.runs)
+    cusp = in_child("cusp", n, 128, a.runs)
+    tu, tc = uniform["seconds"], cusp["seconds"]
     rows = [
-        (f"uniform cube ({uniform[0]['decades']:.1f} decades of H)", tu, uniform[0]["evals"] / tu, 1.0),
-        (f"ρ ∝ r^-2.4 cusp ({cusp[0]['decades']:.1f} decades of H)", tc, cusp[0]["evals"] / tc, tc / tu),
+        (f"uniform cube ({uniform['decades']:.1f} decades of H)", tu, uniform["evals"] / tu, 1.0),
+        (f"ρ ∝ r^-2.4 cusp ({cusp['decades']:.1f} decades of H)", tc, cusp["evals"] / tc, tc / tu),
     ]
     header = [("set (N = 1e6)", 36), ("seconds", 9), ("kernel evals / s", 17), ("÷ uniform", 10)]
     table(f"exact DVR 128²: supports spanning decades against uniform (median of {a.runs})", header, rows)

@@ -113,7 +113,10 @@ def deposit_kernel() -> wp.Kernel:
         nz = dims[2]
         if x1 < 0 or y1 < 0 or z1 < 0 or x0 >= nx or y0 >= ny or z0 >= nz:
             return
-        if r < COARSE:
+        if x0 == x1 and y0 == y1 and z0 == z1:
+            # Inside one cell: its corners lie outside the support, so the fraction is exactly 1.
+            wp.atomic_add(out, base + (z0 * ny + y0) * nx + x0, mj)
+        elif r < COARSE:
             # Eight-corner differences; the previous plane of corners stays in registers.
             below = Plane()
             above = Plane()
@@ -211,9 +214,9 @@ def resample(field, n: int, method: str = "exact", device: str = "auto", bounds=
         centres = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
         values = sample_points(("sph", field.kernel), field.device_data(dev), centres, dev).reshape(dims)
     elif method == "exact":
-        mass = _deposit(field, None, origin, voxel, dims, dev)
+        mass = _deposit(field, None, origin, voxel, dims, dev)  # per unit volume: density
         if field.name in ("density", "masses"):
-            values = mass * np.float32(1.0 / voxel**3) if field.name == "density" else mass
+            values = mass if field.name == "density" else mass * np.float32(voxel**3)
         else:
             weighted = _deposit(field, field.masses * field.particle_values(), origin, voxel, dims, dev)
             with np.errstate(invalid="ignore", divide="ignore"):
@@ -233,7 +236,7 @@ def resample(field, n: int, method: str = "exact", device: str = "auto", bounds=
 
 
 def _deposit(field, weights, origin, voxel, dims, dev) -> np.ndarray:
-    """Voxel masses (or weights) as a float32 array of ``dims`` ([x, y, z])."""
+    """Voxel masses (or weights) per unit volume, a float32 array of ``dims`` ([x, y, z])."""
     w = field.masses if weights is None else np.asarray(weights, dtype=np.float64)
     # Particles in space-filling-curve order: neighbours in a thread's run touch the same grid rows.
     order = field.spatial_order()
@@ -245,7 +248,7 @@ def _deposit(field, weights, origin, voxel, dims, dev) -> np.ndarray:
     g = VoxelData()
     g.x = wp.array(((field.positions[order] - origin) / voxel).astype(np.float32), dtype=wp.vec3, device=dev)
     g.h = wp.array(support.astype(np.float32), dtype=wp.float32, device=dev)
-    g.m = wp.array(w[order].astype(np.float32), dtype=wp.float32, device=dev)
+    g.m = wp.array((w[order] / voxel**3).astype(np.float32), dtype=wp.float32, device=dev)
     g.kernel = wp.array(kernel_table(field.kernel), dtype=wp.float32, device=dev)
     g.volume = wp.array(volume_table(field.kernel), dtype=wp.float32, device=dev)
     g.level_start = wp.array(start[:-1].astype(np.int32), dtype=wp.int32, device=dev)

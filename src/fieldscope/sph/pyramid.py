@@ -63,21 +63,6 @@ def starts(level_dims: list[tuple[int, int, int]]) -> np.ndarray:
     return np.concatenate([[0], np.cumsum([int(np.prod(d)) for d in level_dims])]).astype(np.int64)
 
 
-@wp.func
-def catmull_rom(t: float, i: int) -> float:
-    """Catmull–Rom weight of tap i of the four at offsets −1, 0, 1, 2, for position t ∈ [0, 1)."""
-    t2 = t * t
-    t3 = t2 * t
-    w = 0.5 * (t3 - t2)
-    if i == 0:
-        w = 0.5 * (-t3 + 2.0 * t2 - t)
-    elif i == 1:
-        w = 0.5 * (3.0 * t3 - 5.0 * t2 + 2.0)
-    elif i == 2:
-        w = 0.5 * (-3.0 * t3 + 4.0 * t2 + t)
-    return w
-
-
 @kernel_factory(variants=lambda: [()])
 def refine_kernel() -> wp.Kernel:
     """Kernel ``(offset, src, src_start, src_dims, src_margin, dst, dst_start, dst_dims, dst_margin, axis,
@@ -103,7 +88,8 @@ def refine_kernel() -> wp.Kernel:
     ):
         i = wp.tid() + offset
         at = wp.vec3i(i % dst_dims[0], (i // dst_dims[0]) % dst_dims[1], i // (dst_dims[0] * dst_dims[1]))
-        # Fine point (f − M_f + ½) s in units of the coarse spacing 2s, from the first coarse point.
+        # Fine point (f − M_f + ½) s in units of the coarse spacing 2s, from the first coarse point; then
+        # the Catmull–Rom weights of the four coarse points around it.
         g = 0.5 * (float(at[axis] - dst_margin) + 0.5) + float(src_margin) - 0.5
         first = int(wp.floor(g))
         t = g - float(first)
@@ -113,10 +99,13 @@ def refine_kernel() -> wp.Kernel:
         if axis == 2:
             stride = src_dims[0] * src_dims[1]
         base = src_start + (at[2] * src_dims[1] + at[1]) * src_dims[0] + at[0] - at[axis] * stride
-        acc = float(0.0)
-        for tap in range(4):
-            c = wp.clamp(first - 1 + tap, 0, src_dims[axis] - 1)
-            acc = acc + catmull_rom(t, tap) * src[base + c * stride]
+        t2 = t * t
+        t3 = t2 * t
+        last = src_dims[axis] - 1
+        acc = 0.5 * (-t3 + 2.0 * t2 - t) * src[base + wp.clamp(first - 1, 0, last) * stride]
+        acc += 0.5 * (3.0 * t3 - 5.0 * t2 + 2.0) * src[base + wp.clamp(first, 0, last) * stride]
+        acc += 0.5 * (-3.0 * t3 + 4.0 * t2 + t) * src[base + wp.clamp(first + 1, 0, last) * stride]
+        acc += 0.5 * (t3 - t2) * src[base + wp.clamp(first + 2, 0, last) * stride]
         if accumulate == 1:
             acc = acc + dst[dst_start + i]
         dst[dst_start + i] = acc
