@@ -65,7 +65,13 @@ def _render_parser(sub) -> None:
         metavar="N",
         help="voxels along the longest side for --renderer resampled (default 256)",
     )
-    how.add_argument("--preset", choices=["exact", "quality", "fast"], help="step preset (default quality)")
+    how.add_argument(
+        "--preset",
+        choices=["exact", "quality", "fast"],
+        help="accuracy preset (default quality): the ray step of DVR and MIP; for SPH projections how large "
+        "particles are drawn (exact: every particle's exact pixel integral, slow; quality/fast: an image "
+        "pyramid, ~5e-4 / ~1e-3 L1 from exact on dense data)",
+    )
     how.add_argument("--interpolation", choices=["nearest", "trilinear"], help="grid sampling (default trilinear)")
     how.add_argument("--step", type=float, help="ray-marching step in field length units (default: preset)")
     how.add_argument("--no-skip-empty", action="store_true", help="disable empty-space skipping")

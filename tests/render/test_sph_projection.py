@@ -151,3 +151,17 @@ def test_periodic_box_projects_its_chords_for_a_rotated_view(device):
     # Without the wrap the particles near the faces spill out of the silhouette.
     relative = np.abs(images[None][inside] / (rho0 * chords[inside]) - 1.0)
     assert relative.max() > 0.1
+
+
+@pytest.mark.parametrize(("preset", "tolerance"), [("quality", 2e-3), ("fast", 4e-3)])
+def test_pyramid_presets_approach_the_exact_projection(device, preset, tolerance):
+    """On a clustered set (supports spanning two decades) the pyramid's interpolation errors average out."""
+    from fieldscope.datasets import sph_clumps
+    from fieldscope.render.integrators.sph_projection import project
+
+    field = sph_clumps(20_000)
+    cam = fs.Camera(projection="ortho", target=(0.5, 0.5, 0.5), ortho_height=1.0, distance=2.0, azimuth=0, elevation=0)
+    exact = project(field, cam, 256, 256, device, preset="exact")
+    approx = project(field, cam, 256, 256, device, preset=preset)
+    assert np.abs(approx - exact).sum() / exact.sum() < tolerance
+    assert approx.sum() == pytest.approx(exact.sum(), rel=5e-4)  # they differ only along the image edge

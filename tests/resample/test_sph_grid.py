@@ -61,3 +61,19 @@ def test_resample_cli_round_trip(tmp_path, capsys):
     assert main(["render", str(out), "--width", "32", "--height", "32", "-o", str(tmp_path / "d.png")]) == 0
     assert main(["resample", str(data_file("grid/tooth_103x94x161_uint8.raw")), "--grid", "8", "-o", str(out)]) == 2
     assert "resampling needs particles" in capsys.readouterr().err
+
+
+def test_large_particles_resample_to_their_voxel_averages(device):
+    """A lone particle of 16 voxels is sampled two levels up the pyramid (4 cells per H) and refined by
+    Catmull–Rom: its mass is exact, its profile within the interpolation error of 4 samples per H of the
+    3-D kernel (13 % at the peak, 5 % in L1; overlapping particles average it down)."""
+    from fieldscope.sph import kernels as K
+
+    f = SphField(np.array([[0.5, 0.5, 0.5]]), np.array([0.4]), np.array([3.0]), kernel="wendland_c2")
+    grid = resample(f, 32, "exact", device)
+    x, y, z = np.meshgrid(*(grid.origin[a] + (np.arange(32) + 0.5) * grid.spacing[a] for a in range(3)), indexing="ij")
+    q = np.sqrt((x - 0.5) ** 2 + (y - 0.5) ** 2 + (z - 0.5) ** 2) / 0.4
+    exact = 3.0 * K.w("wendland_c2", q) / 0.4**3
+    assert grid.values.astype(np.float64).sum() * grid.spacing[0] ** 3 == pytest.approx(3.0, rel=1e-6)
+    assert np.abs(grid.values - exact).max() < 0.15 * exact.max()
+    assert np.abs(grid.values - exact).sum() < 0.06 * exact.sum()

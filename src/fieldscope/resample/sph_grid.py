@@ -147,7 +147,7 @@ def deposit_kernel() -> wp.Kernel:
                 below = above
         else:
             # Voxel-centre samples with the Laplacian term, normalised by their sum over the whole support.
-            blur = inv * inv / 24.0
+            blur = 1.0 / (24.0 * g.h[j] * g.h[j])  # the level-0 voxel is what the samples average over
             tab = g.kernel
             last = float(tab.shape[1] - 1)
             total = float(0.0)
