@@ -4,8 +4,8 @@ Sections (``--only`` picks some):
 
 ``projection``
     Column density on ``--size``² pixels of the ``sph_clumps`` demo (``--n`` Plummer clumps in a
-    background, supports spanning two decades) and of a real file (the Gadget-2 cosmological box's gas,
-    periodic; swiftsimio only, as sarracen does not wrap): fieldscope's ``quality`` and ``fast`` presets
+    background, supports spanning two decades); ``real`` does the same for a real file (the Gadget-2
+    cosmological run's gas, 9,160 particles): fieldscope's ``quality`` and ``fast`` presets
     against swiftsimio ``project_pixel_grid`` (backends ``fast`` and ``subsampled``, parallel; 2-D Wendland
     C2, h = H / 1.897367) and sarracen ``interpolate_3d_proj`` (cubic, h = H / 2, ``normalize=False``: the
     plain column; with and without ``exact``). Errors are relative L1 distances to fieldscope's ``exact``
@@ -154,11 +154,16 @@ def bench_projection(a, results):
     rows = projection_rows(field, np.zeros(3), 1.0, a.size, a.runs)
     table(f"projection {a.size}² of sph_clumps N={a.n:,} (median of {a.runs})", header, rows)
     results["projection_clumps"] = rows
+
+
+def bench_real(a, results):
+    header = [("renderer", 40), ("seconds", 9), ("L1 error", 9), ("÷ fs fast", 9), ("÷ fs quality", 12)]
     gadget = fs.load(SHARED / "gadget2_cosmo_z00.dat", part="gas")
-    box = float(gadget.box[0])
-    # sarracen does not wrap periodic boxes, so only swiftsimio (which does) is compared here.
-    rows = projection_rows(gadget, np.zeros(3), box, a.size, a.runs, box=box, peers=("swiftsimio",))
-    table(f"projection {a.size}² of gadget2_cosmo_z00.dat gas ({len(gadget.positions):,}, periodic)", header, rows)
+    # The file stores a recentred cut-out (coordinates around 0 in a 1e5 box): framed, not wrapped.
+    lo, hi = gadget.bounds
+    side = float((hi - lo)[:2].max())
+    rows = projection_rows(gadget, lo, side, a.size, a.runs, peers=("swiftsimio", "sarracen"))
+    table(f"projection {a.size}² of gadget2_cosmo_z00.dat gas ({len(gadget.positions):,})", header, rows)
     results["projection_gadget"] = rows
 
 
@@ -269,6 +274,7 @@ def bench_decades(a, results):
 
 SECTIONS = {
     "projection": bench_projection,
+    "real": bench_real,
     "resample": bench_resample,
     "dvr": bench_dvr,
     "scaling": bench_scaling,

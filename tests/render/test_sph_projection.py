@@ -165,3 +165,12 @@ def test_pyramid_presets_approach_the_exact_projection(device, preset, tolerance
     approx = project(field, cam, 256, 256, device, preset=preset)
     assert np.abs(approx - exact).sum() / exact.sum() < tolerance
     assert approx.sum() == pytest.approx(exact.sum(), rel=5e-4)  # they differ only along the image edge
+
+
+def test_a_recentred_cut_out_is_not_wrapped():
+    """Files may carry a BoxSize but store a cut-out centred on 0 (the Gadget-2 example): wrapping those
+    would tear the structure apart, so only particles inside [0, box] count as a periodic box."""
+    pos = np.array([[-0.2, 0.1, 0.0], [0.3, -0.1, 0.2]])
+    assert not SphField(pos, np.full(2, 0.1), np.ones(2), box=1.0).periodic
+    assert SphField(pos + 0.5, np.full(2, 0.1), np.ones(2), box=1.0).periodic
+    assert not SphField(pos + 0.5, np.full(2, 0.1), np.ones(2)).periodic

@@ -275,6 +275,18 @@ class SphField(Field):
     def device_bytes(self) -> int:
         return len(self.positions) * 48
 
+    @property
+    def periodic(self) -> bool:
+        """Whether the particles fill a periodic box: a box size is known and every position lies in
+        [0, box]. Files that carry a BoxSize but store a recentred cut-out (coordinates around 0) are not
+        wrapped."""
+        if self.box is None:
+            return False
+        if "_periodic" not in self.__dict__:
+            inside = np.all(self.positions >= 0.0) and np.all(self.positions <= self.box)
+            self.__dict__["_periodic"] = bool(inside)
+        return self.__dict__["_periodic"]
+
     def spatial_order(self) -> np.ndarray:
         """Particle indices along a 3-D Morton curve (10 bits per axis; computed once): scatters that walk
         particles in this order touch the same cache lines in turn."""
@@ -379,7 +391,7 @@ class SphField(Field):
         pixel = (x1 - x0) / width
         w = self.masses if weights is None else np.asarray(weights, dtype=np.float64)
         pos, support, cut = self.positions, self.support, None
-        if self.box is not None:
+        if self.periodic:
             pos, support, w, cut = _periodic_images(pos, support, w, self.box)
         # The image's top-left corner on the eye plane (the extent is in world right/up coordinates).
         corner = x0 * right + y1 * up + np.dot(eye, forward) * forward
@@ -409,7 +421,7 @@ class SphField(Field):
             level_nx=wp.array(np.array(nx, np.int32), dtype=wp.int32, device=device),
             level_ny=wp.array(np.array(ny, np.int32), dtype=wp.int32, device=device),
         )
-        lo, hi = (np.zeros(3), self.box) if self.box is not None else (np.zeros(3), np.zeros(3))
+        lo, hi = (np.zeros(3), self.box) if self.periodic else (np.zeros(3), np.zeros(3))
 
         def struct(sel):
             c, h, m = particles(sel)
@@ -448,6 +460,7 @@ class SphField(Field):
             "bounds": [list(map(float, self.bounds[0])), list(map(float, self.bounds[1]))],
             "length_units": self.length_units,
             "box": None if self.box is None else [float(x) for x in self.box],
+            "periodic": self.periodic,
             "phases": None if self.phase is None else sorted(int(p) for p in np.unique(self.phase)),
             **self.meta,
         }
