@@ -105,3 +105,15 @@ def test_bake_and_gaussians():
 def test_unknown_colormap_is_a_clear_error():
     with pytest.raises(InvalidParameterError, match="unknown colormap 'nope'"):
         fs.TransferFunction(colormap="nope")
+
+
+def test_a_nearly_constant_positive_field_is_drawn_from_zero():
+    """A liquid's density (±1 %) would turn its wiggles into colour noise; the auto range starts at 0.
+    A field that really varies keeps its 1st–99th percentile range."""
+
+    rng = np.random.default_rng(0)
+    water = GridField(1000.0 + rng.uniform(-10, 10, (8, 8, 8)))
+    tf = fs.TransferFunction().resolved(water)
+    assert tf.scale == "linear" and tf.vmin == 0.0 and tf.vmax == pytest.approx(1010, abs=1)
+    ramp = GridField(np.linspace(1.0, 100.0, 512).reshape(8, 8, 8))
+    assert fs.TransferFunction().resolved(ramp).vmin == pytest.approx(np.percentile(ramp.values, 1), rel=1e-3)

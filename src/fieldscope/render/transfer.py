@@ -9,7 +9,8 @@ the range are clamped to its ends. Opacity is turned into an extinction coeffici
 
 so a material of opacity 1 has optical depth 1 over ``unit_distance``; the integrators composite with
 α = 1 − exp(−σ Δt), which is exact for any step Δt (Max 1995, "Optical models for direct volume
-rendering"). Unset ``vmin``/``vmax`` default to the 1st and 99th percentiles of the field's histogram.
+rendering"). Unset ``vmin``/``vmax`` default to the 1st and 99th percentiles of the field's histogram
+(``vmin`` 0 for a positive field that varies by under 10 %).
 """
 
 from __future__ import annotations
@@ -160,6 +161,10 @@ class TransferFunction(BaseModel):
         vmin, vmax = self.vmin, self.vmax
         if vmin is None or vmax is None:
             lo, hi = field.percentiles((1.0, 99.0), positive=scale == "log")
+            if scale == "linear" and lo > 0 and hi - lo < 0.1 * hi:
+                # A nearly constant positive field (a liquid's density): its ±few % wiggles would be colour
+                # noise, so the range starts at 0 and the body shows its shape.
+                lo = 0.0
             vmin = lo if vmin is None else vmin
             vmax = hi if vmax is None else vmax
         if not (np.isfinite(vmin) and np.isfinite(vmax)):
