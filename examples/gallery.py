@@ -1,4 +1,4 @@
-"""Render the README gallery from the real volumes in ../shared/data/grid.
+"""Render the README gallery from the real files in ../shared/data.
 
     python examples/gallery.py [--size 512] [--out docs/gallery] [--device auto]
 
@@ -50,6 +50,12 @@ def scenes(size: int) -> dict[str, fs.Scene]:
             transfer=fs.TransferFunction(colormap="viridis", opacity=[(0, 0), (0.1, 0.3), (1, 1)]),
             camera=fs.Camera(up="+z", azimuth=-30, elevation=30, zoom=1.1),
             render=fs.RenderSettings(frames=2, **square),
+        ),
+        "arepo_box_projection": fs.Scene(
+            data=fs.DataSource(path=str(ROOT.parent / "shared" / "data" / "voronoi" / "arepo_sfbox_L8n32_z15.hdf5")),
+            transfer=fs.TransferFunction(colormap="inferno"),
+            camera=fs.Camera(azimuth=30, elevation=20),
+            render=fs.RenderSettings(mode="projection", **square),
         ),
         "demo_shells": fs.Scene(
             camera=fs.Camera(azimuth=20, elevation=20, zoom=1.5), render=fs.RenderSettings(frames=4, **square)
