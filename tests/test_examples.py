@@ -38,7 +38,7 @@ def test_gallery(tmp_path):
     data_file("sph/gadget2_cosmo_z00.dat")
     data_file("sph/pysph_dam_break_3d_00891.hdf5")
     written = load_example("gallery").main(["--size", "48", "--out", str(tmp_path)])
-    assert len(written) == 7
+    assert len(written) == 8
     for path in written:
         image = np.asarray(Image.open(path))
         assert image.shape[:2] == (48, 48) and image.max() > 60, path  # not blank
