@@ -37,6 +37,7 @@ def test_gallery(tmp_path):
         data_file(f"grid/{name}")
     data_file("sph/gadget2_cosmo_z00.dat")
     data_file("sph/pysph_dam_break_3d_00891.hdf5")
+    data_file("voronoi/arepo_sfbox_L8n32_z15.hdf5")
     written = load_example("gallery").main(["--size", "48", "--out", str(tmp_path)])
     assert len(written) == 8
     for path in written:
