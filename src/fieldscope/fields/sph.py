@@ -49,11 +49,10 @@ def sph_bounds(s: SphData):
 def _periodic_images(pos, support, weights, box):
     """Particles of a periodic box with those a box face cuts replaced by their images overlapping the box.
 
-    Positions are wrapped into [0, box). Returns positions, supports, weights and a mask of the images
-    the box cuts (which a projection integrates inside the box only).
+    Positions lie in [0, box] (:attr:`SphField.periodic`). Returns positions, supports, weights and a mask
+    of the images the box cuts (which a projection integrates inside the box only).
     """
     box = np.asarray(box, dtype=np.float64)
-    pos = np.mod(pos, box)
     h = support[:, None]
     straddles = np.any((pos - h < 0.0) | (pos + h > box), axis=1)
     keep = ~straddles
@@ -411,7 +410,12 @@ class SphField(Field):
         shared = dict(
             column=wp.array(column_table(self.kernel), dtype=wp.float32, device=device),
             area=wp.array(area_table(self.kernel), dtype=wp.float32, device=device),
-            depth=wp.array(depth_table(self.kernel), dtype=wp.float32, device=device),
+            # Only periodic images cut by a face need partial line integrals (a table that takes 0.6 s to build).
+            depth=wp.array(
+                depth_table(self.kernel) if self.periodic else np.zeros((2, 2), np.float32),
+                dtype=wp.float32,
+                device=device,
+            ),
             sums=wp.array(
                 lattice_sum_table(self.kernel, coarse, 2.0 * coarse) if coarse else np.ones((2, 2, 2, 2), np.float32),
                 dtype=wp.float32,

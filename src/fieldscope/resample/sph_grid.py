@@ -21,6 +21,8 @@ Scattering adds with atomics on CUDA and into per-thread copies on the CPU
 
 # No "from __future__ import annotations": Warp evaluates kernel annotations, closures included.
 
+import math
+
 import numpy as np
 import warp as wp
 
@@ -35,8 +37,9 @@ from .points import sample_points
 #: particles move up the pyramid (:mod:`fieldscope.sph.pyramid`), where they span COARSE to 2 COARSE cells.
 COARSE = 3.0
 
-#: One plane of the corner values of V for a table-integrated particle (≤ 8 × 8 corners: H < 3 voxels).
-Plane = wp.types.vector(length=64, dtype=wp.float32)
+#: One plane of the corner values of V for a table-integrated particle: H < COARSE voxels spans at most
+#: ⌈2 COARSE⌉ + 1 cells, so ⌈2 COARSE⌉ + 2 corners, per axis (sized from COARSE, so changing it stays safe).
+Plane = wp.types.vector(length=(math.ceil(2 * COARSE) + 2) ** 2, dtype=wp.float32)
 
 
 @wp.struct
