@@ -49,6 +49,13 @@ KERNEL_MODULES = (
 #: Warp module options of every fieldscope kernel: forward-only (no adjoints to compile) and -O3 on
 #: the CPU (Warp's CPU default is -O2; CUDA builds use -O3 already).
 KERNEL_OPTIONS = {"enable_backward": False, "optimization_level": 3}
+#: Rounds a cancellable launch is split into (the most work done after a cancel is one round's).
+CANCEL_ROUNDS = 16
+
+
+class Cancelled(Exception):
+    """A launch stopped because its ``cancel`` callback answered true (not an error: the work is unwanted)."""
+
 
 _FACTORIES: list[tuple[Callable, Callable[[], Iterable[tuple]]]] = []
 
@@ -145,25 +152,43 @@ def tiles(n: int, workers: int, per_worker: int = 16) -> list[tuple[int, int]]:
     return [(o, min(size, n - o)) for o in range(0, n, size)]
 
 
-def launch(kernel: wp.Kernel, n: int, inputs: Sequence, device: str, tiled: bool = True) -> None:
+def launch(
+    kernel: wp.Kernel,
+    n: int,
+    inputs: Sequence,
+    device: str,
+    tiled: bool = True,
+    cancel: Callable[[], bool] | None = None,
+) -> None:
     """Launch ``kernel(offset, *inputs)`` over ``n`` items on ``device``.
 
     On the CPU with ``tiled`` (the default) the launch is split into tiles run concurrently on all cores;
-    on CUDA it is one launch. The call returns when the work is done.
+    on CUDA it is one launch. The call returns when the work is done. With ``cancel``, the items go in
+    :data:`CANCEL_ROUNDS` consecutive rounds and ``cancel()`` is asked between them: when it answers true
+    the launch stops and :class:`Cancelled` is raised (a viewer whose view changed drops the frame).
     """
     if n <= 0:
         return
-    if device != "cpu":
-        wp.launch(kernel, dim=n, inputs=[0, *inputs], device=device)
+    if cancel is not None:
+        size = -(-n // CANCEL_ROUNDS)
+        for offset in range(0, n, size):
+            if cancel():
+                raise Cancelled
+            _launch_range(kernel, offset, min(size, n - offset), inputs, device, tiled)
         return
-    workers = cpu_workers()
-    if not tiled or workers == 1:
-        wp.launch(kernel, dim=n, inputs=[0, *inputs], device=device)
+    _launch_range(kernel, 0, n, inputs, device, tiled)
+
+
+def _launch_range(kernel: wp.Kernel, offset: int, n: int, inputs: Sequence, device: str, tiled: bool) -> None:
+    if device != "cpu" or not tiled or cpu_workers() == 1:
+        wp.launch(kernel, dim=n, inputs=[offset, *inputs], device=device)
         return
     # Compile/load before fanning out, so the threads never race to build the module.
     wp.load_module(kernel.module, device=device)
-    parts = tiles(n, workers)
-    futures = [_executor().submit(wp.launch, kernel, dim=c, inputs=[o, *inputs], device=device) for o, c in parts]
+    parts = tiles(n, cpu_workers())
+    futures = [
+        _executor().submit(wp.launch, kernel, dim=c, inputs=[offset + o, *inputs], device=device) for o, c in parts
+    ]
     for f in futures:
         f.result()
 

@@ -66,7 +66,12 @@ def test_info_describes_the_field_and_open_switches_files(client, tmp_path):
     with client.websocket_connect("/ws") as ws:
         info = json.loads(ws.receive_text())
         assert info["type"] == "info" and info["field"]["kind"] == "grid"
-        assert len(info["histogram"]["counts"]) == 64 and sum(info["histogram"]["counts"]) == 32**3
+        tf = info["scene"]["transfer"]  # resolved: the histogram spans the TF's range on its axis
+        assert info["histogram"]["lo"] == pytest.approx(tf["vmin"]) and info["histogram"]["hi"] == pytest.approx(
+            tf["vmax"]
+        )
+        assert len(info["histogram"]["counts"]) == 128 and 0.9 * 32**3 < sum(info["histogram"]["counts"]) <= 32**3
+        assert "grid_march" in info["renderers"] and len(info["colormaps"]["viridis"]) == 32
         ws.send_text(json.dumps({"type": "open", "path": "cube.npy"}))
         while True:
             message = ws.receive()
@@ -103,8 +108,98 @@ def test_orbit_by_drag_changes_the_camera(tmp_path):
     viewer.process_interaction_event({"type": "MouseMove", "x": 0.25, "y": 0.6})
     viewer.process_interaction_event({"type": "LeftButtonRelease", "x": 0.25, "y": 0.6})
     assert viewer.scene.camera.azimuth == pytest.approx(45.0) and viewer.scene.camera.elevation == pytest.approx(18.0)
+    distance = viewer.scene.camera.distance
     viewer.process_interaction_event({"type": "MouseWheel", "delta": -1})
     assert viewer.scene.camera.zoom == pytest.approx(1.1)
+    assert viewer.scene.camera.distance == pytest.approx(distance / 1.1)  # the eye moves in
+
+
+def test_pan_moves_the_target_in_the_image_plane(tmp_path):
+    viewer = Viewer(SCENE, tmp_path, device="cpu")
+    cam = viewer._camera()
+    viewer.process_interaction_event({"type": "RightButtonPress", "x": 0.5, "y": 0.5})
+    viewer.process_interaction_event({"type": "MouseMove", "x": 0.6, "y": 0.5})
+    viewer.process_interaction_event({"type": "RightButtonRelease", "x": 0.6, "y": 0.5})
+    moved = np.subtract(viewer.scene.camera.target, cam.target)
+    view_height = 2 * cam.distance * np.tan(np.radians(cam.fov) / 2)
+    # Azimuth 0 looks along -z with +x right: dragging right by 0.1 widths moves the target 0.1 widths to -x.
+    np.testing.assert_allclose(moved, [-0.1 * view_height * 64 / 48, 0, 0], atol=1e-9)
+    assert viewer.scene.camera.azimuth == cam.azimuth
+
+
+def test_rescale_to_data_and_to_visible(tmp_path):
+    viewer = Viewer(SCENE, tmp_path, device="cpu")
+    values = viewer.field.sample_values()
+    viewer.rescale("data", clip=0.0)
+    tf = viewer._resolved().transfer
+    assert (tf.vmin, tf.vmax) == (pytest.approx(values.min()), pytest.approx(values.max()))
+    viewer.update_camera({"projection": "ortho", "zoom": 8.0})  # a column through the centre in view
+    viewer.rescale("visible", clip=0.0)
+    tf, cam = viewer._resolved().transfer, viewer._resolved().camera
+    x, y, _ = (viewer.field.sample_positions() - cam.target).T
+    half_h = cam.ortho_height / 2  # azimuth 0: +x right, +y up
+    seen = values[(np.abs(x) <= half_h * 64 / 48) & (np.abs(y) <= half_h)]
+    assert 0 < seen.size < values.size / 10
+    assert (tf.vmin, tf.vmax) == (pytest.approx(seen.min()), pytest.approx(seen.max()))
+
+
+def test_session_round_trip_gives_the_same_image(client):
+    with client.websocket_connect("/ws") as ws:
+        ws.send_text(json.dumps({"type": "camera", "camera": {"azimuth": 35.0, "elevation": -20.0}}))
+        ws.send_text(
+            json.dumps({"type": "transfer", "transfer": {"colormap": "viridis", "gaussians": [[0.5, 0.1, 2.0]]}})
+        )
+        _, before = next_frame(ws, converged=True)
+        ws.send_text(json.dumps({"type": "session"}))
+        while (reply := json.loads(ws.receive_text())).get("type") != "session":
+            pass
+        session = reply["scene"]
+        assert session["camera"]["azimuth"] == 35.0 and session["transfer"]["colormap"] == "viridis"
+    with client.websocket_connect("/ws") as ws:  # a new page: load the saved session
+        ws.send_text(json.dumps({"type": "scene", "scene": session}))
+        header, after = next_frame(ws, converged=True)
+        assert header["camera"]["azimuth"] == 35.0
+        np.testing.assert_array_equal(after, before)
+
+
+def test_data_message_switches_field_and_bad_field_is_an_error(tmp_path):
+    scene = Scene(data=DataSource(demo="bubble", options={"n": 4000}), render=RenderSettings(width=40, height=40))
+    with TestClient(create_app(scene, tmp_path, device="cpu")).websocket_connect("/ws") as ws:
+        info = json.loads(ws.receive_text())
+        assert info["field"]["kind"] == "sph" and "density" in info["fields"]
+        other = next(f for f in info["fields"] if f not in (info["selected"], "density"))
+        ws.send_text(json.dumps({"type": "data", "field": other}))
+        while (reply := json.loads(ws.receive_text()))["type"] != "info":
+            assert reply["type"] == "status"
+        assert reply["scene"]["data"]["field"] == other
+        ws.send_text(json.dumps({"type": "data", "field": "no_such_field"}))
+        assert "no_such_field" in next_error(ws)
+        assert next_frame(ws)[0]["width"] > 0
+
+
+def test_a_changed_view_cancels_the_progressive_frame(tmp_path):
+    big = SCENE.model_copy(update=dict(render=RenderSettings(width=512, height=512)))
+    viewer = Viewer(big, tmp_path, "cpu")
+    viewer._progressive(viewer.version)  # compiled and warm
+    calls = []
+
+    def change_after_first_round():
+        calls.append(1)
+        if len(calls) == 2:
+            viewer.update_camera({"azimuth": 5.0})
+        return False
+
+    import fieldscope.app.viewer as module
+
+    real = module.render
+    module.render = lambda *a, **k: real(*a, **{**k, "cancel": lambda: change_after_first_round() or k["cancel"]()})
+    try:
+        header, image = viewer._progressive(viewer.version)
+    finally:
+        module.render = real
+    from fieldscope.device import CANCEL_ROUNDS
+
+    assert header.get("cancelled") and image == b"" and 2 <= len(calls) < CANCEL_ROUNDS
 
 
 def test_stale_frames_are_dropped_and_interaction_is_fast_and_small(tmp_path):

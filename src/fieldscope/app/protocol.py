@@ -9,12 +9,18 @@ A client sends JSON text messages, each an object with a ``type``:
 * ``resize`` — the view's size in pixels;
 * ``interaction`` — a pointer event in the trame remote-controlled-area vocabulary
   (``LeftButtonPress``, ``MouseMove``, ``LeftButtonRelease``, ``MouseWheel``, with ``x``, ``y`` in [0, 1]);
-* ``open`` — a file under the server's data root (``path``, optional ``field``, ``part``).
+* ``open`` — a file under the server's data root (``path``, optional ``field``, ``part``);
+* ``data`` — another ``field`` (or particle type ``part``) of the data shown;
+* ``range`` — rescale a transfer function (of ``phase``, if given) to the ``clip`` … 100 − ``clip``
+  percentiles of the values in the field (``to: "data"``) or in view (``to: "visible"``);
+* ``session`` — ask for the resolved scene (the session to save).
 
 The server answers with binary frames — a 4-byte little-endian header length, a JSON header
 (``id``, ``version``, ``frames``, ``converged``, ``ms``, ``width``, ``height``, ``format``) and a JPEG
-(while interacting) or PNG (converged) image — and with JSON text messages of ``type`` ``error``
-(``message``), ``info`` (the field's description and histogram) or ``scene`` (the resolved scene).
+(while interacting) or PNG (converged, with the scene embedded) image — and with JSON text messages of
+``type`` ``error`` (``message``), ``status`` (``message``, while a file loads), ``info`` (the field's
+description, the fields and renderers to choose from, the resolved scene, histograms, colormap previews)
+or ``session`` (the resolved scene).
 """
 
 from __future__ import annotations
@@ -76,10 +82,38 @@ class OpenMessage(_Message):
     part: str | None = None
 
 
+class DataMessage(_Message):
+    type: Literal["data"]
+    field: str | None = None
+    part: str | None = None
+
+
+class RangeMessage(_Message):
+    type: Literal["range"]
+    to: Literal["data", "visible"] = "data"
+    clip: float = Field(1.0, ge=0, lt=50)
+    phase: int | None = Field(None, ge=0)
+
+
+class SessionMessage(_Message):
+    type: Literal["session"]
+
+
 Message = Annotated[
-    SceneMessage | CameraMessage | TransferMessage | RenderMessage | ResizeMessage | InteractionMessage | OpenMessage,
+    SceneMessage
+    | CameraMessage
+    | TransferMessage
+    | RenderMessage
+    | ResizeMessage
+    | InteractionMessage
+    | OpenMessage
+    | DataMessage
+    | RangeMessage
+    | SessionMessage,
     Field(discriminator="type"),
 ]
+#: Messages that load data (the page shows a progress indicator until the reply).
+LOADING = ("scene", "open", "data")
 _ADAPTER = TypeAdapter(Message)
 
 

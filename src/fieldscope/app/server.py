@@ -55,7 +55,10 @@ def create_app(scene: Scene, data_root: Path | str, device: str = "auto"):
             while True:
                 text = await ws.receive_text()
                 try:
-                    reply = await asyncio.to_thread(apply, viewer, protocol.parse(text))
+                    message = protocol.parse(text)
+                    if message.type in protocol.LOADING:
+                        await ws.send_text(json.dumps({"type": "status", "message": f"loading ({message.type})"}))
+                    reply = await asyncio.to_thread(apply, viewer, message)
                 except FieldscopeError as e:
                     await ws.send_text(json.dumps({"type": "error", "message": str(e)}))
                     continue
@@ -103,17 +106,29 @@ def apply(viewer: Viewer, message) -> str | bytes | None:
         viewer.update_camera(message.camera)
     elif kind == "transfer":
         viewer.update_transfer(message.transfer, message.phase)
+        if {"vmin", "vmax", "scale"} & set(message.transfer):  # a new axis: the histogram follows
+            return json.dumps(viewer.info())
     elif kind == "render":
         viewer.update_render(message.render)
+        return json.dumps(viewer.info())
     elif kind == "resize":
         viewer.process_resize_event(message.width, message.height)
     elif kind == "interaction":
         viewer.process_interaction_event(message.event)
     elif kind == "scene":
         viewer.set_scene(Scene.from_json(json.dumps(message.scene), origin="scene message"))
+        return json.dumps(viewer.info())
     elif kind == "open":
         viewer.open(message.path, message.field, message.part)
         return json.dumps(viewer.info())
+    elif kind == "data":
+        viewer.select(message.field, message.part)
+        return json.dumps(viewer.info())
+    elif kind == "range":
+        viewer.rescale(message.to, message.clip, message.phase)
+        return json.dumps(viewer.info())
+    elif kind == "session":
+        return json.dumps(viewer.session())
     return None
 
 

@@ -15,7 +15,10 @@ protocol, so the viewer can be embedded there too.
 
 from __future__ import annotations
 
+import contextlib
+import functools
 import io
+import json
 import math
 import threading
 import time
@@ -24,9 +27,10 @@ from pathlib import Path
 import numpy as np
 from PIL import Image
 
+from ..device import Cancelled
 from ..errors import DataError, InvalidParameterError
 from ..render.film import png_bytes, rgba_to_rgb8
-from ..render.renderer import load_field, render
+from ..render.renderer import RENDERERS, load_field, render
 from ..scene import DataSource, Scene
 from .protocol import MAX_SIDE
 
@@ -38,6 +42,13 @@ INTERACTIVE_PIXELS = 256 * 256
 PROGRESSIVE_FRAMES = 16
 #: Orbit degrees per view width dragged.
 ORBIT_DEGREES = 180.0
+#: Bins of the histogram drawn behind the transfer-function editor.
+HISTOGRAM_BINS = 128
+#: Colormaps the page offers, with a preview strip of each.
+COLORMAP_PRESETS = (
+    "inferno", "magma", "plasma", "viridis", "cividis", "turbo", "gray", "bone", "hot", "coolwarm", "RdBu_r",
+    "twilight",
+)  # fmt: skip
 
 
 class Viewer:
@@ -78,73 +89,145 @@ class Viewer:
         self._changed(reframe=True)
 
     def process_interaction_event(self, event: dict) -> None:
-        """Orbit with the left button, zoom with the wheel (``x``, ``y`` in [0, 1] of the view)."""
+        """Orbit with the left button, pan with the right or middle button (or shift + left), zoom with the
+        wheel; ``x``, ``y`` are in [0, 1] of the view."""
         kind = event.get("type")
         x, y = float(event.get("x", 0.5)), float(event.get("y", 0.5))
         cam = self._camera()
-        if kind == "LeftButtonPress":
-            self._drag = (x, y, cam.azimuth or 0.0, cam.elevation or 0.0)
+        if kind in ("LeftButtonPress", "RightButtonPress", "MiddleButtonPress"):
+            pan = kind != "LeftButtonPress" or bool(event.get("shiftKey"))
+            self._drag = (x, y, cam, pan)
         elif kind == "MouseMove" and self._drag is not None:
-            x0, y0, az0, el0 = self._drag
-            az = az0 - (x - x0) * ORBIT_DEGREES
-            el = min(89.0, max(-89.0, el0 + (y - y0) * ORBIT_DEGREES))
-            self.update_camera(dict(azimuth=az, elevation=el))
-        elif kind == "LeftButtonRelease":
+            x0, y0, cam0, pan = self._drag
+            if pan:
+                self.update_camera(dict(target=_panned(cam0, x - x0, y - y0, self.width / self.height)))
+            else:
+                az = (cam0.azimuth or 0.0) - (x - x0) * ORBIT_DEGREES
+                el = min(89.0, max(-89.0, (cam0.elevation or 0.0) + (y - y0) * ORBIT_DEGREES))
+                self.update_camera(dict(azimuth=az, elevation=el))
+        elif kind in ("LeftButtonRelease", "RightButtonRelease", "MiddleButtonRelease"):
             self._drag = None
             self._changed()
         elif kind == "MouseWheel":
             delta = float(event.get("delta", 0.0))
-            self.update_camera(dict(zoom=cam.zoom * math.pow(1.1, -math.copysign(1.0, delta) if delta else 0.0)))
+            self.update_camera(dict(zoom=cam.zoom * (math.pow(1.1, -math.copysign(1.0, delta)) if delta else 1.0)))
         else:
             raise InvalidParameterError(f"unknown interaction event '{kind}'")
 
     # ------------------------------------------------------------------ scene changes
     def _camera(self):
-        return (self.resolved or self.scene).camera
+        return self._resolved().camera
 
     def update_camera(self, changes: dict) -> None:
         base = self._camera()
+        if "zoom" in changes and "distance" not in changes and "ortho_height" not in changes:
+            # Zoom moves a framed camera in (or narrows an orthographic view) by the zoom ratio.
+            ratio = base.zoom / float(changes["zoom"]) if float(changes["zoom"]) > 0 else 1.0
+            if base.distance is not None and base.projection == "perspective":
+                changes = {**changes, "distance": base.distance * ratio}
+            if base.ortho_height is not None:
+                changes = {**changes, "ortho_height": base.ortho_height * ratio}
         self.scene = self.scene.model_copy(update=dict(camera=_validated(base, changes, "camera")))
         self._changed()
 
     def update_transfer(self, changes: dict, phase: int | None = None) -> None:
+        if "scale" in changes:  # a new axis: the range resolves afresh unless given
+            changes = {"vmin": None, "vmax": None, **changes}
         if phase is None:
-            tf = _validated((self.resolved or self.scene).transfer, changes, "transfer")
+            tf = _validated(self._resolved().transfer, changes, "transfer")
             self.scene = self.scene.model_copy(update=dict(transfer=tf))
         else:
-            phases = list((self.resolved or self.scene).phases)
+            phases = list(self._resolved().phases)
             if phase >= len(phases):
                 raise InvalidParameterError(f"phase {phase}: the image has {len(phases)} phase transfer functions")
             phases[phase] = _validated(phases[phase], changes, "transfer")
             self.scene = self.scene.model_copy(update=dict(phases=phases))
         self._changed()
 
+    def rescale(self, to: str, clip: float = 1.0, phase: int | None = None) -> None:
+        """Set the transfer function's range to the ``clip`` … 100 − ``clip`` percentiles of the values in
+        the whole field (``to="data"``) or of those in view (``to="visible"``)."""
+        tf = self._resolved().transfer if phase is None else self._resolved().phases[phase]
+        values = self.field.sample_values()
+        if to == "visible":
+            values = values[self._in_view()]
+        if tf.scale == "log":
+            values = values[values > 0]
+        values = values[np.isfinite(values)]
+        if values.size == 0:
+            where = "in view" if to == "visible" else "in the field"
+            raise InvalidParameterError(f"no {'positive ' if tf.scale == 'log' else ''}values {where}")
+        lo, hi = (float(v) for v in np.percentile(values, (clip, 100.0 - clip)))
+        if hi <= lo:
+            lo, hi = float(values.min()), float(values.max())
+        self.update_transfer(dict(vmin=lo, vmax=hi), phase)
+
+    def _in_view(self) -> np.ndarray:
+        """Mask of the field's sample values whose positions project into the image (all, if unknown)."""
+        points = self.field.sample_positions()
+        values = self.field.sample_values()
+        if points is None or len(points) != len(values):
+            return np.ones(len(values), dtype=bool)
+        cam = self._resolved().camera
+        eye, right, up, forward = cam.frame()
+        pw = cam.params(self.width, self.height)
+        d = points - eye
+        depth, u, v = d @ forward, d @ right, d @ up
+        if cam.projection == "perspective":
+            ahead = depth > 0
+            depth = np.where(ahead, depth, 1.0)
+            return ahead & (np.abs(u / depth) <= pw.half_w) & (np.abs(v / depth) <= pw.half_h)
+        return (np.abs(u) <= pw.half_w) & (np.abs(v) <= pw.half_h)
+
     def update_render(self, changes: dict) -> None:
         settings = _validated(self.scene.render, changes, "render")
         reset = {k: None for k in ("step", "p_min", "p_max") if k not in changes}
-        self.scene = self.scene.model_copy(update=dict(render=settings.model_copy(update=reset)))
+        updates = dict(render=settings.model_copy(update=reset))
+        if "mode" in changes and changes["mode"] != self.scene.render.mode:
+            # Each mode has its own default projection (perspective DVR, orthographic integrals).
+            updates["camera"] = self._camera().model_copy(update=dict(projection=None))
+        self.scene = self.scene.model_copy(update=updates)
         self._changed()
 
     def set_scene(self, scene: Scene) -> None:
+        """Show ``scene`` (a saved session); a file it names must lie under the data root."""
+        if scene.data.path is not None:
+            self._under_root(scene.data.path.split(":")[0] if not Path(scene.data.path).exists() else scene.data.path)
         field = load_field(scene.data)
         self.scene, self.field = scene, field
-        self.width, self.height = scene.render.width, scene.render.height
+        self.width = min(scene.render.width, MAX_SIDE)
+        self.height = min(scene.render.height, MAX_SIDE)
         self._changed()
 
     def open(self, path: str, field: str | None = None, part: str | None = None) -> None:
         """Open a file under the data root (path traversal and absolute paths outside it refused)."""
-        target = (self.data_root / path).resolve()
-        if not target.is_relative_to(self.data_root):
-            raise DataError(f"{path}: outside the data root {self.data_root}")
+        target = self._under_root(path)
         if not target.exists():
             raise DataError(f"{path}: no such file under the data root")
         data = DataSource(path=str(target), field=field, part=part)
         self.set_scene(Scene(data=data, render=self.scene.render.model_copy(update=dict(step=None))))
 
+    def select(self, field: str | None = None, part: str | None = None) -> None:
+        """Draw another field (or particle type) of the same data."""
+        data = self.scene.data.model_copy(update=dict(field=field, part=part or self.scene.data.part))
+        loaded = load_field(data)
+        # A new field has its own value range and axis: its transfer function keeps shape and colours only.
+        tf = self.scene.transfer.model_copy(update=dict(vmin=None, vmax=None, scale=None, unit_distance=None))
+        self.scene = self.scene.model_copy(update=dict(data=data, transfer=tf, phases=[]))
+        self.field = loaded
+        self._changed()
+
+    def _under_root(self, path: str) -> Path:
+        target = (self.data_root / path).resolve()
+        if not target.is_relative_to(self.data_root):
+            raise DataError(f"{path}: outside the data root {self.data_root}")
+        return target
+
     def _changed(self, reframe: bool = False) -> None:
         with self._lock:
             self.version += 1
             self.changed = time.monotonic()
+            self.resolved = None
             self._reset_accumulation()
         if reframe:
             cam = self.scene.camera.model_copy(update=dict(distance=None, ortho_height=None))
@@ -155,17 +238,55 @@ class Viewer:
         self._last = None
         self._frames = 0
 
+    def _resolved(self) -> Scene:
+        """The scene with every default filled in (from the last frame, or resolved now)."""
+        if self.resolved is None:
+            self.resolved = self._full_size(self._base_scene(self.width, self.height).resolved(self.field))
+        return self.resolved
+
+    def session(self) -> dict:
+        """The ``session`` message: the resolved scene, which reproduces the view."""
+        return dict(type="session", scene=json.loads(self._resolved().to_json()))
+
     def info(self) -> dict:
-        """The ``info`` message: the field's description and its value histogram (64 bins, log10 of the
-        positive values when the transfer function's axis is logarithmic)."""
-        tf = (self.resolved or self.scene).transfer
-        log = tf.scale == "log"
-        counts, edges = self.field.histogram(bins=64, log=log)
+        """The ``info`` message: the field's description, the fields and renderers to choose from, the
+        resolved scene, colormap previews, and a histogram of the values over each transfer function's
+        range (on its axis: log10 of the values for a log scale)."""
+        sc = self._resolved()
+        kind = self.field.kind
+        describe = self.field.describe()
+        fields = list(describe.get("fields", {}) or [self.field.name])
+        parts = []
+        if self.scene.data.path is not None:
+            from .. import io
+
+            with contextlib.suppress(Exception):
+                parts = list(io.describe(self.scene.data.path).get("parts", {}))
         return dict(
             type="info",
-            field=self.field.describe(),
-            histogram=dict(counts=[int(c) for c in counts], edges=[float(e) for e in edges], log=log),
+            field=describe,
+            source=self.scene.data.path and Path(self.scene.data.path).name or f"demo {self.scene.data.demo}",
+            fields=fields,
+            selected=self.field.name,
+            parts=parts,
+            renderers=[name for name, (kinds, modes) in RENDERERS.items() if kind in kinds],
+            scene=json.loads(sc.to_json()),
+            histogram=self._histogram(sc.transfer),
+            phase_histograms=[self._histogram(tf, phase=k) for k, tf in enumerate(sc.phases)],
+            colormaps=_colormap_previews(),
         )
+
+    def _histogram(self, tf, phase: int | None = None) -> dict:
+        values = self.field.sample_values()
+        if phase is not None and hasattr(self.field, "phase_values"):
+            with contextlib.suppress(Exception):
+                values = np.asarray(self.field.phase_values(phase).sample_values())
+        log = tf.scale == "log"
+        lo, hi = tf.axis()
+        if log:
+            values = np.log10(values[values > 0])
+        counts, edges = np.histogram(values[np.isfinite(values)], bins=HISTOGRAM_BINS, range=(lo, hi))
+        return dict(counts=[int(c) for c in counts], lo=float(lo), hi=float(hi), log=log)
 
     # ------------------------------------------------------------------ rendering
     def target_frames(self) -> int:
@@ -203,7 +324,8 @@ class Viewer:
         sc = sc.model_copy(update=dict(render=r.model_copy(update=fast)))
         t0 = time.perf_counter()
         result = render(sc, field=self.field, device=self.device)
-        self.resolved = self._full_size(result.scene)
+        if version == self.version:
+            self.resolved = self._full_size(result.scene)
         return self._header(version, result, 1, False, w, h, time.perf_counter() - t0), _jpeg(result.rgb8())
 
     def _progressive(self, version: int) -> tuple[dict, bytes]:
@@ -214,10 +336,15 @@ class Viewer:
             # towards the exact image at a fraction of an exact frame's cost each.
             sc = sc.model_copy(update=dict(render=r.model_copy(update=dict(renderer="stochastic"))))
         t0 = time.perf_counter()
-        result = render(sc, field=self.field, device=self.device, first_frame=self._frames)
-        if version != self.version:  # changed meanwhile: this frame belongs to the old view
-            return self._header(version, result, 0, False, self.width, self.height, 0.0), b""
-        self.resolved = result.scene.model_copy(update=dict(render=self.scene.render))
+        try:
+            # A change of view stops the frame between rounds of its launch: the old view is not wanted.
+            stale = lambda: version != self.version  # noqa: E731
+            result = render(sc, field=self.field, device=self.device, first_frame=self._frames, cancel=stale)
+        except Cancelled:
+            result = None
+        if result is None or version != self.version:  # changed meanwhile: this frame belongs to the old view
+            return dict(version=version, frames=0, converged=False, cancelled=True), b""
+        self.resolved = self._full_size(result.scene)
         if result.scene.render.mode == "dvr":
             self._sum = result.raw.astype(np.float64) if self._sum is None else self._sum + result.raw
             self._frames += 1
@@ -246,6 +373,7 @@ class Viewer:
             format="png" if converged else "jpeg",
             device=result.device,
             renderer=result.renderer,
+            camera=json.loads(result.scene.camera.model_dump_json()),
         )
 
     def screenshot(self) -> bytes:
@@ -264,6 +392,30 @@ def _validated(model, changes: dict, what: str):
     except ValidationError as e:
         err = e.errors()[0]
         raise InvalidParameterError(f"{what}.{'.'.join(str(x) for x in err['loc'])}: {err['msg']}") from None
+
+
+def _panned(cam, dx: float, dy: float, aspect: float) -> tuple[float, float, float]:
+    """The target of ``cam`` moved so that the point under the pointer follows a drag of (``dx``, ``dy``)
+    view widths and heights."""
+    _, right, up, _ = cam.frame()
+    if cam.projection == "perspective":
+        height = 2.0 * cam.distance * math.tan(math.radians(cam.fov) / 2)
+    else:
+        height = cam.ortho_height
+    shift = -dx * height * aspect * right + dy * height * up
+    return tuple(float(t) for t in np.asarray(cam.target) + shift)
+
+
+@functools.cache
+def _colormap_previews() -> dict[str, list[str]]:
+    """Each preset colormap sampled at 32 points, as CSS hex colours (for the page's preview strips)."""
+    import matplotlib
+
+    out = {}
+    for name in COLORMAP_PRESETS:
+        rgb = matplotlib.colormaps[name](np.linspace(0.0, 1.0, 32))[:, :3]
+        out[name] = ["#" + "".join(f"{round(255 * c):02x}" for c in row) for row in rgb]
+    return out
 
 
 def _jpeg(rgb8: np.ndarray, quality: int = 85) -> bytes:

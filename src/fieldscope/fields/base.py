@@ -35,6 +35,10 @@ class Field:
         """Representative values (all of them, or a deterministic subset) as a flat array."""
         raise NotImplementedError
 
+    def sample_positions(self) -> np.ndarray | None:
+        """Positions ``(n, 3)`` of :meth:`sample_values` in field units, where a kind knows them."""
+        return None
+
     def value_range(self) -> tuple[float, float]:
         v = self.sample_values()
         return float(np.min(v)), float(np.max(v))

@@ -280,6 +280,11 @@ class GridField(Field):
             self._sample = np.asarray(flat[::stride], dtype=np.float64)
         return self._sample
 
+    def sample_positions(self) -> np.ndarray:
+        flat = np.arange(0, self.values.size, max(1, self.values.size // 4_000_000))
+        index = np.stack(np.unravel_index(flat, self.values.shape), axis=1)
+        return self.origin + (index + 0.5) * self.spacing
+
     def value_range(self) -> tuple[float, float]:
         return float(self.values.min()), float(self.values.max())
 

@@ -270,6 +270,9 @@ class SphField(Field):
             v = self.summed_densities(devices.resolve("auto"))
         return np.asarray(v, dtype=np.float64)
 
+    def sample_positions(self) -> np.ndarray:
+        return self.positions
+
     def view_bounds(self) -> np.ndarray:
         """The central 98 % of the particles on each axis, so a few outliers with large supports (halo
         or background particles) do not shrink the object of interest to a dot."""

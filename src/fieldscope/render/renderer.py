@@ -197,6 +197,7 @@ def render(
     progress: bool = False,
     tiled: bool = True,
     first_frame: int = 0,
+    cancel=None,
 ) -> RenderResult:
     """Render ``scene`` (its data loaded from ``scene.data`` unless ``field`` is given).
 
@@ -215,6 +216,9 @@ def render(
     first_frame
         Index of the first frame: a progressive viewer renders frame k alone (jittered, with frame k's
         random streams) and averages the results itself.
+    cancel
+        A callable asked between rounds of each frame's launch; when it answers true the render stops
+        with :class:`fieldscope.device.Cancelled` (the explorer drops a frame whose view changed).
     """
     scene = scene or Scene()
     dev = devices.resolve(device)
@@ -271,7 +275,7 @@ def render(
     frames = tqdm(range(r.frames), desc="rendering", unit="frame", disable=not progress or r.frames < 2, leave=False)
     for frame in frames:
         mp = _march_params(scene, first_frame + frame, jitter=first_frame > 0)
-        devices.launch(kernel, work_items(r.width, r.height), [*fixed, mp, film.accum], dev, tiled=tiled)
+        devices.launch(kernel, work_items(r.width, r.height), [*fixed, mp, film.accum], dev, tiled, cancel)
         film.frames += 1
     result = _finish(scene, field, dev, name, load_seconds, auto_range, film, t0, c0)
     if evals is not None:
