@@ -38,6 +38,10 @@ def create_app(scene: Scene, data_root: Path | str, device: str = "auto"):
     def initial_scene():
         return Response(scene.to_json(), media_type="application/json")
 
+    @app.get("/api/files")
+    def files():
+        return data_files(Path(data_root))
+
     @app.websocket("/ws")
     async def socket(ws: WebSocket):
         await ws.accept()
@@ -47,7 +51,7 @@ def create_app(scene: Scene, data_root: Path | str, device: str = "auto"):
             await ws.send_text(json.dumps({"type": "error", "message": str(e)}))
             await ws.close()
             return
-        await ws.send_text(json.dumps(await asyncio.to_thread(viewer.info)))
+        await ws.send_text(json.dumps(await asyncio.to_thread(viewer.info, "connect")))
         wake = asyncio.Event()
         wake.set()
 
@@ -100,36 +104,55 @@ def create_app(scene: Scene, data_root: Path | str, device: str = "auto"):
 
 
 def apply(viewer: Viewer, message) -> str | bytes | None:
-    """Apply one parsed control message; the reply to send back, if any."""
+    """Apply one parsed control message; the reply to send back, if any (an ``info`` reply names the
+    message type that caused it as ``cause``)."""
     kind = message.type
     if kind == "camera":
         viewer.update_camera(message.camera)
     elif kind == "transfer":
         viewer.update_transfer(message.transfer, message.phase)
         if {"vmin", "vmax", "scale"} & set(message.transfer):  # a new axis: the histogram follows
-            return json.dumps(viewer.info())
+            return json.dumps(viewer.info(kind))
     elif kind == "render":
         viewer.update_render(message.render)
-        return json.dumps(viewer.info())
+        return json.dumps(viewer.info(kind))
     elif kind == "resize":
         viewer.process_resize_event(message.width, message.height)
     elif kind == "interaction":
         viewer.process_interaction_event(message.event)
     elif kind == "scene":
         viewer.set_scene(Scene.from_json(json.dumps(message.scene), origin="scene message"))
-        return json.dumps(viewer.info())
+        return json.dumps(viewer.info(kind))
     elif kind == "open":
         viewer.open(message.path, message.field, message.part)
-        return json.dumps(viewer.info())
+        return json.dumps(viewer.info(kind))
     elif kind == "data":
         viewer.select(message.field, message.part)
-        return json.dumps(viewer.info())
+        return json.dumps(viewer.info(kind))
     elif kind == "range":
         viewer.rescale(message.to, message.clip, message.phase)
-        return json.dumps(viewer.info())
+        return json.dumps(viewer.info(kind))
     elif kind == "session":
         return json.dumps(viewer.session())
     return None
+
+
+#: File names the page offers to open (formats fieldscope reads).
+DATA_SUFFIXES = (".hdf5", ".h5", ".npy", ".raw", ".nhdr", ".nrrd", ".nii", ".vti", ".bin", ".dat", ".tipsy", ".std")
+
+
+def data_files(root: Path, limit: int = 500) -> list[str]:
+    """Data files under ``root`` (paths relative to it, at most ``limit``, hidden directories skipped)."""
+    out = []
+    for path in sorted(root.rglob("*")):
+        rel = path.relative_to(root)
+        if any(part.startswith(".") for part in rel.parts) or not path.is_file():
+            continue
+        if path.suffix.lower() in DATA_SUFFIXES or path.name.lower().endswith(".nii.gz"):
+            out.append(rel.as_posix())
+            if len(out) >= limit:
+                break
+    return out
 
 
 def serve(scene: Scene, data_root: Path | str, host: str = "127.0.0.1", port: int = 8000, device: str = "auto"):

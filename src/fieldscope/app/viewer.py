@@ -70,6 +70,7 @@ class Viewer:
         self.device = device
         self.width, self.height = scene.render.width, scene.render.height
         self.version = 0
+        self._frame_id = 0
         self.changed = 0.0  # time of the last change
         self.resolved: Scene | None = None
         self._lock = threading.Lock()
@@ -248,7 +249,7 @@ class Viewer:
         """The ``session`` message: the resolved scene, which reproduces the view."""
         return dict(type="session", scene=json.loads(self._resolved().to_json()))
 
-    def info(self) -> dict:
+    def info(self, cause: str = "connect") -> dict:
         """The ``info`` message: the field's description, the fields and renderers to choose from, the
         resolved scene, colormap previews, and a histogram of the values over each transfer function's
         range (on its axis: log10 of the values for a log scale)."""
@@ -264,6 +265,7 @@ class Viewer:
                 parts = list(io.describe(self.scene.data.path).get("parts", {}))
         return dict(
             type="info",
+            cause=cause,
             field=describe,
             source=self.scene.data.path and Path(self.scene.data.path).name or f"demo {self.scene.data.demo}",
             fields=fields,
@@ -363,9 +365,12 @@ class Viewer:
         return scene.model_copy(update=dict(render=settings))
 
     def _header(self, version, result, frames, converged, w, h, seconds) -> dict:
+        self._frame_id += 1
         return dict(
+            id=self._frame_id,
             version=version,
             frames=frames,
+            target=self.target_frames(),
             converged=converged,
             ms=round(1000.0 * seconds, 2),
             width=w,

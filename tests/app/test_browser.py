@@ -1,0 +1,198 @@
+"""The explorer page in a real Chromium (Debian's, driven by playwright) against a real uvicorn server.
+
+Skipped where Chromium or playwright is absent, except under ``FIELDSCOPE_REQUIRE_BROWSER=1`` (CI), where
+that is a failure. Screenshots of the page are kept under ``build/test-artifacts/``.
+"""
+
+from __future__ import annotations
+
+import base64
+import io
+import os
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from fieldscope import DataSource, Scene
+from fieldscope.render.film import SCENE_KEY
+
+CHROMIUM = Path("/usr/bin/chromium")
+ARTIFACTS = Path(__file__).resolve().parents[2] / "build" / "test-artifacts"
+REQUIRE = os.environ.get("FIELDSCOPE_REQUIRE_BROWSER") == "1"
+
+
+def _need(condition: bool, message: str) -> None:
+    if not condition:
+        pytest.fail(message) if REQUIRE else pytest.skip(message)
+
+
+try:
+    from playwright.sync_api import sync_playwright
+except ImportError:  # pragma: no cover - the skip below says why
+    sync_playwright = None
+
+
+@pytest.fixture(scope="module")
+def server(tmp_path_factory):
+    """A live explorer on a free loopback port, serving a small grid demo."""
+    import uvicorn
+
+    from fieldscope.app.server import create_app
+
+    scene = Scene(data=DataSource(demo="shells", options={"n": 48}))
+    app = create_app(scene, tmp_path_factory.mktemp("root"), device="cpu")
+    srv = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=0, log_level="warning"))
+    thread = threading.Thread(target=srv.run, daemon=True)
+    thread.start()
+    deadline = time.monotonic() + 30
+    while not srv.started and time.monotonic() < deadline:
+        time.sleep(0.05)
+    port = srv.servers[0].sockets[0].getsockname()[1]
+    yield f"http://127.0.0.1:{port}/"
+    srv.should_exit = True
+    thread.join(10)
+
+
+@pytest.fixture(scope="module")
+def browser():
+    _need(sync_playwright is not None, "the playwright package is not installed")
+    _need(CHROMIUM.exists(), f"{CHROMIUM} is missing (apt-get install chromium)")
+    with sync_playwright() as p:
+        b = p.chromium.launch(executable_path=str(CHROMIUM), headless=True, args=["--headless", "--no-sandbox"])
+        yield b
+        b.close()
+
+
+@pytest.fixture
+def page(browser, server, request):
+    context = browser.new_context(viewport={"width": 1000, "height": 720}, accept_downloads=True)
+    pg = context.new_page()
+    pg.goto(server)
+    pg.select_option("#size", "256")  # small frames keep the tests quick
+    yield pg
+    ARTIFACTS.mkdir(parents=True, exist_ok=True)
+    pg.screenshot(path=ARTIFACTS / f"{request.node.name}.png")
+    context.close()
+
+
+def wait_for(page, condition: str, timeout: float = 60.0):
+    """Poll the JavaScript expression ``condition`` until it is truthy; its value."""
+    deadline = time.monotonic() + timeout
+    while not (value := page.evaluate(f"() => {{ try {{ return {condition}; }} catch (e) {{ return null; }} }}")):
+        if time.monotonic() > deadline:
+            raise AssertionError(f"page never reached: {condition}")
+        time.sleep(0.1)
+    return value
+
+
+def converged(page, after: int = 0) -> dict:
+    """Wait for a converged frame newer than frame ``after`` at the page's current size; its header."""
+    return wait_for(
+        page,
+        f"(h => h && h.converged && h.id > {after} && h.width === document.getElementById('view').width"
+        " && h.height === document.getElementById('view').height && h)(window.fieldscope.header)",
+    )
+
+
+def pixels(page) -> np.ndarray:
+    url = page.evaluate("document.getElementById('view').toDataURL('image/png')")
+    return np.asarray(Image.open(io.BytesIO(base64.b64decode(url.split(",")[1]))).convert("RGB")).astype(int)
+
+
+def test_page_loads_and_shows_a_converged_frame(page):
+    header = converged(page)
+    assert (header["width"], header["height"]) == (256, 256) and header["frames"] == header["target"] == 16
+    image = pixels(page)
+    assert image.shape == (256, 256, 3) and image.max() > 100 and image.mean() > 5
+    assert "converged" in page.inner_text("#status") and "grid_march on cpu" in page.inner_text("#status")
+    assert page.input_value("#field") == "density" and page.input_value("#mode") == "dvr"
+
+
+def test_dragging_a_tf_control_point_changes_the_image(page):
+    header = converged(page)
+    before = pixels(page)
+    box = page.locator("#tf").bounding_box()
+    # The default opacity ramp ends at (1, 1): the top-right handle (8 px padding inside a 300x150 canvas).
+    x, y = box["x"] + box["width"] - 8, box["y"] + 8
+    page.mouse.move(x, y)
+    page.mouse.down()
+    page.mouse.move(x, y + 60, steps=6)
+    page.mouse.up()
+    opacity = page.evaluate("window.fieldscope.scene.transfer.opacity")
+    assert opacity[-1][1] < 0.7  # the edit reached the page's scene...
+    converged(page, header["id"])
+    after = pixels(page)
+    assert np.abs(after - before).max() > 40 and np.abs(after - before).mean() > 0.5  # ...and the server's image
+
+
+def test_orbit_by_mouse_drag_changes_the_camera(page):
+    header = converged(page)
+    box = page.locator("#view").bounding_box()
+    cx, cy = box["x"] + box["width"] / 2, box["y"] + box["height"] / 2
+    page.mouse.move(cx, cy)
+    page.mouse.down()
+    page.mouse.move(cx - 64, cy + 32, steps=8)  # a quarter of the view left, an eighth down
+    page.mouse.up()
+    moved = converged(page, header["id"])
+    assert moved["camera"]["azimuth"] == pytest.approx(45.0, abs=1.0)
+    assert moved["camera"]["elevation"] == pytest.approx(22.5, abs=1.0)
+    assert float(page.input_value("#cam-azimuth")) == pytest.approx(moved["camera"]["azimuth"], abs=0.01)
+
+
+def test_saved_session_reloads_to_the_same_image(page, tmp_path):
+    page.fill("#cam-azimuth", "30")
+    page.dispatch_event("#cam-azimuth", "change")
+    page.select_option("#colormap", "viridis")
+    header = converged(page)
+    while header["camera"]["azimuth"] != 30.0:  # the colormap change may come with a newer frame
+        header = converged(page, header["id"])
+    before = pixels(page)
+    with page.expect_download() as download:
+        page.click("#save-session")
+    saved = tmp_path / "session.json"
+    download.value.save_as(saved)
+    scene = Scene.from_json(saved.read_text())  # the schema of `fieldscope render --session`
+    assert scene.camera.azimuth == 30.0 and scene.transfer.colormap == "viridis"
+
+    page.reload()
+    page.select_option("#size", "512")  # another size first: the session must bring back its own
+    converged(page)
+    page.set_input_files("#load-session", saved)
+    wait_for(page, "document.getElementById('view').width === 256")
+    header = converged(page, page.evaluate("window.fieldscope.header.id"))
+    assert header["camera"]["azimuth"] == 30.0
+    np.testing.assert_array_equal(pixels(page), before)
+
+
+def test_screenshot_downloads_the_png_with_the_session(page, tmp_path):
+    converged(page)
+    with page.expect_download() as download:
+        page.click("#screenshot")
+    path = tmp_path / "shot.png"
+    download.value.save_as(path)
+    with Image.open(path) as im:
+        assert im.format == "PNG" and im.size == (256, 256)
+        assert '"demo":"shells"' in im.text[SCENE_KEY].replace(" ", "")
+        assert np.asarray(im.convert("RGB")).max() > 100
+
+
+def test_a_shared_link_opens_the_same_view(page, browser):
+    page.fill("#cam-elevation", "40")
+    page.dispatch_event("#cam-elevation", "change")
+    header = converged(page)
+    while header["camera"]["elevation"] != 40.0:
+        header = converged(page, header["id"])
+    before = pixels(page)
+    page.click("#share")
+    wait_for(page, "location.hash.startsWith('#session=')")
+    url = page.url
+    other = browser.new_context(viewport={"width": 1000, "height": 720}).new_page()
+    other.goto(url)
+    wait_for(other, "window.fieldscope?.header?.camera.elevation === 40")
+    converged(other, other.evaluate("window.fieldscope.header.id") - 1)
+    np.testing.assert_array_equal(pixels(other), before)
+    other.context.close()
