@@ -31,6 +31,16 @@ __all__ = [
     "TransferFunction",
     "compare",
     "describe",
+    "explore",
     "load",
     "render",
 ]
+
+
+def __getattr__(name: str):
+    # The explorer's web stack (FastAPI, uvicorn) loads only when it is used.
+    if name == "explore":
+        from .app.server import explore
+
+        return explore
+    raise AttributeError(f"module 'fieldscope' has no attribute '{name}'")

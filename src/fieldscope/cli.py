@@ -351,30 +351,20 @@ def cmd_compare(a) -> int:
 
 
 def cmd_explore(a) -> int:
-    from .app.server import serve
-    from .io import split_dataset_path
-    from .scene import DataSource, Scene
+    from .app.server import explore
 
-    if a.file and a.demo:
-        raise InvalidParameterError("give a FILE or --demo, not both")
-    if a.file:
-        file, dataset = split_dataset_path(a.file)
-        if not file.exists():
-            raise InvalidParameterError(f"{file}: no such file")
-        path = str(file.expanduser().resolve()) + (f":{dataset}" if dataset else "")
-        source = DataSource(path=path, field=a.field, part=a.part)
-        root = Path(a.data_root or file.expanduser().resolve().parent)
-    else:
-        source = DataSource(demo=a.demo or "shells", field=a.field, part=a.part)
-        root = Path(a.data_root or Path.cwd())
-    if not root.is_dir():
-        raise InvalidParameterError(f"--data-root {root}: not a directory")
-    scene = Scene(data=source)
-    from .render.renderer import load_field
-
-    load_field(scene.data)  # a bad file fails here, with its one-line message, before the server starts
-    print(f"fieldscope explorer: http://{a.host}:{a.port}/  (data root {root.resolve()}; Ctrl-C stops)")
-    serve(scene, root, host=a.host, port=a.port, device=a.device)
+    explore(
+        a.file,
+        demo=a.demo,
+        field=a.field,
+        part=a.part,
+        session=a.session,
+        host=a.host,
+        port=a.port,
+        data_root=a.data_root,
+        device=a.device,
+        open_browser=not a.no_browser,
+    )
     return 0
 
 
@@ -410,12 +400,14 @@ def build_parser() -> argparse.ArgumentParser:
     )
     e.add_argument("file", nargs="?", help="data file to start with")
     e.add_argument("--demo", help="built-in demo instead of a file (default shells)")
+    e.add_argument("--session", metavar="S", help="start from a saved scene (.json, or a fieldscope PNG)")
     e.add_argument("--field", help="field to draw")
     e.add_argument("--part", help="particle type or PySPH array")
     e.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1: this machine only)")
     e.add_argument("--port", type=int, default=8000, help="port (default 8000)")
     e.add_argument("--data-root", help="directory the page may open files under (default: the file's directory)")
     e.add_argument("--device", default="auto", help="auto, cpu, cuda:N")
+    e.add_argument("--no-browser", action="store_true", help="do not open the page in a browser")
     i = sub.add_parser(
         "info",
         help="describe a data file: kind, dimensions, fields, units, bounds",

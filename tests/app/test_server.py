@@ -238,3 +238,81 @@ def test_eight_concurrent_clients_all_get_frames(client):
     assert len(results) == 8 and all(len(h) == 2 for h in results)
     with client.websocket_connect("/ws") as ws:  # still serving
         assert next_frame(ws)[0]["width"] > 0
+
+
+@pytest.mark.parametrize(
+    "args,message",
+    [
+        (["explore", "MISSING.hdf5"], "no such file"),
+        (["explore", "--demo", "nope"], "unknown demo 'nope'"),
+        (["explore", "--demo", "shells", "--data-root", "/no/such/dir"], "not a directory"),
+    ],
+)
+def test_explore_bad_input_is_one_line_and_exit_2(capsys, args, message):
+    from fieldscope.cli import main
+
+    assert main([*args, "--no-browser"]) == 2
+    err = capsys.readouterr().err
+    assert message in err and err.count("\n") == 1
+
+
+def test_explore_cli_serves_a_real_file_over_websocket(tmp_path):
+    """`fieldscope explore FILE` as a user runs it: a subprocess, the page, and a frame over a WebSocket."""
+    import asyncio
+    import socket
+    import subprocess
+    import sys
+    import time
+    import urllib.request
+
+    import websockets
+
+    from ..conftest import data_file
+
+    swift = data_file("sph/swift_MW_galaxy.hdf5")
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    cmd = [sys.executable, "-m", "fieldscope.cli", "explore", str(swift), "--port", str(port), "--no-browser"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        assert f"http://127.0.0.1:{port}/" in proc.stdout.readline()
+        deadline = time.monotonic() + 60
+        while True:
+            try:
+                page = urllib.request.urlopen(f"http://127.0.0.1:{port}/", timeout=5).read().decode()
+                break
+            except OSError:
+                assert time.monotonic() < deadline and proc.poll() is None
+                time.sleep(0.2)
+        assert "transfer function" in page.lower() and 'src="/static/main.js"' in page
+
+        async def client():
+            async with websockets.connect(f"ws://127.0.0.1:{port}/ws", max_size=None) as ws:
+                info = json.loads(await ws.recv())
+                await ws.send(json.dumps({"type": "resize", "width": 96, "height": 96}))
+                while isinstance(message := await ws.recv(), str):
+                    pass
+                return info, unpack_frame(message)
+
+        info, (header, image) = asyncio.run(asyncio.wait_for(client(), 120))
+        assert info["field"]["kind"] == "sph" and info["field"]["count"] == 391 and "density" in info["fields"]
+        assert info["parts"] == ["gas", "dm", "stars"] and header["width"] == 96 and Image.open(io.BytesIO(image)).size == (96, 96)
+    finally:
+        proc.terminate()
+        proc.wait(10)
+
+
+def test_particle_dvr_previews_stochastically_then_converges_to_the_exact_image(tmp_path):
+    from fieldscope import render
+
+    scene = Scene(data=DataSource(demo="bubble", options={"n": 4000}), render=RenderSettings(width=48, height=40))
+    viewer = Viewer(scene, tmp_path, "cpu")
+    viewer.changed -= 1.0  # idle: straight to the full-size tier
+    preview, _ = viewer.next_frame()
+    assert preview["renderer"] == "stochastic" and preview["frames"] == 1 and not preview["converged"]
+    final, png = viewer.next_frame()
+    assert final["renderer"] == "exact" and final["frames"] == final["target"] == 2 and final["converged"]
+    assert viewer.next_frame() is None  # converged: nothing more to send
+    exact = render(viewer.resolved, device="cpu").rgb8()
+    np.testing.assert_array_equal(np.asarray(Image.open(io.BytesIO(png)).convert("RGB")), exact)

@@ -160,3 +160,71 @@ def serve(scene: Scene, data_root: Path | str, host: str = "127.0.0.1", port: in
     import uvicorn
 
     uvicorn.run(create_app(scene, data_root, device), host=host, port=port, log_level="warning")
+
+
+def explore(
+    path: str | Path | None = None,
+    *,
+    demo: str | None = None,
+    field: str | None = None,
+    part: str | None = None,
+    session: str | Path | None = None,
+    host: str = "127.0.0.1",
+    port: int = 8000,
+    data_root: str | Path | None = None,
+    device: str = "auto",
+    open_browser: bool = True,
+) -> None:
+    """Serve the explorer for a file, a demo or a saved session until interrupted.
+
+    Parameters
+    ----------
+    path
+        Data file to start with (``file.h5:dataset`` picks a dataset).
+    demo
+        Built-in demo instead of a file (``shells`` when neither is given).
+    field, part
+        Field and particle type to draw.
+    session
+        A saved scene (``.json`` or a fieldscope PNG) to start from.
+    host, port
+        Address to bind: ``127.0.0.1`` (this machine only) unless told otherwise.
+    data_root
+        Directory the page may open files under (default: the file's directory, else the working one).
+    device
+        ``auto``, ``cpu`` or ``cuda:N``.
+    open_browser
+        Open the page in the default browser once the server is up.
+    """
+    from ..errors import InvalidParameterError
+    from ..io import split_dataset_path
+    from ..render.renderer import load_field
+    from ..scene import DataSource
+
+    if path is not None and demo is not None:
+        raise InvalidParameterError("give a file or a demo, not both")
+    scene = Scene.load(session) if session is not None else Scene()
+    if path is not None:
+        file, dataset = split_dataset_path(path)
+        if not file.exists():
+            raise InvalidParameterError(f"{file}: no such file")
+        file = file.expanduser().resolve()
+        scene = scene.model_copy(
+            update=dict(data=DataSource(path=str(file) + (f":{dataset}" if dataset else ""), field=field, part=part))
+        )
+        root = Path(data_root or file.parent)
+    else:
+        if demo is not None or session is None:
+            scene = scene.model_copy(update=dict(data=DataSource(demo=demo or "shells", field=field, part=part)))
+        root = Path(data_root or Path.cwd())
+    if not root.is_dir():
+        raise InvalidParameterError(f"data root {root}: not a directory")
+    load_field(scene.data)  # a bad file fails here, with its one-line message, before the server starts
+    url = f"http://{host}:{port}/"
+    print(f"fieldscope explorer: {url}  (data root {root.resolve()}; Ctrl-C stops)", flush=True)
+    if open_browser:
+        import threading
+        import webbrowser
+
+        threading.Timer(1.0, webbrowser.open, args=(url,)).start()
+    serve(scene, root, host=host, port=port, device=device)

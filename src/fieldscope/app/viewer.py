@@ -3,9 +3,10 @@
 While the user interacts (and for :data:`IDLE` seconds after the last change) frames are rendered small
 (at most :data:`INTERACTIVE_PIXELS`) with the ``fast`` preset — the stochastic SPH renderer for particle
 DVR — and sent as JPEG. Once idle, the view is rendered at full size with the scene's own settings, one
-frame at a time (jittered, independent random streams), averaged on the host and sent after each frame
-until :meth:`Viewer.target_frames` frames have accumulated; the converged image goes as PNG. Particle
-DVR refines with stochastic frames at the scene's preset.
+frame at a time, and sent after each frame until it has converged (:meth:`Viewer.target_frames`); the
+converged image goes as PNG with the scene embedded. Grid and stochastic DVR average jittered frames with
+independent random streams; exact particle DVR shows a full-size ``fast`` stochastic preview, then the
+exact image. A change of view cancels the frame in progress between rounds of its launch.
 
 Every change bumps :attr:`Viewer.version`; a frame carries the version it was rendered for, so the server
 drops frames that a newer request has made stale. The methods ``img_cols_rows``,
@@ -292,9 +293,21 @@ class Viewer:
 
     # ------------------------------------------------------------------ rendering
     def target_frames(self) -> int:
-        """Frames a converged image averages: the scene's ``frames`` (at least 16 for DVR)."""
+        """Frames until the image has converged: the scene's ``frames`` (at least 16) for DVR, which
+        averages jittered frames; 2 for exact particle DVR (a preview, then the exact image); else 1."""
         r = self.scene.render
+        if self._preview_then_exact():
+            return 2
         return max(r.frames, PROGRESSIVE_FRAMES) if r.mode == "dvr" else 1
+
+    def _preview_then_exact(self) -> bool:
+        """Exact particle DVR refines as a full-size stochastic preview, then the exact image.
+
+        A ``fast`` stochastic frame (Piochowiak et al. 2020) costs about a twelfth of an exact one for 1 M
+        particles; averaging enough of them to match the exact image would cost more than the exact frame.
+        """
+        r = self.scene.render
+        return self.field.kind == "sph" and r.mode == "dvr" and r.renderer in (None, "exact")
 
     def converged(self) -> bool:
         return self._frames >= self.target_frames()
@@ -333,26 +346,27 @@ class Viewer:
     def _progressive(self, version: int) -> tuple[dict, bytes]:
         sc = self._base_scene(self.width, self.height)
         r = sc.render
-        if self.field.kind == "sph" and r.mode == "dvr" and r.renderer in (None, "exact"):
-            # Particle DVR refines by averaging stochastic frames (Piochowiak et al. 2020), which converge
-            # towards the exact image at a fraction of an exact frame's cost each.
-            sc = sc.model_copy(update=dict(render=r.model_copy(update=dict(renderer="stochastic"))))
+        preview = self._preview_then_exact() and self._frames == 0
+        if preview:
+            fast = dict(renderer="stochastic", preset="fast", step=None, p_min=None, p_max=None)
+            sc = sc.model_copy(update=dict(render=r.model_copy(update=fast)))
         t0 = time.perf_counter()
         try:
             # A change of view stops the frame between rounds of its launch: the old view is not wanted.
             stale = lambda: version != self.version  # noqa: E731
-            result = render(sc, field=self.field, device=self.device, first_frame=self._frames, cancel=stale)
+            first = 0 if self._preview_then_exact() else self._frames
+            result = render(sc, field=self.field, device=self.device, first_frame=first, cancel=stale)
         except Cancelled:
             result = None
         if result is None or version != self.version:  # changed meanwhile: this frame belongs to the old view
             return dict(version=version, frames=0, converged=False, cancelled=True), b""
-        self.resolved = self._full_size(result.scene)
-        if result.scene.render.mode == "dvr":
+        self.resolved = self._full_size(result.scene) if not preview else self.resolved
+        if result.scene.render.mode == "dvr" and not self._preview_then_exact():
             self._sum = result.raw.astype(np.float64) if self._sum is None else self._sum + result.raw
             self._frames += 1
             rgb8 = rgba_to_rgb8((self._sum / self._frames).astype(np.float32), result.scene.render.background)
         else:
-            self._frames = self.target_frames()
+            self._frames = 1 if preview else self.target_frames()
             rgb8 = result.rgb8()
         self._last = rgb8
         done = self.converged()
