@@ -63,6 +63,7 @@ def main() -> None:
 
     def timed(**settings):
         results = [render(**settings) for _ in range(a.runs)]
+        timed.importance = max(r.extra.get("importance_seconds", 0.0) for r in results)  # computed once, then kept
         return statistics.median(r.seconds for r in results), results[-1]
 
     exact_s, exact = timed(renderer="stochastic", preset="exact")  # no sampling: every particle, p = 1
@@ -71,7 +72,7 @@ def main() -> None:
     rows = {}
     for preset in ("fast", "quality"):
         seconds, res = timed(renderer="stochastic", preset=preset)
-        importance_s = res.extra["importance_seconds"]
+        importance_s = max(importance_s or 0.0, timed.importance)
         rows[preset] = dict(
             seconds=seconds,
             rmse=rmse(res.rgb8(), reference),

@@ -297,7 +297,8 @@ def test_explore_cli_serves_a_real_file_over_websocket(tmp_path):
 
         info, (header, image) = asyncio.run(asyncio.wait_for(client(), 120))
         assert info["field"]["kind"] == "sph" and info["field"]["count"] == 391 and "density" in info["fields"]
-        assert info["parts"] == ["gas", "dm", "stars"] and header["width"] == 96 and Image.open(io.BytesIO(image)).size == (96, 96)
+        assert info["parts"] == ["gas", "dm", "stars"] and header["width"] == 96
+        assert Image.open(io.BytesIO(image)).size == (96, 96)
     finally:
         proc.terminate()
         proc.wait(10)
@@ -312,7 +313,8 @@ def test_particle_dvr_previews_stochastically_then_converges_to_the_exact_image(
     preview, _ = viewer.next_frame()
     assert preview["renderer"] == "stochastic" and preview["frames"] == 1 and not preview["converged"]
     final, png = viewer.next_frame()
-    assert final["renderer"] == "exact" and final["frames"] == final["target"] == 2 and final["converged"]
+    assert final["renderer"] == "stochastic" and final["frames"] == final["target"] == 2 and final["converged"]
+    assert (viewer.resolved.render.preset, viewer.resolved.render.p_min) == ("exact", 1.0)  # every particle
     assert viewer.next_frame() is None  # converged: nothing more to send
     exact = render(viewer.resolved, device="cpu").rgb8()
     np.testing.assert_array_equal(np.asarray(Image.open(io.BytesIO(png)).convert("RGB")), exact)

@@ -2,8 +2,10 @@
 
 Each client gets a :class:`~fieldscope.app.viewer.Viewer`. Its socket carries JSON control messages in
 (:mod:`fieldscope.app.protocol`) and binary frames out. Messages are applied as they arrive, so the
-newest request wins; the render loop runs in a worker thread and sends a frame only if no change came
-while it was rendered (stale frames are dropped); it idles once the image has converged. A bad message is
+newest request wins; the render loop runs in a worker thread, always starting from the newest view. A
+full-size frame is sent only if no change came while it was rendered (stale frames are dropped, and a
+change cancels the frame in progress); a small interactive frame is sent as soon as it is done, so a drag
+shows motion. The loop idles once the image has converged. A bad message is
 answered with an ``error`` message and the socket keeps serving.
 """
 
@@ -83,7 +85,9 @@ def create_app(scene: Scene, data_root: Path | str, device: str = "auto"):
                     wake.clear()  # converged: wait for the next change
                     continue
                 header, image = frame
-                if header["version"] == viewer.version and image:
+                # A full-size frame of an old view is dropped; an interactive one is sent even if the pointer
+                # has moved on since (the next one starts from the newest view), so a drag shows motion.
+                if image and (header["version"] == viewer.version or header["tier"] == "interactive"):
                     await ws.send_bytes(protocol.pack_frame(header, image))
                 if viewer.interacting():
                     await asyncio.sleep(0.01)  # let a pending message in before the next interactive frame
@@ -220,6 +224,12 @@ def explore(
     if not root.is_dir():
         raise InvalidParameterError(f"data root {root}: not a directory")
     load_field(scene.data)  # a bad file fails here, with its one-line message, before the server starts
+    # One small frame builds what every view reuses (kernel modules, particle cell tables), so the first
+    # frame a page asks for comes quickly.
+    warm = Viewer(
+        scene.model_copy(update=dict(render=scene.render.model_copy(update=dict(width=64, height=64)))), root, device
+    )
+    warm.next_frame()
     url = f"http://{host}:{port}/"
     print(f"fieldscope explorer: {url}  (data root {root.resolve()}; Ctrl-C stops)", flush=True)
     if open_browser:

@@ -305,9 +305,12 @@ class Viewer:
 
         A ``fast`` stochastic frame (Piochowiak et al. 2020) costs about a twelfth of an exact one for 1 M
         particles; averaging enough of them to match the exact image would cost more than the exact frame.
+        The exact frame is the stochastic renderer's cell-table walk at p = 1 (every particle, weight 1),
+        which sums the same kernels as the ``exact`` ray marcher in about half its time.
         """
         r = self.scene.render
-        return self.field.kind == "sph" and r.mode == "dvr" and r.renderer in (None, "exact")
+        exact = r.renderer in (None, "exact") or (r.renderer == "stochastic" and r.preset == "exact")
+        return self.field.kind == "sph" and r.mode == "dvr" and exact
 
     def converged(self) -> bool:
         return self._frames >= self.target_frames()
@@ -341,15 +344,16 @@ class Viewer:
         result = render(sc, field=self.field, device=self.device)
         if version == self.version:
             self.resolved = self._full_size(result.scene)
-        return self._header(version, result, 1, False, w, h, time.perf_counter() - t0), _jpeg(result.rgb8())
+        header = self._header(version, result, 1, False, w, h, time.perf_counter() - t0)
+        return {**header, "tier": "interactive"}, _jpeg(result.rgb8())
 
     def _progressive(self, version: int) -> tuple[dict, bytes]:
         sc = self._base_scene(self.width, self.height)
         r = sc.render
         preview = self._preview_then_exact() and self._frames == 0
-        if preview:
-            fast = dict(renderer="stochastic", preset="fast", step=None, p_min=None, p_max=None)
-            sc = sc.model_copy(update=dict(render=r.model_copy(update=fast)))
+        if self._preview_then_exact():
+            stage = dict(renderer="stochastic", preset="fast" if preview else "exact", p_min=None, p_max=None)
+            sc = sc.model_copy(update=dict(render=r.model_copy(update=stage)))
         t0 = time.perf_counter()
         try:
             # A change of view stops the frame between rounds of its launch: the old view is not wanted.
@@ -359,8 +363,12 @@ class Viewer:
         except Cancelled:
             result = None
         if result is None or version != self.version:  # changed meanwhile: this frame belongs to the old view
-            return dict(version=version, frames=0, converged=False, cancelled=True), b""
-        self.resolved = self._full_size(result.scene) if not preview else self.resolved
+            return dict(version=version, frames=0, converged=False, cancelled=True, tier="progressive"), b""
+        if self._preview_then_exact():
+            if not preview:  # the session of the exact image names the renderer that made it
+                self.resolved = result.scene
+        else:
+            self.resolved = self._full_size(result.scene)
         if result.scene.render.mode == "dvr" and not self._preview_then_exact():
             self._sum = result.raw.astype(np.float64) if self._sum is None else self._sum + result.raw
             self._frames += 1
@@ -390,6 +398,7 @@ class Viewer:
             width=w,
             height=h,
             format="png" if converged else "jpeg",
+            tier="progressive",
             device=result.device,
             renderer=result.renderer,
             camera=json.loads(result.scene.camera.model_dump_json()),

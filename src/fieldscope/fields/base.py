@@ -44,13 +44,16 @@ class Field:
         return float(np.min(v)), float(np.max(v))
 
     def percentiles(self, qs=(1.0, 99.0), positive: bool = False) -> tuple[float, ...]:
-        """Percentiles of the value distribution (of the positive values only if ``positive``)."""
-        v = self.sample_values()
-        if positive:
-            v = v[v > 0]
-            if v.size == 0:
-                return tuple(1.0 for _ in qs)
-        return tuple(float(x) for x in np.percentile(v, qs))
+        """Percentiles of the value distribution (of the positive values only if ``positive``); remembered,
+        since every render resolves its transfer function's range from them."""
+        cache = self.__dict__.setdefault("_percentiles", {})
+        key = (self.name, tuple(qs), positive)
+        if key not in cache:
+            v = self.sample_values()
+            if positive:
+                v = v[v > 0]
+            cache[key] = tuple(1.0 for _ in qs) if v.size == 0 else tuple(float(x) for x in np.percentile(v, qs))
+        return cache[key]
 
     def histogram(self, bins: int = 64, log: bool = False) -> tuple[np.ndarray, np.ndarray]:
         """Counts and bin edges of the values (log10 of the positive values if ``log``)."""

@@ -70,6 +70,8 @@ def _periodic_images(pos, support, weights, box):
 
 
 #: Colours of phases that have no transfer function of their own (tab10's first four).
+#: Device uploads of the stochastic renderer's cell data kept per field (one per view axis and variant).
+CELL_DATA_KEPT = 4
 PHASE_COLOURS = ((0.12, 0.47, 0.71), (1.0, 0.50, 0.05), (0.17, 0.63, 0.17), (0.84, 0.15, 0.16))
 
 
@@ -276,9 +278,11 @@ class SphField(Field):
     def view_bounds(self) -> np.ndarray:
         """The central 98 % of the particles on each axis, so a few outliers with large supports (halo
         or background particles) do not shrink the object of interest to a dot."""
-        lo, hi = np.percentile(self.positions, [1.0, 99.0], axis=0)
-        pad = np.median(self.support)
-        return np.stack([lo - pad, hi + pad]).astype(np.float64)
+        if "_view_bounds" not in self.__dict__:
+            lo, hi = np.percentile(self.positions, [1.0, 99.0], axis=0)
+            pad = np.median(self.support)
+            self._view_bounds = np.stack([lo - pad, hi + pad]).astype(np.float64)
+        return self._view_bounds
 
     def default_unit_distance(self) -> float:
         return float(np.median(self.support))
@@ -354,13 +358,18 @@ class SphField(Field):
     # ------------------------------------------------------------------ phases
     def phase_ids(self) -> list[int]:
         """The distinct phase ids, sorted (``[0]`` without phases)."""
-        return [0] if self.phase is None else sorted(int(p) for p in np.unique(self.phase))
+        if "_phase_ids" not in self.__dict__:
+            self._phase_ids = [0] if self.phase is None else sorted(int(p) for p in np.unique(self.phase))
+        return list(self._phase_ids)
 
     def phase_index(self) -> np.ndarray:
         """Each particle's position in :meth:`phase_ids` (int32)."""
-        if self.phase is None:
-            return np.zeros(len(self.positions), dtype=np.int32)
-        return np.searchsorted(np.asarray(self.phase_ids()), self.phase).astype(np.int32)
+        if "_phase_index" not in self.__dict__:
+            if self.phase is None:
+                self._phase_index = np.zeros(len(self.positions), dtype=np.int32)
+            else:
+                self._phase_index = np.searchsorted(np.asarray(self.phase_ids()), self.phase).astype(np.int32)
+        return self._phase_index
 
     def phase_values(self, k: int) -> PhaseValues:
         """The selected field's values on the particles of the k-th phase (for its transfer function)."""
@@ -399,22 +408,19 @@ class SphField(Field):
 
     def cell_data(self, device: str, multiphase: bool = False, shepard: bool = False, axis: int = 0):
         """The :class:`~fieldscope.sph.cellgrid.CellData` of the selected field on ``device`` (rows along
-        world axis ``axis``)."""
-        table, _ = self.cell_table(axis)
-        a, w = self._interpolation_weights(device)
+        world axis ``axis``); the last few are kept, since a viewer renders many frames of one field."""
         phases = len(self.phase_ids()) if multiphase else 1
-        return table.data(
-            self.positions,
-            self.support,
-            a,
-            w,
-            self.sample_values(),
-            self.phase_index(),
-            phases,
-            shepard,
-            self.bounds,
-            device,
-        )
+        cache = self.__dict__.setdefault("_cell_data", {})
+        key = (self.name, device, phases, bool(shepard), axis)
+        if key not in cache:
+            table, _ = self.cell_table(axis)
+            a, w = self._interpolation_weights(device)
+            values, index = self.sample_values(), self.phase_index()
+            data = table.data(self.positions, self.support, a, w, values, index, phases, shepard, self.bounds, device)
+            while len(cache) >= CELL_DATA_KEPT:
+                cache.pop(next(iter(cache)))
+            cache[key] = data
+        return cache[key]
 
     def _sph_struct(self, pg: ParticleGrid, a: np.ndarray, w: np.ndarray, shepard: bool, device: str) -> SphData:
         """SphData over ``pg`` with level-ordered per-particle values ``a`` and weights ``w``."""

@@ -296,7 +296,15 @@ def _stochastic_inputs(scene: Scene, field, dev: str, sampling: str):
     cells = field.cell_data(dev, multiphase=bool(scene.phases), shepard=bool(r.normalise), axis=axis)
     transfers = scene.phases or [scene.transfer]
     if sampling == "importance":
-        imp, typical, imp_seconds = importance.compute(table, cells, transfers, dev)
+        # Importance depends on the cells and the transfer functions only: a viewer orbiting with one
+        # transfer function reuses it from frame to frame.
+        key = (field.name, axis, dev, bool(scene.phases), [tf.model_dump_json() for tf in transfers])
+        last = field.__dict__.get("_importance")
+        if last is not None and last[0] == key:
+            imp, typical, imp_seconds = last[1], last[2], 0.0
+        else:
+            imp, typical, imp_seconds = importance.compute(table, cells, transfers, dev)
+            field._importance = (key, imp, typical)
     else:  # uniform sampling (the paper's baseline) and the exact sum use no per-cell preprocessing
         imp = wp.zeros(table.cell_count, dtype=wp.float32, device=dev)
         typical, imp_seconds = wp.zeros(table.cell_count, dtype=wp.vec2, device=dev), 0.0
