@@ -5,7 +5,8 @@ then, over ``--runs`` fresh connections, measures
 
 * **first frame** — seconds from opening the socket (and asking for a ``--size``² view) to the first frame;
 * **interactive** — while a scripted orbit drags the view (pointer moves at 30 Hz for ``--orbit`` seconds):
-  the median server render time of the small frames and the median gap between frames arriving here;
+  the median server render time of the small frames and the median gap between frames arriving here
+  (the viewer sizes interactive frames, at most 256², to take about 0.2 s);
 * **converged** — seconds from releasing the pointer to the converged full-size PNG.
 
 Datasets: a grid demo (``marschner_lobb``, 128³) and 1 M SPH particles (the ``bubble`` demo with
@@ -111,6 +112,7 @@ def one_run(port: int, size: int, orbit_seconds: float) -> dict:
         "interactive render": statistics.median(h["ms"] for h in small) / 1000 if small else math.nan,
         "interactive gap": statistics.median(gaps) if gaps else math.nan,
         "interactive frames": len(during),
+        "interactive side": statistics.median(h["width"] for h in small) if small else 0,
         "converged": converged,
         "renderer": frames[-1][1]["renderer"],
         "device": frames[-1][1]["device"],
@@ -159,7 +161,8 @@ def main(argv=None) -> dict:
         for k in ("first frame", "interactive render", "interactive gap", "converged"):
             values = " ".join(f"{run[k]:.2f}" for run in r["all"])
             print(f"{label[name]:34s} {k:20s} {r[k]:9.3f} {values:>24s} {TARGETS[k]:9.1f} {r[k] / TARGETS[k]:9.2f}")
-        print(f"{'':34s} final renderer {r['renderer']} on {r['device']}")
+        sides = "/".join(f"{run['interactive side']:.0f}" for run in r["all"])
+        print(f"{'':34s} interactive frames {sides} px wide; final renderer {r['renderer']} on {r['device']}")
     return results
 
 

@@ -1,7 +1,8 @@
 """One client's view in the explorer: its scene, its image size, and two-tier progressive rendering.
 
 While the user interacts (and for :data:`IDLE` seconds after the last change) frames are rendered small
-(at most :data:`INTERACTIVE_PIXELS`) with the ``fast`` preset — the stochastic SPH renderer for particle
+(at most :data:`INTERACTIVE_PIXELS`, fewer when a frame takes longer than :data:`INTERACTIVE_SECONDS`)
+with the ``fast`` preset — the stochastic SPH renderer for particle
 DVR — and sent as JPEG. Once idle, the view is rendered at full size with the scene's own settings, one
 frame at a time, and sent after each frame until it has converged (:meth:`Viewer.target_frames`); the
 converged image goes as PNG with the scene embedded. Grid and stochastic DVR average jittered frames with
@@ -39,6 +40,10 @@ from .protocol import MAX_SIDE
 IDLE = 0.15
 #: Most pixels of an interactive frame.
 INTERACTIVE_PIXELS = 256 * 256
+#: Fewest pixels of an interactive frame.
+MIN_INTERACTIVE_PIXELS = 96 * 96
+#: Seconds an interactive frame aims at: its pixel count follows the measured frame time.
+INTERACTIVE_SECONDS = 0.2
 #: Frames a converged DVR image averages, unless the scene asks for more.
 PROGRESSIVE_FRAMES = 16
 #: Orbit degrees per view width dragged.
@@ -72,6 +77,7 @@ class Viewer:
         self.width, self.height = scene.render.width, scene.render.height
         self.version = 0
         self._frame_id = 0
+        self._interactive_pixels = INTERACTIVE_PIXELS
         self.changed = 0.0  # time of the last change
         self.resolved: Scene | None = None
         self._lock = threading.Lock()
@@ -332,7 +338,7 @@ class Viewer:
         return self.scene.model_copy(update=dict(render=render_settings))
 
     def _interactive(self, version: int) -> tuple[dict, bytes]:
-        scale = min(1.0, math.sqrt(INTERACTIVE_PIXELS / (self.width * self.height)))
+        scale = min(1.0, math.sqrt(self._interactive_pixels / (self.width * self.height)))
         w, h = max(1, int(self.width * scale)), max(1, int(self.height * scale))
         sc = self._base_scene(w, h)
         r = sc.render
@@ -342,9 +348,14 @@ class Viewer:
         sc = sc.model_copy(update=dict(render=r.model_copy(update=fast)))
         t0 = time.perf_counter()
         result = render(sc, field=self.field, device=self.device)
+        seconds = time.perf_counter() - t0
         if version == self.version:
             self.resolved = self._full_size(result.scene)
-        header = self._header(version, result, 1, False, w, h, time.perf_counter() - t0)
+        # Level of detail: the next interactive frame's pixel count aims at INTERACTIVE_SECONDS (a frame's
+        # cost is close to proportional to its pixels); half-way steps keep one slow frame from overshooting.
+        aim = w * h * math.sqrt(INTERACTIVE_SECONDS / max(seconds, 1e-3))
+        self._interactive_pixels = int(min(INTERACTIVE_PIXELS, max(MIN_INTERACTIVE_PIXELS, aim)))
+        header = self._header(version, result, 1, False, w, h, seconds)
         return {**header, "tier": "interactive"}, _jpeg(result.rgb8())
 
     def _progressive(self, version: int) -> tuple[dict, bytes]:
