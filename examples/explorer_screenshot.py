@@ -61,11 +61,13 @@ def main(argv=None) -> Path:
             browser = pw.chromium.launch(executable_path=CHROMIUM, args=["--headless", "--no-sandbox"])
             page = browser.new_page(viewport={"width": width, "height": height})
             page.goto(url)
+            page.wait_for_function("window.fieldscope && window.fieldscope.info !== null", polling=100)
             page.select_option("#size", a.size)
             if a.colormap:
                 page.select_option("#colormap", a.colormap)
             if a.bump is not None:
                 page.click("#add-gaussian")
+                page.wait_for_selector("#gaussians input")
                 page.evaluate(f"document.querySelector('#gaussians input').value = {a.bump}")
                 page.dispatch_event("#gaussians input", "change")
             time.sleep(0.5)  # the last edit has reached the server: a converged frame after this one shows it

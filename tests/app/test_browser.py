@@ -36,23 +36,27 @@ except ImportError:  # pragma: no cover - the skip below says why
     sync_playwright = None
 
 
-@pytest.fixture(scope="module")
-def server(tmp_path_factory):
-    """A live explorer on a free loopback port, serving a small grid demo."""
+def live_server(scene: Scene, root: Path):
+    """A live explorer on a free loopback port: ``(url, server)``."""
     import uvicorn
 
     from fieldscope.app.server import create_app
 
-    scene = Scene(data=DataSource(demo="shells", options={"n": 48}))
-    app = create_app(scene, tmp_path_factory.mktemp("root"), device="cpu")
-    srv = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=0, log_level="warning"))
+    srv = uvicorn.Server(uvicorn.Config(create_app(scene, root, device="cpu"), port=0, log_level="warning"))
     thread = threading.Thread(target=srv.run, daemon=True)
     thread.start()
     deadline = time.monotonic() + 30
     while not srv.started and time.monotonic() < deadline:
         time.sleep(0.05)
-    port = srv.servers[0].sockets[0].getsockname()[1]
-    yield f"http://127.0.0.1:{port}/"
+    return f"http://127.0.0.1:{srv.servers[0].sockets[0].getsockname()[1]}/", srv, thread
+
+
+@pytest.fixture(scope="module")
+def server(tmp_path_factory):
+    """The explorer serving a small grid demo."""
+    scene = Scene(data=DataSource(demo="shells", options={"n": 48}))
+    url, srv, thread = live_server(scene, tmp_path_factory.mktemp("root"))
+    yield url
     srv.should_exit = True
     thread.join(10)
 
@@ -196,3 +200,29 @@ def test_a_shared_link_opens_the_same_view(page, browser):
     converged(other, other.evaluate("window.fieldscope.header.id") - 1)
     np.testing.assert_array_equal(pixels(other), before)
     other.context.close()
+
+
+def test_multiphase_particles_edit_each_phase_transfer_function(browser, tmp_path):
+    url, srv, thread = live_server(Scene(data=DataSource(demo="bubble", options={"n": 4000})), tmp_path)
+    page = browser.new_context(viewport={"width": 1000, "height": 720}).new_page()
+    try:
+        page.goto(url)
+        page.select_option("#size", "256")
+        header = converged(page)
+        assert header["renderer"] == "stochastic" and header["frames"] == header["target"] == 2  # preview, exact
+        assert page.input_value("#tf-target") == "0" and page.is_visible("#tf-target")
+        assert not page.is_visible("#part")  # a demo has no particle types to choose
+        before = pixels(page)
+        page.select_option("#tf-target", "1")
+        page.select_option("#colormap", "gray")
+        wait_for(page, "window.fieldscope.scene.phases[1].colormap === 'gray'")
+        header = converged(page, header["id"])
+        after = pixels(page)
+        assert np.abs(after - before).max() > 40
+        assert page.evaluate("window.fieldscope.scene.phases[0].colormap") != "gray"  # phase 0 untouched
+        ARTIFACTS.mkdir(parents=True, exist_ok=True)
+        page.screenshot(path=ARTIFACTS / "multiphase_bubble.png")
+    finally:
+        page.context.close()
+        srv.should_exit = True
+        thread.join(10)

@@ -128,10 +128,11 @@ function populate() {
   options($("renderer"), ["auto", ...info.renderers], scene.render.renderer || "auto");
   $("mode").value = scene.render.mode;
   $("preset").value = scene.render.preset;
+  // A multi-phase image is coloured by its phases' transfer functions only: the editor edits one of them.
   const phases = scene.phases.map((_, k) => `phase ${(info.field.phases || [])[k] ?? k}`);
+  if (phases.length && state.tfTarget === null) state.tfTarget = 0;
   $("tf-target-row").hidden = phases.length === 0;
-  options($("tf-target"), ["field", ...phases.map((_, k) => String(k))], state.tfTarget === null ? "field" : String(state.tfTarget),
-    ["whole field", ...phases]);
+  if (phases.length) options($("tf-target"), phases.map((_, k) => String(k)), String(state.tfTarget), phases);
   const tf = currentTf();
   const maps = Object.keys(info.colormaps);
   options($("colormap"), maps.includes(tf.colormap) ? maps : [tf.colormap, ...maps], tf.colormap);
@@ -211,7 +212,7 @@ $("hist-log").onchange = () => {
   editor.draw();
 };
 $("tf-target").onchange = (e) => {
-  state.tfTarget = e.target.value === "field" ? null : Number(e.target.value);
+  state.tfTarget = Number(e.target.value);
   populate();
 };
 $("colormap").onchange = (e) => {
