@@ -91,6 +91,7 @@ def test_bad_messages_get_errors_and_the_server_keeps_serving(client, tmp_path):
             (json.dumps({"type": "resize", "width": 100000, "height": 10}), "width"),
             (json.dumps({"type": "open", "path": "../secret.npy"}), "outside the data root"),
             (json.dumps({"type": "render", "render": {"mode": "holography"}}), "render.mode"),
+            (json.dumps({"type": "render", "render": {"renderer": "stochastic"}}), "cannot draw 'dvr' images of grid"),
             (json.dumps({"type": "explode"}), "type"),
             (json.dumps({"type": "interaction", "event": {"type": "Teleport"}}), "unknown interaction"),
         ):

@@ -189,6 +189,13 @@ class Viewer:
 
     def update_render(self, changes: dict) -> None:
         settings = _validated(self.scene.render, changes, "render")
+        if settings.renderer is not None and settings.renderer not in self._renderers(settings.mode):
+            if "renderer" in changes:
+                raise InvalidParameterError(
+                    f"renderer '{settings.renderer}' cannot draw '{settings.mode}' images of {self.field.kind} fields "
+                    f"(available: {', '.join(self._renderers(settings.mode))})"
+                )
+            settings = settings.model_copy(update=dict(renderer=None))  # a new mode: its default renderer
         reset = {k: None for k in ("step", "p_min", "p_max") if k not in changes}
         updates = dict(render=settings.model_copy(update=reset))
         if "mode" in changes and changes["mode"] != self.scene.render.mode:
@@ -261,7 +268,6 @@ class Viewer:
         resolved scene, colormap previews, and a histogram of the values over each transfer function's
         range (on its axis: log10 of the values for a log scale)."""
         sc = self._resolved()
-        kind = self.field.kind
         describe = self.field.describe()
         fields = list(describe.get("fields", {}) or [self.field.name])
         parts = []
@@ -278,12 +284,16 @@ class Viewer:
             fields=fields,
             selected=self.field.name,
             parts=parts,
-            renderers=[name for name, (kinds, modes) in RENDERERS.items() if kind in kinds],
+            renderers=self._renderers(sc.render.mode),
             scene=json.loads(sc.to_json()),
             histogram=self._histogram(sc.transfer),
             phase_histograms=[self._histogram(tf, phase=k) for k, tf in enumerate(sc.phases)],
             colormaps=_colormap_previews(),
         )
+
+    def _renderers(self, mode: str) -> list[str]:
+        """Renderers that can draw ``mode`` images of this field."""
+        return [name for name, (kinds, modes) in RENDERERS.items() if self.field.kind in kinds and mode in modes]
 
     def _histogram(self, tf, phase: int | None = None) -> dict:
         values = self.field.sample_values()
