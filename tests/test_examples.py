@@ -65,3 +65,17 @@ def test_example_sessions_load(session):
 
     scene = fs.Scene.load(session)
     assert scene.data.path is None or data_file(scene.data.path.split("shared/data/")[-1]).exists()
+
+
+def test_explorer_screenshot(tmp_path):
+    """The README's explorer screenshot script, on a small grid demo in a real Chromium."""
+    from .app.test_browser import CHROMIUM, _need
+
+    pytest.importorskip("fastapi")
+    _need(CHROMIUM.exists(), f"{CHROMIUM} is missing (apt-get install chromium)")
+    out = load_example("explorer_screenshot").main(
+        ["--demo", "shells", "--size", "256", "--viewport", "900x700", "--bump", "0.6", "-o", str(tmp_path / "e.png")]
+    )
+    page = np.asarray(Image.open(out).convert("RGB"))
+    assert page.shape == (700, 900, 3)
+    assert page[:, 340:].max() > 150  # the converged view is on the page, right of the panel
