@@ -40,6 +40,7 @@ KERNEL_MODULES = (
     "fieldscope.render.integrators.sph_march",
     "fieldscope.render.integrators.sph_stochastic",
     "fieldscope.render.integrators.sph_projection",
+    "fieldscope.render.integrators.voronoi_march",
     "fieldscope.resample.points",
     "fieldscope.resample.sph_grid",
     "fieldscope.sph.importance",

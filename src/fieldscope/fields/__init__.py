@@ -11,7 +11,13 @@ from .grid import SAMPLERS as _GRID
 from .grid import GridField
 from .sph import SAMPLERS as _SPH
 from .sph import SphField
+from .voronoi import SAMPLERS as _VORONOI
+from .voronoi import VoronoiField
 
-SAMPLERS = {**{("grid", k): v for k, v in _GRID.items()}, **{("sph", k): v for k, v in _SPH.items()}}
+SAMPLERS = {
+    **{("grid", k): v for k, v in _GRID.items()},
+    **{("sph", k): v for k, v in _SPH.items()},
+    **{("voronoi", k): v for k, v in _VORONOI.items()},
+}
 
-__all__ = ["SAMPLERS", "Field", "GridField", "SphField"]
+__all__ = ["SAMPLERS", "Field", "GridField", "SphField", "VoronoiField"]

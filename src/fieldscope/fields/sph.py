@@ -13,7 +13,7 @@ import functools
 import numpy as np
 import warp as wp
 
-from ..errors import DataError, FieldNotFoundError
+from ..errors import DataError, FieldNotFoundError, InvalidParameterError
 from ..sph.cellgrid import ParticleGrid
 from ..sph.kernels import DEVICE_KERNELS, check_kernel
 from ..sph.smoothing import usable_support
@@ -274,6 +274,31 @@ class SphField(Field):
 
     def sample_positions(self) -> np.ndarray:
         return self.positions
+
+    def voronoi(self):
+        """These particles as Voronoi cells (:class:`~fieldscope.fields.voronoi.VoronoiField`, built once):
+        each generator's cell volume is m / ρ, its fields those of the particle. Meant for moving-mesh gas
+        (Arepo), whose "particles" are cell generators; the boundary follows the file (``voronoi_boundary``
+        in the reader's meta: periodic, reflective or cutout)."""
+        from .voronoi import VoronoiField
+
+        if "_voronoi" not in self.__dict__:
+            if self.densities is None:
+                raise InvalidParameterError(
+                    f"{self.source or 'particles'}: Voronoi rendering needs each cell's Density (volume = m / ρ)"
+                )
+            fields = {name: self.particle_values(name) for name in self.field_names() if name != "smoothing_length"}
+            self._voronoi = VoronoiField(
+                self.positions,
+                np.asarray(self.masses, dtype=np.float64) / np.asarray(self.densities, dtype=np.float64),
+                {k: v for k, v in fields.items() if v is not None},
+                units={**self.field_units, "length": self.length_units},
+                box=self.box,
+                boundary=self.meta.get("voronoi_boundary"),
+                source=self.source,
+                meta={k: v for k, v in self.meta.items() if k != "support_convention"},
+            )
+        return self._voronoi.select(self.name)
 
     def view_bounds(self) -> np.ndarray:
         """The central 98 % of the particles on each axis, so a few outliers with large supports (halo

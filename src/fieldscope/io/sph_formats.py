@@ -165,6 +165,9 @@ def read_gadget_hdf5(
             meta["derived"] = ["temperature"]
         box = header.get("BoxSize")
         meta.update(support_convention=convention, redshift=float(np.ravel(header.get("Redshift", [0.0]))[0]))
+        if h is None and densities is not None:  # moving-mesh cells: how the run bounded its mesh
+            config = dict(h5["Config"].attrs) if "Config" in h5 else {}
+            meta["voronoi_boundary"] = "reflective" if any(k.startswith("REFLECTIVE_") for k in config) else None
     return SphField(
         data["coordinates"],
         support,

@@ -29,6 +29,7 @@ from .integrators.projection import scalar_kernel
 from .integrators.sph_march import sph_dvr_kernel
 from .integrators.sph_projection import project
 from .integrators.sph_stochastic import SAMPLING, StochasticParams, stochastic_dvr_kernel
+from .integrators.voronoi_march import voronoi_dvr_kernel, voronoi_walk_kernel
 from .transfer import phase_params
 
 #: name -> (field kinds, modes)
@@ -37,7 +38,13 @@ RENDERERS = {
     "exact": (("sph",), ("dvr", "projection")),
     "stochastic": (("sph",), ("dvr",)),
     "resampled": (("sph",), ("dvr", "mip", "projection", "slice")),
+    # Voronoi cells (Arepo gas read as particles is tessellated on first use).
+    "voronoi-walk": (("voronoi", "sph"), ("dvr", "mip", "projection")),
+    "voronoi-nearest": (("voronoi", "sph"), ("dvr", "mip", "projection", "slice")),
+    "voronoi-linear": (("voronoi", "sph"), ("dvr", "mip", "projection", "slice")),
     "projection": (tuple(sorted({k for k, _ in SAMPLERS})), ("mip", "projection", "slice")),
+    # yt's convention for Voronoi cells: SPH particles with H = 2 (3V / 4π)^(1/3), for comparison.
+    "sph-proxy": (("voronoi",), ("dvr", "mip", "projection", "slice")),
 }
 
 #: Renderers a field kind prefers for a mode (before the first match in RENDERERS).
@@ -243,10 +250,27 @@ def render(
     if name == "resampled":
         # Piochowiak et al.'s "volume resampling" baseline: exact kernel-volume resampling, then the grid.
         field = _resampled(field, r.resample_grid, dev)
+    elif name.startswith("voronoi-") and field.kind == "sph":
+        field = field.voronoi()
+    elif name == "sph-proxy":
+        field = field.as_particles()
+        name = default_renderer("sph", r.mode)
     key = field.sampler_key(r)
     evals = None  # per-pixel kernel evaluation counts, where the integrator counts them
     preprocessing = {}  # seconds of per-field and per-render preparation, where an integrator reports them
-    if r.mode == "dvr":
+    if field.kind == "voronoi":
+        linear = name == "voronoi-linear"
+        cells = field.device_data(dev, linear)
+        if name == "voronoi-walk":
+            kernel = voronoi_walk_kernel(r.mode)
+            fixed = [cam, cells, scene.transfer.params(dev, step=r.step)]
+        elif r.mode == "dvr":
+            kernel = voronoi_dvr_kernel()
+            fixed = [cam, cells, scene.transfer.params(dev, step=r.step)]
+        else:
+            kernel = scalar_kernel("voronoi", "linear" if linear else "nearest", r.mode)
+            fixed = [cam, cells]
+    elif r.mode == "dvr":
         if field.kind == "grid":
             kernel = grid_dvr_kernel(r.interpolation, r.skip_empty)
             data = field.device_data(dev, scene.transfer if r.skip_empty else None)

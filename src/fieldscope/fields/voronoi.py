@@ -1,0 +1,395 @@
+"""Voronoi gas cells (Arepo, IllustrisTNG, Auriga): generators, their Delaunay neighbours, three reconstructions.
+
+A moving-mesh code stores one generating point per cell with the cell's mass and density (volume
+V = m / ρ) and no smoothing length. The field is piecewise constant: the value of the nearest generator.
+
+The host builds, once per field, the Delaunay tetrahedralisation of the generators (scipy / Qhull) and
+keeps its vertex adjacency — the Voronoi neighbours — as a CSR list. Boundaries follow the run:
+
+* **periodic** boxes (cosmological runs) add the periodic images of the generators within a margin of each
+  face, so the cells inside the box are the run's own cells;
+* **reflective** boxes (``REFLECTIVE_*`` in the Arepo config, e.g. the Noh test) add mirror images, whose
+  bisector planes are the walls: the cells end exactly at the box;
+* **cutouts** (a subhalo or zoom region: the cells fill a small part of the box) are bounded by the
+  generators' box grown by one typical cell, mirrored like walls.
+
+Images carry the index of the cell they copy (:attr:`VoronoiMesh.owner`). On the device:
+
+* ``nearest`` finds the generator nearest a point by a greedy walk over the Delaunay graph from a seed
+  (a coarse grid stores the nearest generator of each of its cells): in a Delaunay graph some neighbour of
+  a generator that is not the nearest is closer to the point, so the walk ends at the nearest one;
+* ``linear`` adds a per-cell gradient to the nearest cell's value, v_i + ∇v_i·(x − x_i) — the
+  reconstruction Arepo's own MUSCL–Hancock scheme uses (Springel 2010, MNRAS 401, 791, §3.1): least-squares
+  gradients over the Delaunay neighbours, limited so the values extrapolated to the face midpoints stay
+  within the neighbours' range. It is exact for a linear field and needs no tetrahedron location; unlike
+  barycentric interpolation on the Delaunay tetrahedra it is discontinuous at faces (by the limiter's
+  amount) but it keeps each cell's mean and never over- or undershoots the neighbours;
+* the **exact walk** (``render/integrators/voronoi_march.py``) passes from cell to cell through the faces.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import warp as wp
+
+from ..errors import DataError, InvalidParameterError
+from .base import Field
+
+#: Generators per seed-grid cell (on average): the greedy walk from a seed then takes a step or two.
+SEED_OCCUPANCY = 2.0
+#: Most seed-grid cells per side.
+SEED_MAX_SIDE = 128
+#: Width of the band of images beyond each face, in largest cell radii.
+IMAGE_MARGIN = 3.0
+#: Most greedy-walk or cell-walk steps a ray takes before it gives up (guards degenerate input).
+MAX_WALK = 1 << 20
+
+
+@wp.struct
+class VoronoiData:
+    """Device-side Voronoi mesh: extended generators (cells plus images), adjacency, per-cell values."""
+
+    points: wp.array(dtype=wp.vec3)  # generators and their images, field units
+    owner: wp.array(dtype=wp.int32)  # cell each generator belongs to
+    value: wp.array(dtype=wp.float32)  # per cell
+    grad: wp.array(dtype=wp.vec3)  # per cell (zero for nearest)
+    nbr_start: wp.array(dtype=wp.int32)  # CSR over generators
+    nbr: wp.array(dtype=wp.int32)
+    seed: wp.array(dtype=wp.int32)  # nearest generator of each seed-grid cell centre
+    seed_dims: wp.vec3i
+    seed_lo: wp.vec3
+    seed_inv: wp.vec3
+    lo: wp.vec3  # domain the rays are clipped to
+    hi: wp.vec3
+
+
+@wp.func
+def voronoi_bounds(v: VoronoiData):
+    return v.lo, v.hi
+
+
+@wp.func
+def voronoi_seed(v: VoronoiData, p: wp.vec3) -> int:
+    """A generator near ``p``: the nearest one to the centre of the seed cell holding ``p``."""
+    q = wp.cw_mul(p - v.seed_lo, v.seed_inv)
+    i = wp.clamp(int(wp.floor(q[0])), 0, v.seed_dims[0] - 1)
+    j = wp.clamp(int(wp.floor(q[1])), 0, v.seed_dims[1] - 1)
+    k = wp.clamp(int(wp.floor(q[2])), 0, v.seed_dims[2] - 1)
+    return v.seed[(i * v.seed_dims[1] + j) * v.seed_dims[2] + k]
+
+
+@wp.func
+def voronoi_locate(v: VoronoiData, p: wp.vec3, start: int) -> int:
+    """The generator nearest ``p``, by a greedy walk over the Delaunay graph from ``start``."""
+    cur = start
+    best_d = wp.length_sq(p - v.points[cur])
+    for _ in range(MAX_WALK):
+        best = cur
+        for k in range(v.nbr_start[cur], v.nbr_start[cur + 1]):
+            j = v.nbr[k]
+            dj = wp.length_sq(p - v.points[j])
+            if dj < best_d:
+                best_d = dj
+                best = j
+        if best == cur:
+            break
+        cur = best
+    return cur
+
+
+@wp.func
+def voronoi_value(v: VoronoiData, c: int, p: wp.vec3) -> float:
+    """The reconstruction in generator ``c``'s cell at ``p`` (its value plus its gradient term)."""
+    o = v.owner[c]
+    return v.value[o] + wp.dot(v.grad[o], p - v.points[c])
+
+
+@wp.func
+def sample_voronoi(v: VoronoiData, p: wp.vec3) -> float:
+    """Stateless sample (for MIP, projection and slice kernels): seed, walk, reconstruct."""
+    c = voronoi_locate(v, p, voronoi_seed(v, p))
+    return voronoi_value(v, c, p)
+
+
+#: ``(data struct, sampler, bounds)`` per variant, for :data:`fieldscope.fields.SAMPLERS`.
+SAMPLERS = {
+    "nearest": (VoronoiData, sample_voronoi, voronoi_bounds),
+    "linear": (VoronoiData, sample_voronoi, voronoi_bounds),
+}
+
+
+class VoronoiMesh:
+    """The host-side mesh: generators with their boundary images, Delaunay adjacency and the seed grid.
+
+    Parameters
+    ----------
+    points
+        ``(n, 3)`` generator positions (field units).
+    volumes
+        ``(n,)`` cell volumes (m / ρ), which size the image band and the cutout's margin.
+    box
+        Box side lengths ``(3,)`` with the box at ``[0, box]``, or ``None``.
+    boundary
+        ``periodic``, ``reflective`` or ``cutout`` (see the module docstring).
+    """
+
+    def __init__(self, points: np.ndarray, volumes: np.ndarray, box=None, boundary: str = "cutout"):
+        from scipy.spatial import Delaunay, cKDTree
+
+        points = np.asarray(points, dtype=np.float64)
+        n = len(points)
+        if n < 5:
+            raise DataError(f"a Voronoi mesh needs at least 5 generators (got {n})")
+        if not np.all(np.isfinite(points)):
+            raise DataError("Voronoi generators have non-finite coordinates")
+        radius = (3.0 * np.asarray(volumes, dtype=np.float64) / (4.0 * np.pi)) ** (1.0 / 3.0)
+        if boundary in ("periodic", "reflective"):
+            if box is None:
+                raise InvalidParameterError(f"a {boundary} Voronoi mesh needs a box size")
+            lo, hi = np.zeros(3), np.asarray(box, dtype=np.float64) * np.ones(3)
+        else:
+            pad = float(np.median(radius)) * 2.0
+            lo, hi = points.min(axis=0) - pad, points.max(axis=0) + pad
+        ext, owner = points, np.arange(n)
+        for a in range(3):  # images face by face: edges and corners come from images of images
+            # A cell reaches about its radius from its generator: only those near a face get an image.
+            reach = np.minimum(IMAGE_MARGIN * radius[owner], 0.5 * (hi[a] - lo[a]))
+            near_lo, near_hi = ext[:, a] < lo[a] + reach, ext[:, a] > hi[a] - reach
+            beyond_hi, beyond_lo = ext[near_lo].copy(), ext[near_hi].copy()
+            if boundary == "periodic":
+                beyond_hi[:, a] += hi[a] - lo[a]
+                beyond_lo[:, a] -= hi[a] - lo[a]
+            else:  # mirror images: the bisector of a generator and its image is the wall
+                beyond_hi, beyond_lo = beyond_lo, beyond_hi
+                beyond_lo[:, a] = 2.0 * lo[a] - beyond_lo[:, a]
+                beyond_hi[:, a] = 2.0 * hi[a] - beyond_hi[:, a]
+            ext = np.concatenate([ext, beyond_hi, beyond_lo])
+            if boundary == "periodic":
+                owner = np.concatenate([owner, owner[near_lo], owner[near_hi]])
+            else:
+                owner = np.concatenate([owner, owner[near_hi], owner[near_lo]])
+        # Qhull's joggle-free options: "Qbb" scales the last coordinate, "Qz" adds a point at infinity for
+        # cospherical input (lattices), "Qc" keeps coplanar points; degenerate tetrahedra only add
+        # neighbours whose faces have zero area, which the walk never takes.
+        try:
+            tri = Delaunay(ext, qhull_options="Qbb Qc Qz")
+        except Exception as e:  # QhullError has no stable import path
+            raise DataError(
+                f"Delaunay tetrahedralisation of the generators failed ({str(e).splitlines()[0]})"
+            ) from None
+        self.nbr_start, self.nbr = (x.astype(np.int32) for x in tri.vertex_neighbor_vertices)
+        self.points, self.owner = ext, owner.astype(np.int32)
+        self.count, self.lo, self.hi, self.boundary = n, lo, hi, boundary
+        # Seed grid: the nearest generator of each seed-cell centre.
+        side = int(np.clip(round((len(ext) / SEED_OCCUPANCY) ** (1.0 / 3.0)), 1, SEED_MAX_SIDE))
+        extent = hi - lo
+        dims = np.maximum(1, np.round(side * extent / extent.max())).astype(int)
+        axes = [lo[a] + (np.arange(dims[a]) + 0.5) * extent[a] / dims[a] for a in range(3)]
+        centres = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+        self.seed = cKDTree(ext).query(centres)[1].astype(np.int32)
+        self.seed_dims, self.seed_lo, self.seed_inv = dims, lo, dims / extent
+
+    def nearest(self, p: np.ndarray) -> np.ndarray:
+        """Cell (owner index) of the generator nearest each point of ``p`` (host, for tests and resampling)."""
+        from scipy.spatial import cKDTree
+
+        tree = self.__dict__.setdefault("_tree", cKDTree(self.points))
+        return self.owner[tree.query(np.asarray(p, dtype=np.float64))[1]]
+
+    def gradients(self, values: np.ndarray) -> np.ndarray:
+        """Limited least-squares gradients ``(n, 3)`` of per-cell ``values`` (Springel 2010, §3.1)."""
+        v = np.asarray(values, dtype=np.float64)
+        n = self.count
+        counts = np.diff(self.nbr_start[: n + 1])
+        i = np.repeat(np.arange(n), counts)
+        j = self.nbr[: self.nbr_start[n]]
+        dx = self.points[j] - self.points[i]
+        dv = v[self.owner[j]] - v[i]
+        w = 1.0 / np.maximum(np.einsum("ij,ij->i", dx, dx), 1e-300)
+        a = np.zeros((n, 3, 3))
+        b = np.zeros((n, 3))
+        np.add.at(a, i, w[:, None, None] * dx[:, :, None] * dx[:, None, :])
+        np.add.at(b, i, w[:, None] * dx * dv[:, None])
+        a += np.eye(3) * 1e-12 * np.trace(a, axis1=1, axis2=2)[:, None, None]
+        g = np.linalg.solve(a, b[..., None])[..., 0]
+        # Limiter: the value extrapolated to each face midpoint stays within the neighbours' range.
+        vmax = np.maximum(v, _segment_reduce(np.maximum, v[self.owner[j]], i, n, -np.inf))
+        vmin = np.minimum(v, _segment_reduce(np.minimum, v[self.owner[j]], i, n, np.inf))
+        delta = 0.5 * np.einsum("ij,ij->i", g[i], dx)
+        room = np.where(delta > 0, vmax[i] - v[i], vmin[i] - v[i])
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ratio = np.where(np.abs(delta) > 1e-300 * np.abs(room), room / delta, 1.0)
+        psi = _segment_reduce(np.minimum, np.clip(ratio, 0.0, 1.0), i, n, 1.0)
+        return g * psi[:, None]
+
+    def device_data(self, values: np.ndarray, gradients: np.ndarray | None, device: str) -> VoronoiData:
+        d = VoronoiData()
+        d.points = wp.array(self.points.astype(np.float32), dtype=wp.vec3, device=device)
+        d.owner = wp.array(self.owner, dtype=wp.int32, device=device)
+        d.value = wp.array(np.asarray(values, dtype=np.float32), dtype=wp.float32, device=device)
+        grad = np.zeros((self.count, 3)) if gradients is None else gradients
+        d.grad = wp.array(grad.astype(np.float32), dtype=wp.vec3, device=device)
+        d.nbr_start = wp.array(self.nbr_start, dtype=wp.int32, device=device)
+        d.nbr = wp.array(self.nbr, dtype=wp.int32, device=device)
+        d.seed = wp.array(self.seed, dtype=wp.int32, device=device)
+        d.seed_dims = wp.vec3i(*map(int, self.seed_dims))
+        d.seed_lo = wp.vec3(*map(float, self.seed_lo))
+        d.seed_inv = wp.vec3(*map(float, self.seed_inv))
+        d.lo = wp.vec3(*map(float, self.lo))
+        d.hi = wp.vec3(*map(float, self.hi))
+        return d
+
+
+def _segment_reduce(op, values: np.ndarray, index: np.ndarray, n: int, initial: float) -> np.ndarray:
+    out = np.full(n, initial, dtype=np.float64)
+    op.at(out, index, values)
+    return out
+
+
+class VoronoiField(Field):
+    """Gas on Voronoi cells.
+
+    Parameters
+    ----------
+    positions
+        ``(n, 3)`` generators, field length units.
+    volumes
+        ``(n,)`` cell volumes (m / ρ).
+    attributes
+        Per-cell fields ``name -> (n,)`` (vector fields are drawn as their norm); ``density`` among them.
+    field
+        The field to draw (default ``density``).
+    units
+        Units per field name, plus ``length``.
+    box, boundary
+        See :class:`VoronoiMesh`; ``boundary=None`` picks ``periodic`` when the cells fill the box, else
+        ``cutout``.
+    """
+
+    kind = "voronoi"
+
+    def __init__(
+        self,
+        positions,
+        volumes,
+        attributes: dict,
+        field: str | None = None,
+        units: dict | None = None,
+        box=None,
+        boundary: str | None = None,
+        source: str | None = None,
+        meta: dict | None = None,
+    ):
+        self.positions = np.asarray(positions, dtype=np.float64)
+        self.volumes = np.asarray(volumes, dtype=np.float64)
+        n = len(self.positions)
+        if self.positions.ndim != 2 or self.positions.shape[1] != 3:
+            raise DataError("Voronoi generators must be an (n, 3) array")
+        if self.volumes.shape != (n,) or not np.all(self.volumes > 0):
+            raise DataError("Voronoi cell volumes must be positive, one per generator (Masses / Density)")
+        self.attributes = {k.lower(): np.asarray(v) for k, v in attributes.items() if len(v) == n}
+        self.field_units = {k.lower(): u for k, u in (units or {}).items()}
+        self.length_units = self.field_units.get("length", "")
+        self.box = None if box is None else np.ravel(box).astype(np.float64) * np.ones(3)
+        if boundary is None:
+            fills = self.box is not None and abs(self.volumes.sum() / np.prod(self.box) - 1.0) < 1e-3
+            boundary = "periodic" if fills else "cutout"
+        self.boundary = boundary
+        self.source = source
+        self.meta = dict(meta or {})
+        self._mesh: VoronoiMesh | None = None
+        self._device: dict = {}
+        self.select(field)
+
+    @property
+    def mesh(self) -> VoronoiMesh:
+        """The Delaunay adjacency with boundary images (built on first use)."""
+        if self._mesh is None:
+            self._mesh = VoronoiMesh(self.positions, self.volumes, self.box, self.boundary)
+        return self._mesh
+
+    @property
+    def bounds(self) -> np.ndarray:
+        return np.stack([self.mesh.lo, self.mesh.hi])
+
+    def field_names(self) -> list[str]:
+        return sorted(self.attributes)
+
+    def select(self, field: str | None):
+        from ..errors import FieldNotFoundError
+        from .sph import canonical
+
+        name = canonical(field or "density")
+        if name not in self.attributes:
+            have = ", ".join(self.field_names())
+            raise FieldNotFoundError(f"{self.source or 'cells'}: no field '{field}' (fields: {have})")
+        self.name = name
+        self.units = self.field_units.get(name, "")
+        return self
+
+    def cell_values(self, name: str | None = None) -> np.ndarray:
+        v = self.attributes[name or self.name]
+        return np.linalg.norm(v, axis=1) if v.ndim == 2 else np.asarray(v, dtype=np.float64)
+
+    def sample_values(self) -> np.ndarray:
+        return self.cell_values()
+
+    def sample_positions(self) -> np.ndarray:
+        return self.positions
+
+    def default_unit_distance(self) -> float:
+        return float(np.median(self.volumes) ** (1.0 / 3.0)) * 4.0
+
+    def default_step(self) -> float:
+        return float(np.median(self.volumes) ** (1.0 / 3.0)) * 0.25
+
+    def device_bytes(self) -> int:
+        return len(self.positions) * 120
+
+    def sampler_key(self, settings) -> tuple[str, str]:
+        return ("voronoi", "linear" if (settings.renderer or "").endswith("linear") else "nearest")
+
+    def device_data(self, device: str, linear: bool = False) -> VoronoiData:
+        """The device struct of the selected field (uploaded once per field, device and reconstruction)."""
+        key = (self.name, device, linear)
+        if key not in self._device:
+            values = self.cell_values()
+            grad = self.mesh.gradients(values) if linear else None
+            self._device[key] = self.mesh.device_data(values, grad, device)
+        return self._device[key]
+
+    def as_particles(self):
+        """The cells as SPH particles of support H = 2 (3V / 4π)^(1/3) — yt's convention for Arepo data,
+        offered for comparison (``--renderer sph-proxy``); cached."""
+        from .sph import SphField
+
+        if "_particles" not in self.__dict__:
+            density = self.cell_values("density")
+            support = 2.0 * (3.0 * self.volumes / (4.0 * np.pi)) ** (1.0 / 3.0)
+            self._particles = SphField(
+                self.positions,
+                support,
+                density * self.volumes,
+                attributes={k: v for k, v in self.attributes.items() if k not in ("density", "masses")},
+                densities=density,
+                kernel="cubic",
+                units=self.field_units,
+                length_units=self.length_units,
+                box=self.box if self.boundary == "periodic" else None,
+                source=self.source,
+                meta={**self.meta, "support_convention": "Voronoi cells as particles: H = 2 (3V / 4π)^(1/3)"},
+            )
+        return self._particles.select(self.name)
+
+    def describe(self) -> dict:
+        return {
+            "kind": "voronoi",
+            "cells": len(self.positions),
+            "fields": {k: {"units": self.field_units.get(k, "")} for k in self.field_names()},
+            "bounds": [list(map(float, self.bounds[0])), list(map(float, self.bounds[1]))],
+            "length_units": self.length_units,
+            "box": None if self.box is None else [float(x) for x in self.box],
+            "boundary": self.boundary,
+            "volume": float(self.volumes.sum()),
+            **self.meta,
+        }
