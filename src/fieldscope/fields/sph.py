@@ -287,7 +287,9 @@ class SphField(Field):
                 raise InvalidParameterError(
                     f"{self.source or 'particles'}: Voronoi rendering needs each cell's Density (volume = m / ρ)"
                 )
-            fields = {name: self.particle_values(name) for name in self.field_names() if name != "smoothing_length"}
+            # Vector fields go as vectors (the cells draw their norm; CenterOfMass is a position).
+            names = [name for name in self.field_names() if name != "smoothing_length"]
+            fields = {name: self.attributes.get(name, self.particle_values(name)) for name in names}
             self._voronoi = VoronoiField(
                 self.positions,
                 np.asarray(self.masses, dtype=np.float64) / np.asarray(self.densities, dtype=np.float64),

@@ -18,10 +18,13 @@ Images carry the index of the cell they copy (:attr:`VoronoiMesh.owner`). On the
 * ``nearest`` finds the generator nearest a point by a greedy walk over the Delaunay graph from a seed
   (a coarse grid stores the nearest generator of each of its cells): in a Delaunay graph some neighbour of
   a generator that is not the nearest is closer to the point, so the walk ends at the nearest one;
-* ``linear`` adds a per-cell gradient to the nearest cell's value, v_i + ∇v_i·(x − x_i) — the
-  reconstruction Arepo's own MUSCL–Hancock scheme uses (Springel 2010, MNRAS 401, 791, §3.1): least-squares
+* ``linear`` adds a per-cell gradient to the nearest cell's value, v_i + ∇v_i·(x − s_i) with s_i the cell's
+  centre of mass (the file's ``CenterOfMass`` where it has one, else the generator, which Arepo's mesh
+  regularisation keeps close to it) — the reconstruction Arepo's own MUSCL–Hancock scheme uses
+  (Springel 2010, MNRAS 401, 791, §3.1; expanded about s_i it keeps each cell's mass): least-squares
   gradients over the Delaunay neighbours, limited so the values extrapolated to the face midpoints stay
-  within the neighbours' range. It is exact for a linear field and needs no tetrahedron location; unlike
+  within the neighbours' range (and the value clamped to that range anywhere in the cell). It is exact for a
+  linear field and needs no tetrahedron location; unlike
   barycentric interpolation on the Delaunay tetrahedra it is discontinuous at faces (by the limiter's
   amount) but it keeps each cell's mean and never over- or undershoots the neighbours;
 * the **exact walk** (``render/integrators/voronoi_march.py``) passes from cell to cell through the faces.
@@ -50,9 +53,11 @@ class VoronoiData:
     """Device-side Voronoi mesh: extended generators (cells plus images), adjacency, per-cell values."""
 
     points: wp.array(dtype=wp.vec3)  # generators and their images, field units
+    centre: wp.array(dtype=wp.vec3)  # where each generator's reconstruction is expanded (its cell's centre)
     owner: wp.array(dtype=wp.int32)  # cell each generator belongs to
     value: wp.array(dtype=wp.float32)  # per cell
     grad: wp.array(dtype=wp.vec3)  # per cell (zero for nearest)
+    bounds: wp.array(dtype=wp.vec2)  # per cell: the neighbours' value range the reconstruction stays in
     nbr_start: wp.array(dtype=wp.int32)  # CSR over generators
     nbr: wp.array(dtype=wp.int32)
     seed: wp.array(dtype=wp.int32)  # nearest generator of each seed-grid cell centre
@@ -101,7 +106,8 @@ def voronoi_locate(v: VoronoiData, p: wp.vec3, start: int) -> int:
 def voronoi_value(v: VoronoiData, c: int, p: wp.vec3) -> float:
     """The reconstruction in generator ``c``'s cell at ``p`` (its value plus its gradient term)."""
     o = v.owner[c]
-    return v.value[o] + wp.dot(v.grad[o], p - v.points[c])
+    b = v.bounds[o]
+    return wp.clamp(v.value[o] + wp.dot(v.grad[o], p - v.centre[c]), b[0], b[1])
 
 
 @wp.func
@@ -131,9 +137,11 @@ class VoronoiMesh:
         Box side lengths ``(3,)`` with the box at ``[0, box]``, or ``None``.
     boundary
         ``periodic``, ``reflective`` or ``cutout`` (see the module docstring).
+    centres
+        ``(n, 3)`` cell centres of mass the linear reconstruction expands about (default: the generators).
     """
 
-    def __init__(self, points: np.ndarray, volumes: np.ndarray, box=None, boundary: str = "cutout"):
+    def __init__(self, points: np.ndarray, volumes: np.ndarray, box=None, boundary: str = "cutout", centres=None):
         from scipy.spatial import Delaunay, cKDTree
 
         points = np.asarray(points, dtype=np.float64)
@@ -151,19 +159,23 @@ class VoronoiMesh:
             pad = float(np.median(radius)) * 2.0
             lo, hi = points.min(axis=0) - pad, points.max(axis=0) + pad
         ext, owner = points, np.arange(n)
+        ext_c = points if centres is None else np.asarray(centres, dtype=np.float64)
         for a in range(3):  # images face by face: edges and corners come from images of images
             # A cell reaches about its radius from its generator: only those near a face get an image.
             reach = np.minimum(IMAGE_MARGIN * radius[owner], 0.5 * (hi[a] - lo[a]))
             near_lo, near_hi = ext[:, a] < lo[a] + reach, ext[:, a] > hi[a] - reach
-            beyond_hi, beyond_lo = ext[near_lo].copy(), ext[near_hi].copy()
-            if boundary == "periodic":
-                beyond_hi[:, a] += hi[a] - lo[a]
-                beyond_lo[:, a] -= hi[a] - lo[a]
-            else:  # mirror images: the bisector of a generator and its image is the wall
-                beyond_hi, beyond_lo = beyond_lo, beyond_hi
-                beyond_lo[:, a] = 2.0 * lo[a] - beyond_lo[:, a]
-                beyond_hi[:, a] = 2.0 * hi[a] - beyond_hi[:, a]
-            ext = np.concatenate([ext, beyond_hi, beyond_lo])
+            images = []
+            for x in (ext, ext_c):
+                beyond_hi, beyond_lo = x[near_lo].copy(), x[near_hi].copy()
+                if boundary == "periodic":
+                    beyond_hi[:, a] += hi[a] - lo[a]
+                    beyond_lo[:, a] -= hi[a] - lo[a]
+                else:  # mirror images: the bisector of a generator and its image is the wall
+                    beyond_hi, beyond_lo = beyond_lo, beyond_hi
+                    beyond_lo[:, a] = 2.0 * lo[a] - beyond_lo[:, a]
+                    beyond_hi[:, a] = 2.0 * hi[a] - beyond_hi[:, a]
+                images.append(np.concatenate([x, beyond_hi, beyond_lo]))
+            ext, ext_c = images
             if boundary == "periodic":
                 owner = np.concatenate([owner, owner[near_lo], owner[near_hi]])
             else:
@@ -178,7 +190,7 @@ class VoronoiMesh:
                 f"Delaunay tetrahedralisation of the generators failed ({str(e).splitlines()[0]})"
             ) from None
         self.nbr_start, self.nbr = (x.astype(np.int32) for x in tri.vertex_neighbor_vertices)
-        self.points, self.owner = ext, owner.astype(np.int32)
+        self.points, self.centres, self.owner = ext, ext_c, owner.astype(np.int32)
         self.count, self.lo, self.hi, self.boundary = n, lo, hi, boundary
         # Seed grid: the nearest generator of each seed-cell centre.
         side = int(np.clip(round((len(ext) / SEED_OCCUPANCY) ** (1.0 / 3.0)), 1, SEED_MAX_SIDE))
@@ -196,8 +208,10 @@ class VoronoiMesh:
         tree = self.__dict__.setdefault("_tree", cKDTree(self.points))
         return self.owner[tree.query(np.asarray(p, dtype=np.float64))[1]]
 
-    def gradients(self, values: np.ndarray) -> np.ndarray:
-        """Limited least-squares gradients ``(n, 3)`` of per-cell ``values`` (Springel 2010, §3.1)."""
+    def gradients(self, values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Limited least-squares gradients ``(n, 3)`` of per-cell ``values`` (Springel 2010, §3.1) and each
+        cell's ``(n, 2)`` neighbour value range, which bounds the reconstruction everywhere in the cell
+        (cells at a cutout's edge can be long, and a gradient extrapolated far would overshoot)."""
         v = np.asarray(values, dtype=np.float64)
         n = self.count
         counts = np.diff(self.nbr_start[: n + 1])
@@ -220,15 +234,19 @@ class VoronoiMesh:
         with np.errstate(divide="ignore", invalid="ignore"):
             ratio = np.where(np.abs(delta) > 1e-300 * np.abs(room), room / delta, 1.0)
         psi = _segment_reduce(np.minimum, np.clip(ratio, 0.0, 1.0), i, n, 1.0)
-        return g * psi[:, None]
+        return g * psi[:, None], np.stack([vmin, vmax], axis=1)
 
-    def device_data(self, values: np.ndarray, gradients: np.ndarray | None, device: str) -> VoronoiData:
+    def device_data(self, values: np.ndarray, linear: bool, device: str) -> VoronoiData:
+        """The device struct for per-cell ``values``, with limited gradients if ``linear``."""
         d = VoronoiData()
         d.points = wp.array(self.points.astype(np.float32), dtype=wp.vec3, device=device)
+        d.centre = wp.array(self.centres.astype(np.float32), dtype=wp.vec3, device=device)
         d.owner = wp.array(self.owner, dtype=wp.int32, device=device)
         d.value = wp.array(np.asarray(values, dtype=np.float32), dtype=wp.float32, device=device)
-        grad = np.zeros((self.count, 3)) if gradients is None else gradients
+        values = np.asarray(values, dtype=np.float64)
+        grad, bounds = self.gradients(values) if linear else (np.zeros((self.count, 3)), np.stack([values] * 2, 1))
         d.grad = wp.array(grad.astype(np.float32), dtype=wp.vec3, device=device)
+        d.bounds = wp.array(bounds.astype(np.float32), dtype=wp.vec2, device=device)
         d.nbr_start = wp.array(self.nbr_start, dtype=wp.int32, device=device)
         d.nbr = wp.array(self.nbr, dtype=wp.int32, device=device)
         d.seed = wp.array(self.seed, dtype=wp.int32, device=device)
@@ -305,7 +323,8 @@ class VoronoiField(Field):
     def mesh(self) -> VoronoiMesh:
         """The Delaunay adjacency with boundary images (built on first use)."""
         if self._mesh is None:
-            self._mesh = VoronoiMesh(self.positions, self.volumes, self.box, self.boundary)
+            centres = self.attributes.get("centerofmass")
+            self._mesh = VoronoiMesh(self.positions, self.volumes, self.box, self.boundary, centres)
         return self._mesh
 
     @property
@@ -353,9 +372,7 @@ class VoronoiField(Field):
         """The device struct of the selected field (uploaded once per field, device and reconstruction)."""
         key = (self.name, device, linear)
         if key not in self._device:
-            values = self.cell_values()
-            grad = self.mesh.gradients(values) if linear else None
-            self._device[key] = self.mesh.device_data(values, grad, device)
+            self._device[key] = self.mesh.device_data(self.cell_values(), linear, device)
         return self._device[key]
 
     def as_particles(self):

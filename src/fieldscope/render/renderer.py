@@ -236,9 +236,16 @@ def render(
     load_seconds = time.perf_counter() - t_load
     check_memory(field.device_bytes(), dev, f"{field.kind} field '{field.name}'")
     auto_range = (scene.transfer.vmin is None, scene.transfer.vmax is None)
+    chosen = scene.render.renderer or ""
+    if chosen.startswith("voronoi-") and field.kind == "sph":
+        field = field.voronoi()  # Arepo gas read as particles: its cells (framed and ranged as cells)
+    elif chosen == "sph-proxy" and field.kind == "voronoi":
+        field = field.as_particles()
     scene = scene.resolved(field)
     r = scene.render
     name = r.renderer or default_renderer(field.kind, r.mode)
+    if name == "sph-proxy":
+        name = default_renderer("sph", r.mode)
     if name not in RENDERERS:
         raise InvalidParameterError(f"unknown renderer '{name}' (available: {', '.join(RENDERERS)})")
     kinds, modes = RENDERERS[name]
@@ -250,11 +257,7 @@ def render(
     if name == "resampled":
         # Piochowiak et al.'s "volume resampling" baseline: exact kernel-volume resampling, then the grid.
         field = _resampled(field, r.resample_grid, dev)
-    elif name.startswith("voronoi-") and field.kind == "sph":
-        field = field.voronoi()
-    elif name == "sph-proxy":
-        field = field.as_particles()
-        name = default_renderer("sph", r.mode)
+
     key = field.sampler_key(r)
     evals = None  # per-pixel kernel evaluation counts, where the integrator counts them
     preprocessing = {}  # seconds of per-field and per-render preparation, where an integrator reports them

@@ -1,0 +1,188 @@
+"""Voronoi cells: the exact walk against a grid DDA, the reconstructions, the real Arepo files."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import fieldscope as fs
+from fieldscope.fields.voronoi import VoronoiField
+from fieldscope.resample.points import sample_points
+
+from ..conftest import data_file
+
+N = 8
+
+
+def lattice(n: int = N, seed: int = 1, boundary: str = "periodic") -> VoronoiField:
+    """Generators at the voxel centres of an n³ grid on the unit box: every cell is a voxel."""
+    g = (np.arange(n) + 0.5) / n
+    points = np.stack(np.meshgrid(g, g, g, indexing="ij"), axis=-1).reshape(-1, 3)
+    values = np.random.default_rng(seed).uniform(1.0, 2.0, len(points))
+    return VoronoiField(points, np.full(len(points), 1.0 / n**3), {"density": values}, box=1.0, boundary=boundary)
+
+
+def ortho(azimuth=17.0, elevation=23.0, size=48, **settings) -> fs.Scene:
+    cam = fs.Camera(projection="ortho", azimuth=azimuth, elevation=elevation)
+    return fs.Scene(camera=cam, render=fs.RenderSettings(mode="projection", width=size, height=size, **settings))
+
+
+def pixel_rays(scene: fs.Scene, field):
+    """Origins and the direction of the orthographic pixel-centre rays of ``scene`` (as the camera makes them)."""
+    sc = scene.resolved(field)
+    r, cam = sc.render, sc.camera
+    eye, right, up, forward = cam.frame()
+    half_h = cam.ortho_height / 2
+    half_w = half_h * r.width / r.height
+    px, py = np.meshgrid(np.arange(r.width) + 0.5, np.arange(r.height) + 0.5)
+    u = (2 * px / r.width - 1) * half_w
+    v = (1 - 2 * py / r.height) * half_h
+    return eye + u[..., None] * right + v[..., None] * up, forward
+
+
+def dda_column(values: np.ndarray, n: int, o: np.ndarray, d: np.ndarray) -> float:
+    """Exact line integral of a piecewise-constant n³ unit-box grid along o + t d (numpy Amanatides–Woo)."""
+    with np.errstate(divide="ignore"):
+        ta, tb = (0 - o) / d, (1 - o) / d
+    t0, t1 = max(0.0, np.minimum(ta, tb).max()), np.maximum(ta, tb).min()
+    if t1 <= t0:
+        return np.nan
+    planes = [t0, t1]
+    for a in range(3):
+        if abs(d[a]) > 1e-12:
+            planes += [(k / n - o[a]) / d[a] for k in range(n + 1)]
+    ts = np.unique(np.clip(planes, t0, t1))
+    mid = 0.5 * (ts[1:] + ts[:-1])
+    idx = np.clip(np.floor((o + mid[:, None] * d) * n).astype(int), 0, n - 1)
+    return float(np.sum(values[idx[:, 0], idx[:, 1], idx[:, 2]] * np.diff(ts)))
+
+
+def test_lattice_cells_are_cubes_and_the_walk_equals_the_grid_dda(device):
+    field = lattice()
+    scene = ortho(renderer="voronoi-walk")
+    walked = fs.render(scene, field=field, device=device).raw
+    origins, d = pixel_rays(scene, field)
+    grid = field.cell_values().reshape(N, N, N)
+    expected = np.array([[dda_column(grid, N, o, d) for o in row] for row in origins])
+    hit = np.isfinite(expected)
+    assert hit.sum() > 500 and np.array_equal(hit, np.isfinite(walked))
+    np.testing.assert_allclose(walked[hit], expected[hit], rtol=1e-5, atol=1e-6)
+
+
+def test_nearest_marching_converges_to_the_walk(device):
+    field = lattice()
+    walked = fs.render(ortho(renderer="voronoi-walk"), field=field, device=device).raw
+    errors = []
+    for step in (0.04, 0.01, 0.0025):
+        marched = fs.render(ortho(renderer="voronoi-nearest", step=step), field=field, device=device).raw
+        errors.append(np.nanmax(np.abs(marched - walked)))
+    assert errors[0] > errors[1] > errors[2] and errors[2] < 0.01  # error ∝ step: a cell boundary per step
+
+
+def test_dvr_walk_of_a_constant_box_is_the_slab_transmittance(device):
+    """Constant density in the box: transmittance e^{-σ L} whatever the cells, σ = opacity / unit distance."""
+    field = lattice()
+    field.attributes["density"] = np.full(N**3, 1.5)
+    tf = fs.TransferFunction(colors=[(0, 1, 1, 1), (1, 1, 1, 1)], opacity=[(0, 0.5), (1, 0.5)], vmin=1, vmax=2)
+    tf = tf.model_copy(update=dict(unit_distance=0.25))
+    cam = fs.Camera(projection="ortho", azimuth=0, elevation=0)
+    scene = fs.Scene(transfer=tf, camera=cam, render=fs.RenderSettings(width=16, height=16, renderer="voronoi-walk"))
+    alpha = fs.render(scene, field=field, device=device).raw[8, 8, 3]
+    assert alpha == pytest.approx(1 - np.exp(-0.5 / 0.25 * 1.0), rel=1e-5)  # straight through the unit box
+
+
+def test_nearest_sampling_finds_the_nearest_generator(device):
+    rng = np.random.default_rng(3)
+    points = rng.uniform(0, 1, (4000, 3)) ** 2  # clustered towards a corner
+    field = VoronoiField(points, np.full(4000, 1 / 4000), {"density": rng.uniform(0, 1, 4000)}, box=1.0)
+    assert field.boundary == "periodic"
+    queries = rng.uniform(0, 1, (5000, 3))
+    got = sample_points(("voronoi", "nearest"), field.device_data(device), queries, device)
+    expected = field.cell_values()[field.mesh.nearest(queries)]
+    np.testing.assert_allclose(got, expected, rtol=1e-6)
+
+
+def test_linear_reconstruction_is_exact_on_a_linear_field(device):
+    rng = np.random.default_rng(4)
+    points = rng.uniform(0, 1, (3000, 3))
+    linear = 2.0 + points @ np.array([1.5, -0.5, 0.25])
+    field = VoronoiField(points, np.full(3000, 1 / 3000), {"density": linear}, boundary="cutout")
+    queries = rng.uniform(0.2, 0.8, (2000, 3))  # inside: the cells near the cutout's walls see mirror images
+    got = sample_points(("voronoi", "linear"), field.device_data(device, linear=True), queries, device)
+    np.testing.assert_allclose(got, 2.0 + queries @ np.array([1.5, -0.5, 0.25]), rtol=1e-5)
+    nearest = sample_points(("voronoi", "nearest"), field.device_data(device), queries, device)
+    assert np.abs(nearest - (2.0 + queries @ np.array([1.5, -0.5, 0.25]))).max() > 0.05  # nearest is not
+
+
+@pytest.mark.parametrize(
+    "name,volume", [("arepo_noh3d_snap_004.hdf5", 216.0), ("arepo_sfbox_L8n32_z15.hdf5", 7500.0**3)]
+)
+def test_cell_volumes_fill_the_box(name, volume):
+    field = fs.load(data_file(f"voronoi/{name}")).voronoi()
+    assert field.volumes.sum() == pytest.approx(volume, rel=1e-4)
+    assert field.boundary == ("reflective" if "noh" in name else "periodic")
+
+
+def test_walked_mean_column_density_is_mass_over_area():
+    """Looking down z through the whole periodic box, the mean column density is the total mass / face area."""
+    sph = fs.load(data_file("voronoi/arepo_sfbox_L8n32_z15.hdf5"))
+    field = sph.voronoi()
+    box = 7500.0
+    cam = fs.Camera(projection="ortho", azimuth=0, elevation=0, target=(box / 2,) * 3, ortho_height=box, distance=box)
+    settings = fs.RenderSettings(mode="projection", width=256, height=256, renderer="voronoi-walk")
+    column = fs.render(fs.Scene(camera=cam, render=settings), field=field, device="cpu").raw
+    assert np.isfinite(column).all()
+    assert column.mean() == pytest.approx(float(np.sum(sph.masses)) / box**2, rel=2e-3)
+
+
+def test_temperature_of_arepo_gas():
+    from fieldscope.io.sph_formats import temperature
+
+    assert temperature(1e4, 1.157) == pytest.approx(4.75e5, rel=0.01)
+    assert temperature(100.0, 0.0) == pytest.approx(9.85e3, rel=0.01)
+    field = fs.load(data_file("voronoi/arepo_sfbox_L8n32_z15.hdf5"), field="temperature").voronoi()
+    assert field.name == "temperature" and field.units == "K" and 10 < np.median(field.cell_values()) < 1e6
+
+
+@pytest.mark.parametrize("name", ["arepo_auriga_cosmo.hdf5", "arepo_noh3d_snap_004.hdf5", "arepo_sfbox_L8n32_z15.hdf5"])
+def test_every_arepo_file_renders_with_every_reconstruction(name):
+    path = data_file(f"voronoi/{name}")
+    images = {}
+    for renderer in ("voronoi-walk", "voronoi-nearest", "voronoi-linear"):
+        scene = fs.Scene(
+            data=fs.DataSource(path=str(path)),
+            render=fs.RenderSettings(mode="projection", width=40, height=40, renderer=renderer),
+            camera=fs.Camera(projection="ortho"),
+        )
+        images[renderer] = fs.render(scene, device="cpu").raw
+    walk = images["voronoi-walk"]
+    assert np.isfinite(walk).mean() > 0.15 and np.nanmax(walk) > 0  # the framed sphere holds the box
+    # Marching the nearest cell finds the walk's mass; the linear reconstruction moves a little of it (its
+    # clamp to the neighbours' range bites at shocks and at a cutout's long edge cells).
+    assert np.nansum(images["voronoi-nearest"]) / np.nansum(walk) == pytest.approx(1.0, rel=0.01)
+    assert np.nansum(images["voronoi-linear"]) / np.nansum(walk) == pytest.approx(1.0, rel=0.12)
+
+
+def test_bad_cells_are_clear_errors():
+    from fieldscope.errors import DataError
+
+    points = np.random.default_rng(0).uniform(0, 1, (50, 3))
+    with pytest.raises(DataError, match="volumes must be positive"):
+        VoronoiField(points, np.zeros(50), {"density": np.ones(50)})
+    bad = points.copy()
+    bad[3, 1] = np.nan
+    with pytest.raises(DataError, match="non-finite"):
+        _ = VoronoiField(bad, np.ones(50), {"density": np.ones(50)}).mesh
+
+
+def test_done_when_command_renders_auriga_temperature(tmp_path):
+    from PIL import Image
+
+    from fieldscope.cli import main
+
+    path = data_file("voronoi/arepo_auriga_cosmo.hdf5")
+    out = tmp_path / "t.png"
+    args = ["render", str(path), "--field", "Temperature", "--renderer", "voronoi-walk", "--width", "96"]
+    assert main([*args, "--height", "96", "-o", str(out)]) == 0
+    image = np.asarray(Image.open(out).convert("RGB"))
+    assert image.max() > 100 and (image.sum(axis=2) > 30).mean() > 0.05
