@@ -106,8 +106,8 @@ def test_linear_reconstruction_is_exact_on_a_linear_field(device):
     rng = np.random.default_rng(4)
     points = rng.uniform(0, 1, (3000, 3))
     linear = 2.0 + points @ np.array([1.5, -0.5, 0.25])
-    field = VoronoiField(points, np.full(3000, 1 / 3000), {"density": linear}, boundary="cutout")
-    queries = rng.uniform(0.2, 0.8, (2000, 3))  # inside: the cells near the cutout's walls see mirror images
+    field = VoronoiField(points, np.full(3000, 1 / 3000), {"density": linear}, box=1.0)
+    queries = rng.uniform(0.2, 0.8, (2000, 3))  # inside: cells at the faces have periodic images as neighbours
     got = sample_points(("voronoi", "linear"), field.device_data(device, linear=True), queries, device)
     np.testing.assert_allclose(got, 2.0 + queries @ np.array([1.5, -0.5, 0.25]), rtol=1e-5)
     nearest = sample_points(("voronoi", "nearest"), field.device_data(device), queries, device)
@@ -157,9 +157,10 @@ def test_every_arepo_file_renders_with_every_reconstruction(name):
         images[renderer] = fs.render(scene, device="cpu").raw
     walk = images["voronoi-walk"]
     assert np.isfinite(walk).mean() > 0.15 and np.nanmax(walk) > 0  # the framed sphere holds the box
-    # Marching the nearest cell finds the walk's mass; the linear reconstruction moves a little of it (its
-    # clamp to the neighbours' range bites at shocks and at a cutout's long edge cells).
-    assert np.nansum(images["voronoi-nearest"]) / np.nansum(walk) == pytest.approx(1.0, rel=0.01)
+    # Marching the nearest cell finds the walk's mass, up to the step (the Auriga core's cells are smaller
+    # than the default step); the linear reconstruction moves a little of it (its clamp to the neighbours'
+    # range bites at shocks).
+    assert np.nansum(images["voronoi-nearest"]) / np.nansum(walk) == pytest.approx(1.0, rel=0.05)
     assert np.nansum(images["voronoi-linear"]) / np.nansum(walk) == pytest.approx(1.0, rel=0.12)
 
 

@@ -10,8 +10,11 @@ keeps its vertex adjacency — the Voronoi neighbours — as a CSR list. Boundar
   face, so the cells inside the box are the run's own cells;
 * **reflective** boxes (``REFLECTIVE_*`` in the Arepo config, e.g. the Noh test) add mirror images, whose
   bisector planes are the walls: the cells end exactly at the box;
-* **cutouts** (a subhalo or zoom region: the cells fill a small part of the box) are bounded by the
-  generators' box grown by one typical cell, mirrored like walls.
+* **cutouts** (a subhalo or zoom region, or a subsample: the cells fill a small part of the box) are
+  bounded by the generators' box grown by one typical cell, mirrored like walls. Re-tessellated, a cell
+  whose neighbours were left out spreads over their space: the image shows the Voronoi field of the
+  generators in the file — a nearest-cell estimate of intensive fields (density, temperature) — and its
+  ∫ρ dV is the region's mass as those cells estimate it, not the sum of their masses.
 
 Images carry the index of the cell they copy (:attr:`VoronoiMesh.owner`). On the device:
 
@@ -333,6 +336,15 @@ class VoronoiField(Field):
 
     def field_names(self) -> list[str]:
         return sorted(self.attributes)
+
+    def view_bounds(self) -> np.ndarray:
+        """The box an automatic camera frames: the whole box for a box; for a cutout the central 98 % of the
+        generators on each axis, so the sparse outskirts do not shrink the object to a dot."""
+        if self.boundary != "cutout":
+            return self.bounds
+        lo, hi = np.percentile(self.positions, [1.0, 99.0], axis=0)
+        pad = float(np.median((3.0 * self.volumes / (4.0 * np.pi)) ** (1.0 / 3.0)))
+        return np.stack([lo - pad, hi + pad])
 
     def select(self, field: str | None):
         from ..errors import FieldNotFoundError
