@@ -79,3 +79,11 @@ def test_explorer_screenshot(tmp_path):
     page = np.asarray(Image.open(out).convert("RGB"))
     assert page.shape == (700, 900, 3)
     assert page[:, 340:].max() > 150  # the converged view is on the page, right of the panel
+
+
+def test_voronoi_comparison(tmp_path):
+    data_file("voronoi/arepo_auriga_cosmo.hdf5")
+    out = load_example("voronoi_comparison").main(["--size", "48", "-o", str(tmp_path / "v.png")])
+    figure = np.asarray(Image.open(out["output"]).convert("RGB"))
+    assert figure.shape == (48 + 18, 4 * 48, 3) and figure[18:].max() > 100
+    assert out["rmse"]["voronoi-walk"] == 0 and out["rmse"]["voronoi-nearest"] < 5  # marching finds the walk
