@@ -126,6 +126,49 @@ def bubble(n: int = 64_000, radius: float = 0.2, contrast: float = 0.01, seed: i
     )
 
 
+def voronoi_cloud(n: int = 100_000, clumps: int = 12, background: float = 0.3, seed: int = 0):
+    """Voronoi gas cells in a periodic unit box: ``n`` generators clustered like a Lagrangian mesh.
+
+    Generators are drawn with number density n(x) ∝ background + Σ_k w_k N(x; c_k, s_k) (Gaussian clumps),
+    and every cell holds the same mass, so the density is that smooth field, ρ(x_i) ≈ n(x_i), and a cell's
+    volume is its estimate 1 / (N n(x_i)) (normalised to fill the box; the tessellation's own volumes scatter
+    about it, so ∫ρ over the cells is 1 to the nearest-cell error, 3 % at 10⁵ cells). A temperature falls
+    into the clumps.
+    """
+    from .fields.voronoi import VoronoiField
+
+    rng = np.random.default_rng(seed)
+    centres = rng.uniform(0.25, 0.75, (clumps, 3))
+    scales = np.exp(rng.uniform(np.log(0.01), np.log(0.06), clumps))
+    weights = rng.uniform(0.5, 1.5, clumps)
+    weights /= weights.sum()
+    nb = int(n * background)
+    owner = rng.choice(clumps, size=n - nb, p=weights)
+    inner = centres[owner] + rng.normal(size=(n - nb, 3)) * scales[owner, None]
+    pos = np.concatenate([np.mod(inner, 1.0), rng.uniform(0, 1, (nb, 3))])
+
+    def number_density(x):
+        d2 = np.stack([np.sum((x - c) ** 2, axis=1) for c in centres], axis=1)
+        gauss = np.exp(-0.5 * d2 / scales**2) / ((2 * np.pi) ** 1.5 * scales**3)
+        return background + (1.0 - background) * gauss @ weights
+
+    nd = number_density(pos)
+    volumes = 1.0 / nd
+    volumes /= volumes.sum()
+    density = (1.0 / n) / volumes
+    depth = np.min(np.stack([np.linalg.norm(pos - c, axis=1) / a for c, a in zip(centres, scales, strict=True)]), 0)
+    return VoronoiField(
+        pos,
+        volumes,
+        {"density": density, "masses": np.full(n, 1.0 / n), "temperature": 1e4 * (1.0 + 100.0 * depth / (1 + depth))},
+        units={"temperature": "K"},
+        box=1.0,
+        boundary="periodic",
+        source="demo:voronoi_cloud",
+        meta={"demo": "voronoi_cloud", "n": n},
+    )
+
+
 #: The bubble's per-phase transfer functions (values are each phase's own density): a faint blue liquid
 #: whose density falling through one half (the bubble's surface, the container's walls) lights up, and an
 #: orange gas.
@@ -148,7 +191,13 @@ BUBBLE_TRANSFERS = {
 }
 
 
-DEMOS = {"marschner_lobb": marschner_lobb, "shells": shells, "sph_clumps": sph_clumps, "bubble": bubble}
+DEMOS = {
+    "marschner_lobb": marschner_lobb,
+    "shells": shells,
+    "sph_clumps": sph_clumps,
+    "bubble": bubble,
+    "voronoi_cloud": voronoi_cloud,
+}
 DEFAULT_DEMO = "shells"
 
 

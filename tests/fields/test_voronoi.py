@@ -187,3 +187,19 @@ def test_done_when_command_renders_auriga_temperature(tmp_path):
     assert main([*args, "--height", "96", "-o", str(out)]) == 0
     image = np.asarray(Image.open(out).convert("RGB"))
     assert image.max() > 100 and (image.sum(axis=2) > 30).mean() > 0.05
+
+
+def test_voronoi_cloud_demo_is_deterministic_clustered_and_fills_its_box(device):
+    from fieldscope.datasets import voronoi_cloud
+
+    a, b = voronoi_cloud(n=100_000), voronoi_cloud(n=100_000)
+    np.testing.assert_array_equal(a.positions, b.positions)
+    assert a.boundary == "periodic" and a.volumes.sum() == pytest.approx(1.0)
+    density = a.cell_values()
+    assert density.max() > 20 * np.median(density)  # clumps
+    # Unit total mass in the unit box: looking down z through it, the mean column is 1, up to the nearest-cell
+    # reconstruction of the smooth clumps (3 % at 10⁵ cells; the cells' volumes are the clumps' estimate).
+    cam = fs.Camera(projection="ortho", azimuth=0, elevation=0, target=(0.5, 0.5, 0.5), ortho_height=1.0, distance=1.0)
+    settings = fs.RenderSettings(mode="projection", width=128, height=128, renderer="voronoi-walk")
+    column = fs.render(fs.Scene(camera=cam, render=settings), field=a, device=device).raw
+    assert column.mean() == pytest.approx(1.0, rel=0.05)
