@@ -290,9 +290,20 @@ def cmd_resample(a) -> int:
     if a.kernel:
         extra["kernel"] = a.kernel
     field = load(a.file, field=a.field, **extra)
-    if field.kind != "sph":
-        raise InvalidParameterError(f"{a.file}: resampling needs particles; this is a {field.kind} field")
-    grid = resample(field, a.grid, a.method, a.device)
+    method = a.method or "exact"
+    if method.startswith("voronoi-"):  # Arepo gas as its cells
+        from .resample.voronoi_grid import resample as resample_cells
+
+        cells = field.voronoi() if field.kind == "sph" else field
+        grid = resample_cells(cells, a.grid, method.removeprefix("voronoi-"), a.device)
+    elif field.kind == "voronoi":
+        from .resample.voronoi_grid import resample as resample_cells
+
+        grid = resample_cells(field, a.grid, "mean" if method == "exact" else "nearest", a.device)
+    elif field.kind != "sph":
+        raise InvalidParameterError(f"{a.file}: resampling needs particles or cells; this is a {field.kind} field")
+    else:
+        grid = resample(field, a.grid, method, a.device)
     out = Path(a.output)
     if out.suffix.lower() != ".npy":
         raise InvalidParameterError(f"{out}: the output must be a .npy file")
@@ -304,15 +315,15 @@ def cmd_resample(a) -> int:
         "field": grid.name,
         "units": grid.units,
         "length_units": grid.length_units,
-        "method": a.method,
+        "method": method,
         "source": str(a.file),
     }
     out.with_suffix(".json").write_text(json.dumps(sidecar, indent=2))
     total = float(grid.values.astype(np.float64).sum() * np.prod(grid.spacing))
     summary = {"output": str(out), "dims": [int(x) for x in grid.dims], **sidecar}
-    if grid.name == "density":
+    if grid.name == "density" and field.kind == "sph":
         summary.update(mass_grid=total, mass_particles=float(field.masses.sum()))
-    print(json.dumps(summary) if a.json else f"wrote {out}: {'x'.join(map(str, grid.dims))} {a.method} {grid.name}")
+    print(json.dumps(summary) if a.json else f"wrote {out}: {'x'.join(map(str, grid.dims))} {method} {grid.name}")
     return 0
 
 
@@ -377,14 +388,20 @@ def build_parser() -> argparse.ArgumentParser:
     _render_parser(sub)
     rs = sub.add_parser(
         "resample",
-        help="resample SPH particles onto a regular grid (.npy + JSON sidecar)",
+        help="resample SPH particles or Voronoi cells onto a regular grid (.npy + JSON sidecar)",
         description="Resample an SPH field onto a regular grid: 'exact' integrates each particle's kernel over "
-        "every voxel (mass conserved), 'point' samples voxel centres. The .npy (indexed [x, y, z]) and its .json "
-        "sidecar load back with fieldscope render.",
+        "every voxel (mass conserved), 'point' samples voxel centres; Arepo gas as Voronoi cells with "
+        "voronoi-nearest / voronoi-linear (voxel centres) or voronoi-mean (volume-weighted voxel means). The "
+        ".npy (indexed [x, y, z]) and its .json sidecar load back with fieldscope render.",
     )
     rs.add_argument("file", help="particle file")
     rs.add_argument("--grid", type=int, required=True, metavar="N", help="voxels along the longest side")
-    rs.add_argument("--method", choices=["exact", "point"], default="exact", help="default exact")
+    rs.add_argument(
+        "--method",
+        choices=["exact", "point", "voronoi-nearest", "voronoi-linear", "voronoi-mean"],
+        help="particles: exact (default, mass-conserving kernel integrals) or point; Voronoi cells (Arepo gas): "
+        "voronoi-nearest or voronoi-linear at voxel centres, voronoi-mean (mass-conserving voxel means)",
+    )
     rs.add_argument("--field", help="field to resample (default density)")
     rs.add_argument("--part", help="particle type: gas (default), dm, stars")
     rs.add_argument("--kernel", help="SPH kernel (default: the file's code's)")

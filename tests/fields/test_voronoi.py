@@ -203,3 +203,30 @@ def test_voronoi_cloud_demo_is_deterministic_clustered_and_fills_its_box(device)
     settings = fs.RenderSettings(mode="projection", width=128, height=128, renderer="voronoi-walk")
     column = fs.render(fs.Scene(camera=cam, render=settings), field=a, device=device).raw
     assert column.mean() == pytest.approx(1.0, rel=0.05)
+
+
+def test_resampling_cells_to_a_grid(device):
+    from fieldscope.resample.voronoi_grid import resample
+
+    field = lattice()
+    grid = resample(field, N, "nearest", device)  # voxel centres are the generators: the lattice itself
+    np.testing.assert_allclose(grid.values, field.cell_values().reshape(N, N, N), rtol=1e-6)
+    fine = resample(field, 2 * N, "mean", device)
+    assert float(fine.values.astype(np.float64).sum()) * (0.5 / N) ** 3 == pytest.approx(
+        float(np.sum(field.cell_values() * field.volumes)), rel=1e-5
+    )
+    with pytest.raises(fs.FieldscopeError, match="unknown Voronoi resampling method"):
+        resample(field, N, "cubic", device)
+
+
+def test_resample_cli_conserves_the_mass_of_real_cells(tmp_path, capsys):
+    import json
+
+    from fieldscope.cli import main
+
+    path = data_file("voronoi/arepo_sfbox_L8n32_z15.hdf5")
+    args = ["resample", str(path), "--grid", "32", "--method", "voronoi-mean", "--json", "-o", str(tmp_path / "g.npy")]
+    assert main(args) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["dims"] == [32, 32, 32] and summary["method"] == "voronoi-mean"
+    assert summary["mass_grid"] == pytest.approx(summary["mass_particles"], rel=1e-3)
