@@ -230,3 +230,42 @@ def test_resample_cli_conserves_the_mass_of_real_cells(tmp_path, capsys):
     summary = json.loads(capsys.readouterr().out)
     assert summary["dims"] == [32, 32, 32] and summary["method"] == "voronoi-mean"
     assert summary["mass_grid"] == pytest.approx(summary["mass_particles"], rel=1e-3)
+
+
+def split_snapshot(source, folder, pieces: int = 3):
+    """Write ``source`` as a multi-file snapshot ``snap_004.M.hdf5`` (every dataset split in ``pieces``)."""
+    import h5py
+
+    with h5py.File(source, "r") as h5:
+        for m in range(pieces):
+            with h5py.File(folder / f"snap_004.{m}.hdf5", "w") as out:
+                for name in h5:
+                    if not name.startswith("PartType"):
+                        h5.copy(name, out)
+                        continue
+                    g = out.create_group(name)
+                    for key, ds in h5[name].items():
+                        g[key] = np.array_split(ds[...], pieces)[m]
+                out["Header"].attrs["NumFilesPerSnapshot"] = pieces
+    return [folder / f"snap_004.{m}.hdf5" for m in range(pieces)]
+
+
+def test_multi_file_snapshot_reads_every_piece(tmp_path):
+    source = data_file("voronoi/arepo_sfbox_L8n32_z15.hdf5")
+    whole = fs.load(source)
+    files = split_snapshot(source, tmp_path)
+    for named in (files[0], files[2]):  # any piece names the snapshot
+        split = fs.load(named)
+        np.testing.assert_array_equal(split.positions, whole.positions)
+        assert split.voronoi().volumes.sum() == pytest.approx(7500.0**3, rel=1e-4)
+    files[1].unlink()
+    with pytest.raises(fs.FieldscopeError, match=r"snapshot of 3 files, but snap_004.1.hdf5 missing"):
+        fs.load(files[0])
+
+
+def test_corrupt_arepo_file_is_a_clear_error(tmp_path):
+    source = data_file("voronoi/arepo_noh3d_snap_004.hdf5")
+    cut = tmp_path / "noh.hdf5"
+    cut.write_bytes(source.read_bytes()[:200_000])
+    with pytest.raises(fs.FieldscopeError):
+        fs.load(cut).voronoi()

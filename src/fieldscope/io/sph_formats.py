@@ -127,6 +127,11 @@ def read_gadget_hdf5(
             data = {name.lower(): g[name][...] for name in g if isinstance(g[name], h5py.Dataset)}
         except OSError as e:
             raise DataError(f"{path}: {group} cannot be read (truncated or corrupt: {e})") from None
+        pieces = _snapshot_pieces(path, header)
+        if pieces:  # a multi-file snapshot: every piece's particles, in the snapshot's order
+            data = {}
+            for piece in pieces:
+                _append_piece(data, piece, group)
         if "coordinates" not in data:
             raise DataError(f"{path}: {group} has no Coordinates")
         n = len(data["coordinates"])
@@ -183,6 +188,37 @@ def read_gadget_hdf5(
         source=str(path),
         meta=meta,
     )
+
+
+def _snapshot_pieces(path: Path, header: dict) -> list[Path]:
+    """Every file of a multi-file snapshot ``name.M.hdf5`` (``NumFilesPerSnapshot`` > 1) in order, or ``[]``."""
+    import re
+
+    count = int(np.ravel(header.get("NumFilesPerSnapshot", [1]))[0])
+    match = re.fullmatch(r"(.*)\.(\d+)\.(hdf5|h5)", path.name)
+    if count <= 1 or match is None:
+        return []
+    pieces = [path.with_name(f"{match[1]}.{k}.{match[3]}") for k in range(count)]
+    missing = [p.name for p in pieces if not p.exists()]
+    if missing:
+        raise DataError(f"{path}: snapshot of {count} files, but {', '.join(missing)} missing")
+    return pieces
+
+
+def _append_piece(data: dict, path: Path, group: str) -> None:
+    import h5py
+
+    try:
+        with h5py.File(path, "r") as h5:
+            if group not in h5:
+                return  # a piece may hold no particles of this type
+            g = h5[group]
+            for name in g:
+                if isinstance(g[name], h5py.Dataset):
+                    key = name.lower()
+                    data[key] = np.concatenate([data[key], g[name][...]]) if key in data else g[name][...]
+    except OSError as e:
+        raise DataError(f"{path}: snapshot piece cannot be read ({e})") from None
 
 
 def describe_gadget_hdf5(path: Path) -> dict:
