@@ -66,7 +66,7 @@ def scenes(size: int) -> dict[str, fs.Scene]:
             data=fs.DataSource(path=str(ROOT.parent / "shared" / "data" / "voronoi" / "arepo_sfbox_L8n32_z15.hdf5")),
             transfer=fs.TransferFunction(colormap="inferno"),
             camera=fs.Camera(azimuth=30, elevation=20),
-            render=fs.RenderSettings(mode="projection", **square),
+            render=fs.RenderSettings(mode="projection", renderer="exact", **square),  # the cells as SPH particles
         ),
         "demo_shells": fs.Scene(
             camera=fs.Camera(azimuth=20, elevation=20, zoom=1.5), render=fs.RenderSettings(frames=4, **square)

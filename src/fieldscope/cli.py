@@ -28,6 +28,16 @@ Unset options take sensible defaults: the camera frames the data, the transfer-f
 """
 
 
+def _numbers(text: str, n: int, what: str) -> list[float]:
+    try:
+        values = [float(x) for x in text.split(",")]
+    except ValueError:
+        raise InvalidParameterError(f"{what}: expected {n} numbers separated by ',' (got '{text}')") from None
+    if len(values) != n:
+        raise InvalidParameterError(f"{what}: expected {n} numbers separated by ',' (got {len(values)})")
+    return values
+
+
 def _points(text: str, n: int, what: str) -> list[tuple[float, ...]]:
     try:
         pts = [tuple(float(x) for x in p.split(":")) for p in text.split(",") if p.strip()]
@@ -52,6 +62,10 @@ def _render_parser(sub) -> None:
     src.add_argument("--session", metavar="S", help="scene to reproduce: a .json session or a fieldscope PNG")
     src.add_argument("--field", help="field (dataset) name, for files with several")
     src.add_argument("--kernel", help="SPH kernel: cubic, quartic, quintic, wendland_c2/c4/c6 (default: the code's)")
+    src.add_argument(
+        "--physical", action="store_true", help="cosmological snapshots: physical units (comoving × a/h, masses / h)"
+    )
+    src.add_argument("--centre", metavar="X,Y,Z", help="re-centre a periodic box on this point (file units), wrapping")
     src.add_argument("--part", help="particle type: gas (default), dm, stars; PySPH: an array name or all")
     how = p.add_argument_group("rendering")
     how.add_argument("--mode", choices=["dvr", "mip", "projection", "slice"], help="image kind (default dvr)")
@@ -174,8 +188,15 @@ def _scene_from_args(a):
         upd_data["field"] = a.field
     if a.part is not None:
         upd_data["part"] = a.part
+    options = dict(scene.data.options)
     if a.kernel is not None:
-        upd_data["options"] = {**scene.data.options, "kernel": a.kernel}
+        options["kernel"] = a.kernel
+    if a.physical:
+        options["physical"] = True
+    if a.centre is not None:
+        options["centre"] = _numbers(a.centre, 3, "--centre")
+    if options != scene.data.options:
+        upd_data["options"] = options
     data = DataSource(**{**scene.data.model_dump(), **upd_data})
     # Framing and range saved in a session for other data no longer apply; for the same data they do.
     new_data = data.model_dump() != scene.data.model_dump()

@@ -319,3 +319,20 @@ def test_particle_dvr_previews_stochastically_then_converges_to_the_exact_image(
     assert viewer.next_frame() is None  # converged: nothing more to send
     exact = render(viewer.resolved, device="cpu").rgb8()
     np.testing.assert_array_equal(np.asarray(Image.open(io.BytesIO(png)).convert("RGB")), exact)
+
+
+def test_the_explorer_opens_arepo_cells_and_draws_them_as_cells(tmp_path):
+    from ..conftest import data_file
+
+    path = data_file("voronoi/arepo_sfbox_L8n32_z15.hdf5")
+    scene = Scene(data=DataSource(demo="shells", options={"n": 16}), render=RenderSettings(width=48, height=48))
+    viewer = Viewer(scene, path.parent, "cpu")
+    viewer.open(path.name, field="temperature")
+    info = viewer.info("open")
+    assert info["field"]["kind"] == "sph" and "voronoi-walk" in info["renderers"] and info["selected"] == "temperature"
+    viewer.changed -= 1.0
+    header, image = viewer.next_frame()
+    assert header["renderer"] == "voronoi-walk" and header["converged"] is False  # 16 jittered frames follow
+    while (frame := viewer.next_frame()) is not None:
+        header, image = frame
+    assert header["converged"] and np.asarray(Image.open(io.BytesIO(image))).max() > 50

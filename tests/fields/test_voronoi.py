@@ -269,3 +269,41 @@ def test_corrupt_arepo_file_is_a_clear_error(tmp_path):
     cut.write_bytes(source.read_bytes()[:200_000])
     with pytest.raises(fs.FieldscopeError):
         fs.load(cut).voronoi()
+
+
+def test_units_physical_conversion_and_recentring():
+    path = data_file("voronoi/arepo_sfbox_L8n32_z15.hdf5")
+    comoving = fs.load(path)
+    assert comoving.length_units == "ckpc/h" and comoving.field_units["masses"] == "1e10 Msun/h"
+    a, h = 0.06254232066831665, 0.6774
+    physical = fs.load(path, physical=True)
+    assert physical.length_units == "kpc" and physical.field_units["density"] == "1e10 Msun / (kpc)^3"
+    np.testing.assert_allclose(physical.positions, comoving.positions * a / h)
+    np.testing.assert_allclose(physical.masses, comoving.masses / h)
+    # Mass is invariant: Σ ρ V in physical units is the physical mass.
+    cells = physical.voronoi()
+    assert cells.volumes.sum() == pytest.approx((7500.0 * a / h) ** 3, rel=1e-4)
+    # Re-centred on a point, positions wrap into the box with the point at its centre.
+    point = comoving.positions[123]
+    moved = fs.load(path, centre=point)
+    np.testing.assert_allclose(moved.positions[123], 3750.0, atol=1e-6)
+    assert moved.positions.min() >= 0 and moved.positions.max() < 7500.0
+    assert moved.voronoi().volumes.sum() == pytest.approx(7500.0**3, rel=1e-4)
+    with pytest.raises(fs.FieldscopeError, match="physical units apply to cosmological runs"):
+        fs.load(data_file("voronoi/arepo_noh3d_snap_004.hdf5"), physical=True)
+
+
+def test_physical_and_centre_through_the_cli(tmp_path, capsys):
+    import json
+
+    from fieldscope.cli import main
+
+    path = str(data_file("voronoi/arepo_sfbox_L8n32_z15.hdf5"))
+    out = str(tmp_path / "c.png")
+    common = ["render", path, "--mode", "projection", "--width", "32", "--height", "32", "--json", "-o", out]
+    assert main([*common, "--physical", "--centre", "100,200,300"]) == 0
+    info = json.loads(capsys.readouterr().out)
+    assert info["renderer"] == "voronoi-walk"  # Arepo gas draws as its cells by default
+    assert fs.Scene.load(out).data.options == {"physical": True, "centre": [100.0, 200.0, 300.0]}
+    assert main([*common, "--centre", "1,2"]) == 2
+    assert "--centre: expected 3 numbers" in capsys.readouterr().err

@@ -326,7 +326,11 @@ class Viewer:
         """
         r = self.scene.render
         exact = r.renderer in (None, "exact") or (r.renderer == "stochastic" and r.preset == "exact")
-        return self.field.kind == "sph" and r.mode == "dvr" and exact
+        return self._particles() and r.mode == "dvr" and exact
+
+    def _particles(self) -> bool:
+        """SPH particles (Arepo cells read as particles draw as cells, with no stochastic tier)."""
+        return self.field.kind == "sph" and not getattr(self.field, "moving_mesh", False)
 
     def converged(self) -> bool:
         return self._frames >= self.target_frames()
@@ -353,7 +357,7 @@ class Viewer:
         sc = self._base_scene(w, h)
         r = sc.render
         fast = dict(preset="fast", step=None, p_min=None, p_max=None)
-        if self.field.kind == "sph" and r.mode == "dvr":
+        if self._particles() and r.mode == "dvr" and r.renderer in (None, "exact", "stochastic"):
             fast["renderer"] = "stochastic"
         sc = sc.model_copy(update=dict(render=r.model_copy(update=fast)))
         t0 = time.perf_counter()

@@ -275,6 +275,12 @@ class SphField(Field):
     def sample_positions(self) -> np.ndarray:
         return self.positions
 
+    @property
+    def moving_mesh(self) -> bool:
+        """Whether these "particles" are the generators of a moving mesh's cells (Arepo gas: Masses and
+        Density, no smoothing length), drawn as Voronoi cells by default."""
+        return "voronoi_boundary" in self.meta
+
     def voronoi(self):
         """These particles as Voronoi cells (:class:`~fieldscope.fields.voronoi.VoronoiField`, built once):
         each generator's cell volume is m / ρ, its fields those of the particle. Meant for moving-mesh gas

@@ -102,10 +102,78 @@ def _swift_kernel(h5) -> str:
     return "cubic"
 
 
+#: Length units a Gadget-family header can name (cm), largest first.
+_LENGTHS = (("Mpc", 3.085678e24), ("kpc", 3.085678e21), ("pc", 3.085678e18))
+
+
+def _header_units(header: dict) -> tuple[dict, float, float, bool]:
+    """Units of a Gadget/Arepo HDF5 header: labels, the scale factor a, h, and whether lengths are comoving.
+
+    Lengths follow the header's unit length (``UnitLength_in_cm``, or Arepo's ``Unit length in cgs (U_L)``;
+    kpc when it has none), marked comoving ("c") and per h for cosmological runs, as Gadget, Arepo and
+    IllustrisTNG store them: length ckpc/h, mass 10¹⁰ M☉/h.
+    """
+
+    def attr(*names, default=None):
+        for n in names:
+            if n in header:
+                return float(np.ravel(header[n])[0])
+        return default
+
+    length_cm = attr("UnitLength_in_cm", "Unit length in cgs (U_L)", default=3.085678e21)
+    a = attr("Time", default=1.0)
+    h = attr("HubbleParam", default=1.0)
+    redshift = attr("Redshift", default=0.0)
+    cosmological = redshift > 0 and h != 1.0
+    name = next((n for n, cm in _LENGTHS if abs(length_cm / cm - 1) < 1e-3), None)
+    if name is None and length_cm != 3.085678e21:  # code units (test problems such as Noh)
+        code = {k: "code" for k in ("length", "masses", "density", "smoothing_length", "internal_energy")}
+        return {**GADGET_UNITS, **code}, a, h, False
+    name = name or "kpc"
+    length = f"c{name}/h" if cosmological else name
+    mass = "1e10 Msun/h" if cosmological else "1e10 Msun"
+    units = {**GADGET_UNITS, "length": length, "smoothing_length": length, "masses": mass}
+    units["density"] = f"{mass} / ({length})^3"
+    return units, a, h, cosmological
+
+
+def _to_physical(data: dict, units: dict, a: float, h: float) -> dict:
+    """Comoving, per-h quantities in physical units: lengths × a / h, masses / h, densities × h² / a³."""
+    for key in ("coordinates", "smoothinglength", "smoothinglengths", "centerofmass"):
+        if key in data:
+            data[key] = np.asarray(data[key], dtype=np.float64) * (a / h)
+    for key in ("masses",):
+        if key in data:
+            data[key] = np.asarray(data[key], dtype=np.float64) / h
+    for key in ("density", "densities"):
+        if key in data:
+            data[key] = np.asarray(data[key], dtype=np.float64) * (h * h / a**3)
+    length = units["length"].removeprefix("c").removesuffix("/h")
+    mass = units["masses"].removesuffix("/h")
+    return {**units, "length": length, "smoothing_length": length, "masses": mass, "density": f"{mass} / ({length})^3"}
+
+
+def _recentred(coordinates: np.ndarray, centre, box: float) -> np.ndarray:
+    """Positions of a periodic box shifted so ``centre`` sits at the box centre, wrapped into [0, box)."""
+    c = np.asarray(centre, dtype=np.float64).reshape(3)
+    return np.mod(np.asarray(coordinates, dtype=np.float64) - c + 0.5 * box, box)
+
+
 def read_gadget_hdf5(
-    path: Path, part: str | None = None, field: str | None = None, kernel: str | None = None, **_
+    path: Path,
+    part: str | None = None,
+    field: str | None = None,
+    kernel: str | None = None,
+    physical: bool = False,
+    centre=None,
+    **_,
 ) -> SphField:
-    """SWIFT, Gadget and Arepo HDF5 snapshots (``PartType<N>`` groups)."""
+    """SWIFT, Gadget and Arepo HDF5 snapshots (``PartType<N>`` groups), single or multi-file.
+
+    ``centre`` (in the file's length units) re-centres a periodic box on a point (a halo centre), wrapping
+    positions into the box; ``physical`` converts a cosmological run's comoving, per-h lengths, masses and
+    densities to physical units (× a/h, / h, × h²/a³).
+    """
     import h5py
 
     part, index = _part_index(part)
@@ -121,8 +189,8 @@ def read_gadget_hdf5(
             raise DataError(f"{path}: no {part} particles ({group}); particle types present: {have}")
         g = h5[group]
         swift = "Units" in h5
-        units = _cgs_units(h5) if swift else dict(GADGET_UNITS)
         header = dict(h5["Header"].attrs)
+        units, a, h_param, comoving = (_cgs_units(h5), 1.0, 1.0, False) if swift else _header_units(header)
         try:
             data = {name.lower(): g[name][...] for name in g if isinstance(g[name], h5py.Dataset)}
         except OSError as e:
@@ -134,6 +202,16 @@ def read_gadget_hdf5(
                 _append_piece(data, piece, group)
         if "coordinates" not in data:
             raise DataError(f"{path}: {group} has no Coordinates")
+        box = header.get("BoxSize")
+        if centre is not None:
+            if box is None:
+                raise InvalidParameterError(f"{path}: re-centring needs a periodic box (the header has no BoxSize)")
+            data["coordinates"] = _recentred(data["coordinates"], centre, float(np.ravel(box)[0]))
+        if physical:
+            if not comoving:
+                raise InvalidParameterError(f"{path}: physical units apply to cosmological runs; this one is not")
+            units = _to_physical(data, units, a, h_param)
+            box = None if box is None else float(np.ravel(box)[0]) * a / h_param
         n = len(data["coordinates"])
         if "masses" in data:
             masses = data["masses"]
@@ -168,7 +246,6 @@ def read_gadget_hdf5(
             attributes["temperature"] = temperature(u, attributes.get("electronabundance"))
             units["temperature"] = "K"
             meta["derived"] = ["temperature"]
-        box = header.get("BoxSize")
         meta.update(support_convention=convention, redshift=float(np.ravel(header.get("Redshift", [0.0]))[0]))
         if h is None and densities is not None:  # moving-mesh cells: how the run bounded its mesh
             config = dict(h5["Config"].attrs) if "Config" in h5 else {}

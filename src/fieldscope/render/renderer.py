@@ -29,7 +29,7 @@ from .integrators.projection import scalar_kernel
 from .integrators.sph_march import sph_dvr_kernel
 from .integrators.sph_projection import project
 from .integrators.sph_stochastic import SAMPLING, StochasticParams, stochastic_dvr_kernel
-from .integrators.voronoi_march import voronoi_dvr_kernel, voronoi_walk_kernel
+from .integrators.voronoi_march import voronoi_march_kernel, voronoi_walk_kernel
 from .transfer import phase_params
 
 #: name -> (field kinds, modes)
@@ -237,6 +237,8 @@ def render(
     check_memory(field.device_bytes(), dev, f"{field.kind} field '{field.name}'")
     auto_range = (scene.transfer.vmin is None, scene.transfer.vmax is None)
     chosen = scene.render.renderer or ""
+    if not chosen and getattr(field, "moving_mesh", False):
+        chosen = "voronoi-nearest" if scene.render.mode == "slice" else "voronoi-walk"  # Arepo gas: its cells
     if chosen.startswith("voronoi-") and field.kind == "sph":
         field = field.voronoi()  # Arepo gas read as particles: its cells (framed and ranged as cells)
     elif chosen == "sph-proxy" and field.kind == "voronoi":
@@ -267,8 +269,8 @@ def render(
         if name == "voronoi-walk":
             kernel = voronoi_walk_kernel(r.mode)
             fixed = [cam, cells, scene.transfer.params(dev, step=r.step)]
-        elif r.mode == "dvr":
-            kernel = voronoi_dvr_kernel()
+        elif r.mode != "slice":
+            kernel = voronoi_march_kernel(r.mode)
             fixed = [cam, cells, scene.transfer.params(dev, step=r.step)]
         else:
             kernel = scalar_kernel("voronoi", "linear" if linear else "nearest", r.mode)

@@ -8,9 +8,9 @@ the ray's current point, so every crossing lies ahead). The next cell is that ne
 constant value is integrated over its exact chord: DVR composites α = 1 − exp(−σ·chord), projection adds
 value × chord, MIP takes the largest value met — no step size, so no sampling aliasing.
 
-**March** (``voronoi-nearest``, ``voronoi-linear``): DVR samples at segment midpoints (jittered with the
-frame), each located by a greedy Delaunay walk from the previous sample's cell and reconstructed there
-(:mod:`fieldscope.fields.voronoi`). MIP, projection and slices go through the shared scalar kernels.
+**March** (``voronoi-nearest``, ``voronoi-linear``): DVR, MIP and projections sample at segment midpoints
+(jittered with the frame), each located by a greedy Delaunay walk from the previous sample's cell and
+reconstructed there (:mod:`fieldscope.fields.voronoi`); slices go through the shared scalar kernel.
 """
 
 # No "from __future__ import annotations": Warp evaluates kernel annotations, closures included.
@@ -105,19 +105,24 @@ def voronoi_walk_kernel(mode: str) -> wp.Kernel:
     return voronoi_walk
 
 
-@kernel_factory(variants=lambda: [()])
-def voronoi_dvr_kernel() -> wp.Kernel:
-    """Kernel ``(offset, cam, cells, tf, march, accum)``: DVR marching the nearest or linear reconstruction
-    (the gradients in ``cells`` are zero for nearest)."""
+MARCH_MODES = ("dvr", "mip", "projection")
+
+
+@kernel_factory(variants=product(MARCH_MODES))
+def voronoi_march_kernel(mode: str) -> wp.Kernel:
+    """Kernel ``(offset, cam, cells, tf, march, accum)`` marching the nearest or linear reconstruction (the
+    gradients in ``cells`` are zero for nearest): DVR, MIP or the line integral, midpoint rule."""
+    m = MARCH_MODES.index(mode)
+    accum_type = wp.vec4 if m == 0 else wp.float32
 
     @wp.kernel(module="unique", module_options=KERNEL_OPTIONS)
-    def voronoi_dvr(
+    def voronoi_march(
         offset: int,
         cam: CameraParams,
         v: VoronoiData,
         tf: TransferParams,
         mp: MarchParams,
-        accum: wp.array(dtype=wp.vec4),
+        accum: wp.array(dtype=accum_type),
     ):
         pid = block_pixel(cam, wp.tid() + offset)
         if pid < 0:
@@ -127,6 +132,9 @@ def voronoi_dvr_kernel() -> wp.Kernel:
         t0 = wp.max(t0, 0.0)
         colour = wp.vec3(0.0)
         trans = float(1.0)
+        total = float(0.0)
+        if wp.static(m == 1):
+            total = -float(wp.inf)
         if t1 > t0:
             dt = mp.step
             nseg = int(wp.ceil((t1 - t0) / dt))
@@ -140,11 +148,22 @@ def voronoi_dvr_kernel() -> wp.Kernel:
                     t = t1 - (1.0 - js) * seg
                 p = o + d * t
                 c = voronoi_locate(v, p, c)  # from the previous sample's cell: a step or two
-                e = segment_emission(tf, voronoi_value(v, c, p), seg, k >= nfull)
-                colour = colour + wp.vec3(e[0], e[1], e[2]) * trans
-                trans = trans * (1.0 - e[3])
-                if trans < mp.min_transmittance:
-                    break
-        accum[pid] = accum[pid] + wp.vec4(colour[0], colour[1], colour[2], 1.0 - trans)
+                val = voronoi_value(v, c, p)
+                if wp.static(m == 0):
+                    e = segment_emission(tf, val, seg, k >= nfull)
+                    colour = colour + wp.vec3(e[0], e[1], e[2]) * trans
+                    trans = trans * (1.0 - e[3])
+                    if trans < mp.min_transmittance:
+                        break
+                elif wp.static(m == 1):
+                    total = wp.max(total, val)
+                else:
+                    total = total + val * seg
+        if wp.static(m == 0):
+            accum[pid] = accum[pid] + wp.vec4(colour[0], colour[1], colour[2], 1.0 - trans)
+        else:
+            if t1 <= t0:
+                total = float(wp.nan)
+            accum[pid] = accum[pid] + total
 
-    return voronoi_dvr
+    return voronoi_march
