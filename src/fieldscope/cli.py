@@ -73,7 +73,9 @@ def _render_parser(sub) -> None:
         "--renderer",
         help="grid_march, exact (SPH), stochastic (SPH, Piochowiak et al. 2020: sums a random subset of the "
         "particles at each step; --preset sets how many), resampled (SPH → grid, then the grid renderer), "
-        "projection; default: the best for the field and mode",
+        "voronoi-walk (Voronoi cells, e.g. Arepo gas: exact walk through the faces; the default for cells), "
+        "voronoi-nearest / voronoi-linear (ray marching the nearest-cell or Arepo-style linear reconstruction), "
+        "sph-proxy (cells as SPH particles, yt's convention), projection; default: the best for the field and mode",
     )
     how.add_argument(
         "--pmin",
