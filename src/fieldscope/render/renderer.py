@@ -29,7 +29,7 @@ from .integrators.projection import scalar_kernel
 from .integrators.sph_march import sph_dvr_kernel
 from .integrators.sph_projection import project
 from .integrators.sph_stochastic import SAMPLING, StochasticParams, stochastic_dvr_kernel
-from .integrators.voronoi_march import voronoi_march_kernel, voronoi_walk_kernel
+from .integrators.voronoi_march import voronoi_kernel
 from .transfer import phase_params
 
 #: name -> (field kinds, modes)
@@ -266,11 +266,8 @@ def render(
     if field.kind == "voronoi":
         linear = name == "voronoi-linear"
         cells = field.device_data(dev, linear)
-        if name == "voronoi-walk":
-            kernel = voronoi_walk_kernel(r.mode)
-            fixed = [cam, cells, scene.transfer.params(dev, step=r.step)]
-        elif r.mode != "slice":
-            kernel = voronoi_march_kernel(r.mode)
+        if r.mode != "slice":
+            kernel = voronoi_kernel("walk" if name == "voronoi-walk" else "march", r.mode)
             fixed = [cam, cells, scene.transfer.params(dev, step=r.step)]
         else:
             kernel = scalar_kernel("voronoi", "linear" if linear else "nearest", r.mode)

@@ -23,7 +23,7 @@ from ..camera import CameraParams
 from ..transfer import TransferParams, segment_emission
 from .common import MarchParams, block_pixel, pixel_ray, ray_box
 
-WALK_MODES = ("dvr", "mip", "projection")
+MODES = ("dvr", "mip", "projection")
 
 
 @wp.func
@@ -45,14 +45,20 @@ def cell_exit(v: VoronoiData, c: int, o: wp.vec3, d: wp.vec3, t: float):
     return wp.max(best, t), nxt
 
 
-@kernel_factory(variants=product(WALK_MODES))
-def voronoi_walk_kernel(mode: str) -> wp.Kernel:
-    """Kernel ``(offset, cam, cells, tf, march, accum)`` adding one walked frame into ``accum``."""
-    m = WALK_MODES.index(mode)
+METHODS = ("walk", "march")
+
+
+@kernel_factory(variants=product(METHODS, MODES))
+def voronoi_kernel(method: str, mode: str) -> wp.Kernel:
+    """Kernel ``(offset, cam, cells, tf, march, accum)`` adding one frame of ``mode`` (dvr, mip, projection)
+    into ``accum``: by the exact cell ``walk``, or by marching (``march``) the nearest or linear reconstruction
+    (the gradients in ``cells`` are zero for nearest) at midpoints of steps of ``march.step``."""
+    walk = method == "walk"
+    m = MODES.index(mode)
     accum_type = wp.vec4 if m == 0 else wp.float32
 
     @wp.kernel(module="unique", module_options=KERNEL_OPTIONS)
-    def voronoi_walk(
+    def voronoi_image(
         offset: int,
         cam: CameraParams,
         v: VoronoiData,
@@ -72,93 +78,55 @@ def voronoi_walk_kernel(mode: str) -> wp.Kernel:
         if wp.static(m == 1):
             total = -float(wp.inf)
         if t1 > t0:
-            p = o + d * t0
-            c = voronoi_locate(v, p, voronoi_seed(v, p))
+            p0 = o + d * t0
+            c = voronoi_seed(v, p0)
+            if wp.static(walk):
+                c = voronoi_locate(v, p0, c)
+            nseg = int(wp.ceil((t1 - t0) / mp.step))
+            nfull = int((t1 - t0) / mp.step)
             t = t0
+            t_out = t0
+            nxt = int(-1)
+            k = int(0)
             for _ in range(MAX_WALK):
-                t_out, nxt = cell_exit(v, c, o, d, t)
-                t_end = wp.min(t_out, t1)
-                chord = t_end - t
-                val = v.value[v.owner[c]]
+                # One segment: a cell's chord (walk) or a step (march), with the value that fills it.
+                seg = float(0.0)
+                val = float(0.0)
+                shortened = True
+                if wp.static(walk):
+                    t_out, nxt = cell_exit(v, c, o, d, t)
+                    seg = wp.min(t_out, t1) - t
+                    val = v.value[v.owner[c]]
+                else:
+                    if k >= nseg:
+                        break
+                    ts = t0 + (float(k) + js) * mp.step
+                    seg = mp.step
+                    shortened = k >= nfull
+                    if shortened:  # the last segment ends at the exit
+                        seg = t1 - (t0 + float(k) * mp.step)
+                        ts = t1 - (1.0 - js) * seg
+                    p = o + d * ts
+                    c = voronoi_locate(v, p, c)  # from the previous sample's cell: a step or two
+                    val = voronoi_value(v, c, p)
                 if wp.static(m == 0):
-                    e = segment_emission(tf, val, chord, True)
+                    e = segment_emission(tf, val, seg, shortened)
                     colour = colour + wp.vec3(e[0], e[1], e[2]) * trans
                     trans = trans * (1.0 - e[3])
                     if trans < mp.min_transmittance:
                         break
                 elif wp.static(m == 1):
-                    if chord > 0.0:
+                    if seg > 0.0:
                         total = wp.max(total, val)
                 else:
-                    total = total + val * chord
-                if t_out >= t1 or nxt < 0:
-                    break
-                t = t_out
-                c = nxt
-        if wp.static(m == 0):
-            accum[pid] = accum[pid] + wp.vec4(colour[0], colour[1], colour[2], 1.0 - trans)
-        else:
-            if t1 <= t0:
-                total = float(wp.nan)
-            accum[pid] = accum[pid] + total
-
-    return voronoi_walk
-
-
-MARCH_MODES = ("dvr", "mip", "projection")
-
-
-@kernel_factory(variants=product(MARCH_MODES))
-def voronoi_march_kernel(mode: str) -> wp.Kernel:
-    """Kernel ``(offset, cam, cells, tf, march, accum)`` marching the nearest or linear reconstruction (the
-    gradients in ``cells`` are zero for nearest): DVR, MIP or the line integral, midpoint rule."""
-    m = MARCH_MODES.index(mode)
-    accum_type = wp.vec4 if m == 0 else wp.float32
-
-    @wp.kernel(module="unique", module_options=KERNEL_OPTIONS)
-    def voronoi_march(
-        offset: int,
-        cam: CameraParams,
-        v: VoronoiData,
-        tf: TransferParams,
-        mp: MarchParams,
-        accum: wp.array(dtype=accum_type),
-    ):
-        pid = block_pixel(cam, wp.tid() + offset)
-        if pid < 0:
-            return
-        o, d, js = pixel_ray(cam, mp, pid)
-        t0, t1 = ray_box(o, d, v.lo, v.hi)
-        t0 = wp.max(t0, 0.0)
-        colour = wp.vec3(0.0)
-        trans = float(1.0)
-        total = float(0.0)
-        if wp.static(m == 1):
-            total = -float(wp.inf)
-        if t1 > t0:
-            dt = mp.step
-            nseg = int(wp.ceil((t1 - t0) / dt))
-            nfull = int((t1 - t0) / dt)
-            c = voronoi_seed(v, o + d * t0)
-            for k in range(nseg):
-                t = t0 + (float(k) + js) * dt
-                seg = dt
-                if k >= nfull:
-                    seg = t1 - (t0 + float(k) * dt)
-                    t = t1 - (1.0 - js) * seg
-                p = o + d * t
-                c = voronoi_locate(v, p, c)  # from the previous sample's cell: a step or two
-                val = voronoi_value(v, c, p)
-                if wp.static(m == 0):
-                    e = segment_emission(tf, val, seg, k >= nfull)
-                    colour = colour + wp.vec3(e[0], e[1], e[2]) * trans
-                    trans = trans * (1.0 - e[3])
-                    if trans < mp.min_transmittance:
-                        break
-                elif wp.static(m == 1):
-                    total = wp.max(total, val)
-                else:
                     total = total + val * seg
+                if wp.static(walk):
+                    if t_out >= t1 or nxt < 0:
+                        break
+                    t = t_out
+                    c = nxt
+                else:
+                    k = k + 1
         if wp.static(m == 0):
             accum[pid] = accum[pid] + wp.vec4(colour[0], colour[1], colour[2], 1.0 - trans)
         else:
@@ -166,4 +134,4 @@ def voronoi_march_kernel(mode: str) -> wp.Kernel:
                 total = float(wp.nan)
             accum[pid] = accum[pid] + total
 
-    return voronoi_march
+    return voronoi_image
