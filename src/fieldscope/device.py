@@ -37,6 +37,7 @@ _pool: ThreadPoolExecutor | None = None
 KERNEL_MODULES = (
     "fieldscope.render.integrators.grid_march",
     "fieldscope.render.integrators.projection",
+    "fieldscope.render.integrators.psea",
     "fieldscope.render.integrators.sph_march",
     "fieldscope.render.integrators.sph_stochastic",
     "fieldscope.render.integrators.sph_projection",

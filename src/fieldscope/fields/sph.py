@@ -275,6 +275,29 @@ class SphField(Field):
     def sample_positions(self) -> np.ndarray:
         return self.positions
 
+    def sheet(self):
+        """These dark-matter particles as a phase-space sheet (:class:`~fieldscope.fields.tetra.SheetField`,
+        built once): ordered onto their Lagrangian grid by ID (``id − 1 = (i n + j) n + k``; files without
+        IDs must store the particles in grid order), one mass per particle, the file's periodic box."""
+        from .tetra import SheetField, lagrangian_order
+
+        if "_sheet" not in self.__dict__:
+            ids = self.__dict__.get("ids")
+            order = np.arange(len(self.positions)) if ids is None else lagrangian_order(ids)
+            masses = np.asarray(self.masses, dtype=np.float64)
+            if not np.allclose(masses, masses[0], rtol=1e-6):
+                raise InvalidParameterError(f"{self.source or 'particles'}: a phase-space sheet needs equal masses")
+            box = None if self.box is None else float(self.box[0])
+            self._sheet = SheetField(
+                self.positions[order],
+                float(masses[0]),
+                box=box,
+                units={"length": self.length_units, "density": self.field_units.get("density", "")},
+                source=self.source,
+                meta={"part": self.part},
+            )
+        return self._sheet
+
     @property
     def moving_mesh(self) -> bool:
         """Whether these "particles" are the generators of a moving mesh's cells (Arepo gas: Masses and

@@ -250,7 +250,7 @@ def read_gadget_hdf5(
         if h is None and densities is not None:  # moving-mesh cells: how the run bounded its mesh
             config = dict(h5["Config"].attrs) if "Config" in h5 else {}
             meta["voronoi_boundary"] = "reflective" if any(k.startswith("REFLECTIVE_") for k in config) else None
-    return SphField(
+    particles = SphField(
         data["coordinates"],
         support,
         masses,
@@ -265,6 +265,8 @@ def read_gadget_hdf5(
         source=str(path),
         meta=meta,
     )
+    particles.ids = data.get("particleids")  # the Lagrangian grid of a phase-space sheet
+    return particles
 
 
 def _snapshot_pieces(path: Path, header: dict) -> list[Path]:

@@ -45,6 +45,8 @@ RENDERERS = {
     "projection": (tuple(sorted({k for k, _ in SAMPLERS})), ("mip", "projection", "slice")),
     # yt's convention for Voronoi cells: SPH particles with H = 2 (3V / 4π)^(1/3), for comparison.
     "sph-proxy": (("voronoi",), ("dvr", "mip", "projection", "slice")),
+    # Dark matter as a phase-space sheet (dm particles with IDs are tessellated on first use).
+    "psea": (("sheet", "sph"), ("projection",)),
 }
 
 #: Renderers a field kind prefers for a mode (before the first match in RENDERERS).
@@ -243,6 +245,8 @@ def render(
         field = field.voronoi()  # Arepo gas read as particles: its cells (framed and ranged as cells)
     elif chosen == "sph-proxy" and field.kind == "voronoi":
         field = field.as_particles()
+    elif chosen.startswith("psea") and field.kind == "sph":
+        field = field.sheet()
     scene = scene.resolved(field)
     r = scene.render
     name = r.renderer or default_renderer(field.kind, r.mode)
@@ -260,6 +264,8 @@ def render(
         # Piochowiak et al.'s "volume resampling" baseline: exact kernel-volume resampling, then the grid.
         field = _resampled(field, r.resample_grid, dev)
 
+    if field.kind == "sheet":
+        return _finish(scene, field, dev, name, load_seconds, auto_range, *_sheet_projection(scene, field, dev, film))
     key = field.sampler_key(r)
     evals = None  # per-pixel kernel evaluation counts, where the integrator counts them
     preprocessing = {}  # seconds of per-field and per-render preparation, where an integrator reports them
@@ -368,6 +374,20 @@ def _sph_projection(scene: Scene, field, dev: str, film: Film):
         num = project(field, scene.camera, r.width, r.height, dev, field.masses * field.particle_values(), r.preset)
         image = np.where(mass > 0, num / np.maximum(mass, 1e-38), np.nan)
     film.accum = wp.array(image.astype(np.float32).ravel(), dtype=wp.float32, device=dev)
+    film.frames = 1
+    return film, t0, c0
+
+
+def _sheet_projection(scene: Scene, field, dev: str, film: Film):
+    """Exact column density of a phase-space sheet: Σ ρ × chord over the tetrahedra each pixel ray crosses."""
+    from .integrators.psea import sheet_projection_kernel
+
+    r = scene.render
+    t0, c0 = time.perf_counter(), time.process_time()
+    cam = scene.camera.params(r.width, r.height)
+    film.accum = devices.scatter(
+        sheet_projection_kernel(), field.tet_count, [cam, field.device_data(dev)], r.width * r.height, dev
+    )
     film.frames = 1
     return film, t0, c0
 

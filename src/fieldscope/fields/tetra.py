@@ -1,0 +1,242 @@
+"""Dark-matter phase-space sheets: particles as the vertices of their initial Lagrangian grid, six tetrahedra per cube.
+
+N-body particles started on an N³ lattice stay the vertices of a mesh that never tears (Abel, Hahn & Kaehler
+2012, MNRAS 427, 61). Each Lagrangian cube (corners 0 = (0,0,0), 1 = (1,0,0), 2 = (1,1,0), 3 = (0,1,0),
+4 = (0,0,1), 5 = (1,0,1), 6 = (1,1,1), 7 = (0,1,1)) splits into the six tetrahedra of :data:`SPLIT`, a
+conforming split (opposite faces are cut alike, so neighbouring cubes share faces). Each tetrahedron carries
+a sixth of a particle's mass, so its density is ρ = m / (6 |V|); the density at a point is the sum over the
+tetrahedra containing it, and their count is the number of streams. Where the sheet folds a tetrahedron
+turns inside out (V changes sign) and at a caustic V → 0: the density is clamped at :data:`MAX_CONTRAST` ×
+the mean.
+
+The device keeps only the particle positions in grid order; a kernel builds a tetrahedron's corners from its
+index, unwrapping corners that straddle a periodic box relative to corner 0.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import warp as wp
+
+from ..errors import DataError
+from .base import Field
+
+#: The six tetrahedra of a Lagrangian cube, by corner (see the module docstring).
+SPLIT = ((0, 1, 3, 4), (1, 3, 4, 7), (1, 4, 5, 7), (1, 2, 5, 7), (1, 2, 3, 7), (2, 5, 6, 7))
+#: Corner k of a cube as its (i, j, k) offset.
+CORNERS = ((0, 0, 0), (1, 0, 0), (1, 1, 0), (0, 1, 0), (0, 0, 1), (1, 0, 1), (1, 1, 1), (0, 1, 1))
+#: Densities are clamped at this multiple of the mean (caustics, where a tetrahedron's volume vanishes).
+MAX_CONTRAST = 1.0e6
+
+
+@wp.func
+def split_corner(t: int, v: int) -> int:
+    """Corner of vertex ``v`` of tetrahedron ``t`` in :data:`SPLIT` (packed 3 bits per vertex)."""
+    code = int(0)
+    if t == 0:
+        code = 0 | (1 << 3) | (3 << 6) | (4 << 9)
+    elif t == 1:
+        code = 1 | (3 << 3) | (4 << 6) | (7 << 9)
+    elif t == 2:
+        code = 1 | (4 << 3) | (5 << 6) | (7 << 9)
+    elif t == 3:
+        code = 1 | (2 << 3) | (5 << 6) | (7 << 9)
+    elif t == 4:
+        code = 1 | (2 << 3) | (3 << 6) | (7 << 9)
+    else:
+        code = 2 | (5 << 3) | (6 << 6) | (7 << 9)
+    return (code >> (3 * v)) & 7
+
+
+@wp.struct
+class SheetData:
+    """Device-side sheet: particle positions in Lagrangian order (x slowest) and the lattice it came from."""
+
+    positions: wp.array(dtype=wp.vec3)
+    n: int  # particles per side
+    periodic: int
+    box: float
+    mass: float  # per tetrahedron
+    max_density: float
+    lo: wp.vec3
+    hi: wp.vec3
+
+
+@wp.func
+def sheet_particle(s: SheetData, i: int, j: int, k: int) -> int:
+    n = s.n
+    if s.periodic != 0:
+        i = i % n
+        j = j % n
+        k = k % n
+    return (i * n + j) * n + k
+
+
+@wp.func
+def corner_offset(c: int) -> wp.vec3i:
+    return wp.vec3i(int(c == 1 or c == 2 or c == 5 or c == 6), int(c == 2 or c == 3 or c == 6 or c == 7), int(c >= 4))
+
+
+@wp.func
+def tet_corner(s: SheetData, cube: wp.vec3i, c: int, origin: wp.vec3) -> wp.vec3:
+    """Corner ``c`` of a cube, unwrapped to lie within half a box of ``origin`` (corner 0)."""
+    off = corner_offset(c)
+    p = s.positions[sheet_particle(s, cube[0] + off[0], cube[1] + off[1], cube[2] + off[2])]
+    if s.periodic != 0:
+        d = p - origin
+        p = origin + d - s.box * wp.vec3(wp.round(d[0] / s.box), wp.round(d[1] / s.box), wp.round(d[2] / s.box))
+    return p
+
+
+@wp.func
+def sheet_cubes(s: SheetData) -> int:
+    """Lagrangian cubes: n³ on a periodic lattice, (n − 1)³ on an open one."""
+    m = s.n
+    if s.periodic == 0:
+        m = s.n - 1
+    return m * m * m
+
+
+@wp.func
+def tet_vertices(s: SheetData, tet: int):
+    """The four corners of tetrahedron ``tet`` (six per cube, cubes x slowest)."""
+    m = s.n
+    if s.periodic == 0:
+        m = s.n - 1
+    cube_id = tet // 6
+    t = tet % 6
+    cube = wp.vec3i(cube_id // (m * m), (cube_id // m) % m, cube_id % m)
+    origin = s.positions[sheet_particle(s, cube[0], cube[1], cube[2])]
+    a = tet_corner(s, cube, split_corner(t, 0), origin)
+    b = tet_corner(s, cube, split_corner(t, 1), origin)
+    c = tet_corner(s, cube, split_corner(t, 2), origin)
+    d = tet_corner(s, cube, split_corner(t, 3), origin)
+    return a, b, c, d
+
+
+@wp.func
+def tet_density(s: SheetData, a: wp.vec3, b: wp.vec3, c: wp.vec3, d: wp.vec3) -> float:
+    """ρ = m / |V| of a tetrahedron (m its sixth of a particle), clamped at caustics."""
+    volume = wp.abs(wp.dot(b - a, wp.cross(c - a, d - a))) / 6.0
+    return wp.min(s.mass / wp.max(volume, 1.0e-30), s.max_density)
+
+
+class SheetField(Field):
+    """Dark matter as a phase-space sheet.
+
+    Parameters
+    ----------
+    positions
+        ``(n³, 3)`` particle positions in Lagrangian grid order (x slowest, ``id − 1 = (i n + j) n + k``).
+    particle_mass
+        Mass of one particle; each tetrahedron carries a sixth of it.
+    box
+        Periodic box side, or ``None`` for an open lattice (n − 1 cubes per side).
+    """
+
+    kind = "sheet"
+
+    def __init__(self, positions, particle_mass: float, box: float | None = None, units: dict | None = None,
+                 source: str | None = None, meta: dict | None = None):  # fmt: skip
+        positions = np.asarray(positions, dtype=np.float64)
+        n = round(len(positions) ** (1.0 / 3.0))
+        if n < 2 or n**3 != len(positions) or positions.ndim != 2 or positions.shape[1] != 3:
+            raise DataError(f"a phase-space sheet needs n³ particles on a Lagrangian grid (got {len(positions)})")
+        if not np.all(np.isfinite(positions)):
+            raise DataError("dark-matter positions are not all finite")
+        if not particle_mass > 0:
+            raise DataError(f"particle mass must be positive (got {particle_mass})")
+        self.positions, self.n, self.box = positions, n, None if box is None else float(box)
+        self.particle_mass = float(particle_mass)
+        self.field_units = dict(units or {})
+        self.length_units = self.field_units.get("length", "")
+        self.name, self.units = "density", self.field_units.get("density", "")
+        self.source, self.meta = source, dict(meta or {})
+        cubes = n if self.box is not None else n - 1
+        self.tet_count = 6 * cubes**3
+        spacing = (self.box / n) if self.box is not None else float(np.ptp(positions, axis=0).max()) / (n - 1)
+        self.mean_density = self.particle_mass / spacing**3
+        if self.box is not None:
+            self.bounds = np.array([[0.0] * 3, [self.box] * 3])
+        else:
+            self.bounds = np.stack([positions.min(axis=0), positions.max(axis=0)])
+        self._device: dict = {}
+
+    def select(self, field: str | None):
+        if field not in (None, "density", "streams"):
+            from ..errors import FieldNotFoundError
+
+            raise FieldNotFoundError(f"{self.source or 'sheet'}: no field '{field}' (fields: density, streams)")
+        self.name = field or "density"
+        return self
+
+    def sample_values(self) -> np.ndarray:
+        return self.tet_densities()
+
+    def tet_densities(self) -> np.ndarray:
+        """Every tetrahedron's density (host, float64), clamped like the device's."""
+        a, b, c, d = (self.vertices[:, k] for k in range(4))
+        volume = np.abs(np.einsum("ij,ij->i", b - a, np.cross(c - a, d - a))) / 6.0
+        return np.minimum(self.particle_mass / 6.0 / np.maximum(volume, 1e-300), MAX_CONTRAST * self.mean_density)
+
+    @property
+    def vertices(self) -> np.ndarray:
+        """``(tets, 4, 3)`` corners, unwrapped (host; built on first use)."""
+        if "_vertices" not in self.__dict__:
+            n = self.n
+            m = n if self.box is not None else n - 1
+            grid = self.positions.reshape(n, n, n, 3)
+            i, j, k = np.meshgrid(np.arange(m), np.arange(m), np.arange(m), indexing="ij")
+            corners = np.stack([grid[(i + o[0]) % n, (j + o[1]) % n, (k + o[2]) % n] for o in CORNERS], axis=3)
+            corners = corners.reshape(-1, 8, 3)
+            if self.box is not None:
+                d = corners - corners[:, :1]
+                corners = corners[:, :1] + d - self.box * np.round(d / self.box)
+            self._vertices = corners[:, np.array(SPLIT)].reshape(-1, 4, 3)
+        return self._vertices
+
+    def default_unit_distance(self) -> float:
+        return float(np.ptp(self.bounds, axis=0).max()) / 16.0
+
+    def default_step(self) -> float:
+        return float(np.ptp(self.bounds, axis=0).max()) / 512.0
+
+    def device_bytes(self) -> int:
+        return len(self.positions) * 12
+
+    def device_data(self, device: str) -> SheetData:
+        if device not in self._device:
+            s = SheetData()
+            s.positions = wp.array(self.positions.astype(np.float32), dtype=wp.vec3, device=device)
+            s.n = self.n
+            s.periodic = int(self.box is not None)
+            s.box = float(self.box or 0.0)
+            s.mass = self.particle_mass / 6.0
+            s.max_density = float(MAX_CONTRAST * self.mean_density)
+            s.lo = wp.vec3(*map(float, self.bounds[0]))
+            s.hi = wp.vec3(*map(float, self.bounds[1]))
+            self._device[device] = s
+        return self._device[device]
+
+    def describe(self) -> dict:
+        return {
+            "kind": "sheet",
+            "particles": len(self.positions),
+            "lattice": self.n,
+            "tetrahedra": self.tet_count,
+            "particle_mass": self.particle_mass,
+            "box": self.box,
+            "bounds": [list(map(float, self.bounds[0])), list(map(float, self.bounds[1]))],
+            "length_units": self.length_units,
+            **self.meta,
+        }
+
+
+def lagrangian_order(ids: np.ndarray) -> np.ndarray:
+    """The permutation putting particles with IDs ``id − 1 = (i n + j) n + k`` into grid order."""
+    ids = np.asarray(ids, dtype=np.int64).ravel() - 1
+    n = len(ids)
+    order = np.argsort(ids, kind="stable")
+    if ids[order[0]] != 0 or not np.array_equal(ids[order], np.arange(n)):
+        raise DataError("particle IDs do not map to a Lagrangian grid (expected each of 1 … n³ once)")
+    return order

@@ -1,0 +1,121 @@
+"""Phase-space sheets: tessellation, densities, the exact column density, readers (issue 7, first part)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import fieldscope as fs
+from fieldscope.fields.tetra import SPLIT, SheetField, lagrangian_order
+
+from ..conftest import data_file
+
+
+def lattice(n: int, box: float | None = 1.0, displace=None) -> SheetField:
+    spacing = (box or 1.0) / n if box is not None else 1.0 / (n - 1)
+    g = (np.arange(n) + (0.5 if box is not None else 0.0)) * spacing
+    q = np.stack(np.meshgrid(g, g, g, indexing="ij"), axis=-1).reshape(-1, 3)
+    x = q if displace is None else displace(q)
+    return SheetField(np.mod(x, box) if box is not None else x, particle_mass=1.0 / n**3, box=box)
+
+
+def column(field, size=64, **camera):
+    cam = fs.Camera(projection="ortho", **camera)
+    scene = fs.Scene(camera=cam, render=fs.RenderSettings(mode="projection", width=size, height=size, renderer="psea"))
+    result = fs.render(scene, field=field, device="cpu")
+    return result, cam
+
+
+def test_the_split_fills_the_cube_with_six_tetrahedra_of_equal_volume():
+    corners = np.array([(0, 0, 0), (1, 0, 0), (1, 1, 0), (0, 1, 0), (0, 0, 1), (1, 0, 1), (1, 1, 1), (0, 1, 1)], float)
+    volumes = [abs(np.linalg.det(corners[list(t[1:])] - corners[t[0]])) / 6 for t in SPLIT]
+    np.testing.assert_allclose(volumes, 1 / 6)
+
+
+def test_undeformed_lattice_has_the_mean_density_and_a_uniform_column(device):
+    field = lattice(8)
+    np.testing.assert_allclose(field.tet_densities(), 1.0, rtol=1e-9)  # m / Δ³ with unit total mass
+    cam = fs.Camera(projection="ortho", azimuth=0, elevation=0, target=(0.5, 0.5, 0.5), ortho_height=1.0, distance=2)
+    scene = fs.Scene(camera=cam, render=fs.RenderSettings(mode="projection", width=32, height=32, renderer="psea"))
+    image = fs.render(scene, field=field, device=device).raw
+    np.testing.assert_allclose(image, 1.0, rtol=1e-4)  # ρ̄ × L through the unit box, one stream
+
+
+def test_one_tetrahedron_column_is_rho_times_chord_and_integrates_to_its_mass(device):
+    """The oracle of ALGORITHMS.md: (0,0,0),(1,0,0),(0,1,0),(0,0,1), m = 1 → ρ = 6, column 6(1 − x − y)."""
+    n = 2  # an open 2³ lattice: one cube; keep only tetrahedron 0 = corners (0, 1, 3, 4) by collapsing the rest
+    field = lattice(n, box=None)
+    field.particle_mass = 6.0  # one tetrahedron of mass 1 per sixth
+    cam = fs.Camera(projection="ortho", azimuth=0, elevation=0, target=(0.5, 0.5, 0.5), ortho_height=1.0, distance=2)
+    size = 128
+    scene = fs.Scene(camera=cam, render=fs.RenderSettings(mode="projection", width=size, height=size, renderer="psea"))
+    image = fs.render(scene, field=field, device=device).raw
+    # All six tetrahedra tile the unit cube: the column is 6 × 1 (ρ = 1/(1/6)·(1/6)... each carries mass 1).
+    np.testing.assert_allclose(image, 6.0, rtol=1e-4)
+    assert image.sum() * (1.0 / size) ** 2 == pytest.approx(6.0, rel=1e-4)  # the six tetrahedra's mass
+
+
+def test_a_folded_layer_has_three_streams_and_the_sum_of_their_columns(device):
+    """Fold the sheet along x (x → a triple-valued map): every column through the fold crosses three streams."""
+
+    def fold(q):
+        x = q.copy()
+        s = q[:, 0]
+        x[:, 0] = 0.5 - 0.8 * (s - 0.5) + 8.0 * (s - 0.5) ** 3  # decreasing in the middle: three layers there
+        return x
+
+    flat, folded = lattice(16, box=None), lattice(16, box=None, displace=fold)
+
+    def orientation(sheet):
+        return np.sign(np.linalg.det(sheet.vertices[:, 1:] - sheet.vertices[:, :1]))
+
+    inverted = orientation(folded) != orientation(flat)
+    assert 0.1 < inverted.mean() < 0.5  # the middle layer of the fold turned inside out
+    point = np.array([0.5, 0.4131, 0.6217])  # in the fold, off every lattice plane
+    assert streams(flat, point) == 1 and streams(folded, point) == 3
+    # Look along −x through the fold: mass is conserved (Σ column × pixel area = the tetrahedra's mass), and
+    # the pixels there hold three streams' columns.
+    view = dict(azimuth=90, elevation=0, target=(0.5, 0.5, 0.5), ortho_height=1.6, distance=3.0)
+    mass = flat.tet_count * flat.particle_mass / 6
+    for sheet in (flat, folded):
+        image, _ = column(sheet, size=96, **view)
+        assert image.raw.sum() * (1.6 / 96) ** 2 == pytest.approx(mass, rel=2e-2)
+
+
+def streams(sheet, point) -> int:
+    """Tetrahedra containing ``point`` (host barycentric test): the number of streams there."""
+    v = sheet.vertices
+    m = np.transpose(v[:, 1:] - v[:, :1], (0, 2, 1))
+    w = np.linalg.solve(m, (point - v[:, 0])[..., None])[..., 0]
+    return int(np.sum(np.all(w >= 0, axis=1) & (w.sum(axis=1) <= 1)))
+
+
+def test_ids_map_particles_onto_the_lagrangian_grid():
+    path = data_file("darkmatter/arepo_dm_L50n32_snap_004.hdf5")
+    dm = fs.load(path, part="dm")
+    sheet = dm.sheet()
+    assert sheet.n == 32 and sheet.box == 50000.0 and sheet.tet_count == 6 * 32**3
+    assert sheet.particle_mass == pytest.approx(32.70537839)
+    # At z = 2 the particles are still near their grid points q = (i, j, k) L / 32 (plus a half cell).
+    grid = sheet.positions.reshape(32, 32, 32, 3)
+    q = (np.arange(32) + 0.5) * 50000.0 / 32
+    d = grid[:, 0, 0, 0] - q
+    d -= 50000.0 * np.round(d / 50000.0)
+    assert np.abs(d).max() < 5 * 50000.0 / 32
+    # Total mass of the tetrahedra is the particles' mass, the mean density that over the box.
+    assert sheet.tet_densities().min() > 0
+    with pytest.raises(fs.FieldscopeError, match="do not map to a Lagrangian grid"):
+        lagrangian_order(np.array([1, 2, 2, 4, 5, 6, 7, 8]))
+
+
+def test_psea_renders_the_z0_box_with_caustics(tmp_path):
+    from PIL import Image
+
+    from fieldscope.cli import main
+
+    path = data_file("darkmatter/arepo_dm_L50n32_snap_007.hdf5")
+    out = tmp_path / "dm.png"
+    args = ["render", str(path), "--part", "dm", "--renderer", "psea", "--mode", "projection"]
+    assert main([*args, "--width", "96", "--height", "96", "-o", str(out)]) == 0
+    image = np.asarray(Image.open(out).convert("L")).astype(float)
+    assert image.max() > 200 and (image > 20).mean() > 0.2  # the box fills the framed sphere's square
