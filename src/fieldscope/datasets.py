@@ -169,6 +169,51 @@ def voronoi_cloud(n: int = 100_000, clumps: int = 12, background: float = 0.3, s
     )
 
 
+def sheet(n: int = 64, box: float = 100.0, growth: float = 1.0, gamma: float = 0.21, seed: int = 0):
+    """Dark matter as a phase-space sheet: a Zel'dovich-approximation box of n³ particles past shell crossing.
+
+    A Gaussian random field δ(k) with a ΛCDM-like spectrum P(k) ∝ k T(k)² (the BBKS transfer function,
+    Bardeen et al. 1986, shape parameter Γ = ``gamma`` h/Mpc; ``box`` in Mpc/h) is drawn on the Lagrangian
+    grid, smoothed over two cells; particles move by x = q + D ψ(q) with ψ(k) = i k δ(k) / k² (Zel'dovich
+    1970), D scaled so that the rms of δ is ``growth`` — past the first shell crossing (at D λ_max = 1), so
+    caustics and multi-stream regions form. Unit mean density; positions wrap into the periodic box.
+    """
+    from .fields.tetra import SheetField
+
+    rng = np.random.default_rng(seed)
+    k1 = 2.0 * np.pi * np.fft.fftfreq(n, d=box / n)
+    kz = 2.0 * np.pi * np.fft.rfftfreq(n, d=box / n)
+    kx, ky, kzz = np.meshgrid(k1, k1, kz, indexing="ij")
+    k2 = kx**2 + ky**2 + kzz**2
+    k = np.sqrt(k2)
+    q = np.maximum(k, 1e-30) / gamma
+    transfer = (
+        np.log(1 + 2.34 * q)
+        / (2.34 * q)
+        * (1 + 3.89 * q + (16.1 * q) ** 2 + (5.46 * q) ** 3 + (6.71 * q) ** 4) ** -0.25
+    )
+    # Smoothed over two grid cells: the lattice resolves the caustics the field makes.
+    amplitude = np.sqrt(k * transfer**2) * np.exp(-0.5 * k2 * (2.0 * box / n) ** 2)
+    amplitude[0, 0, 0] = 0.0
+    delta_k = np.fft.rfftn(rng.normal(size=(n, n, n))) * amplitude
+    delta = np.fft.irfftn(delta_k, s=(n, n, n), axes=(0, 1, 2))
+    delta_k *= growth / delta.std()
+    with np.errstate(invalid="ignore", divide="ignore"):
+        inv = np.where(k2 > 0, 1.0 / k2, 0.0)
+    psi = np.stack([np.fft.irfftn(1j * kk * delta_k * inv, s=(n, n, n), axes=(0, 1, 2)) for kk in (kx, ky, kzz)], axis=-1)
+    g = (np.arange(n) + 0.5) * box / n
+    grid = np.stack(np.meshgrid(g, g, g, indexing="ij"), axis=-1)
+    positions = np.mod(grid + psi, box).reshape(-1, 3)
+    return SheetField(
+        positions,
+        particle_mass=box**3 / n**3,
+        box=box,
+        units={"length": "Mpc/h", "density": "mean density"},
+        source="demo:sheet",
+        meta={"demo": "sheet", "n": n},
+    )
+
+
 #: The bubble's per-phase transfer functions (values are each phase's own density): a faint blue liquid
 #: whose density falling through one half (the bubble's surface, the container's walls) lights up, and an
 #: orange gas.
@@ -197,6 +242,7 @@ DEMOS = {
     "sph_clumps": sph_clumps,
     "bubble": bubble,
     "voronoi_cloud": voronoi_cloud,
+    "sheet": sheet,
 }
 DEFAULT_DEMO = "shells"
 

@@ -119,3 +119,28 @@ def test_psea_renders_the_z0_box_with_caustics(tmp_path):
     assert main([*args, "--width", "96", "--height", "96", "-o", str(out)]) == 0
     image = np.asarray(Image.open(out).convert("L")).astype(float)
     assert image.max() > 200 and (image > 20).mean() > 0.2  # the box fills the framed sphere's square
+
+
+def test_genetic_initial_conditions_are_a_nearly_uniform_sheet():
+    """genetIC's TIPSY ICs at z = 99, in Lagrangian order: one stream, densities within a few % of the mean."""
+    sheet = fs.load(data_file("darkmatter/genetic_32cube_z99.tipsy"), part="dm").sheet()
+    assert sheet.n == 32 and sheet.box == 1.0
+    rho = sheet.tet_densities() / sheet.mean_density
+    assert 0.8 < rho.min() and rho.max() < 1.25 and abs(np.mean(1 / rho) - 1) < 1e-3  # Σ volumes = the box
+
+
+def test_zeldovich_demo_has_caustics_and_keeps_its_mass(device):
+    from fieldscope.datasets import sheet
+
+    a, b = sheet(n=32), sheet(n=32)
+    np.testing.assert_array_equal(a.positions, b.positions)
+    v = a.vertices
+    inverted = np.linalg.det(v[:, 1:] - v[:, :1]) * np.linalg.det(
+        lattice(32).vertices[:, 1:] - lattice(32).vertices[:, :1]
+    )
+    assert (inverted < 0).mean() > 0.01  # shell crossing: folded tetrahedra
+    assert a.tet_densities().max() > 20 * a.mean_density  # caustics
+    cam = fs.Camera(projection="ortho", azimuth=0, elevation=0, target=(50.0,) * 3, ortho_height=100.0, distance=200.0)
+    scene = fs.Scene(camera=cam, render=fs.RenderSettings(mode="projection", width=128, height=128, renderer="psea"))
+    image = fs.render(scene, field=a, device=device).raw
+    assert image.mean() == pytest.approx(100.0, rel=3e-3)  # mean density × box depth (pixel-centre sampling)

@@ -288,8 +288,12 @@ class SphField(Field):
             if not np.allclose(masses, masses[0], rtol=1e-6):
                 raise InvalidParameterError(f"{self.source or 'particles'}: a phase-space sheet needs equal masses")
             box = None if self.box is None else float(self.box[0])
+            positions = self.positions[order]
+            if box is None and str(self.meta.get("format", "")).startswith("tipsy"):
+                # TIPSY cosmological runs live in a periodic unit box centred on the origin.
+                positions, box = np.mod(positions + 0.5, 1.0), 1.0
             self._sheet = SheetField(
-                self.positions[order],
+                positions,
                 float(masses[0]),
                 box=box,
                 units={"length": self.length_units, "density": self.field_units.get("density", "")},
