@@ -200,7 +200,8 @@ def sheet(n: int = 64, box: float = 100.0, growth: float = 1.0, gamma: float = 0
     delta_k *= growth / delta.std()
     with np.errstate(invalid="ignore", divide="ignore"):
         inv = np.where(k2 > 0, 1.0 / k2, 0.0)
-    psi = np.stack([np.fft.irfftn(1j * kk * delta_k * inv, s=(n, n, n), axes=(0, 1, 2)) for kk in (kx, ky, kzz)], axis=-1)
+    psi = [np.fft.irfftn(1j * kk * delta_k * inv, s=(n, n, n), axes=(0, 1, 2)) for kk in (kx, ky, kzz)]
+    psi = np.stack(psi, axis=-1)
     g = (np.arange(n) + 0.5) * box / n
     grid = np.stack(np.meshgrid(g, g, g, indexing="ij"), axis=-1)
     positions = np.mod(grid + psi, box).reshape(-1, 3)
