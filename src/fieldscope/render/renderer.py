@@ -59,7 +59,9 @@ def default_renderer(kind: str, mode: str) -> str:
     for name, (kinds, modes) in RENDERERS.items():
         if kind in kinds and mode in modes:
             return name
-    raise InvalidParameterError(f"no renderer draws '{mode}' images of {kind} fields yet")
+    modes = sorted({m for kinds, ms in RENDERERS.values() if kind in kinds for m in ms})
+    hint = f" (use --mode {' or '.join(modes)})" if modes else ""
+    raise InvalidParameterError(f"no renderer draws '{mode}' images of {kind} fields yet{hint}")
 
 
 _FIELD_CACHE: dict[str, object] = {}
