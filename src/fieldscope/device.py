@@ -44,6 +44,7 @@ KERNEL_MODULES = (
     "fieldscope.render.integrators.voronoi_march",
     "fieldscope.resample.points",
     "fieldscope.resample.sph_grid",
+    "fieldscope.resample.voronoi_grid",
     "fieldscope.sph.importance",
     "fieldscope.sph.pyramid",
 )

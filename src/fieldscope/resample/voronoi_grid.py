@@ -4,22 +4,23 @@
 centre. ``mean`` (mass-conserving) averages the nearest-cell field over :data:`SUBSAMPLES`³ stratified
 points per voxel, so each voxel holds the volume-weighted mean of the cells that overlap it; for density
 that is mass per voxel volume, and the grid's mass converges to the cells' (∫ρ over the tessellation) as
-the voxels shrink or the subsamples grow.
+the voxels shrink or the subsamples grow. One grid row runs per thread, each sample located by a greedy
+walk from the previous one's cell.
 """
 
-from __future__ import annotations
+# No "from __future__ import annotations": Warp evaluates kernel annotations, closures included.
 
 import numpy as np
+import warp as wp
 
 from .. import device as devices
+from ..device import KERNEL_OPTIONS, kernel_factory
 from ..errors import InvalidParameterError
-from .points import sample_points
+from ..fields.voronoi import VoronoiData, voronoi_locate, voronoi_seed, voronoi_value
 from .sph_grid import grid_geometry
 
 #: Subsamples per voxel side for the mass-conserving mean.
 SUBSAMPLES = 3
-#: Most points sampled in one launch.
-CHUNK = 1 << 22
 
 METHODS = ("nearest", "linear", "mean")
 
@@ -35,14 +36,11 @@ def resample(field, n: int, method: str = "nearest", device: str = "auto", bound
     origin, voxel, dims = grid_geometry(np.asarray(field.bounds if bounds is None else bounds), n)
     linear = method == "linear"
     data = field.device_data(dev, linear)
-    key = ("voronoi", "linear" if linear else "nearest")
-    offsets = [0.5] if method != "mean" else list((np.arange(SUBSAMPLES) + 0.5) / SUBSAMPLES)
-    values = np.zeros(dims, dtype=np.float64)
-    for ox in offsets:
-        for oy in offsets:
-            for oz in offsets:
-                values += _sample_grid(key, data, origin, voxel, dims, (ox, oy, oz), dev)
-    values /= len(offsets) ** 3
+    sub = SUBSAMPLES if method == "mean" else 1
+    out = wp.zeros(int(np.prod(dims)), dtype=wp.float32, device=dev)
+    args = [data, wp.vec3(*map(float, origin)), float(voxel), wp.vec3i(*dims), sub, out]
+    devices.launch(voronoi_rows_kernel(), dims[0] * dims[1], args, dev)
+    values = out.numpy().reshape(dims)
     return GridField(
         values.astype(np.float32),
         spacing=(voxel,) * 3,
@@ -55,18 +53,39 @@ def resample(field, n: int, method: str = "nearest", device: str = "auto", bound
     )
 
 
-def _sample_grid(key, data, origin, voxel, dims, offset, dev) -> np.ndarray:
-    """The field at ``origin + (index + offset) · voxel`` over the grid, x slowest (chunked launches)."""
-    nx, ny, nz = dims
-    out = np.empty(nx * ny * nz)
-    plane = ny * nz
-    j, k = np.meshgrid(np.arange(ny), np.arange(nz), indexing="ij")
-    yz = np.stack([(j.ravel() + offset[1]) * voxel, (k.ravel() + offset[2]) * voxel], axis=1) + origin[1:]
-    rows = max(1, CHUNK // plane)
-    for x0 in range(0, nx, rows):
-        xs = np.arange(x0, min(nx, x0 + rows))
-        pts = np.empty((len(xs) * plane, 3))
-        pts[:, 0] = np.repeat(origin[0] + (xs + offset[0]) * voxel, plane)
-        pts[:, 1:] = np.tile(yz, (len(xs), 1))
-        out[x0 * plane : (x0 + len(xs)) * plane] = sample_points(key, data, pts, dev)
-    return out.reshape(dims)
+@kernel_factory(variants=lambda: [()])
+def voronoi_rows_kernel() -> wp.Kernel:
+    """Kernel ``(offset, cells, origin, voxel, dims, sub, out)``: one grid row along z per thread, each voxel
+    the mean of sub³ stratified samples, every sample located from the previous one's cell."""
+
+    @wp.kernel(module="unique", module_options=KERNEL_OPTIONS)
+    def voronoi_rows(
+        offset: int,
+        v: VoronoiData,
+        origin: wp.vec3,
+        voxel: float,
+        dims: wp.vec3i,
+        sub: int,
+        out: wp.array(dtype=wp.float32),
+    ):
+        row = wp.tid() + offset
+        i = row // dims[1]
+        j = row % dims[1]
+        inv = 1.0 / float(sub)
+        c = voronoi_seed(v, origin + wp.vec3(float(i), float(j), 0.0) * voxel)
+        for k in range(dims[2]):
+            total = float(0.0)
+            for a in range(sub):
+                for b in range(sub):
+                    for s in range(sub):
+                        q = wp.vec3(
+                            float(i) + (float(a) + 0.5) * inv,
+                            float(j) + (float(b) + 0.5) * inv,
+                            float(k) + (float(s) + 0.5) * inv,
+                        )
+                        p = origin + q * voxel
+                        c = voronoi_locate(v, p, c)
+                        total = total + voronoi_value(v, c, p)
+            out[row * dims[2] + k] = total * inv * inv * inv
+
+    return voronoi_rows
