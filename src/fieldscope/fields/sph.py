@@ -167,6 +167,8 @@ class SphField(Field):
         of the selected field, as for every field kind.
     box
         Periodic box size (3,) or ``None``.
+    ids
+        Particle IDs (``(n,)``), where the file has them: they place dark matter on its Lagrangian grid.
     """
 
     kind = "sph"
@@ -187,6 +189,7 @@ class SphField(Field):
         part="gas",
         source=None,
         meta=None,
+        ids=None,
     ):
         positions = np.asarray(positions)
         n = len(positions)
@@ -228,6 +231,7 @@ class SphField(Field):
         self.part = part
         self.source = source
         self.meta = meta
+        self.ids = None if ids is None else np.asarray(ids)
         lo = (positions - support[:, None]).min(axis=0)
         hi = (positions + support[:, None]).max(axis=0)
         self.bounds = np.stack([lo, hi]).astype(np.float64)
@@ -282,8 +286,7 @@ class SphField(Field):
         from .tetra import SheetField, lagrangian_order
 
         if "_sheet" not in self.__dict__:
-            ids = self.__dict__.get("ids")
-            order = np.arange(len(self.positions)) if ids is None else lagrangian_order(ids)
+            order = np.arange(len(self.positions)) if self.ids is None else lagrangian_order(self.ids)
             masses = np.asarray(self.masses, dtype=np.float64)
             if not np.allclose(masses, masses[0], rtol=1e-6):
                 raise InvalidParameterError(f"{self.source or 'particles'}: a phase-space sheet needs equal masses")

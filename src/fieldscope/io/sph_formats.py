@@ -126,10 +126,9 @@ def _header_units(header: dict) -> tuple[dict, float, float, bool]:
     redshift = attr("Redshift", default=0.0)
     cosmological = redshift > 0 and h != 1.0
     name = next((n for n, cm in _LENGTHS if abs(length_cm / cm - 1) < 1e-3), None)
-    if name is None and length_cm != 3.085678e21:  # code units (test problems such as Noh)
+    if name is None:  # code units (test problems such as Noh)
         code = {k: "code" for k in ("length", "masses", "density", "smoothing_length", "internal_energy")}
         return {**GADGET_UNITS, **code}, a, h, False
-    name = name or "kpc"
     length = f"c{name}/h" if cosmological else name
     mass = "1e10 Msun/h" if cosmological else "1e10 Msun"
     units = {**GADGET_UNITS, "length": length, "smoothing_length": length, "masses": mass}
@@ -250,7 +249,7 @@ def read_gadget_hdf5(
         if h is None and densities is not None:  # moving-mesh cells: how the run bounded its mesh
             config = dict(h5["Config"].attrs) if "Config" in h5 else {}
             meta["voronoi_boundary"] = "reflective" if any(k.startswith("REFLECTIVE_") for k in config) else None
-    particles = SphField(
+    return SphField(
         data["coordinates"],
         support,
         masses,
@@ -264,9 +263,8 @@ def read_gadget_hdf5(
         part=part,
         source=str(path),
         meta=meta,
+        ids=data.get("particleids"),
     )
-    particles.ids = data.get("particleids")  # the Lagrangian grid of a phase-space sheet
-    return particles
 
 
 def _snapshot_pieces(path: Path, header: dict) -> list[Path]:

@@ -208,7 +208,6 @@ def resample(field, n: int, method: str = "exact", device: str = "auto", bounds=
     volume) or the mass-weighted mean of an attribute for ``exact``; the SPH interpolant at voxel centres
     for ``point``.
     """
-    from ..fields.grid import GridField
 
     dev = devices.resolve(device)
     origin, voxel, dims = grid_geometry(np.asarray(field.bounds if bounds is None else bounds), n)
@@ -226,6 +225,13 @@ def resample(field, n: int, method: str = "exact", device: str = "auto", bounds=
                 values = np.where(mass > 0, weighted / mass, 0.0)
     else:
         raise InvalidParameterError(f"unknown resampling method '{method}' (use exact or point)")
+    return resampled_grid(values, origin, voxel, field, method)
+
+
+def resampled_grid(values: np.ndarray, origin, voxel: float, field, method: str):
+    """The :class:`~fieldscope.fields.grid.GridField` holding ``field`` resampled by ``method``."""
+    from ..fields.grid import GridField
+
     return GridField(
         values.astype(np.float32, copy=False),
         spacing=(voxel,) * 3,

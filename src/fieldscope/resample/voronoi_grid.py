@@ -17,7 +17,7 @@ from .. import device as devices
 from ..device import KERNEL_OPTIONS, kernel_factory
 from ..errors import InvalidParameterError
 from ..fields.voronoi import VoronoiData, voronoi_locate, voronoi_seed, voronoi_value
-from .sph_grid import grid_geometry
+from .sph_grid import grid_geometry, resampled_grid
 
 #: Subsamples per voxel side for the mass-conserving mean.
 SUBSAMPLES = 3
@@ -28,8 +28,6 @@ METHODS = ("nearest", "linear", "mean")
 def resample(field, n: int, method: str = "nearest", device: str = "auto", bounds=None):
     """Resample a :class:`~fieldscope.fields.voronoi.VoronoiField` onto ``n`` voxels along its longest side;
     a :class:`~fieldscope.fields.grid.GridField` of the selected field."""
-    from ..fields.grid import GridField
-
     if method not in METHODS:
         raise InvalidParameterError(f"unknown Voronoi resampling method '{method}' (use {', '.join(METHODS)})")
     dev = devices.resolve(device)
@@ -41,16 +39,7 @@ def resample(field, n: int, method: str = "nearest", device: str = "auto", bound
     args = [data, wp.vec3(*map(float, origin)), float(voxel), wp.vec3i(*dims), sub, out]
     devices.launch(voronoi_rows_kernel(), dims[0] * dims[1], args, dev)
     values = out.numpy().reshape(dims)
-    return GridField(
-        values.astype(np.float32),
-        spacing=(voxel,) * 3,
-        origin=origin,
-        name=field.name,
-        units=field.units,
-        length_units=field.length_units,
-        source=field.source,
-        meta={"resampled": method, "from": "voronoi"},
-    )
+    return resampled_grid(values, origin, voxel, field, method)
 
 
 @kernel_factory(variants=lambda: [()])
