@@ -69,6 +69,12 @@ class RenderSettings(BaseModel):
     skip_empty: bool = True
     resample_grid: int = Field(256, ge=8, le=4096)
     min_transmittance: float = Field(1e-4, ge=0, lt=1)
+    # Phase-space sheets (renderer "psea", Kaehler 2018): events kept per pixel, log-depth slices for the
+    # rest, coarser Lagrangian grids for blocks whose cubes are under a pixel, per-tile block culling.
+    k: int = Field(16, ge=1, le=1024)
+    voxel_slices: int = Field(32, ge=1, le=4096)
+    lod: bool = True
+    cull: bool = True
     slice_axis: Literal["x", "y", "z"] = "z"
     slice_position: float | None = None
     background: tuple[float, float, float] = (0.0, 0.0, 0.0)

@@ -64,6 +64,7 @@ class SheetData:
 
 @wp.func
 def sheet_particle(s: SheetData, i: int, j: int, k: int) -> int:
+    """Index of lattice particle (i, j, k), wrapped on a periodic lattice."""
     n = s.n
     if s.periodic != 0:
         i = i % n
@@ -78,10 +79,8 @@ def corner_offset(c: int) -> wp.vec3i:
 
 
 @wp.func
-def tet_corner(s: SheetData, cube: wp.vec3i, c: int, origin: wp.vec3) -> wp.vec3:
-    """Corner ``c`` of a cube, unwrapped to lie within half a box of ``origin`` (corner 0)."""
-    off = corner_offset(c)
-    p = s.positions[sheet_particle(s, cube[0] + off[0], cube[1] + off[1], cube[2] + off[2])]
+def periodic_near(s: SheetData, p: wp.vec3, origin: wp.vec3) -> wp.vec3:
+    """The periodic image of ``p`` within half a box of ``origin`` (``p`` itself on an open lattice)."""
     if s.periodic != 0:
         d = p - origin
         p = origin + d - s.box * wp.vec3(wp.round(d[0] / s.box), wp.round(d[1] / s.box), wp.round(d[2] / s.box))
@@ -90,35 +89,39 @@ def tet_corner(s: SheetData, cube: wp.vec3i, c: int, origin: wp.vec3) -> wp.vec3
 
 @wp.func
 def sheet_cubes(s: SheetData) -> int:
-    """Lagrangian cubes: n³ on a periodic lattice, (n − 1)³ on an open one."""
+    """Lagrangian cubes per side: n on a periodic lattice, n − 1 on an open one."""
     m = s.n
     if s.periodic == 0:
         m = s.n - 1
-    return m * m * m
+    return m
 
 
 @wp.func
-def tet_vertices(s: SheetData, tet: int):
-    """The four corners of tetrahedron ``tet`` (six per cube, cubes x slowest)."""
-    m = s.n
-    if s.periodic == 0:
-        m = s.n - 1
-    cube_id = tet // 6
-    t = tet % 6
-    cube = wp.vec3i(cube_id // (m * m), (cube_id // m) % m, cube_id % m)
-    origin = s.positions[sheet_particle(s, cube[0], cube[1], cube[2])]
-    a = tet_corner(s, cube, split_corner(t, 0), origin)
-    b = tet_corner(s, cube, split_corner(t, 1), origin)
-    c = tet_corner(s, cube, split_corner(t, 2), origin)
-    d = tet_corner(s, cube, split_corner(t, 3), origin)
+def sheet_corner(s: SheetData, cube: wp.vec3i, stride: int, c: int) -> int:
+    off = corner_offset(c) * stride
+    return sheet_particle(s, cube[0] + off[0], cube[1] + off[1], cube[2] + off[2])
+
+
+@wp.func
+def cube_tet(s: SheetData, cube: wp.vec3i, stride: int, t: int, frame: wp.vec3):
+    """The four corners of tetrahedron ``t`` (0–5, :data:`SPLIT`) of the cube of side ``stride`` whose
+    corner 0 is particle ``cube``, unwrapped around that corner and placed within half a box of ``frame``.
+
+    ``stride`` > 1 is the level of detail of Kaehler 2018: the cube spans stride³ Lagrangian cells.
+    """
+    origin = periodic_near(s, s.positions[sheet_particle(s, cube[0], cube[1], cube[2])], frame)
+    a = periodic_near(s, s.positions[sheet_corner(s, cube, stride, split_corner(t, 0))], origin)
+    b = periodic_near(s, s.positions[sheet_corner(s, cube, stride, split_corner(t, 1))], origin)
+    c = periodic_near(s, s.positions[sheet_corner(s, cube, stride, split_corner(t, 2))], origin)
+    d = periodic_near(s, s.positions[sheet_corner(s, cube, stride, split_corner(t, 3))], origin)
     return a, b, c, d
 
 
 @wp.func
-def tet_density(s: SheetData, a: wp.vec3, b: wp.vec3, c: wp.vec3, d: wp.vec3) -> float:
-    """ρ = m / |V| of a tetrahedron (m its sixth of a particle), clamped at caustics."""
+def tet_density(s: SheetData, mass: float, a: wp.vec3, b: wp.vec3, c: wp.vec3, d: wp.vec3) -> float:
+    """ρ = m / |V| of a tetrahedron of mass ``m``, clamped at caustics (|V| → 0)."""
     volume = wp.abs(wp.dot(b - a, wp.cross(c - a, d - a))) / 6.0
-    return wp.min(s.mass / wp.max(volume, 1.0e-30), s.max_density)
+    return wp.min(mass / wp.max(volume, 1.0e-30), s.max_density)
 
 
 class SheetField(Field):

@@ -175,12 +175,16 @@ def read_gadget_hdf5(
     """
     import h5py
 
+    asked = part
     part, index = _part_index(part)
     try:
         h5 = h5py.File(path, "r")
     except OSError as e:
         raise DataError(f"{path}: cannot open HDF5 file ({e})") from None
     with h5:
+        if asked is None and "PartType0" not in h5:
+            # No gas (a dark-matter-only run): the first particle type the file has.
+            part, index = next(((n, i) for n, i in PART_TYPES.items() if f"PartType{i}" in h5), (part, index))
         group = f"PartType{index}"
         present = [k for k in h5 if k.startswith("PartType")]
         if group not in h5:

@@ -45,8 +45,10 @@ RENDERERS = {
     "projection": (tuple(sorted({k for k, _ in SAMPLERS})), ("mip", "projection", "slice")),
     # yt's convention for Voronoi cells: SPH particles with H = 2 (3V / 4π)^(1/3), for comparison.
     "sph-proxy": (("voronoi",), ("dvr", "mip", "projection", "slice")),
-    # Dark matter as a phase-space sheet (dm particles with IDs are tessellated on first use).
-    "psea": (("sheet", "sph"), ("projection",)),
+    # Dark matter as a phase-space sheet (dm particles with IDs are tessellated on first use): Kaehler's
+    # k-buffer + log-depth slices, and the exact reference that sorts every event.
+    "psea": (("sheet", "sph"), ("dvr", "projection")),
+    "psea-exact": (("sheet", "sph"), ("dvr", "projection")),
 }
 
 #: Renderers a field kind prefers for a mode (before the first match in RENDERERS).
@@ -235,12 +237,15 @@ def render(
     dev = devices.resolve(device)
     check_size(scene.render.width, scene.render.height, 4 if scene.render.mode == "dvr" else 1, dev)
     t_load = time.perf_counter()
+    chosen = scene.render.renderer or ""
     if field is None:
-        field = load_field(scene.data)
+        source = scene.data
+        if chosen.startswith("psea") and source.path and source.part is None:
+            source = source.model_copy(update=dict(part="dm"))  # phase-space sheets are dark matter
+        field = load_field(source)
     load_seconds = time.perf_counter() - t_load
     check_memory(field.device_bytes(), dev, f"{field.kind} field '{field.name}'")
     auto_range = (scene.transfer.vmin is None, scene.transfer.vmax is None)
-    chosen = scene.render.renderer or ""
     if not chosen and getattr(field, "moving_mesh", False):
         chosen = "voronoi-nearest" if scene.render.mode == "slice" else "voronoi-walk"  # Arepo gas: its cells
     if chosen.startswith("voronoi-") and field.kind == "sph":
@@ -267,7 +272,10 @@ def render(
         field = _resampled(field, r.resample_grid, dev)
 
     if field.kind == "sheet":
-        return _finish(scene, field, dev, name, load_seconds, auto_range, *_sheet_projection(scene, field, dev, film))
+        film, t0, c0, extra = _sheet_frame(scene, field, dev, film, name, progress)
+        result = _finish(scene, field, dev, name, load_seconds, auto_range, film, t0, c0)
+        result.extra.update(extra)
+        return result
     key = field.sampler_key(r)
     evals = None  # per-pixel kernel evaluation counts, where the integrator counts them
     preprocessing = {}  # seconds of per-field and per-render preparation, where an integrator reports them
@@ -380,18 +388,34 @@ def _sph_projection(scene: Scene, field, dev: str, film: Film):
     return film, t0, c0
 
 
-def _sheet_projection(scene: Scene, field, dev: str, film: Film):
-    """Exact column density of a phase-space sheet: Σ ρ × chord over the tetrahedra each pixel ray crosses."""
-    from .integrators.psea import sheet_projection_kernel
+def _sheet_frame(scene: Scene, field, dev: str, film: Film, name: str, progress: bool):
+    """A phase-space sheet image (:mod:`.integrators.psea_plan`): the exact column density, Kaehler's
+    k-buffer + log-depth slices (``psea``) or every event sorted (``psea-exact``, never coarsened)."""
+    from .integrators import psea_plan
 
     r = scene.render
     t0, c0 = time.perf_counter(), time.process_time()
     cam = scene.camera.params(r.width, r.height)
-    film.accum = devices.scatter(
-        sheet_projection_kernel(), field.tet_count, [cam, field.device_data(dev)], r.width * r.height, dev
-    )
+    streams = field.name == "streams"
+    p = psea_plan.plan(field, cam, r.width, r.height, dev, cull=r.cull, lod=r.lod and name == "psea")
+    extra = {"block_pairs": len(p.pair_tile), "coarse_blocks": int((p.inst_stride > 1).sum())}
+    if r.mode == "projection":
+        film.accum = psea_plan.column(field, cam, p, dev, streams)
+    elif name == "psea":
+        tf = scene.transfer.params(dev, step=r.step)
+        psea_plan.kbuffer(field, cam, p, dev, tf, _march_params(scene, 0), film.accum, r.k, r.voxel_slices, streams)
+        extra.update(k=r.k, voxel_slices=r.voxel_slices)
+    else:
+        tf = scene.transfer.params(dev, step=r.step)
+        bar = tqdm(total=100, desc="sorting events", unit="%", disable=not progress, leave=False)
+
+        def advance(done: float) -> None:
+            bar.update(round(100 * done) - bar.n)
+
+        extra["events"] = psea_plan.exact(field, cam, p, dev, tf, _march_params(scene, 0), film.accum, streams, advance)
+        bar.close()
     film.frames = 1
-    return film, t0, c0
+    return film, t0, c0, extra
 
 
 def _finish(scene, field, dev, name, load_seconds, auto_range, film, t0, c0) -> RenderResult:

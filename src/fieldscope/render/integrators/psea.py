@@ -1,23 +1,81 @@
-"""Phase-space sheet images (Kaehler 2018; Abel, Hahn & Kaehler 2012): tetrahedra scattered onto the image.
+"""Phase-space sheet images (Kaehler 2018; Abel, Hahn & Kaehler 2012): tetrahedra rasterised tile by tile.
 
-``projection`` is the exact column density of the sheet, PSI-style: every tetrahedron visits the pixels its
-projection covers and adds ρ × the length of the pixel's ray inside it — the ray clipped by the
-tetrahedron's four face planes (and, in a periodic box, by the box, drawing the images of tetrahedra that
-cross its faces) — so each pixel holds Σ ρ_t · chord_t exactly, however many streams overlap.
-On the CPU each thread adds into its own copy of the image (``device.scatter``).
+Every tetrahedron a pixel's ray crosses gives an *entry event* (+ρ at depth t_in) and an *exit event*
+(−ρ at t_out); between events the density along the ray is the running sum of their values, so the ray's
+integral is exact, however many streams overlap. One rasteriser (:func:`sheet_raster_kernel`) walks the
+work list of a frame — (tile, block) pairs from :mod:`.psea_plan` — and hands each (pixel, event pair) to
+one of four actions:
+
+``column``
+    the exact column density Σ ρ × chord (PSI-style additive projection);
+``kbuffer``
+    Kaehler's single pass: each event goes into the pixel's k-buffer of the k nearest events by 64-bit
+    atomic minimum (depth bits high, ±ρ bits low); an event pushed out of it goes to a viewport-aligned grid
+    of logarithmic depth slices, as D_s += v and P_s += v (z_{s+1} − z), so the grid carries its exact
+    share of the optical depth; :func:`kbuffer_resolve_kernel` composites the k events, then the slices;
+``count`` and ``fill``
+    the exact reference (``psea-exact``): count every pixel's events, then write them all into per-pixel
+    lists, which :func:`exact_resolve_kernel` sorts and composites exactly.
+
+A tetrahedron is clipped by its four face planes and, in a periodic box, by the box (the plan draws the
+periodic images of blocks that cross its faces). On the CPU each work unit is one whole tile, so no two
+threads touch a pixel and Warp's CPU atomics (plain read–modify–writes) are safe; on CUDA the units are
+(tile, block) pairs spread over many threads and the atomics are real.
 """
 
 # No "from __future__ import annotations": Warp evaluates kernel annotations, closures included.
 
 import warp as wp
 
-from ...device import KERNEL_OPTIONS, kernel_factory
-from ...fields.tetra import SheetData, sheet_cubes, tet_density, tet_vertices
+from ...device import KERNEL_OPTIONS, kernel_factory, product
+from ...fields.tetra import SheetData, cube_tet, periodic_near, sheet_corner, sheet_cubes, sheet_particle
+from ...fields.tetra import tet_density
 from ..camera import CameraParams, generate_ray
-from .common import ray_box
+from ..transfer import TransferParams, segment_emission
+from .common import MarchParams, block_pixel, ray_box
 
 #: Offset of the sampled ray from the pixel centre, in pixels (an irrational-looking fraction).
 RAY_NUDGE = 0.000731
+#: Image tiles are TILE × TILE pixels.
+TILE = 32
+#: Lagrangian cubes per block side (Kaehler 2018 culls 8³-cell blocks against each tile).
+BLOCK = 8
+#: An empty k-buffer slot (larger than every event key).
+EMPTY = wp.constant(wp.int64(0x7FFFFFFFFFFFFFFF))
+ACTIONS = ("column", "kbuffer", "count", "fill")
+
+
+@wp.struct
+class WorkList:
+    """One frame's rasterisation work: block instances, (tile, instance) pairs by tile, and work units."""
+
+    inst_block: wp.array(dtype=int)
+    inst_stride: wp.array(dtype=int)  # level of detail: the block's cubes span stride³ cells
+    inst_shift: wp.array(dtype=wp.vec3)  # periodic image offset
+    pair_inst: wp.array(dtype=int)
+    pair_tile: wp.array(dtype=int)
+    unit_start: wp.array(dtype=int)  # a unit is a range of pairs ...
+    unit_end: wp.array(dtype=int)
+    split: int  # ... worked on by `split` threads (1 on the CPU, whose units are whole tiles)
+    blocks: int  # blocks per side
+    tiles_x: int
+
+
+@wp.struct
+class EventTargets:
+    """Where events go: one action's buffers (the others are empty)."""
+
+    column: wp.array(dtype=wp.float32)
+    slots: wp.array(dtype=wp.int64)  # k per pixel, sorted, EMPTY-filled
+    k: int
+    d_sum: wp.array(dtype=wp.float64)  # per pixel and slice: Σ v of evicted events ...
+    p_sum: wp.array(dtype=wp.float64)  # ... and Σ v (z_{s+1} − z)
+    slices: int
+    z_near: float
+    log_ratio: float  # ln(z_far / z_near)
+    count: wp.array(dtype=wp.int32)  # events per pixel (count) or the next free list entry (fill)
+    events: wp.array(dtype=wp.int64)
+    streams: int  # 1: every tetrahedron counts 1 (stream count) instead of ρ
 
 
 @wp.func
@@ -50,17 +108,6 @@ def tet_interval(o: wp.vec3, d: wp.vec3, a: wp.vec3, b: wp.vec3, c: wp.vec3, e: 
 
 
 @wp.func
-def image_shift(lo: float, hi: float, box: float) -> float:
-    """The periodic shift that brings the part of a tetrahedron beyond a box face back inside (0 if none)."""
-    shift = float(0.0)
-    if hi > box:
-        shift = -box
-    elif lo < 0.0:
-        shift = box
-    return shift
-
-
-@wp.func
 def to_pixel(cam: CameraParams, p: wp.vec3) -> wp.vec3:
     """Image position (x, y in pixels from the top-left) and depth along the view of point ``p``."""
     q = p - cam.eye
@@ -75,47 +122,118 @@ def to_pixel(cam: CameraParams, p: wp.vec3) -> wp.vec3:
     return wp.vec3(x, y, z)
 
 
-@kernel_factory(variants=lambda: [()])
-def sheet_projection_kernel() -> wp.Kernel:
-    """Kernel ``(offset, cam, sheet, out)`` adding every tetrahedron's ρ × chord into its pixels."""
+@wp.func
+def event_key(t: float, v: float) -> wp.int64:
+    """64-bit key of an event: the bits of its (positive) depth high, the bits of its value ±ρ low.
+
+    Positive IEEE floats order like their bit patterns, so keys order by depth.
+    """
+    return (wp.int64(wp.cast(t, wp.int32)) << wp.int64(32)) | (wp.int64(wp.cast(v, wp.int32)) & wp.int64(0xFFFFFFFF))
+
+
+@wp.func
+def key_depth(key: wp.int64) -> float:
+    return wp.cast(wp.int32(key >> wp.int64(32)), wp.float32)
+
+
+@wp.func
+def key_value(key: wp.int64) -> float:
+    return wp.cast(wp.int32(key & wp.int64(0xFFFFFFFF)), wp.float32)
+
+
+@wp.func
+def kbuffer_insert(slots: wp.array(dtype=wp.int64), base: int, k: int, key: wp.int64) -> wp.int64:
+    """Insert ``key`` into the sorted k slots from ``base``; returns the key pushed out (EMPTY if none).
+
+    Each atomic minimum leaves the smaller key in the slot and carries the larger one on, so the slots keep
+    the k smallest keys in order under any interleaving of concurrent insertions.
+    """
+    carry = key
+    i = int(0)
+    while i < k:
+        old = wp.atomic_min(slots, base + i, carry)
+        if old == EMPTY:
+            carry = EMPTY
+            i = k
+        else:
+            carry = wp.max(old, carry)
+            i = i + 1
+    return carry
+
+
+@wp.func
+def slice_of(tg: EventTargets, z: float) -> int:
+    """Log-depth slice of depth ``z``: ⌊N ln(z / z_n) / ln(z_f / z_n)⌋, clamped to [0, N − 1]."""
+    s = int(wp.floor(float(tg.slices) * wp.log(wp.max(z, tg.z_near) / tg.z_near) / tg.log_ratio))
+    return wp.clamp(s, 0, tg.slices - 1)
+
+
+@wp.func
+def slice_edge(tg: EventTargets, s: int) -> wp.float64:
+    """Near depth of slice ``s``: z_n (z_f / z_n)^(s / N)."""
+    return wp.float64(tg.z_near) * wp.exp(wp.float64(tg.log_ratio) * wp.float64(s) / wp.float64(tg.slices))
+
+
+@wp.func
+def evict(tg: EventTargets, pid: int, key: wp.int64):
+    """Add an event pushed out of the k-buffer to its depth slice (its exact share of the optical depth)."""
+    z = key_depth(key)
+    v = wp.float64(key_value(key))
+    s = slice_of(tg, z)
+    cell = pid * tg.slices + s
+    wp.atomic_add(tg.d_sum, cell, v)
+    wp.atomic_add(tg.p_sum, cell, v * (slice_edge(tg, s + 1) - wp.float64(z)))
+
+
+@kernel_factory(variants=product(ACTIONS))
+def sheet_raster_kernel(action: str) -> wp.Kernel:
+    """Kernel ``(offset, cam, sheet, work, targets)``: every event of the work list's tetrahedra to ``action``."""
+    act = ACTIONS.index(action)
 
     @wp.kernel(module="unique", module_options=KERNEL_OPTIONS)
-    def sheet_projection(offset: int, cam: CameraParams, s: SheetData, out: wp.array(dtype=wp.float32)):
-        tet = wp.tid() + offset
-        if tet >= 6 * sheet_cubes(s):
-            return
-        a0, b0, c0, d0 = tet_vertices(s, tet)
-        rho = tet_density(s, a0, b0, c0, d0)
-        lo = wp.min(wp.min(a0, b0), wp.min(c0, d0))
-        hi = wp.max(wp.max(a0, b0), wp.max(c0, d0))
-        shift = wp.vec3(0.0)
-        if s.periodic != 0:
-            shift = wp.vec3(
-                image_shift(lo[0], hi[0], s.box), image_shift(lo[1], hi[1], s.box), image_shift(lo[2], hi[2], s.box)
-            )
-        # In a periodic box a tetrahedron that crosses faces is drawn with its images (at most 8), each clipped
-        # to the box, so every pixel holds the column through the box exactly.
-        for image in range(8):
-            offset_v = wp.vec3(
-                shift[0] * float(image & 1), shift[1] * float((image >> 1) & 1), shift[2] * float((image >> 2) & 1)
-            )
-            wanted = (image & 1 == 0 or shift[0] != 0.0) and ((image >> 1) & 1 == 0 or shift[1] != 0.0)
-            wanted = wanted and ((image >> 2) & 1 == 0 or shift[2] != 0.0)
-            if wanted:
-                a = a0 + offset_v
-                b = b0 + offset_v
-                c = c0 + offset_v
-                d = d0 + offset_v
+    def sheet_raster(offset: int, cam: CameraParams, s: SheetData, w: WorkList, tg: EventTargets):
+        item = wp.tid() + offset
+        unit = item // w.split
+        lane = item % w.split
+        m = sheet_cubes(s)
+        nb = w.blocks
+        for p in range(w.unit_start[unit], w.unit_end[unit]):
+            inst = w.pair_inst[p]
+            tile = w.pair_tile[p]
+            tx0 = (tile % w.tiles_x) * TILE
+            ty0 = (tile // w.tiles_x) * TILE
+            tx1 = wp.min(tx0 + TILE, cam.width) - 1
+            ty1 = wp.min(ty0 + TILE, cam.height) - 1
+            block = w.inst_block[inst]
+            stride = w.inst_stride[inst]
+            shift = w.inst_shift[inst]
+            c0 = wp.vec3i(block // (nb * nb) * BLOCK, (block // nb) % nb * BLOCK, block % nb * BLOCK)
+            ci = wp.min(BLOCK, m - c0[0]) // stride
+            cj = wp.min(BLOCK, m - c0[1]) // stride
+            ck = wp.min(BLOCK, m - c0[2]) // stride
+            frame = s.positions[sheet_particle(s, c0[0], c0[1], c0[2])]
+            mass = s.mass * float(stride * stride * stride)
+            for t in range(lane, 6 * ci * cj * ck, w.split):
+                local = t // 6
+                cube = c0 + stride * wp.vec3i(local // (cj * ck), (local // ck) % cj, local % ck)
+                a, b, c, d = cube_tet(s, cube, stride, t % 6, frame)
+                a = a + shift
+                b = b + shift
+                c = c + shift
+                d = d + shift
+                v = float(1.0)
+                if tg.streams == 0:
+                    v = tet_density(s, mass, a, b, c, d)
                 pa = to_pixel(cam, a)
                 pb = to_pixel(cam, b)
                 pc = to_pixel(cam, c)
                 pd = to_pixel(cam, d)
                 behind = cam.ortho == 0 and wp.min(wp.min(pa[2], pb[2]), wp.min(pc[2], pd[2])) <= 0.0
                 if not behind:  # a tetrahedron reaching behind the eye is not drawn
-                    x0 = wp.max(0, int(wp.floor(wp.min(wp.min(pa[0], pb[0]), wp.min(pc[0], pd[0])) - 0.5)))
-                    x1 = wp.min(cam.width - 1, int(wp.ceil(wp.max(wp.max(pa[0], pb[0]), wp.max(pc[0], pd[0])) - 0.5)))
-                    y0 = wp.max(0, int(wp.floor(wp.min(wp.min(pa[1], pb[1]), wp.min(pc[1], pd[1])) - 0.5)))
-                    y1 = wp.min(cam.height - 1, int(wp.ceil(wp.max(wp.max(pa[1], pb[1]), wp.max(pc[1], pd[1])) - 0.5)))
+                    x0 = wp.max(tx0, int(wp.floor(wp.min(wp.min(pa[0], pb[0]), wp.min(pc[0], pd[0])) - 0.5)))
+                    x1 = wp.min(tx1, int(wp.ceil(wp.max(wp.max(pa[0], pb[0]), wp.max(pc[0], pd[0])) - 0.5)))
+                    y0 = wp.max(ty0, int(wp.floor(wp.min(wp.min(pa[1], pb[1]), wp.min(pc[1], pd[1])) - 0.5)))
+                    y1 = wp.min(ty1, int(wp.ceil(wp.max(wp.max(pa[1], pb[1]), wp.max(pc[1], pd[1])) - 0.5)))
                     for py in range(y0, y1 + 1):
                         for px in range(x0, x1 + 1):
                             # A hair off the pixel centre: an undeformed lattice seen along an axis would put
@@ -127,6 +245,184 @@ def sheet_projection_kernel() -> wp.Kernel:
                                 t_in = wp.max(t_in, b_in)
                                 t_out = wp.min(t_out, b_out)
                             if t_out > t_in:
-                                wp.atomic_add(out, py * cam.width + px, rho * (t_out - t_in))
+                                pid = py * cam.width + px
+                                if wp.static(act == 0):
+                                    wp.atomic_add(tg.column, pid, v * (t_out - t_in))
+                                elif wp.static(act == 1):
+                                    out = kbuffer_insert(tg.slots, pid * tg.k, tg.k, event_key(t_in, v))
+                                    if out != EMPTY:
+                                        evict(tg, pid, out)
+                                    out = kbuffer_insert(tg.slots, pid * tg.k, tg.k, event_key(t_out, -v))
+                                    if out != EMPTY:
+                                        evict(tg, pid, out)
+                                elif wp.static(act == 2):
+                                    wp.atomic_add(tg.count, pid, 2)
+                                else:
+                                    e = wp.atomic_add(tg.count, pid, 2)
+                                    tg.events[e] = event_key(t_in, v)
+                                    tg.events[e + 1] = event_key(t_out, -v)
 
-    return sheet_projection
+    return sheet_raster
+
+
+@wp.func
+def composite(tf: TransferParams, rho: float, dz: float, colour: wp.vec3, trans: float):
+    """Front-to-back over an interval of constant density: α = 1 − exp(−σ(ρ) Δz), exact."""
+    if dz > 0.0:
+        e = segment_emission(tf, rho, dz, True)
+        colour = colour + trans * wp.vec3(e[0], e[1], e[2])
+        trans = trans * (1.0 - e[3])
+    return colour, trans
+
+
+@kernel_factory(variants=lambda: [()])
+def kbuffer_resolve_kernel() -> wp.Kernel:
+    """Kernel ``(offset, cam, targets, tf, march, accum)``: composite each pixel's k events, then its slices."""
+
+    @wp.kernel(module="unique", module_options=KERNEL_OPTIONS)
+    def kbuffer_resolve(
+        offset: int,
+        cam: CameraParams,
+        tg: EventTargets,
+        tf: TransferParams,
+        mp: MarchParams,
+        accum: wp.array(dtype=wp.vec4),
+    ):
+        pid = block_pixel(cam, wp.tid() + offset)
+        if pid < 0:
+            return
+        colour = wp.vec3(0.0)
+        trans = float(1.0)
+        rho = wp.float64(0.0)  # running Σ ±ρ: entries and exits cancel exactly in double precision
+        z_prev = float(0.0)
+        base = pid * tg.k
+        i = int(0)
+        while i < tg.k and trans >= mp.min_transmittance:
+            key = tg.slots[base + i]
+            if key == EMPTY:
+                i = tg.k + 1  # fewer than k events: nothing was evicted
+            else:
+                z = key_depth(key)
+                if i > 0:
+                    colour, trans = composite(tf, float(rho), z - z_prev, colour, trans)
+                rho = rho + wp.float64(key_value(key))
+                z_prev = z
+                i = i + 1
+        if i == tg.k:
+            # The k-buffer is full: the rest of the ray is in the slices, from the one holding the k-th event.
+            zp = wp.float64(z_prev)
+            s = slice_of(tg, z_prev)
+            while s < tg.slices and trans >= mp.min_transmittance:
+                z_hi = slice_edge(tg, s + 1)
+                dz = z_hi - zp
+                cell = pid * tg.slices + s
+                if dz > wp.float64(0.0):
+                    integral = rho * dz + tg.p_sum[cell]
+                    colour, trans = composite(tf, float(integral / dz), float(dz), colour, trans)
+                rho = rho + tg.d_sum[cell]
+                zp = z_hi
+                s = s + 1
+        accum[pid] = accum[pid] + wp.vec4(colour[0], colour[1], colour[2], 1.0 - trans)
+
+    return kbuffer_resolve
+
+
+@wp.func
+def sift_down(a: wp.array(dtype=wp.int64), base: int, root: int, n: int):
+    r = root
+    while 2 * r + 1 < n:
+        child = 2 * r + 1
+        if child + 1 < n and a[base + child + 1] > a[base + child]:
+            child = child + 1
+        if a[base + r] < a[base + child]:
+            tmp = a[base + r]
+            a[base + r] = a[base + child]
+            a[base + child] = tmp
+            r = child
+        else:
+            r = n
+
+
+@wp.func
+def heap_sort(a: wp.array(dtype=wp.int64), base: int, n: int):
+    """Sort a[base : base + n] in place (heap sort: O(n log n) and no scratch memory)."""
+    start = n // 2 - 1
+    while start >= 0:
+        sift_down(a, base, start, n)
+        start = start - 1
+    end = n - 1
+    while end > 0:
+        tmp = a[base]
+        a[base] = a[base + end]
+        a[base + end] = tmp
+        sift_down(a, base, 0, end)
+        end = end - 1
+
+
+@kernel_factory(variants=lambda: [()])
+def exact_resolve_kernel() -> wp.Kernel:
+    """Kernel ``(offset, first, start, counts, events, tf, march, accum)``: sort and composite every event of
+    pixels ``first + item`` (row-major), whose lists begin at ``start``."""
+
+    @wp.kernel(module="unique", module_options=KERNEL_OPTIONS)
+    def exact_resolve(
+        offset: int,
+        first: int,
+        start: wp.array(dtype=wp.int32),
+        counts: wp.array(dtype=wp.int32),
+        events: wp.array(dtype=wp.int64),
+        tf: TransferParams,
+        mp: MarchParams,
+        accum: wp.array(dtype=wp.vec4),
+    ):
+        pid = first + wp.tid() + offset
+        base = start[pid]
+        n = counts[pid]
+        heap_sort(events, base, n)
+        colour = wp.vec3(0.0)
+        trans = float(1.0)
+        rho = wp.float64(0.0)
+        z_prev = float(0.0)
+        i = int(0)
+        while i < n and trans >= mp.min_transmittance:
+            key = events[base + i]
+            z = key_depth(key)
+            if i > 0:
+                colour, trans = composite(tf, float(rho), z - z_prev, colour, trans)
+            rho = rho + wp.float64(key_value(key))
+            z_prev = z
+            i = i + 1
+        accum[pid] = accum[pid] + wp.vec4(colour[0], colour[1], colour[2], 1.0 - trans)
+
+    return exact_resolve
+
+
+@kernel_factory(variants=lambda: [()])
+def block_bounds_kernel() -> wp.Kernel:
+    """Kernel ``(offset, sheet, blocks, lo, hi)``: the bounding box of every block's tetrahedra, each block
+    in the frame of its first particle (so a block crossing a periodic box face stays in one piece)."""
+
+    @wp.kernel(module="unique", module_options=KERNEL_OPTIONS)
+    def block_bounds(
+        offset: int, s: SheetData, nb: int, lo: wp.array(dtype=wp.vec3), hi: wp.array(dtype=wp.vec3)
+    ):
+        block = wp.tid() + offset
+        m = sheet_cubes(s)
+        c0 = wp.vec3i(block // (nb * nb) * BLOCK, (block // nb) % nb * BLOCK, block % nb * BLOCK)
+        ci = wp.min(BLOCK, m - c0[0])
+        cj = wp.min(BLOCK, m - c0[1])
+        ck = wp.min(BLOCK, m - c0[2])
+        frame = s.positions[sheet_particle(s, c0[0], c0[1], c0[2])]
+        b_lo = wp.vec3(1.0e30)
+        b_hi = wp.vec3(-1.0e30)
+        for local in range(ci * cj * ck):
+            cube = c0 + wp.vec3i(local // (cj * ck), (local // ck) % cj, local % ck)
+            origin = periodic_near(s, s.positions[sheet_particle(s, cube[0], cube[1], cube[2])], frame)
+            for c in range(8):
+                p = periodic_near(s, s.positions[sheet_corner(s, cube, 1, c)], origin)
+                b_lo = wp.min(b_lo, p)
+                b_hi = wp.max(b_hi, p)
+        lo[block] = b_lo
+        hi[block] = b_hi
+
+    return block_bounds

@@ -1,0 +1,278 @@
+"""The host side of phase-space sheet rendering (:mod:`.psea`): a frame's work list and its passes.
+
+A frame starts from the sheet's 8³-cube blocks and their bounding boxes (computed once per field on the
+device). In a periodic box a block crossing a face is drawn with its periodic images, each clipped to the
+box. Each block instance is projected to the image: those off screen are culled, the rest are paired with
+every 32 × 32 tile their projected box touches (Kaehler 2018's per-tile frustum culling). A block whose
+projected cubes are smaller than a pixel is drawn from a coarser Lagrangian grid (stride 2, 4 or 8, each
+tetrahedron carrying stride³ × m / 6: the mass is conserved). The depth range of the visible instances
+sets the near and far planes of the logarithmic depth slices.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import warp as wp
+
+from ... import device as devices
+from ..film import check_memory
+from .psea import (
+    BLOCK,
+    EMPTY,
+    TILE,
+    EventTargets,
+    WorkList,
+    block_bounds_kernel,
+    exact_resolve_kernel,
+    kbuffer_resolve_kernel,
+    sheet_raster_kernel,
+)
+from .common import work_items
+
+#: A block is drawn at stride s when its cubes at that stride still span at most this many pixels.
+LOD_PIXELS = 1.0
+#: CUDA threads per (tile, block) pair (a block holds 3072 tetrahedra).
+CUDA_SPLIT = 32
+#: Bytes of per-pixel event lists the exact reference holds at once (it renders bands of tile rows).
+EXACT_BAND_BYTES = 1 << 30
+
+
+def block_bounds(field, dev: str) -> tuple[np.ndarray, np.ndarray, int]:
+    """Bounding boxes ``(lo, hi)`` of the field's blocks (each in its own periodic frame) and blocks per side."""
+    cache = field.__dict__.setdefault("_block_bounds", {})
+    if dev not in cache:
+        m = field.n if field.box is not None else field.n - 1
+        nb = -(-m // BLOCK)
+        lo = wp.zeros(nb**3, dtype=wp.vec3, device=dev)
+        hi = wp.zeros(nb**3, dtype=wp.vec3, device=dev)
+        devices.launch(block_bounds_kernel(), nb**3, [field.device_data(dev), nb, lo, hi], dev)
+        cache[dev] = (lo.numpy().astype(np.float64), hi.numpy().astype(np.float64), nb)
+    return cache[dev]
+
+
+def _project(cam, width: int, height: int, lo: np.ndarray, hi: np.ndarray):
+    """Pixel rectangles ``(x0, x1, y0, y1)`` (inclusive, unclamped) of boxes, their ray-depth ranges, and
+    whether they reach behind a perspective eye (such boxes cover the whole image)."""
+    eye, right, up, fwd = (np.array(v, dtype=np.float64) for v in (cam.eye, cam.right, cam.up, cam.forward))
+    bits = np.array([[(c >> a) & 1 for a in range(3)] for c in range(8)], dtype=bool)
+    corners = np.where(bits[None], hi[:, None], lo[:, None]) - eye  # (boxes, 8, 3)
+    z, u, v = corners @ fwd, corners @ right, corners @ up
+    ortho = cam.ortho != 0
+    behind = np.zeros(len(lo), dtype=bool) if ortho else z.min(axis=1) <= 1e-6 * max(1.0, float(np.abs(z).max()))
+    if not ortho:
+        zz = np.where(z > 0, z, 1.0)
+        u, v = u / zz, v / zz
+    x = (u / cam.half_w + 1.0) * 0.5 * width
+    y = (1.0 - v / cam.half_h) * 0.5 * height
+    rect = np.stack(
+        [
+            np.floor(x.min(axis=1) - 0.5),
+            np.ceil(x.max(axis=1) - 0.5),
+            np.floor(y.min(axis=1) - 0.5),
+            np.ceil(y.max(axis=1) - 0.5),
+        ],
+        axis=1,
+    )
+    rect[behind] = [0, width - 1, 0, height - 1]
+    if ortho:
+        near, far = z.min(axis=1), z.max(axis=1)
+    else:
+        near = np.linalg.norm(np.clip(eye, lo, hi) - eye, axis=1)
+        far = np.linalg.norm(corners, axis=2).max(axis=1)
+    return rect, near, far, behind
+
+
+@dataclass
+class Plan:
+    """One frame's work: block instances and their (tile, instance) pairs, sorted by tile."""
+
+    inst_block: np.ndarray
+    inst_stride: np.ndarray
+    inst_shift: np.ndarray
+    pair_inst: np.ndarray
+    pair_tile: np.ndarray
+    blocks: int
+    tiles_x: int
+    tiles_y: int
+    z_near: float
+    z_far: float
+
+    def work(self, dev: str, rows: tuple[int, int] | None = None) -> tuple[WorkList, int]:
+        """The device work list for the tile rows ``rows`` (all by default), and its number of work units."""
+        pt, pi = self.pair_tile, self.pair_inst
+        if rows is not None:
+            keep = (pt >= rows[0] * self.tiles_x) & (pt < rows[1] * self.tiles_x)
+            pt, pi = pt[keep], pi[keep]
+        w = WorkList()
+        w.inst_block = wp.array(self.inst_block, dtype=int, device=dev)
+        w.inst_stride = wp.array(self.inst_stride, dtype=int, device=dev)
+        w.inst_shift = wp.array(self.inst_shift.astype(np.float32), dtype=wp.vec3, device=dev)
+        w.pair_inst = wp.array(pi, dtype=int, device=dev)
+        w.pair_tile = wp.array(pt, dtype=int, device=dev)
+        if dev == "cpu":
+            # One unit per tile: each tile's pixels belong to one thread (CPU atomics are not atomic).
+            tiles, starts = np.unique(pt, return_index=True)
+            ends = np.append(starts[1:], len(pt))
+            w.split = 1
+        else:
+            starts = np.arange(len(pt))
+            ends = starts + 1
+            w.split = CUDA_SPLIT
+        w.unit_start = wp.array(starts.astype(np.int32), dtype=int, device=dev)
+        w.unit_end = wp.array(ends.astype(np.int32), dtype=int, device=dev)
+        w.blocks = self.blocks
+        w.tiles_x = self.tiles_x
+        return w, len(starts)
+
+
+def plan(field, cam, width: int, height: int, dev: str, cull: bool = True, lod: bool = True) -> Plan:
+    """The work list of one view of ``field`` (a :class:`~fieldscope.fields.tetra.SheetField`)."""
+    lo, hi, nb = block_bounds(field, dev)
+    m = field.n if field.box is not None else field.n - 1
+    blocks = np.arange(nb**3)
+    if field.box is not None:
+        box = field.box
+        inst_block, inst_shift = [], []
+        for shift in np.array(np.meshgrid([-box, 0.0, box], [-box, 0.0, box], [-box, 0.0, box])).T.reshape(-1, 3):
+            inside = np.all((lo + shift < box) & (hi + shift > 0.0), axis=1)
+            inst_block.append(blocks[inside])
+            inst_shift.append(np.broadcast_to(shift, (int(inside.sum()), 3)))
+        inst_block = np.concatenate(inst_block)
+        order = np.argsort(inst_block, kind="stable")
+        inst_block, inst_shift = inst_block[order], np.concatenate(inst_shift)[order]
+        i_lo = np.clip(lo[inst_block] + inst_shift, 0.0, box)
+        i_hi = np.clip(hi[inst_block] + inst_shift, 0.0, box)
+    else:
+        inst_block, inst_shift = blocks, np.zeros((len(blocks), 3))
+        i_lo, i_hi = lo, hi
+    rect, near, far, _ = _project(cam, width, height, i_lo, i_hi)
+    visible = (rect[:, 1] >= 0) & (rect[:, 0] <= width - 1) & (rect[:, 3] >= 0) & (rect[:, 2] <= height - 1)
+    if not cull:
+        visible[:] = True
+    tiles_x, tiles_y = -(-width // TILE), -(-height // TILE)
+
+    stride = np.ones(nb**3, dtype=np.int32)
+    if lod:
+        b_rect, _, _, behind = _project(cam, width, height, lo, hi)
+        cube_px = np.maximum(b_rect[:, 1] - b_rect[:, 0], b_rect[:, 3] - b_rect[:, 2]) / BLOCK
+        full = np.all(np.stack(np.unravel_index(blocks, (nb,) * 3), axis=1) * BLOCK + BLOCK <= m, axis=1)
+        for _ in range(3):
+            coarser = full & ~behind & (2 * stride * cube_px <= LOD_PIXELS) & (stride < BLOCK)
+            stride[coarser] *= 2
+
+    if cull:
+        tx0 = np.clip(rect[:, 0], 0, width - 1).astype(np.int64) // TILE
+        tx1 = np.clip(rect[:, 1], 0, width - 1).astype(np.int64) // TILE
+        ty0 = np.clip(rect[:, 2], 0, height - 1).astype(np.int64) // TILE
+        ty1 = np.clip(rect[:, 3], 0, height - 1).astype(np.int64) // TILE
+    else:
+        tx0 = ty0 = np.zeros(len(rect), dtype=np.int64)
+        tx1 = np.full(len(rect), tiles_x - 1)
+        ty1 = np.full(len(rect), tiles_y - 1)
+    idx = np.flatnonzero(visible)
+    nx, ny = tx1[idx] - tx0[idx] + 1, ty1[idx] - ty0[idx] + 1
+    count = nx * ny
+    pair_inst = np.repeat(idx, count)
+    k = np.arange(int(count.sum())) - np.repeat(np.cumsum(count) - count, count)
+    pair_tile = (np.repeat(ty0[idx], count) + k // np.repeat(nx, count)) * tiles_x + np.repeat(tx0[idx], count)
+    pair_tile += k % np.repeat(nx, count)
+    order = np.argsort(pair_tile, kind="stable")
+
+    if idx.size:
+        z_far = float(far[idx].max()) * (1 + 1e-5) + 1e-30
+        z_near = max(float(near[idx].min()), 1e-4 * z_far)
+    else:
+        z_near, z_far = 1.0, 2.0
+    return Plan(
+        inst_block=inst_block.astype(np.int32),
+        inst_stride=stride[inst_block],
+        inst_shift=inst_shift,
+        pair_inst=pair_inst[order].astype(np.int32),
+        pair_tile=pair_tile[order].astype(np.int32),
+        blocks=nb,
+        tiles_x=tiles_x,
+        tiles_y=tiles_y,
+        z_near=z_near,
+        z_far=z_far,
+    )
+
+
+def _targets(dev: str, streams: bool) -> EventTargets:
+    tg = EventTargets()
+    tg.column = wp.empty(0, dtype=wp.float32, device=dev)
+    tg.slots = wp.empty(0, dtype=wp.int64, device=dev)
+    tg.d_sum = wp.empty(0, dtype=wp.float64, device=dev)
+    tg.p_sum = wp.empty(0, dtype=wp.float64, device=dev)
+    tg.count = wp.empty(0, dtype=wp.int32, device=dev)
+    tg.events = wp.empty(0, dtype=wp.int64, device=dev)
+    tg.k, tg.slices, tg.z_near, tg.log_ratio = 1, 1, 1.0, 1.0
+    tg.streams = int(streams)
+    return tg
+
+
+def _raster(action: str, cam, field, p: Plan, tg: EventTargets, dev: str, rows=None) -> None:
+    work, units = p.work(dev, rows)
+    devices.launch(sheet_raster_kernel(action), units * work.split, [cam, field.device_data(dev), work, tg], dev)
+
+
+def column(field, cam, p: Plan, dev: str, streams: bool = False) -> wp.array:
+    """Exact column Σ v × chord per pixel (v = ρ, or 1 for the stream count), as ``width × height`` floats."""
+    tg = _targets(dev, streams)
+    tg.column = wp.zeros(cam.width * cam.height, dtype=wp.float32, device=dev)
+    _raster("column", cam, field, p, tg, dev)
+    return tg.column
+
+
+def kbuffer(field, cam, p: Plan, dev: str, tf, mp, accum: wp.array, k: int, slices: int, streams: bool = False):
+    """Kaehler's k-buffer + log-depth voxel image of one frame, added into ``accum`` (premultiplied RGBA)."""
+    pixels = cam.width * cam.height
+    check_memory(pixels * (8 * k + 16 * slices), dev, f"a {k}-event k-buffer with {slices} depth slices")
+    tg = _targets(dev, streams)
+    tg.k, tg.slices = int(k), int(slices)
+    tg.slots = wp.full(pixels * k, EMPTY, dtype=wp.int64, device=dev)
+    tg.d_sum = wp.zeros(pixels * slices, dtype=wp.float64, device=dev)
+    tg.p_sum = wp.zeros(pixels * slices, dtype=wp.float64, device=dev)
+    tg.z_near, tg.log_ratio = p.z_near, math.log(p.z_far / p.z_near)
+    _raster("kbuffer", cam, field, p, tg, dev)
+    devices.launch(kbuffer_resolve_kernel(), work_items(cam.width, cam.height), [cam, tg, tf, mp, accum], dev)
+
+
+def exact(field, cam, p: Plan, dev: str, tf, mp, accum: wp.array, streams: bool = False, progress=None) -> int:
+    """The reference image: every event of every pixel, sorted and composited exactly. Returns the events.
+
+    Pixels are done in bands of tile rows whose event lists fit :data:`EXACT_BAND_BYTES`.
+    """
+    width, height = cam.width, cam.height
+    tg = _targets(dev, streams)
+    tg.count = wp.zeros(width * height, dtype=wp.int32, device=dev)
+    _raster("count", cam, field, p, tg, dev)
+    counts = tg.count.numpy().astype(np.int64)
+    per_row = counts.reshape(height, width).sum(axis=1)
+    row_events = np.add.reduceat(per_row, np.arange(0, height, TILE))
+    bands, r0, total = [], 0, 0
+    for r in range(p.tiles_y):
+        if r > r0 and total + row_events[r] > EXACT_BAND_BYTES // 8:
+            bands.append((r0, r))
+            r0, total = r, 0
+        total += row_events[r]
+    bands.append((r0, p.tiles_y))
+    for b0, b1 in bands:
+        y0, y1 = b0 * TILE, min(b1 * TILE, height)
+        band = counts[y0 * width : y1 * width]
+        n = int(band.sum())
+        check_memory(8 * n, dev, f"{n} events of the exact sheet reference")
+        start = np.zeros(width * height, dtype=np.int32)
+        start[y0 * width : y1 * width] = np.cumsum(band) - band
+        tg.count = wp.array(start, dtype=wp.int32, device=dev)  # the fill pass advances it per event
+        tg.events = wp.empty(max(n, 1), dtype=wp.int64, device=dev)
+        _raster("fill", cam, field, p, tg, dev, rows=(b0, b1))
+        starts = wp.array(start, dtype=wp.int32, device=dev)
+        counts_dev = wp.array(counts.astype(np.int32), dtype=wp.int32, device=dev)
+        inputs = [y0 * width, starts, counts_dev, tg.events, tf, mp, accum]
+        devices.launch(exact_resolve_kernel(), (y1 - y0) * width, inputs, dev)
+        if progress is not None:
+            progress(y1 / height)
+    return int(counts.sum())
