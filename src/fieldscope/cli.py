@@ -21,6 +21,7 @@ EPILOG_RENDER = """examples:
   fieldscope render ct.nii.gz --mode mip --json -o mip.png
   fieldscope render --session head.png --width 1024 --height 1024 -o head_big.png
   fieldscope render --demo bubble --renderer stochastic --preset fast -o fast.png
+  fieldscope render --demo sheet --renderer psea --k 16 -o caustics.png
 
 Unset options take sensible defaults: the camera frames the data, the transfer-function range is the
 1st-99th percentile of the field, the step is half a voxel. The PNG embeds the full scene, so
@@ -58,7 +59,9 @@ def _render_parser(sub) -> None:
     )
     src = p.add_argument_group("data")
     src.add_argument("file", nargs="?", help="data file (.raw, .npy, .nrrd/.nhdr, .nii[.gz], file.h5:/dataset)")
-    src.add_argument("--demo", help="built-in demo: shells (default), marschner_lobb, sph_clumps, bubble")
+    src.add_argument(
+        "--demo", help="built-in demo: shells (default), marschner_lobb, sph_clumps, bubble, sheet, voronoi_cloud"
+    )
     src.add_argument("--session", metavar="S", help="scene to reproduce: a .json session or a fieldscope PNG")
     src.add_argument("--field", help="field (dataset) name, for files with several")
     src.add_argument("--kernel", help="SPH kernel: cubic, quartic, quintic, wendland_c2/c4/c6 (default: the code's)")
@@ -66,7 +69,11 @@ def _render_parser(sub) -> None:
         "--physical", action="store_true", help="cosmological snapshots: physical units (comoving × a/h, masses / h)"
     )
     src.add_argument("--centre", metavar="X,Y,Z", help="re-centre a periodic box on this point (file units), wrapping")
-    src.add_argument("--part", help="particle type: gas (default), dm, stars; PySPH: an array name or all")
+    src.add_argument(
+        "--part",
+        help="particle type: gas (default; dm in files without gas and for --renderer psea), dm, stars; PySPH: an "
+        "array name or all",
+    )
     how = p.add_argument_group("rendering")
     how.add_argument("--mode", choices=["dvr", "mip", "projection", "slice"], help="image kind (default dvr)")
     how.add_argument(
@@ -75,7 +82,24 @@ def _render_parser(sub) -> None:
         "particles at each step; --preset sets how many), resampled (SPH → grid, then the grid renderer), "
         "voronoi-walk (Voronoi cells, e.g. Arepo gas: exact walk through the faces; the default for cells), "
         "voronoi-nearest / voronoi-linear (ray marching the nearest-cell or Arepo-style linear reconstruction), "
-        "sph-proxy (cells as SPH particles, yt's convention), projection; default: the best for the field and mode",
+        "sph-proxy (cells as SPH particles, yt's convention), psea (dark matter as a phase-space sheet, Kaehler "
+        "2018: a k-buffer of the nearest tetrahedron events per pixel plus log-depth slices; reads the dm "
+        "particles), psea-exact (every event sorted: the slow reference), projection; default: the best for the "
+        "field and mode",
+    )
+    how.add_argument("--k", type=int, metavar="K", help="psea: events kept per pixel in the k-buffer (default 16)")
+    how.add_argument(
+        "--voxel-slices",
+        type=int,
+        metavar="N",
+        help="psea: logarithmic depth slices carrying the events beyond the k-buffer (default 128; memory "
+        "16 bytes per pixel and slice)",
+    )
+    how.add_argument(
+        "--lod",
+        choices=["on", "off"],
+        help="psea: draw blocks whose cubes are under a pixel from a coarser Lagrangian grid (default on; "
+        "mass is kept, sub-pixel multi-stream detail is not)",
     )
     how.add_argument(
         "--pmin",
@@ -221,6 +245,9 @@ def _scene_from_args(a):
             p_min=a.pmin,
             p_max=a.pmax,
             sampling=a.sampling,
+            k=a.k,
+            voxel_slices=a.voxel_slices,
+            lod=None if a.lod is None else a.lod == "on",
         ).items()
         if v is not None
     }

@@ -1,4 +1,4 @@
-"""Phase-space sheets: tessellation, densities, the exact column density, readers (issue 7, first part)."""
+"""Phase-space sheets: tessellation, densities, the exact column density, readers."""
 
 from __future__ import annotations
 
@@ -144,10 +144,3 @@ def test_zeldovich_demo_has_caustics_and_keeps_its_mass(device):
     scene = fs.Scene(camera=cam, render=fs.RenderSettings(mode="projection", width=128, height=128, renderer="psea"))
     image = fs.render(scene, field=a, device=device).raw
     assert image.mean() == pytest.approx(100.0, rel=3e-3)  # mean density × box depth (pixel-centre sampling)
-
-
-def test_sheet_dvr_is_not_there_yet_and_says_what_is(tmp_path, capsys):
-    from fieldscope.cli import main
-
-    assert main(["render", "--demo", "sheet", "-o", str(tmp_path / "s.png")]) == 2
-    assert "no renderer draws 'dvr' images of sheet fields yet (use --mode projection)" in capsys.readouterr().err

@@ -10,7 +10,9 @@ turns inside out (V changes sign) and at a caustic V → 0: the density is clamp
 the mean.
 
 The device keeps only the particle positions in grid order; a kernel builds a tetrahedron's corners from its
-index, unwrapping corners that straddle a periodic box relative to corner 0.
+cube, unwrapping corners that straddle a periodic box relative to the cube's corner 0 and placing the cube in
+the frame of its 8³-cube block (:mod:`fieldscope.render.integrators.psea` groups cubes into blocks for
+culling and level of detail: a coarse cube of stride s spans s³ cells and carries s³ times the mass).
 """
 
 from __future__ import annotations
@@ -171,32 +173,59 @@ class SheetField(Field):
 
             raise FieldNotFoundError(f"{self.source or 'sheet'}: no field '{field}' (fields: density, streams)")
         self.name = field or "density"
+        self.units = "" if self.name == "streams" else self.field_units.get("density", "")
         return self
 
     def sample_values(self) -> np.ndarray:
-        return self.tet_densities()
+        """Density: the densities of up to 2¹⁶ tetrahedra drawn with probability ∝ volume (the values a ray
+        meets; by count, the tiny tetrahedra of collapsed haloes would dominate). Streams: the mean stream
+        count along 64² lines of sight through the sheet."""
+        if self.name == "streams":
+            return self._stream_samples()
+        rng = np.random.default_rng(0)
+        cubes = self.tet_count // 6
+        pick = np.sort(rng.choice(cubes, size=min(cubes, 1 << 14), replace=False))
+        vertices = self.cube_vertices(pick).reshape(-1, 4, 3)
+        volume, rho = self._volumes_and_densities(vertices)
+        draw = rng.choice(len(rho), size=min(len(rho), 1 << 16), p=volume / volume.sum())
+        return rho[draw]
+
+    def _stream_samples(self) -> np.ndarray:
+        from ..render.camera import Camera
+        from ..render.integrators.psea_plan import column, plan
+
+        cam = Camera(projection="ortho", azimuth=0, elevation=0).framed(self.bounds, 1.0).params(64, 64)
+        col = column(self, cam, plan(self, cam, 64, 64, "cpu", lod=False), "cpu", streams=True).numpy()
+        return col[col > 0] / float(np.ptp(self.bounds[:, 2]))
 
     def tet_densities(self) -> np.ndarray:
         """Every tetrahedron's density (host, float64), clamped like the device's."""
-        a, b, c, d = (self.vertices[:, k] for k in range(4))
+        return self._volumes_and_densities(self.vertices)[1]
+
+    def _volumes_and_densities(self, vertices: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        a, b, c, d = (vertices[:, k] for k in range(4))
         volume = np.abs(np.einsum("ij,ij->i", b - a, np.cross(c - a, d - a))) / 6.0
-        return np.minimum(self.particle_mass / 6.0 / np.maximum(volume, 1e-300), MAX_CONTRAST * self.mean_density)
+        rho = np.minimum(self.particle_mass / 6.0 / np.maximum(volume, 1e-300), MAX_CONTRAST * self.mean_density)
+        return volume, rho
 
     @property
     def vertices(self) -> np.ndarray:
         """``(tets, 4, 3)`` corners, unwrapped (host; built on first use)."""
         if "_vertices" not in self.__dict__:
-            n = self.n
-            m = n if self.box is not None else n - 1
-            grid = self.positions.reshape(n, n, n, 3)
-            i, j, k = np.meshgrid(np.arange(m), np.arange(m), np.arange(m), indexing="ij")
-            corners = np.stack([grid[(i + o[0]) % n, (j + o[1]) % n, (k + o[2]) % n] for o in CORNERS], axis=3)
-            corners = corners.reshape(-1, 8, 3)
-            if self.box is not None:
-                d = corners - corners[:, :1]
-                corners = corners[:, :1] + d - self.box * np.round(d / self.box)
-            self._vertices = corners[:, np.array(SPLIT)].reshape(-1, 4, 3)
+            self._vertices = self.cube_vertices(np.arange(self.tet_count // 6)).reshape(-1, 4, 3)
         return self._vertices
+
+    def cube_vertices(self, cubes: np.ndarray) -> np.ndarray:
+        """``(len(cubes), 6, 4, 3)`` corners of the tetrahedra of the given cubes (x slowest), unwrapped."""
+        n = self.n
+        m = n if self.box is not None else n - 1
+        i, j, k = np.unravel_index(np.asarray(cubes), (m, m, m))
+        grid = self.positions.reshape(n, n, n, 3)
+        corners = np.stack([grid[(i + o[0]) % n, (j + o[1]) % n, (k + o[2]) % n] for o in CORNERS], axis=1)
+        if self.box is not None:
+            d = corners - corners[:, :1]
+            corners = corners[:, :1] + d - self.box * np.round(d / self.box)
+        return corners[:, np.array(SPLIT)]
 
     def default_unit_distance(self) -> float:
         return float(np.ptp(self.bounds, axis=0).max()) / 16.0

@@ -238,11 +238,10 @@ def render(
     check_size(scene.render.width, scene.render.height, 4 if scene.render.mode == "dvr" else 1, dev)
     t_load = time.perf_counter()
     chosen = scene.render.renderer or ""
+    if chosen.startswith("psea") and scene.data.path and scene.data.part is None and field is None:
+        scene = scene.model_copy(update=dict(data=scene.data.model_copy(update=dict(part="dm"))))  # sheets are DM
     if field is None:
-        source = scene.data
-        if chosen.startswith("psea") and source.path and source.part is None:
-            source = source.model_copy(update=dict(part="dm"))  # phase-space sheets are dark matter
-        field = load_field(source)
+        field = load_field(scene.data)
     load_seconds = time.perf_counter() - t_load
     check_memory(field.device_bytes(), dev, f"{field.kind} field '{field.name}'")
     auto_range = (scene.transfer.vmin is None, scene.transfer.vmax is None)

@@ -37,7 +37,7 @@ from .common import MarchParams, block_pixel, ray_box
 #: Offset of the sampled ray from the pixel centre, in pixels (an irrational-looking fraction).
 RAY_NUDGE = 0.000731
 #: Image tiles are TILE × TILE pixels.
-TILE = 32
+TILE = 64
 #: Lagrangian cubes per block side (Kaehler 2018 culls 8³-cell blocks against each tile).
 BLOCK = 8
 #: An empty k-buffer slot (larger than every event key).
@@ -79,13 +79,25 @@ class EventTargets:
 
 
 @wp.func
-def face_clip(o: wp.vec3, d: wp.vec3, a: wp.vec3, b: wp.vec3, c: wp.vec3, e: wp.vec3, t_in: float, t_out: float):
-    """Clip the ray interval [t_in, t_out] by the half-space of face (a, b, c) that holds vertex ``e``."""
+def face_plane(cam: CameraParams, a: wp.vec3, b: wp.vec3, c: wp.vec3, e: wp.vec3) -> wp.vec4:
+    """Face (a, b, c) of a tetrahedron whose fourth vertex is ``e``, in camera terms: with n the outward
+    normal, (n·forward, n·right, n·up, n·(a − eye)). A ray through image-plane point (u, v) then meets the
+    plane where :func:`tet_interval` says, with two multiply–adds per face and pixel."""
     n = wp.cross(b - a, c - a)
     if wp.dot(n, e - a) > 0.0:
-        n = -n  # outward
-    den = wp.dot(n, d)
-    num = wp.dot(n, a - o)
+        n = -n
+    return wp.vec4(wp.dot(n, cam.forward), wp.dot(n, cam.right), wp.dot(n, cam.up), wp.dot(n, a - cam.eye))
+
+
+@wp.func
+def clip_face(cam: CameraParams, f: wp.vec4, u: float, v: float, t_in: float, t_out: float):
+    """Clip [t_in, t_out] by one face. Orthographic rays start at eye + u right + v up and run along forward;
+    perspective rays start at the eye along forward + u right + v up (t then in units of that vector)."""
+    den = f[0]
+    num = f[3] - f[1] * u - f[2] * v
+    if cam.ortho == 0:
+        den = f[0] + f[1] * u + f[2] * v
+        num = f[3]
     if den < 0.0:
         t_in = wp.max(t_in, num / den)
     elif den > 0.0:
@@ -96,14 +108,15 @@ def face_clip(o: wp.vec3, d: wp.vec3, a: wp.vec3, b: wp.vec3, c: wp.vec3, e: wp.
 
 
 @wp.func
-def tet_interval(o: wp.vec3, d: wp.vec3, a: wp.vec3, b: wp.vec3, c: wp.vec3, e: wp.vec3):
-    """Parametric entry and exit of ray o + t d (t ≥ 0) through the tetrahedron (a, b, c, e); empty if in ≥ out."""
+def tet_interval(cam: CameraParams, f0: wp.vec4, f1: wp.vec4, f2: wp.vec4, f3: wp.vec4, u: float, v: float):
+    """Entry and exit (t ≥ 0, see :func:`clip_face`) of the ray through (u, v) in the tetrahedron whose faces
+    are f0…f3; empty if entry ≥ exit."""
     t_in = float(0.0)
     t_out = float(1.0e30)
-    t_in, t_out = face_clip(o, d, a, b, c, e, t_in, t_out)
-    t_in, t_out = face_clip(o, d, a, b, e, c, t_in, t_out)
-    t_in, t_out = face_clip(o, d, a, c, e, b, t_in, t_out)
-    t_in, t_out = face_clip(o, d, b, c, e, a, t_in, t_out)
+    t_in, t_out = clip_face(cam, f0, u, v, t_in, t_out)
+    t_in, t_out = clip_face(cam, f1, u, v, t_in, t_out)
+    t_in, t_out = clip_face(cam, f2, u, v, t_in, t_out)
+    t_in, t_out = clip_face(cam, f3, u, v, t_in, t_out)
     return t_in, t_out
 
 
@@ -120,6 +133,20 @@ def to_pixel(cam: CameraParams, p: wp.vec3) -> wp.vec3:
     x = (u / cam.half_w + 1.0) * 0.5 * float(cam.width)
     y = (1.0 - v / cam.half_h) * 0.5 * float(cam.height)
     return wp.vec3(x, y, z)
+
+
+@wp.func
+def edge_cut(p: wp.vec3, q: wp.vec3, y: float, lo: float, hi: float):
+    """Widen [lo, hi] by where segment p–q of the projected tetrahedron crosses image row ``y``.
+
+    A line meets the convex hull of four points where it meets the six segments between them, so the six
+    cuts bound the pixels of a row the tetrahedron covers (for perspective views too: projection keeps
+    straight lines)."""
+    if (p[1] - y) * (q[1] - y) <= 0.0 and p[1] != q[1]:
+        x = p[0] + (y - p[1]) * (q[0] - p[0]) / (q[1] - p[1])
+        lo = wp.min(lo, x)
+        hi = wp.max(hi, x)
+    return lo, hi
 
 
 @wp.func
@@ -150,6 +177,9 @@ def kbuffer_insert(slots: wp.array(dtype=wp.int64), base: int, k: int, key: wp.i
     """
     carry = key
     i = int(0)
+    if slots[base + k - 1] <= key:
+        # Slots only ever decrease: a key not below the last one now can never be among the k nearest.
+        i = k
     while i < k:
         old = wp.atomic_min(slots, base + i, carry)
         if old == EMPTY:
@@ -221,46 +251,75 @@ def sheet_raster_kernel(action: str) -> wp.Kernel:
                 b = b + shift
                 c = c + shift
                 d = d + shift
-                v = float(1.0)
-                if tg.streams == 0:
-                    v = tet_density(s, mass, a, b, c, d)
                 pa = to_pixel(cam, a)
                 pb = to_pixel(cam, b)
                 pc = to_pixel(cam, c)
                 pd = to_pixel(cam, d)
                 behind = cam.ortho == 0 and wp.min(wp.min(pa[2], pb[2]), wp.min(pc[2], pd[2])) <= 0.0
-                if not behind:  # a tetrahedron reaching behind the eye is not drawn
-                    x0 = wp.max(tx0, int(wp.floor(wp.min(wp.min(pa[0], pb[0]), wp.min(pc[0], pd[0])) - 0.5)))
-                    x1 = wp.min(tx1, int(wp.ceil(wp.max(wp.max(pa[0], pb[0]), wp.max(pc[0], pd[0])) - 0.5)))
-                    y0 = wp.max(ty0, int(wp.floor(wp.min(wp.min(pa[1], pb[1]), wp.min(pc[1], pd[1])) - 0.5)))
-                    y1 = wp.min(ty1, int(wp.ceil(wp.max(wp.max(pa[1], pb[1]), wp.max(pc[1], pd[1])) - 0.5)))
-                    for py in range(y0, y1 + 1):
-                        for px in range(x0, x1 + 1):
-                            # A hair off the pixel centre: an undeformed lattice seen along an axis would put
-                            # pixel-centre rays exactly on shared diagonal faces (counted twice or not at all).
-                            o, dd = generate_ray(cam, float(px) + 0.5 + RAY_NUDGE, float(py) + 0.5 + 0.5 * RAY_NUDGE)
-                            t_in, t_out = tet_interval(o, dd, a, b, c, d)
-                            if s.periodic != 0:
+                x0 = wp.max(tx0, int(wp.floor(wp.min(wp.min(pa[0], pb[0]), wp.min(pc[0], pd[0])) - 0.5)))
+                x1 = wp.min(tx1, int(wp.ceil(wp.max(wp.max(pa[0], pb[0]), wp.max(pc[0], pd[0])) - 0.5)))
+                y0 = wp.max(ty0, int(wp.floor(wp.min(wp.min(pa[1], pb[1]), wp.min(pc[1], pd[1])) - 0.5)))
+                y1 = wp.min(ty1, int(wp.ceil(wp.max(wp.max(pa[1], pb[1]), wp.max(pc[1], pd[1])) - 0.5)))
+                if behind or x0 > x1 or y0 > y1:  # not in this tile (or reaching behind the eye: not drawn)
+                    continue
+                v = float(1.0)
+                if tg.streams == 0:
+                    v = tet_density(s, mass, a, b, c, d)
+                f0 = face_plane(cam, a, b, c, d)
+                f1 = face_plane(cam, a, b, d, c)
+                f2 = face_plane(cam, a, c, d, b)
+                f3 = face_plane(cam, b, c, d, a)
+                t_lo = wp.min(wp.min(a, b), wp.min(c, d))
+                t_hi = wp.max(wp.max(a, b), wp.max(c, d))
+                # Only images of tetrahedra that cross the periodic box's faces need clipping by the box.
+                in_box = s.periodic == 0 or (wp.min(t_lo - s.lo) >= 0.0 and wp.max(t_hi - s.hi) <= 0.0)
+                for py in range(y0, y1 + 1):
+                    # A hair off the pixel centre: an undeformed lattice seen along an axis would put
+                    # pixel-centre rays exactly on shared diagonal faces (counted twice or not at all).
+                    pv = (1.0 - 2.0 * (float(py) + 0.5 + 0.5 * RAY_NUDGE) / float(cam.height)) * cam.half_h
+                    yc = float(py) + 0.5 + 0.5 * RAY_NUDGE
+                    lo_x = float(1.0e30)
+                    hi_x = float(-1.0e30)
+                    lo_x, hi_x = edge_cut(pa, pb, yc, lo_x, hi_x)
+                    lo_x, hi_x = edge_cut(pa, pc, yc, lo_x, hi_x)
+                    lo_x, hi_x = edge_cut(pa, pd, yc, lo_x, hi_x)
+                    lo_x, hi_x = edge_cut(pb, pc, yc, lo_x, hi_x)
+                    lo_x, hi_x = edge_cut(pb, pd, yc, lo_x, hi_x)
+                    lo_x, hi_x = edge_cut(pc, pd, yc, lo_x, hi_x)
+                    # One pixel of slack each side: the exact test below decides.
+                    r0 = wp.max(x0, int(wp.ceil(lo_x - 0.5 - RAY_NUDGE)) - 1)
+                    r1 = wp.min(x1, int(wp.floor(hi_x - 0.5 - RAY_NUDGE)) + 1)
+                    for px in range(r0, r1 + 1):
+                        pu = (2.0 * (float(px) + 0.5 + RAY_NUDGE) / float(cam.width) - 1.0) * cam.half_w
+                        t_in, t_out = tet_interval(cam, f0, f1, f2, f3, pu, pv)
+                        if t_out > t_in:
+                            scale = float(1.0)  # ray parameter -> distance along the ray
+                            if cam.ortho == 0:
+                                scale = wp.length(cam.forward + cam.right * pu + cam.up * pv)
+                            t_in = t_in * scale
+                            t_out = t_out * scale
+                            if not in_box:
+                                o, dd = generate_ray(cam, float(px) + 0.5 + RAY_NUDGE, float(py) + 0.5 + 0.5 * RAY_NUDGE)
                                 b_in, b_out = ray_box(o, dd, s.lo, s.hi)
                                 t_in = wp.max(t_in, b_in)
                                 t_out = wp.min(t_out, b_out)
-                            if t_out > t_in:
-                                pid = py * cam.width + px
-                                if wp.static(act == 0):
-                                    wp.atomic_add(tg.column, pid, v * (t_out - t_in))
-                                elif wp.static(act == 1):
-                                    out = kbuffer_insert(tg.slots, pid * tg.k, tg.k, event_key(t_in, v))
-                                    if out != EMPTY:
-                                        evict(tg, pid, out)
-                                    out = kbuffer_insert(tg.slots, pid * tg.k, tg.k, event_key(t_out, -v))
-                                    if out != EMPTY:
-                                        evict(tg, pid, out)
-                                elif wp.static(act == 2):
-                                    wp.atomic_add(tg.count, pid, 2)
-                                else:
-                                    e = wp.atomic_add(tg.count, pid, 2)
-                                    tg.events[e] = event_key(t_in, v)
-                                    tg.events[e + 1] = event_key(t_out, -v)
+                        if t_out > t_in:
+                            pid = py * cam.width + px
+                            if wp.static(act == 0):
+                                wp.atomic_add(tg.column, pid, v * (t_out - t_in))
+                            elif wp.static(act == 1):
+                                out = kbuffer_insert(tg.slots, pid * tg.k, tg.k, event_key(t_in, v))
+                                if out != EMPTY:
+                                    evict(tg, pid, out)
+                                out = kbuffer_insert(tg.slots, pid * tg.k, tg.k, event_key(t_out, -v))
+                                if out != EMPTY:
+                                    evict(tg, pid, out)
+                            elif wp.static(act == 2):
+                                wp.atomic_add(tg.count, pid, 2)
+                            else:
+                                e = wp.atomic_add(tg.count, pid, 2)
+                                tg.events[e] = event_key(t_in, v)
+                                tg.events[e + 1] = event_key(t_out, -v)
 
     return sheet_raster
 

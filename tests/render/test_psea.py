@@ -1,0 +1,192 @@
+"""Phase-space sheet DVR (Kaehler 2018): k-buffer, log-depth slices, the exact reference, culling and LOD."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import warp as wp
+
+import fieldscope as fs
+from fieldscope.datasets import sheet as zeldovich
+from fieldscope.fields.tetra import SheetField
+from fieldscope.render.integrators import psea
+
+from ..conftest import data_file
+
+
+def smooth_sheet(n: int = 12, amp: float = 0.4) -> SheetField:
+    """A periodic unit box displaced without shell crossing: one stream, densities in [1/1.4³, 1/0.6³]."""
+    q = (np.arange(n) + 0.5) / n
+    q = np.stack(np.meshgrid(q, q, q, indexing="ij"), axis=-1).reshape(-1, 3)
+    x = q + amp / (2 * np.pi) * np.sin(2 * np.pi * q[:, [1, 2, 0]])
+    return SheetField(np.mod(x, 1.0), particle_mass=1.0 / n**3, box=1.0)
+
+
+def scene(size=48, tf=None, camera=None, **render) -> fs.Scene:
+    camera = camera or fs.Camera(azimuth=30, elevation=20)
+    return fs.Scene(camera=camera, transfer=tf or fs.TransferFunction(), render=fs.RenderSettings(
+        width=size, height=size, **render))  # fmt: skip
+
+
+#: Absorption only: constant colour, extinction linear in ρ (the densities stay below vmax).
+ABSORPTION = fs.TransferFunction(
+    colors=[(0, 1, 1, 1), (1, 1, 1, 1)], opacity=[(0, 0), (1, 1)], scale="linear", vmin=0.0, vmax=10.0,
+    unit_distance=0.02,
+)  # fmt: skip
+
+
+def test_absorption_image_does_not_depend_on_k_or_the_slices(device):
+    """The slices carry the optical depth of every evicted event exactly (ALGORITHMS.md, §2 and §5)."""
+    field = smooth_sheet()
+    exact = fs.render(scene(tf=ABSORPTION, renderer="psea-exact"), field=field, device=device)
+    alpha = exact.raw[..., 3]
+    assert 0.3 < alpha.max() < 0.999 and exact.extra["events"] > 60 * 48 * 48 * 0.3  # many events per pixel
+    for k, slices in ((1, 1), (2, 7), (16, 128), (64, 3)):
+        image = fs.render(scene(tf=ABSORPTION, renderer="psea", k=k, voxel_slices=slices), field=field, device=device)
+        np.testing.assert_allclose(image.raw, exact.raw, atol=3e-5)
+
+
+def test_a_slab_of_lattice_composites_to_the_analytic_transmittance(device):
+    """Undeformed unit box seen along z: ρ = 1 over L = 1, so α = 1 − exp(−σ ρ L), σ = (ρ / vmax) / unit."""
+    n = 8
+    q = (np.arange(n) + 0.5) / n
+    field = SheetField(np.stack(np.meshgrid(q, q, q, indexing="ij"), -1).reshape(-1, 3), 1.0 / n**3, box=1.0)
+    cam = fs.Camera(projection="ortho", azimuth=0, elevation=0, target=(0.5, 0.5, 0.5), ortho_height=1.0, distance=2)
+    for renderer in ("psea", "psea-exact"):
+        image = fs.render(scene(16, ABSORPTION, cam, renderer=renderer, k=3, voxel_slices=5), field=field, device=device)
+        np.testing.assert_allclose(image.raw[..., 3], 1 - np.exp(-(1.0 / 10.0) / 0.02), rtol=1e-4)
+
+
+def test_error_against_the_exact_image_falls_as_k_grows(device):
+    field = zeldovich(n=16)
+    base = dict(renderer="psea", voxel_slices=8)
+    exact = fs.render(scene(renderer="psea-exact"), field=field, device=device).raw
+    errors = [
+        float(np.sqrt(np.mean((fs.render(scene(k=k, **base), field=field, device=device).raw - exact) ** 2)))
+        for k in (1, 8, 32, 1024)
+    ]
+    assert errors[0] > errors[1] > errors[2] > errors[3] and errors[3] < 1e-6  # 1024 ≥ every pixel's events
+
+
+def test_kbuffer_keeps_exactly_the_k_nearest_events_under_contention(device):
+    """Many threads insert random keys into few pixels at once (real contention on CUDA)."""
+    k, pixels, per_pixel = 8, 4, 500
+
+    @wp.kernel
+    def insert(keys: wp.array(dtype=wp.int64), slots: wp.array(dtype=wp.int64), evicted: wp.array(dtype=wp.int64)):
+        i = wp.tid()
+        pixel = i % 4
+        out = psea.kbuffer_insert(slots, pixel * 8, 8, keys[i])
+        evicted[i] = out
+
+    rng = np.random.default_rng(3)
+    depth = rng.uniform(0.5, 50.0, pixels * per_pixel).astype(np.float32)
+    value = rng.uniform(-5, 5, depth.size).astype(np.float32)
+    keys = (depth.view(np.int32).astype(np.int64) << 32) | (value.view(np.int32).astype(np.int64) & 0xFFFFFFFF)
+    slots = wp.full(pixels * k, psea.EMPTY, dtype=wp.int64, device=device)
+    evicted = wp.zeros(keys.size, dtype=wp.int64, device=device)
+    wp.launch(insert, dim=keys.size, inputs=[wp.array(keys, dtype=wp.int64, device=device), slots, evicted],
+              device=device)  # fmt: skip
+    kept, out = slots.numpy().reshape(pixels, k), evicted.numpy()
+    for p in range(pixels):
+        mine = np.sort(keys[p::pixels])
+        np.testing.assert_array_equal(kept[p], mine[:k])  # the k smallest, in order
+        pushed = np.sort(out[p::pixels][out[p::pixels] != np.iinfo(np.int64).max])
+        np.testing.assert_array_equal(pushed, mine[k:])  # and every other event pushed out exactly once
+
+
+def test_log_slices_round_trip_and_have_a_constant_thickness_ratio(device):
+    @wp.kernel
+    def slices(tg: psea.EventTargets, edges: wp.array(dtype=wp.float64), back: wp.array(dtype=int)):
+        s = wp.tid()
+        z = psea.slice_edge(tg, s)
+        edges[s] = z
+        mid = wp.float64(0.5) * (z + psea.slice_edge(tg, s + 1))  # inside slice s
+        back[s] = psea.slice_of(tg, float(mid))
+
+    from fieldscope.render.integrators.psea_plan import _targets
+
+    tg = _targets(device, False)
+    tg.slices, tg.z_near, tg.log_ratio = 40, 3.0, float(np.log(250.0 / 3.0))
+    edges = wp.zeros(41, dtype=wp.float64, device=device)
+    back = wp.zeros(41, dtype=int, device=device)
+    wp.launch(slices, dim=41, inputs=[tg, edges, back], device=device)
+    z = edges.numpy()
+    assert z[0] == pytest.approx(3.0) and z[40] == pytest.approx(250.0, rel=1e-6)
+    np.testing.assert_array_equal(back.numpy()[:40], np.arange(40))
+    thickness = np.diff(z)
+    np.testing.assert_allclose(thickness[1:] / thickness[:-1], (250.0 / 3.0) ** (1 / 40), rtol=1e-5)
+
+
+@pytest.mark.parametrize("mode", ["dvr", "projection"])
+def test_block_culling_and_lod_off_do_not_change_the_image(device, mode):
+    field = zeldovich(n=16)
+    images = [
+        fs.render(scene(160, mode=mode, renderer="psea", lod=False, cull=cull), field=field, device=device)
+        for cull in (True, False)
+    ]
+    assert images[0].extra["block_pairs"] < images[1].extra["block_pairs"]  # culling dropped (tile, block) pairs
+    np.testing.assert_allclose(images[0].raw, images[1].raw, rtol=1e-5, atol=1e-7)
+
+
+def test_lod_draws_far_blocks_coarser_and_keeps_the_mass(device):
+    field = smooth_sheet(n=32)
+    cam = fs.Camera(projection="ortho", azimuth=0, elevation=0, target=(0.5, 0.5, 0.5), ortho_height=4.0, distance=3)
+    results = {
+        lod: fs.render(scene(32, camera=cam, mode="projection", renderer="psea", lod=lod), field=field, device=device)
+        for lod in (True, False)
+    }
+    assert results[True].extra["coarse_blocks"] > 0 and results[False].extra["coarse_blocks"] == 0
+    for r in results.values():  # Σ column × pixel area = the box's mass (1), at either level of detail
+        assert r.raw.sum() * (4.0 / 32) ** 2 == pytest.approx(1.0, rel=2e-2)
+
+
+def test_stream_count_is_one_on_a_lattice_and_three_through_a_fold(device):
+    def fold(q):
+        x = q.copy()
+        x[:, 0] = 0.5 - 0.8 * (q[:, 0] - 0.5) + 8.0 * (q[:, 0] - 0.5) ** 3  # three layers for |x − 0.5| < 0.097
+        return x
+
+    g = np.linspace(0.0, 1.0, 16)
+    q = np.stack(np.meshgrid(g, g, g, indexing="ij"), axis=-1).reshape(-1, 3)
+    cam = fs.Camera(projection="ortho", azimuth=0, elevation=0, target=(0.5, 0.5, 0.5), ortho_height=1.2, distance=3)
+    columns = {}
+    for name, x in (("flat", q), ("fold", fold(q))):
+        field = SheetField(x, particle_mass=1.0).select("streams")
+        r = fs.render(scene(60, camera=cam, mode="projection", renderer="psea"), field=field, device=device)
+        columns[name] = r.raw  # Σ chord = streams × the depth (1) along z
+    row = 30  # y = 0.5
+    xs = (np.arange(60) + 0.5) / 60 * 1.2 - 0.1
+    np.testing.assert_allclose(columns["flat"][row, (xs > 0.05) & (xs < 0.95)], 1.0, rtol=1e-3)
+    np.testing.assert_allclose(columns["fold"][row, np.abs(xs - 0.5) < 0.08], 3.0, rtol=1e-3)
+    np.testing.assert_allclose(columns["fold"][row, (xs > 0.15) & (xs < 0.35)], 1.0, rtol=1e-3)
+
+
+def test_cli_renders_the_z0_box_with_psea_by_default_as_dvr(tmp_path, capsys):
+    from PIL import Image
+
+    from fieldscope.cli import main
+
+    path = data_file("darkmatter/arepo_dm_L50n32_snap_007.hdf5")
+    out = tmp_path / "dm.png"
+    args = ["render", str(path), "--renderer", "psea", "--width", "64", "--height", "64", "--json", "-o", str(out)]
+    assert main([*args, "--k", "8", "--voxel-slices", "32", "--lod", "off"]) == 0
+    info = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert info["mode"] == "dvr" and info["renderer"] == "psea" and info["k"] == 8 and info["voxel_slices"] == 32
+    image = np.asarray(Image.open(out).convert("L")).astype(float)
+    assert image.max() > 100 and (image > 10).mean() > 0.2
+    scene_back = fs.Scene.load(out)
+    assert scene_back.render.k == 8 and scene_back.render.lod is False and scene_back.data.part == "dm"
+
+
+def test_bad_psea_settings_are_one_line_errors(tmp_path, capsys):
+    from fieldscope.cli import main
+
+    assert main(["render", "--demo", "sheet", "--k", "0", "-o", str(tmp_path / "a.png")]) == 2
+    assert "k" in capsys.readouterr().err
+    assert main(["render", "--demo", "sheet", "--mode", "mip", "-o", str(tmp_path / "b.png")]) == 2
+    err = capsys.readouterr().err
+    assert "no renderer draws 'mip' images of sheet fields" in err and "dvr or projection" in err
+    assert not (tmp_path / "a.png").exists() and not (tmp_path / "b.png").exists()
