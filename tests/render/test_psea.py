@@ -55,7 +55,8 @@ def test_a_slab_of_lattice_composites_to_the_analytic_transmittance(device):
     field = SheetField(np.stack(np.meshgrid(q, q, q, indexing="ij"), -1).reshape(-1, 3), 1.0 / n**3, box=1.0)
     cam = fs.Camera(projection="ortho", azimuth=0, elevation=0, target=(0.5, 0.5, 0.5), ortho_height=1.0, distance=2)
     for renderer in ("psea", "psea-exact"):
-        image = fs.render(scene(16, ABSORPTION, cam, renderer=renderer, k=3, voxel_slices=5), field=field, device=device)
+        settings = scene(16, ABSORPTION, cam, renderer=renderer, k=3, voxel_slices=5)
+        image = fs.render(settings, field=field, device=device)
         np.testing.assert_allclose(image.raw[..., 3], 1 - np.exp(-(1.0 / 10.0) / 0.02), rtol=1e-4)
 
 

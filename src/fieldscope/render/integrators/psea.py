@@ -28,8 +28,7 @@ threads touch a pixel and Warp's CPU atomics (plain read–modify–writes) are 
 import warp as wp
 
 from ...device import KERNEL_OPTIONS, kernel_factory, product
-from ...fields.tetra import SheetData, cube_tet, periodic_near, sheet_corner, sheet_cubes, sheet_particle
-from ...fields.tetra import tet_density
+from ...fields.tetra import SheetData, cube_tet, periodic_near, sheet_corner, sheet_cubes, sheet_particle, tet_density
 from ..camera import CameraParams, generate_ray
 from ..transfer import TransferParams, segment_emission
 from .common import MarchParams, block_pixel, ray_box
@@ -299,7 +298,7 @@ def sheet_raster_kernel(action: str) -> wp.Kernel:
                             t_in = t_in * scale
                             t_out = t_out * scale
                             if not in_box:
-                                o, dd = generate_ray(cam, float(px) + 0.5 + RAY_NUDGE, float(py) + 0.5 + 0.5 * RAY_NUDGE)
+                                o, dd = generate_ray(cam, float(px) + 0.5 + RAY_NUDGE, yc)
                                 b_in, b_out = ray_box(o, dd, s.lo, s.hi)
                                 t_in = wp.max(t_in, b_in)
                                 t_out = wp.min(t_out, b_out)
@@ -462,9 +461,7 @@ def block_bounds_kernel() -> wp.Kernel:
     in the frame of its first particle (so a block crossing a periodic box face stays in one piece)."""
 
     @wp.kernel(module="unique", module_options=KERNEL_OPTIONS)
-    def block_bounds(
-        offset: int, s: SheetData, nb: int, lo: wp.array(dtype=wp.vec3), hi: wp.array(dtype=wp.vec3)
-    ):
+    def block_bounds(offset: int, s: SheetData, nb: int, lo: wp.array(dtype=wp.vec3), hi: wp.array(dtype=wp.vec3)):
         block = wp.tid() + offset
         m = sheet_cubes(s)
         c0 = wp.vec3i(block // (nb * nb) * BLOCK, (block // nb) % nb * BLOCK, block % nb * BLOCK)

@@ -19,6 +19,7 @@ import warp as wp
 
 from ... import device as devices
 from ..film import check_memory
+from .common import work_items
 from .psea import (
     BLOCK,
     EMPTY,
@@ -30,7 +31,6 @@ from .psea import (
     kbuffer_resolve_kernel,
     sheet_raster_kernel,
 )
-from .common import work_items
 
 #: A block is drawn at stride s when its cubes at that stride still span at most this many pixels.
 LOD_PIXELS = 1.0
