@@ -62,6 +62,10 @@ class Field:
             v = np.log10(v[v > 0])
         return np.histogram(v, bins=bins)
 
+    def default_scale(self) -> str | None:
+        """The transfer function's value axis when the scene leaves it open (``None``: from the percentiles)."""
+        return None
+
     def default_unit_distance(self) -> float:
         """Length over which TF opacity 1 gives optical depth 1 (field units)."""
         return float(np.linalg.norm(self.bounds[1] - self.bounds[0])) / 64.0

@@ -227,6 +227,10 @@ class SheetField(Field):
             corners = corners[:, :1] + d - self.box * np.round(d / self.box)
         return corners[:, np.array(SPLIT)]
 
+    def default_scale(self) -> str | None:
+        # Collisionless matter spans decades between voids and caustics, even where its percentiles do not.
+        return "log" if self.name == "density" else None
+
     def default_unit_distance(self) -> float:
         return float(np.ptp(self.bounds, axis=0).max()) / 16.0
 

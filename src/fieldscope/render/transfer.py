@@ -154,7 +154,7 @@ class TransferFunction(BaseModel):
     # ------------------------------------------------------------------ host side
     def resolved(self, field) -> TransferFunction:
         """A copy with ``scale``, ``vmin``, ``vmax`` and ``unit_distance`` filled in from ``field``."""
-        scale = self.scale
+        scale = self.scale or field.default_scale()
         if scale is None:
             lo, hi = field.percentiles((1.0, 99.0))
             scale = "log" if lo > 0 and hi > 1e3 * lo else "linear"

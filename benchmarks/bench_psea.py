@@ -1,0 +1,116 @@
+"""Phase-space sheet DVR (Kaehler 2018): the k-buffer + log-depth slices against the exact sorted reference.
+
+For the Zel'dovich demo at 64³ and 128³ particles (1.6 M and 12.6 M tetrahedra) and the Arepo 32³ dark-matter
+box at z = 0 (``../shared/data/darkmatter``): ``--size``² DVR frames with the default camera and transfer
+function by ``psea-exact`` (every event of every pixel sorted) and by ``psea`` with k = 4, 8, 16, 32 and
+the default 128 depth slices; seconds per frame (medians of ``--runs``), RMSE (0–255) against psea-exact,
+and the buffers each holds (k-buffer + slices; the exact reference's event lists, by bands of tile rows).
+Then the speed-up of per-tile block culling (culling off: every block visits every tile) and of the
+level of detail (at the default view and zoomed out 4×, where blocks shrink under a pixel), at k = 16.
+
+    python benchmarks/bench_psea.py [--size 512] [--runs 3] [--cases z0,64,128] [--json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+from pathlib import Path
+
+import fieldscope as fs
+from fieldscope.datasets import sheet
+from fieldscope.render.integrators.psea_plan import EXACT_BAND_BYTES
+
+ROOT = Path(__file__).resolve().parents[1]
+Z0 = ROOT.parent / "shared" / "data" / "darkmatter" / "arepo_dm_L50n32_snap_007.hdf5"
+KS = (4, 8, 16, 32)
+
+
+def cases(names):
+    for name in names:
+        if name == "z0":
+            yield "Arepo 32³ z=0", fs.load(str(Z0), part="dm").sheet()
+        else:
+            yield f"Zel'dovich {name}³", sheet(n=int(name))
+
+
+def bench(field, size: int, runs: int, device: str) -> dict:
+    base = fs.Scene(render=fs.RenderSettings(width=size, height=size))
+
+    def frame(**settings):
+        scene = base.model_copy(update=dict(render=base.render.model_copy(update=settings)))
+        return fs.render(scene, field=field, device=device)
+
+    def timed(**settings):
+        frame(**settings)  # compile, upload, block bounds
+        results = [frame(**settings) for _ in range(runs)]
+        return results[-1], statistics.median(r.seconds for r in results), [r.seconds for r in results]
+
+    exact, exact_s, exact_runs = timed(renderer="psea-exact")
+    base = base.model_copy(update=dict(transfer=exact.scene.transfer))  # one colour scale for every image
+    pixels = size * size
+    rows = {
+        "psea-exact": {
+            "seconds": exact_s,
+            "runs": exact_runs,
+            "rmse": 0.0,
+            "buffer_mib": min(8 * exact.extra["events"], EXACT_BAND_BYTES) / 2**20,
+            "events_per_pixel": exact.extra["events"] / pixels,
+        }
+    }
+    slices = base.render.voxel_slices
+    for k in KS:
+        r, s, runs_s = timed(renderer="psea", k=k)
+        rows[f"psea k={k}"] = {
+            "seconds": s,
+            "runs": runs_s,
+            "rmse": fs.compare(r.rgb8(), exact.rgb8())["rmse_255"],
+            "buffer_mib": pixels * (8 * k + 16 * slices) / 2**20,
+            "speedup": exact_s / s,
+        }
+    speedups = {}
+    on = rows["psea k=16"]["seconds"]
+    _, off, _ = timed(renderer="psea", cull=False)
+    speedups["culling"] = off / on
+    _, lod_off, _ = timed(renderer="psea", lod=False)
+    speedups["lod"] = lod_off / on
+    zoomed = dict(renderer="psea")
+    base = base.model_copy(update=dict(camera=base.camera.model_copy(update=dict(zoom=0.25))))
+    far_on, far_s, _ = timed(**zoomed)
+    _, far_off, _ = timed(**zoomed, lod=False)
+    speedups["lod zoomed out 4x"] = far_off / far_s
+    speedups["coarse blocks zoomed out"] = far_on.extra["coarse_blocks"]
+    return {"tetrahedra": field.tet_count, "rows": rows, "speedups": speedups}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--size", type=int, default=512)
+    ap.add_argument("--runs", type=int, default=3)
+    ap.add_argument("--cases", default="z0,64,128", help="comma-separated: z0 and lattice sizes n")
+    ap.add_argument("--device", default="auto")
+    ap.add_argument("--json", action="store_true")
+    a = ap.parse_args()
+    device = fs.device.resolve(a.device)
+    report = {"device": device, "size": a.size, "runs": a.runs, "cases": {}}
+    for name, field in cases(a.cases.split(",")):
+        report["cases"][name] = out = bench(field, a.size, a.runs, device)
+        print(f"\n{name}: {out['tetrahedra']:,} tetrahedra, {a.size}² DVR on {device}, medians of {a.runs}")
+        ev = out["rows"]["psea-exact"]["events_per_pixel"]
+        print(f"{'renderer':14s} {'s/frame':>8s} {'vs exact':>9s} {'RMSE 0-255':>11s} {'buffers MiB':>12s}")
+        for label, row in out["rows"].items():
+            speed = f"{row.get('speedup', 1.0):8.2f}x"
+            print(f"{label:14s} {row['seconds']:8.2f} {speed:>9s} {row['rmse']:11.3f} {row['buffer_mib']:12.0f}")
+        sp = out["speedups"]
+        print(
+            f"events per pixel {ev:.0f}; speed-up at k=16 from culling {sp['culling']:.2f}x, from LOD "
+            f"{sp['lod']:.2f}x (zoomed out 4x: {sp['lod zoomed out 4x']:.2f}x, "
+            f"{sp['coarse blocks zoomed out']} coarse blocks)"
+        )
+    if a.json:
+        print(json.dumps(report, indent=2))
+
+
+if __name__ == "__main__":
+    main()
