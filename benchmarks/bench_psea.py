@@ -2,11 +2,12 @@
 
 For the Zel'dovich demo at 64³ and 128³ particles (1.6 M and 12.6 M tetrahedra) and the Arepo 32³ dark-matter
 box at z = 0 (``../shared/data/darkmatter``): ``--size``² DVR frames with the default camera and transfer
-function by ``psea-exact`` (every event of every pixel sorted) and by ``psea`` with k = 4, 8, 16, 32 and
-the default 128 depth slices; seconds per frame (medians of ``--runs``), RMSE (0–255) against psea-exact,
-and the buffers each holds (k-buffer + slices; the exact reference's event lists, by bands of tile rows).
-Then the speed-up of per-tile block culling (culling off: every block visits every tile) and of the
-level of detail (at the default view and zoomed out 4×, where blocks shrink under a pixel), at k = 16.
+function by ``psea-exact`` (every event of every pixel sorted) and by ``psea`` with k = 4, 8, 16, 32 at the
+default 256 depth slices and with N = 64, 128, 512 slices at k = 16; seconds per frame (medians of
+``--runs``), RMSE (0–255) against psea-exact, and the buffers each holds (k-buffer + slices; the exact
+reference's event lists, by bands of tile rows). Then the speed-up of per-tile block culling (culling off:
+every block visits every tile) and of the level of detail (at the default view and zoomed out 8×, where
+blocks shrink under a pixel), at k = 16.
 
     python benchmarks/bench_psea.py [--size 512] [--runs 3] [--cases z0,64,128] [--json]
 """
@@ -20,11 +21,12 @@ from pathlib import Path
 
 import fieldscope as fs
 from fieldscope.datasets import sheet
-from fieldscope.render.integrators.psea_plan import EXACT_BAND_BYTES
+from fieldscope.render.integrators.psea_plan import EXACT_BAND_BYTES, SLICE_BYTES
 
 ROOT = Path(__file__).resolve().parents[1]
 Z0 = ROOT.parent / "shared" / "data" / "darkmatter" / "arepo_dm_L50n32_snap_007.hdf5"
 KS = (4, 8, 16, 32)
+SLICES = (64, 128, 256, 512)
 
 
 def cases(names):
@@ -59,27 +61,27 @@ def bench(field, size: int, runs: int, device: str) -> dict:
             "events_per_pixel": exact.extra["events"] / pixels,
         }
     }
-    slices = base.render.voxel_slices
-    for k in KS:
-        r, s, runs_s = timed(renderer="psea", k=k)
-        rows[f"psea k={k}"] = {
+    default_slices = base.render.voxel_slices
+    for k, slices in [(k, default_slices) for k in KS] + [(16, n) for n in SLICES if n != default_slices]:
+        r, s, runs_s = timed(renderer="psea", k=k, voxel_slices=slices)
+        rows[f"psea k={k} N={slices}"] = {
             "seconds": s,
             "runs": runs_s,
             "rmse": fs.compare(r.rgb8(), exact.rgb8())["rmse_255"],
-            "buffer_mib": pixels * (8 * k + 16 * slices) / 2**20,
+            "buffer_mib": pixels * (8 * k + SLICE_BYTES * slices) / 2**20,
             "speedup": exact_s / s,
         }
     speedups = {}
-    on = rows["psea k=16"]["seconds"]
+    on = rows[f"psea k=16 N={default_slices}"]["seconds"]
     _, off, _ = timed(renderer="psea", cull=False)
     speedups["culling"] = off / on
     _, lod_off, _ = timed(renderer="psea", lod=False)
     speedups["lod"] = lod_off / on
     zoomed = dict(renderer="psea")
-    base = base.model_copy(update=dict(camera=base.camera.model_copy(update=dict(zoom=0.25))))
+    base = base.model_copy(update=dict(camera=base.camera.model_copy(update=dict(zoom=0.125))))
     far_on, far_s, _ = timed(**zoomed)
     _, far_off, _ = timed(**zoomed, lod=False)
-    speedups["lod zoomed out 4x"] = far_off / far_s
+    speedups["lod zoomed out 8x"] = far_off / far_s
     speedups["coarse blocks zoomed out"] = far_on.extra["coarse_blocks"]
     return {"tetrahedra": field.tet_count, "rows": rows, "speedups": speedups}
 
@@ -98,14 +100,14 @@ def main() -> None:
         report["cases"][name] = out = bench(field, a.size, a.runs, device)
         print(f"\n{name}: {out['tetrahedra']:,} tetrahedra, {a.size}² DVR on {device}, medians of {a.runs}")
         ev = out["rows"]["psea-exact"]["events_per_pixel"]
-        print(f"{'renderer':14s} {'s/frame':>8s} {'vs exact':>9s} {'RMSE 0-255':>11s} {'buffers MiB':>12s}")
+        print(f"{'renderer':20s} {'s/frame':>8s} {'vs exact':>9s} {'RMSE 0-255':>11s} {'buffers MiB':>12s}")
         for label, row in out["rows"].items():
             speed = f"{row.get('speedup', 1.0):8.2f}x"
-            print(f"{label:14s} {row['seconds']:8.2f} {speed:>9s} {row['rmse']:11.3f} {row['buffer_mib']:12.0f}")
+            print(f"{label:20s} {row['seconds']:8.2f} {speed:>9s} {row['rmse']:11.3f} {row['buffer_mib']:12.0f}")
         sp = out["speedups"]
         print(
             f"events per pixel {ev:.0f}; speed-up at k=16 from culling {sp['culling']:.2f}x, from LOD "
-            f"{sp['lod']:.2f}x (zoomed out 4x: {sp['lod zoomed out 4x']:.2f}x, "
+            f"{sp['lod']:.2f}x (zoomed out 8x: {sp['lod zoomed out 8x']:.2f}x, "
             f"{sp['coarse blocks zoomed out']} coarse blocks)"
         )
     if a.json:

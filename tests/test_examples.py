@@ -87,3 +87,15 @@ def test_voronoi_comparison(tmp_path):
     figure = np.asarray(Image.open(out["output"]).convert("RGB"))
     assert figure.shape == (48 + 18, 4 * 48, 3) and figure[18:].max() > 100
     assert out["rmse"]["voronoi-walk"] == 0 and out["rmse"]["voronoi-nearest"] < 5  # marching finds the walk
+
+
+def test_dm_caustics(tmp_path):
+    data_file("darkmatter/arepo_dm_L50n32_snap_007.hdf5")
+    out = load_example("dm_caustics").main(["--size", "48", "-o", str(tmp_path / "dm.png")])
+    figure = np.asarray(Image.open(out["output"]).convert("RGB"))
+    assert figure.shape == (48 + 18, 3 * 48, 3)
+    for k in range(3):
+        assert figure[18:, k * 48 : (k + 1) * 48].max() > 100  # every panel shows the box
+    streams = out["panels"]["stream count, summed along the line"].raw
+    depth = streams[streams > 0]
+    assert depth.max() > 3 * np.median(depth)  # multi-stream haloes stand out of the single-stream voids

@@ -92,8 +92,8 @@ def _render_parser(sub) -> None:
         "--voxel-slices",
         type=int,
         metavar="N",
-        help="psea: logarithmic depth slices carrying the events beyond the k-buffer (default 128; memory "
-        "16 bytes per pixel and slice)",
+        help="psea: logarithmic depth slices carrying the events beyond the k-buffer (default 256; memory "
+        "12 bytes per pixel and slice)",
     )
     how.add_argument(
         "--lod",

@@ -72,7 +72,7 @@ class RenderSettings(BaseModel):
     # Phase-space sheets (renderer "psea", Kaehler 2018): events kept per pixel, log-depth slices for the
     # rest, coarser Lagrangian grids for blocks whose cubes are under a pixel, per-tile block culling.
     k: int = Field(16, ge=1, le=1024)
-    voxel_slices: int = Field(128, ge=1, le=4096)
+    voxel_slices: int = Field(256, ge=1, le=4096)
     lod: bool = True
     cull: bool = True
     slice_axis: Literal["x", "y", "z"] = "z"

@@ -336,3 +336,24 @@ def test_the_explorer_opens_arepo_cells_and_draws_them_as_cells(tmp_path):
     while (frame := viewer.next_frame()) is not None:
         header, image = frame
     assert header["converged"] and np.asarray(Image.open(io.BytesIO(image))).max() > 50
+
+
+def test_the_explorer_opens_dark_matter_and_draws_its_phase_space_sheet(tmp_path):
+    from fieldscope import render
+
+    from ..conftest import data_file
+
+    path = data_file("darkmatter/arepo_dm_L50n32_snap_007.hdf5")
+    scene = Scene(data=DataSource(demo="shells", options={"n": 16}), render=RenderSettings(width=48, height=48))
+    viewer = Viewer(scene, path.parent, "cpu")
+    viewer.open(path.name)  # no gas in the file: its dark matter
+    info = viewer.info("open")
+    assert info["field"]["part"] == "dm" and {"psea", "psea-exact"} <= set(info["renderers"])
+    viewer.update_render({"renderer": "psea", "k": 8})
+    viewer.changed -= 1.0
+    header, png = viewer.next_frame()
+    assert header["renderer"] == "psea" and header["converged"] and header["target"] == 1  # exact per pixel
+    assert viewer.next_frame() is None
+    image = np.asarray(Image.open(io.BytesIO(png)).convert("RGB"))
+    np.testing.assert_array_equal(image, render(viewer.resolved, device="cpu").rgb8())
+    assert image.max() > 100 and viewer.resolved.render.k == 8

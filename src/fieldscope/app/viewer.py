@@ -310,11 +310,13 @@ class Viewer:
     # ------------------------------------------------------------------ rendering
     def target_frames(self) -> int:
         """Frames until the image has converged: the scene's ``frames`` (at least 16) for DVR, which
-        averages jittered frames; 2 for exact particle DVR (a preview, then the exact image); else 1."""
+        averages jittered frames; 2 for exact particle DVR (a preview, then the exact image); else 1 (phase-space
+        sheets too: their DVR is exact at the pixel centres, with nothing to average)."""
         r = self.scene.render
         if self._preview_then_exact():
             return 2
-        return max(r.frames, PROGRESSIVE_FRAMES) if r.mode == "dvr" else 1
+        sheet = self.field.kind == "sheet" or (r.renderer or "").startswith("psea")
+        return max(r.frames, PROGRESSIVE_FRAMES) if r.mode == "dvr" and not sheet else 1
 
     def _preview_then_exact(self) -> bool:
         """Exact particle DVR refines as a full-size stochastic preview, then the exact image.

@@ -67,8 +67,10 @@ class EventTargets:
     column: wp.array(dtype=wp.float32)
     slots: wp.array(dtype=wp.int64)  # k per pixel, sorted, EMPTY-filled
     k: int
-    d_sum: wp.array(dtype=wp.float64)  # per pixel and slice: Σ v of evicted events ...
-    p_sum: wp.array(dtype=wp.float64)  # ... and Σ v (z_{s+1} − z)
+    # Per pixel and slice: Σ v of the evicted events (double: running densities add and cancel these) and
+    # Σ v (z_{s+1} − z).
+    d_sum: wp.array(dtype=wp.float64)
+    p_sum: wp.array(dtype=wp.float32)
     slices: int
     z_near: float
     log_ratio: float  # ln(z_far / z_near)
@@ -211,7 +213,7 @@ def evict(tg: EventTargets, pid: int, key: wp.int64):
     s = slice_of(tg, z)
     cell = pid * tg.slices + s
     wp.atomic_add(tg.d_sum, cell, v)
-    wp.atomic_add(tg.p_sum, cell, v * (slice_edge(tg, s + 1) - wp.float64(z)))
+    wp.atomic_add(tg.p_sum, cell, float(v * (slice_edge(tg, s + 1) - wp.float64(z))))
 
 
 @kernel_factory(variants=product(ACTIONS))
@@ -375,7 +377,7 @@ def kbuffer_resolve_kernel() -> wp.Kernel:
                 dz = z_hi - zp
                 cell = pid * tg.slices + s
                 if dz > wp.float64(0.0):
-                    integral = rho * dz + tg.p_sum[cell]
+                    integral = rho * dz + wp.float64(tg.p_sum[cell])
                     colour, trans = composite(tf, float(integral / dz), float(dz), colour, trans)
                 rho = rho + tg.d_sum[cell]
                 zp = z_hi

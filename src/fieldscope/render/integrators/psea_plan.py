@@ -36,6 +36,8 @@ from .psea import (
 LOD_PIXELS = 1.0
 #: CUDA threads per (tile, block) pair (a block holds 3072 tetrahedra).
 CUDA_SPLIT = 32
+#: Bytes per pixel and depth slice (a double sum and a float moment).
+SLICE_BYTES = 12
 #: Bytes of per-pixel event lists the exact reference holds at once (it renders bands of tile rows).
 EXACT_BAND_BYTES = 1 << 30
 
@@ -205,7 +207,7 @@ def _targets(dev: str, streams: bool) -> EventTargets:
     tg.column = wp.empty(0, dtype=wp.float32, device=dev)
     tg.slots = wp.empty(0, dtype=wp.int64, device=dev)
     tg.d_sum = wp.empty(0, dtype=wp.float64, device=dev)
-    tg.p_sum = wp.empty(0, dtype=wp.float64, device=dev)
+    tg.p_sum = wp.empty(0, dtype=wp.float32, device=dev)
     tg.count = wp.empty(0, dtype=wp.int32, device=dev)
     tg.events = wp.empty(0, dtype=wp.int64, device=dev)
     tg.k, tg.slices, tg.z_near, tg.log_ratio = 1, 1, 1.0, 1.0
@@ -229,12 +231,12 @@ def column(field, cam, p: Plan, dev: str, streams: bool = False) -> wp.array:
 def kbuffer(field, cam, p: Plan, dev: str, tf, mp, accum: wp.array, k: int, slices: int, streams: bool = False):
     """Kaehler's k-buffer + log-depth voxel image of one frame, added into ``accum`` (premultiplied RGBA)."""
     pixels = cam.width * cam.height
-    check_memory(pixels * (8 * k + 16 * slices), dev, f"a {k}-event k-buffer with {slices} depth slices")
+    check_memory(pixels * (8 * k + SLICE_BYTES * slices), dev, f"a {k}-event k-buffer with {slices} depth slices")
     tg = _targets(dev, streams)
     tg.k, tg.slices = int(k), int(slices)
     tg.slots = wp.full(pixels * k, EMPTY, dtype=wp.int64, device=dev)
     tg.d_sum = wp.zeros(pixels * slices, dtype=wp.float64, device=dev)
-    tg.p_sum = wp.zeros(pixels * slices, dtype=wp.float64, device=dev)
+    tg.p_sum = wp.zeros(pixels * slices, dtype=wp.float32, device=dev)
     tg.z_near, tg.log_ratio = p.z_near, math.log(p.z_far / p.z_near)
     _raster("kbuffer", cam, field, p, tg, dev)
     devices.launch(kbuffer_resolve_kernel(), work_items(cam.width, cam.height), [cam, tg, tf, mp, accum], dev)
