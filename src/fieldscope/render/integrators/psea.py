@@ -370,18 +370,29 @@ def kbuffer_resolve_kernel() -> wp.Kernel:
                 i = i + 1
         if i == tg.k:
             # The k-buffer is full: the rest of the ray is in the slices, from the one holding the k-th event.
-            zp = wp.float64(z_prev)
-            s = slice_of(tg, z_prev)
+            # Slices no evicted event reached keep the running density: they join one interval, drawn
+            # exactly at once when the next busy slice (or the far plane) is reached.
+            zp = wp.float64(z_prev)  # start of the interval of constant density
+            first = slice_of(tg, z_prev)
+            s = first
             while s < tg.slices and trans >= mp.min_transmittance:
-                z_hi = slice_edge(tg, s + 1)
-                dz = z_hi - zp
                 cell = pid * tg.slices + s
-                if dz > wp.float64(0.0):
-                    integral = rho * dz + wp.float64(tg.p_sum[cell])
-                    colour, trans = composite(tf, float(integral / dz), float(dz), colour, trans)
-                rho = rho + tg.d_sum[cell]
-                zp = z_hi
+                d = tg.d_sum[cell]
+                moment = wp.float64(tg.p_sum[cell])
+                if d != wp.float64(0.0) or moment != wp.float64(0.0):
+                    z_lo = zp
+                    if s > first:
+                        z_lo = slice_edge(tg, s)
+                    colour, trans = composite(tf, float(rho), float(z_lo - zp), colour, trans)
+                    z_hi = slice_edge(tg, s + 1)
+                    dz = z_hi - z_lo
+                    if dz > wp.float64(0.0):
+                        colour, trans = composite(tf, float((rho * dz + moment) / dz), float(dz), colour, trans)
+                    rho = rho + d
+                    zp = z_hi
                 s = s + 1
+            if s == tg.slices:
+                colour, trans = composite(tf, float(rho), float(slice_edge(tg, tg.slices) - zp), colour, trans)
         accum[pid] = accum[pid] + wp.vec4(colour[0], colour[1], colour[2], 1.0 - trans)
 
     return kbuffer_resolve

@@ -228,15 +228,34 @@ def column(field, cam, p: Plan, dev: str, streams: bool = False) -> wp.array:
     return tg.column
 
 
+_REUSED: dict = {}
+
+
+def _reused(dev: str, slots: int, cells: int) -> tuple[wp.array, wp.array, wp.array]:
+    """The k-buffer and slice arrays of the last frame of this size, kept: a viewer's frames reuse them
+    (hundreds of MiB whose fresh pages would cost more to fault in than to clear)."""
+    key = (dev, slots, cells)
+    if key not in _REUSED:
+        _REUSED.clear()
+        # Running densities add and cancel the slices' sums: those are kept in double precision.
+        _REUSED[key] = (
+            wp.empty(slots, dtype=wp.int64, device=dev),
+            wp.empty(cells, dtype=wp.float64, device=dev),
+            wp.empty(cells, dtype=wp.float32, device=dev),
+        )
+    return _REUSED[key]
+
+
 def kbuffer(field, cam, p: Plan, dev: str, tf, mp, accum: wp.array, k: int, slices: int, streams: bool = False):
     """Kaehler's k-buffer + log-depth voxel image of one frame, added into ``accum`` (premultiplied RGBA)."""
     pixels = cam.width * cam.height
     check_memory(pixels * (8 * k + SLICE_BYTES * slices), dev, f"a {k}-event k-buffer with {slices} depth slices")
     tg = _targets(dev, streams)
     tg.k, tg.slices = int(k), int(slices)
-    tg.slots = wp.full(pixels * k, EMPTY, dtype=wp.int64, device=dev)
-    tg.d_sum = wp.zeros(pixels * slices, dtype=wp.float64, device=dev)
-    tg.p_sum = wp.zeros(pixels * slices, dtype=wp.float32, device=dev)
+    tg.slots, tg.d_sum, tg.p_sum = _reused(dev, pixels * k, pixels * slices)
+    tg.slots.fill_(EMPTY)
+    tg.d_sum.zero_()
+    tg.p_sum.zero_()
     tg.z_near, tg.log_ratio = p.z_near, math.log(p.z_far / p.z_near)
     _raster("kbuffer", cam, field, p, tg, dev)
     devices.launch(kbuffer_resolve_kernel(), work_items(cam.width, cam.height), [cam, tg, tf, mp, accum], dev)
