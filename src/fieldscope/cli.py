@@ -70,6 +70,12 @@ def _render_parser(sub) -> None:
     )
     src.add_argument("--centre", metavar="X,Y,Z", help="re-centre a periodic box on this point (file units), wrapping")
     src.add_argument(
+        "--lagrangian-ids",
+        choices=["ijk", "kji"],
+        help="dark matter as a sheet (--renderer psea): how particle IDs give the Lagrangian grid point, "
+        "ijk: id - base = (i N + j) N + k, x slowest (default); kji: x fastest (base = the smallest ID)",
+    )
+    src.add_argument(
         "--part",
         help="particle type: gas (default; dm in files without gas and for --renderer psea), dm, stars; PySPH: an "
         "array name or all",
@@ -221,6 +227,8 @@ def _scene_from_args(a):
         options["physical"] = True
     if a.centre is not None:
         options["centre"] = _numbers(a.centre, 3, "--centre")
+    if a.lagrangian_ids is not None:
+        options["lagrangian"] = a.lagrangian_ids
     if options != scene.data.options:
         upd_data["options"] = options
     data = DataSource(**{**scene.data.model_dump(), **upd_data})

@@ -144,3 +144,31 @@ def test_zeldovich_demo_has_caustics_and_keeps_its_mass(device):
     scene = fs.Scene(camera=cam, render=fs.RenderSettings(mode="projection", width=128, height=128, renderer="psea"))
     image = fs.render(scene, field=a, device=device).raw
     assert image.mean() == pytest.approx(100.0, rel=3e-3)  # mean density × box depth (pixel-centre sampling)
+
+
+def test_the_id_map_is_configurable_and_ids_may_start_at_zero():
+    n = 4
+    i, j, k = np.unravel_index(np.arange(n**3), (n, n, n))
+    shuffled = np.random.default_rng(1).permutation(n**3)
+    x_slowest = ((i * n + j) * n + k)[shuffled]
+    np.testing.assert_array_equal(x_slowest[lagrangian_order(x_slowest + 1)], np.arange(n**3))  # 1-based
+    np.testing.assert_array_equal(x_slowest[lagrangian_order(x_slowest)], np.arange(n**3))  # 0-based
+    x_fastest = ((k * n + j) * n + i)[shuffled]  # the same particles, numbered with x fastest
+    np.testing.assert_array_equal(shuffled[lagrangian_order(x_fastest, "kji")], np.arange(n**3))
+    with pytest.raises(fs.FieldscopeError, match="unknown Lagrangian ID order 'xyz'"):
+        lagrangian_order(x_slowest, "xyz")
+
+
+def test_cli_and_api_take_the_id_order_and_refuse_a_wrong_one(tmp_path):
+    from fieldscope.cli import main
+
+    path = data_file("darkmatter/arepo_dm_L50n32_snap_004.hdf5")
+    out = tmp_path / "a.png"
+    args = ["render", str(path), "--renderer", "psea", "--width", "32", "--height", "32", "-o", str(out)]
+    assert main([*args, "--lagrangian-ids", "ijk"]) == 0 and out.exists()
+    kji = fs.load(path, part="dm", lagrangian="kji").sheet().positions.reshape(32, 32, 32, 3)
+    ijk = fs.load(path, part="dm").sheet().positions.reshape(32, 32, 32, 3)
+    np.testing.assert_array_equal(kji, ijk.transpose(2, 1, 0, 3))  # the same lattice, x fastest
+    assert main([*args, "--lagrangian-ids", "kji", "--session", str(out)]) == 0  # the option reaches the reader
+    with pytest.raises(fs.FieldscopeError, match="unknown Lagrangian ID order 'zyx'"):
+        fs.load(path, part="dm", lagrangian="zyx").sheet()

@@ -281,12 +281,14 @@ class SphField(Field):
 
     def sheet(self):
         """These dark-matter particles as a phase-space sheet (:class:`~fieldscope.fields.tetra.SheetField`,
-        built once): ordered onto their Lagrangian grid by ID (``id − 1 = (i n + j) n + k``; files without
-        IDs must store the particles in grid order), one mass per particle, the file's periodic box."""
+        built once): ordered onto their Lagrangian grid by ID (``id − base = (i n + j) n + k``, or x fastest
+        with the ``lagrangian="kji"`` load option; files without IDs must store the particles in grid order),
+        one mass per particle, the file's periodic box."""
         from .tetra import SheetField, lagrangian_order
 
         if "_sheet" not in self.__dict__:
-            order = np.arange(len(self.positions)) if self.ids is None else lagrangian_order(self.ids)
+            ids, code = self.ids, self.meta.get("lagrangian", "ijk")
+            order = np.arange(len(self.positions)) if ids is None else lagrangian_order(ids, code)
             masses = np.asarray(self.masses, dtype=np.float64)
             if not np.allclose(masses, masses[0], rtol=1e-6):
                 raise InvalidParameterError(f"{self.source or 'particles'}: a phase-space sheet needs equal masses")

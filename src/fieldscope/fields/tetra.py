@@ -268,11 +268,27 @@ class SheetField(Field):
         }
 
 
-def lagrangian_order(ids: np.ndarray) -> np.ndarray:
-    """The permutation putting particles with IDs ``id − 1 = (i n + j) n + k`` into grid order."""
-    ids = np.asarray(ids, dtype=np.int64).ravel() - 1
+#: ID → Lagrangian grid maps: id − base = (i N + j) N + k (x slowest, the N-body IC codes' usual order), or
+#: (k N + j) N + i (x fastest).
+LAGRANGIAN_ORDERS = ("ijk", "kji")
+
+
+def lagrangian_order(ids: np.ndarray, order: str = "ijk") -> np.ndarray:
+    """The permutation putting particles into grid order (x slowest) from their IDs.
+
+    The IDs must be base, base + 1, …, base + N³ − 1 once each, base their minimum (0 or 1 in practice);
+    ``order`` says how an ID encodes (i, j, k): see :data:`LAGRANGIAN_ORDERS`.
+    """
+    if order not in LAGRANGIAN_ORDERS:
+        raise DataError(f"unknown Lagrangian ID order '{order}' (use {' or '.join(LAGRANGIAN_ORDERS)})")
+    ids = np.asarray(ids, dtype=np.int64).ravel()
+    ids = ids - ids.min()
     n = len(ids)
-    order = np.argsort(ids, kind="stable")
-    if ids[order[0]] != 0 or not np.array_equal(ids[order], np.arange(n)):
-        raise DataError("particle IDs do not map to a Lagrangian grid (expected each of 1 … n³ once)")
-    return order
+    side = round(n ** (1.0 / 3.0))
+    if order == "kji" and side**3 == n and ids.max() < n:
+        k, j, i = np.unravel_index(ids, (side, side, side))
+        ids = (i * side + j) * side + k
+    grid_order = np.argsort(ids, kind="stable")
+    if not np.array_equal(ids[grid_order], np.arange(n)):
+        raise DataError("particle IDs do not map to a Lagrangian grid (expected each of base … base + n³ − 1 once)")
+    return grid_order

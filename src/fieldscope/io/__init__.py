@@ -44,13 +44,20 @@ def load(path: str | Path, field: str | None = None, **options):
     field
         Field (dataset) name, for files holding several.
     options
-        Reader options (``spacing``, ``dims``, ``dtype`` for raw files without a conforming name).
+        Reader options (``spacing``, ``dims``, ``dtype`` for raw files without a conforming name; for particle
+        files ``part``, ``physical``, ``centre``, and ``lagrangian``, the ID → grid map of dark matter drawn
+        as a phase-space sheet: ``"ijk"``, id − base = (i N + j) N + k, x slowest, the default; ``"kji"``,
+        x fastest).
     """
     file, dataset = split_dataset_path(path)
     _check_exists(file)
     reader = _particle_reader(file) if dataset is None else None
     if reader is not None:
-        return reader(file, field=field, **options)
+        lagrangian = options.pop("lagrangian", None)
+        particles = reader(file, field=field, **options)
+        if lagrangian is not None:
+            particles.meta["lagrangian"] = lagrangian  # the ID → grid map of particles drawn as a sheet
+        return particles
     reader = grid_formats.reader_for(file)
     if reader is None:
         raise DataError(f"{file}: unrecognised file format (supported: {SUPPORTED})")
