@@ -191,3 +191,21 @@ def test_bad_psea_settings_are_one_line_errors(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "no renderer draws 'mip' images of sheet fields" in err and "dvr or projection" in err
     assert not (tmp_path / "a.png").exists() and not (tmp_path / "b.png").exists()
+
+
+def test_the_cuda_work_layout_draws_the_same_image(device):
+    """CUDA spreads each (tile, block) pair over CUDA_SPLIT threads; run that layout on one CPU thread (no
+    races) and compare with the per-tile layout."""
+    from fieldscope.render.integrators import psea_plan
+
+    field = zeldovich(n=16)
+    result = fs.render(scene(96, mode="projection", renderer="psea", lod=False), field=field, device=device)
+    cam = result.scene.camera.params(96, 96)
+    p = psea_plan.plan(field, cam, 96, 96, device, lod=False)
+    work, units = p.work(device, per_pair=True)
+    assert work.split == psea_plan.CUDA_SPLIT and units == len(p.pair_tile)
+    tg = psea_plan._targets(device, False)
+    tg.column = wp.zeros(96 * 96, dtype=wp.float32, device=device)
+    wp.launch(psea.sheet_raster_kernel("column"), dim=units * work.split, inputs=[0, cam, field.device_data(device),
+              work, tg], device=device)  # fmt: skip
+    np.testing.assert_allclose(tg.column.numpy().reshape(96, 96), result.raw, rtol=1e-5, atol=1e-6)

@@ -102,8 +102,9 @@ class Plan:
     z_near: float
     z_far: float
 
-    def work(self, dev: str, rows: tuple[int, int] | None = None) -> tuple[WorkList, int]:
-        """The device work list for the tile rows ``rows`` (all by default), and its number of work units."""
+    def work(self, dev: str, rows: tuple[int, int] | None = None, per_pair: bool | None = None) -> tuple[WorkList, int]:
+        """The device work list for the tile rows ``rows`` (all by default), and its number of work units:
+        one per tile on the CPU, one per (tile, block) pair on CUDA (``per_pair`` forces a layout)."""
         pt, pi = self.pair_tile, self.pair_inst
         if rows is not None:
             keep = (pt >= rows[0] * self.tiles_x) & (pt < rows[1] * self.tiles_x)
@@ -114,7 +115,9 @@ class Plan:
         w.inst_shift = wp.array(self.inst_shift.astype(np.float32), dtype=wp.vec3, device=dev)
         w.pair_inst = wp.array(pi, dtype=int, device=dev)
         w.pair_tile = wp.array(pt, dtype=int, device=dev)
-        if dev == "cpu":
+        if per_pair is None:
+            per_pair = dev != "cpu"
+        if not per_pair:
             # One unit per tile: each tile's pixels belong to one thread (CPU atomics are not atomic).
             tiles, starts = np.unique(pt, return_index=True)
             ends = np.append(starts[1:], len(pt))
