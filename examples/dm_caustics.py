@@ -6,7 +6,7 @@ Reads the dark matter of an N-body snapshot (default the Arepo 32³ box at z = 0
 ``../shared/data/darkmatter/arepo_dm_L50n32_snap_007.hdf5``), maps the particles by ID onto their Lagrangian
 grid and draws its tetrahedra from one orthographic camera: emission–absorption DVR with Kaehler's k-buffer
 (``--renderer psea``, k = 16, log density axis), the exact PSI-style column density (``--mode projection``),
-and the mean number of streams along each line of sight (the ``streams`` field's column ÷ the box depth).
+and the mean number of streams along each line of sight (the ``streams`` field's column ÷ the box side).
 """
 
 from __future__ import annotations
@@ -30,20 +30,27 @@ def main(argv=None) -> dict:
     a = p.parse_args(argv)
 
     sheet = fs.load(a.file, part="dm").sheet()
-    camera = fs.Camera(projection="ortho", azimuth=30, elevation=20)
+    camera = fs.Camera(projection="ortho", azimuth=0, elevation=0, zoom=1.7)  # along z: lines cross one box side
 
-    def draw(mode: str, colormap: str, field: str = "density"):
+    def draw(mode: str, transfer: fs.TransferFunction, field: str = "density"):
         scene = fs.Scene(
             camera=camera,
-            transfer=fs.TransferFunction(colormap=colormap, scale="log" if field == "density" else "linear"),
+            transfer=transfer,
             render=fs.RenderSettings(mode=mode, renderer="psea", width=a.size, height=a.size),
         )
         return fs.render(scene, field=sheet.select(field), device="auto")
 
+    # Opaque enough that the nearest caustics hide the ones behind: opacity rises over the upper half of the
+    # log density axis, one unit of optical depth per 1/100 of the box.
+    absorbing = fs.TransferFunction(
+        colormap="inferno", scale="log", opacity=[(0, 0), (0.5, 0.05), (1, 1)], unit_distance=sheet.box / 100
+    )
     panels = {
-        "absorption DVR (k = 16)": draw("dvr", "inferno"),
-        "column density": draw("projection", "magma"),
-        "stream count, summed along the line": draw("projection", "viridis", "streams"),
+        "absorption DVR (k = 16)": draw("dvr", absorbing),
+        "column density": draw("projection", fs.TransferFunction(colormap="magma", scale="log")),
+        "streams along the line (mean)": draw(
+            "projection", fs.TransferFunction(colormap="cubehelix", scale="log"), "streams"
+        ),
     }
     sheet.select("density")
     figure = Image.new("RGB", (a.size * len(panels), a.size + 18))

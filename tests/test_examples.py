@@ -96,6 +96,6 @@ def test_dm_caustics(tmp_path):
     assert figure.shape == (48 + 18, 3 * 48, 3)
     for k in range(3):
         assert figure[18:, k * 48 : (k + 1) * 48].max() > 100  # every panel shows the box
-    streams = out["panels"]["stream count, summed along the line"].raw
+    streams = out["panels"]["streams along the line (mean)"].raw
     depth = streams[streams > 0]
     assert depth.max() > 3 * np.median(depth)  # multi-stream haloes stand out of the single-stream voids
