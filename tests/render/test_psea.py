@@ -209,3 +209,17 @@ def test_the_cuda_work_layout_draws_the_same_image(device):
     wp.launch(psea.sheet_raster_kernel("column"), dim=units * work.split, inputs=[0, cam, field.device_data(device),
               work, tg], device=device)  # fmt: skip
     np.testing.assert_allclose(tg.column.numpy().reshape(96, 96), result.raw, rtol=1e-5, atol=1e-6)
+
+
+def test_a_sheet_too_large_for_memory_or_without_a_lattice_is_refused_in_one_line(tmp_path, capsys):
+    from fieldscope.cli import main
+
+    out = tmp_path / "c.png"
+    assert main(["render", "--demo", "sheet", "--voxel-slices", "4096", "--width", "2048", "--height", "2048",
+                 "-o", str(out)]) == 2  # fmt: skip
+    assert "4096 depth slices needs" in capsys.readouterr().err and not out.exists()
+    galaxy = data_file("sph/swift_MW_galaxy.hdf5")  # dark matter of a zoom galaxy: no initial lattice
+    assert main(["render", str(galaxy), "--renderer", "psea", "-o", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "dm particles as a phase-space sheet" in err and "do not map to a Lagrangian grid" in err
+    assert len(err.splitlines()) == 1 and not out.exists()

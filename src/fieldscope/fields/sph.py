@@ -288,7 +288,11 @@ class SphField(Field):
 
         if "_sheet" not in self.__dict__:
             ids, code = self.ids, self.meta.get("lagrangian", "ijk")
-            order = np.arange(len(self.positions)) if ids is None else lagrangian_order(ids, code)
+            try:
+                order = np.arange(len(self.positions)) if ids is None else lagrangian_order(ids, code)
+            except DataError as e:
+                where = f"{self.source or 'particles'}: {self.part} particles as a phase-space sheet"
+                raise DataError(f"{where}: {e}") from None
             masses = np.asarray(self.masses, dtype=np.float64)
             if not np.allclose(masses, masses[0], rtol=1e-6):
                 raise InvalidParameterError(f"{self.source or 'particles'}: a phase-space sheet needs equal masses")

@@ -290,5 +290,6 @@ def lagrangian_order(ids: np.ndarray, order: str = "ijk") -> np.ndarray:
         ids = (i * side + j) * side + k
     grid_order = np.argsort(ids, kind="stable")
     if not np.array_equal(ids[grid_order], np.arange(n)):
-        raise DataError("particle IDs do not map to a Lagrangian grid (expected each of base … base + n³ − 1 once)")
+        why = "not a cube number" if side**3 != n else f"expected each of base … base + {side}³ − 1 once"
+        raise DataError(f"the IDs of {n:,} particles do not map to a Lagrangian grid ({why})")
     return grid_order
