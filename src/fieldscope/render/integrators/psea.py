@@ -335,6 +335,27 @@ def composite(tf: TransferParams, rho: float, dz: float, colour: wp.vec3, trans:
     return colour, trans
 
 
+@wp.func
+def composite_events(tf: TransferParams, events: wp.array(dtype=wp.int64), base: int, n: int, min_trans: float):
+    """Composite the ``n`` sorted events from ``events[base]`` front to back, each interval at the running
+    density Σ ±ρ (kept in double precision: entries and exits cancel exactly). Returns the colour, the
+    transmittance, the running density and the depth of the last event."""
+    colour = wp.vec3(0.0)
+    trans = float(1.0)
+    rho = wp.float64(0.0)
+    z_prev = float(0.0)
+    i = int(0)
+    while i < n and trans >= min_trans:
+        key = events[base + i]
+        z = key_depth(key)
+        if i > 0:
+            colour, trans = composite(tf, float(rho), z - z_prev, colour, trans)
+        rho = rho + wp.float64(key_value(key))
+        z_prev = z
+        i = i + 1
+    return colour, trans, rho, z_prev
+
+
 @kernel_factory(variants=lambda: [()])
 def kbuffer_resolve_kernel() -> wp.Kernel:
     """Kernel ``(offset, cam, targets, tf, march, accum)``: composite each pixel's k events, then its slices."""
@@ -351,24 +372,12 @@ def kbuffer_resolve_kernel() -> wp.Kernel:
         pid = block_pixel(cam, wp.tid() + offset)
         if pid < 0:
             return
-        colour = wp.vec3(0.0)
-        trans = float(1.0)
-        rho = wp.float64(0.0)  # running Σ ±ρ: entries and exits cancel exactly in double precision
-        z_prev = float(0.0)
         base = pid * tg.k
-        i = int(0)
-        while i < tg.k and trans >= mp.min_transmittance:
-            key = tg.slots[base + i]
-            if key == EMPTY:
-                i = tg.k + 1  # fewer than k events: nothing was evicted
-            else:
-                z = key_depth(key)
-                if i > 0:
-                    colour, trans = composite(tf, float(rho), z - z_prev, colour, trans)
-                rho = rho + wp.float64(key_value(key))
-                z_prev = z
-                i = i + 1
-        if i == tg.k:
+        n = int(0)
+        while n < tg.k and tg.slots[base + n] != EMPTY:
+            n = n + 1
+        colour, trans, rho, z_prev = composite_events(tf, tg.slots, base, n, mp.min_transmittance)
+        if n == tg.k:  # fewer than k events: none was evicted
             # The k-buffer is full: the rest of the ray is in the slices, from the one holding the k-th event.
             # Slices no evicted event reached keep the running density: they join one interval, drawn
             # exactly at once when the next busy slice (or the far plane) is reached.
@@ -450,19 +459,7 @@ def exact_resolve_kernel() -> wp.Kernel:
         base = start[pid]
         n = counts[pid]
         heap_sort(events, base, n)
-        colour = wp.vec3(0.0)
-        trans = float(1.0)
-        rho = wp.float64(0.0)
-        z_prev = float(0.0)
-        i = int(0)
-        while i < n and trans >= mp.min_transmittance:
-            key = events[base + i]
-            z = key_depth(key)
-            if i > 0:
-                colour, trans = composite(tf, float(rho), z - z_prev, colour, trans)
-            rho = rho + wp.float64(key_value(key))
-            z_prev = z
-            i = i + 1
+        colour, trans, rho, z_prev = composite_events(tf, events, base, n, mp.min_transmittance)
         accum[pid] = accum[pid] + wp.vec4(colour[0], colour[1], colour[2], 1.0 - trans)
 
     return exact_resolve
