@@ -223,3 +223,16 @@ def test_a_sheet_too_large_for_memory_or_without_a_lattice_is_refused_in_one_lin
     err = capsys.readouterr().err.strip()
     assert "dm particles as a phase-space sheet" in err and "do not map to a Lagrangian grid" in err
     assert len(err.splitlines()) == 1 and not out.exists()
+
+
+def test_concurrent_sheet_renders_do_not_share_buffers():
+    """The explorer renders its clients' frames in threads at once: each keeps its own k-buffer."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    field = zeldovich(n=16)
+    views = [scene(64, camera=fs.Camera(azimuth=a, elevation=10), renderer="psea") for a in (0, 40, 80, 120)]
+    alone = [fs.render(v, field=field, device="cpu").raw for v in views]
+    with ThreadPoolExecutor(4) as pool:
+        together = list(pool.map(lambda v: fs.render(v, field=field, device="cpu").raw, views * 2))
+    for k, image in enumerate(together):
+        np.testing.assert_array_equal(image, alone[k % 4])

@@ -12,6 +12,7 @@ sets the near and far planes of the logarithmic depth slices.
 from __future__ import annotations
 
 import math
+import threading
 from dataclasses import dataclass
 
 import numpy as np
@@ -231,22 +232,24 @@ def column(field, cam, p: Plan, dev: str, streams: bool = False) -> wp.array:
     return tg.column
 
 
-_REUSED: dict = {}
+_REUSED = threading.local()
 
 
 def _reused(dev: str, slots: int, cells: int) -> tuple[wp.array, wp.array, wp.array]:
-    """The k-buffer and slice arrays of the last frame of this size, kept: a viewer's frames reuse them
-    (hundreds of MiB whose fresh pages would cost more to fault in than to clear)."""
+    """The k-buffer and slice arrays of this thread's last frame of this size, kept: a viewer's frames reuse
+    them (hundreds of MiB whose fresh pages would cost more to fault in than to clear); per thread, since
+    the explorer renders its clients' frames concurrently."""
     key = (dev, slots, cells)
-    if key not in _REUSED:
-        _REUSED.clear()
+    if getattr(_REUSED, "key", None) != key:
+        _REUSED.key = None
         # Running densities add and cancel the slices' sums: those are kept in double precision.
-        _REUSED[key] = (
+        _REUSED.arrays = (
             wp.empty(slots, dtype=wp.int64, device=dev),
             wp.empty(cells, dtype=wp.float64, device=dev),
             wp.empty(cells, dtype=wp.float32, device=dev),
         )
-    return _REUSED[key]
+        _REUSED.key = key
+    return _REUSED.arrays
 
 
 def kbuffer(field, cam, p: Plan, dev: str, tf, mp, accum: wp.array, k: int, slices: int, streams: bool = False):
