@@ -9,7 +9,10 @@ reference's event lists, by bands of tile rows). Then the speed-up of per-tile b
 every block visits every tile) and of the level of detail (at the default view and zoomed out 8×, where
 blocks shrink under a pixel), at k = 16.
 
-    python benchmarks/bench_psea.py [--size 512] [--runs 3] [--cases z0,64,128] [--json]
+    python benchmarks/bench_psea.py [--size 512] [--runs 3] [--cases z0,64,128] [--opaque] [--json]
+
+``--opaque`` uses the README gallery's transfer function instead (opacity rising over the upper half of the
+log axis, unit distance 1/100 of the box), under which the nearest caustics hide those behind them.
 """
 
 from __future__ import annotations
@@ -37,8 +40,11 @@ def cases(names):
             yield f"Zel'dovich {name}³", sheet(n=int(name))
 
 
-def bench(field, size: int, runs: int, device: str) -> dict:
+def bench(field, size: int, runs: int, device: str, opaque: bool = False) -> dict:
     base = fs.Scene(render=fs.RenderSettings(width=size, height=size))
+    if opaque:  # the README gallery's: the nearest caustics hide those behind them
+        tf = fs.TransferFunction(scale="log", opacity=[(0, 0), (0.5, 0.05), (1, 1)], unit_distance=field.box / 100)
+        base = base.model_copy(update=dict(transfer=tf))
 
     def frame(**settings):
         scene = base.model_copy(update=dict(render=base.render.model_copy(update=settings)))
@@ -92,13 +98,15 @@ def main() -> None:
     ap.add_argument("--runs", type=int, default=3)
     ap.add_argument("--cases", default="z0,64,128", help="comma-separated: z0 and lattice sizes n")
     ap.add_argument("--device", default="auto")
+    ap.add_argument("--opaque", action="store_true", help="a more opaque transfer function (the gallery's)")
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args()
     device = fs.device.resolve(a.device)
     report = {"device": device, "size": a.size, "runs": a.runs, "cases": {}}
     for name, field in cases(a.cases.split(",")):
-        report["cases"][name] = out = bench(field, a.size, a.runs, device)
-        print(f"\n{name}: {out['tetrahedra']:,} tetrahedra, {a.size}² DVR on {device}, medians of {a.runs}")
+        report["cases"][name] = out = bench(field, a.size, a.runs, device, a.opaque)
+        tf = "opaque" if a.opaque else "default"
+        print(f"\n{name}: {out['tetrahedra']:,} tetrahedra, {a.size}² DVR ({tf} TF) on {device}, medians of {a.runs}")
         ev = out["rows"]["psea-exact"]["events_per_pixel"]
         print(f"{'renderer':20s} {'s/frame':>8s} {'vs exact':>9s} {'RMSE 0-255':>11s} {'buffers MiB':>12s}")
         for label, row in out["rows"].items():
