@@ -58,6 +58,7 @@ class SheetData:
     n: int  # particles per side
     periodic: int
     box: float
+    inv_box: float
     mass: float  # per tetrahedron
     max_density: float
     lo: wp.vec3
@@ -85,7 +86,11 @@ def periodic_near(s: SheetData, p: wp.vec3, origin: wp.vec3) -> wp.vec3:
     """The periodic image of ``p`` within half a box of ``origin`` (``p`` itself on an open lattice)."""
     if s.periodic != 0:
         d = p - origin
-        p = origin + d - s.box * wp.vec3(wp.round(d[0] / s.box), wp.round(d[1] / s.box), wp.round(d[2] / s.box))
+        p = (
+            origin
+            + d
+            - s.box * wp.vec3(wp.round(d[0] * s.inv_box), wp.round(d[1] * s.inv_box), wp.round(d[2] * s.inv_box))
+        )
     return p
 
 
@@ -247,6 +252,7 @@ class SheetField(Field):
             s.n = self.n
             s.periodic = int(self.box is not None)
             s.box = float(self.box or 0.0)
+            s.inv_box = 1.0 / self.box if self.box else 0.0
             s.mass = self.particle_mass / 6.0
             s.max_density = float(MAX_CONTRAST * self.mean_density)
             s.lo = wp.vec3(*map(float, self.bounds[0]))
