@@ -185,7 +185,9 @@ def plan(field, cam, width: int, height: int, dev: str, cull: bool = True, lod: 
     k = np.arange(int(count.sum())) - np.repeat(np.cumsum(count) - count, count)
     pair_tile = (np.repeat(ty0[idx], count) + k // np.repeat(nx, count)) * tiles_x + np.repeat(tx0[idx], count)
     pair_tile += k % np.repeat(nx, count)
-    order = np.argsort(pair_tile, kind="stable")
+    # Within a tile, blocks front to back: most events then arrive behind the k nearest so far and leave the
+    # k-buffer at its first comparison.
+    order = np.lexsort((near[pair_inst], pair_tile))
 
     if idx.size:
         z_far = float(far[idx].max()) * (1 + 1e-5) + 1e-30
