@@ -172,3 +172,10 @@ def test_cli_and_api_take_the_id_order_and_refuse_a_wrong_one(tmp_path):
     assert main([*args, "--lagrangian-ids", "kji", "--session", str(out)]) == 0  # the option reaches the reader
     with pytest.raises(fs.FieldscopeError, match="unknown Lagrangian ID order 'zyx'"):
         fs.load(path, part="dm", lagrangian="zyx").sheet()
+
+
+def test_info_says_whether_the_dark_matter_is_a_lattice(capsys):
+    from fieldscope.cli import main
+
+    assert main(["info", str(data_file("darkmatter/arepo_dm_L50n32_snap_007.hdf5"))]) == 0
+    assert "lattice: 32³ by particle ID: --renderer psea draws the phase-space sheet" in capsys.readouterr().out

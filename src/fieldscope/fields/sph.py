@@ -630,5 +630,17 @@ class SphField(Field):
             "box": None if self.box is None else [float(x) for x in self.box],
             "periodic": self.periodic,
             "phases": None if self.phase is None else sorted(int(p) for p in np.unique(self.phase)),
+            **({"lattice": self._lattice()} if self.ids is not None and self.part == "dm" else {}),
             **self.meta,
         }
+
+    def _lattice(self) -> str:
+        """Whether the IDs put these particles on a Lagrangian lattice (what ``fieldscope info`` says)."""
+        from .tetra import lagrangian_order
+
+        try:
+            lagrangian_order(self.ids, self.meta.get("lagrangian", "ijk"))
+        except DataError:
+            return "none (the IDs do not form an N³ initial grid)"
+        n = round(len(self.ids) ** (1.0 / 3.0))
+        return f"{n}³ by particle ID: --renderer psea draws the phase-space sheet"
