@@ -124,8 +124,11 @@ def test_log_slices_round_trip_and_have_a_constant_thickness_ratio(device):
 @pytest.mark.parametrize("mode", ["dvr", "projection"])
 def test_block_culling_and_lod_off_do_not_change_the_image(device, mode):
     field = zeldovich(n=16)
+    close = fs.Camera(azimuth=30, elevation=20, zoom=2.5)  # part of the box out of view: culled blocks
     images = [
-        fs.render(scene(160, mode=mode, renderer="psea", lod=False, cull=cull), field=field, device=device)
+        fs.render(
+            scene(160, camera=close, mode=mode, renderer="psea", lod=False, cull=cull), field=field, device=device
+        )
         for cull in (True, False)
     ]
     assert images[0].extra["block_pairs"] < images[1].extra["block_pairs"]  # culling dropped (tile, block) pairs

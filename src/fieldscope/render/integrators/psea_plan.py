@@ -155,9 +155,8 @@ def plan(field, cam, width: int, height: int, dev: str, cull: bool = True, lod: 
         inst_block, inst_shift = blocks, np.zeros((len(blocks), 3))
         i_lo, i_hi = lo, hi
     rect, near, far, _ = _project(cam, width, height, i_lo, i_hi)
-    visible = (rect[:, 1] >= 0) & (rect[:, 0] <= width - 1) & (rect[:, 3] >= 0) & (rect[:, 2] <= height - 1)
-    if not cull:
-        visible[:] = True
+    on_screen = (rect[:, 1] >= 0) & (rect[:, 0] <= width - 1) & (rect[:, 3] >= 0) & (rect[:, 2] <= height - 1)
+    visible = on_screen if cull else np.ones(len(rect), dtype=bool)
     tiles_x, tiles_y = -(-width // TILE), -(-height // TILE)
 
     stride = np.ones(nb**3, dtype=np.int32)
@@ -189,9 +188,9 @@ def plan(field, cam, width: int, height: int, dev: str, cull: bool = True, lod: 
     # k-buffer at its first comparison.
     order = np.lexsort((near[pair_inst], pair_tile))
 
-    if idx.size:
-        z_far = float(far[idx].max()) * (1 + 1e-5) + 1e-30
-        z_near = max(float(near[idx].min()), 1e-4 * z_far)
+    if on_screen.any():  # the slices span what is in view, culled or not
+        z_far = float(far[on_screen].max()) * (1 + 1e-5) + 1e-30
+        z_near = max(float(near[on_screen].min()), 1e-4 * z_far)
     else:
         z_near, z_far = 1.0, 2.0
     return Plan(
