@@ -34,13 +34,37 @@ class CameraParams:
 
 
 @wp.func
+def image_plane(cam: CameraParams, x: float, y: float) -> wp.vec2:
+    """Image-plane coordinates (u, v) of image position (``x``, ``y``) in pixels from the top-left corner:
+    the offsets along right and up (orthographic: field units; perspective: per unit of depth)."""
+    return wp.vec2((2.0 * x / float(cam.width) - 1.0) * cam.half_w, (1.0 - 2.0 * y / float(cam.height)) * cam.half_h)
+
+
+@wp.func
+def to_pixel(cam: CameraParams, p: wp.vec3) -> wp.vec3:
+    """Image position (x, y in pixels from the top-left) and depth along the view of point ``p`` (the
+    inverse of :func:`image_plane` and :func:`generate_ray`)."""
+    q = p - cam.eye
+    z = wp.dot(q, cam.forward)
+    u = wp.dot(q, cam.right)
+    v = wp.dot(q, cam.up)
+    if cam.ortho == 0:
+        u = u / wp.max(z, 1.0e-30)
+        v = v / wp.max(z, 1.0e-30)
+    x = (u / cam.half_w + 1.0) * 0.5 * float(cam.width)
+    y = (1.0 - v / cam.half_h) * 0.5 * float(cam.height)
+    return wp.vec3(x, y, z)
+
+
+@wp.func
 def generate_ray(cam: CameraParams, x: float, y: float):
     """Ray through image position (``x``, ``y``) in pixels from the top-left corner.
 
     Returns the origin and the unit direction.
     """
-    u = (2.0 * x / float(cam.width) - 1.0) * cam.half_w
-    v = (1.0 - 2.0 * y / float(cam.height)) * cam.half_h
+    uv = image_plane(cam, x, y)
+    u = uv[0]
+    v = uv[1]
     if cam.ortho != 0:
         return cam.eye + cam.right * u + cam.up * v, cam.forward
     d = cam.forward + cam.right * u + cam.up * v

@@ -29,7 +29,7 @@ import warp as wp
 
 from ...device import KERNEL_OPTIONS, kernel_factory, product
 from ...fields.tetra import SheetData, cube_tet, periodic_near, sheet_corner, sheet_cubes, sheet_particle, tet_density
-from ..camera import CameraParams, generate_ray
+from ..camera import CameraParams, generate_ray, image_plane, to_pixel
 from ..transfer import TransferParams, segment_emission
 from .common import MarchParams, block_pixel, ray_box
 
@@ -119,21 +119,6 @@ def tet_interval(cam: CameraParams, f0: wp.vec4, f1: wp.vec4, f2: wp.vec4, f3: w
     t_in, t_out = clip_face(cam, f2, u, v, t_in, t_out)
     t_in, t_out = clip_face(cam, f3, u, v, t_in, t_out)
     return t_in, t_out
-
-
-@wp.func
-def to_pixel(cam: CameraParams, p: wp.vec3) -> wp.vec3:
-    """Image position (x, y in pixels from the top-left) and depth along the view of point ``p``."""
-    q = p - cam.eye
-    z = wp.dot(q, cam.forward)
-    u = wp.dot(q, cam.right)
-    v = wp.dot(q, cam.up)
-    if cam.ortho == 0:
-        u = u / wp.max(z, 1.0e-30)
-        v = v / wp.max(z, 1.0e-30)
-    x = (u / cam.half_w + 1.0) * 0.5 * float(cam.width)
-    y = (1.0 - v / cam.half_h) * 0.5 * float(cam.height)
-    return wp.vec3(x, y, z)
 
 
 @wp.func
@@ -277,7 +262,6 @@ def sheet_raster_kernel(action: str) -> wp.Kernel:
                 for py in range(y0, y1 + 1):
                     # A hair off the pixel centre: an undeformed lattice seen along an axis would put
                     # pixel-centre rays exactly on shared diagonal faces (counted twice or not at all).
-                    pv = (1.0 - 2.0 * (float(py) + 0.5 + 0.5 * RAY_NUDGE) / float(cam.height)) * cam.half_h
                     yc = float(py) + 0.5 + 0.5 * RAY_NUDGE
                     lo_x = float(1.0e30)
                     hi_x = float(-1.0e30)
@@ -291,7 +275,9 @@ def sheet_raster_kernel(action: str) -> wp.Kernel:
                     r0 = wp.max(x0, int(wp.ceil(lo_x - 0.5 - RAY_NUDGE)) - 1)
                     r1 = wp.min(x1, int(wp.floor(hi_x - 0.5 - RAY_NUDGE)) + 1)
                     for px in range(r0, r1 + 1):
-                        pu = (2.0 * (float(px) + 0.5 + RAY_NUDGE) / float(cam.width) - 1.0) * cam.half_w
+                        uv = image_plane(cam, float(px) + 0.5 + RAY_NUDGE, yc)
+                        pu = uv[0]
+                        pv = uv[1]
                         t_in, t_out = tet_interval(cam, f0, f1, f2, f3, pu, pv)
                         if t_out > t_in:
                             scale = float(1.0)  # ray parameter -> distance along the ray

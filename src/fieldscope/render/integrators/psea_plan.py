@@ -277,7 +277,8 @@ def exact(field, cam, p: Plan, dev: str, tf, mp, accum: wp.array, streams: bool 
     tg = _targets(dev, streams)
     tg.count = wp.zeros(width * height, dtype=wp.int32, device=dev)
     _raster("count", cam, field, p, tg, dev)
-    counts = tg.count.numpy().astype(np.int64)
+    counts_dev = tg.count
+    counts = counts_dev.numpy().astype(np.int64)
     per_row = counts.reshape(height, width).sum(axis=1)
     row_events = np.add.reduceat(per_row, np.arange(0, height, TILE))
     bands, r0, total = [], 0, 0
@@ -294,11 +295,10 @@ def exact(field, cam, p: Plan, dev: str, tf, mp, accum: wp.array, streams: bool 
         check_memory(8 * n, dev, f"{n} events of the exact sheet reference")
         start = np.zeros(width * height, dtype=np.int32)
         start[y0 * width : y1 * width] = np.cumsum(band) - band
-        tg.count = wp.array(start, dtype=wp.int32, device=dev)  # the fill pass advances it per event
+        starts = wp.array(start, dtype=wp.int32, device=dev)
+        tg.count = wp.clone(starts)  # the fill pass advances it per event
         tg.events = wp.empty(max(n, 1), dtype=wp.int64, device=dev)
         _raster("fill", cam, field, p, tg, dev, rows=(b0, b1))
-        starts = wp.array(start, dtype=wp.int32, device=dev)
-        counts_dev = wp.array(counts.astype(np.int32), dtype=wp.int32, device=dev)
         inputs = [y0 * width, starts, counts_dev, tg.events, tf, mp, accum]
         devices.launch(exact_resolve_kernel(), (y1 - y0) * width, inputs, dev)
         if progress is not None:
