@@ -635,12 +635,15 @@ class SphField(Field):
         }
 
     def _lattice(self) -> str:
-        """Whether the IDs put these particles on a Lagrangian lattice (what ``fieldscope info`` says)."""
+        """Whether the IDs put these particles on a Lagrangian lattice (what ``fieldscope info`` and the
+        explorer's info say; sorted once)."""
         from .tetra import lagrangian_order
 
-        try:
-            lagrangian_order(self.ids, self.meta.get("lagrangian", "ijk"))
-        except DataError:
-            return "none (the IDs do not form an N³ initial grid)"
-        n = round(len(self.ids) ** (1.0 / 3.0))
-        return f"{n}³ by particle ID: --renderer psea draws the phase-space sheet"
+        if "_lattice_note" not in self.__dict__:
+            try:
+                lagrangian_order(self.ids, self.meta.get("lagrangian", "ijk"))
+                n = round(len(self.ids) ** (1.0 / 3.0))
+                self._lattice_note = f"{n}³ by particle ID: --renderer psea draws the phase-space sheet"
+            except DataError:
+                self._lattice_note = "none (the IDs do not form an N³ initial grid)"
+        return self._lattice_note
