@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from fieldscope import datasets
 from fieldscope.cli import main
+from fieldscope.errors import InvalidParameterError
 
 
 def test_sph_clumps_is_deterministic_and_clustered():
@@ -48,3 +50,29 @@ def test_demo_field_selection_through_the_cli(tmp_path, capsys):
     )
     assert '"field": "phase"' in capsys.readouterr().out
     assert main(["render", "--demo", "shells", "--field", "pressure", "-o", str(out)]) == 2
+
+
+@pytest.mark.parametrize(
+    "name, options, needle",
+    [
+        ("shells", {"n": 1e6}, "option n"),
+        ("shells", {"n": "abc"}, "option n"),
+        ("shells", {"seed": 1}, "option seed"),
+        ("bubble", {"n": 1e9}, "option n"),
+        ("bubble", {"radius": float("nan")}, "option radius"),
+        ("sheet", {"bogus": 1}, "option bogus"),
+        ("nosuch", {}, "unknown demo"),
+    ],
+)
+def test_demo_options_are_bounded(name, options, needle):
+    """A demo's options are validated with bounds before anything is allocated (sessions and explorer messages
+    are hostile until checked)."""
+    with pytest.raises(InvalidParameterError, match=needle) as info:
+        datasets.load_demo(name, **options)
+    assert "\n" not in str(info.value)
+
+
+def test_demo_options_accept_integral_floats():
+    """JSON numbers such as 1e3 are integers where the option is one."""
+    assert datasets.demo_options("bubble", {"n": 1e3}) == {"n": 1000}
+    assert datasets.load_demo("shells", n=8).values.shape == (8, 8, 8)

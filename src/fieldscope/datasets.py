@@ -19,6 +19,7 @@ Grid demos:
 from __future__ import annotations
 
 import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from .errors import InvalidParameterError
 from .fields.grid import GridField
@@ -237,20 +238,77 @@ BUBBLE_TRANSFERS = {
 }
 
 
+class _Options(BaseModel):
+    """A demo's options, bounded so that no request can ask for more than this machine class can hold
+    (a session or an explorer message is hostile until checked: ``shells`` with ``n = 1e6`` is 10¹⁸ voxels)."""
+
+    model_config = ConfigDict(extra="forbid")
+    seed: int = Field(0, ge=0, lt=2**32)
+
+
+class _GridOptions(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    n: int = Field(128, ge=2, le=1024)
+
+
+class _MarschnerLobbOptions(_GridOptions):
+    f_m: float = Field(6.0, gt=0, le=1000, allow_inf_nan=False)
+    alpha: float = Field(0.25, gt=0, le=100, allow_inf_nan=False)
+
+
+class _ClumpOptions(_Options):
+    n: int = Field(100_000, ge=16, le=20_000_000)
+    clumps: int = Field(16, ge=0, le=10_000)
+    background: float = Field(0.3, ge=0, le=1e6, allow_inf_nan=False)
+
+
+class _BubbleOptions(_Options):
+    n: int = Field(64_000, ge=64, le=20_000_000)
+    radius: float = Field(0.2, gt=0, le=1, allow_inf_nan=False)
+    contrast: float = Field(0.01, gt=0, le=1e6, allow_inf_nan=False)
+
+
+class _CloudOptions(_ClumpOptions):
+    n: int = Field(100_000, ge=16, le=4_000_000)
+    clumps: int = Field(12, ge=0, le=10_000)
+
+
+class _SheetOptions(_Options):
+    n: int = Field(64, ge=2, le=512)
+    box: float = Field(100.0, gt=0, le=1e9, allow_inf_nan=False)
+    growth: float = Field(1.0, ge=0, le=1e3, allow_inf_nan=False)
+    gamma: float = Field(0.21, gt=0, le=1e3, allow_inf_nan=False)
+
+
+#: Each demo: its builder and the model that validates its options.
 DEMOS = {
-    "marschner_lobb": marschner_lobb,
-    "shells": shells,
-    "sph_clumps": sph_clumps,
-    "bubble": bubble,
-    "voronoi_cloud": voronoi_cloud,
-    "sheet": sheet,
+    "marschner_lobb": (marschner_lobb, _MarschnerLobbOptions),
+    "shells": (shells, _GridOptions),
+    "sph_clumps": (sph_clumps, _ClumpOptions),
+    "bubble": (bubble, _BubbleOptions),
+    "voronoi_cloud": (voronoi_cloud, _CloudOptions),
+    "sheet": (sheet, _SheetOptions),
 }
 DEFAULT_DEMO = "shells"
 
 
-def load_demo(name: str | None = None, **kwargs):
-    """The demo field called ``name`` (default :data:`DEFAULT_DEMO`)."""
+def demo_options(name: str | None, options: dict) -> dict:
+    """``options`` of demo ``name`` checked against its bounds: a one-line :class:`InvalidParameterError`
+    naming an unknown demo, an unknown option or a value out of range."""
     name = name or DEFAULT_DEMO
     if name not in DEMOS:
         raise InvalidParameterError(f"unknown demo '{name}' (available: {', '.join(DEMOS)})")
-    return DEMOS[name](**kwargs)
+    if not isinstance(options, dict):
+        raise InvalidParameterError(f"demo '{name}': options must be an object, not {type(options).__name__}")
+    try:
+        return DEMOS[name][1].model_validate(options).model_dump(exclude_unset=True)
+    except ValidationError as e:
+        err = e.errors()[0]
+        where = ".".join(str(x) for x in err["loc"]) or "options"
+        raise InvalidParameterError(f"demo '{name}' option {where}: {err['msg']}") from None
+
+
+def load_demo(name: str | None = None, **kwargs):
+    """The demo field called ``name`` (default :data:`DEFAULT_DEMO`), its options checked first."""
+    options = demo_options(name, kwargs)
+    return DEMOS[name or DEFAULT_DEMO][0](**options)
