@@ -135,10 +135,10 @@ def test_bad_particle_data_is_a_clear_error(tmp_path):
     nan = np.random.default_rng(0).random((10, 3))
     nan[3, 1] = np.nan
     cases = [
-        (snapshot("nan.hdf5", Coordinates=nan), "1 NaN/inf values in positions"),
+        (snapshot("nan.hdf5", Coordinates=nan), "PartType0/Coordinates: 1 NaN/inf values"),
         (
             snapshot("h0.hdf5", SmoothingLength=np.r_[np.zeros(2), np.full(8, 0.1)]),
-            "2 particles have smoothing length <= 0",
+            "PartType0/SmoothingLength .*: 2 particles with smoothing length <= 0",
         ),
         (snapshot("nomass.hdf5", Masses=None), "no Masses and MassTable gives none"),
     ]

@@ -17,6 +17,7 @@ from ..errors import DataError, FieldNotFoundError, InvalidParameterError
 from ..sph.cellgrid import ParticleGrid
 from ..sph.kernels import DEVICE_KERNELS, check_kernel
 from ..sph.smoothing import usable_support
+from . import particle_checks as checks
 from .base import Field
 
 
@@ -139,6 +140,50 @@ def canonical(name: str) -> str:
     return key
 
 
+def _checked_particles(positions, support, masses, densities, phase, ids, source, part, datasets):
+    """The particle arrays as numbers of one length, finite, with positive masses and sane supports.
+
+    Every reader and the Python API pass through here (:mod:`fieldscope.fields.particle_checks`); messages
+    name the file (``source``) and the dataset (``datasets``, by role).
+    """
+    where = source or "particles"
+    labels = {**checks.DEFAULT_LABELS, **(datasets or {})}
+    positions = checks.numeric_array(positions, where, labels["positions"], width=3)
+    n = len(positions)
+    if n == 0:
+        raise DataError(f"no {part} particles in {source or 'the data'}")
+    if positions.dtype not in (np.float32, np.float64):
+        positions = positions.astype(np.float64)
+    checks.check_positions(positions, where, labels["positions"])
+    per_particle = {}
+    for role, values in (("masses", masses), ("support", support), ("densities", densities)):
+        if values is not None:
+            values = np.asarray(values)
+            values = np.full(n, values) if values.ndim == 0 else values
+            per_particle[role] = checks.numeric_array(values, where, labels[role], n).astype(np.float64)
+    checks.check_masses(per_particle["masses"], where, labels["masses"])
+    if support is not None:
+        checks.check_support(per_particle["support"], positions, where, labels["support"])
+    if densities is not None:
+        checks.check_densities(per_particle["densities"], where, labels["densities"])
+    phase = None if phase is None else checks.numeric_array(phase, where, labels["phase"], n, integer=True)
+    ids = None if ids is None else checks.numeric_array(ids, where, labels["ids"], n, integer=True)
+    return positions, per_particle.get("support"), per_particle["masses"], per_particle.get("densities"), phase, ids
+
+
+def _checked_attributes(attributes: dict, n: int, source) -> dict:
+    """Per-particle fields by canonical name: numeric arrays of ``n`` rows (other datasets cannot be drawn)."""
+    out = {}
+    for k, v in attributes.items():
+        v = np.asarray(v)
+        if v.dtype.kind not in "biuf":
+            continue
+        if v.ndim not in (1, 2) or len(v) != n:
+            raise DataError(f"{source or 'particles'}: field '{k}' has shape {v.shape} for {n} particles")
+        out[canonical(k)] = v
+    return out
+
+
 class SphField(Field):
     """A set of SPH particles and the field to draw from them.
 
@@ -169,6 +214,9 @@ class SphField(Field):
         Periodic box size (3,) or ``None``.
     ids
         Particle IDs (``(n,)``), where the file has them: they place dark matter on its Lagrangian grid.
+    datasets
+        The file's names of the arrays by role (``positions``, ``support``, ``masses``, ``densities``,
+        ``ids``, ``phase``), for the messages of :mod:`fieldscope.fields.particle_checks`.
     """
 
     kind = "sph"
@@ -190,23 +238,12 @@ class SphField(Field):
         source=None,
         meta=None,
         ids=None,
+        datasets=None,
     ):
-        positions = np.asarray(positions)
+        positions, support, masses, densities, phase, ids = _checked_particles(
+            positions, support, masses, densities, phase, ids, source, part, datasets
+        )
         n = len(positions)
-        if positions.ndim != 2 or positions.shape[1] != 3:
-            raise DataError(f"particle positions must be N x 3 (got shape {positions.shape})")
-        if n == 0:
-            raise DataError(f"no {part} particles in {source or 'the data'}")
-        masses = np.broadcast_to(np.asarray(masses, dtype=np.float64), (n,))
-        for name, arr in (("positions", positions), ("smoothing lengths", support), ("masses", masses)):
-            bad = 0 if arr is None else int(np.count_nonzero(~np.isfinite(arr)))
-            if bad:
-                raise DataError(f"{source or 'particles'}: {bad} NaN/inf values in {name}")
-        if support is not None:
-            support = np.broadcast_to(np.asarray(support, dtype=np.float64), (n,))
-            nonpos = int(np.count_nonzero(support <= 0))
-            if nonpos:
-                raise DataError(f"{source or 'particles'}: {nonpos} particles have smoothing length <= 0")
         meta = dict(meta or {})
         attributes = dict(attributes or {})
         file_support = support
@@ -218,12 +255,9 @@ class SphField(Field):
         self.positions = positions
         self.support = support
         self.masses = masses
-        self.densities = None if densities is None else np.asarray(densities)
-        self.phase = None if phase is None else np.asarray(phase)
-        self.attributes = {canonical(k): np.asarray(v) for k, v in attributes.items()}
-        for k, v in self.attributes.items():
-            if len(v) != n:
-                raise DataError(f"{source or 'particles'}: field '{k}' has {len(v)} values for {n} particles")
+        self.densities = densities
+        self.phase = phase
+        self.attributes = _checked_attributes(attributes, n, source)
         self.kernel = check_kernel(kernel)
         self.field_units = {canonical(k): v for k, v in (units or {}).items()}
         self.length_units = length_units
@@ -231,7 +265,7 @@ class SphField(Field):
         self.part = part
         self.source = source
         self.meta = meta
-        self.ids = None if ids is None else np.asarray(ids)
+        self.ids = ids
         lo = (positions - support[:, None]).min(axis=0)
         hi = (positions + support[:, None]).max(axis=0)
         self.bounds = np.stack([lo, hi]).astype(np.float64)

@@ -28,6 +28,11 @@ _RAW_DTYPES = {
 _HDF5_MAGIC = b"\x89HDF\r\n\x1a\n"
 
 
+def reason(error: BaseException) -> str:
+    """A library's exception text on one line (h5py, nrrd and nibabel messages can span several)."""
+    return " ".join(str(error).split()) or type(error).__name__
+
+
 def is_hdf5(path: Path) -> bool:
     try:
         with open(path, "rb") as f:

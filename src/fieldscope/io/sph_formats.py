@@ -14,10 +14,14 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import DataError, FieldNotFoundError, InvalidParameterError
+from ..fields import particle_checks as checks
 from ..fields.sph import SphField
 from ..sph.kernels import SUPPORT, check_kernel, swift_support
+from .grid_formats import reason
 
 PART_TYPES = {"gas": 0, "dm": 1, "stars": 4}
+#: Most files a multi-file snapshot may name (Gadget/Arepo runs use up to a few thousand).
+MAX_PIECES = 65536
 _SKIP = {"particleids", "coordinates", "masses", "smoothinglength", "smoothinglengths", "densities", "density"}
 
 #: Gadget-2's default internal units (Springel 2005): kpc/h, 1e10 Msun/h, km/s.
@@ -61,12 +65,39 @@ def is_gadget_hdf5(h5) -> bool:
     return "Header" in h5 and any(k.startswith("PartType") for k in h5)
 
 
-def _cgs_units(h5) -> dict:
+def _numbers(path: Path, value, label: str) -> np.ndarray:
+    """An HDF5 attribute as a flat float64 array of finite numbers; DataError naming it otherwise."""
+    import h5py
+
+    if isinstance(value, h5py.Empty):
+        raise DataError(f"{path}: attribute {label} is empty")
+    arr = np.ravel(np.asarray(value))
+    if arr.dtype.kind not in "iuf":
+        raise DataError(f"{path}: attribute {label} holds {arr.dtype} values, not numbers")
+    if arr.size == 0:
+        raise DataError(f"{path}: attribute {label} is empty")
+    if not np.all(np.isfinite(arr)):
+        raise DataError(f"{path}: attribute {label} is not finite ({arr[:6].tolist()})")
+    return arr.astype(np.float64)
+
+
+def _number(path: Path, attrs, *names, default=None, where="Header", positive=False):
+    """The first of ``names`` that ``attrs`` has, as one finite float (``default`` when none is there)."""
+    for name in names:
+        if name in attrs:
+            value = float(_numbers(path, attrs[name], f"{where}/{name}")[0])
+            if positive and value <= 0:
+                raise DataError(f"{path}: attribute {where}/{name} is {value:g}, it must be positive")
+            return value
+    return default
+
+
+def _cgs_units(path: Path, h5) -> dict:
     """Units of a SWIFT snapshot from its ``Units`` group (cgs factors), as readable strings."""
-    attrs = {k: float(np.ravel(v)[0]) for k, v in h5["Units"].attrs.items()}
-    length = attrs.get("Unit length in cgs (U_L)", 1.0)
-    mass = attrs.get("Unit mass in cgs (U_M)", 1.0)
-    time = attrs.get("Unit time in cgs (U_t)", 1.0)
+    attrs = h5["Units"].attrs
+    length = _number(path, attrs, "Unit length in cgs (U_L)", default=1.0, where="Units", positive=True)
+    mass = _number(path, attrs, "Unit mass in cgs (U_M)", default=1.0, where="Units", positive=True)
+    time = _number(path, attrs, "Unit time in cgs (U_t)", default=1.0, where="Units", positive=True)
     names = {3.0857e21: "kpc", 3.0857e24: "Mpc", 3.0857e18: "pc", 1.0: "cm"}
     lname = next((n for v, n in names.items() if abs(length / v - 1) < 2e-3), f"{length:.6g} cm")
     mnames = {1.989e43: "1e10 Msun", 1.989e33: "Msun", 1.0: "g"}
@@ -106,24 +137,19 @@ def _swift_kernel(h5) -> str:
 _LENGTHS = (("Mpc", 3.085678e24), ("kpc", 3.085678e21), ("pc", 3.085678e18))
 
 
-def _header_units(header: dict) -> tuple[dict, float, float, bool]:
+def _header_units(path: Path, header) -> tuple[dict, float, float, bool]:
     """Units of a Gadget/Arepo HDF5 header: labels, the scale factor a, h, and whether lengths are comoving.
 
     Lengths follow the header's unit length (``UnitLength_in_cm``, or Arepo's ``Unit length in cgs (U_L)``;
     kpc when it has none), marked comoving ("c") and per h for cosmological runs, as Gadget, Arepo and
     IllustrisTNG store them: length ckpc/h, mass 10¹⁰ M☉/h.
     """
-
-    def attr(*names, default=None):
-        for n in names:
-            if n in header:
-                return float(np.ravel(header[n])[0])
-        return default
-
-    length_cm = attr("UnitLength_in_cm", "Unit length in cgs (U_L)", default=3.085678e21)
-    a = attr("Time", default=1.0)
-    h = attr("HubbleParam", default=1.0)
-    redshift = attr("Redshift", default=0.0)
+    length_cm = _number(
+        path, header, "UnitLength_in_cm", "Unit length in cgs (U_L)", default=3.085678e21, positive=True
+    )
+    a = _number(path, header, "Time", default=1.0)
+    h = _number(path, header, "HubbleParam", default=1.0)
+    redshift = _number(path, header, "Redshift", default=0.0)
     cosmological = redshift > 0 and h != 1.0
     name = next((n for n, cm in _LENGTHS if abs(length_cm / cm - 1) < 1e-3), None)
     if name is None:  # code units (test problems such as Noh)
@@ -136,8 +162,10 @@ def _header_units(header: dict) -> tuple[dict, float, float, bool]:
     return units, a, h, cosmological
 
 
-def _to_physical(data: dict, units: dict, a: float, h: float) -> dict:
+def _to_physical(path: Path, data: dict, units: dict, a: float, h: float) -> dict:
     """Comoving, per-h quantities in physical units: lengths × a / h, masses / h, densities × h² / a³."""
+    if a <= 0 or h <= 0:
+        raise DataError(f"{path}: Header Time {a:g} and HubbleParam {h:g} must be positive for physical units")
     for key in ("coordinates", "smoothinglength", "smoothinglengths", "centerofmass"):
         if key in data:
             data[key] = np.asarray(data[key], dtype=np.float64) * (a / h)
@@ -156,6 +184,59 @@ def _recentred(coordinates: np.ndarray, centre, box: float) -> np.ndarray:
     """Positions of a periodic box shifted so ``centre`` sits at the box centre, wrapped into [0, box)."""
     c = np.asarray(centre, dtype=np.float64).reshape(3)
     return np.mod(np.asarray(coordinates, dtype=np.float64) - c + 0.5 * box, box)
+
+
+def _dataset(path: Path, group, name: str) -> np.ndarray:
+    """One dataset of ``group`` as an array (an empty one for HDF5's null dataspace)."""
+    import h5py
+
+    try:
+        value = group[name][()]
+    except (OSError, KeyError) as e:
+        raise DataError(f"{path}: {group.name}/{name} cannot be read (truncated or corrupt: {reason(e)})") from None
+    return np.empty(0) if isinstance(value, h5py.Empty) else np.asarray(value)
+
+
+def _read_group(path: Path, h5, group: str) -> tuple[dict, dict]:
+    """Every dataset of ``group`` by lower-case name, and the names as the file spells them."""
+    import h5py
+
+    g = h5[group]
+    if not isinstance(g, h5py.Group):
+        raise DataError(f"{path}: {group} is not a group of datasets")
+    names = {}
+    for name in g:
+        try:
+            if isinstance(g[name], h5py.Dataset):
+                names[name.lower()] = name
+        except (OSError, KeyError) as e:
+            raise DataError(f"{path}: {group}/{name} cannot be read (truncated or corrupt: {reason(e)})") from None
+    return {key: _dataset(path, g, name) for key, name in names.items()}, names
+
+
+def _box_size(path: Path, header) -> np.ndarray | None:
+    """The periodic box, (1,) or (3,); ``None`` when the header has none or 0 (Gadget's isolated runs)."""
+    if "BoxSize" not in header:
+        return None
+    box = _numbers(path, header["BoxSize"], "Header/BoxSize")
+    if box.size not in (1, 3):
+        raise DataError(f"{path}: attribute Header/BoxSize has {box.size} values, expected 1 or 3")
+    if np.all(box == 0):
+        return None
+    if np.any(box <= 0):
+        raise DataError(f"{path}: attribute Header/BoxSize is {box.tolist()}, it must be positive")
+    return box
+
+
+def _checked_columns(path: Path, group: str, data: dict, names: dict) -> int:
+    """Check the particle datasets read arithmetic uses (numbers, one row per particle); the count."""
+    label = f"{group}/{names['coordinates']}"
+    data["coordinates"] = checks.numeric_array(data["coordinates"], str(path), label, width=3)
+    n = len(data["coordinates"])
+    for key in ("masses", "smoothinglength", "smoothinglengths", "density", "densities"):
+        if key in data:
+            data[key] = checks.numeric_array(data[key], str(path), f"{group}/{names[key]}", n)
+    return n
 
 
 def read_gadget_hdf5(
@@ -180,7 +261,7 @@ def read_gadget_hdf5(
     try:
         h5 = h5py.File(path, "r")
     except OSError as e:
-        raise DataError(f"{path}: cannot open HDF5 file ({e})") from None
+        raise DataError(f"{path}: cannot open HDF5 file ({reason(e)})") from None
     with h5:
         if asked is None and "PartType0" not in h5:
             # No gas (a dark-matter-only run): the first particle type the file has.
@@ -190,41 +271,46 @@ def read_gadget_hdf5(
         if group not in h5:
             have = ", ".join(n for n, i in PART_TYPES.items() if f"PartType{i}" in h5) or "none"
             raise DataError(f"{path}: no {part} particles ({group}); particle types present: {have}")
-        g = h5[group]
         swift = "Units" in h5
-        header = dict(h5["Header"].attrs)
-        units, a, h_param, comoving = (_cgs_units(h5), 1.0, 1.0, False) if swift else _header_units(header)
-        try:
-            data = {name.lower(): g[name][...] for name in g if isinstance(g[name], h5py.Dataset)}
-        except OSError as e:
-            raise DataError(f"{path}: {group} cannot be read (truncated or corrupt: {e})") from None
+        header = h5["Header"].attrs
+        units, a, h_param, comoving = (_cgs_units(path, h5), 1.0, 1.0, False) if swift else _header_units(path, header)
         pieces = _snapshot_pieces(path, header)
         if pieces:  # a multi-file snapshot: every piece's particles, in the snapshot's order
-            data = {}
+            data, names = {}, {}
             for piece in pieces:
-                _append_piece(data, piece, group)
+                _append_piece(data, names, piece, group)
+        else:
+            data, names = _read_group(path, h5, group)
         if "coordinates" not in data:
             raise DataError(f"{path}: {group} has no Coordinates")
-        box = header.get("BoxSize")
+        n = _checked_columns(path, group, data, names)
+        box = _box_size(path, header)
         if centre is not None:
             if box is None:
                 raise InvalidParameterError(f"{path}: re-centring needs a periodic box (the header has no BoxSize)")
-            data["coordinates"] = _recentred(data["coordinates"], centre, float(np.ravel(box)[0]))
+            data["coordinates"] = _recentred(data["coordinates"], centre, float(box[0]))
         if physical:
             if not comoving:
                 raise InvalidParameterError(f"{path}: physical units apply to cosmological runs; this one is not")
-            units = _to_physical(data, units, a, h_param)
-            box = None if box is None else float(np.ravel(box)[0]) * a / h_param
-        n = len(data["coordinates"])
+            units = _to_physical(path, data, units, a, h_param)
+            box = None if box is None else box * a / h_param
+        datasets = {"positions": f"{group}/{names['coordinates']}"}
+        if "particleids" in names:
+            datasets["ids"] = f"{group}/{names['particleids']}"
         if "masses" in data:
             masses = data["masses"]
+            datasets["masses"] = f"{group}/{names['masses']}"
         else:
-            table = np.ravel(header.get("MassTable", np.zeros(6)))
+            table = _numbers(path, header["MassTable"], "Header/MassTable") if "MassTable" in header else np.zeros(6)
             if index >= len(table) or table[index] == 0:
                 raise DataError(f"{path}: {group} has no Masses and MassTable gives none")
             masses = np.full(n, float(table[index]))
-        densities = data.get("densities", data.get("density"))
-        h = data.get("smoothinglength", data.get("smoothinglengths"))
+            datasets["masses"] = f"Header/MassTable[{index}]"
+        density_key = next((k for k in ("densities", "density") if k in data), None)
+        densities = None if density_key is None else data[density_key]
+        if density_key is not None:
+            datasets["densities"] = f"{group}/{names[density_key]}"
+        h_key = next((k for k in ("smoothinglength", "smoothinglengths") if k in data), None)
         meta = {"format": "swift" if swift else "gadget-hdf5", "parts_in_file": present}
         if swift:
             kernel = check_kernel(kernel or _swift_kernel(h5))
@@ -234,24 +320,25 @@ def read_gadget_hdf5(
             kernel = check_kernel(kernel or "cubic")
             factor = SUPPORT["gadget"]
             convention = "Gadget/Arepo: H = h"
-        if h is not None:
-            support = factor * np.asarray(h, dtype=np.float64)
+        if h_key is not None:
+            support = factor * np.asarray(data[h_key], dtype=np.float64)
+            datasets["support"] = f"{group}/{names[h_key]} (× {factor:g})"
         elif densities is not None:
-            # Arepo gas cells as particles: the sphere of the cell's volume, doubled (yt's convention).
-            volume = np.asarray(masses, dtype=np.float64) / np.asarray(densities, dtype=np.float64)
-            support = 2.0 * (3.0 * volume / (4.0 * np.pi)) ** (1.0 / 3.0)
+            support = _cell_support(path, masses, densities, datasets)
             convention = "Arepo cells: H = 2 (3V / 4π)^(1/3), V = m / ρ"
         else:
             support, convention = None, "from the nearest neighbours"
-        attributes = {k: v for k, v in data.items() if k not in _SKIP and v.ndim in (1, 2) and len(v) == n}
+        attributes = {k: v for k, v in data.items() if k not in _SKIP and _per_particle(v, n)}
         u = attributes.get("internalenergy", attributes.get("internalenergies"))
         if u is not None and units["internal_energy"] == "(km/s)^2" and "temperature" not in attributes:
-            attributes["temperature"] = temperature(u, attributes.get("electronabundance"))
+            x_e = attributes.get("electronabundance")
+            attributes["temperature"] = temperature(u, x_e if x_e is not None and x_e.ndim == 1 else None)
             units["temperature"] = "K"
             meta["derived"] = ["temperature"]
-        meta.update(support_convention=convention, redshift=float(np.ravel(header.get("Redshift", [0.0]))[0]))
-        if h is None and densities is not None:  # moving-mesh cells: how the run bounded its mesh
-            config = dict(h5["Config"].attrs) if "Config" in h5 else {}
+        redshift = _number(path, header, "Redshift", default=0.0)
+        meta.update(support_convention=convention, redshift=redshift)
+        if h_key is None and densities is not None:  # moving-mesh cells: how the run bounded its mesh
+            config = h5["Config"].attrs if "Config" in h5 else {}
             meta["voronoi_boundary"] = "reflective" if any(k.startswith("REFLECTIVE_") for k in config) else None
     return SphField(
         data["coordinates"],
@@ -263,54 +350,85 @@ def read_gadget_hdf5(
         field=field,
         units=units,
         length_units=units["length"],
-        box=None if box is None else np.ravel(box),
+        box=box,
         part=part,
         source=str(path),
         meta=meta,
         ids=data.get("particleids"),
+        datasets=datasets,
     )
 
 
-def _snapshot_pieces(path: Path, header: dict) -> list[Path]:
+def _per_particle(values: np.ndarray, n: int) -> bool:
+    """Whether a dataset is a drawable per-particle field: numbers, (n,) or (n, k) with k ≥ 1."""
+    return values.dtype.kind in "biuf" and values.ndim in (1, 2) and len(values) == n and values.size > 0
+
+
+def _cell_support(path: Path, masses, densities, datasets: dict) -> np.ndarray:
+    """Arepo gas cells as particles: the sphere of the cell's volume m / ρ, doubled (yt's convention)."""
+    densities = np.asarray(densities, dtype=np.float64)
+    bad = int(np.count_nonzero(~(densities > 0)))
+    if bad:
+        raise DataError(
+            f"{path}: {datasets['densities']}: {bad} cells have a density that is not positive "
+            "(the cell volume m / ρ needs one)"
+        )
+    volume = np.asarray(masses, dtype=np.float64) / densities
+    datasets["support"] = f"2 (3 V / 4π)^(1/3) with V = {datasets['masses']} / {datasets['densities']}"
+    return 2.0 * (3.0 * volume / (4.0 * np.pi)) ** (1.0 / 3.0)
+
+
+def _snapshot_pieces(path: Path, header) -> list[Path]:
     """Every file of a multi-file snapshot ``name.M.hdf5`` (``NumFilesPerSnapshot`` > 1) in order, or ``[]``."""
     import re
 
-    count = int(np.ravel(header.get("NumFilesPerSnapshot", [1]))[0])
     match = re.fullmatch(r"(.*)\.(\d+)\.(hdf5|h5)", path.name)
-    if count <= 1 or match is None:
+    if match is None:
+        return []
+    count = _number(path, header, "NumFilesPerSnapshot", default=1.0)
+    if count != int(count) or not 1 <= count <= MAX_PIECES:
+        raise DataError(f"{path}: attribute Header/NumFilesPerSnapshot is {count:g}, not a count of files")
+    count = int(count)
+    if count <= 1:
         return []
     pieces = [path.with_name(f"{match[1]}.{k}.{match[3]}") for k in range(count)]
     missing = [p.name for p in pieces if not p.exists()]
     if missing:
-        raise DataError(f"{path}: snapshot of {count} files, but {', '.join(missing)} missing")
+        shown = ", ".join(missing[:5]) + (f" and {len(missing) - 5} more" if len(missing) > 5 else "")
+        raise DataError(f"{path}: snapshot of {count} files, but {shown} missing")
     return pieces
 
 
-def _append_piece(data: dict, path: Path, group: str) -> None:
+def _append_piece(data: dict, names: dict, path: Path, group: str) -> None:
     import h5py
 
     try:
         with h5py.File(path, "r") as h5:
             if group not in h5:
                 return  # a piece may hold no particles of this type
-            g = h5[group]
-            for name in g:
-                if isinstance(g[name], h5py.Dataset):
-                    key = name.lower()
-                    data[key] = np.concatenate([data[key], g[name][...]]) if key in data else g[name][...]
+            piece, spelled = _read_group(path, h5, group)
     except OSError as e:
-        raise DataError(f"{path}: snapshot piece cannot be read ({e})") from None
+        raise DataError(f"{path}: snapshot piece cannot be read ({reason(e)})") from None
+    for key, values in piece.items():
+        if key in data:
+            if values.shape[1:] != data[key].shape[1:]:
+                raise DataError(
+                    f"{path}: {group}/{spelled[key]} has shape {values.shape}, other pieces {data[key].shape}"
+                )
+            values = np.concatenate([data[key], values])
+        data[key] = values
+    names.update(spelled)
 
 
 def describe_gadget_hdf5(path: Path) -> dict:
     import h5py
 
     with h5py.File(path, "r") as h5:
-        parts = {
-            name: int(h5[f"PartType{i}/Coordinates"].shape[0])
-            for name, i in PART_TYPES.items()
-            if f"PartType{i}/Coordinates" in h5
-        }
+        parts = {}
+        for name, i in PART_TYPES.items():
+            coordinates = h5.get(f"PartType{i}/Coordinates")
+            if isinstance(coordinates, h5py.Dataset) and coordinates.ndim >= 1:
+                parts[name] = int(coordinates.shape[0])
     return {"parts": parts}
 
 
@@ -407,15 +525,26 @@ def tipsy_header(path: Path):
     return None
 
 
+def _default_part(part: str | None, counts: dict) -> str:
+    """``part``, or without one gas, else the first type with particles (dark-matter-only runs)."""
+    if part is not None or counts.get("gas", 0) > 0:
+        return part or "gas"
+    return next((name for name, count in counts.items() if count > 0), "gas")
+
+
 def read_tipsy(
     path: Path, part: str | None = None, field: str | None = None, kernel: str | None = None, **_
 ) -> SphField:
-    """TIPSY standard binary, either endianness (gas: mass, pos, vel, rho, temp, hsmooth, metals, phi)."""
+    """TIPSY standard binary, either endianness (gas: mass, pos, vel, rho, temp, hsmooth, metals, phi).
+
+    Without ``part`` the gas is read, or the dark matter of a file without gas (initial conditions).
+    """
     info = tipsy_header(path)
     if info is None:
         raise DataError(f"{path}: not a TIPSY file")
     endian, header, nsph, ndark, nstar = info
-    part, _ = _part_index(part)
+    counts = {"gas": nsph, "dm": ndark, "stars": nstar}
+    part, _ = _part_index(_default_part(part, counts))
     layout = {
         "gas": (_TIPSY_GAS, 0, nsph),
         "dm": (_TIPSY_DARK, nsph * 48, ndark),
@@ -435,6 +564,7 @@ def read_tipsy(
     gas = part == "gas"
     meta = {
         "format": f"tipsy ({'big' if endian == '>' else 'little'}-endian)",
+        "parts": counts,
         "support_convention": "ChaNGa/Gasoline: H = 2 hsmooth" if gas else "nearest neighbours",
     }
     return SphField(
@@ -449,6 +579,12 @@ def read_tipsy(
         units={"temperature": "K"},
         source=str(path),
         meta=meta,
+        datasets={
+            "positions": f"{part} x, y, z",
+            "masses": f"{part} mass",
+            "support": f"{part} hsmooth (× {SUPPORT['changa']:g})",
+            "densities": f"{part} rho",
+        },
     )
 
 
@@ -482,85 +618,105 @@ def _records(path: Path):
     return data, out
 
 
+#: Gadget-2's blocks in format 1 (unnamed, in this order; MASS only when a type has no MassTable entry).
+_FORMAT1_ORDER = ("POS", "VEL", "ID", "MASS", "U", "RHO", "HSML")
+#: Bytes per particle a block may have (float32 or float64; IDs int32 or int64), by block.
+_WIDTHS = {"POS": (12, 24), "VEL": (12, 24), "MASS": (4, 8)}
+
+
+def _gadget_blocks(path: Path, fmt: int, data: bytes, recs: list) -> tuple[tuple[int, int], dict]:
+    """The header record and the blocks by name of a Gadget-2 binary file."""
+    if fmt == 2:  # (label record, block record) pairs
+        blocks = {}
+        for i in range(0, len(recs) - 1, 2):
+            (label, size), block = recs[i], recs[i + 1]
+            if size != 8:
+                raise DataError(f"{path}: format-2 block label at byte {label - 4} is {size} bytes, not 8")
+            blocks[data[label : label + 4].decode("ascii", "replace").strip()] = block
+        if "HEAD" not in blocks:
+            raise DataError(f"{path}: format-2 file without a HEAD block")
+        head = blocks.pop("HEAD")
+    else:
+        head, blocks = recs[0], {}
+        if head[1] != 256:
+            raise DataError(f"{path}: Gadget-2 header is {head[1]} bytes, expected 256")
+        massarr = np.frombuffer(data, "<f8", 6, head[0] + 24)
+        npart = np.frombuffer(data, "<i4", 6, head[0])
+        names = [k for k in _FORMAT1_ORDER if k != "MASS" or np.any((massarr == 0) & (npart > 0))]
+        for i, rec in enumerate(recs[1:]):
+            blocks[names[i] if i < len(names) else f"BLOCK{i + 1}"] = rec
+    if head[1] != 256:
+        raise DataError(f"{path}: Gadget-2 header is {head[1]} bytes, expected 256")
+    return head, blocks
+
+
 def read_gadget_binary(
     path: Path, part: str | None = None, field: str | None = None, kernel: str | None = None, **_
 ) -> SphField:
-    """Gadget-2 binary snapshot, format 1 (unnamed blocks in Springel's order) or 2 (named blocks)."""
+    """Gadget-2 binary snapshot, format 1 (unnamed blocks in Springel's order) or 2 (named blocks).
+
+    Without ``part`` the gas is read, or the first particle type a file without gas has.
+    """
     fmt = gadget_binary_format(path)
+    if fmt is None:
+        raise DataError(f"{path}: not a Gadget-2 binary file")
     data, recs = _records(path)
-    if fmt == 2:  # (label record, block record) pairs
-        blocks = {
-            data[o : o + 4].decode("ascii", "replace").strip(): recs[i + 1]
-            for i, (o, s) in enumerate(recs[:-1])
-            if s == 8 and i % 2 == 0
-        }
-        head = blocks.pop("HEAD")
-        order = list(blocks)
-    else:
-        head, rest = recs[0], recs[1:]
-        order, blocks = [], {}
+    head, blocks = _gadget_blocks(path, fmt, data, recs)
+    order = list(blocks)
     o, _ = head
-    npart = np.array(struct.unpack("<6i", data[o : o + 24]))
+    npart = np.array(struct.unpack("<6i", data[o : o + 24]), dtype=np.int64)
     massarr = np.array(struct.unpack("<6d", data[o + 24 : o + 72]))
     redshift = struct.unpack("<d", data[o + 80 : o + 88])[0]
     box = struct.unpack("<d", data[o + 128 : o + 136])[0]
-    ntot = int(npart.sum())
-    if fmt == 1:
-        names = ["POS", "VEL", "ID"]
-        if np.any((massarr == 0) & (npart > 0)):
-            names.append("MASS")
-        names += ["U", "RHO", "HSML"]
-        for i, rec in enumerate(rest):
-            blocks[names[i] if i < len(names) else f"BLOCK{i + 1}"] = rec
-        order = list(blocks)
-    part, index = _part_index(part)
+    if np.any(npart < 0) or not np.all(np.isfinite(massarr)) or np.any(massarr < 0):
+        raise DataError(f"{path}: corrupt Gadget-2 header (counts {npart.tolist()}, masses {massarr.tolist()})")
+    counts = {k: int(npart[i]) for k, i in PART_TYPES.items()}
+    part, index = _part_index(_default_part(part, counts))
     n = int(npart[index])
     if n == 0:
         have = ", ".join(f"{k} {npart[i]}" for k, i in PART_TYPES.items())
         raise DataError(f"{path}: no {part} particles ({have})")
-    first = int(npart[:index].sum())
 
-    def block(name, per_particle_of):
+    def block(name, per_particle_of, columns=1):
+        """The particles' rows of block ``name``, which holds ``per_particle_of`` particles per type."""
         if name not in blocks:
             raise FieldNotFoundError(f"{path}: no {name} block (blocks: {', '.join(order)})")
         off, size = blocks[name]
         count = int(per_particle_of.sum())
-        width = size // count
-        if size % count:
-            raise DataError(f"{path}: block {name} has {size} bytes for {count} particles")
-        return off, width
+        widths = [columns * 4, columns * 8]
+        if size not in [count * w for w in widths]:
+            raise DataError(f"{path}: block {name} has {size} bytes for {count} particles × {columns} values")
+        dtype = "<f4" if size == count * widths[0] else "<f8"
+        values = np.frombuffer(data, dtype=dtype, count=columns * count, offset=off).reshape(count, columns)
+        start = int(per_particle_of[:index].sum())
+        return values[start : start + n, 0] if columns == 1 else values[start : start + n]
 
-    off, width = block("POS", npart)
-    dtype = "<f8" if width == 24 else "<f4"
-    pos = np.frombuffer(data, dtype=dtype, count=3 * ntot, offset=off).reshape(ntot, 3)[first : first + n]
+    pos = block("POS", npart, 3)
     if massarr[index] > 0:
         masses = np.full(n, massarr[index])
     else:
-        with_mass = np.where(massarr == 0, npart, 0)
-        off, width = block("MASS", with_mass)
-        m = np.frombuffer(data, dtype="<f8" if width == 8 else "<f4", count=int(with_mass.sum()), offset=off)
-        start = int(with_mass[:index].sum())
-        masses = m[start : start + n]
-    attributes = {}
-    off, width = block("VEL", npart)
-    attributes["velocities"] = np.frombuffer(data, dtype=dtype, count=3 * ntot, offset=off).reshape(ntot, 3)[
-        first : first + n
-    ]
-    meta = {"format": f"gadget-2 binary (format {fmt})", "redshift": redshift, "blocks": order}
+        masses = block("MASS", np.where(massarr == 0, npart, 0))
+    attributes = {"velocities": block("VEL", npart, 3)}
+    meta = {"format": f"gadget-2 binary (format {fmt})", "redshift": redshift, "blocks": order, "parts": counts}
+    common = dict(
+        field=field,
+        kernel=check_kernel(kernel or "cubic"),
+        length_units="kpc/h",
+        box=box if np.isfinite(box) and box > 0 else None,
+        part=part,
+        source=str(path),
+    )
+    datasets = {"positions": "block POS", "masses": "block MASS" if massarr[index] == 0 else f"header mass[{index}]"}
     if index != 0:  # only gas has smoothing lengths and thermodynamics in Gadget-2 files
         return SphField(
             pos,
             None,
             masses,
             attributes=attributes,
-            kernel=check_kernel(kernel or "cubic"),
-            field=field,
             units=dict(GADGET_UNITS),
-            length_units="kpc/h",
-            box=box,
-            part=part,
-            source=str(path),
             meta={**meta, "support_convention": "nearest neighbours"},
+            datasets=datasets,
+            **common,
         )
     extra = {}
     for name in order:
@@ -584,17 +740,8 @@ def read_gadget_binary(
         masses,
         attributes=attributes,
         densities=densities,
-        kernel=check_kernel(kernel or "cubic"),
-        field=field,
         units={**GADGET_UNITS, "temperature": "K"},
-        length_units="kpc/h",
-        box=box,
-        part=part,
-        source=str(path),
-        meta={
-            "format": f"gadget-2 binary (format {fmt})",
-            "redshift": redshift,
-            "support_convention": "Gadget: H = h",
-            "blocks": order,
-        },
+        meta={**meta, "support_convention": "Gadget: H = h"},
+        datasets={**datasets, "support": "block HSML", "densities": "block RHO"},
+        **common,
     )

@@ -1,0 +1,131 @@
+"""Checks of particle arrays, shared by every particle reader and by :class:`~fieldscope.fields.sph.SphField`.
+
+A file can hold arrays of the wrong length, strings where numbers belong, NaN/inf, massless particles, or
+values so large that single-precision arithmetic on the device overflows. Each is refused here with one line
+naming the file and the dataset, before anything is computed from the array.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..errors import DataError
+
+#: Largest |coordinate| (and |coordinate| + support radius) accepted: squared distances between two such
+#: points, summed over three axes, stay below float32's 3.4e38 (the device computes in single precision).
+MAX_COORDINATE = 1e18
+#: A support radius above this many times the data's extent (or the median support, for a tight clump)
+#: makes the field's bounds, and so the view, that large: the particles shrink to a point in the image.
+MAX_SUPPORT_OVER_EXTENT = 100.0
+
+#: Labels of the arrays in messages when a reader names no dataset.
+DEFAULT_LABELS = {
+    "positions": "positions",
+    "support": "support radii",
+    "masses": "masses",
+    "densities": "densities",
+    "ids": "particle IDs",
+    "phase": "phase ids",
+}
+
+
+def _kind_name(dtype: np.dtype) -> str:
+    return {
+        "S": "strings",
+        "U": "strings",
+        "O": "objects",
+        "b": "booleans",
+        "V": "records",
+        "c": "complex numbers",
+    }.get(dtype.kind, f"{dtype}")
+
+
+def numeric_array(
+    values, where: str, label: str, n: int | None = None, width: int | None = None, integer: bool = False
+) -> np.ndarray:
+    """``values`` as an array of numbers of shape (n,) (``width`` None) or (n, width); DataError otherwise.
+
+    Parameters
+    ----------
+    values
+        The array as read (any dtype).
+    where, label
+        The file (or ``"particles"``) and the dataset, for the message.
+    n
+        The particle count it must match (``None``: any).
+    width
+        Columns per particle (3 for positions), ``None`` for one value per particle.
+    integer
+        Whether the values must be integers (IDs, phases).
+    """
+    arr = np.asarray(values)
+    kinds = "iu" if integer else "iuf"
+    if arr.dtype.kind not in kinds:
+        wanted = "integers" if integer else "numbers"
+        raise DataError(f"{where}: {label} holds {_kind_name(arr.dtype)} ({arr.dtype}), not {wanted}")
+    shape = "(N,)" if width is None else f"(N, {width})"
+    if arr.ndim != (1 if width is None else 2) or (width is not None and arr.shape[1] != width):
+        raise DataError(f"{where}: {label} has shape {arr.shape}, expected {shape}, one row per particle")
+    if n is not None and len(arr) != n:
+        raise DataError(f"{where}: {label} has {len(arr)} values for {n} particles")
+    return arr
+
+
+def _particles(count: int) -> str:
+    return f"{count} particle" + ("" if count == 1 else "s")
+
+
+def _finite(arr: np.ndarray, where: str, label: str) -> None:
+    bad = int(np.count_nonzero(~np.isfinite(arr)))
+    if bad:
+        raise DataError(f"{where}: {label}: {bad} NaN/inf values")
+
+
+def check_positions(positions: np.ndarray, where: str, label: str) -> None:
+    """Finite positions whose squared distances fit in single precision."""
+    _finite(positions, where, label)
+    big = float(np.abs(positions).max(initial=0.0))
+    if big > MAX_COORDINATE:
+        raise DataError(
+            f"{where}: {label}: a coordinate of {big:.3g} is beyond ±{MAX_COORDINATE:.0e} "
+            "(squared distances would overflow single precision)"
+        )
+
+
+def check_masses(masses: np.ndarray, where: str, label: str) -> None:
+    """Finite, positive masses: a massless or negative particle is no matter to draw or integrate."""
+    _finite(masses, where, label)
+    bad = int(np.count_nonzero(masses <= 0))
+    if bad:
+        raise DataError(
+            f"{where}: {label}: {_particles(bad)} with zero or negative mass (min {float(masses.min()):.3g}); "
+            "every particle needs a positive mass"
+        )
+
+
+def check_support(support: np.ndarray, positions: np.ndarray, where: str, label: str) -> None:
+    """Finite, positive support radii no larger than the data allows (see :data:`MAX_SUPPORT_OVER_EXTENT`)."""
+    _finite(support, where, label)
+    bad = int(np.count_nonzero(support <= 0))
+    if bad:
+        raise DataError(f"{where}: {label}: {_particles(bad)} with smoothing length <= 0")
+    extent = float(np.ptp(positions, axis=0).max()) if len(positions) else 0.0
+    scale = max(extent, float(np.median(support)))
+    largest = float(support.max())
+    if largest > MAX_SUPPORT_OVER_EXTENT * scale:
+        count = int(np.count_nonzero(support > MAX_SUPPORT_OVER_EXTENT * scale))
+        raise DataError(
+            f"{where}: {label}: {_particles(count)} with a support radius up to {largest:.3g}, more than "
+            f"{MAX_SUPPORT_OVER_EXTENT:g} times the data's extent ({scale:.3g}); the view would be that large"
+        )
+    reach = float(np.abs(positions).max(initial=0.0)) + largest
+    if reach > MAX_COORDINATE:
+        raise DataError(
+            f"{where}: {label}: particles reach {reach:.3g} with their support, beyond ±{MAX_COORDINATE:.0e} "
+            "(squared distances would overflow single precision)"
+        )
+
+
+def check_densities(densities: np.ndarray, where: str, label: str) -> None:
+    """Densities without NaN/inf (zero or negative ones are replaced by summation, as placeholders)."""
+    _finite(densities, where, label)
