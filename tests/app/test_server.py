@@ -19,6 +19,13 @@ from fieldscope.app.viewer import Viewer  # noqa: E402
 from fieldscope.errors import InvalidParameterError  # noqa: E402
 
 SCENE = Scene(data=DataSource(demo="shells", options={"n": 32}), render=RenderSettings(width=64, height=48))
+#: The Host TestClient sends.
+TEST_HOSTS = ("testserver",)
+
+
+def make_client(scene: Scene, root, **access) -> TestClient:
+    """A TestClient on the explorer (its requests name the Host ``testserver``)."""
+    return TestClient(create_app(scene, root, device="cpu", hosts=TEST_HOSTS, **access))
 
 
 def next_frame(ws, converged=False):
@@ -44,7 +51,7 @@ def next_error(ws):
 
 @pytest.fixture
 def client(tmp_path):
-    return TestClient(create_app(SCENE, tmp_path, device="cpu"))
+    return make_client(SCENE, tmp_path)
 
 
 def test_frames_follow_camera_and_transfer_changes(client):
@@ -165,7 +172,7 @@ def test_session_round_trip_gives_the_same_image(client):
 
 def test_data_message_switches_field_and_bad_field_is_an_error(tmp_path):
     scene = Scene(data=DataSource(demo="bubble", options={"n": 4000}), render=RenderSettings(width=40, height=40))
-    with TestClient(create_app(scene, tmp_path, device="cpu")).websocket_connect("/ws") as ws:
+    with make_client(scene, tmp_path).websocket_connect("/ws") as ws:
         info = json.loads(ws.receive_text())
         assert info["field"]["kind"] == "sph" and "density" in info["fields"]
         other = next(f for f in info["fields"] if f not in (info["selected"], "density"))
@@ -260,36 +267,21 @@ def test_explore_bad_input_is_one_line_and_exit_2(capsys, args, message):
 def test_explore_cli_serves_a_real_file_over_websocket(tmp_path):
     """`fieldscope explore FILE` as a user runs it: a subprocess, the page, and a frame over a WebSocket."""
     import asyncio
-    import socket
-    import subprocess
-    import sys
-    import time
     import urllib.request
 
     import websockets
 
     from ..conftest import data_file
+    from .live import explorer
 
     swift = data_file("sph/swift_MW_galaxy.hdf5")
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
-    cmd = [sys.executable, "-m", "fieldscope.cli", "explore", str(swift), "--port", str(port), "--no-browser"]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    try:
-        assert f"http://127.0.0.1:{port}/" in proc.stdout.readline()
-        deadline = time.monotonic() + 60
-        while True:
-            try:
-                page = urllib.request.urlopen(f"http://127.0.0.1:{port}/", timeout=5).read().decode()
-                break
-            except OSError:
-                assert time.monotonic() < deadline and proc.poll() is None
-                time.sleep(0.2)
+    with explorer([str(swift)]) as server:
+        assert server.url.startswith(f"http://127.0.0.1:{server.port}/?token=")
+        page = urllib.request.urlopen(server.url, timeout=5).read().decode()
         assert "transfer function" in page.lower() and 'src="/static/main.js"' in page
 
         async def client():
-            async with websockets.connect(f"ws://127.0.0.1:{port}/ws", max_size=None) as ws:
+            async with websockets.connect(server.ws_url, max_size=None) as ws:
                 info = json.loads(await ws.recv())
                 await ws.send(json.dumps({"type": "resize", "width": 96, "height": 96}))
                 while isinstance(message := await ws.recv(), str):
@@ -299,10 +291,8 @@ def test_explore_cli_serves_a_real_file_over_websocket(tmp_path):
         info, (header, image) = asyncio.run(asyncio.wait_for(client(), 120))
         assert info["field"]["kind"] == "sph" and info["field"]["count"] == 391 and "density" in info["fields"]
         assert info["parts"] == ["gas", "dm", "stars"] and header["width"] == 96
+        assert info["scene"]["data"]["path"] == swift.name  # relative to the data root: no server path shown
         assert Image.open(io.BytesIO(image)).size == (96, 96)
-    finally:
-        proc.terminate()
-        proc.wait(10)
 
 
 def test_particle_dvr_previews_stochastically_then_converges_to_the_exact_image(tmp_path):

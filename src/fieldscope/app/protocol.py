@@ -8,8 +8,9 @@ A client sends JSON text messages, each an object with a ``type``:
 * ``render`` — render settings to change (``mode``, ``renderer``, ``preset``, ...);
 * ``resize`` — the view's size in pixels;
 * ``interaction`` — a pointer event in the trame remote-controlled-area vocabulary
-  (``LeftButtonPress``, ``MouseMove``, ``LeftButtonRelease``, ``MouseWheel``, with ``x``, ``y`` in [0, 1]);
-* ``open`` — a file under the server's data root (``path``, optional ``field``, ``part``);
+  (``LeftButtonPress``, ``MouseMove``, ``LeftButtonRelease``, ``MouseWheel``, with ``x``, ``y`` in [0, 1]
+  of the view, ``shiftKey``, and the wheel's ``delta``);
+* ``open`` — a file under the server's data root (``path``, relative to the root; optional ``field``, ``part``);
 * ``data`` — another ``field`` (or particle type ``part``) of the data shown;
 * ``range`` — rescale a transfer function (of ``phase``, if given) to the ``clip`` … 100 − ``clip``
   percentiles of the values in the field (``to: "data"``) or in view (``to: "visible"``);
@@ -20,7 +21,13 @@ The server answers with binary frames — a 4-byte little-endian header length, 
 (while interacting) or PNG (converged, with the scene embedded) image — and with JSON text messages of
 ``type`` ``error`` (``message``), ``status`` (``message``, while a file loads), ``info`` (the field's
 description, the fields and renderers to choose from, the resolved scene, histograms, colormap previews)
-or ``session`` (the resolved scene).
+or ``session`` (the resolved scene). Data paths in the scenes a client sends and receives are relative to
+the data root.
+
+Every message is checked here before it is applied: its type, its fields' types and bounds (numbers are
+finite: ``NaN`` and ``Infinity`` are not JSON); the fields of ``camera``, ``transfer`` and ``render`` are
+checked against the scene's own models when applied. Anything malformed is one
+:class:`~fieldscope.errors.InvalidParameterError` line, which the server sends back as an ``error``.
 """
 
 from __future__ import annotations
@@ -37,6 +44,15 @@ from ..errors import InvalidParameterError
 MAX_MESSAGE_BYTES = 1 << 20
 #: Largest view accepted (pixels per side).
 MAX_SIDE = 4096
+#: Most frames a progressive DVR image may average.
+MAX_FRAMES = 1024
+#: Largest pointer coordinate accepted, in view widths (a captured drag may leave the view).
+MAX_POINTER = 100.0
+#: Longest name accepted (paths, fields, particle types, event types).
+MAX_NAME = 4096
+
+_Name = Annotated[str, Field(max_length=MAX_NAME)]
+_Coordinate = Annotated[float, Field(ge=-MAX_POINTER, le=MAX_POINTER, allow_inf_nan=False)]
 
 
 class _Message(BaseModel):
@@ -70,28 +86,40 @@ class ResizeMessage(_Message):
     height: int = Field(gt=0, le=MAX_SIDE)
 
 
+class InteractionEvent(BaseModel):
+    """A pointer event (trame's vocabulary; keys this viewer does not use, such as ``altKey``, are ignored)."""
+
+    model_config = ConfigDict(extra="ignore")
+
+    type: _Name
+    x: _Coordinate = 0.5
+    y: _Coordinate = 0.5
+    delta: float = Field(0.0, allow_inf_nan=False)
+    shiftKey: bool = False  # noqa: N815 - the DOM's name
+
+
 class InteractionMessage(_Message):
     type: Literal["interaction"]
-    event: dict[str, Any]
+    event: InteractionEvent
 
 
 class OpenMessage(_Message):
     type: Literal["open"]
-    path: str
-    field: str | None = None
-    part: str | None = None
+    path: _Name
+    field: _Name | None = None
+    part: _Name | None = None
 
 
 class DataMessage(_Message):
     type: Literal["data"]
-    field: str | None = None
-    part: str | None = None
+    field: _Name | None = None
+    part: _Name | None = None
 
 
 class RangeMessage(_Message):
     type: Literal["range"]
     to: Literal["data", "visible"] = "data"
-    clip: float = Field(1.0, ge=0, lt=50)
+    clip: float = Field(1.0, ge=0, lt=50, allow_inf_nan=False)
     phase: int | None = Field(None, ge=0)
 
 
@@ -122,15 +150,29 @@ def parse(text: str | bytes):
     if len(text) > MAX_MESSAGE_BYTES:
         raise InvalidParameterError(f"message of {len(text)} bytes exceeds {MAX_MESSAGE_BYTES}")
     try:
-        raw = json.loads(text)
+        raw = json.loads(text, parse_constant=_not_a_number)
     except (json.JSONDecodeError, UnicodeDecodeError) as e:
-        raise InvalidParameterError(f"message is not JSON ({e})") from None
+        raise InvalidParameterError(f"message is not JSON ({_one_line(e)})") from None
+    except RecursionError:
+        raise InvalidParameterError("message is nested too deeply") from None
+    if not isinstance(raw, dict):
+        raise InvalidParameterError(f"message is a JSON {type(raw).__name__}, not an object with a 'type'")
     try:
         return _ADAPTER.validate_python(raw)
     except ValidationError as e:
         err = e.errors()[0]
         where = ".".join(str(x) for x in err["loc"]) or "message"
-        raise InvalidParameterError(f"{where}: {err['msg']}") from None
+        raise InvalidParameterError(f"{where}: {_one_line(err['msg'])}") from None
+
+
+def _not_a_number(name: str):
+    raise InvalidParameterError(f"message is not JSON ({name} is not a JSON number)")
+
+
+def _one_line(text) -> str:
+    """``text`` on one line, at most 200 characters (a message may quote what it refuses)."""
+    line = " ".join(str(text).split())
+    return line if len(line) <= 200 else line[:199] + "…"
 
 
 def pack_frame(header: dict, image: bytes) -> bytes:

@@ -2,109 +2,329 @@
 
 Each client gets a :class:`~fieldscope.app.viewer.Viewer`. Its socket carries JSON control messages in
 (:mod:`fieldscope.app.protocol`) and binary frames out. Messages are applied as they arrive, so the
-newest request wins; the render loop runs in a worker thread, always starting from the newest view. A
+newest request wins; the render loop runs in the client's own render thread, always starting from the
+newest view, while its messages are applied on another thread of its own, so a session request or a
+transfer-function edit is answered while a frame renders (and no client's frames wait for another's). A
 full-size frame is sent only if no change came while it was rendered (stale frames are dropped, and a
 change cancels the frame in progress); a small interactive frame is sent as soon as it is done, so a drag
-shows motion. The loop idles once the image has converged. A bad message is
-answered with an ``error`` message and the socket keeps serving.
+shows motion. The loop idles once the image has converged. A bad message is answered with an ``error``
+message and the socket keeps serving; a client that leaves cancels its frame.
+
+Who may connect (:class:`Access`):
+
+* **Host**: the ``Host`` header must name the address served (``serve`` allows the bound host, and
+  ``127.0.0.1``, ``localhost`` and ``::1`` when bound to loopback), so a DNS-rebound name is refused.
+* **Origin**: a request that carries an ``Origin`` (every browser WebSocket does) must come from the
+  page's own origin, ``http://`` + the ``Host`` it asked; ``Sec-Fetch-Site: cross-site`` or ``same-site``
+  is refused on ``/api`` and ``/ws``. A request without ``Origin`` comes from no web page (a script, a
+  benchmark) and is let through to the token check.
+* **Token**: unless it is off (``--no-token``), every request but the page's static files needs the token
+  printed with the address: the ``token`` query parameter, or the cookie the page sets when it is
+  loaded with the token.
+
+The ``/docs``, ``/redoc`` and ``/openapi.json`` routes are off; at most ``max_clients`` sockets are served
+at once (one more is told so and closed).
 """
 
 from __future__ import annotations
 
 import asyncio
+import ipaddress
 import json
+import logging
+import secrets
+import socket as sockets
+from collections.abc import Collection
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
+from urllib.parse import parse_qs, urlsplit
 
-from fastapi import FastAPI, WebSocket, WebSocketDisconnect
-from fastapi.responses import FileResponse, Response
+from fastapi import FastAPI, Request, WebSocket, WebSocketDisconnect
+from fastapi.responses import FileResponse, PlainTextResponse, Response
 from fastapi.staticfiles import StaticFiles
+from starlette.datastructures import Headers
+from starlette.requests import cookie_parser
 
 from ..errors import FieldscopeError
 from ..scene import Scene
 from . import protocol
-from .viewer import Viewer
+from .viewer import Viewer, public, rooted
 
 STATIC = Path(__file__).resolve().parent / "static"
+LOG = logging.getLogger("fieldscope.explorer")
+#: Sockets served at once unless told otherwise.
+MAX_CLIENTS = 16
+#: Host names of this machine's loopback interface.
+LOOPBACK = ("127.0.0.1", "localhost", "::1")
 
 
-def create_app(scene: Scene, data_root: Path | str, device: str = "auto"):
-    """The FastAPI application serving ``scene`` (the starting view of every client)."""
-    app = FastAPI(title="fieldscope explorer")
+class Access:
+    """Who may use the explorer: the ``Host`` names served, the page's own ``Origin``, and the token.
+
+    Parameters
+    ----------
+    token
+        The secret every request (but the static files) must carry; ``None``: none needed.
+    hosts
+        Host names (or addresses) the ``Host`` header may name; ``None``: any (for an app behind a proxy
+        that checks it).
+    port
+        The port the ``Host`` header must name (``None``: any, as for a server on an ephemeral port).
+    """
+
+    def __init__(self, token: str | None = None, hosts: Collection[str] | None = LOOPBACK, port: int | None = None):
+        self.token = token
+        self.hosts = None if hosts is None else {h.lower().strip("[]") for h in hosts}
+        self.port = port
+
+    def refusal(self, scope) -> str | None:
+        """Why the HTTP or WebSocket request ``scope`` is refused, or ``None`` when it may go on."""
+        headers = Headers(scope=scope)
+        host = headers.get("host", "")
+        name, port = _host_port(host)
+        if self.hosts is not None and (name not in self.hosts or (self.port is not None and port != self.port)):
+            return f"Host '{host[:100]}' is not an address this explorer serves"
+        path = scope.get("path", "")
+        if path.startswith("/static/"):
+            return None  # the page's own code, the same for everyone
+        origin = headers.get("origin")
+        if origin is not None and _origin_host_port(origin) != (name, port):
+            return f"cross-origin request refused (Origin '{origin[:100]}' is not this page's)"
+        if path != "/" and headers.get("sec-fetch-site") in ("cross-site", "same-site"):
+            return "cross-site request refused"
+        if self.token is not None and not self.has_token(scope, headers):
+            return "missing or wrong token: open the address fieldscope explore printed, with its ?token=..."
+        return None
+
+    def has_token(self, scope, headers: Headers) -> bool:
+        query = parse_qs(scope.get("query_string", b"").decode("latin-1")).get("token", [])
+        cookie = cookie_parser(headers.get("cookie", "")).get(self.cookie_name(headers))
+        offered = [*query, cookie] if cookie else query
+        return any(secrets.compare_digest(t.encode(), self.token.encode()) for t in offered)
+
+    def cookie_name(self, headers: Headers) -> str:
+        """The token cookie's name: one per port, since cookies do not tell ports apart."""
+        return f"fieldscope-token-{_host_port(headers.get('host', ''))[1] or 80}"
+
+
+def _host_port(host: str) -> tuple[str, int | None]:
+    """Name and port of a ``Host`` header (``[::1]:8000`` → ``('::1', 8000)``); port ``None`` if absent."""
+    parts = urlsplit(f"//{host}")
+    try:
+        port = parts.port
+    except ValueError:
+        return "", None
+    return (parts.hostname or ""), port
+
+
+def _origin_host_port(origin: str) -> tuple[str, int | None] | None:
+    parts = urlsplit(origin)
+    if parts.scheme not in ("http", "https"):
+        return None  # "null" (a sandboxed frame, a file: page) is no page of ours
+    return _host_port(parts.netloc)
+
+
+class _Guard:
+    """ASGI middleware: a request :class:`Access` refuses gets 403 and one line saying why."""
+
+    def __init__(self, app, access: Access):
+        self.app, self.access = app, access
+
+    async def __call__(self, scope, receive, send):
+        problem = self.access.refusal(scope) if scope["type"] in ("http", "websocket") else None
+        if problem is None:
+            return await self.app(scope, receive, send)
+        LOG.warning("explorer: refused %s %s: %s", scope["type"], scope.get("path", ""), problem)
+        response = PlainTextResponse(problem + "\n", status_code=403)
+        if scope["type"] == "websocket" and "websocket.http.response" not in scope.get("extensions", {}):
+            await send({"type": "websocket.close", "code": 1008, "reason": problem[:120]})
+            return
+        await response(scope, receive, send)
+
+
+def create_app(
+    scene: Scene,
+    data_root: Path | str,
+    device: str = "auto",
+    *,
+    token: str | None = None,
+    hosts: Collection[str] | None = LOOPBACK,
+    port: int | None = None,
+    max_clients: int = MAX_CLIENTS,
+):
+    """The FastAPI application serving ``scene`` (the starting view of every client).
+
+    Parameters
+    ----------
+    scene
+        The starting view; a file it names must lie under ``data_root``.
+    data_root
+        Directory every file a client names is taken relative to, and must lie under.
+    device
+        Warp device for the renders.
+    token, hosts, port
+        Who may connect (see :class:`Access`): the token (``None``: none needed), the ``Host`` names and
+        port served (``None``: any).
+    max_clients
+        Sockets served at once.
+    """
+    access = Access(token, hosts, port)
+    root = Path(data_root).resolve()
+    shown = public(root, rooted(root, scene)).to_json()  # a file outside the root fails here
+    app = FastAPI(title="fieldscope explorer", docs_url=None, redoc_url=None, openapi_url=None)
+    app.add_middleware(_Guard, access=access)
     app.mount("/static", StaticFiles(directory=STATIC), name="static")
+    clients: set[_Client] = set()
 
     @app.get("/")
-    def index():
-        return FileResponse(STATIC / "index.html")
+    def index(request: Request):
+        page = FileResponse(STATIC / "index.html")
+        if access.token is not None and request.query_params.get("token"):
+            # The page was opened with the token: its own requests carry it from now on.
+            page.set_cookie(
+                access.cookie_name(request.headers), access.token, httponly=True, samesite="strict", path="/"
+            )
+        return page
 
     @app.get("/api/scene")
     def initial_scene():
-        return Response(scene.to_json(), media_type="application/json")
+        return Response(shown, media_type="application/json")
 
     @app.get("/api/files")
     def files():
-        return data_files(Path(data_root))
+        return data_files(root)
 
     @app.websocket("/ws")
     async def socket(ws: WebSocket):
         await ws.accept()
-        try:
-            viewer = await asyncio.to_thread(Viewer, scene, data_root, device)
-        except FieldscopeError as e:
-            await ws.send_text(json.dumps({"type": "error", "message": str(e)}))
-            await ws.close()
+        if len(clients) >= max_clients:
+            await _send_error(ws, f"the explorer serves at most {max_clients} clients at once: close one and reload")
+            await ws.close(code=1013)  # try again later
             return
-        await ws.send_text(json.dumps(await asyncio.to_thread(viewer.info, "connect")))
-        wake = asyncio.Event()
-        wake.set()
-
-        async def receive():
-            while True:
-                text = await ws.receive_text()
-                try:
-                    message = protocol.parse(text)
-                    if message.type in protocol.LOADING:
-                        await ws.send_text(json.dumps({"type": "status", "message": f"loading ({message.type})"}))
-                    reply = await asyncio.to_thread(apply, viewer, message)
-                except FieldscopeError as e:
-                    await ws.send_text(json.dumps({"type": "error", "message": str(e)}))
-                    continue
-                if reply is not None:
-                    await ws.send_bytes(reply) if isinstance(reply, bytes) else await ws.send_text(reply)
-                wake.set()
-
-        async def frames():
-            while True:
-                await wake.wait()
-                try:
-                    frame = await asyncio.to_thread(viewer.next_frame)
-                except FieldscopeError as e:
-                    await ws.send_text(json.dumps({"type": "error", "message": str(e)}))
-                    wake.clear()
-                    continue
-                if frame is None:
-                    wake.clear()  # converged: wait for the next change
-                    continue
-                header, image = frame
-                # A full-size frame of an old view is dropped; an interactive one is sent even if the pointer
-                # has moved on since (the next one starts from the newest view), so a drag shows motion.
-                if image and (header["version"] == viewer.version or header["tier"] == "interactive"):
-                    await ws.send_bytes(protocol.pack_frame(header, image))
-                if viewer.interacting():
-                    await asyncio.sleep(0.01)  # let a pending message in before the next interactive frame
-
-        tasks = [asyncio.create_task(receive()), asyncio.create_task(frames())]
+        client = _Client(ws)
+        clients.add(client)
         try:
-            done, _ = await asyncio.wait(tasks, return_when=asyncio.FIRST_EXCEPTION)
-            for t in done:
-                if t.exception() is not None and not isinstance(t.exception(), WebSocketDisconnect):
-                    raise t.exception()
-        except WebSocketDisconnect:
-            pass
+            await client.run(scene, root, device)
         finally:
-            for t in tasks:
-                t.cancel()
+            clients.discard(client)
 
     return app
+
+
+async def _send_error(ws: WebSocket, message: str) -> None:
+    await ws.send_text(json.dumps({"type": "error", "message": message}))
+
+
+class _Client:
+    """One socket: its viewer, a thread that renders its frames and a thread that applies its messages.
+
+    The threads are the client's own, so its messages are answered while a frame renders, and a busy
+    client takes no thread from another; they end when the client leaves.
+    """
+
+    def __init__(self, ws: WebSocket):
+        self.ws = ws
+        self.viewer: Viewer | None = None
+        self.wake = asyncio.Event()
+        self.control = ThreadPoolExecutor(1, thread_name_prefix="fieldscope-control")
+        self.renderer = ThreadPoolExecutor(1, thread_name_prefix="fieldscope-render")
+
+    async def _on(self, pool: ThreadPoolExecutor, fn, *args):
+        """``fn(*args)`` on ``pool``: ``(result, None)``, or ``(None, the error to send)``."""
+        return await asyncio.get_running_loop().run_in_executor(pool, _attempt, fn, *args)
+
+    async def run(self, scene: Scene, root: Path, device: str) -> None:
+        """Serve the socket until the client leaves; its frame in progress stops, its threads end."""
+        try:
+            self.viewer, problem = await self._on(self.control, Viewer, scene, root, device)
+            if problem is not None:
+                await _send_error(self.ws, problem)
+                await self.ws.close()
+                return
+            info, problem = await self._on(self.control, self.viewer.info, "connect")
+            await self.ws.send_text(json.dumps(info) if problem is None else _error(problem))
+            self.wake.set()
+            tasks = [asyncio.create_task(self._receive()), asyncio.create_task(self._frames())]
+            done, pending = await asyncio.wait(tasks, return_when=asyncio.FIRST_COMPLETED)
+            for task in pending:
+                task.cancel()
+            for task in done:
+                if task.exception() is not None and not isinstance(task.exception(), WebSocketDisconnect):
+                    LOG.error("explorer: a client's socket failed", exc_info=task.exception())
+        except WebSocketDisconnect:
+            pass  # the client left: nothing to report
+        finally:
+            if self.viewer is not None:
+                self.viewer.close()  # the frame in progress stops at its next round
+            self.control.shutdown(wait=False, cancel_futures=True)
+            self.renderer.shutdown(wait=False, cancel_futures=True)
+
+    async def _receive(self) -> None:
+        """Apply the client's messages until it leaves."""
+        while True:
+            message = await self.ws.receive()
+            if message["type"] == "websocket.disconnect":
+                return
+            if message.get("text") is None:
+                await _send_error(self.ws, "a binary message: the explorer's messages are JSON text")
+                continue
+            await self._apply(message["text"])
+
+    async def _apply(self, text: str) -> None:
+        try:
+            message = protocol.parse(text)
+        except FieldscopeError as e:
+            await _send_error(self.ws, str(e))
+            return
+        if message.type in protocol.LOADING:
+            await self.ws.send_text(json.dumps({"type": "status", "message": f"loading ({message.type})"}))
+        reply, problem = await self._on(self.control, apply, self.viewer, message)
+        if problem is not None:
+            await self.ws.send_text(_error(problem))
+            return
+        if reply is not None:
+            await self.ws.send_bytes(reply) if isinstance(reply, bytes) else await self.ws.send_text(reply)
+        self.wake.set()
+
+    async def _frames(self) -> None:
+        """Render and send frames while the view changes or refines; idle once it has converged."""
+        viewer = self.viewer
+        while True:
+            await self.wake.wait()
+            self.wake.clear()  # a change while this frame renders sets it again
+            frame, problem = await self._on(self.renderer, viewer.next_frame)
+            if problem is not None:
+                await self.ws.send_text(_error(problem))
+                continue
+            if frame is None:
+                continue  # converged: wait for the next change
+            self.wake.set()
+            header, image = frame
+            # A full-size frame of an old view is dropped; an interactive one is sent even if the pointer
+            # has moved on since (the next one starts from the newest view), so a drag shows motion.
+            if image and (header["version"] == viewer.version or header["tier"] == "interactive"):
+                await self.ws.send_bytes(protocol.pack_frame(header, image))
+            if viewer.interacting():
+                await asyncio.sleep(0.01)  # let a pending message in before the next interactive frame
+
+
+def _error(message: str) -> str:
+    return json.dumps({"type": "error", "message": message})
+
+
+def _attempt(fn, *args):
+    """``(fn(*args), None)``, or ``(None, a one-line error)``: a :class:`FieldscopeError` (the client's
+    input) says what was wrong; anything else is a bug, logged with its traceback, and the client is told
+    so in one line."""
+    try:
+        return fn(*args), None
+    except FieldscopeError as e:
+        return None, " ".join(str(e).split())
+    except MemoryError:
+        return None, "out of memory (try a smaller view or a smaller dataset)"
+    except Exception as e:
+        LOG.exception("explorer: %s failed", getattr(fn, "__qualname__", fn))
+        return None, f"internal error ({type(e).__name__}); the server's log has the details"
 
 
 def apply(viewer: Viewer, message) -> str | bytes | None:
@@ -159,11 +379,49 @@ def data_files(root: Path, limit: int = 500) -> list[str]:
     return out
 
 
-def serve(scene: Scene, data_root: Path | str, host: str = "127.0.0.1", port: int = 8000, device: str = "auto"):
-    """Run the explorer until interrupted (binds ``host``: loopback only unless told otherwise)."""
+def serve(
+    scene: Scene,
+    data_root: Path | str,
+    host: str = "127.0.0.1",
+    port: int = 8000,
+    device: str = "auto",
+    token: str | None = None,
+    max_clients: int = MAX_CLIENTS,
+):
+    """Run the explorer until interrupted (binds ``host``: loopback only unless told otherwise); requests
+    must name ``host`` (:func:`served_hosts`) and ``port``, and carry ``token`` unless it is ``None``."""
     import uvicorn
 
-    uvicorn.run(create_app(scene, data_root, device), host=host, port=port, log_level="warning")
+    app = create_app(
+        scene, data_root, device, token=token, hosts=served_hosts(host), port=port or None, max_clients=max_clients
+    )
+    uvicorn.run(app, host=host, port=port, log_level="warning")
+
+
+def served_hosts(host: str) -> set[str]:
+    """Names a ``Host`` header may give for a server bound to ``host``: the host itself and, bound to
+    loopback, ``127.0.0.1``, ``localhost`` and ``::1``; bound to every interface (``0.0.0.0``, ``::``),
+    also this machine's name, its fully qualified name and their addresses."""
+    names = {host.lower().strip("[]")}
+    if host in ("", "0.0.0.0", "::"):
+        machine = {sockets.gethostname().lower(), sockets.getfqdn().lower()}
+        addresses = set()
+        for name in machine:
+            try:
+                addresses |= {info[4][0] for info in sockets.getaddrinfo(name, None)}
+            except OSError:
+                pass  # a name that does not resolve: clients can only use the others
+        names |= machine | addresses | set(LOOPBACK)
+    elif host.lower() == "localhost" or _is_loopback(host):
+        names |= set(LOOPBACK)
+    return names
+
+
+def _is_loopback(host: str) -> bool:
+    try:
+        return ipaddress.ip_address(host.strip("[]")).is_loopback
+    except ValueError:
+        return False
 
 
 def explore(
@@ -178,6 +436,8 @@ def explore(
     data_root: str | Path | None = None,
     device: str = "auto",
     open_browser: bool = True,
+    token: bool = True,
+    max_clients: int = MAX_CLIENTS,
 ) -> None:
     """Serve the explorer for a file, a demo or a saved session until interrupted.
 
@@ -194,11 +454,17 @@ def explore(
     host, port
         Address to bind: ``127.0.0.1`` (this machine only) unless told otherwise.
     data_root
-        Directory the page may open files under (default: the file's directory, else the working one).
+        Directory the page may open files under (default: the directory of the file, or of the file the
+        session names, else the working one); the starting file must lie under it.
     device
         ``auto``, ``cpu`` or ``cuda:N``.
     open_browser
         Open the page in the default browser once the server is up.
+    token
+        Require a random token, printed with the address (``False``: anyone who can reach the address may
+        connect).
+    max_clients
+        Pages served at once.
     """
     from ..errors import InvalidParameterError
     from ..io import split_dataset_path
@@ -216,13 +482,19 @@ def explore(
         scene = scene.model_copy(
             update=dict(data=DataSource(path=str(file) + (f":{dataset}" if dataset else ""), field=field, part=part))
         )
-        root = Path(data_root or file.parent)
+    elif demo is not None or session is None:
+        scene = scene.model_copy(update=dict(data=DataSource(demo=demo or "shells", field=field, part=part)))
+    if data_root is not None:
+        root = Path(data_root)
+    elif scene.data.path is not None:  # the file's folder (a session's file is relative to the session)
+        root = split_dataset_path(scene.data.path)[0].resolve().parent
     else:
-        if demo is not None or session is None:
-            scene = scene.model_copy(update=dict(data=DataSource(demo=demo or "shells", field=field, part=part)))
-        root = Path(data_root or Path.cwd())
+        root = Path.cwd()
     if not root.is_dir():
         raise InvalidParameterError(f"data root {root}: not a directory")
+    root = root.resolve()
+    if scene.data.path is not None and not split_dataset_path(scene.data.path)[0].resolve().is_relative_to(root):
+        raise InvalidParameterError(f"{scene.data.path} is outside the data root {root}")
     load_field(scene.data)  # a bad file fails here, with its one-line message, before the server starts
     # One small frame builds what every view reuses (kernel modules, particle cell tables), so the first
     # frame a page asks for comes quickly.
@@ -230,11 +502,13 @@ def explore(
         scene.model_copy(update=dict(render=scene.render.model_copy(update=dict(width=64, height=64)))), root, device
     )
     warm.next_frame()
-    url = f"http://{host}:{port}/"
-    print(f"fieldscope explorer: {url}  (data root {root.resolve()}; Ctrl-C stops)", flush=True)
+    secret = secrets.token_urlsafe(24) if token else None
+    shown = f"[{host}]" if ":" in host else host
+    url = f"http://{shown}:{port}/" + (f"?token={secret}" if secret else "")
+    print(f"fieldscope explorer: {url}  (data root {root}; Ctrl-C stops)", flush=True)
     if open_browser:
         import threading
         import webbrowser
 
         threading.Timer(1.0, webbrowser.open, args=(url,)).start()
-    serve(scene, root, host=host, port=port, device=device)
+    serve(scene, root, host=host, port=port, device=device, token=secret, max_clients=max_clients)

@@ -10,9 +10,15 @@ independent random streams; exact particle DVR shows a full-size ``fast`` stocha
 exact image. A change of view cancels the frame in progress between rounds of its launch.
 
 Every change bumps :attr:`Viewer.version`; a frame carries the version it was rendered for, so the server
-drops frames that a newer request has made stale. The methods ``img_cols_rows``,
+drops frames that a newer request has made stale. :meth:`Viewer.close` (the client has gone) stops the frame
+in progress between rounds of its launch, as a change does. The methods ``img_cols_rows``,
 ``process_resize_event`` and ``process_interaction_event`` follow trame's remote-controlled-area
 protocol, so the viewer can be embedded there too.
+
+Files lie under the data root: every path a client names is taken relative to the root (never to the
+server's working directory), its symlinks resolved, and refused unless it lands under the root. Inside,
+the scene keeps absolute paths; every scene a client is shown (``info``, ``session``, the scene embedded in
+a converged PNG) names its file relative to the root, so no client learns where the root lies.
 """
 
 from __future__ import annotations
@@ -31,10 +37,11 @@ from PIL import Image
 
 from ..device import Cancelled
 from ..errors import DataError, InvalidParameterError
+from ..io import split_dataset_path
 from ..render.film import png_bytes, rgba_to_rgb8
 from ..render.renderer import RENDERERS, load_field, render
 from ..scene import DataSource, Scene
-from .protocol import MAX_SIDE
+from .protocol import MAX_FRAMES, MAX_SIDE, InteractionEvent
 
 #: Seconds without a change before the full-quality progressive frames start.
 IDLE = 0.15
@@ -65,15 +72,18 @@ class Viewer:
     scene
         The starting scene (its data source names a demo or a file).
     data_root
-        Directory that files opened from the page must lie under.
+        Directory that every file the client names must lie under (relative paths are taken from it);
+        the scene's own file too.
     device
         Warp device for the renders.
     """
 
     def __init__(self, scene: Scene, data_root: Path | str, device: str = "auto"):
-        self.scene = scene
         self.data_root = Path(data_root).resolve()
+        self.scene = self._rooted(scene)
+        _check_limits(self.scene)
         self.device = device
+        self.closed = False
         self.width, self.height = scene.render.width, scene.render.height
         self.version = 0
         self._frame_id = 0
@@ -96,14 +106,15 @@ class Viewer:
         self.width, self.height = int(width), int(height)
         self._changed(reframe=True)
 
-    def process_interaction_event(self, event: dict) -> None:
+    def process_interaction_event(self, event: dict | InteractionEvent) -> None:
         """Orbit with the left button, pan with the right or middle button (or shift + left), zoom with the
         wheel; ``x``, ``y`` are in [0, 1] of the view."""
-        kind = event.get("type")
-        x, y = float(event.get("x", 0.5)), float(event.get("y", 0.5))
+        if not isinstance(event, InteractionEvent):
+            event = _checked(InteractionEvent, event, "event")
+        kind, x, y = event.type, event.x, event.y
         cam = self._camera()
         if kind in ("LeftButtonPress", "RightButtonPress", "MiddleButtonPress"):
-            pan = kind != "LeftButtonPress" or bool(event.get("shiftKey"))
+            pan = kind != "LeftButtonPress" or event.shiftKey
             self._drag = (x, y, cam, pan)
         elif kind == "MouseMove" and self._drag is not None:
             x0, y0, cam0, pan = self._drag
@@ -117,7 +128,7 @@ class Viewer:
             self._drag = None
             self._changed()
         elif kind == "MouseWheel":
-            delta = float(event.get("delta", 0.0))
+            delta = event.delta
             self.update_camera(dict(zoom=cam.zoom * (math.pow(1.1, -math.copysign(1.0, delta)) if delta else 1.0)))
         else:
             raise InvalidParameterError(f"unknown interaction event '{kind}'")
@@ -128,14 +139,17 @@ class Viewer:
 
     def update_camera(self, changes: dict) -> None:
         base = self._camera()
+        camera = _validated(base, changes, "camera")  # checked before any value is used
         if "zoom" in changes and "distance" not in changes and "ortho_height" not in changes:
             # Zoom moves a framed camera in (or narrows an orthographic view) by the zoom ratio.
-            ratio = base.zoom / float(changes["zoom"]) if float(changes["zoom"]) > 0 else 1.0
+            ratio = base.zoom / camera.zoom
+            moved = {}
             if base.distance is not None and base.projection == "perspective":
-                changes = {**changes, "distance": base.distance * ratio}
+                moved["distance"] = base.distance * ratio
             if base.ortho_height is not None:
-                changes = {**changes, "ortho_height": base.ortho_height * ratio}
-        self.scene = self.scene.model_copy(update=dict(camera=_validated(base, changes, "camera")))
+                moved["ortho_height"] = base.ortho_height * ratio
+            camera = _validated(camera, moved, "camera")
+        self.scene = self.scene.model_copy(update=dict(camera=camera))
         self._changed()
 
     def update_transfer(self, changes: dict, phase: int | None = None) -> None:
@@ -146,8 +160,7 @@ class Viewer:
             self.scene = self.scene.model_copy(update=dict(transfer=tf))
         else:
             phases = list(self._resolved().phases)
-            if phase >= len(phases):
-                raise InvalidParameterError(f"phase {phase}: the image has {len(phases)} phase transfer functions")
+            self._check_phase(phase)
             phases[phase] = _validated(phases[phase], changes, "transfer")
             self.scene = self.scene.model_copy(update=dict(phases=phases))
         self._changed()
@@ -155,6 +168,8 @@ class Viewer:
     def rescale(self, to: str, clip: float = 1.0, phase: int | None = None) -> None:
         """Set the transfer function's range to the ``clip`` … 100 − ``clip`` percentiles of the values in
         the whole field (``to="data"``) or of those in view (``to="visible"``)."""
+        if phase is not None:
+            self._check_phase(phase)
         tf = self._resolved().transfer if phase is None else self._resolved().phases[phase]
         values = self.field.sample_values()
         if to == "visible":
@@ -169,6 +184,11 @@ class Viewer:
         if hi <= lo:
             lo, hi = float(values.min()), float(values.max())
         self.update_transfer(dict(vmin=lo, vmax=hi), phase)
+
+    def _check_phase(self, phase: int) -> None:
+        count = len(self._resolved().phases)
+        if not 0 <= phase < count:
+            raise InvalidParameterError(f"phase {phase}: the image has {count} phase transfer functions")
 
     def _in_view(self) -> np.ndarray:
         """Mask of the field's sample values whose positions project into the image (all, if unknown)."""
@@ -189,6 +209,7 @@ class Viewer:
 
     def update_render(self, changes: dict) -> None:
         settings = _validated(self.scene.render, changes, "render")
+        _check_limits(self.scene.model_copy(update=dict(render=settings)))
         if settings.renderer is not None and settings.renderer not in self._renderers(settings.mode):
             if "renderer" in changes:
                 raise InvalidParameterError(
@@ -205,9 +226,10 @@ class Viewer:
         self._changed()
 
     def set_scene(self, scene: Scene) -> None:
-        """Show ``scene`` (a saved session); a file it names must lie under the data root."""
-        if scene.data.path is not None:
-            self._under_root(scene.data.path.split(":")[0] if not Path(scene.data.path).exists() else scene.data.path)
+        """Show ``scene`` (a saved session); a file it names is taken relative to the data root and must lie
+        under it."""
+        scene = self._rooted(scene)
+        _check_limits(scene)
         field = load_field(scene.data)
         self.scene, self.field = scene, field
         self.width = min(scene.render.width, MAX_SIDE)
@@ -216,10 +238,7 @@ class Viewer:
 
     def open(self, path: str, field: str | None = None, part: str | None = None) -> None:
         """Open a file under the data root (path traversal and absolute paths outside it refused)."""
-        target = self._under_root(path)
-        if not target.exists():
-            raise DataError(f"{path}: no such file under the data root")
-        data = DataSource(path=str(target), field=field, part=part)
+        data = DataSource(path=self.under_root(path), field=field, part=part)
         self.set_scene(Scene(data=data, render=self.scene.render.model_copy(update=dict(step=None))))
 
     def select(self, field: str | None = None, part: str | None = None) -> None:
@@ -232,11 +251,20 @@ class Viewer:
         self.field = loaded
         self._changed()
 
-    def _under_root(self, path: str) -> Path:
-        target = (self.data_root / path).resolve()
-        if not target.is_relative_to(self.data_root):
-            raise DataError(f"{path}: outside the data root {self.data_root}")
-        return target
+    def under_root(self, path: str) -> str:
+        """The absolute path of the file ``path`` names under the data root (see :func:`under_root`)."""
+        return under_root(self.data_root, path)
+
+    def _rooted(self, scene: Scene) -> Scene:
+        return rooted(self.data_root, scene)
+
+    def public(self, scene: Scene) -> Scene:
+        """``scene`` as a client is shown it: its file relative to the data root."""
+        return public(self.data_root, scene)
+
+    def close(self) -> None:
+        """The client has gone: the frame in progress stops between rounds, and no other starts."""
+        self.closed = True
 
     def _changed(self, reframe: bool = False) -> None:
         with self._lock:
@@ -261,7 +289,7 @@ class Viewer:
 
     def session(self) -> dict:
         """The ``session`` message: the resolved scene, which reproduces the view."""
-        return dict(type="session", scene=json.loads(self._resolved().to_json()))
+        return dict(type="session", scene=json.loads(self.public(self._resolved()).to_json()))
 
     def info(self, cause: str = "connect") -> dict:
         """The ``info`` message: the field's description, the fields and renderers to choose from, the
@@ -285,7 +313,7 @@ class Viewer:
             selected=self.field.name,
             parts=parts,
             renderers=self._renderers(sc.render.mode),
-            scene=json.loads(sc.to_json()),
+            scene=json.loads(self.public(sc).to_json()),
             histogram=self._histogram(sc.transfer),
             phase_histograms=[self._histogram(tf, phase=k) for k, tf in enumerate(sc.phases)],
             colormaps=_colormap_previews(),
@@ -343,6 +371,8 @@ class Viewer:
     def next_frame(self) -> tuple[dict, bytes] | None:
         """Render the next frame: ``(header, image bytes)``, or ``None`` when the image has converged."""
         version = self.version
+        if self.closed:
+            return None
         if self.interacting():
             return self._interactive(version)
         if self.converged():
@@ -363,7 +393,10 @@ class Viewer:
             fast["renderer"] = "stochastic"
         sc = sc.model_copy(update=dict(render=r.model_copy(update=fast)))
         t0 = time.perf_counter()
-        result = render(sc, field=self.field, device=self.device)
+        try:
+            result = render(sc, field=self.field, device=self.device, cancel=lambda: self.closed)
+        except Cancelled:  # the client has gone
+            return dict(version=version, frames=0, converged=False, cancelled=True, tier="interactive"), b""
         seconds = time.perf_counter() - t0
         if version == self.version:
             self.resolved = self._full_size(result.scene)
@@ -384,7 +417,7 @@ class Viewer:
         t0 = time.perf_counter()
         try:
             # A change of view stops the frame between rounds of its launch: the old view is not wanted.
-            stale = lambda: version != self.version  # noqa: E731
+            stale = lambda: self.closed or version != self.version  # noqa: E731
             first = 0 if self._preview_then_exact() else self._frames
             result = render(sc, field=self.field, device=self.device, first_frame=first, cancel=stale)
         except Cancelled:
@@ -405,7 +438,7 @@ class Viewer:
             rgb8 = result.rgb8()
         self._last = rgb8
         done = self.converged()
-        image = png_bytes(rgb8, self.resolved.to_json(indent=None)) if done else _jpeg(rgb8)
+        image = png_bytes(rgb8, self.public(self.resolved).to_json(indent=None)) if done else _jpeg(rgb8)
         ms = time.perf_counter() - t0
         return self._header(version, result, self._frames, done, self.width, self.height, ms), image
 
@@ -435,18 +468,69 @@ class Viewer:
         """The full-quality image (converging first if needed) as a PNG with the resolved scene embedded."""
         while not self.converged():
             self._progressive(self.version)
-        return png_bytes(self._last, self.resolved.to_json(indent=None))
+        return png_bytes(self._last, self.public(self.resolved).to_json(indent=None))
 
 
 def _validated(model, changes: dict, what: str):
     """``model`` with ``changes`` applied, validated (a one-line error names the bad field)."""
+    return _checked(type(model), {**model.model_dump(), **changes}, what)
+
+
+def _checked(model_type, values: dict, what: str):
+    """``values`` validated as a ``model_type`` (a one-line error names the bad field)."""
     from pydantic import ValidationError
 
     try:
-        return type(model).model_validate({**model.model_dump(), **changes})
+        return model_type.model_validate(values)
     except ValidationError as e:
         err = e.errors()[0]
-        raise InvalidParameterError(f"{what}.{'.'.join(str(x) for x in err['loc'])}: {err['msg']}") from None
+        where = ".".join(str(x) for x in err["loc"])
+        message = " ".join(str(err["msg"]).split())[:200]
+        raise InvalidParameterError(f"{what}{'.' + where if where else ''}: {message}") from None
+
+
+def under_root(root: Path, path: str) -> str:
+    """The absolute path of the file ``path`` names (relative to ``root``, an absolute path as it is,
+    ``:dataset`` kept), symlinks resolved; a one-line :class:`DataError` unless it is an existing file under
+    ``root`` (itself resolved)."""
+    if "\x00" in path:
+        raise InvalidParameterError("a path with a NUL character")
+    file, dataset = split_dataset_path(path)
+    try:
+        target = (root / file).resolve()
+        inside = target.is_relative_to(root)
+        is_file = inside and target.is_file()
+        exists = is_file or (inside and target.exists())
+    except (OSError, RuntimeError) as e:  # a name too long, a symlink loop
+        raise DataError(f"{path}: cannot be opened ({getattr(e, 'strerror', None) or e})") from None
+    if not inside:
+        raise DataError(f"{path}: outside the data root")
+    if not is_file:
+        raise DataError(f"{path}: {'not a file' if exists else 'no such file'} under the data root")
+    return str(target) + (f":{dataset}" if dataset else "")
+
+
+def rooted(root: Path, scene: Scene) -> Scene:
+    """``scene`` with its file (if any) resolved under ``root`` (:func:`under_root`)."""
+    return scene if scene.data.path is None else _with_path(scene, under_root(root, scene.data.path))
+
+
+def public(root: Path, scene: Scene) -> Scene:
+    """``scene`` (its file resolved under ``root``) as a client is shown it: the file relative to ``root``."""
+    if scene.data.path is None:
+        return scene
+    file, dataset = split_dataset_path(scene.data.path)
+    return _with_path(scene, Path(file).relative_to(root).as_posix() + (f":{dataset}" if dataset else ""))
+
+
+def _with_path(scene: Scene, path: str) -> Scene:
+    return scene.model_copy(update=dict(data=scene.data.model_copy(update=dict(path=path))))
+
+
+def _check_limits(scene: Scene) -> None:
+    """Refuse work no view needs: more than :data:`MAX_FRAMES` frames to average."""
+    if scene.render.frames > MAX_FRAMES:
+        raise InvalidParameterError(f"render.frames: {scene.render.frames} exceeds {MAX_FRAMES}")
 
 
 def _panned(cam, dx: float, dy: float, aspect: float) -> tuple[float, float, float]:

@@ -21,7 +21,11 @@ const state = {
 };
 window.fieldscope = state;
 
-const ws = new WebSocket(`${location.protocol === "https:" ? "wss" : "ws"}://${location.host}/ws`);
+// The token the server printed with its address (?token=...): every request carries it (the cookie set
+// with the page carries it too, but a page opened with the token should not depend on cookies).
+const token = new URLSearchParams(location.search).get("token");
+const withToken = (path) => (token ? `${path}?token=${encodeURIComponent(token)}` : path);
+const ws = new WebSocket(`${location.protocol === "https:" ? "wss" : "ws"}://${location.host}${withToken("/ws")}`);
 ws.binaryType = "arraybuffer";
 
 function send(message) {
@@ -38,7 +42,13 @@ ws.onopen = () => {
   const shared = session.sessionFromUrl();
   if (shared) loadSession(shared);
 };
-ws.onclose = () => setStatus("disconnected from the server", "error");
+ws.onclose = (e) =>
+  setStatus(
+    e.code === 1013 && state.errors.length
+      ? `error: ${state.errors.at(-1)}` // the server is full: it said so before closing
+      : "disconnected from the server (a page must be opened from the address fieldscope printed, with its token)",
+    "error",
+  );
 ws.onmessage = (event) => (typeof event.data === "string" ? onText(JSON.parse(event.data)) : onFrame(event.data));
 
 function onText(message) {
@@ -236,7 +246,7 @@ for (const to of ["data", "visible"]) {
 $("field").onchange = (e) => send({ type: "data", field: e.target.value });
 $("part").onchange = (e) => send({ type: "data", part: e.target.value });
 $("open").onclick = () => $("open-path").value && send({ type: "open", path: $("open-path").value });
-fetch("/api/files")
+fetch(withToken("/api/files"))
   .then((r) => r.json())
   .then((files) => $("files").replaceChildren(...files.map((f) => new Option(f))))
   .catch(() => {});

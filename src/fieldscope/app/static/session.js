@@ -24,7 +24,8 @@ export function sessionUrl(scene) {
   let binary = "";
   for (const b of bytes) binary += String.fromCharCode(b);
   const code = btoa(binary).replace(/\+/g, "-").replace(/\//g, "_").replace(/=+$/, "");
-  return `${location.origin}${location.pathname}#session=${code}`;
+  // The query (the server's token) stays: the link opens the view for whoever may use this server.
+  return `${location.origin}${location.pathname}${location.search}#session=${code}`;
 }
 
 // The scene carried by the URL, or null.
