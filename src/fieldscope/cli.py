@@ -433,6 +433,8 @@ def cmd_explore(a) -> int:
         data_root=a.data_root,
         device=a.device,
         open_browser=not a.no_browser,
+        token=not a.no_token,
+        max_clients=a.max_clients,
     )
     return 0
 
@@ -471,7 +473,8 @@ def build_parser() -> argparse.ArgumentParser:
         help="explore a field in the browser (orbit, transfer-function editor, progressive refinement)",
         description="Serve the explorer for a file or a demo: open the printed address in a browser. The "
         "renderer runs here (on the GPU when present); while you drag, frames come small and fast, then "
-        "refine progressively. Files opened from the page must lie under --data-root.",
+        "refine progressively. Files opened from the page must lie under --data-root. The page must come from "
+        "the printed address, which carries a random token; other web pages and other host names are refused.",
     )
     e.add_argument("file", nargs="?", help="data file to start with")
     e.add_argument("--demo", help="built-in demo instead of a file (default shells)")
@@ -480,9 +483,19 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--part", help="particle type or PySPH array")
     e.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1: this machine only)")
     e.add_argument("--port", type=int, default=8000, help="port (default 8000)")
-    e.add_argument("--data-root", help="directory the page may open files under (default: the file's directory)")
+    e.add_argument(
+        "--data-root",
+        help="directory the page may open files under (default: the directory of the file, or of the session's file)",
+    )
     e.add_argument("--device", default="auto", help="auto, cpu, cuda:N")
     e.add_argument("--no-browser", action="store_true", help="do not open the page in a browser")
+    e.add_argument(
+        "--no-token",
+        action="store_true",
+        help="serve without the token (anyone who can reach the address may connect; other web pages and host "
+        "names are still refused)",
+    )
+    e.add_argument("--max-clients", type=int, default=16, metavar="N", help="pages served at once (default 16)")
     i = sub.add_parser(
         "info",
         help="describe a data file: kind, dimensions, fields, units, bounds",
