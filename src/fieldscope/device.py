@@ -9,6 +9,10 @@ independent, so the tiled result equals a single launch bit for bit (a test prov
 Kernels are built by *kernel factories* (functions closing over ``@wp.func`` samplers and returning a
 kernel). :func:`kernel_factory` caches them and records every variant, so that :func:`compile_aot` can
 compile every kernel module for CUDA ahead of time on a machine without a GPU.
+
+Large buffers are allocated through :func:`allocate`, which refuses an array Warp cannot index (2³¹ elements
+or more) and turns an allocation failure into the one-line :class:`~fieldscope.errors.ResourceError`.
+Buffers kept from frame to frame live in :data:`BUFFERS`, bounded in total.
 """
 
 from __future__ import annotations
@@ -21,13 +25,15 @@ import os
 import sys
 import tempfile
 import threading
+import weakref
+from collections import OrderedDict, deque
 from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import warp as wp
 
-from .errors import DeviceError
+from .errors import DeviceError, ResourceError
 
 _init_lock = threading.Lock()
 _initialised = False
@@ -54,6 +60,9 @@ KERNEL_MODULES = (
 KERNEL_OPTIONS = {"enable_backward": False, "optimization_level": 3}
 #: Rounds a cancellable launch is split into (the most work done after a cancel is one round's).
 CANCEL_ROUNDS = 16
+#: Most elements of one array or one launch: Warp refuses an array dimension of 2³¹ or more, and its
+#: kernels index arrays and number threads with 32-bit ints.
+MAX_ELEMENTS = 2**31 - 1
 
 
 class Cancelled(Exception):
@@ -138,6 +147,22 @@ def resolve(name: str | None = "auto") -> str:
     return name
 
 
+_thread_device = threading.local()
+
+
+def set_render_device(device: str) -> None:
+    """Record ``device`` as the calling thread's render device (:func:`fieldscope.render` does, first thing):
+    work a field does on its own behalf during the render (densities by summation for a transfer function's
+    range) then runs there, not on the ``auto`` device."""
+    _thread_device.name = device
+
+
+def render_device() -> str:
+    """The device of the calling thread's last render, or the ``auto`` device in a thread that has none."""
+    name = getattr(_thread_device, "name", None)
+    return name if name is not None else resolve("auto")
+
+
 def _executor() -> ThreadPoolExecutor:
     global _pool
     if _pool is None:
@@ -166,20 +191,82 @@ def launch(
     """Launch ``kernel(offset, *inputs)`` over ``n`` items on ``device``.
 
     On the CPU with ``tiled`` (the default) the launch is split into tiles run concurrently on all cores;
-    on CUDA it is one launch. The call returns when the work is done. With ``cancel``, the items go in
-    :data:`CANCEL_ROUNDS` consecutive rounds and ``cancel()`` is asked between them: when it answers true
-    the launch stops and :class:`Cancelled` is raised (a viewer whose view changed drops the frame).
+    on CUDA it is one launch. With ``cancel``, the items go in :data:`CANCEL_ROUNDS` consecutive rounds and
+    ``cancel()`` is asked between them: when it answers true the launch stops and :class:`Cancelled` is
+    raised (a viewer whose view changed drops the frame). Without ``cancel`` a CUDA launch returns at once
+    (the device runs it in order with what follows); with it, at most :func:`rounds_in_flight` rounds are
+    queued when ``cancel()`` is asked, so a stale frame stops within one round.
     """
     if n <= 0:
         return
-    if cancel is not None:
-        size = -(-n // CANCEL_ROUNDS)
-        for offset in range(0, n, size):
-            if cancel():
-                raise Cancelled
-            _launch_range(kernel, offset, min(size, n - offset), inputs, device, tiled)
+    check_elements(n, f"a launch of {kernel.key}")
+    if cancel is None:
+        _launch_range(kernel, 0, n, inputs, device, tiled)
         return
-    _launch_range(kernel, 0, n, inputs, device, tiled)
+    size = -(-n // CANCEL_ROUNDS)
+    queued: deque = deque()
+    for offset in range(0, n, size):
+        while len(queued) > rounds_in_flight(device):
+            wp.synchronize_event(queued.popleft())
+        if cancel():
+            raise Cancelled
+        _launch_range(kernel, offset, min(size, n - offset), inputs, device, tiled)
+        if device != "cpu":
+            queued.append(wp.get_stream(device).record_event())
+
+
+def rounds_in_flight(device: str) -> int:
+    """Rounds of a cancellable launch still running when ``cancel()`` is asked before the next one.
+
+    A CPU launch returns when its work is done (0). A CUDA launch returns at once: without a wait all the
+    rounds would be queued before the first question. Each round's end is recorded as an event and waited
+    for one round later (1), so the device never idles between rounds and a cancel stops the work within
+    the round already running.
+    """
+    return 0 if device == "cpu" else 1
+
+
+def scatter_rounds(n: int, cancel: Callable[[], bool] | None) -> list[tuple[int, int]]:
+    """``(offset, count)`` rounds of a cancellable scatter over ``n`` items (one round without ``cancel``)."""
+    if n <= 0:
+        return []
+    if cancel is None:
+        return [(0, n)]
+    size = -(-n // CANCEL_ROUNDS)
+    return [(o, min(size, n - o)) for o in range(0, n, size)]
+
+
+def check_elements(count: int, what: str, detail: str = "") -> None:
+    """Refuse an array or launch of more than :data:`MAX_ELEMENTS` elements with a one-line reason (``detail``,
+    e.g. the sizes the count comes from, goes in brackets)."""
+    if count > MAX_ELEMENTS:
+        detail = f" ({detail})" if detail else ""
+        raise ResourceError(
+            f"{what} needs {count:,} elements{detail}, more than the {MAX_ELEMENTS:,} one device array "
+            "or launch can hold"
+        )
+
+
+def allocate(count: int, what: str, device: str, make: Callable[[], wp.array]) -> wp.array:
+    """``make()`` (an allocation of ``count`` elements on ``device``), refused before it runs when Warp could
+    not index it, and with an out-of-memory failure as one line naming ``what``."""
+    check_elements(count, what)
+    try:
+        return make()
+    except RuntimeError as e:
+        if "Failed to allocate" not in str(e) and "out of memory" not in str(e).lower():
+            raise
+        raise ResourceError(f"{what} ({count:,} elements) does not fit on {device}: out of memory") from None
+
+
+def empty(count: int, dtype, device: str, what: str) -> wp.array:
+    """An uninitialised flat array through :func:`allocate`."""
+    return allocate(count, what, device, lambda: wp.empty(count, dtype=dtype, device=device))
+
+
+def zeros(count: int, dtype, device: str, what: str) -> wp.array:
+    """A zeroed flat array through :func:`allocate`."""
+    return allocate(count, what, device, lambda: wp.zeros(count, dtype=dtype, device=device))
 
 
 def _launch_range(kernel: wp.Kernel, offset: int, n: int, inputs: Sequence, device: str, tiled: bool) -> None:
@@ -196,17 +283,25 @@ def _launch_range(kernel: wp.Kernel, offset: int, n: int, inputs: Sequence, devi
         f.result()
 
 
-def scatter(kernel: wp.Kernel, n: int, inputs: Sequence, size: int, device: str) -> wp.array:
+def scatter(
+    kernel: wp.Kernel,
+    n: int,
+    inputs: Sequence,
+    size: int,
+    device: str,
+    cancel: Callable[[], bool] | None = None,
+    what: str = "a scatter target",
+) -> wp.array:
     """Launch the scatter ``kernel(offset, *inputs, out)`` over ``n`` items and return ``out`` (``size`` floats).
 
     The kernel adds into ``out`` with ``wp.atomic_add``. On CUDA that is one launch into one array; on the
     CPU, where Warp's atomics are plain additions, every thread adds into its own private copy and the
-    copies are summed at the end, so the result is the same without races.
+    copies are summed at the end, so the result is the same without races. With ``cancel`` the items go in
+    rounds as in :func:`launch`.
     """
     if device != "cpu" or cpu_workers() == 1:
-        out = wp.zeros(size, dtype=wp.float32, device=device)
-        if n > 0:
-            wp.launch(kernel, dim=n, inputs=[0, *inputs, out], device=device)
+        out = zeros(size, wp.float32, device, what)
+        launch(kernel, n, [*inputs, out], device, tiled=False, cancel=cancel)
         return out
     wp.load_module(kernel.module, device=device)
     private: dict[int, wp.array] = {}
@@ -214,16 +309,134 @@ def scatter(kernel: wp.Kernel, n: int, inputs: Sequence, size: int, device: str)
     def run(o: int, c: int) -> None:
         key = threading.get_ident()
         if key not in private:
-            private[key] = wp.zeros(size, dtype=wp.float32, device=device)
+            private[key] = zeros(size, wp.float32, device, what)
         wp.launch(kernel, dim=c, inputs=[o, *inputs, private[key]], device=device)
 
-    for f in [_executor().submit(run, o, c) for o, c in tiles(n, cpu_workers())]:
-        f.result()
+    check_elements(n, f"a launch of {kernel.key}")
+    for r0, rn in scatter_rounds(n, cancel):
+        if cancel is not None and cancel():
+            raise Cancelled
+        for f in [_executor().submit(run, r0 + o, c) for o, c in tiles(rn, cpu_workers())]:
+            f.result()
+    if not private:
+        return zeros(size, wp.float32, device, what)
     first, *rest = private.values()
     total = first.numpy()  # a view: the sum accumulates in place
     for buf in rest:
         total += buf.numpy()
     return first
+
+
+class BufferCache:
+    """Device buffers kept from frame to frame, one set per thread and name, bounded in total.
+
+    A viewer's frames reuse their large scratch buffers (k-buffers, depth slices: fresh pages would cost more
+    to fault in than to clear), and the explorer renders its clients' frames in threads at once, so each
+    thread keeps its own. Together they stay within ``budget`` bytes: a new set first evicts the least
+    recently used sets no frame is using, and a set larger than the budget is not kept. A thread's sets
+    are released when it ends (they are owned through a thread-local token), or at once by
+    :meth:`release_thread`.
+    """
+
+    def __init__(self, budget: int):
+        self.budget = budget
+        self._lock = threading.Lock()
+        self._entries: OrderedDict[tuple[int, str], dict] = OrderedDict()
+        self._owner = threading.local()
+        self._ids = itertools.count()
+
+    def _owner_id(self) -> int:
+        token = getattr(self._owner, "token", None)
+        if token is None:
+            token = self._owner.token = _OwnerToken(next(self._ids))
+            weakref.finalize(token, self._drop_owner, token.id)
+        return token.id
+
+    def _drop_owner(self, owner: int) -> None:
+        with self._lock:
+            for key in [k for k in self._entries if k[0] == owner]:
+                del self._entries[key]
+
+    @contextlib.contextmanager
+    def borrow(self, name: str, key: tuple, nbytes: int, device: str, make: Callable[[], tuple]):
+        """This thread's buffers ``name`` for ``key`` on ``device`` (``make()`` builds them when the last ones
+        were for another key), in use until the ``with`` block ends."""
+        slot = (self._owner_id(), name)
+        with self._lock:
+            entry = self._entries.get(slot)
+            if entry is not None and entry["key"] == (key, device):
+                self._entries.move_to_end(slot)
+                entry["busy"] = True
+            else:
+                self._entries.pop(slot, None)
+                entry = None
+                if nbytes <= self.budget:
+                    self._evict(nbytes)
+        if entry is None:
+            entry = {"key": (key, device), "arrays": make(), "bytes": nbytes, "device": device, "busy": True}
+            if nbytes <= self.budget:
+                with self._lock:
+                    self._entries[slot] = entry
+        try:
+            yield entry["arrays"]
+        finally:
+            entry["busy"] = False
+
+    def _evict(self, nbytes: int) -> None:
+        """Drop idle sets, oldest first, until ``nbytes`` more fit the budget (caller holds the lock)."""
+        for slot in list(self._entries):
+            if self._total() + nbytes <= self.budget:
+                return
+            if not self._entries[slot]["busy"]:
+                del self._entries[slot]
+
+    def make_room(self, nbytes: int, device: str, free: int) -> int:
+        """Drop idle sets on ``device``, oldest first, while ``nbytes`` exceed ``free`` plus what was dropped;
+        returns the bytes dropped (memory a check may count as available)."""
+        dropped = 0
+        with self._lock:
+            for slot, entry in list(self._entries.items()):
+                if nbytes <= free + dropped:
+                    break
+                if entry["device"] == device and not entry["busy"]:
+                    dropped += entry["bytes"]
+                    del self._entries[slot]
+        return dropped
+
+    def _total(self) -> int:
+        return sum(e["bytes"] for e in self._entries.values())
+
+    def cached_bytes(self, device: str | None = None, this_thread: bool = False) -> int:
+        """Bytes kept (on ``device``; by the calling thread only with ``this_thread``)."""
+        owner = self._owner_id() if this_thread else None
+        with self._lock:
+            return sum(
+                e["bytes"]
+                for (o, _), e in self._entries.items()
+                if (device is None or e["device"] == device) and (owner is None or o == owner)
+            )
+
+    def release_thread(self) -> None:
+        """Release the calling thread's buffers now (a server calls it when a client's thread is done)."""
+        self._drop_owner(self._owner_id())
+
+
+class _OwnerToken:
+    """Held only by a thread-local: collected when its thread ends, which releases the thread's buffers."""
+
+    def __init__(self, ident: int):
+        self.id = ident
+
+
+#: Total bytes of scratch buffers kept between frames over all threads (``FIELDSCOPE_BUFFER_BUDGET``).
+BUFFER_BUDGET = int(os.environ.get("FIELDSCOPE_BUFFER_BUDGET", 8 << 30))
+#: The buffers kept between frames (psea's k-buffers and depth slices).
+BUFFERS = BufferCache(BUFFER_BUDGET)
+
+
+def release_thread_buffers() -> None:
+    """Release the buffers the calling thread keeps between frames (see :class:`BufferCache`)."""
+    BUFFERS.release_thread()
 
 
 def kernel_factory(variants: Callable[[], Iterable[tuple]]):

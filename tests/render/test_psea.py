@@ -239,3 +239,57 @@ def test_concurrent_sheet_renders_do_not_share_buffers():
         together = list(pool.map(lambda v: fs.render(v, field=field, device="cpu").raw, views * 2))
     for k, image in enumerate(together):
         np.testing.assert_array_equal(image, alone[k % 4])
+
+
+def test_tetrahedra_just_in_front_of_a_perspective_eye_are_drawn(device):
+    """An eye inside the sheet, a hair (1e-12) behind a lattice plane: that plane's vertices project ~1e11 pixels
+    off the image. Their bounds are clamped as floats before becoming ints (x86 turned them into INT_MIN and
+    dropped the layer in front of the eye; CUDA saturates and drew it): the stream count's column is the ray's
+    length through the lattice in front of the eye, 0.5 / cos θ, at every pixel."""
+    g = np.linspace(-0.5, 0.5, 9)
+    field = SheetField(np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3), 1.0).select("streams")
+    eye_inside = fs.Camera(
+        projection="perspective", azimuth=0, elevation=0, target=(0, 0, -0.25), distance=0.25 + 1e-12
+    )
+    images = {}
+    for renderer in ("psea", "psea-exact"):
+        settings = scene(32, camera=eye_inside, mode="projection", renderer=renderer, lod=False)
+        images[renderer] = fs.render(settings, field=field, device=device).raw
+    u = (np.arange(32) + 0.5) / 16 - 1.0
+    tan = np.tan(np.radians(15.0)) * np.hypot(*np.meshgrid(u, u))
+    np.testing.assert_allclose(images["psea"], 0.5 * np.sqrt(1 + tan**2), rtol=1e-4)
+    np.testing.assert_allclose(images["psea-exact"], images["psea"], rtol=1e-6)
+
+
+def test_an_eye_inside_the_zeldovich_sheet_draws_what_is_in_front_of_it(device):
+    """psea with k holding every event is psea-exact, and the tetrahedra in front of the eye are drawn."""
+    field = zeldovich(n=16)
+    centre = tuple(float(c) for c in 0.5 * (field.bounds[0] + field.bounds[1]))
+    inside = fs.Camera(azimuth=30, elevation=20, target=centre, distance=0.02 * float(field.box))
+    exact = fs.render(scene(48, camera=inside, renderer="psea-exact"), field=field, device=device)
+    kbuf = fs.render(scene(48, camera=inside, renderer="psea", k=1024, voxel_slices=8), field=field, device=device)
+    assert (exact.raw[..., 3] > 1e-3).mean() > 0.9  # every ray meets the sheet in front of the eye
+    np.testing.assert_allclose(kbuf.raw, exact.raw, atol=1e-5)
+
+
+def test_a_slice_buffer_warp_cannot_index_is_refused_before_allocating(tmp_path, capsys):
+    """2048² pixels × 512 slices = 2³¹ slice cells: fits an 80 GB GPU, but Warp refuses a dimension ≥ 2³¹."""
+    from fieldscope import device as devices
+    from fieldscope.errors import ResourceError
+    from fieldscope.render.integrators import psea_plan
+
+    kept = devices.BUFFERS.cached_bytes()
+    with pytest.raises(ResourceError) as e:  # not Warp's ValueError: refused before any allocation
+        psea_plan._kbuffer_arrays("cpu", 16, 512, 2048, 2048)
+    message = str(e.value)
+    assert "512 depth slices needs 2,147,483,648 elements (2048x2048 pixels x 512 slices)" in message
+    assert "\n" not in message and devices.BUFFERS.cached_bytes() == kept
+    devices.check_elements(2048 * 2048 * 511, "511 slices")  # one slice fewer Warp can index
+
+    from fieldscope.cli import main
+
+    out = tmp_path / "big.png"
+    args = ["render", "--demo", "sheet"]
+    assert main([*args, "--width", "2048", "--height", "2048", "--voxel-slices", "512", "-o", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "2,147,483,648 elements" in err and not out.exists()

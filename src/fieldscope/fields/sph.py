@@ -304,10 +304,10 @@ class SphField(Field):
 
     def sample_values(self) -> np.ndarray:
         v = self.particle_values()
-        if v is None:  # density from summation, on the default device
+        if v is None:  # density from summation, on the device rendering (never another one)
             from .. import device as devices
 
-            v = self.summed_densities(devices.resolve("auto"))
+            v = self.summed_densities(devices.render_device())
         return np.asarray(v, dtype=np.float64)
 
     def sample_positions(self) -> np.ndarray:

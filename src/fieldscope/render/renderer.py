@@ -235,6 +235,7 @@ def render(
     """
     scene = scene or Scene()
     dev = devices.resolve(device)
+    devices.set_render_device(dev)  # what the field computes for itself runs there too
     check_size(scene.render.width, scene.render.height, 4 if scene.render.mode == "dvr" else 1, dev)
     t_load = time.perf_counter()
     chosen = scene.render.renderer or ""
@@ -271,7 +272,7 @@ def render(
         field = _resampled(field, r.resample_grid, dev)
 
     if field.kind == "sheet":
-        film, t0, c0, extra = _sheet_frame(scene, field, dev, film, name, progress)
+        film, t0, c0, extra = _sheet_frame(scene, field, dev, film, name, progress, cancel)
         result = _finish(scene, field, dev, name, load_seconds, auto_range, film, t0, c0)
         result.extra.update(extra)
         return result
@@ -306,7 +307,8 @@ def render(
         kernel = scalar_kernel(*key, r.mode)
         fixed = [cam, field.device_data(dev)]
     if field.kind == "sph" and r.mode == "projection":
-        return _finish(scene, field, dev, name, load_seconds, auto_range, *_sph_projection(scene, field, dev, film))
+        projected = _sph_projection(scene, field, dev, film, cancel)
+        return _finish(scene, field, dev, name, load_seconds, auto_range, *projected)
     devices.launch(kernel, 1, [*fixed, _march_params(scene, 0), film.accum], dev)  # compile + warm up
     film.accum.zero_()
     if evals is not None:
@@ -370,24 +372,25 @@ def _resampled(field, n: int, dev: str):
     return cache[key]
 
 
-def _sph_projection(scene: Scene, field, dev: str, film: Film):
+def _sph_projection(scene: Scene, field, dev: str, film: Film, cancel=None):
     """Exact pixel-averaged SPH projection: column density, or the mass-weighted mean of an attribute."""
     r = scene.render
     t0, c0 = time.perf_counter(), time.process_time()
     column = field.name in ("density", "masses")
 
-    mass = project(field, scene.camera, r.width, r.height, dev, preset=r.preset)
+    mass = project(field, scene.camera, r.width, r.height, dev, preset=r.preset, cancel=cancel)
     if column:
         image = mass
     else:
-        num = project(field, scene.camera, r.width, r.height, dev, field.masses * field.particle_values(), r.preset)
+        weights = field.masses * field.particle_values()
+        num = project(field, scene.camera, r.width, r.height, dev, weights, r.preset, cancel)
         image = np.where(mass > 0, num / np.maximum(mass, 1e-38), np.nan)
     film.accum = wp.array(image.astype(np.float32).ravel(), dtype=wp.float32, device=dev)
     film.frames = 1
     return film, t0, c0
 
 
-def _sheet_frame(scene: Scene, field, dev: str, film: Film, name: str, progress: bool):
+def _sheet_frame(scene: Scene, field, dev: str, film: Film, name: str, progress: bool, cancel=None):
     """A phase-space sheet image (:mod:`.integrators.psea_plan`): the exact column density, Kaehler's
     k-buffer + log-depth slices (``psea``) or every event sorted (``psea-exact``, never coarsened)."""
     from .integrators import psea_plan
@@ -399,10 +402,11 @@ def _sheet_frame(scene: Scene, field, dev: str, film: Film, name: str, progress:
     p = psea_plan.plan(field, cam, r.width, r.height, dev, cull=r.cull, lod=r.lod and name == "psea")
     extra = {"block_pairs": len(p.pair_tile), "coarse_blocks": int((p.inst_stride > 1).sum())}
     if r.mode == "projection":
-        film.accum = psea_plan.column(field, cam, p, dev, streams)
+        film.accum = psea_plan.column(field, cam, p, dev, streams, cancel)
     elif name == "psea":
         tf = scene.transfer.params(dev, step=r.step)
-        psea_plan.kbuffer(field, cam, p, dev, tf, _march_params(scene, 0), film.accum, r.k, r.voxel_slices, streams)
+        mp = _march_params(scene, 0)
+        psea_plan.kbuffer(field, cam, p, dev, tf, mp, film.accum, r.k, r.voxel_slices, streams, cancel)
         extra.update(k=r.k, voxel_slices=r.voxel_slices)
     else:
         tf = scene.transfer.params(dev, step=r.step)
@@ -411,7 +415,8 @@ def _sheet_frame(scene: Scene, field, dev: str, film: Film, name: str, progress:
         def advance(done: float) -> None:
             bar.update(round(100 * done) - bar.n)
 
-        extra["events"] = psea_plan.exact(field, cam, p, dev, tf, _march_params(scene, 0), film.accum, streams, advance)
+        mp = _march_params(scene, 0)
+        extra["events"] = psea_plan.exact(field, cam, p, dev, tf, mp, film.accum, streams, advance, cancel)
         bar.close()
     film.frames = 1
     return film, t0, c0, extra

@@ -113,12 +113,17 @@ def refine_kernel() -> wp.Kernel:
     return refine
 
 
-def refine(lattices: wp.array, level_dims: list[tuple[int, int, int]], device: str, margin=None) -> None:
-    """Add every level into the next finer one, coarsest first, so level 0 ends up holding the sum."""
+def refine(lattices: wp.array, level_dims: list[tuple[int, int, int]], device: str, margin=None, cancel=None) -> None:
+    """Add every level into the next finer one, coarsest first, so level 0 ends up holding the sum.
+
+    ``cancel`` is asked between rounds of each pass (see :func:`fieldscope.device.launch`).
+    """
     margin = margins(len(level_dims)) if margin is None else margin
     offsets = starts(level_dims)
+    devices.check_elements(int(offsets[-1]), f"a lattice pyramid of {level_dims[0]} points")
     axes = [a for a in range(3) if level_dims[0][a] > 1]
-    scratch = [wp.empty(int(np.prod(level_dims[0])), dtype=wp.float32, device=device) for _ in axes[1:]]
+    finest = int(np.prod(level_dims[0]))
+    scratch = [devices.empty(finest, wp.float32, device, "a lattice pyramid's scratch level") for _ in axes[1:]]
     for level in range(len(level_dims) - 2, -1, -1):
         src, src_start, src_shape = lattices, int(offsets[level + 1]), tuple(level_dims[level + 1])
         src_margin = [margin[level + 1]] * 3
@@ -139,6 +144,6 @@ def refine(lattices: wp.array, level_dims: list[tuple[int, int, int]], device: s
                 axis,
                 int(last),
             ]
-            devices.launch(refine_kernel(), int(np.prod(shape)), inputs, device)
+            devices.launch(refine_kernel(), int(np.prod(shape)), inputs, device, cancel=cancel)
             src, src_start, src_shape = dst, dst_start, tuple(shape)
             src_margin[axis] = margin[level]

@@ -51,6 +51,19 @@ def box_exit(o: wp.vec3, d: wp.vec3, inv_d: wp.vec3, lo: wp.vec3, hi: wp.vec3) -
     return t
 
 
+@wp.func
+def floor_int(x: float, lo: int, hi: int) -> int:
+    """⌊x⌋ clamped to [lo, hi], clamped as a float first: converting a float outside the int range is
+    undefined (x86 gives INT_MIN where CUDA saturates), so an unclamped huge bound would differ by device."""
+    return int(wp.floor(wp.clamp(x, float(lo), float(hi))))
+
+
+@wp.func
+def ceil_int(x: float, lo: int, hi: int) -> int:
+    """⌈x⌉ clamped to [lo, hi], clamped as a float first (see :func:`floor_int`)."""
+    return int(wp.ceil(wp.clamp(x, float(lo), float(hi))))
+
+
 #: Work items walk the image in BLOCK × BLOCK pixel blocks: neighbouring rays read neighbouring voxels, so a
 #: CPU thread (and a CUDA warp) keeps its voxels in cache; a row-major walk evicts them between rows.
 BLOCK = 8

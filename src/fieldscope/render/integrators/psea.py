@@ -31,7 +31,7 @@ from ...device import KERNEL_OPTIONS, kernel_factory, product
 from ...fields.tetra import SheetData, cube_tet, periodic_near, sheet_corner, sheet_cubes, sheet_particle, tet_density
 from ..camera import CameraParams, generate_ray, image_plane, to_pixel
 from ..transfer import TransferParams, segment_emission
-from .common import MarchParams, block_pixel, ray_box
+from .common import MarchParams, block_pixel, ceil_int, floor_int, ray_box
 
 #: Offset of the sampled ray from the pixel centre, in pixels (an irrational-looking fraction).
 RAY_NUDGE = 0.000731
@@ -180,8 +180,7 @@ def kbuffer_insert(slots: wp.array(dtype=wp.int64), base: int, k: int, key: wp.i
 @wp.func
 def slice_of(tg: EventTargets, z: float) -> int:
     """Log-depth slice of depth ``z``: ⌊N ln(z / z_n) / ln(z_f / z_n)⌋, clamped to [0, N − 1]."""
-    s = int(wp.floor(float(tg.slices) * wp.log(wp.max(z, tg.z_near) / tg.z_near) / tg.log_ratio))
-    return wp.clamp(s, 0, tg.slices - 1)
+    return floor_int(float(tg.slices) * wp.log(wp.max(z, tg.z_near) / tg.z_near) / tg.log_ratio, 0, tg.slices - 1)
 
 
 @wp.func
@@ -242,10 +241,12 @@ def sheet_raster_kernel(action: str) -> wp.Kernel:
                 pc = to_pixel(cam, c)
                 pd = to_pixel(cam, d)
                 behind = cam.ortho == 0 and wp.min(wp.min(pa[2], pb[2]), wp.min(pc[2], pd[2])) <= 0.0
-                x0 = wp.max(tx0, int(wp.floor(wp.min(wp.min(pa[0], pb[0]), wp.min(pc[0], pd[0])) - 0.5)))
-                x1 = wp.min(tx1, int(wp.ceil(wp.max(wp.max(pa[0], pb[0]), wp.max(pc[0], pd[0])) - 0.5)))
-                y0 = wp.max(ty0, int(wp.floor(wp.min(wp.min(pa[1], pb[1]), wp.min(pc[1], pd[1])) - 0.5)))
-                y1 = wp.min(ty1, int(wp.ceil(wp.max(wp.max(pa[1], pb[1]), wp.max(pc[1], pd[1])) - 0.5)))
+                # A vertex just in front of a perspective eye projects far outside the image: the bounds are
+                # clamped to the tile as floats, so no device converts an out-of-range float to int.
+                x0 = floor_int(wp.min(wp.min(pa[0], pb[0]), wp.min(pc[0], pd[0])) - 0.5, tx0, tx1 + 1)
+                x1 = ceil_int(wp.max(wp.max(pa[0], pb[0]), wp.max(pc[0], pd[0])) - 0.5, tx0 - 1, tx1)
+                y0 = floor_int(wp.min(wp.min(pa[1], pb[1]), wp.min(pc[1], pd[1])) - 0.5, ty0, ty1 + 1)
+                y1 = ceil_int(wp.max(wp.max(pa[1], pb[1]), wp.max(pc[1], pd[1])) - 0.5, ty0 - 1, ty1)
                 if behind or x0 > x1 or y0 > y1:  # not in this tile (or reaching behind the eye: not drawn)
                     continue
                 v = float(1.0)
@@ -272,8 +273,8 @@ def sheet_raster_kernel(action: str) -> wp.Kernel:
                     lo_x, hi_x = edge_cut(pb, pd, yc, lo_x, hi_x)
                     lo_x, hi_x = edge_cut(pc, pd, yc, lo_x, hi_x)
                     # One pixel of slack each side: the exact test below decides.
-                    r0 = wp.max(x0, int(wp.ceil(lo_x - 0.5 - RAY_NUDGE)) - 1)
-                    r1 = wp.min(x1, int(wp.floor(hi_x - 0.5 - RAY_NUDGE)) + 1)
+                    r0 = ceil_int(lo_x - 0.5 - RAY_NUDGE, x0 + 1, x1 + 2) - 1
+                    r1 = floor_int(hi_x - 0.5 - RAY_NUDGE, x0 - 2, x1 - 1) + 1
                     for px in range(r0, r1 + 1):
                         uv = image_plane(cam, float(px) + 0.5 + RAY_NUDGE, yc)
                         pu = uv[0]

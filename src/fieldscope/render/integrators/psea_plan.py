@@ -11,15 +11,15 @@ sets the near and far planes of the logarithmic depth slices.
 
 from __future__ import annotations
 
+import functools
 import math
-import threading
 from dataclasses import dataclass
 
 import numpy as np
 import warp as wp
 
 from ... import device as devices
-from ..film import check_memory
+from ..film import _available_bytes, check_memory
 from .common import work_items
 from .psea import (
     BLOCK,
@@ -220,63 +220,75 @@ def _targets(dev: str, streams: bool) -> EventTargets:
     return tg
 
 
-def _raster(action: str, cam, field, p: Plan, tg: EventTargets, dev: str, rows=None) -> None:
+def _raster(action: str, cam, field, p: Plan, tg: EventTargets, dev: str, rows=None, cancel=None) -> None:
     work, units = p.work(dev, rows)
-    devices.launch(sheet_raster_kernel(action), units * work.split, [cam, field.device_data(dev), work, tg], dev)
+    inputs = [cam, field.device_data(dev), work, tg]
+    devices.launch(sheet_raster_kernel(action), units * work.split, inputs, dev, cancel=cancel)
 
 
-def column(field, cam, p: Plan, dev: str, streams: bool = False) -> wp.array:
+def column(field, cam, p: Plan, dev: str, streams: bool = False, cancel=None) -> wp.array:
     """Exact column Σ v × chord per pixel (v = ρ, or 1 for the stream count), as ``width × height`` floats."""
     tg = _targets(dev, streams)
-    tg.column = wp.zeros(cam.width * cam.height, dtype=wp.float32, device=dev)
-    _raster("column", cam, field, p, tg, dev)
+    tg.column = devices.zeros(cam.width * cam.height, wp.float32, dev, "the sheet's column image")
+    _raster("column", cam, field, p, tg, dev, cancel=cancel)
     return tg.column
 
 
-_REUSED = threading.local()
+def _kbuffer_arrays(dev: str, k: int, slices: int, width: int, height: int):
+    """Fresh k-buffer and slice arrays, refused in one line when Warp could not index them or memory is short
+    (idle buffers other threads keep count as available: they are dropped to make room)."""
+    pixels = width * height
+    what = f"a {k}-event k-buffer with {slices} depth slices"
+    devices.check_elements(pixels * k, what, f"{width}x{height} pixels x {k} events")
+    devices.check_elements(pixels * slices, what, f"{width}x{height} pixels x {slices} slices")
+    need = pixels * (8 * k + SLICE_BYTES * slices)
+    free = _available_bytes(dev)
+    check_memory(need - devices.BUFFERS.make_room(need, dev, free), dev, what)
+    # Running densities add and cancel the slices' sums: those are kept in double precision.
+    return (
+        devices.empty(pixels * k, wp.int64, dev, what),
+        devices.empty(pixels * slices, wp.float64, dev, what),
+        devices.empty(pixels * slices, wp.float32, dev, what),
+    )
 
 
-def _reused(dev: str, slots: int, cells: int) -> tuple[wp.array, wp.array, wp.array]:
-    """The k-buffer and slice arrays of this thread's last frame of this size, kept: a viewer's frames reuse
-    them (hundreds of MiB whose fresh pages would cost more to fault in than to clear); per thread, since
-    the explorer renders its clients' frames concurrently."""
-    key = (dev, slots, cells)
-    if getattr(_REUSED, "key", None) != key:
-        _REUSED.key = None
-        # Running densities add and cancel the slices' sums: those are kept in double precision.
-        _REUSED.arrays = (
-            wp.empty(slots, dtype=wp.int64, device=dev),
-            wp.empty(cells, dtype=wp.float64, device=dev),
-            wp.empty(cells, dtype=wp.float32, device=dev),
-        )
-        _REUSED.key = key
-    return _REUSED.arrays
+def kbuffer(
+    field, cam, p: Plan, dev: str, tf, mp, accum: wp.array, k: int, slices: int, streams: bool = False, cancel=None
+):
+    """Kaehler's k-buffer + log-depth voxel image of one frame, added into ``accum`` (premultiplied RGBA).
+
+    The arrays are kept for this thread's next frame of the same size (:data:`fieldscope.device.BUFFERS`):
+    a viewer's frames reuse hundreds of MiB whose fresh pages would cost more to fault in than to clear.
+    """
+    width, height = cam.width, cam.height
+    nbytes = width * height * (8 * k + SLICE_BYTES * slices)
+    key = (width, height, int(k), int(slices))
+    make = functools.partial(_kbuffer_arrays, dev, k, slices, width, height)
+    with devices.BUFFERS.borrow("psea k-buffer", key, nbytes, dev, make) as (slots, d_sum, p_sum):
+        tg = _targets(dev, streams)
+        tg.k, tg.slices = int(k), int(slices)
+        tg.slots, tg.d_sum, tg.p_sum = slots, d_sum, p_sum
+        tg.slots.fill_(EMPTY)
+        tg.d_sum.zero_()
+        tg.p_sum.zero_()
+        tg.z_near, tg.log_ratio = p.z_near, math.log(p.z_far / p.z_near)
+        _raster("kbuffer", cam, field, p, tg, dev, cancel=cancel)
+        inputs = [cam, tg, tf, mp, accum]
+        devices.launch(kbuffer_resolve_kernel(), work_items(width, height), inputs, dev, cancel=cancel)
 
 
-def kbuffer(field, cam, p: Plan, dev: str, tf, mp, accum: wp.array, k: int, slices: int, streams: bool = False):
-    """Kaehler's k-buffer + log-depth voxel image of one frame, added into ``accum`` (premultiplied RGBA)."""
-    pixels = cam.width * cam.height
-    check_memory(pixels * (8 * k + SLICE_BYTES * slices), dev, f"a {k}-event k-buffer with {slices} depth slices")
-    tg = _targets(dev, streams)
-    tg.k, tg.slices = int(k), int(slices)
-    tg.slots, tg.d_sum, tg.p_sum = _reused(dev, pixels * k, pixels * slices)
-    tg.slots.fill_(EMPTY)
-    tg.d_sum.zero_()
-    tg.p_sum.zero_()
-    tg.z_near, tg.log_ratio = p.z_near, math.log(p.z_far / p.z_near)
-    _raster("kbuffer", cam, field, p, tg, dev)
-    devices.launch(kbuffer_resolve_kernel(), work_items(cam.width, cam.height), [cam, tg, tf, mp, accum], dev)
-
-
-def exact(field, cam, p: Plan, dev: str, tf, mp, accum: wp.array, streams: bool = False, progress=None) -> int:
+def exact(
+    field, cam, p: Plan, dev: str, tf, mp, accum: wp.array, streams: bool = False, progress=None, cancel=None
+) -> int:
     """The reference image: every event of every pixel, sorted and composited exactly. Returns the events.
 
-    Pixels are done in bands of tile rows whose event lists fit :data:`EXACT_BAND_BYTES`.
+    Pixels are done in bands of tile rows whose event lists fit :data:`EXACT_BAND_BYTES`; a band's list is
+    refused in one line when Warp could not index it (2³¹ events) or memory is short.
     """
     width, height = cam.width, cam.height
     tg = _targets(dev, streams)
-    tg.count = wp.zeros(width * height, dtype=wp.int32, device=dev)
-    _raster("count", cam, field, p, tg, dev)
+    tg.count = devices.zeros(width * height, wp.int32, dev, "the exact sheet reference's event counts")
+    _raster("count", cam, field, p, tg, dev, cancel=cancel)
     counts_dev = tg.count
     counts = counts_dev.numpy().astype(np.int64)
     per_row = counts.reshape(height, width).sum(axis=1)
@@ -292,15 +304,17 @@ def exact(field, cam, p: Plan, dev: str, tf, mp, accum: wp.array, streams: bool 
         y0, y1 = b0 * TILE, min(b1 * TILE, height)
         band = counts[y0 * width : y1 * width]
         n = int(band.sum())
-        check_memory(8 * n, dev, f"{n} events of the exact sheet reference")
+        what = f"{n:,} events of the exact sheet reference (pixel rows {y0}-{y1 - 1})"
+        devices.check_elements(n, what)  # the int32 list offsets below hold every event index
+        check_memory(8 * n, dev, what)
         start = np.zeros(width * height, dtype=np.int32)
         start[y0 * width : y1 * width] = np.cumsum(band) - band
         starts = wp.array(start, dtype=wp.int32, device=dev)
         tg.count = wp.clone(starts)  # the fill pass advances it per event
-        tg.events = wp.empty(max(n, 1), dtype=wp.int64, device=dev)
-        _raster("fill", cam, field, p, tg, dev, rows=(b0, b1))
+        tg.events = devices.empty(max(n, 1), wp.int64, dev, what)
+        _raster("fill", cam, field, p, tg, dev, rows=(b0, b1), cancel=cancel)
         inputs = [y0 * width, starts, counts_dev, tg.events, tf, mp, accum]
-        devices.launch(exact_resolve_kernel(), (y1 - y0) * width, inputs, dev)
+        devices.launch(exact_resolve_kernel(), (y1 - y0) * width, inputs, dev, cancel=cancel)
         if progress is not None:
             progress(y1 / height)
     return int(counts.sum())

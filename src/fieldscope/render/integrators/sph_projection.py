@@ -42,7 +42,7 @@ from ... import device as devices
 from ...device import KERNEL_OPTIONS, kernel_factory
 from ...sph import pyramid
 from ...sph.pyramid import MARGIN
-from .common import ray_box
+from .common import ceil_int, floor_int, ray_box
 
 #: Corner values of one row of an exactly integrated particle, kept in registers (footprints ≤ 11 pixels).
 CORNERS = 12
@@ -156,10 +156,11 @@ def scatter_kernel() -> wp.Kernel:
         gu = cj[0] / spacing + float(MARGIN)
         gv = -cj[1] / spacing + float(MARGIN)
         r = h / spacing
-        a0 = wp.max(int(wp.floor(gu - r)), 0)
-        a1 = wp.min(int(wp.floor(gu + r)), nx - 1)
-        b0 = wp.max(int(wp.floor(gv - r)), 0)
-        b1 = wp.min(int(wp.floor(gv + r)), ny - 1)
+        # Clamped as floats: a particle far off the lattice must not convert an out-of-range float to int.
+        a0 = floor_int(gu - r, 0, nx)
+        a1 = floor_int(gu + r, -1, nx - 1)
+        b0 = floor_int(gv - r, 0, ny)
+        b1 = floor_int(gv + r, -1, ny - 1)
         mj = p.m[j]
         if k == 0 and r < p.coarse and a1 - a0 < CORNERS - 1:
             # Exact pixel integrals from the corner values of A, each looked up once: the previous row of
@@ -215,8 +216,8 @@ def scatter_kernel() -> wp.Kernel:
                     reach = wp.sqrt(half) * r
                     row = base + b * nx
                     # The hot loop, inline; a while loop compiles tighter than range() on the CPU.
-                    a = wp.max(int(wp.ceil(gu - reach - 0.5)), a0)
-                    a_end = wp.min(int(gu + reach - 0.5), a1)
+                    a = ceil_int(gu - reach - 0.5, a0, a1 + 1)
+                    a_end = floor_int(gu + reach - 0.5, a0 - 1, a1)
                     while a <= a_end:
                         du = (float(a) + 0.5 - gu) * inv
                         # σF by linear interpolation in q² (no square root).
@@ -248,10 +249,10 @@ def clipped_kernel() -> wp.Kernel:
         gu = cj[0] / p.pixel + float(MARGIN)
         gv = -cj[1] / p.pixel + float(MARGIN)
         r = h / p.pixel
-        a0 = wp.max(int(wp.floor(gu - r)), 0)
-        a1 = wp.min(int(wp.floor(gu + r)), nx - 1)
-        b0 = wp.max(int(wp.floor(gv - r)), 0)
-        b1 = wp.min(int(wp.floor(gv + r)), ny - 1)
+        a0 = floor_int(gu - r, 0, nx)
+        a1 = floor_int(gu + r, -1, nx - 1)
+        b0 = floor_int(gv - r, 0, ny)
+        b1 = floor_int(gv + r, -1, ny - 1)
         s = wp.clamp(int(wp.ceil(4.0 / r)), 1, 8)
         scale = p.m[j] / (h * h * float(s * s))
         for b in range(b0, b1 + 1):
@@ -285,18 +286,21 @@ def clipped_kernel() -> wp.Kernel:
 COARSE = {"exact": None, "quality": 4.0, "fast": 3.0}
 
 
-def project(field, camera, width: int, height: int, device: str, weights=None, preset: str = "quality") -> np.ndarray:
-    """The pixel-averaged projection of ``weights`` (default masses: column density), ``(height, width)``."""
+def project(
+    field, camera, width: int, height: int, device: str, weights=None, preset: str = "quality", cancel=None
+) -> np.ndarray:
+    """The pixel-averaged projection of ``weights`` (default masses: column density), ``(height, width)``.
+
+    ``cancel`` is asked between rounds of the scatters and refinements (see :func:`fieldscope.device.launch`).
+    """
     regular, cut, size = field.projection_data(camera, width, height, device, weights, COARSE[preset])
-    out = devices.scatter(scatter_kernel(), regular.h.shape[0], [regular], size, device)
+    what = f"the projection's lattices for {width}x{height} pixels"
+    out = devices.scatter(scatter_kernel(), regular.h.shape[0], [regular], size, device, cancel, what)
     if cut is not None and cut.h.shape[0]:
-        out = wp.array(
-            out.numpy() + devices.scatter(clipped_kernel(), cut.h.shape[0], [cut], size, device).numpy(),
-            dtype=wp.float32,
-            device=device,
-        )
+        clipped = devices.scatter(clipped_kernel(), cut.h.shape[0], [cut], size, device, cancel, what)
+        out = wp.array(out.numpy() + clipped.numpy(), dtype=wp.float32, device=device)
     level_dims = pyramid.dims((width, height), regular.levels)
-    pyramid.refine(out, level_dims, device)
+    pyramid.refine(out, level_dims, device, cancel=cancel)
     nx, ny, _ = level_dims[0]
     finest = out.numpy()[: nx * ny].reshape(ny, nx)
     return finest[MARGIN : MARGIN + height, MARGIN : MARGIN + width].copy()
