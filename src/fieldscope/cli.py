@@ -7,13 +7,17 @@ from __future__ import annotations
 
 import argparse
 import json
+import signal
 import sys
+import threading
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
 from pydantic import ValidationError
 
-from .errors import FieldscopeError, InvalidParameterError
+from .errors import DataError, FieldscopeError, InvalidParameterError
+from .models import one_line
 
 EPILOG_RENDER = """examples:
   fieldscope render -o demo.png                           built-in demo, defaults everywhere
@@ -36,6 +40,8 @@ def _numbers(text: str, n: int, what: str) -> list[float]:
         raise InvalidParameterError(f"{what}: expected {n} numbers separated by ',' (got '{text}')") from None
     if len(values) != n:
         raise InvalidParameterError(f"{what}: expected {n} numbers separated by ',' (got {len(values)})")
+    if not all(np.isfinite(values)):
+        raise InvalidParameterError(f"{what}: numbers must be finite (got '{text}')")
     return values
 
 
@@ -46,6 +52,8 @@ def _points(text: str, n: int, what: str) -> list[tuple[float, ...]]:
         raise InvalidParameterError(f"{what}: expected numbers like {'0:0,1:1' if n == 2 else 'c:w:h'}") from None
     if not pts or any(len(p) != n for p in pts):
         raise InvalidParameterError(f"{what}: each point needs {n} numbers separated by ':'")
+    if not all(np.isfinite(x) for p in pts for x in p):
+        raise InvalidParameterError(f"{what}: numbers must be finite (got '{text}')")
     return pts
 
 
@@ -81,7 +89,14 @@ def _render_parser(sub) -> None:
         "array name or all",
     )
     how = p.add_argument_group("rendering")
-    how.add_argument("--mode", choices=["dvr", "mip", "projection", "slice"], help="image kind (default dvr)")
+    how.add_argument(
+        "--mode",
+        choices=["dvr", "mip", "projection", "slice"],
+        help="image kind (default dvr): dvr (emission-absorption colour), mip (largest value along each ray; NaN, "
+        "drawn as the background, where a ray meets no data), projection (line integral along each ray; 0 where "
+        "a ray misses the data, for every field kind; SPH attributes other than density and mass: their "
+        "mass-weighted mean, NaN where no mass), slice (the value on a plane; NaN off the data)",
+    )
     how.add_argument(
         "--renderer",
         help="grid_march, exact (SPH), stochastic (SPH, Piochowiak et al. 2020: sums a random subset of the "
@@ -152,7 +167,12 @@ def _render_parser(sub) -> None:
         "probabilities (exact: all particles; quality: pmin 0.0005, pmax 1; fast: pmin 0.0005, pmax 0.06)",
     )
     how.add_argument("--interpolation", choices=["nearest", "trilinear"], help="grid sampling (default trilinear)")
-    how.add_argument("--step", type=float, help="ray-marching step in field length units (default: preset)")
+    how.add_argument(
+        "--step",
+        type=float,
+        help="ray-marching step in field length units (default: preset); refused when a ray across the data "
+        "would take more than 10^6 steps",
+    )
     how.add_argument("--no-skip-empty", action="store_true", help="disable empty-space skipping")
     how.add_argument("--slice-axis", choices=["x", "y", "z"], help="slice normal (mode slice, default z)")
     how.add_argument("--slice-position", type=float, help="slice plane coordinate (default: the centre)")
@@ -196,9 +216,24 @@ def _render_parser(sub) -> None:
     )
     tf.add_argument("--background", metavar="R,G,B", help="background colour in [0,1] (default 0,0,0)")
     out = p.add_argument_group("output")
-    out.add_argument("-o", "--output", required=True, help="PNG to write (the scene is embedded)")
-    out.add_argument("--save-raw", metavar="OUT.npy", help="also save the linear float image")
-    out.add_argument("--save-session", metavar="S.json", help="also save the resolved scene as JSON")
+    out.add_argument(
+        "-o",
+        "--output",
+        required=True,
+        help="image to write, its format by suffix: .png (the scene is embedded, so --session reproduces it), "
+        ".jpg/.jpeg, .tif/.tiff, .webp (pixels only: no embedded session; add --save-session); missing folders "
+        "are created",
+    )
+    out.add_argument(
+        "--save-raw",
+        metavar="OUT.npy",
+        help="also save the linear float image: H x W x 4 premultiplied RGBA for dvr, H x W for the scalar modes "
+        "(projection: the line integral, 0 where a ray misses, so sum x pixel area is the integral in view; mip "
+        "and slice: NaN where a ray has no sample); its folder must exist",
+    )
+    out.add_argument(
+        "--save-session", metavar="S.json", help="also save the resolved scene as JSON (its folder must exist)"
+    )
     out.add_argument("--json", action="store_true", help="print timing and image facts as one JSON object")
 
 
@@ -266,7 +301,7 @@ def _scene_from_args(a):
     if a.no_skip_empty:
         r["skip_empty"] = False
     if a.background:
-        r["background"] = tuple(_points(a.background.replace(",", ":"), 3, "--background")[0])
+        r["background"] = tuple(_numbers(a.background, 3, "--background"))
     if a.preset is not None or a.mode is not None:
         r.setdefault("step", None)
     if a.preset is not None or a.renderer is not None:
@@ -315,35 +350,93 @@ def _scene_from_args(a):
             }
         )
     except ValidationError as e:
-        err = e.errors()[0]
-        raise InvalidParameterError(f"{'.'.join(str(x) for x in err['loc'])}: {err['msg']}") from None
+        raise InvalidParameterError(one_line(e)) from None
+
+
+def _check_outputs(a) -> None:
+    """Refuse, before any work, outputs that could not be written: a folder as ``-o``, an image format that is
+    not supported, a ``--save-raw`` / ``--save-session`` into a folder that does not exist."""
+    from .render.film import image_format
+
+    out = Path(a.output)
+    if out.is_dir():
+        raise InvalidParameterError(f"-o {out}: is a folder; name the image file to write")
+    image_format(out)
+    parent = next(p for p in out.absolute().parents if p.exists())  # -o creates missing folders
+    if not parent.is_dir():
+        raise InvalidParameterError(f"-o {out}: {parent} is a file, not a folder")
+    for option, value, suffix in (("--save-raw", a.save_raw, ".npy"), ("--save-session", a.save_session, ".json")):
+        if value is None:
+            continue
+        path = Path(value)
+        if path.suffix.lower() != suffix:
+            raise InvalidParameterError(f"{option} {path}: the file must end in {suffix}")
+        if path.is_dir():
+            raise InvalidParameterError(f"{option} {path}: is a folder; name the file to write")
+        if not path.absolute().parent.is_dir():
+            raise InvalidParameterError(f"{option} {path}: folder {path.absolute().parent} does not exist")
+
+
+def _write_outputs(a, result) -> None:
+    """Write the image and the ``--save-raw`` / ``--save-session`` files: each one whole or not at all, and
+    none of them if any fails (or the run is interrupted) part way."""
+    from .render.film import atomic_write
+
+    written = []
+    outputs = [(Path(a.output), result.save)]
+    if a.save_raw:
+        outputs.append((Path(a.save_raw), lambda p: atomic_write(p, lambda tmp: _save_npy(tmp, result.raw))))
+    if a.save_session:
+        outputs.append((Path(a.save_session), result.scene.save))
+    try:
+        for path, write in outputs:
+            try:
+                write(path)
+            except OSError as e:
+                raise DataError(f"{path}: cannot write ({e.strerror or e})") from None
+            written.append(path)
+    except BaseException:
+        for path in written:
+            path.unlink(missing_ok=True)
+        raise
+
+
+def _save_npy(path: Path, array: np.ndarray) -> None:
+    with open(path, "wb") as f:  # a file object: np.save would append .npy to the temporary name
+        np.save(f, array)
 
 
 def cmd_render(a) -> int:
+    from .render.film import image_format
     from .render.renderer import render
 
+    _check_outputs(a)
     scene = _scene_from_args(a)
-    result = render(scene, device=a.device, progress=True)
-    result.save(a.output)
-    if a.save_raw:
-        np.save(a.save_raw, result.raw)
-    if a.save_session:
-        result.scene.save(a.save_session)
+    result = render(scene, device=a.device, progress=True, cancel=_INTERRUPTED.is_set)
+    _write_outputs(a, result)
+    embedded = image_format(a.output) == "PNG"
     if a.json:
-        print(json.dumps({**result.info(), "output": str(a.output)}))
+        print(json.dumps({**result.info(), "output": str(a.output), "session_embedded": embedded}))
     else:
         r = result.scene.render
+        note = "" if embedded else " (no embedded session: only .png carries one)"
         print(
             f"wrote {a.output}: {r.width}x{r.height} {r.mode} of '{result.field_name}', {r.frames} frame(s) "
-            f"in {result.seconds:.2f} s on {result.device}"
+            f"in {result.seconds:.2f} s on {result.device}{note}"
         )
     return 0
 
 
 def cmd_resample(a) -> int:
     from .io import load
+    from .render.film import atomic_write
     from .resample.sph_grid import resample
 
+    out = Path(a.output)
+    if out.suffix.lower() != ".npy":
+        raise InvalidParameterError(f"-o {out}: the output must be a .npy file")
+    if out.is_dir():
+        raise InvalidParameterError(f"-o {out}: is a folder; name the .npy file to write")
     extra = {"part": a.part} if a.part else {}
     if a.kernel:
         extra["kernel"] = a.kernel
@@ -362,11 +455,7 @@ def cmd_resample(a) -> int:
         raise InvalidParameterError(f"{a.file}: resampling needs particles or cells; this is a {field.kind} field")
     else:
         grid = resample(field, a.grid, method, a.device)
-    out = Path(a.output)
-    if out.suffix.lower() != ".npy":
-        raise InvalidParameterError(f"{out}: the output must be a .npy file")
     out.parent.mkdir(parents=True, exist_ok=True)
-    np.save(out, grid.values)
     sidecar = {
         "spacing": [float(x) for x in grid.spacing],
         "origin": [float(x) for x in grid.origin],
@@ -376,7 +465,13 @@ def cmd_resample(a) -> int:
         "method": method,
         "source": str(a.file),
     }
-    out.with_suffix(".json").write_text(json.dumps(sidecar, indent=2))
+    side = out.with_suffix(".json")
+    atomic_write(out, lambda tmp: _save_npy(tmp, grid.values))
+    try:
+        atomic_write(side, lambda tmp: tmp.write_text(json.dumps(sidecar, indent=2)))
+    except BaseException:  # the grid without its sidecar would load with the wrong spacing
+        out.unlink(missing_ok=True)
+        raise
     total = float(grid.values.astype(np.float64).sum() * np.prod(grid.spacing))
     summary = {"output": str(out), "dims": [int(x) for x in grid.dims], **sidecar}
     if grid.name == "density" and field.kind == "sph":
@@ -516,7 +611,45 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+#: Set when SIGINT or SIGTERM arrives; the render's launches ask it between rounds, so the work stops within
+#: one round of a frame.
+_INTERRUPTED = threading.Event()
+
+
+class Interrupted(BaseException):
+    """SIGINT or SIGTERM during a command (a BaseException, as KeyboardInterrupt is: no handler swallows it)."""
+
+    def __init__(self, signum: int):
+        super().__init__(signum)
+        self.signum = signum
+
+
+def _interrupt(signum, frame) -> None:
+    if _INTERRUPTED.is_set():  # a second signal while the first unwinds: let the cleanup finish
+        return
+    _INTERRUPTED.set()
+    raise Interrupted(signum)
+
+
+@contextmanager
+def _signals_stop_the_work():
+    """SIGINT and SIGTERM raise :class:`Interrupted` in the main thread (temporary files go with the
+    unwinding); the previous handlers come back afterwards."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    _INTERRUPTED.clear()
+    previous = {sig: signal.signal(sig, _interrupt) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+
+
 def main(argv=None) -> int:
+    """Run the command line; the exit status: 0, 2 for bad input, 128 + the signal's number (130 for
+    SIGINT, 143 for SIGTERM) when interrupted."""
     args = build_parser().parse_args(argv)
     handler = {
         "render": cmd_render,
@@ -526,13 +659,19 @@ def main(argv=None) -> int:
         "explore": cmd_explore,
     }[args.command]
     try:
-        return handler(args)
+        if args.command == "explore":  # the server handles its own signals
+            return handler(args)
+        with _signals_stop_the_work():
+            return handler(args)
     except FieldscopeError as e:
         print(f"fieldscope: error: {e}", file=sys.stderr)
         return 2
     except MemoryError:
         print("fieldscope: error: out of memory (try a smaller image or a smaller dataset)", file=sys.stderr)
         return 2
+    except Interrupted as e:
+        print(f"fieldscope: interrupted ({signal.Signals(e.signum).name})", file=sys.stderr)
+        return 128 + e.signum
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -10,16 +10,20 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Literal
+from typing import Annotated, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import Field, ValidationError
 
 from .errors import DataError, InvalidParameterError
+from .models import Model, one_line
 from .render.camera import Camera
 from .render.transfer import TransferFunction
 
 SCHEMA_VERSION = 1
+
+#: A number in [0, 1] (a colour component).
+Unit = Annotated[float, Field(ge=0.0, le=1.0)]
 
 #: Step multipliers of the presets, relative to the field's default step.
 PRESET_STEP = {"exact": 0.5, "quality": 1.0, "fast": 2.0}
@@ -31,10 +35,10 @@ PRESET_STEP = {"exact": 0.5, "quality": 1.0, "fast": 2.0}
 STOCHASTIC_PRESETS = {"exact": (1.0, 1.0), "quality": (0.0005, 1.0), "fast": (0.0005, 0.06)}
 
 
-class DataSource(BaseModel):
+class DataSource(Model):
     """Where the field comes from: a file (``path``) or a built-in demo (``demo``)."""
 
-    model_config = ConfigDict(extra="forbid")
+    where = "data"
 
     path: str | None = None
     demo: str | None = None
@@ -43,10 +47,10 @@ class DataSource(BaseModel):
     options: dict = Field(default_factory=dict)
 
 
-class RenderSettings(BaseModel):
+class RenderSettings(Model):
     """How to render: mode, renderer, image size, sampling."""
 
-    model_config = ConfigDict(extra="forbid")
+    where = "render"
 
     mode: Literal["dvr", "mip", "projection", "slice"] = "dvr"
     renderer: str | None = None
@@ -77,15 +81,13 @@ class RenderSettings(BaseModel):
     cull: bool = True
     slice_axis: Literal["x", "y", "z"] = "z"
     slice_position: float | None = None
-    background: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    background: tuple[Unit, Unit, Unit] = (0.0, 0.0, 0.0)
 
 
-class Scene(BaseModel):
+class Scene(Model):
     """Everything needed to reproduce an image."""
 
-    model_config = ConfigDict(extra="forbid")
-
-    version: int = SCHEMA_VERSION
+    version: int = Field(SCHEMA_VERSION, ge=1)
     data: DataSource = Field(default_factory=DataSource)
     transfer: TransferFunction = Field(default_factory=TransferFunction)
     camera: Camera = Field(default_factory=Camera)
@@ -104,19 +106,29 @@ class Scene(BaseModel):
             raw = json.loads(text)
         except json.JSONDecodeError as e:
             raise DataError(f"{origin}: not valid JSON ({e.msg}, line {e.lineno})") from None
-        if isinstance(raw, dict) and raw.get("version", SCHEMA_VERSION) > SCHEMA_VERSION:
-            raise DataError(f"{origin}: scene version {raw['version']} is newer than this fieldscope")
+        if not isinstance(raw, dict):
+            raise DataError(f"{origin}: a scene is a JSON object, not {type(raw).__name__}")
+        version = raw.get("version", SCHEMA_VERSION)
+        if isinstance(version, bool) or not isinstance(version, int):
+            raise InvalidParameterError(f"{origin}: version must be a whole number (got {json.dumps(version)})")
+        if version > SCHEMA_VERSION:
+            raise DataError(f"{origin}: scene version {version} is newer than this fieldscope")
+        return cls.checked(raw, origin)
+
+    @classmethod
+    def checked(cls, scene: Scene | dict, origin: str = "") -> Scene:
+        """``scene`` validated afresh: a scene changed by ``model_copy`` or by assignment, which pydantic does
+        not check, meets the same rules as one read from JSON (a one-line error names the first problem)."""
+        raw = scene.model_dump() if isinstance(scene, Scene) else scene
         try:
             return cls.model_validate(raw)
         except ValidationError as e:
-            err = e.errors()[0]
-            where = ".".join(str(x) for x in err["loc"])
-            raise InvalidParameterError(f"{origin}: {where}: {err['msg']}") from None
+            raise InvalidParameterError(f"{origin}: {one_line(e)}" if origin else one_line(e)) from None
 
     def save(self, path: str | Path) -> Path:
-        path = Path(path)
-        path.write_text(self.to_json())
-        return path
+        from .render.film import atomic_write
+
+        return atomic_write(path, lambda tmp: tmp.write_text(self.to_json()))
 
     @classmethod
     def load(cls, path: str | Path) -> Scene:
@@ -129,7 +141,12 @@ class Scene(BaseModel):
         path = Path(path)
         if not path.exists():
             raise DataError(f"{path}: no such session file")
-        text = read_png_scene(path) if path.suffix.lower() == ".png" else path.read_text()
+        if not path.is_file():
+            raise DataError(f"{path}: a session is a .json file or a fieldscope PNG, not a folder")
+        try:
+            text = read_png_scene(path) if path.suffix.lower() == ".png" else path.read_text()
+        except (OSError, UnicodeDecodeError) as e:
+            raise DataError(f"{path}: cannot read the session ({e})") from None
         scene = cls.from_json(text, origin=str(path))
         if scene.data.path and not Path(scene.data.path).is_absolute():
             from .io import split_dataset_path

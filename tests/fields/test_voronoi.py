@@ -46,7 +46,7 @@ def dda_column(values: np.ndarray, n: int, o: np.ndarray, d: np.ndarray) -> floa
         ta, tb = (0 - o) / d, (1 - o) / d
     t0, t1 = max(0.0, np.minimum(ta, tb).max()), np.maximum(ta, tb).min()
     if t1 <= t0:
-        return np.nan
+        return np.nan  # a miss (the renderer's image is 0 there)
     planes = [t0, t1]
     for a in range(3):
         if abs(d[a]) > 1e-12:
@@ -65,7 +65,8 @@ def test_lattice_cells_are_cubes_and_the_walk_equals_the_grid_dda(device):
     grid = field.cell_values().reshape(N, N, N)
     expected = np.array([[dda_column(grid, N, o, d) for o in row] for row in origins])
     hit = np.isfinite(expected)
-    assert hit.sum() > 500 and np.array_equal(hit, np.isfinite(walked))
+    assert hit.sum() > 500 and np.isfinite(walked).all()
+    assert np.all(walked[~hit] == 0.0)  # a projection is 0 where the ray misses the cells
     np.testing.assert_allclose(walked[hit], expected[hit], rtol=1e-5, atol=1e-6)
 
 
@@ -156,12 +157,12 @@ def test_every_arepo_file_renders_with_every_reconstruction(name):
         )
         images[renderer] = fs.render(scene, device="cpu").raw
     walk = images["voronoi-walk"]
-    assert np.isfinite(walk).mean() > 0.15 and np.nanmax(walk) > 0  # the framed sphere holds the box
+    assert np.isfinite(walk).all() and (walk > 0).mean() > 0.15  # the framed sphere holds the box; misses are 0
     # Marching the nearest cell finds the walk's mass, up to the step (the Auriga core's cells are smaller
     # than the default step); the linear reconstruction moves a little of it (its clamp to the neighbours'
     # range bites at shocks).
-    assert np.nansum(images["voronoi-nearest"]) / np.nansum(walk) == pytest.approx(1.0, rel=0.05)
-    assert np.nansum(images["voronoi-linear"]) / np.nansum(walk) == pytest.approx(1.0, rel=0.12)
+    assert images["voronoi-nearest"].sum() / walk.sum() == pytest.approx(1.0, rel=0.05)
+    assert images["voronoi-linear"].sum() / walk.sum() == pytest.approx(1.0, rel=0.12)
 
 
 def test_bad_cells_are_clear_errors():

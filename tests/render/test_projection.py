@@ -7,6 +7,7 @@ import pytest
 
 import fieldscope as fs
 from fieldscope.fields import GridField
+from fieldscope.render.renderer import load_field
 
 COEF = np.array([2.0, -0.5, 3.0])
 
@@ -96,10 +97,12 @@ def test_projection_integrates_along_the_ray_and_conserves_mass(device):
     r = fs.render(scene, field=field, device=device)
     x0, x1, y0, y1 = r.info()["extent"]
     assert [x0, x1, y0, y1] == pytest.approx([-0.5, 1.5, -0.5, 1.5])
-    covered = np.isfinite(r.raw)
+    x, y = pixel_centres(r)
+    covered = (x > 0) & (x < 1) & (y > 0) & (y < 1)
     np.testing.assert_allclose(r.raw[covered], rho * depth, rtol=1e-5)
+    assert np.all(r.raw[(x < 0) | (x > 1) | (y < 0) | (y > 1)] == 0.0)  # misses integrate nothing: 0, not NaN
     pixel_area = (x1 - x0) * (y1 - y0) / r.raw.size
-    assert np.nansum(r.raw) * pixel_area == pytest.approx(rho * depth, rel=1e-5)  # mass in view
+    assert r.raw.sum() * pixel_area == pytest.approx(rho * depth, rel=1e-5)  # mass in view
 
 
 def test_slice_views_along_its_axis_by_default(device):
@@ -115,3 +118,61 @@ def test_slice_views_along_its_axis_by_default(device):
     row = r.raw[16]
     finite = row[np.isfinite(row)]
     assert finite.size > 10 and np.all(np.diff(finite) < 0)
+
+
+# One convention for rays that miss the data, for every field kind: a projection (a line integral) is 0 there,
+# so the image sums to the integral in view; a MIP is NaN there (no sample). Each case: demo, options, renderer
+# and the tolerance of the mass in view where the renderer integrates it (None: point samples at 32², noisy).
+MISS_CASES = [
+    ("marschner_lobb", {"n": 24}, "projection", 0.05),
+    ("sph_clumps", {"n": 4000}, "exact", 0.01),
+    ("sph_clumps", {"n": 4000}, "resampled", None),
+    ("voronoi_cloud", {"n": 3000}, "voronoi-walk", None),
+    ("voronoi_cloud", {"n": 3000}, "voronoi-nearest", None),
+    ("sheet", {"n": 16}, "psea", None),
+]
+
+
+def _far_view(demo, options, mode, renderer, device):
+    """A 32² orthographic view along −z, off centre and wider than the data, so that it holds all of the data
+    and, on two sides, looks past it."""
+    field = load_field(fs.DataSource(demo=demo, options=options))
+    lo, hi = field.bounds
+    target = tuple(0.5 * (lo + hi) + np.array([0.35, -0.25, 0.0]) * (hi - lo))
+    camera = fs.Camera(projection="ortho", azimuth=0, elevation=0, ortho_height=2.2 * (hi - lo).max(), target=target)
+    scene = fs.Scene(
+        data=fs.DataSource(demo=demo, options=options),
+        camera=camera,
+        render=fs.RenderSettings(mode=mode, renderer=renderer, width=32, height=32),
+    )
+    r = fs.render(scene, device=device)
+    x, y = pixel_centres(r)
+    half = 0.5 * camera.ortho_height / r.raw.shape[0]  # pixels wholly past the data (SPH averages over pixels)
+    misses = (x + half < lo[0]) | (x - half > hi[0]) | (y + half < lo[1]) | (y - half > hi[1])
+    assert 50 < misses.sum() < misses.size - 50  # the view sees both the data and past it
+    return field, r, misses
+
+
+@pytest.mark.parametrize("demo,options,renderer,rel", MISS_CASES, ids=[f"{c[0]}-{c[2]}" for c in MISS_CASES])
+def test_a_projection_is_zero_where_rays_miss_the_data(device, demo, options, renderer, rel):
+    field, r, misses = _far_view(demo, options, "projection", renderer, device)
+    assert np.all(np.isfinite(r.raw)) and np.all(r.raw[misses] == 0.0)
+    x0, x1, y0, y1 = r.info()["extent"]
+    in_view = r.raw.sum(dtype=np.float64) * (x1 - x0) * (y1 - y0) / r.raw.size
+    assert in_view > 0
+    if rel is not None:  # all the data is in view: the image sums to its integral
+        total = (
+            field.values.sum(dtype=np.float64) * np.prod(field.spacing) if field.kind == "grid" else field.masses.sum()
+        )
+        assert in_view == pytest.approx(total, rel=rel)
+
+
+@pytest.mark.parametrize(
+    "demo,options,renderer",
+    [("marschner_lobb", {"n": 24}, "projection"), ("sph_clumps", {"n": 4000}, "resampled")]
+    + [("voronoi_cloud", {"n": 3000}, name) for name in ("voronoi-walk", "voronoi-nearest")],
+)
+def test_a_mip_is_nan_where_rays_miss_the_data(device, demo, options, renderer):
+    _, r, misses = _far_view(demo, options, "mip", renderer, device)
+    assert np.all(np.isnan(r.raw[misses]))
+    assert np.isfinite(r.raw[~misses]).mean() > 0.3

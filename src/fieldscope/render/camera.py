@@ -13,9 +13,10 @@ from typing import Literal
 
 import numpy as np
 import warp as wp
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import Field
 
 from ..errors import InvalidParameterError
+from ..models import Model
 
 
 @wp.struct
@@ -83,7 +84,7 @@ _UP_ROTATIONS = {
 }
 
 
-class Camera(BaseModel):
+class Camera(Model):
     """An orbit camera around ``target``.
 
     Parameters
@@ -109,7 +110,7 @@ class Camera(BaseModel):
         Height of the orthographic image in field units; ``None`` = frame the bounding sphere.
     """
 
-    model_config = ConfigDict(extra="forbid")
+    where = "camera"
 
     projection: Literal["perspective", "ortho"] | None = None
     azimuth: float | None = None

@@ -16,7 +16,7 @@ import numpy as np
 import warp as wp
 from PIL import Image, PngImagePlugin
 
-from ..errors import DataError, ResourceError
+from ..errors import DataError, InvalidParameterError, ResourceError
 
 SCENE_KEY = "fieldscope:scene"
 
@@ -105,14 +105,51 @@ def _png_info(scene_json: str | None, extra) -> PngImagePlugin.PngInfo:
     return info
 
 
-def write_png(path: str | Path, rgb8: np.ndarray, scene_json: str | None = None, extra=None) -> Path:
-    """Write an 8-bit image; embed ``scene_json`` and the ``extra`` text fields in its metadata."""
+#: Image formats written by suffix (Pillow's names). Only PNG carries the embedded scene (and the render facts),
+#: so only a PNG reproduces itself with ``--session``; JPEG is lossy.
+IMAGE_FORMATS = {".png": "PNG", ".jpg": "JPEG", ".jpeg": "JPEG", ".tif": "TIFF", ".tiff": "TIFF", ".webp": "WEBP"}
+
+
+def image_format(path: str | Path) -> str:
+    """Pillow's format name for ``path``'s suffix; a one-line error listing the supported suffixes."""
+    suffix = Path(path).suffix.lower()
+    if suffix not in IMAGE_FORMATS:
+        got = f"'{suffix}'" if suffix else "no suffix"
+        raise InvalidParameterError(
+            f"{path}: unsupported image format ({got}); use {', '.join(IMAGE_FORMATS)} (only .png embeds the scene)"
+        )
+    return IMAGE_FORMATS[suffix]
+
+
+def atomic_write(path: str | Path, write) -> Path:
+    """Call ``write(tmp)`` on a temporary file beside ``path``, then move it to ``path``.
+
+    A half-written file never appears under the final name, and the temporary one is removed whatever
+    stops the write (an error, a full disk, Ctrl-C).
+    """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".part")
-    Image.fromarray(rgb8).save(tmp, format="PNG", pnginfo=_png_info(scene_json, extra))
-    tmp.replace(path)  # never leave a half-written image under the final name
+    try:
+        write(tmp)
+        tmp.replace(path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
     return path
+
+
+def write_png(path: str | Path, rgb8: np.ndarray, scene_json: str | None = None, extra=None) -> Path:
+    """Write an 8-bit image; a PNG embeds ``scene_json`` and the ``extra`` text fields in its metadata, the
+    other formats of :data:`IMAGE_FORMATS` (chosen by suffix) carry the pixels only."""
+    path = Path(path)
+    fmt = image_format(path)
+    if path.is_dir():
+        raise InvalidParameterError(f"{path}: is a folder, not an image file")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    options = {"pnginfo": _png_info(scene_json, extra)} if fmt == "PNG" else {}
+    if fmt == "JPEG":
+        options["quality"] = 95
+    return atomic_write(path, lambda tmp: Image.fromarray(rgb8).save(tmp, format=fmt, **options))
 
 
 def png_bytes(rgb8: np.ndarray, scene_json: str | None = None, extra=None) -> bytes:

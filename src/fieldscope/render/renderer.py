@@ -54,6 +54,24 @@ RENDERERS = {
 #: Renderers a field kind prefers for a mode (before the first match in RENDERERS).
 PREFERRED = {("sph", "projection"): "exact"}
 
+#: What a scalar image holds where a ray misses the data (every field kind, every renderer).
+MISS_CONVENTION = {"projection": 0.0, "mip": float("nan"), "slice": float("nan")}
+
+#: Renderers that walk each ray in steps of ``render.step`` (in the modes listed; SPH projections with
+#: ``exact`` integrate each particle's footprint instead, sheets and the Voronoi walk need no step).
+MARCHING = {
+    "grid_march": ("dvr",),
+    "exact": ("dvr",),
+    "stochastic": ("dvr",),
+    "resampled": ("dvr", "mip", "projection"),
+    "voronoi-nearest": ("dvr", "mip", "projection"),
+    "voronoi-linear": ("dvr", "mip", "projection"),
+    "projection": ("mip", "projection"),
+}
+
+#: Most steps one ray may take: 10⁶ steps resolve 10⁶ voxels along the ray, far past any data this renders.
+MAX_STEPS_PER_RAY = 1_000_000
+
 
 def default_renderer(kind: str, mode: str) -> str:
     if (kind, mode) in PREFERRED:
@@ -101,8 +119,11 @@ class RenderResult:
     scene
         The resolved scene (every default filled in); saving it reproduces the image.
     raw
-        Linear image: H×W×4 premultiplied RGBA for ``dvr``, H×W float for the scalar modes
-        (``projection`` is the line integral in field units × length units).
+        Linear image: H×W×4 premultiplied RGBA for ``dvr``, H×W float for the scalar modes. Rays that miss
+        the data (:data:`MISS_CONVENTION`): ``projection``, the line integral in field units × length units,
+        is 0 there, so ``raw.sum()`` × pixel area is the integral over the view; ``mip`` and ``slice`` are NaN
+        (no sample). SPH projections of an attribute (not density or mass) are its mass-weighted mean
+        along the ray, NaN where no mass is met.
     seconds
         Wall-clock time of the frames (excluding file loading), and ``cpu_seconds`` the process CPU time.
     """
@@ -150,7 +171,8 @@ class RenderResult:
         return d
 
     def save(self, path: str | Path, relative_data: bool = False) -> Path:
-        """Write the PNG with the scene embedded.
+        """Write the image, its format chosen by suffix (:data:`~fieldscope.render.film.IMAGE_FORMATS`); a PNG
+        embeds the scene (the other formats carry the pixels only).
 
         With ``relative_data`` the embedded data path is relative to the PNG's folder, so an image and its
         data can move together (as the README gallery does with ``../shared/data``).
@@ -188,6 +210,21 @@ def _image_range(tf, image: np.ndarray, auto_lo: bool, auto_hi: bool):
     if hi <= lo:
         hi = lo + (abs(lo) or 1.0)
     return tf.model_copy(update=dict(vmin=lo, vmax=hi))
+
+
+def check_steps(scene: Scene, field, name: str) -> None:
+    """Refuse a step so small that a ray across ``field`` would take more than :data:`MAX_STEPS_PER_RAY`
+    steps (``--step 1e-7`` on a CT runs for hours), naming the count."""
+    r = scene.render
+    if r.mode not in MARCHING.get(name, ()):
+        return
+    longest = float(np.linalg.norm(np.asarray(field.bounds[1]) - np.asarray(field.bounds[0])))
+    steps = longest / float(r.step)
+    if not steps <= MAX_STEPS_PER_RAY:
+        raise InvalidParameterError(
+            f"step {r.step:g} takes up to {steps:.3g} steps per ray across the data ({longest:.3g} long), more than "
+            f"{MAX_STEPS_PER_RAY:,}: use a larger --step (or a preset)"
+        )
 
 
 def _march_params(scene: Scene, frame: int, jitter: bool = False) -> MarchParams:
@@ -233,7 +270,7 @@ def render(
         A callable asked between rounds of each frame's launch; when it answers true the render stops
         with :class:`fieldscope.device.Cancelled` (the explorer drops a frame whose view changed).
     """
-    scene = scene or Scene()
+    scene = Scene.checked(scene or Scene())  # whatever changed it since it was built meets the same rules
     dev = devices.resolve(device)
     devices.set_render_device(dev)  # what the field computes for itself runs there too
     check_size(scene.render.width, scene.render.height, 4 if scene.render.mode == "dvr" else 1, dev)
@@ -264,6 +301,7 @@ def render(
     kinds, modes = RENDERERS[name]
     if field.kind not in kinds or r.mode not in modes:
         raise InvalidParameterError(f"renderer '{name}' cannot draw '{r.mode}' images of {field.kind} fields")
+    check_steps(scene, field, name)
 
     film = Film(r.width, r.height, 4 if r.mode == "dvr" else 1, dev)
     cam = scene.camera.params(r.width, r.height)

@@ -19,9 +19,10 @@ from typing import Literal
 
 import numpy as np
 import warp as wp
-from pydantic import BaseModel, ConfigDict, Field, field_validator
+from pydantic import Field, field_validator
 
 from ..errors import InvalidParameterError
+from ..models import Model
 
 #: Smallest positive value used on a log axis (values <= 0 map to the bottom of the range).
 LOG_FLOOR = 1e-30
@@ -101,7 +102,7 @@ def _named_colormap(name: str):
         ) from None
 
 
-class TransferFunction(BaseModel):
+class TransferFunction(Model):
     """Colour and opacity as functions of the field value.
 
     Parameters
@@ -126,7 +127,7 @@ class TransferFunction(BaseModel):
         Number of LUT entries.
     """
 
-    model_config = ConfigDict(extra="forbid")
+    where = "transfer"
 
     colormap: str = "inferno"
     colors: list[tuple[float, float, float, float]] = Field(default_factory=list)
@@ -143,6 +144,13 @@ class TransferFunction(BaseModel):
     def _known_colormap(cls, name: str) -> str:
         _named_colormap(name)
         return name
+
+    @field_validator("gaussians")
+    @classmethod
+    def _positive_widths(cls, bumps):
+        if any(width <= 0 for _, width, _ in bumps):
+            raise ValueError("a gaussian's width must be positive")
+        return bumps
 
     @field_validator("opacity")
     @classmethod

@@ -189,13 +189,22 @@ def deposit_kernel() -> wp.Kernel:
     return deposit
 
 
+#: How much longer the longest side of all the particles' bounds may be than that of the central 98 %
+#: (:meth:`~fieldscope.fields.sph.SphField.view_bounds`) before resampling refuses: the real files span up to
+#: 2.6 times; a stray particle far outside leaves the rest a few voxels (or, in float32, no mass at all).
+MAX_SPREAD = 16.0
+
+
 def grid_geometry(bounds: np.ndarray, n: int) -> tuple[np.ndarray, float, tuple[int, int, int]]:
-    """Origin, cubic voxel size and dims of a grid with ``n`` voxels along the longest side of ``bounds``."""
+    """Origin, cubic voxel size and dims of a grid with ``n`` voxels along the longest side of ``bounds``
+    (at least two along every axis: a one-voxel axis would read as the flat axis of an image)."""
     if n < 1:
         raise InvalidParameterError(f"--grid must be at least 1 (got {n})")
     extent = bounds[1] - bounds[0]
     voxel = float(extent.max()) / n
-    dims = tuple(int(max(1, np.ceil(e / voxel - 1e-9))) for e in extent)
+    if not (np.isfinite(voxel) and voxel > 0):
+        raise InvalidParameterError(f"cannot resample onto a grid spanning {extent.tolist()}")
+    dims = tuple(int(max(2, np.ceil(e / voxel - 1e-9))) for e in extent)
     if np.prod(dims, dtype=np.int64) * 4 * 3 > 16 << 30:
         raise ResourceError(f"a {'x'.join(map(str, dims))} grid needs more than 16 GiB")
     return bounds[0].astype(np.float64), voxel, dims
@@ -210,6 +219,8 @@ def resample(field, n: int, method: str = "exact", device: str = "auto", bounds=
     """
 
     dev = devices.resolve(device)
+    if bounds is None:
+        check_spread(field, n)
     origin, voxel, dims = grid_geometry(np.asarray(field.bounds if bounds is None else bounds), n)
     if method == "point":
         axes = [origin[a] + (np.arange(dims[a]) + 0.5) * voxel for a in range(3)]
@@ -226,6 +237,24 @@ def resample(field, n: int, method: str = "exact", device: str = "auto", bounds=
     else:
         raise InvalidParameterError(f"unknown resampling method '{method}' (use exact or point)")
     return resampled_grid(values, origin, voxel, field, method)
+
+
+def check_spread(field, n: int) -> None:
+    """Refuse to resample particles of which a few lie far outside the rest (:data:`MAX_SPREAD`), naming them
+    and the voxels a grid over all of them would need to resolve the rest with ``n``."""
+    full = field.bounds[1] - field.bounds[0]
+    core_lo, core_hi = field.view_bounds()
+    core = core_hi - core_lo
+    spread = float(full.max() / max(core.max(), 1e-300))
+    if not spread > MAX_SPREAD:
+        return
+    centre, reach = 0.5 * (core_lo + core_hi), 0.5 * MAX_SPREAD * core.max()
+    far = int(np.count_nonzero(np.any(np.abs(field.positions - centre) > reach, axis=1)))
+    raise InvalidParameterError(
+        f"{far} of {len(field.positions)} particles lie far outside the rest: the bounds span {full.max():.3g} "
+        f"but 98 % of the particles lie within {core.max():.3g}, so a grid resolving them with {n} voxels "
+        f"would take {n * spread:.3g} voxels along its longest side; remove or cut away the outliers"
+    )
 
 
 def resampled_grid(values: np.ndarray, origin, voxel: float, field, method: str):
@@ -271,11 +300,26 @@ def _deposit(field, weights, origin, voxel, dims, dev) -> np.ndarray:
     finest = out.numpy()[: nx * ny * nz].reshape(nz, ny, nx)
     m = margin[0]
     lo, hi = origin, origin + voxel * np.asarray(dims)
-    if np.all(field.bounds[0] >= lo - 1e-9 * voxel) and np.all(field.bounds[1] <= hi + 1e-9 * voxel):
+    holds_all = np.all(field.bounds[0] >= lo - 1e-9 * voxel) and np.all(field.bounds[1] <= hi + 1e-9 * voxel)
+    if holds_all:
         # Every support is inside the grid, so the margin holds only the interpolation's ringing past
         # the edge: the edge cells take it back and the grid keeps the total to rounding.
         for axis, n in zip((2, 1, 0), dims, strict=True):
             view = np.moveaxis(finest, axis, 0)
             view[m] += view[:m].sum(axis=0)
             view[m + n - 1] += view[m + n :].sum(axis=0)
-    return finest[m : m + dims[2], m : m + dims[1], m : m + dims[0]].transpose(2, 1, 0)
+    grid = finest[m : m + dims[2], m : m + dims[1], m : m + dims[0]].transpose(2, 1, 0)
+    if holds_all and weights is None:
+        _check_mass(grid, float(w.sum()), voxel)
+    return grid
+
+
+def _check_mass(density: np.ndarray, mass: float, voxel: float) -> None:
+    """Refuse a grid that holds every support yet lost mass: voxel densities m / voxel³ beyond float32's
+    range (the image would be blank, or wrong, with exit 0)."""
+    kept = float(density.sum(dtype=np.float64)) * voxel**3
+    if mass > 0 and not abs(kept - mass) <= 1e-3 * mass:
+        raise InvalidParameterError(
+            f"resampling keeps {kept:.4g} of the particles' mass {mass:.4g}: densities near {mass / voxel**3:.3g} "
+            "per voxel volume are beyond single precision (rescale the units)"
+        )

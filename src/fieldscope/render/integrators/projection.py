@@ -1,8 +1,9 @@
 """Scalar images of any field: maximum intensity projection, line integral (projection) and slices.
 
-* ``mip``: the largest sampled value along the ray (NaN where the ray misses the data).
-* ``projection``: ∫ f dt along the ray, midpoint rule on segments of ``step`` (in field units × length).
-* ``slice``: the value where the ray crosses the plane ``x[slice_axis] = slice_position``.
+* ``mip``: the largest sampled value along the ray (NaN where the ray misses the data: no sample).
+* ``projection``: ∫ f dt along the ray, midpoint rule on segments of ``step`` (in field units × length);
+  0 where the ray misses the data (an integral over nothing), so the image sums to the integral in view.
+* ``slice``: the value where the ray crosses the plane ``x[slice_axis] = slice_position`` (NaN off the data).
 
 The kernels are built per sampler: a field kind registers ``(data struct, sampler, bounds)`` in
 :data:`fieldscope.fields.SAMPLERS`, and the factory closes over them, so one source serves every field and
@@ -42,7 +43,9 @@ def scalar_kernel(kind: str, variant: str, mode: str) -> wp.Kernel:
         lo, hi = bounds(data)
         t0, t1 = ray_box(o, d, lo, hi)
         t0 = wp.max(t0, 0.0)
-        result = float(wp.nan)
+        result = float(wp.nan)  # no sample (mip, slice)
+        if wp.static(m == 1):
+            result = 0.0  # a line integral over nothing
         if wp.static(m == 2):
             a = mp.slice_axis
             if wp.abs(d[a]) > 1.0e-20:

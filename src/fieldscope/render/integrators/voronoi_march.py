@@ -6,7 +6,8 @@ bisector plane through (x_i + x_j) / 2 with normal n = x_j − x_i; a ray o + t�
 t = ((x_i + x_j)/2 − o)·n / (d·n), and the exit is the smallest such crossing (the cell is convex and holds
 the ray's current point, so every crossing lies ahead). The next cell is that neighbour. Each cell's
 constant value is integrated over its exact chord: DVR composites α = 1 − exp(−σ·chord), projection adds
-value × chord, MIP takes the largest value met — no step size, so no sampling aliasing.
+value × chord, MIP takes the largest value met — no step size, so no sampling aliasing. A ray that misses
+the cells gives 0 in a projection and NaN (no sample) in a MIP, as every integrator does.
 
 **March** (``voronoi-nearest``, ``voronoi-linear``): DVR, MIP and projections sample at segment midpoints
 (jittered with the frame), each located by a greedy Delaunay walk from the previous sample's cell and
@@ -130,8 +131,9 @@ def voronoi_kernel(method: str, mode: str) -> wp.Kernel:
         if wp.static(m == 0):
             accum[pid] = accum[pid] + wp.vec4(colour[0], colour[1], colour[2], 1.0 - trans)
         else:
-            if t1 <= t0:
-                total = float(wp.nan)
+            if wp.static(m == 1):
+                if t1 <= t0:
+                    total = float(wp.nan)  # mip: no sample; a projection that misses stays 0
             accum[pid] = accum[pid] + total
 
     return voronoi_image
