@@ -3,8 +3,11 @@
 from __future__ import annotations
 
 import json
+import signal
 import subprocess
 import sys
+import threading
+import time
 
 import numpy as np
 import pytest
@@ -280,3 +283,213 @@ def test_stochastic_bubble_presets_and_their_session(tmp_path, capsys):
     assert len(scene.phases) == 2 and scene.render.p_min == 0.0005
     code, _, _ = run(capsys, "render", "--session", str(tmp_path / "fast.png"), "--preset", "quality", "-o", str(again))
     assert code == 0 and Scene.load(again).render.p_max == 1.0  # a new preset's probabilities, not the session's
+
+
+# ---------------------------------------------------------------------------------------------- hardening (issue 14)
+SMALL = ["--width", "32", "--height", "32"]
+
+
+def refused(tmp_path, capsys, args, message) -> str:
+    """Run ``args``; assert exit 2, one ``fieldscope: error:`` line naming ``message``, and no file written."""
+    before = sorted(tmp_path.rglob("*"))
+    code, out, err = run(capsys, *args)
+    assert code == 2, err
+    assert err.startswith("fieldscope: error: ") and err.count("\n") == 1 and message in err, err
+    assert sorted(tmp_path.rglob("*")) == before  # no image, no raw, no session, no .part
+    return err
+
+
+@pytest.mark.parametrize(
+    "args,message",
+    [
+        (["--camera-azimuth", "inf"], "camera.azimuth: Input should be a finite number (got inf)"),
+        (["--camera-elevation", "nan"], "camera.elevation: Input should be a finite number"),
+        (["--zoom", "inf"], "camera.zoom: Input should be a finite number"),
+        (["--fov", "nan"], "camera.fov: Input should be a finite number"),
+        (["--mode", "slice", "--slice-position", "nan"], "render.slice_position: Input should be a finite number"),
+        (["--step", "inf"], "render.step: Input should be a finite number"),
+        (["--vmin", "nan"], "transfer.vmin: Input should be a finite number"),
+        (["--unit-distance", "inf"], "transfer.unit_distance: Input should be a finite number"),
+        (["--opacity", "0:0,1:nan"], "--opacity: numbers must be finite"),
+        (["--gaussian", "0.5:nan:1"], "--gaussian: numbers must be finite"),
+        (["--gaussian", "0.5:0:1"], "a gaussian's width must be positive"),
+        (["--background", "nan,0,0"], "--background: numbers must be finite"),
+        (["--background", "2,0,0"], "render.background.0: Input should be less than or equal to 1"),
+    ],
+)
+def test_non_finite_numbers_are_refused(tmp_path, capsys, args, message):
+    refused(
+        tmp_path, capsys, ["render", "--demo", "marschner_lobb", *SMALL, *args, "-o", str(tmp_path / "x.png")], message
+    )
+
+
+@pytest.mark.parametrize(
+    "camera,message",
+    [
+        ({"target": [0.0, 0.0, float("nan")]}, "camera.target.2: Input should be a finite number"),
+        ({"distance": float("inf")}, "camera.distance: Input should be a finite number"),
+        ({"ortho_height": float("nan")}, "camera.ortho_height: Input should be a finite number"),
+    ],
+)
+def test_non_finite_numbers_in_a_session_are_refused(tmp_path, capsys, camera, message):
+    session = tmp_path / "s.json"
+    session.write_text(json.dumps({"data": {"demo": "marschner_lobb"}, "camera": camera}))  # NaN, Infinity
+    refused(tmp_path, capsys, ["render", "--session", str(session), *SMALL, "-o", str(tmp_path / "x.png")], message)
+
+
+def test_non_finite_numbers_from_the_api_are_one_line_errors():
+    import fieldscope as fs
+    from fieldscope.errors import InvalidParameterError
+
+    with pytest.raises(InvalidParameterError, match=r"^camera\.azimuth: Input should be a finite number \(got inf\)$"):
+        fs.Camera(azimuth=float("inf"))
+    with pytest.raises(InvalidParameterError, match=r"^transfer\.opacity\.1\.1: Input should be a finite number"):
+        fs.TransferFunction(opacity=[(0.0, 0.0), (1.0, float("nan"))])
+    with pytest.raises(InvalidParameterError, match=r"^render\.background\.0: Input should be a finite number"):
+        fs.RenderSettings(background=(float("nan"), 0.0, 0.0))
+    # pydantic does not check model_copy or assignment: render() checks the scene it is given.
+    scene = fs.Scene(data=fs.DataSource(demo="marschner_lobb"), render=fs.RenderSettings(width=16, height=16))
+    bad = scene.model_copy(update=dict(camera=scene.camera.model_copy(update=dict(zoom=float("inf")))))
+    with pytest.raises(InvalidParameterError, match=r"^camera\.zoom: Input should be a finite number"):
+        fs.render(bad, device="cpu")
+
+
+@pytest.mark.parametrize(
+    "session,message",
+    [
+        ({"version": "abc"}, 'version must be a whole number (got "abc")'),
+        ({"version": None}, "version must be a whole number (got null)"),
+        ({"version": 0}, "version: Input should be greater than or equal to 1"),
+        ([1, 2], "a scene is a JSON object, not list"),
+        ({"data": {"demo": "shells", "options": {"bogus": 1}}}, "demo 'shells' option bogus: Extra inputs"),
+        ({"data": {"demo": "shells", "options": {"n": 10**6}}}, "demo 'shells' option n: Input should be less"),
+    ],
+)
+def test_bad_sessions_are_refused(tmp_path, capsys, session, message):
+    path = tmp_path / "s.json"
+    path.write_text(json.dumps(session))
+    refused(tmp_path, capsys, ["render", "--session", str(path), *SMALL, "-o", str(tmp_path / "x.png")], message)
+
+
+def test_outputs_are_checked_before_rendering(tmp_path, capsys):
+    render = ["render", "--demo", "marschner_lobb", *SMALL]
+    png = str(tmp_path / "x.png")
+    missing = tmp_path / "missing"
+    refused(tmp_path, capsys, [*render, "--save-raw", str(missing / "r.npy"), "-o", png], "does not exist")
+    refused(tmp_path, capsys, [*render, "--save-session", str(missing / "s.json"), "-o", png], "does not exist")
+    refused(tmp_path, capsys, [*render, "--save-raw", str(tmp_path / "r.raw"), "-o", png], "must end in .npy")
+    (tmp_path / "folder").mkdir()
+    refused(tmp_path, capsys, [*render, "-o", str(tmp_path / "folder")], "is a folder")
+    err = refused(tmp_path, capsys, [*render, "-o", str(tmp_path / "x.gif")], "unsupported image format ('.gif')")
+    assert ".png, .jpg, .jpeg, .tif, .tiff, .webp" in err
+    refused(tmp_path, capsys, [*render, "-o", str(tmp_path / "x")], "unsupported image format (no suffix)")
+    (tmp_path / "file.png").write_bytes(b"")
+    refused(tmp_path, capsys, [*render, "-o", str(tmp_path / "file.png" / "x.png")], "is a file, not a folder")
+
+
+@pytest.mark.parametrize("suffix,fmt", [(".jpg", "JPEG"), (".tif", "TIFF"), (".webp", "WEBP")])
+def test_other_image_formats_are_written_without_the_session(tmp_path, capsys, suffix, fmt):
+    out = tmp_path / f"x{suffix}"
+    code, stdout, err = run(capsys, "render", "--demo", "marschner_lobb", *SMALL, "--json", "-o", str(out))
+    assert code == 0, err
+    assert json.loads(stdout)["session_embedded"] is False
+    with Image.open(out) as im:
+        assert im.format == fmt and im.size == (32, 32)
+    assert sorted(p.name for p in tmp_path.iterdir()) == [out.name]  # no .part left
+    code, stdout, _ = run(capsys, "render", "--demo", "marschner_lobb", *SMALL, "-o", str(out))
+    assert "no embedded session" in stdout
+
+
+def test_every_output_is_written_whole(tmp_path, capsys):
+    out, raw, session = tmp_path / "new" / "x.png", tmp_path / "x.npy", tmp_path / "x.json"
+    args = ["render", "--demo", "marschner_lobb", *SMALL, "--mode", "mip", "--save-raw", str(raw)]
+    assert run(capsys, *args, "--save-session", str(session), "-o", str(out))[0] == 0
+    assert np.load(raw).shape == (32, 32) and Scene.load(session) == Scene.load(out)
+    assert not list(tmp_path.rglob("*.part"))
+
+
+def test_a_step_no_one_meant_is_refused_with_the_count(tmp_path, capsys):
+    ct = data_file("grid/tooth_103x94x161_uint8.raw")
+    err = refused(tmp_path, capsys, ["render", str(ct), "--step", "1e-7", "-o", str(tmp_path / "x.png")], "1e-07")
+    assert "takes up to 2.13e+09 steps per ray across the data (213 long)" in err and "more than 1,000,000" in err
+
+
+@pytest.mark.parametrize(
+    "demo,mode,renderer",
+    [
+        ("marschner_lobb", "dvr", "grid_march"),
+        ("marschner_lobb", "mip", "projection"),
+        ("marschner_lobb", "projection", "projection"),
+        ("sph_clumps", "dvr", "exact"),
+        ("sph_clumps", "dvr", "stochastic"),
+        ("sph_clumps", "mip", "resampled"),
+        ("voronoi_cloud", "projection", "voronoi-nearest"),
+        ("voronoi_cloud", "dvr", "voronoi-linear"),
+    ],
+)
+def test_every_marching_renderer_bounds_its_steps(demo, mode, renderer):
+    import fieldscope as fs
+    from fieldscope.errors import InvalidParameterError
+
+    options = {"n": 24} if demo == "marschner_lobb" else {"n": 500}
+    scene = fs.Scene(
+        data=fs.DataSource(demo=demo, options=options),
+        render=fs.RenderSettings(mode=mode, renderer=renderer, width=16, height=16, step=1e-9),
+    )
+    with pytest.raises(InvalidParameterError, match=r"steps per ray across the data .* more than 1,000,000"):
+        fs.render(scene, device="cpu")
+
+
+def _snapshot_with_an_outlier(path, far: float):
+    import h5py
+
+    rng = np.random.default_rng(3)
+    pos = np.concatenate([rng.normal(0.5, 0.05, (300, 3)), [[far, 0.5, 0.5]]])
+    with h5py.File(path, "w") as h5:
+        h5.create_group("Header").attrs["MassTable"] = np.zeros(6)
+        h5.create_dataset("PartType0/Coordinates", data=pos)
+        h5.create_dataset("PartType0/Masses", data=np.ones(len(pos)))
+        h5.create_dataset("PartType0/SmoothingLength", data=np.full(len(pos), 0.04))
+    return path
+
+
+def test_a_particle_far_outside_the_rest_is_refused_not_lost(tmp_path, capsys):
+    snap = _snapshot_with_an_outlier(tmp_path / "far.hdf5", 1e4)
+    message = "1 of 301 particles lie far outside the rest"
+    err = refused(tmp_path, capsys, ["resample", str(snap), "--grid", "32", "-o", str(tmp_path / "g.npy")], message)
+    assert "would take" in err and "voxels along its longest side" in err
+    args = ["render", str(snap), "--renderer", "resampled", "--resample-grid", "32", *SMALL]
+    refused(tmp_path, capsys, [*args, "-o", str(tmp_path / "x.png")], message)
+    near = _snapshot_with_an_outlier(tmp_path / "near.hdf5", 1.2)  # an ordinary spread: resampled, mass kept
+    out = tmp_path / "g.npy"
+    code, stdout, _ = run(capsys, "resample", str(near), "--grid", "32", "--json", "-o", str(out))
+    assert code == 0 and json.loads(stdout)["mass_grid"] == pytest.approx(301.0, rel=1e-5)
+
+
+@pytest.mark.parametrize("signum,code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_a_signal_stops_the_render_quietly_and_leaves_nothing(tmp_path, signum, code):
+    """A real process: SIGINT/SIGTERM while the frames render exits 128 + the signal, one line, no traceback, no
+    image, raw or .part left (the render would take about half a minute)."""
+    out, raw = tmp_path / "x.png", tmp_path / "x.npy"
+    args = ["render", "--demo", "marschner_lobb", "--width", "256", "--height", "256", "--frames", "400"]
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "fieldscope.cli", *args, "--save-raw", str(raw), "-o", str(out)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        cwd=ROOT,
+    )
+    err: list[str] = []
+    reader = threading.Thread(target=lambda: err.extend(iter(lambda: proc.stderr.read(1), "")))
+    reader.start()
+    deadline = time.monotonic() + 60
+    while "rendering" not in "".join(err) and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.05)  # the progress bar: frames are being drawn
+    time.sleep(0.3)
+    proc.send_signal(signum)
+    assert proc.wait(timeout=30) == code
+    reader.join()
+    text = "".join(err)
+    assert "Traceback" not in text
+    assert text.rstrip().splitlines()[-1] == f"fieldscope: interrupted ({signal.Signals(signum).name})"
+    assert list(tmp_path.iterdir()) == []

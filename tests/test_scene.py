@@ -57,3 +57,31 @@ def test_bad_sessions_are_clear_errors(tmp_path):
         fs.Scene.load(tmp_path / "wrong.json")
     with pytest.raises(DataError, match="no such session"):
         fs.Scene.load(tmp_path / "missing.json")
+
+
+def test_session_versions_must_be_whole_numbers(tmp_path):
+    for version, message in (('"abc"', 'version must be a whole number \\(got "abc"\\)'), ("null", "got null")):
+        (tmp_path / "v.json").write_text(f'{{"version": {version}}}')
+        with pytest.raises(InvalidParameterError, match=message):
+            fs.Scene.load(tmp_path / "v.json")
+    (tmp_path / "v.json").write_text('{"version": 99}')
+    with pytest.raises(DataError, match="scene version 99 is newer"):
+        fs.Scene.load(tmp_path / "v.json")
+    with pytest.raises(DataError, match="not a folder"):
+        fs.Scene.load(tmp_path)
+
+
+def test_scenes_hold_only_finite_numbers(tmp_path):
+    (tmp_path / "nan.json").write_text('{"transfer": {"gaussians": [[0.5, NaN, 1.0]]}}')
+    with pytest.raises(InvalidParameterError, match=r"transfer\.gaussians\.0\.1: Input should be a finite number"):
+        fs.Scene.load(tmp_path / "nan.json")
+    scene = fs.Scene()
+    scene.render.slice_position = float("nan")  # assignment is not validated; checked() and render() are
+    with pytest.raises(InvalidParameterError, match=r"^render\.slice_position: Input should be a finite number"):
+        fs.Scene.checked(scene)
+
+
+def test_a_session_with_unknown_demo_options_is_refused():
+    scene = fs.Scene(data=fs.DataSource(demo="sph_clumps", options={"n": 100, "radius": 2}))
+    with pytest.raises(InvalidParameterError, match="demo 'sph_clumps' option radius: Extra inputs"):
+        fs.render(scene, device="cpu")
