@@ -293,3 +293,42 @@ def test_a_slice_buffer_warp_cannot_index_is_refused_before_allocating(tmp_path,
     assert main([*args, "--width", "2048", "--height", "2048", "--voxel-slices", "512", "-o", str(out)]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "2,147,483,648 elements" in err and not out.exists()
+
+
+def test_kbuffers_kept_per_thread_are_bounded_and_released_when_the_thread_ends(monkeypatch):
+    """The explorer gives each client a render thread: its k-buffer and slices go when the thread does, and
+    all threads together keep at most the budget."""
+    import gc
+    import threading
+
+    from fieldscope import device as devices
+
+    field = zeldovich(n=16)
+    settings = scene(64, renderer="psea", k=4, voxel_slices=16)
+    one = 64 * 64 * (8 * 4 + 12 * 16)
+    devices.release_thread_buffers()
+    gc.collect()  # earlier tests' ended threads
+    before = devices.BUFFERS.cached_bytes()
+    monkeypatch.setattr(devices.BUFFERS, "budget", before + one)  # room for one client's set more
+    alive, finish = [], threading.Event()
+
+    def client():
+        fs.render(settings, field=field, device="cpu")
+        alive.append(devices.BUFFERS.cached_bytes(this_thread=True))
+        finish.wait(30)
+
+    threads = [threading.Thread(target=client) for _ in range(2)]
+    for t in threads:
+        t.start()
+        while len(alive) < threads.index(t) + 1:
+            t.join(0.05)
+    assert alive == [one, one] and devices.BUFFERS.cached_bytes() == before + one  # the second evicted the first
+    finish.set()
+    for t in threads:
+        t.join()
+    gc.collect()
+    assert devices.BUFFERS.cached_bytes() == before
+    fs.render(settings, field=field, device="cpu")
+    assert devices.BUFFERS.cached_bytes(this_thread=True) == one
+    devices.release_thread_buffers()  # what a server calls when a client's thread is done
+    assert devices.BUFFERS.cached_bytes(this_thread=True) == 0

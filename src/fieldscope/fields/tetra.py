@@ -20,6 +20,7 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
+from .. import device as devices
 from ..errors import DataError
 from .base import Field
 
@@ -248,7 +249,13 @@ class SheetField(Field):
     def device_data(self, device: str) -> SheetData:
         if device not in self._device:
             s = SheetData()
-            s.positions = wp.array(self.positions.astype(np.float32), dtype=wp.vec3, device=device)
+            positions = self.positions.astype(np.float32)
+            s.positions = devices.allocate(
+                len(positions),
+                "the sheet's particles",
+                device,
+                lambda: wp.array(positions, dtype=wp.vec3, device=device),
+            )
             s.n = self.n
             s.periodic = int(self.box is not None)
             s.box = float(self.box or 0.0)

@@ -21,6 +21,8 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
+from .. import device as devices
+
 LEVEL_RATIO = 2.0
 MAX_LEVELS = 10
 OCCUPANCY = 64
@@ -53,7 +55,12 @@ class ParticleGrid:
         starts = np.concatenate([[0], np.cumsum(counts)])
         sorted_pos = np.ascontiguousarray(positions[self.order], dtype=np.float32)
         sorted_h = support[self.order]
-        self.points = wp.array(sorted_pos, dtype=wp.vec3, device=device)
+        self.points = devices.allocate(
+            len(sorted_pos),
+            "the particles' neighbour grid",
+            device,
+            lambda: wp.array(sorted_pos, dtype=wp.vec3, device=device),
+        )
         self.grids, offsets, radii = [], [], []
         extent = np.ptp(sorted_pos, axis=0) if len(sorted_pos) > 1 else np.ones(3)
         for L in used:
@@ -221,7 +228,9 @@ class CellTable:
         rec[:, 6] = np.asarray(phase)[o]
         rec[:, 7] = np.asarray(value)[o]
         c = CellData()
-        c.p = wp.array(rec, dtype=Particle, device=device)
+        c.p = devices.allocate(
+            len(rec), "the particles' cell table", device, lambda: wp.array(rec, dtype=Particle, device=device)
+        )
         c.perm = wp.vec3i(*self.perm)
         c.starts = wp.array(self.starts, dtype=wp.int32, device=device)
         c.base = wp.array(self.base, dtype=wp.int32, device=device)
