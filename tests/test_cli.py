@@ -157,6 +157,7 @@ def test_info_and_compare(tmp_path, capsys):
         (["render", "--tf", "notacolormap"], "unknown colormap 'notacolormap'"),
         (["render", "--width", "200000", "--height", "200000"], "image 200000x200000 needs about"),
         (["render", "--width", "0"], "render.width"),
+        (["render", "--frames", "1000000"], "render.frames: Input should be less than or equal to 10000"),
         (["render", "--vmin", "-1", "--vmax", "1", "--log"], "log scale needs vmin > 0"),
         (["render", "--vmin", "5", "--vmax", "1"], "vmin (5) must be below vmax (1)"),
         (["render", "--device", "cuda:7"], "device 'cuda:7' is not available"),
@@ -411,7 +412,9 @@ def test_every_output_is_written_whole(tmp_path, capsys):
 def test_a_step_no_one_meant_is_refused_with_the_count(tmp_path, capsys):
     ct = data_file("grid/tooth_103x94x161_uint8.raw")
     err = refused(tmp_path, capsys, ["render", str(ct), "--step", "1e-7", "-o", str(tmp_path / "x.png")], "1e-07")
-    assert "takes up to 2.13e+09 steps per ray across the data (213 long)" in err and "more than 1,000,000" in err
+    assert (
+        "takes up to 1.72e+09 steps per ray (172 through the data in this view)" in err and "more than 1,000,000" in err
+    )
 
 
 @pytest.mark.parametrize(
@@ -436,8 +439,22 @@ def test_every_marching_renderer_bounds_its_steps(demo, mode, renderer):
         data=fs.DataSource(demo=demo, options=options),
         render=fs.RenderSettings(mode=mode, renderer=renderer, width=16, height=16, step=1e-9),
     )
-    with pytest.raises(InvalidParameterError, match=r"steps per ray across the data .* more than 1,000,000"):
+    with pytest.raises(InvalidParameterError, match=r"steps per ray .* more than 1,000,000"):
         fs.render(scene, device="cpu")
+
+
+def test_the_step_bound_counts_the_rays_of_the_view():
+    """A long thin slab seen across: 2,000 steps of 1e-3 per ray, although its diagonal is 2e6 steps long."""
+    import fieldscope as fs
+    from fieldscope.fields import GridField
+
+    slab = GridField(np.ones((2000, 2, 2), np.float32), spacing=(1.0, 1.0, 1.0))
+    scene = fs.Scene(
+        camera=fs.Camera(projection="ortho", target=(1000.0, 1.0, 1.0), ortho_height=4.0),
+        render=fs.RenderSettings(mode="projection", renderer="projection", width=8, height=8, step=1e-3),
+    )
+    raw = fs.render(scene, field=slab, device="cpu").raw
+    assert raw.max() == pytest.approx(2.0, rel=0.05)  # the slab's depth (float32 steps far from the eye)
 
 
 def _snapshot_with_an_outlier(path, far: float):

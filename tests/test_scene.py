@@ -85,3 +85,9 @@ def test_a_session_with_unknown_demo_options_is_refused():
     scene = fs.Scene(data=fs.DataSource(demo="sph_clumps", options={"n": 100, "radius": 2}))
     with pytest.raises(InvalidParameterError, match="demo 'sph_clumps' option radius: Extra inputs"):
         fs.render(scene, device="cpu")
+
+
+def test_saving_into_a_missing_folder_is_one_line(tmp_path):
+    with pytest.raises(DataError, match=r"s\.json: cannot write \(No such file or directory\)"):
+        fs.Scene().save(tmp_path / "missing" / "s.json")
+    assert list(tmp_path.iterdir()) == []

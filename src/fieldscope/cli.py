@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 from pydantic import ValidationError
 
-from .errors import DataError, FieldscopeError, InvalidParameterError
+from .errors import FieldscopeError, InvalidParameterError
 from .models import one_line
 
 EPILOG_RENDER = """examples:
@@ -390,10 +390,7 @@ def _write_outputs(a, result) -> None:
         outputs.append((Path(a.save_session), result.scene.save))
     try:
         for path, write in outputs:
-            try:
-                write(path)
-            except OSError as e:
-                raise DataError(f"{path}: cannot write ({e.strerror or e})") from None
+            write(path)
             written.append(path)
     except BaseException:
         for path in written:

@@ -22,6 +22,9 @@ from .render.transfer import TransferFunction
 
 SCHEMA_VERSION = 1
 
+#: Most progressive frames one render averages (noise falls as 1/√frames: 10⁴ frames are 1 % of one frame's).
+MAX_FRAMES = 10_000
+
 #: A number in [0, 1] (a colour component).
 Unit = Annotated[float, Field(ge=0.0, le=1.0)]
 
@@ -58,7 +61,7 @@ class RenderSettings(Model):
     interpolation: Literal["nearest", "trilinear"] = "trilinear"
     width: int = Field(512, gt=0)
     height: int = Field(512, gt=0)
-    frames: int = Field(1, ge=1)
+    frames: int = Field(1, ge=1, le=MAX_FRAMES)
     seed: int = 0
     # Stochastic SPH (renderer "stochastic"): sampling probabilities p_min ≤ p ≤ p_max (None = preset's,
     # STOCHASTIC_PRESETS); "uniform" draws with p = p_max everywhere (the paper's equal-time baseline).

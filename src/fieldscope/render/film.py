@@ -125,15 +125,18 @@ def atomic_write(path: str | Path, write) -> Path:
     """Call ``write(tmp)`` on a temporary file beside ``path``, then move it to ``path``.
 
     A half-written file never appears under the final name, and the temporary one is removed whatever
-    stops the write (an error, a full disk, Ctrl-C).
+    stops the write (an error, a full disk, Ctrl-C); the system's refusals (no such folder, no permission,
+    no space) come back as one :class:`DataError` line.
     """
     path = Path(path)
     tmp = path.with_name(path.name + ".part")
     try:
         write(tmp)
         tmp.replace(path)
-    except BaseException:
+    except BaseException as e:
         tmp.unlink(missing_ok=True)
+        if isinstance(e, OSError):
+            raise DataError(f"{path}: cannot write ({e.strerror or e})") from None
         raise
     return path
 

@@ -8,6 +8,7 @@ device; the result carries the linear image, the 8-bit picture and the timing.
 from __future__ import annotations
 
 import json
+import math
 import os
 import time
 from dataclasses import dataclass
@@ -213,18 +214,35 @@ def _image_range(tf, image: np.ndarray, auto_lo: bool, auto_hi: bool):
 
 
 def check_steps(scene: Scene, field, name: str) -> None:
-    """Refuse a step so small that a ray across ``field`` would take more than :data:`MAX_STEPS_PER_RAY`
-    steps (``--step 1e-7`` on a CT runs for hours), naming the count."""
+    """Refuse a step so small that a ray of this view through ``field`` would take more than
+    :data:`MAX_STEPS_PER_RAY` steps (``--step 1e-7`` on a CT runs for hours), naming the count."""
     r = scene.render
     if r.mode not in MARCHING.get(name, ()):
         return
-    longest = float(np.linalg.norm(np.asarray(field.bounds[1]) - np.asarray(field.bounds[0])))
+    longest = longest_chord(scene.camera, field.bounds, r.width / r.height)
     steps = longest / float(r.step)
     if not steps <= MAX_STEPS_PER_RAY:
         raise InvalidParameterError(
-            f"step {r.step:g} takes up to {steps:.3g} steps per ray across the data ({longest:.3g} long), more than "
-            f"{MAX_STEPS_PER_RAY:,}: use a larger --step (or a preset)"
+            f"step {r.step:g} takes up to {steps:.3g} steps per ray ({longest:.3g} through the data in this view), "
+            f"more than {MAX_STEPS_PER_RAY:,}: use a larger --step, or cut away data far outside the rest"
         )
+
+
+def longest_chord(camera, bounds, aspect: float, samples: int = 9) -> float:
+    """The longest stretch of a view ray inside ``bounds`` (field units), over a ``samples``² grid of the
+    image's rays: in direction d a box of sides L holds at most min_a L_a / |d_a| of a line."""
+    _, right, up, forward = camera.frame()
+    extent = np.asarray(bounds[1], dtype=np.float64) - np.asarray(bounds[0], dtype=np.float64)
+    if camera.projection == "ortho":
+        directions = forward[None, :]
+    else:
+        half_h = math.tan(math.radians(camera.fov) / 2)
+        u, v = np.meshgrid(np.linspace(-1, 1, samples) * half_h * aspect, np.linspace(-1, 1, samples) * half_h)
+        directions = forward + u.reshape(-1, 1) * right + v.reshape(-1, 1) * up
+        directions /= np.linalg.norm(directions, axis=1, keepdims=True)
+    with np.errstate(divide="ignore"):
+        reach = np.min(extent / np.abs(directions), axis=1)
+    return float(min(reach.max(), np.linalg.norm(extent)))
 
 
 def _march_params(scene: Scene, frame: int, jitter: bool = False) -> MarchParams:
