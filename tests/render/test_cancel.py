@@ -47,7 +47,7 @@ def _scene(renderer, mode, camera, extra, size: int = 24) -> fs.Scene:
 
 
 @pytest.mark.parametrize("case", list(CASES))
-def test_every_renderer_stops_when_cancel_answers_true(fields, case):
+def test_every_renderer_stops_when_cancel_answers_true(fields, case, device):
     kind, renderer, mode, camera, extra = CASES[case]
     asked = []
 
@@ -56,16 +56,16 @@ def test_every_renderer_stops_when_cancel_answers_true(fields, case):
         return True
 
     with pytest.raises(devices.Cancelled):
-        fs.render(_scene(renderer, mode, camera, extra), field=fields[kind], device="cpu", cancel=cancel)
+        fs.render(_scene(renderer, mode, camera, extra), field=fields[kind], device=device, cancel=cancel)
     assert len(asked) == 1  # asked before the first round, and nothing after the answer
 
 
 @pytest.mark.parametrize("case", ["sph projection", "psea dvr", "psea-exact dvr", "psea projection"])
-def test_paths_that_ignored_cancel_ask_between_rounds_and_draw_the_same_image(fields, case):
+def test_paths_that_ignored_cancel_ask_between_rounds_and_draw_the_same_image(fields, case, device):
     kind, renderer, mode, camera, extra = CASES[case]
     scene = _scene(renderer, mode, camera, extra, size=130)  # 3 × 3 tiles: psea's CPU work units
-    plain = fs.render(scene, field=fields[kind], device="cpu").raw
+    plain = fs.render(scene, field=fields[kind], device=device).raw
     asked = []
-    rounds = fs.render(scene, field=fields[kind], device="cpu", cancel=lambda: asked.append(1) or False).raw
+    rounds = fs.render(scene, field=fields[kind], device=device, cancel=lambda: asked.append(1) or False).raw
     assert len(asked) > 1  # the frame's launches went in rounds, cancel asked before each
     np.testing.assert_allclose(rounds, plain, rtol=1e-5, atol=1e-6 * float(np.nanmax(np.abs(plain))))

@@ -332,3 +332,31 @@ def test_kbuffers_kept_per_thread_are_bounded_and_released_when_the_thread_ends(
     assert devices.BUFFERS.cached_bytes(this_thread=True) == one
     devices.release_thread_buffers()  # what a server calls when a client's thread is done
     assert devices.BUFFERS.cached_bytes(this_thread=True) == 0
+
+
+def test_an_explorer_clients_render_thread_leaving_releases_its_kbuffer():
+    """The explorer renders a client's frames on its own one-thread executor, shut down when the client
+    leaves: the thread ends and its buffers go with it (no call from the server needed)."""
+    import gc
+    import time
+    from concurrent.futures import ThreadPoolExecutor
+
+    from fieldscope import device as devices
+
+    field = zeldovich(n=16)
+
+    def frame() -> int:
+        fs.render(scene(64, renderer="psea", k=4, voxel_slices=16), field=field, device="cpu")
+        return devices.BUFFERS.cached_bytes(this_thread=True)
+
+    render = ThreadPoolExecutor(1, thread_name_prefix="client-render")
+    kept = render.submit(frame)
+    assert kept.result() == 64 * 64 * (8 * 4 + 12 * 16)
+    before = devices.BUFFERS.cached_bytes()
+    render.shutdown(wait=True)
+    for _ in range(50):
+        gc.collect()
+        if devices.BUFFERS.cached_bytes() == before - kept.result():
+            break
+        time.sleep(0.02)
+    assert devices.BUFFERS.cached_bytes() == before - kept.result()
