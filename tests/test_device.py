@@ -239,3 +239,33 @@ def _warp_arrays(obj, seen=None):
             yield from _warp_arrays(getattr(obj, name), seen)
     elif hasattr(obj, "__dict__") and type(obj).__module__.startswith("fieldscope"):
         yield from _warp_arrays(vars(obj), seen)
+
+
+def test_an_explorer_clients_thread_sums_densities_on_the_viewers_device(monkeypatch, tmp_path):
+    """The explorer answers info (histograms of the values) on a client's control thread, before any frame:
+    a field without densities is summed on the viewer's device there, not on the ``auto`` one."""
+    import copy
+    import threading
+
+    import fieldscope as fs
+    from fieldscope.app.viewer import Viewer
+
+    asked, failures = [], []
+    resolve = devices.resolve
+    monkeypatch.setattr(devices, "resolve", lambda name="auto": asked.append(name) or resolve(name))
+
+    def control_thread():
+        try:
+            viewer = Viewer(fs.Scene(data=fs.DataSource(demo="bubble", options={"n": 3000})), tmp_path, "cpu")
+            viewer.field = copy.copy(viewer.field)  # the loaded field is cached for others: change a copy
+            viewer.field.densities = None
+            viewer.field.__dict__.pop("_summed", None)
+            viewer.info("connect")
+            assert "_summed" in viewer.field.__dict__  # the summation ran
+        except Exception as e:  # reported below, from the test's thread
+            failures.append(e)
+
+    t = threading.Thread(target=control_thread)
+    t.start()
+    t.join()
+    assert failures == [] and "auto" not in asked

@@ -35,7 +35,7 @@ from pathlib import Path
 import numpy as np
 from PIL import Image
 
-from ..device import Cancelled
+from ..device import Cancelled, resolve, set_render_device
 from ..errors import DataError, InvalidParameterError
 from ..io import split_dataset_path
 from ..render.film import png_bytes, rgba_to_rgb8
@@ -83,6 +83,7 @@ class Viewer:
         self.scene = self._rooted(scene)
         _check_limits(self.scene)
         self.device = device
+        set_render_device(resolve(device))  # this thread's histograms sum densities on it
         self.closed = False
         self.width, self.height = scene.render.width, scene.render.height
         self.version = 0
