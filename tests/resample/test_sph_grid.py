@@ -77,3 +77,30 @@ def test_large_particles_resample_to_their_voxel_averages(device):
     assert grid.values.astype(np.float64).sum() * grid.spacing[0] ** 3 == pytest.approx(3.0, rel=1e-6)
     assert np.abs(grid.values - exact).max() < 0.15 * exact.max()
     assert np.abs(grid.values - exact).sum() < 0.06 * exact.sum()
+
+
+def test_a_particle_far_outside_the_rest_is_refused_with_the_voxels_it_would_take():
+    """Today's answer was a grid of zeros (each voxel's m / V underflows float32): refused instead, counted."""
+    from fieldscope.errors import InvalidParameterError
+
+    rng = np.random.default_rng(5)
+    pos = np.concatenate([rng.normal(0.5, 0.05, (200, 3)), [[1e12, 1e12, 1e12]]])
+    field = SphField(pos, np.full(201, 0.03), np.ones(201), kernel="wendland_c2")
+    with pytest.raises(InvalidParameterError, match=r"^1 of 201 particles lie far outside the rest: .* 64 voxels "):
+        resample(field, 64, "exact", "cpu")
+    with pytest.raises(InvalidParameterError, match="would take .* voxels along its longest side"):
+        fs.render(fs.Scene(render=fs.RenderSettings(renderer="resampled", width=8, height=8)), field=field)
+
+
+def test_a_thin_slab_resamples_with_its_mass(device):
+    """One voxel across one axis once read as an image's flat axis (an IndexError): now two, mass kept."""
+    rng = np.random.default_rng(2)
+    pos = np.c_[rng.uniform(0, 1, (3000, 2)), np.full(3000, 0.5)]
+    field = SphField(pos, np.full(3000, 0.08), rng.uniform(0.5, 1.5, 3000), kernel="cubic")
+    assert "smoothing" not in field.meta  # the file's supports, not recomputed
+    extent = field.bounds[1] - field.bounds[0]
+    n = int(extent[:2].max() / extent[2] / 2)  # the slab is half a voxel thick
+    assert n >= 2
+    grid = resample(field, n, "exact", device)
+    assert grid.dims[2] == 2
+    assert grid.values.astype(np.float64).sum() * grid.spacing[0] ** 3 == pytest.approx(field.masses.sum(), rel=1e-5)

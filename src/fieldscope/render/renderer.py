@@ -319,6 +319,10 @@ def render(
     kinds, modes = RENDERERS[name]
     if field.kind not in kinds or r.mode not in modes:
         raise InvalidParameterError(f"renderer '{name}' cannot draw '{r.mode}' images of {field.kind} fields")
+    if name == "resampled":  # the grid's own refusal names the outliers, a truer reason than the step count
+        from ..resample.sph_grid import check_spread
+
+        check_spread(field, r.resample_grid)
     check_steps(scene, field, name)
 
     film = Film(r.width, r.height, 4 if r.mode == "dvr" else 1, dev)

@@ -239,9 +239,9 @@ def resample(field, n: int, method: str = "exact", device: str = "auto", bounds=
     return resampled_grid(values, origin, voxel, field, method)
 
 
-def check_spread(field, n: int) -> None:
-    """Refuse to resample particles of which a few lie far outside the rest (:data:`MAX_SPREAD`), naming them
-    and the voxels a grid over all of them would need to resolve the rest with ``n``."""
+def check_spread(field, n: int, what: str = "particles") -> None:
+    """Refuse to resample particles (or cells) of which a few lie far outside the rest (:data:`MAX_SPREAD`),
+    naming them and the voxels a grid over all of them would need to resolve the rest with ``n``."""
     full = field.bounds[1] - field.bounds[0]
     core_lo, core_hi = field.view_bounds()
     core = core_hi - core_lo
@@ -251,8 +251,8 @@ def check_spread(field, n: int) -> None:
     centre, reach = 0.5 * (core_lo + core_hi), 0.5 * MAX_SPREAD * core.max()
     far = int(np.count_nonzero(np.any(np.abs(field.positions - centre) > reach, axis=1)))
     raise InvalidParameterError(
-        f"{far} of {len(field.positions)} particles lie far outside the rest: the bounds span {full.max():.3g} "
-        f"but 98 % of the particles lie within {core.max():.3g}, so a grid resolving them with {n} voxels "
+        f"{far} of {len(field.positions)} {what} lie far outside the rest: the bounds span {full.max():.3g} "
+        f"but 98 % of the {what} lie within {core.max():.3g}, so a grid resolving them with {n} voxels "
         f"would take {n * spread:.3g} voxels along its longest side; remove or cut away the outliers"
     )
 

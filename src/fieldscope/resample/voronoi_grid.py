@@ -17,7 +17,7 @@ from .. import device as devices
 from ..device import KERNEL_OPTIONS, kernel_factory
 from ..errors import InvalidParameterError
 from ..fields.voronoi import VoronoiData, voronoi_locate, voronoi_seed, voronoi_value
-from .sph_grid import grid_geometry, resampled_grid
+from .sph_grid import check_spread, grid_geometry, resampled_grid
 
 #: Subsamples per voxel side for the mass-conserving mean.
 SUBSAMPLES = 3
@@ -31,6 +31,8 @@ def resample(field, n: int, method: str = "nearest", device: str = "auto", bound
     if method not in METHODS:
         raise InvalidParameterError(f"unknown Voronoi resampling method '{method}' (use {', '.join(METHODS)})")
     dev = devices.resolve(device)
+    if bounds is None:
+        check_spread(field, n, "cells")
     origin, voxel, dims = grid_geometry(np.asarray(field.bounds if bounds is None else bounds), n)
     linear = method == "linear"
     data = field.device_data(dev, linear)
