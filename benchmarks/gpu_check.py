@@ -41,8 +41,10 @@ from fieldscope.errors import FieldscopeError
 
 #: Largest RMSE of the 8-bit images (0–255) between the CPU and the device.
 RMSE8_MAX = 0.5
-#: Largest difference of the linear images, relative to the reference image's largest absolute value.
-REL_MAX = 2e-3
+#: Largest difference of the linear images, relative to the reference image's largest absolute value (a ray ending
+#: one step sooner at the early-termination threshold may differ by about that much; a real bug, such as
+#: tetrahedra dropped on one device, differs by far more).
+REL_MAX = 1e-2
 
 
 @dataclass

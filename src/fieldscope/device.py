@@ -340,7 +340,8 @@ class BufferCache:
 
     def __init__(self, budget: int):
         self.budget = budget
-        self._lock = threading.Lock()
+        # Reentrant: a thread's token may be collected (releasing its sets) while this thread holds the lock.
+        self._lock = threading.RLock()
         self._entries: OrderedDict[tuple[int, str], dict] = OrderedDict()
         self._owner = threading.local()
         self._ids = itertools.count()
@@ -355,7 +356,7 @@ class BufferCache:
     def _drop_owner(self, owner: int) -> None:
         with self._lock:
             for key in [k for k in self._entries if k[0] == owner]:
-                del self._entries[key]
+                self._entries.pop(key, None)
 
     @contextlib.contextmanager
     def borrow(self, name: str, key: tuple, nbytes: int, device: str, make: Callable[[], tuple]):
@@ -387,8 +388,9 @@ class BufferCache:
         for slot in list(self._entries):
             if self._total() + nbytes <= self.budget:
                 return
-            if not self._entries[slot]["busy"]:
-                del self._entries[slot]
+            entry = self._entries.get(slot)
+            if entry is not None and not entry["busy"]:
+                self._entries.pop(slot, None)
 
     def make_room(self, nbytes: int, device: str, free: int) -> int:
         """Drop idle sets on ``device``, oldest first, while ``nbytes`` exceed ``free`` plus what was dropped;
@@ -398,9 +400,8 @@ class BufferCache:
             for slot, entry in list(self._entries.items()):
                 if nbytes <= free + dropped:
                     break
-                if entry["device"] == device and not entry["busy"]:
+                if entry["device"] == device and not entry["busy"] and self._entries.pop(slot, None) is not None:
                     dropped += entry["bytes"]
-                    del self._entries[slot]
         return dropped
 
     def _total(self) -> int:
