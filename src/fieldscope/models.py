@@ -25,7 +25,7 @@ def one_line(error: ValidationError, prefix: str = "") -> str:
     if value is None or isinstance(value, int | float | str):
         text = repr(value)
         got = f" (got {text if len(text) <= 40 else text[:37] + '...'})"
-    return f"{where}: {err['msg']}{got}".replace("\n", " ")
+    return " ".join(f"{where}: {err['msg']}{got}".split())  # keys may hold any control character
 
 
 class Model(BaseModel):

@@ -155,7 +155,10 @@ class Scene(Model):
             from .io import split_dataset_path
 
             file, dataset = split_dataset_path(scene.data.path)
-            data = str((path.parent / file).resolve()) + (f":{dataset}" if dataset else "")
+            try:
+                data = str((path.parent / file).resolve()) + (f":{dataset}" if dataset else "")
+            except (ValueError, OSError, RuntimeError) as e:  # a NUL byte, a symlink loop
+                raise DataError(f"{path}: data.path {scene.data.path!r} is not a usable path ({e})") from None
             scene = scene.model_copy(update=dict(data=scene.data.model_copy(update=dict(path=data))))
         return scene
 

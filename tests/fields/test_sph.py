@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
 
 import fieldscope as fs
+from fieldscope.errors import DataError
 from fieldscope.fields import SphField
 from fieldscope.resample.points import sample_points
 from fieldscope.sph import kernels as K
@@ -146,3 +149,21 @@ def test_resampled_renderer_approaches_the_exact_one(device):
     assert fine.renderer == "resampled" and exact.renderer == "exact"
     err = [np.abs(img.raw - exact.raw).mean() for img in (coarse, fine)]
     assert err[1] < 0.01 and err[1] < err[0] / 2
+
+
+def test_the_particle_checks_hold_for_the_python_api():
+    pos = np.random.default_rng(0).random((20, 3))
+    ok = SphField(pos, np.full(20, 0.3), 1.0)
+    assert ok.masses.shape == (20,) and np.all(np.isfinite(ok.bounds))
+    cases = [
+        (dict(masses=np.ones(19)), "masses has 19 values for 20 particles"),
+        (dict(masses=np.r_[0.0, np.ones(19)]), "1 particle with zero or negative mass"),
+        (dict(support=np.r_[1e30, np.full(19, 0.3)]), "100 times the data's extent"),
+        (dict(positions=pos.astype("S4")), "positions holds strings"),
+        (dict(positions=pos.ravel()), "positions has shape (60,)"),
+        (dict(ids=np.arange(20.0)), "particle IDs holds float64"),
+    ]
+    for change, message in cases:
+        args = {"positions": pos, "support": np.full(20, 0.3), "masses": np.ones(20), **change}
+        with pytest.raises(DataError, match=re.escape(message)):
+            SphField(args.pop("positions"), args.pop("support"), args.pop("masses"), **args)

@@ -2,6 +2,11 @@
 
 from __future__ import annotations
 
+import json
+import re
+import shutil
+import struct
+
 import h5py
 import numpy as np
 import pytest
@@ -163,3 +168,215 @@ def test_temperature_is_derived_from_internal_energy():
         xe = h5["PartType0/ElectronAbundance"][...]
     np.testing.assert_allclose(arepo.particle_values(), temperature(u, xe), rtol=1e-6)
     assert arepo.units == "K" and "temperature" in fs.load(data_file("sph/gadget2_cosmo_z00.dat")).field_names()
+
+
+# ------------------------------------------------------------------ malformed files through the CLI (issue 14)
+def refused_by_the_cli(tmp_path, capsys, path, *words):
+    """``fieldscope info`` and ``render`` of ``path``: exit 2, one stderr line naming the problem, no output."""
+    from fieldscope.cli import main
+
+    out = tmp_path / "out.png"
+    for args in (["info", str(path)], ["render", str(path), "-o", str(out), "--width", "16", "--height", "16"]):
+        code = main(args)
+        err = capsys.readouterr().err
+        assert code == 2, (args, err)
+        assert err.startswith("fieldscope: error: ") and err.count("\n") == 1, err
+        for word in (str(path), *words):
+            assert word in err, (word, err)
+        assert not out.exists() and not list(tmp_path.glob("*.part"))
+    return err
+
+
+def galaxy(tmp_path, name, change):
+    """The real SWIFT galaxy with ``change(PartType0)`` applied, written into ``tmp_path``."""
+    path = tmp_path / name
+    shutil.copyfile(data_file("sph/swift_MW_galaxy.hdf5"), path)
+    with h5py.File(path, "r+") as h5:
+        change(h5["PartType0"])
+    return path
+
+
+def replaced(name, values):
+    def change(group):
+        del group[name]
+        group[name] = values
+
+    return change
+
+
+def assigned(name, index, value):
+    def change(group):
+        values = group[name][...]
+        values[index] = value
+        group[name][...] = values
+
+    return change
+
+
+@pytest.mark.parametrize(
+    "change,words",
+    [
+        (lambda g: replaced("Masses", g["Masses"][:100])(g), ["PartType0/Masses", "100 values for 391 particles"]),
+        (assigned("Coordinates", (5, 1), 3e38), ["PartType0/Coordinates", "3e+38", "overflow single precision"]),
+        (replaced("Masses", np.array([b"1.0"] * 391)), ["PartType0/Masses", "strings", "not numbers"]),
+        (assigned("Coordinates", (7, 2), np.nan), ["PartType0/Coordinates", "1 NaN/inf"]),
+        (assigned("Masses", 3, np.inf), ["PartType0/Masses", "1 NaN/inf"]),
+        (assigned("SmoothingLength", 9, np.nan), ["PartType0/SmoothingLength", "1 NaN/inf"]),
+        (assigned("Masses", slice(0, 10), 0.0), ["PartType0/Masses", "10 particles with zero or negative mass"]),
+        (assigned("Masses", 4, -2e-5), ["PartType0/Masses", "1 particle with zero or negative mass"]),
+        (assigned("SmoothingLength", 0, 1e30), ["PartType0/SmoothingLength", "100 times the data's extent"]),
+        (assigned("SmoothingLength", 0, 0.0), ["PartType0/SmoothingLength", "smoothing length <= 0"]),
+        (assigned("SmoothingLength", 1, -0.05), ["PartType0/SmoothingLength", "smoothing length <= 0"]),
+        (lambda g: replaced("SmoothingLength", g["SmoothingLength"][:50])(g), ["50 values for 391 particles"]),
+        (lambda g: replaced("Coordinates", g["Coordinates"][:, 0])(g), ["PartType0/Coordinates", "shape (391,)"]),
+    ],
+    ids=[
+        "masses-100-of-391",
+        "coordinate-3e38",
+        "masses-as-strings",
+        "nan-position",
+        "inf-mass",
+        "nan-smoothing-length",
+        "zero-masses",
+        "negative-mass",
+        "smoothing-length-1e30",
+        "smoothing-length-0",
+        "smoothing-length-negative",
+        "smoothing-lengths-50-of-391",
+        "1d-coordinates",
+    ],
+)
+def test_malformed_particles_are_one_line_and_exit_2(tmp_path, capsys, change, words):
+    refused_by_the_cli(tmp_path, capsys, galaxy(tmp_path, "galaxy.hdf5", change), *words)
+
+
+def test_broken_header_attributes_are_one_line_errors(tmp_path):
+    cases = [
+        ("BoxSize", h5py.Empty("f8"), "attribute Header/BoxSize is empty"),
+        ("BoxSize", b"big", "attribute Header/BoxSize holds strings, not numbers"),
+        ("BoxSize", np.array([1.0, 2.0]), "Header/BoxSize has 2 values, expected 1 or 3"),
+        ("BoxSize", np.array([np.nan] * 3), "attribute Header/BoxSize is not finite"),
+        ("MassTable", np.zeros(0), "attribute Header/MassTable is empty"),
+        ("Redshift", "z", "attribute Header/Redshift holds"),
+    ]
+    for i, (name, value, message) in enumerate(cases):
+        path = tmp_path / f"dm{i}.hdf5"
+        shutil.copyfile(data_file("darkmatter/arepo_dm_L50n32_snap_004.hdf5"), path)
+        with h5py.File(path, "r+") as h5:
+            h5["Header"].attrs[name] = value
+        with pytest.raises(DataError, match=re.escape(message)):
+            fs.load(path)
+    # an isolated run writes BoxSize 0: no periodic box, not an error
+    path = tmp_path / "isolated.hdf5"
+    shutil.copyfile(data_file("darkmatter/arepo_dm_L50n32_snap_004.hdf5"), path)
+    with h5py.File(path, "r+") as h5:
+        h5["Header"].attrs["BoxSize"] = 0.0
+    assert fs.load(path).box is None
+
+
+def test_swift_units_and_physical_conversion_need_positive_numbers(tmp_path):
+    path = tmp_path / "units.hdf5"
+    shutil.copyfile(data_file("sph/swift_cosmo_zoom_small.hdf5"), path)
+    with h5py.File(path, "r+") as h5:
+        h5["Units"].attrs["Unit time in cgs (U_t)"] = np.array([0.0])
+    with pytest.raises(DataError, match=re.escape("Units/Unit time in cgs (U_t) is 0, it must be positive")):
+        fs.load(path)
+    path = tmp_path / "hubble.hdf5"
+    shutil.copyfile(data_file("voronoi/arepo_sfbox_L8n32_z15.hdf5"), path)
+    with h5py.File(path, "r+") as h5:
+        h5["Header"].attrs["Time"] = -1.0
+    with pytest.raises(DataError, match="must be positive for physical units"):
+        fs.load(path, physical=True)
+
+
+def test_multi_file_snapshot_counts_are_checked(tmp_path):
+    path = tmp_path / "snap_004.0.hdf5"
+    shutil.copyfile(data_file("darkmatter/arepo_dm_L50n32_snap_004.hdf5"), path)
+    for count, message in ((1e12, "is 1e+12, not a count of files"), (2.5, "is 2.5, not a count"), (3, "missing")):
+        with h5py.File(path, "r+") as h5:
+            h5["Header"].attrs["NumFilesPerSnapshot"] = count
+        with pytest.raises(DataError, match=re.escape(message)):
+            fs.load(path)
+
+
+def test_arepo_cells_need_positive_densities(tmp_path):
+    path = tmp_path / "cells.hdf5"
+    shutil.copyfile(data_file("voronoi/arepo_auriga_cosmo.hdf5"), path)
+    with h5py.File(path, "r+") as h5:
+        rho = h5["PartType0/Density"][...]
+        rho[:3] = 0.0
+        h5["PartType0/Density"][...] = rho
+    with pytest.raises(DataError, match=re.escape("PartType0/Density: 3 cells have a density that is not positive")):
+        fs.load(path)
+
+
+def test_pysph_properties_are_checked(tmp_path):
+    path = tmp_path / "dam.hdf5"
+    shutil.copyfile(data_file("sph/pysph_dam_break_3d_00891.hdf5"), path)
+    with h5py.File(path, "r+") as h5:
+        arrays = h5["particles/fluid/arrays"]
+        h = arrays["h"][...]
+        del arrays["h"]
+        arrays["h"] = h.astype("S8")
+    with pytest.raises(DataError, match=re.escape("particles/fluid/arrays/h holds strings")):
+        fs.load(path)
+    with h5py.File(path, "r+") as h5:
+        del h5["particles/fluid/arrays/m"]
+        h5.create_group("particles/fluid/arrays/m")  # a group where a property belongs
+    with pytest.raises(DataError, match="particle array 'fluid' has no property 'm'"):
+        fs.load(path)
+    with h5py.File(path, "w") as h5:
+        h5["particles"] = np.zeros(3)  # not a group: not a PySPH file, nor a grid
+    with pytest.raises(DataError):
+        fs.load(path)
+
+
+def test_dark_matter_only_tipsy_opens_on_its_dark_matter(tmp_path, capsys):
+    """genetIC initial conditions have no gas: ``info`` and ``render`` use the dark matter (``--help``)."""
+    from fieldscope.cli import main
+
+    path = data_file("darkmatter/genetic_32cube_z99.tipsy")
+    assert main(["info", str(path), "--json"]) == 0
+    info = json.loads(capsys.readouterr().out)
+    assert (info["part"], info["count"], info["parts"]) == ("dm", 32768, {"gas": 0, "dm": 32768, "stars": 0})
+    out = tmp_path / "dm.png"
+    assert (
+        main(
+            [
+                "render",
+                str(path),
+                "-o",
+                str(out),
+                "--width",
+                "48",
+                "--height",
+                "48",
+                "--save-raw",
+                str(tmp_path / "dm.npy"),
+            ]
+        )
+        == 0
+    )
+    raw = np.load(tmp_path / "dm.npy")
+    assert out.exists() and np.all(np.isfinite(raw)) and np.count_nonzero(raw) > raw.size // 4
+    with pytest.raises(DataError, match="no gas particles"):
+        fs.load(path, part="gas")
+
+
+def test_gadget2_binary_headers_and_blocks_are_checked(tmp_path):
+    raw = bytearray(data_file("sph/gadget2_cosmo_z00.dat").read_bytes())
+    negative = bytearray(raw)
+    negative[4:8] = struct.pack("<i", -5)  # gas count
+    (tmp_path / "negative.dat").write_bytes(bytes(negative))
+    with pytest.raises(DataError, match="corrupt Gadget-2 header"):
+        fs.load(tmp_path / "negative.dat")
+    more = bytearray(raw)
+    more[8:12] = struct.pack("<i", 10281)  # one more dm particle than the blocks hold
+    (tmp_path / "more.dat").write_bytes(bytes(more))
+    with pytest.raises(DataError, match=re.escape("block POS has 246720 bytes for 20561 particles")):
+        fs.load(tmp_path / "more.dat", part="dm")
+    label = (8).to_bytes(4, "little") + b"HEAD" + (264).to_bytes(4, "little") + (8).to_bytes(4, "little")
+    short = bytes(label) + bytes(raw[:-4])[:0] + (4).to_bytes(4, "little") + b"ABCD" + (4).to_bytes(4, "little")
+    (tmp_path / "label.dat").write_bytes(short)
+    with pytest.raises(DataError):
+        fs.load(tmp_path / "label.dat")

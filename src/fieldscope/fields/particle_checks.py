@@ -29,7 +29,8 @@ DEFAULT_LABELS = {
 }
 
 
-def _kind_name(dtype: np.dtype) -> str:
+def kind_name(dtype: np.dtype) -> str:
+    """What an array of ``dtype`` holds, in words (``strings``, ``booleans``, or the dtype)."""
     return {
         "S": "strings",
         "U": "strings",
@@ -62,7 +63,7 @@ def numeric_array(
     kinds = "iu" if integer else "iuf"
     if arr.dtype.kind not in kinds:
         wanted = "integers" if integer else "numbers"
-        raise DataError(f"{where}: {label} holds {_kind_name(arr.dtype)} ({arr.dtype}), not {wanted}")
+        raise DataError(f"{where}: {label} holds {kind_name(arr.dtype)} ({arr.dtype}), not {wanted}")
     shape = "(N,)" if width is None else f"(N, {width})"
     if arr.ndim != (1 if width is None else 2) or (width is not None and arr.shape[1] != width):
         raise DataError(f"{where}: {label} has shape {arr.shape}, expected {shape}, one row per particle")

@@ -7,9 +7,10 @@
 
 from __future__ import annotations
 
+import functools
 from pathlib import Path
 
-from ..errors import DataError, InvalidParameterError
+from ..errors import DataError, FieldscopeError, InvalidParameterError
 from . import grid_formats, sph_formats
 
 __all__ = ["load", "describe", "split_dataset_path"]
@@ -33,6 +34,23 @@ def _check_exists(path: Path) -> None:
         raise DataError(f"{path}: is a directory, not a data file")
 
 
+def _naming_the_file(function):
+    """Every error of a reader names the file it was reading (checks deep in a field may not know it)."""
+
+    @functools.wraps(function)
+    def wrapper(path, *args, **kwargs):
+        try:
+            return function(path, *args, **kwargs)
+        except FieldscopeError as e:
+            file = str(split_dataset_path(path)[0])
+            if file in str(e):
+                raise
+            raise type(e)(f"{file}: {e}") from None
+
+    return wrapper
+
+
+@_naming_the_file
 def load(path: str | Path, field: str | None = None, **options):
     """Read ``path`` into a field.
 
@@ -82,7 +100,7 @@ def _particle_reader(file: Path):
                 if sph_formats.is_pysph(h5):
                     return sph_formats.read_pysph
         except OSError as e:
-            raise DataError(f"{file}: cannot open HDF5 file ({e})") from None
+            raise DataError(f"{file}: cannot open HDF5 file ({grid_formats.reason(e)})") from None
         return None
     if grid_formats.reader_for(file) is not None:
         return None
@@ -93,6 +111,7 @@ def _particle_reader(file: Path):
     return None
 
 
+@_naming_the_file
 def describe(path: str | Path) -> dict:
     """A summary of ``path``: kind, dimensions, fields, units, bounds."""
     file, dataset = split_dataset_path(path)

@@ -10,12 +10,13 @@ from __future__ import annotations
 import gzip
 import json
 import re
+import tokenize
 import zlib
 from pathlib import Path
 
 import numpy as np
 
-from ..errors import DataError, FieldNotFoundError, InvalidParameterError
+from ..errors import DataError, FieldNotFoundError, InvalidParameterError, ResourceError
 from ..fields.grid import GridField
 
 SUPPORTED = ".raw (name_XxYxZ_dtype.raw), .npy, .nrrd/.nhdr, .nii/.nii.gz, .h5/.hdf5 (file.h5:/dataset)"
@@ -56,18 +57,68 @@ def reader_for(path: Path):
     return None
 
 
+#: Sidecar keys whose values must be text (the readers check the numeric ones; others are left alone).
+_SIDECAR_TEXT = ("type", "name", "units", "category", "field", "length_units")
+#: Most bytes of voxels a reader allocates (the renderers refuse grids of 2^31 voxels or more anyway).
+MAX_VOXEL_BYTES = 2**31 * 8
+#: Largest |origin| or extent accepted: the renderers' single-precision ray arithmetic stays finite.
+MAX_EXTENT = 1e18
+
+
 def _sidecar(path: Path, stem: str | None = None) -> dict:
-    """JSON metadata next to ``path`` (``<stem>.json`` or ``<file stem>.json``), or {}."""
+    """JSON metadata next to ``path`` (``<stem>.json`` or ``<file stem>.json``), checked, or {}.
+
+    ``size``, ``spacing`` and ``origin`` are returned as tuples of numbers, text keys as strings; a key of
+    the wrong type is refused with one line naming the sidecar and the key.
+    """
     candidates = [path.with_suffix(".json")]
     if stem:
         candidates.insert(0, path.with_name(stem + ".json"))
     for c in candidates:
-        if c.exists():
+        if c.is_file():
             try:
-                return json.loads(c.read_text())
+                meta = json.loads(c.read_text())
             except json.JSONDecodeError as e:
                 raise DataError(f"{c}: sidecar is not valid JSON ({e.msg}, line {e.lineno})") from None
+            except (UnicodeDecodeError, RecursionError) as e:
+                raise DataError(f"{c}: sidecar is not readable JSON text ({reason(e)})") from None
+            return _checked_sidecar(c, meta)
     return {}
+
+
+def _checked_sidecar(path: Path, meta) -> dict:
+    if not isinstance(meta, dict):
+        raise DataError(f"{path}: sidecar must be a JSON object, found {type(meta).__name__}")
+    meta = dict(meta)
+    for key in _SIDECAR_TEXT:
+        if key in meta and meta[key] is not None and not isinstance(meta[key], str):
+            raise DataError(f"{path}: sidecar '{key}' must be text, found {json.dumps(meta[key])[:60]}")
+    if meta.get("size") is not None:
+        size = meta["size"]
+        if not (isinstance(size, list) and len(size) == 3 and all(_is_int(x) and x > 0 for x in size)):
+            raise DataError(f"{path}: sidecar 'size' must be 3 positive integers [x, y, z], found {_shown(size)}")
+        meta["size"] = tuple(size)
+    for key in ("spacing", "origin"):
+        if meta.get(key) is not None:
+            meta[key] = _triple(path, f"sidecar '{key}'", meta[key])
+    return meta
+
+
+def _is_int(x) -> bool:
+    return isinstance(x, int) and not isinstance(x, bool)
+
+
+def _shown(value) -> str:
+    return json.dumps(value)[:60]
+
+
+def _triple(path, what: str, value) -> tuple[float, float, float]:
+    """One number or three, finite and within :data:`MAX_EXTENT`, as three floats."""
+    values = value if isinstance(value, list) else [value]
+    numbers = all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in values)
+    if not numbers or len(values) not in (1, 3) or not all(abs(x) <= MAX_EXTENT for x in values):
+        raise DataError(f"{path}: {what} must be 1 or 3 finite numbers, found {_shown(value)}")
+    return tuple(float(x) for x in values * (3 // len(values)))
 
 
 def _spacing(option, meta: dict, default=(1.0, 1.0, 1.0)):
@@ -76,6 +127,8 @@ def _spacing(option, meta: dict, default=(1.0, 1.0, 1.0)):
         sp = [float(x) for x in np.broadcast_to(np.asarray(sp, dtype=np.float64), (3,))]
     except (TypeError, ValueError):
         raise InvalidParameterError(f"spacing must be 1 or 3 numbers (got {sp!r})") from None
+    if not all(0 < x <= MAX_EXTENT for x in sp):
+        raise InvalidParameterError(f"voxel spacing must be positive and at most {MAX_EXTENT:g} (got {sp})")
     return sp
 
 
@@ -91,16 +144,19 @@ def read_raw(path: Path, dataset=None, field=None, spacing=None, dims=None, dtyp
     if dims is None:
         if m:
             dims = (int(m.group("x")), int(m.group("y")), int(m.group("z")))
-        elif "size" in meta:
-            dims = tuple(int(x) for x in meta["size"])
+        elif meta.get("size") is not None:
+            dims = meta["size"]
         else:
             raise DataError(f"{path}: cannot tell the dimensions (name it name_XxYxZ_uint8.raw or pass dims)")
-    dtype_name = (dtype or (m.group("dtype") if m else meta.get("type", ""))).lower()
+    dtype_name = (dtype or (m.group("dtype") if m else meta.get("type") or "")).lower()
     if dtype_name not in _RAW_DTYPES:
         raise DataError(f"{path}: unknown voxel type '{dtype_name}' (known: {', '.join(_RAW_DTYPES)})")
     dt = np.dtype(_RAW_DTYPES[dtype_name])
-    nx, ny, nz = dims
-    if min(dims) <= 0:
+    try:
+        nx, ny, nz = (int(x) for x in dims)
+    except (TypeError, ValueError):
+        raise InvalidParameterError(f"{path}: dimensions must be 3 integers (got {dims!r})") from None
+    if min(nx, ny, nz) <= 0:
         raise DataError(f"{path}: bad dimensions {dims}")
     expected = nx * ny * nz * dt.itemsize
     size = path.stat().st_size
@@ -114,31 +170,58 @@ def read_raw(path: Path, dataset=None, field=None, spacing=None, dims=None, dtyp
         data,
         spacing=_spacing(spacing, meta),
         name="value",
-        units=meta.get("units", ""),
+        units=meta.get("units") or "",
         source=str(path),
-        meta={"format": "raw", "title": name, "category": meta.get("category", "")},
+        meta={"format": "raw", "title": name, "category": meta.get("category") or ""},
     )
+
+
+def _npy_header_fits(path: Path) -> bool:
+    """Check a ``.npy`` header before mapping the file: a 3-D array of real numbers that the file holds.
+
+    The header is text NumPy parses as a Python literal, so a damaged one fails in many ways (syntax,
+    tokenizer, overflow); each becomes one line naming the file.
+    """
+    try:
+        with open(path, "rb") as f:
+            version = np.lib.format.read_magic(f)
+            fmt = np.lib.format
+            shape, _, dtype = (fmt.read_array_header_1_0 if version == (1, 0) else fmt.read_array_header_2_0)(f)
+            offset = f.tell()
+    except (ValueError, OSError, EOFError, SyntaxError, OverflowError, TypeError, tokenize.TokenError) as e:
+        raise DataError(f"{path}: not a readable .npy file ({reason(e)})") from None
+    if len(shape) != 3:
+        raise DataError(f"{path}: expected a 3-D array, found shape {shape}")
+    if dtype.kind not in "biuf":
+        raise DataError(f"{path}: grid values must be real numbers (the header says {dtype})")
+    needed = int(np.prod(shape, dtype=object)) * dtype.itemsize
+    found = path.stat().st_size - offset
+    if needed != found:
+        raise DataError(
+            f"{path}: not a readable .npy file (its header's {shape} {dtype} array needs {needed} bytes, "
+            f"the file holds {found})"
+        )
+    return True
 
 
 def read_npy(path: Path, dataset=None, field=None, spacing=None, **_):
     """A 3-D ``.npy`` array indexed ``[x, y, z]``; optional ``<stem>.json`` with ``spacing``, ``origin``,
     ``field``, ``units`` (as ``fieldscope resample`` writes)."""
-    try:
-        data = np.load(path, mmap_mode="r", allow_pickle=False)
-    except (ValueError, OSError, EOFError) as e:
-        raise DataError(f"{path}: not a readable .npy file ({e})") from None
-    if data.ndim != 3:
-        raise DataError(f"{path}: expected a 3-D array, found shape {data.shape}")
+    data = np.load(path, mmap_mode="r", allow_pickle=False) if _npy_header_fits(path) else None
     meta = _sidecar(path)
-    name = meta.get("field", "value")
+    name = meta.get("field") or "value"
     _checked_name(path, field, name)
+    try:
+        values = np.asarray(data)
+    except (ValueError, OSError) as e:
+        raise DataError(f"{path}: not a readable .npy file ({reason(e)})") from None
     return GridField(
-        np.asarray(data),
+        values,
         spacing=_spacing(spacing, meta),
-        origin=meta.get("origin", (0.0, 0.0, 0.0)),
+        origin=meta.get("origin") or (0.0, 0.0, 0.0),
         name=name,
-        units=meta.get("units", ""),
-        length_units=meta.get("length_units", ""),
+        units=meta.get("units") or "",
+        length_units=meta.get("length_units") or "",
         source=str(path),
         meta={"format": "npy"},
     )
@@ -156,13 +239,23 @@ _NRRD_TYPES = {
 }  # fmt: skip
 
 
-def _nrrd_pattern_files(path: Path, spec: str) -> list[Path] | None:
-    """Files of a ``data file: name.%d min max step [subdim]`` pattern, or None for a single file."""
+def _nrrd_pattern_files(path: Path, spec: str, slices: int) -> list[Path] | None:
+    """Files of a ``data file: name.%d min max step [subdim]`` pattern, or None for a single file.
+
+    The pattern must name between 1 and ``slices`` files (the volume's last axis), so that each holds
+    whole slices.
+    """
     parts = spec.split()
-    if len(parts) >= 4 and "%" in parts[0]:
+    if len(parts) < 4 or "%" not in parts[0]:
+        return None
+    try:
         lo, hi, step = (int(x) for x in parts[1:4])
-        return [path.parent / (parts[0] % i) for i in range(lo, hi + 1 if step > 0 else hi - 1, step)]
-    return None
+        numbers = range(lo, hi + 1 if step > 0 else hi - 1, step)
+        if not 1 <= len(numbers) <= slices or slices % len(numbers):
+            raise DataError(f"{path}: data file pattern '{spec}' names {len(numbers)} files for {slices} slices")
+        return [path.parent / (parts[0] % i) for i in numbers]
+    except (ValueError, TypeError, OverflowError) as e:
+        raise DataError(f"{path}: data file pattern '{spec}' is not 'name%d min max step' ({reason(e)})") from None
 
 
 def read_nrrd(path: Path, dataset=None, field=None, spacing=None, **_):
@@ -172,18 +265,21 @@ def read_nrrd(path: Path, dataset=None, field=None, spacing=None, **_):
     try:
         with open(path, "rb") as fh:
             header = nrrd.read_header(fh)
-    except (nrrd.NRRDError, UnicodeDecodeError, ValueError) as e:
-        raise DataError(f"{path}: not a valid NRRD header ({e})") from None
-    sizes = [int(x) for x in header.get("sizes", [])]
-    if len(sizes) != 3:
+    except (nrrd.NRRDError, UnicodeDecodeError, ValueError, TypeError, KeyError, IndexError) as e:
+        raise DataError(f"{path}: not a valid NRRD header ({reason(e)})") from None
+    except StopIteration:  # pynrrd meets the end of the file before the magic line
+        raise DataError(f"{path}: not a valid NRRD header (the file is empty)") from None
+    sizes = [int(x) for x in np.ravel(header.get("sizes", []))]
+    if len(sizes) != 3 or min(sizes) <= 0:
         raise DataError(f"{path}: expected a 3-D NRRD, found sizes {sizes}")
     spec = header.get("data file") or header.get("datafile")
-    files = _nrrd_pattern_files(path, spec) if spec else None
+    files = _nrrd_pattern_files(path, str(spec), sizes[2]) if spec else None
     if files is None:
         try:
             data, header = nrrd.read(str(path), index_order="F")
-        except (nrrd.NRRDError, ValueError, OSError, EOFError, zlib.error) as e:
-            raise DataError(f"{path}: cannot read NRRD data ({e})") from None
+        except (nrrd.NRRDError, ValueError, OSError, EOFError, zlib.error, KeyError, TypeError, OverflowError) as e:
+            # pynrrd looks fields up as written (a type '' is a KeyError) and sizes them as numbers
+            raise DataError(f"{path}: cannot read NRRD data ({reason(e)})") from None
     else:
         data = _read_nrrd_slices(path, header, sizes, files)
     if spacing is None:
@@ -221,7 +317,7 @@ def _read_nrrd_slices(path: Path, header: dict, sizes: list[int], files: list[Pa
         try:
             raw = gzip.decompress(f.read_bytes()) if encoding != "raw" else f.read_bytes()
         except (OSError, EOFError, zlib.error) as e:
-            raise DataError(f"{f}: corrupt gzip slice ({e})") from None
+            raise DataError(f"{f}: corrupt gzip slice ({reason(e)})") from None
         if len(raw) != per_file * dt.itemsize:
             raise DataError(f"{f}: slice is {len(raw)} bytes, expected {per_file * dt.itemsize} (truncated?)")
         chunks.append(np.frombuffer(raw, dtype=dt))
@@ -230,19 +326,45 @@ def _read_nrrd_slices(path: Path, header: dict, sizes: list[int], files: list[Pa
 
 
 # --------------------------------------------------------------------------- NIfTI
+def _check_nifti_size(path: Path, img, shape: tuple) -> None:
+    """An uncompressed image must hold the voxels its header announces (checked before reading them)."""
+    needed = int(np.prod(shape, dtype=object)) * img.get_data_dtype().itemsize
+    if needed > MAX_VOXEL_BYTES:
+        raise ResourceError(f"{path}: the header's {shape} image needs {needed} bytes, over {MAX_VOXEL_BYTES}")
+    if not path.name.lower().endswith(".gz"):
+        offset = float(img.header["vox_offset"])
+        found = path.stat().st_size - offset
+        if not np.isfinite(offset) or offset < 0 or needed > found:
+            raise DataError(
+                f"{path}: the header's {shape} image needs {needed} bytes at offset {offset:g}, "
+                f"the file holds {path.stat().st_size}"
+            )
+
+
 def read_nifti(path: Path, dataset=None, field=None, spacing=None, **_):
     """NIfTI-1/2 (``.nii``, ``.nii.gz``): voxel axes as stored, spacing from ``pixdim``."""
     import nibabel
 
+    broken = (
+        nibabel.filebasedimages.ImageFileError,
+        nibabel.spatialimages.HeaderDataError,
+        OSError,
+        EOFError,
+        ValueError,
+        OverflowError,
+        zlib.error,
+    )
     try:
         img = nibabel.load(str(path))
-        data = np.asanyarray(img.dataobj)
-    except (nibabel.filebasedimages.ImageFileError, OSError, EOFError, ValueError, zlib.error) as e:
-        raise DataError(f"{path}: cannot read NIfTI ({e})") from None
-    if data.ndim == 4 and data.shape[3] == 1:
-        data = data[..., 0]
-    if data.ndim != 3:
-        raise DataError(f"{path}: expected a 3-D image, found shape {data.shape}")
+        shape = img.shape[:3] if len(img.shape) == 4 and img.shape[3] == 1 else img.shape
+        if len(shape) != 3:
+            raise DataError(f"{path}: expected a 3-D image, found shape {img.shape}")
+        _check_nifti_size(path, img, shape)
+        data = np.asanyarray(img.dataobj).reshape(shape)
+    except broken as e:
+        raise DataError(f"{path}: cannot read NIfTI ({reason(e)})") from None
+    except MemoryError:
+        raise ResourceError(f"{path}: the header's {shape} image does not fit in memory") from None
     zooms = img.header.get_zooms()[:3]
     units = img.header.get_xyzt_units()[0] if hasattr(img.header, "get_xyzt_units") else ""
     _checked_name(path, field, "value")
@@ -276,7 +398,7 @@ def _open_hdf5(path: Path):
     try:
         return h5py.File(path, "r")
     except OSError as e:
-        raise DataError(f"{path}: cannot open HDF5 file ({e})") from None
+        raise DataError(f"{path}: cannot open HDF5 file ({reason(e)})") from None
 
 
 def read_hdf5(path: Path, dataset=None, field=None, spacing=None, **_):
@@ -304,7 +426,7 @@ def read_hdf5(path: Path, dataset=None, field=None, spacing=None, **_):
         try:
             data = ds[...]
         except OSError as e:
-            raise DataError(f"{path}: dataset {key} cannot be read (truncated or corrupt: {e})") from None
+            raise DataError(f"{path}: dataset {key} cannot be read (truncated or corrupt: {reason(e)})") from None
         attrs = dict(ds.attrs)
         if spacing is None:
             spacing = attrs.get("spacing", attrs.get("element_size_um"))

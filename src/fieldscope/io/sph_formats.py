@@ -73,7 +73,7 @@ def _numbers(path: Path, value, label: str) -> np.ndarray:
         raise DataError(f"{path}: attribute {label} is empty")
     arr = np.ravel(np.asarray(value))
     if arr.dtype.kind not in "iuf":
-        raise DataError(f"{path}: attribute {label} holds {arr.dtype} values, not numbers")
+        raise DataError(f"{path}: attribute {label} holds {checks.kind_name(arr.dtype)}, not numbers")
     if arr.size == 0:
         raise DataError(f"{path}: attribute {label} is empty")
     if not np.all(np.isfinite(arr)):
@@ -434,7 +434,25 @@ def describe_gadget_hdf5(path: Path) -> dict:
 
 # --------------------------------------------------------------------------------------- PySPH
 def is_pysph(h5) -> bool:
-    return "particles" in h5 and all("arrays" in h5["particles"][k] for k in h5["particles"])
+    import h5py
+
+    particles = h5.get("particles")
+    return isinstance(particles, h5py.Group) and all(
+        isinstance(particles[k], h5py.Group) and isinstance(particles[k].get("arrays"), h5py.Group) for k in particles
+    )
+
+
+def _pysph_array(path: Path, name: str, h5) -> dict:
+    """The properties of one PySPH particle array: numbers with one row per particle (x, y, z, h, m at least)."""
+    where = f"particles/{name}/arrays"
+    props, _ = _read_group(path, h5, where)
+    for req in ("x", "y", "z", "h", "m"):
+        if req not in props:
+            raise DataError(f"{path}: particle array '{name}' has no property '{req}'")
+    n = len(checks.numeric_array(props["x"], str(path), f"{where}/x"))
+    for req in ("y", "z", "h", "m"):
+        checks.numeric_array(props[req], str(path), f"{where}/{req}", n)
+    return {k: v for k, v in props.items() if k in ("x", "y", "z", "h", "m") or _per_particle(v, n)}
 
 
 def read_pysph(
@@ -447,33 +465,33 @@ def read_pysph(
     """
     import h5py
 
-    with h5py.File(path, "r") as h5:
-        arrays = {k: h5["particles"][k]["arrays"] for k in h5["particles"]}
-        nonempty = [k for k, a in arrays.items() if "x" in a and a["x"].shape[0] > 0]
-        wanted = (part or "fluid").lower()
-        if wanted == "gas":
-            wanted = "fluid"
-        names = nonempty if wanted == "all" else [k for k in nonempty if k.lower() == wanted]
-        if not names:
-            raise DataError(f"{path}: no particle array '{part or 'fluid'}' (arrays: {', '.join(nonempty)}, all)")
-        chunks = []
-        for phase, name in enumerate(names):
-            a = arrays[name]
-            for req in ("x", "y", "z", "h", "m"):
-                if req not in a or a[req].shape[0] != a["x"].shape[0]:
-                    raise DataError(f"{path}: particle array '{name}' has no property '{req}'")
-            n = a["x"].shape[0]
-            props = {
-                k: a[k][...] for k in a if a[k].shape[:1] == (n,) and k not in ("x", "y", "z", "gid", "pid", "tag")
-            }
-            chunks.append((phase, nonempty.index(name), np.stack([a["x"][...], a["y"][...], a["z"][...]], 1), props))
-    common = set.intersection(*(set(p) for _, _, _, p in chunks))
-    cat = {k: np.concatenate([p[k] for *_, p in chunks]) for k in common}
-    positions = np.concatenate([c[2] for c in chunks])
-    phase = np.concatenate([np.full(len(c[2]), c[1], dtype=np.int32) for c in chunks])
+    try:
+        h5 = h5py.File(path, "r")
+    except OSError as e:
+        raise DataError(f"{path}: cannot open HDF5 file ({reason(e)})") from None
+    with h5:
+        if not is_pysph(h5):
+            raise DataError(f"{path}: not a PySPH file (particles/<array>/arrays/<property>)")
+        arrays = {k: _pysph_array(path, k, h5) for k in h5["particles"]}
+    nonempty = [k for k, a in arrays.items() if len(a["x"]) > 0]
+    wanted = (part or "fluid").lower()
+    if wanted == "gas":
+        wanted = "fluid"
+    names = nonempty if wanted == "all" else [k for k in nonempty if k.lower() == wanted]
+    if not names:
+        raise DataError(f"{path}: no particle array '{part or 'fluid'}' (arrays: {', '.join(nonempty)}, all)")
+    chunks = [arrays[name] for name in names]
+    # the properties every array has, with the same columns (a phase-less property cannot be drawn for all)
+    common = set.intersection(*(set(c) for c in chunks)) - {"x", "y", "z", "gid", "pid", "tag"}
+    common = {k for k in common if len({c[k].shape[1:] for c in chunks}) == 1}
+    cat = {k: np.concatenate([c[k] for c in chunks]) for k in common}
+    positions = np.concatenate([np.stack([c["x"], c["y"], c["z"]], 1) for c in chunks])
+    phase = np.concatenate(
+        [np.full(len(c["x"]), nonempty.index(name), dtype=np.int32) for name, c in zip(names, chunks, strict=True)]
+    )
     kernel = check_kernel(kernel or "cubic")
     densities = cat.pop("rho", None)
-    support = SUPPORT["pysph"] * cat.pop("h")
+    support = SUPPORT["pysph"] * cat.pop("h").astype(np.float64)
     masses = cat.pop("m")
     attributes = {k: v for k, v in cat.items() if v.ndim == 1}
     if {"u", "v", "w"} <= attributes.keys():
@@ -486,6 +504,7 @@ def read_pysph(
         "support_convention": "PySPH: H = 2 h",
         "phase_names": {int(nonempty.index(n)): n for n in names},
     }
+    where = "particles/" + (names[0] if len(names) == 1 else "*") + "/arrays"
     return SphField(
         positions,
         support,
@@ -498,6 +517,12 @@ def read_pysph(
         part=wanted,
         source=str(path),
         meta=meta,
+        datasets={
+            "positions": f"{where}/x, y, z",
+            "support": f"{where}/h (× {SUPPORT['pysph']:g})",
+            "masses": f"{where}/m",
+            "densities": f"{where}/rho",
+        },
     )
 
 
