@@ -175,6 +175,14 @@ def test_bad_cells_are_clear_errors():
     bad[3, 1] = np.nan
     with pytest.raises(DataError, match="non-finite"):
         _ = VoronoiField(bad, np.ones(50), {"density": np.ones(50)}).mesh
+    with pytest.raises(DataError, match="volumes must be positive and finite"):
+        VoronoiField(points, np.r_[np.ones(49), np.inf], {"density": np.ones(50)})
+    density = np.ones(50)
+    density[7] = np.nan  # today: "transfer-function range [nan, nan] is not finite", which hides the cause
+    with pytest.raises(DataError, match="field 'density' has 1 NaN/inf values"):
+        VoronoiField(points, np.ones(50), {"density": density, "temperature": np.ones(50)})
+    cells = VoronoiField(points, np.ones(50), {"density": density, "temperature": np.ones(50)}, field="temperature")
+    assert cells.name == "temperature"  # a NaN elsewhere does not stop another field
 
 
 def test_done_when_command_renders_auriga_temperature(tmp_path):

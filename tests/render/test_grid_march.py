@@ -135,3 +135,12 @@ def test_too_large_grids_are_refused_before_allocation(monkeypatch):
     monkeypatch.setattr(film, "_available_bytes", lambda device: 100_000)  # a machine with 100 kB free
     with pytest.raises(ResourceError, match="grid field 'value' needs .* GiB on cpu"):
         fs.render(fs.Scene(render=fs.RenderSettings(width=8, height=8)), field=GridField(np.ones((64, 64, 64))))
+
+
+def test_a_grid_with_non_finite_bounds_is_refused():
+    from fieldscope.errors import InvalidParameterError
+
+    with pytest.raises(InvalidParameterError, match="non-finite bounds"):
+        GridField(np.ones((4, 4, 4), np.float32), spacing=(1.0, 1.0, 1.0), origin=(0.0, np.nan, 0.0))
+    with pytest.raises(InvalidParameterError, match="non-finite bounds"):
+        GridField(np.ones((4, 4, 4), np.float32), spacing=(1e308, 1.0, 1.0))

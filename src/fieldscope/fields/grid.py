@@ -261,11 +261,18 @@ class GridField(Field):
         spacing = np.asarray(spacing, dtype=np.float64).reshape(3)
         if not np.all(np.isfinite(spacing)) or np.any(spacing <= 0):
             raise InvalidParameterError(f"voxel spacing must be positive (got {spacing.tolist()})")
+        origin = np.asarray(origin, dtype=np.float64).reshape(3)
+        with np.errstate(over="ignore", invalid="ignore"):  # refused just below
+            bounds = np.stack([origin, origin + np.array(values.shape) * spacing])
+        if not np.all(np.isfinite(bounds)):
+            raise InvalidParameterError(
+                f"grid origin {origin.tolist()} and spacing {spacing.tolist()} give non-finite bounds"
+            )
         self.values = values
         self.spacing = spacing
-        self.origin = np.asarray(origin, dtype=np.float64).reshape(3)
+        self.origin = origin
         self.dims = np.array(values.shape, dtype=np.int64)
-        self.bounds = np.stack([self.origin, self.origin + self.dims * self.spacing])
+        self.bounds = bounds
         self.name, self.units, self.length_units = name, units, length_units
         self.source = source
         self.meta = dict(meta or {})

@@ -306,8 +306,8 @@ class VoronoiField(Field):
         n = len(self.positions)
         if self.positions.ndim != 2 or self.positions.shape[1] != 3:
             raise DataError("Voronoi generators must be an (n, 3) array")
-        if self.volumes.shape != (n,) or not np.all(self.volumes > 0):
-            raise DataError("Voronoi cell volumes must be positive, one per generator (Masses / Density)")
+        if self.volumes.shape != (n,) or not np.all((self.volumes > 0) & np.isfinite(self.volumes)):
+            raise DataError("Voronoi cell volumes must be positive and finite, one per generator (Masses / Density)")
         self.attributes = {k.lower(): np.asarray(v) for k, v in attributes.items() if len(v) == n}
         self.field_units = {k.lower(): u for k, u in (units or {}).items()}
         self.length_units = self.field_units.get("length", "")
@@ -354,6 +354,9 @@ class VoronoiField(Field):
         if name not in self.attributes:
             have = ", ".join(self.field_names())
             raise FieldNotFoundError(f"{self.source or 'cells'}: no field '{field}' (fields: {have})")
+        bad = int(np.count_nonzero(~np.isfinite(self.cell_values(name))))
+        if bad:  # a NaN cell would poison every ray through it and the transfer function's range
+            raise DataError(f"{self.source or 'cells'}: field '{name}' has {bad} NaN/inf values")
         self.name = name
         self.units = self.field_units.get(name, "")
         return self
