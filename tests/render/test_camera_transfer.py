@@ -117,3 +117,24 @@ def test_a_nearly_constant_positive_field_is_drawn_from_zero():
     assert tf.scale == "linear" and tf.vmin == 0.0 and tf.vmax == pytest.approx(1010, abs=1)
     ramp = GridField(np.linspace(1.0, 100.0, 512).reshape(8, 8, 8))
     assert fs.TransferFunction().resolved(ramp).vmin == pytest.approx(np.percentile(ramp.values, 1), rel=1e-3)
+
+
+@pytest.mark.parametrize(
+    "camera",
+    [dict(zoom=1e-40), dict(projection="ortho", zoom=1e-40), dict(distance=1e300), dict(target=(0.0, 0.0, 1e38))],
+)
+def test_a_view_beyond_single_precision_is_refused(camera):
+    """Finite in float64, infinite as the device's float32: the rays would be NaN and the image silently blank."""
+    field = GridField(np.ones((4, 4, 4), np.float32), spacing=(1.0, 1.0, 1.0))
+    scene = fs.Scene(camera=fs.Camera(**camera), render=fs.RenderSettings(width=8, height=8))
+    with pytest.raises(InvalidParameterError, match=r"^camera: the eye at \(.*\) .* is beyond single precision"):
+        fs.render(scene, field=field, device="cpu")
+
+
+def test_non_finite_transfer_functions_are_refused():
+    with pytest.raises(InvalidParameterError, match=r"^transfer\.gaussians\.0\.2: Input should be a finite number"):
+        fs.TransferFunction(gaussians=[(0.5, 0.1, float("inf"))])
+    with pytest.raises(InvalidParameterError, match=r"^transfer\.gaussians: Value error, a gaussian's width must be"):
+        fs.TransferFunction(gaussians=[(0.5, 0.0, 1.0)])  # today: a NaN opacity table
+    with pytest.raises(InvalidParameterError, match=r"^transfer\.colors\.0\.1: Input should be a finite number"):
+        fs.TransferFunction(colors=[(0.0, float("nan"), 0.0, 0.0)])

@@ -174,6 +174,13 @@ class Camera(Model):
     def params(self, width: int, height: int) -> CameraParams:
         """The device struct for an image of ``width`` × ``height`` pixels."""
         eye, right, up, forward = self.frame()
+        extent = self.ortho_height if self.projection == "ortho" else math.tan(math.radians(self.fov) / 2)
+        if not np.all(np.abs(np.append(eye, extent or 0.0)) < 1e37):  # float32 on the device: inf, then NaN rays
+            where = ", ".join(f"{x:.3g}" for x in eye)
+            raise InvalidParameterError(
+                f"camera: the eye at ({where}) with a view height of {extent:.3g} is beyond single precision; "
+                "use a zoom, distance or ortho_height nearer 1"
+            )
         p = CameraParams()
         p.eye = wp.vec3(*eye)
         p.right = wp.vec3(*right)
