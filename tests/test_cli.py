@@ -510,3 +510,17 @@ def test_a_signal_stops_the_render_quietly_and_leaves_nothing(tmp_path, signum, 
     assert "Traceback" not in text
     assert text.rstrip().splitlines()[-1] == f"fieldscope: interrupted ({signal.Signals(signum).name})"
     assert list(tmp_path.iterdir()) == []
+
+
+def test_help_states_the_miss_convention_and_the_formats():
+    import re
+
+    from fieldscope.cli import build_parser
+
+    sub = next(a for a in build_parser()._subparsers._group_actions if a.dest == "command")
+    text = re.sub(r"\s+", " ", sub.choices["render"].format_help())
+    assert "projection (line integral along each ray; 0 where a ray misses the data, for every field kind" in text
+    assert "mip (largest value along each ray; NaN" in text
+    assert "0 where a ray misses, so sum x pixel area is the integral in view" in text
+    assert ".jpg/.jpeg, .tif/.tiff, .webp (pixels only: no embedded session" in text
+    assert "more than 10^6 steps" in text
