@@ -424,6 +424,47 @@ def _is_loopback(host: str) -> bool:
         return False
 
 
+def starting_view(
+    path: str | Path | None = None,
+    *,
+    demo: str | None = None,
+    field: str | None = None,
+    part: str | None = None,
+    session: str | Path | None = None,
+    data_root: str | Path | None = None,
+) -> tuple[Scene, Path]:
+    """The scene every client starts from and the data root (resolved), from :func:`explore`'s arguments.
+
+    The root is ``data_root``, else the folder of the file (a session's file is relative to the session),
+    else the working directory; the starting file must lie under it.
+    """
+    from ..errors import InvalidParameterError
+    from ..io import split_dataset_path
+    from ..scene import DataSource
+
+    if path is not None and demo is not None:
+        raise InvalidParameterError("give a file or a demo, not both")
+    scene = Scene.load(session) if session is not None else Scene()
+    if path is not None:
+        file, dataset = split_dataset_path(path)
+        if not file.exists():
+            raise InvalidParameterError(f"{file}: no such file")
+        file = file.expanduser().resolve()
+        scene = scene.model_copy(
+            update=dict(data=DataSource(path=str(file) + (f":{dataset}" if dataset else ""), field=field, part=part))
+        )
+    elif demo is not None or session is None:
+        scene = scene.model_copy(update=dict(data=DataSource(demo=demo or "shells", field=field, part=part)))
+    file = split_dataset_path(scene.data.path)[0].resolve() if scene.data.path is not None else None
+    root = Path(data_root) if data_root is not None else file.parent if file is not None else Path.cwd()
+    if not root.is_dir():
+        raise InvalidParameterError(f"data root {root}: not a directory")
+    root = root.resolve()
+    if file is not None and not file.is_relative_to(root):
+        raise InvalidParameterError(f"{file} is outside the data root {root}")
+    return scene, root
+
+
 def explore(
     path: str | Path | None = None,
     *,
@@ -466,35 +507,9 @@ def explore(
     max_clients
         Pages served at once.
     """
-    from ..errors import InvalidParameterError
-    from ..io import split_dataset_path
     from ..render.renderer import load_field
-    from ..scene import DataSource
 
-    if path is not None and demo is not None:
-        raise InvalidParameterError("give a file or a demo, not both")
-    scene = Scene.load(session) if session is not None else Scene()
-    if path is not None:
-        file, dataset = split_dataset_path(path)
-        if not file.exists():
-            raise InvalidParameterError(f"{file}: no such file")
-        file = file.expanduser().resolve()
-        scene = scene.model_copy(
-            update=dict(data=DataSource(path=str(file) + (f":{dataset}" if dataset else ""), field=field, part=part))
-        )
-    elif demo is not None or session is None:
-        scene = scene.model_copy(update=dict(data=DataSource(demo=demo or "shells", field=field, part=part)))
-    if data_root is not None:
-        root = Path(data_root)
-    elif scene.data.path is not None:  # the file's folder (a session's file is relative to the session)
-        root = split_dataset_path(scene.data.path)[0].resolve().parent
-    else:
-        root = Path.cwd()
-    if not root.is_dir():
-        raise InvalidParameterError(f"data root {root}: not a directory")
-    root = root.resolve()
-    if scene.data.path is not None and not split_dataset_path(scene.data.path)[0].resolve().is_relative_to(root):
-        raise InvalidParameterError(f"{scene.data.path} is outside the data root {root}")
+    scene, root = starting_view(path, demo=demo, field=field, part=part, session=session, data_root=data_root)
     load_field(scene.data)  # a bad file fails here, with its one-line message, before the server starts
     # One small frame builds what every view reuses (kernel modules, particle cell tables), so the first
     # frame a page asks for comes quickly.

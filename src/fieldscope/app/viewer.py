@@ -333,7 +333,10 @@ class Viewer:
         lo, hi = tf.axis()
         if log:
             values = np.log10(values[values > 0])
-        counts, edges = np.histogram(values[np.isfinite(values)], bins=HISTOGRAM_BINS, range=(lo, hi))
+        try:
+            counts, _ = np.histogram(values[np.isfinite(values)], bins=HISTOGRAM_BINS, range=(lo, hi))
+        except ValueError:  # a range too wide (or too narrow) for distinct finite bins: nothing to draw
+            counts = np.zeros(HISTOGRAM_BINS, dtype=np.int64)
         return dict(counts=[int(c) for c in counts], lo=float(lo), hi=float(hi), log=log)
 
     # ------------------------------------------------------------------ rendering
