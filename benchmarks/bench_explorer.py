@@ -21,6 +21,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import re
 import socket
 import statistics
 import subprocess
@@ -42,32 +43,35 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-def start_server(scene: Scene, device: str) -> tuple[subprocess.Popen, int, Path]:
-    """``fieldscope explore`` on ``scene`` in its own process; waits until it accepts connections."""
+def start_server(scene: Scene, device: str) -> tuple[subprocess.Popen, str, Path]:
+    """``fieldscope explore`` on ``scene`` in its own process; waits until it accepts connections. Returns
+    the process, the socket's address (with the token the server printed) and the session file."""
     session = Path(tempfile.mkdtemp()) / "session.json"
     scene.save(session)
     port = free_port()
     cmd = [sys.executable, "-m", "fieldscope.cli", "explore", "--session", str(session), "--port", str(port)]
     proc = subprocess.Popen([*cmd, "--no-browser", "--device", device], stdout=subprocess.PIPE, text=True)
-    proc.stdout.readline()  # the address line: the field is loaded
+    line = proc.stdout.readline()  # the address line (with the token): the field is loaded
+    token = re.search(r"token=([A-Za-z0-9_-]+)", line)
+    ws_url = f"ws://127.0.0.1:{port}/ws" + (f"?token={token.group(1)}" if token else "")
     deadline = time.monotonic() + 120
     while True:
         try:
             socket.create_connection(("127.0.0.1", port), timeout=1).close()
-            return proc, port, session
+            return proc, ws_url, session
         except OSError:
             if time.monotonic() > deadline or proc.poll() is not None:
                 raise RuntimeError("the explorer did not start") from None
             time.sleep(0.1)
 
 
-def one_run(port: int, size: int, orbit_seconds: float) -> dict:
+def one_run(ws_url: str, size: int, orbit_seconds: float) -> dict:
     """One connection: first frame, a scripted orbit, then the wait for the converged image."""
     from websockets.sync.client import connect
 
     frames = []  # (arrival time, header)
     t0 = time.perf_counter()
-    with connect(f"ws://127.0.0.1:{port}/ws", max_size=None) as ws:
+    with connect(ws_url, max_size=None) as ws:
         ws.send(json.dumps({"type": "resize", "width": size, "height": size}))
 
         def next_frame() -> dict:
@@ -138,9 +142,9 @@ def main(argv=None) -> dict:
     for name, scene in datasets.items():
         if a.only and name != a.only:
             continue
-        proc, port, _ = start_server(scene, a.device)
+        proc, ws_url, _ = start_server(scene, a.device)
         try:
-            runs = [one_run(port, a.size, a.orbit) for _ in range(a.runs)]
+            runs = [one_run(ws_url, a.size, a.orbit) for _ in range(a.runs)]
         finally:
             proc.terminate()
             proc.wait(10)

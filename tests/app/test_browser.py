@@ -36,19 +36,25 @@ except ImportError:  # pragma: no cover - the skip below says why
     sync_playwright = None
 
 
+#: The token the test servers ask for, as ``fieldscope explore`` prints it with its address.
+TOKEN = "browser-test-token"
+
+
 def live_server(scene: Scene, root: Path):
-    """A live explorer on a free loopback port: ``(url, server)``."""
+    """A live explorer on a free loopback port that needs :data:`TOKEN`: ``(url with the token, server,
+    thread)``."""
     import uvicorn
 
     from fieldscope.app.server import create_app
 
-    srv = uvicorn.Server(uvicorn.Config(create_app(scene, root, device="cpu"), port=0, log_level="warning"))
+    app = create_app(scene, root, device="cpu", token=TOKEN)
+    srv = uvicorn.Server(uvicorn.Config(app, port=0, log_level="warning"))
     thread = threading.Thread(target=srv.run, daemon=True)
     thread.start()
     deadline = time.monotonic() + 30
     while not srv.started and time.monotonic() < deadline:
         time.sleep(0.05)
-    return f"http://127.0.0.1:{srv.servers[0].sockets[0].getsockname()[1]}/", srv, thread
+    return f"http://127.0.0.1:{srv.servers[0].sockets[0].getsockname()[1]}/?token={TOKEN}", srv, thread
 
 
 @pytest.fixture(scope="module")
@@ -194,6 +200,7 @@ def test_a_shared_link_opens_the_same_view(page, browser):
     page.click("#share")
     wait_for(page, "location.hash.startsWith('#session=')")
     url = page.url
+    assert f"?token={TOKEN}#session=" in url  # the link carries the token: it opens for whoever may use the server
     other = browser.new_context(viewport={"width": 1000, "height": 720}).new_page()
     other.goto(url)
     wait_for(other, "window.fieldscope?.header?.camera.elevation === 40")
@@ -226,3 +233,24 @@ def test_multiphase_particles_edit_each_phase_transfer_function(browser, tmp_pat
         page.context.close()
         srv.should_exit = True
         thread.join(10)
+
+
+def test_a_page_without_the_token_is_refused_and_the_token_reaches_every_request(browser, server):
+    context = browser.new_context()
+    try:
+        stranger = context.new_page()
+        bare = server.split("?")[0]
+        assert stranger.goto(bare).status == 403
+        assert "token" in stranger.inner_text("body")
+        page = context.new_page()
+        requests, sockets = [], []
+        page.on("request", lambda r: requests.append(r.url))
+        page.on("websocket", lambda ws: sockets.append(ws.url))
+        page.goto(server)
+        wait_for(page, "window.fieldscope.header")
+        api = [u for u in requests if "/api/" in u]
+        assert api and all(f"token={TOKEN}" in u for u in api), requests
+        assert sockets and all(u.endswith(f"/ws?token={TOKEN}") for u in sockets), sockets
+        assert stranger.goto(bare).status == 200  # the cookie the page set with the token now opens it
+    finally:
+        context.close()
