@@ -151,3 +151,16 @@ def test_a_live_explorer_serves_the_folder_of_its_session_file(root):
                 return reply
 
         assert asyncio.run(asyncio.wait_for(reload_own_session(), 120))["field"]["dims"] == [4, 5, 6]
+
+
+def test_no_token_serves_without_one_but_still_refuses_other_pages(root):
+    with explorer(["--session", str(root / "demo.json"), "--data-root", str(root), "--no-token"]) as server:
+        assert server.token is None and server.url == f"http://127.0.0.1:{server.port}/"
+        assert status(server.url) == 200
+
+        async def connect():
+            async with websockets.connect(server.ws_url, proxy=None, max_size=None) as ws:
+                assert json.loads(await ws.recv())["type"] == "info"
+            return await refused(server.ws_url, origin="http://evil.example")
+
+        assert asyncio.run(asyncio.wait_for(connect(), 60)) == 403

@@ -371,3 +371,12 @@ def test_control_messages_are_answered_while_every_other_client_renders(tmp_path
                 ws.__exit__(None, None, None)
     typical = float(np.median(frame_ms)) / 1000
     assert waited < max(0.25 * typical, 0.5), f"waited {waited:.2f} s while frames took {typical:.2f} s"
+
+
+def test_explore_refuses_a_starting_file_outside_its_data_root(root, capsys):
+    from fieldscope.cli import main
+
+    secret = root.parent / "outside" / "secret.npy"
+    assert main(["explore", str(secret), "--data-root", str(root), "--no-browser"]) == 2
+    err = capsys.readouterr().err
+    assert "outside the data root" in err and err.count("\n") == 1
