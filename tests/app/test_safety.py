@@ -249,7 +249,7 @@ BAD_MESSAGES = [
     ({"type": "transfer", "transfer": {"opacity": [[0, "a"]]}}, "transfer.opacity"),
     ({"type": "render", "render": {"frames": 5000}}, "render.frames: 5000 exceeds 1024"),
     ({"type": "render", "render": {"width": "wide"}}, "render.width"),
-    ({"type": "scene", "scene": {"render": {"frames": 100000}}}, "render.frames: 100000 exceeds 1024"),
+    ({"type": "scene", "scene": {"render": {"frames": 5000}}}, "render.frames: 5000 exceeds 1024"),
     ({"type": "scene", "scene": {"data": {"demo": "shells", "options": {"n": 1e6}}}}, "option n"),
     ({"type": "scene", "scene": {"data": {"demo": "shells", "options": {"size": 8}}}}, "option size"),
     ({"type": "scene", "scene": {"data": {"demo": "shells", "options": [1, 2]}}}, "options"),

@@ -40,6 +40,13 @@ def next_frame(ws, converged=False):
         return header, np.asarray(Image.open(io.BytesIO(image)).convert("RGB"))
 
 
+def next_text(ws) -> dict:
+    """The next JSON text message (frames skipped: they may come between a message and its reply)."""
+    while (message := ws.receive()).get("text") is None:
+        pass
+    return json.loads(message["text"])
+
+
 def next_error(ws):
     while True:
         message = ws.receive()
@@ -159,7 +166,7 @@ def test_session_round_trip_gives_the_same_image(client):
         )
         _, before = next_frame(ws, converged=True)
         ws.send_text(json.dumps({"type": "session"}))
-        while (reply := json.loads(ws.receive_text())).get("type") != "session":
+        while (reply := next_text(ws)).get("type") != "session":
             pass
         session = reply["scene"]
         assert session["camera"]["azimuth"] == 35.0 and session["transfer"]["colormap"] == "viridis"
@@ -177,7 +184,7 @@ def test_data_message_switches_field_and_bad_field_is_an_error(tmp_path):
         assert info["field"]["kind"] == "sph" and "density" in info["fields"]
         other = next(f for f in info["fields"] if f not in (info["selected"], "density"))
         ws.send_text(json.dumps({"type": "data", "field": other}))
-        while (reply := json.loads(ws.receive_text()))["type"] != "info":
+        while (reply := next_text(ws))["type"] != "info":
             assert reply["type"] == "status"
         assert reply["scene"]["data"]["field"] == other
         ws.send_text(json.dumps({"type": "data", "field": "no_such_field"}))
