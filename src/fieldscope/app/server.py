@@ -15,9 +15,9 @@ Who may connect (:class:`Access`):
 * **Host**: the ``Host`` header must name the address served (``serve`` allows the bound host, and
   ``127.0.0.1``, ``localhost`` and ``::1`` when bound to loopback), so a DNS-rebound name is refused.
 * **Origin**: a request that carries an ``Origin`` (every browser WebSocket does) must come from the
-  page's own origin, ``http://`` + the ``Host`` it asked; ``Sec-Fetch-Site: cross-site`` or ``same-site``
-  is refused on ``/api`` and ``/ws``. A request without ``Origin`` comes from no web page (a script, a
-  benchmark) and is let through to the token check.
+  page's own origin, ``http://`` (or ``https://``) + the ``Host`` it asked; ``Sec-Fetch-Site:
+  cross-site`` or ``same-site`` is refused on ``/api`` and ``/ws``. A request without ``Origin`` comes
+  from no web page (a script, a benchmark) and is let through to the token check.
 * **Token**: unless it is off (``--no-token``), every request but the page's static files needs the token
   printed with the address: the ``token`` query parameter, or the cookie the page sets when it is
   loaded with the token.
@@ -198,7 +198,9 @@ def create_app(
     async def socket(ws: WebSocket):
         await ws.accept()
         if len(clients) >= max_clients:
-            await _send_error(ws, f"the explorer serves at most {max_clients} clients at once: close one and reload")
+            await ws.send_text(
+                _error(f"the explorer serves at most {max_clients} clients at once: close one and reload")
+            )
             await ws.close(code=1013)  # try again later
             return
         client = _Client(ws)
@@ -209,10 +211,6 @@ def create_app(
             clients.discard(client)
 
     return app
-
-
-async def _send_error(ws: WebSocket, message: str) -> None:
-    await ws.send_text(json.dumps({"type": "error", "message": message}))
 
 
 class _Client:
@@ -238,7 +236,7 @@ class _Client:
         try:
             self.viewer, problem = await self._on(self.control, Viewer, scene, root, device)
             if problem is not None:
-                await _send_error(self.ws, problem)
+                await self.ws.send_text(_error(problem))
                 await self.ws.close()
                 return
             info, problem = await self._on(self.control, self.viewer.info, "connect")
@@ -266,7 +264,7 @@ class _Client:
             if message["type"] == "websocket.disconnect":
                 return
             if message.get("text") is None:
-                await _send_error(self.ws, "a binary message: the explorer's messages are JSON text")
+                await self.ws.send_text(_error("a binary message: the explorer's messages are JSON text"))
                 continue
             await self._apply(message["text"])
 
@@ -274,7 +272,7 @@ class _Client:
         try:
             message = protocol.parse(text)
         except FieldscopeError as e:
-            await _send_error(self.ws, str(e))
+            await self.ws.send_text(_error(str(e)))
             return
         if message.type in protocol.LOADING:
             await self.ws.send_text(json.dumps({"type": "status", "message": f"loading ({message.type})"}))
@@ -309,6 +307,7 @@ class _Client:
 
 
 def _error(message: str) -> str:
+    """The ``error`` message saying ``message``."""
     return json.dumps({"type": "error", "message": message})
 
 
