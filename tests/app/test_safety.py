@@ -99,6 +99,14 @@ def test_paths_outside_the_root_are_refused_and_the_socket_keeps_serving(root, m
         still_serving(ws)
 
 
+def test_errors_name_files_relative_to_the_root(root):
+    (root / "sub" / "bad.npy").write_bytes(b"garbage")
+    with make_client(SCENE, root).websocket_connect("/ws") as ws:
+        send(ws, {"type": "open", "path": "sub/bad.npy"})
+        error = next_error(ws)
+        assert error.startswith("sub/bad.npy: not a readable .npy file") and str(root) not in error
+
+
 def test_an_absolute_path_under_the_root_opens(root):
     with make_client(SCENE, root).websocket_connect("/ws") as ws:
         send(ws, {"type": "open", "path": str(root / "sub" / "cube.npy")})

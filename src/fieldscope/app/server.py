@@ -32,6 +32,7 @@ import asyncio
 import ipaddress
 import json
 import logging
+import os
 import secrets
 import socket as sockets
 from collections.abc import Collection
@@ -203,10 +204,10 @@ def create_app(
             )
             await ws.close(code=1013)  # try again later
             return
-        client = _Client(ws)
+        client = _Client(ws, root)
         clients.add(client)
         try:
-            await client.run(scene, root, device)
+            await client.run(scene, device)
         finally:
             clients.discard(client)
 
@@ -220,21 +221,25 @@ class _Client:
     client takes no thread from another; they end when the client leaves.
     """
 
-    def __init__(self, ws: WebSocket):
-        self.ws = ws
+    def __init__(self, ws: WebSocket, root: Path):
+        self.ws, self.root = ws, root
         self.viewer: Viewer | None = None
         self.wake = asyncio.Event()
         self.control = ThreadPoolExecutor(1, thread_name_prefix="fieldscope-control")
         self.renderer = ThreadPoolExecutor(1, thread_name_prefix="fieldscope-render")
 
     async def _on(self, pool: ThreadPoolExecutor, fn, *args):
-        """``fn(*args)`` on ``pool``: ``(result, None)``, or ``(None, the error to send)``."""
-        return await asyncio.get_running_loop().run_in_executor(pool, _attempt, fn, *args)
+        """``fn(*args)`` on ``pool``: ``(result, None)``, or ``(None, the error to send)``; an error names
+        files relative to the data root, as the client names them (where the root lies is not its business)."""
+        result, problem = await asyncio.get_running_loop().run_in_executor(pool, _attempt, fn, *args)
+        if problem is not None:
+            problem = problem.replace(f"{self.root}{os.sep}", "").replace(str(self.root), "the data root")
+        return result, problem
 
-    async def run(self, scene: Scene, root: Path, device: str) -> None:
+    async def run(self, scene: Scene, device: str) -> None:
         """Serve the socket until the client leaves; its frame in progress stops, its threads end."""
         try:
-            self.viewer, problem = await self._on(self.control, Viewer, scene, root, device)
+            self.viewer, problem = await self._on(self.control, Viewer, scene, self.root, device)
             if problem is not None:
                 await self.ws.send_text(_error(problem))
                 await self.ws.close()
