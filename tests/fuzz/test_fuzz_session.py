@@ -8,10 +8,11 @@ from __future__ import annotations
 
 import json
 
+import pytest
 from hypothesis import event, given
 from hypothesis import strategies as st
 
-from fieldscope.errors import FieldscopeError
+from fieldscope.errors import DataError, FieldscopeError, InvalidParameterError
 from fieldscope.scene import Scene
 
 from . import _inputs as fx
@@ -116,3 +117,19 @@ def test_fuzz_session_file(data, text, tmp_path_factory):
         path = tmp / "session.json"
         path.write_bytes(content)
         _one_line_or_scene(Scene.load, path)
+
+
+# ------------------------------------------------------------------ crashes the fuzzers found (plain regressions)
+def test_a_key_with_a_control_character_is_named_on_one_line():
+    """An unknown key "\\r" made a two-line message (the key is part of where the error is)."""
+    with pytest.raises(InvalidParameterError) as err:
+        Scene.from_json(json.dumps({**DEFAULT, "\r": None}))
+    assert "Extra inputs are not permitted" in str(err.value) and "\r" not in str(err.value)
+
+
+def test_a_data_path_with_a_nul_byte_is_refused(tmp_path):
+    """A relative data path is resolved against the session's folder: a NUL byte made a ValueError."""
+    path = tmp_path / "session.json"
+    path.write_text(json.dumps({"data": {"path": "a\x00b.raw"}}))
+    with pytest.raises(DataError, match=r"data.path 'a\\x00b.raw' is not a usable path"):
+        Scene.load(path)

@@ -3,7 +3,10 @@
 from __future__ import annotations
 
 import gzip
+import json
+import re
 import shutil
+import struct
 
 import h5py
 import nrrd
@@ -11,9 +14,10 @@ import numpy as np
 import pytest
 
 import fieldscope as fs
-from fieldscope.errors import DataError, FieldNotFoundError
+from fieldscope.errors import DataError, FieldNotFoundError, FieldscopeError
 
 from ..conftest import data_file
+from ._cli import refused_by_the_cli
 
 # (file, dims, dtype, spacing, sum of all values, value at [10, 20, 30], value at the centre voxel)
 REAL = [
@@ -148,3 +152,121 @@ def test_gzip_nrrd_slices(tmp_path):
 def test_unknown_field_in_single_field_file():
     with pytest.raises(FieldNotFoundError, match="no field 'temperature'"):
         fs.load(data_file("grid/tooth_103x94x161_uint8.raw"), field="temperature")
+
+
+# ------------------------------------------------------------------ malformed files (issue 14, section 2 and 3)
+@pytest.mark.parametrize(
+    "sidecar,words",
+    [
+        ({"size": ["a", 8, 8], "type": "uint8"}, ["sidecar 'size' must be 3 positive integers", '["a", 8, 8]']),
+        ({"size": [8, 64], "type": "uint8"}, ["sidecar 'size' must be 3 positive integers", "[8, 64]"]),
+        ({"size": [8, 8, 8.5], "type": "uint8"}, ["sidecar 'size'"]),
+        ({"size": [8, 8, True], "type": "uint8"}, ["sidecar 'size'"]),
+        ({"size": [8, 8, 8], "type": 8}, ["sidecar 'type' must be text"]),
+        ({"size": [8, 8, 8], "type": "uint8", "spacing": "wide"}, ["sidecar 'spacing' must be 1 or 3 finite numbers"]),
+        ({"size": [8, 8, 8], "type": "uint8", "spacing": [1, 2]}, ["sidecar 'spacing'"]),
+        ({"size": [8, 8, 8], "type": "uint8", "origin": [0, 0, 1e300]}, ["sidecar 'origin'"]),
+        ({"size": [8, 8, 8], "type": "uint8", "units": ["m"]}, ["sidecar 'units' must be text"]),
+        ([8, 8, 8], ["sidecar must be a JSON object, found list"]),
+    ],
+    ids=[
+        "size-a88",
+        "size-8x64",
+        "size-float",
+        "size-bool",
+        "type-int",
+        "spacing-text",
+        "spacing-2",
+        "origin-huge",
+        "units-list",
+        "not-an-object",
+    ],
+)
+def test_bad_sidecars_are_one_line_and_exit_2(tmp_path, capsys, sidecar, words):
+    volume = tmp_path / "vol.raw"
+    volume.write_bytes(bytes(512))
+    (tmp_path / "vol.json").write_text(json.dumps(sidecar))
+    refused_by_the_cli(tmp_path, capsys, volume, *words)
+
+
+def test_a_good_sidecar_still_reads(tmp_path):
+    volume = tmp_path / "vol.raw"
+    volume.write_bytes(bytes(range(256)) * 2)
+    (tmp_path / "vol.json").write_text(json.dumps({"size": [8, 8, 8], "type": "uint8", "spacing": 2, "units": None}))
+    g = fs.load(volume)
+    assert g.values.shape == (8, 8, 8) and g.spacing.tolist() == [2.0, 2.0, 2.0] and g.values[1, 0, 0] == 1
+
+
+def test_an_empty_nhdr_is_one_line_and_exit_2(tmp_path, capsys):
+    (tmp_path / "empty.nhdr").write_bytes(b"")
+    refused_by_the_cli(tmp_path, capsys, tmp_path / "empty.nhdr", "not a valid NRRD header (the file is empty)")
+
+
+def test_nrrd_fields_pynrrd_cannot_look_up(tmp_path):
+    """pynrrd raises KeyError for a type it does not know ('' here); an absurd slice pattern is refused before
+    any file name is made."""
+    data = np.arange(512, dtype=np.uint8).tobytes()
+    (tmp_path / "t.nrrd").write_bytes(b"NRRD0004\ntype: \ndimension: 3\nsizes: 8 8 8\nencoding: raw\n\n" + data)
+    with pytest.raises(DataError, match="cannot read NRRD data"):
+        fs.load(tmp_path / "t.nrrd")
+    head = b"NRRD0004\ntype: short\ndimension: 3\nsizes: 64 64 4\nencoding: raw\nendian: little\n"
+    for spec, message in [
+        ("slice.%d 1 1000000000000 1", "names 1000000000000 files for 4 slices"),
+        ("slice.%d 1 4 0", "is not 'name%d min max step'"),
+        ("slice.%d%d 1 4 1", "is not 'name%d min max step'"),
+        ("slice.%c 1114112 1114115 1", "is not 'name%d min max step'"),
+        ("slice.%03d 1 4 1", "slice file slice.001 is missing"),
+    ]:
+        (tmp_path / "h.nhdr").write_bytes(head + f"data file: {spec}\n".encode())
+        with pytest.raises(DataError, match=re.escape(message)):
+            fs.load(tmp_path / "h.nhdr")
+
+
+def _npy(tmp_path, header: str, payload: bytes = bytes(512)):
+    text = header.encode("latin-1")
+    text += b" " * (-(len(text) + 11) % 64) + b"\n"
+    path = tmp_path / "v.npy"
+    path.write_bytes(b"\x93NUMPY\x01\x00" + struct.pack("<H", len(text)) + text + payload)
+    return path
+
+
+@pytest.mark.parametrize(
+    "header",
+    [
+        "{'descr': [('a', '<f4')], 'fortran_order': False, 'shape': (-1, 33), }",  # OverflowError in mmap
+        ")",  # SyntaxError
+        "{'descr': '|u1', 'fortran_order': False, 'shape': (8, 8,",  # tokenize.TokenError
+        "{'descr': '|u1', 'fortran_order': False, 'shape': (2**70, 1, 1), }",  # not an index-sized integer
+        "{'descr': '|u1', 'fortran_order': False, 'shape': (100000, 100000, 100000), }",  # MemoryError
+    ],
+    ids=["negative-shape", "syntax", "tokenizer", "huge-int", "huge-shape"],
+)
+def test_npy_headers_that_crashed_numpy_are_one_line_errors(tmp_path, header):
+    with pytest.raises(DataError, match="not a readable .npy file|expected a 3-D array") as err:
+        fs.load(_npy(tmp_path, header))
+    assert "\n" not in str(err.value)
+
+
+@pytest.mark.parametrize(
+    "field,offset,fmt,values",
+    [
+        ("vox_offset", 108, "<f", [np.inf]),
+        ("vox_offset", 108, "<f", [1e30]),
+        ("vox_offset", 108, "<f", [-np.inf]),
+        ("scl_inter", 116, "<f", [np.nan]),
+        ("datatype", 70, "<h", [0]),
+        ("dim", 40, "<8h", [7, 1, 1, 1, 1, 1, 1, -1]),
+        ("dim", 40, "<8h", [3, 32767, 32767, 32767, 1, 1, 1, 1]),
+    ],
+)
+def test_nifti_headers_that_crashed_nibabel_are_one_line_errors(tmp_path, field, offset, fmt, values):
+    import nibabel
+
+    image = nibabel.Nifti1Image(np.arange(1000, dtype=np.uint8).reshape(10, 10, 10), np.eye(4))
+    nibabel.save(image, str(tmp_path / "v.nii"))
+    raw = bytearray((tmp_path / "v.nii").read_bytes())
+    raw[offset : offset + struct.calcsize(fmt)] = struct.pack(fmt, *values)
+    (tmp_path / "v.nii").write_bytes(bytes(raw))
+    with pytest.raises(FieldscopeError) as err:
+        fs.load(tmp_path / "v.nii")
+    assert "v.nii" in str(err.value) and "\n" not in str(err.value)

@@ -16,6 +16,7 @@ from fieldscope.errors import DataError, FieldNotFoundError, FieldscopeError
 from fieldscope.sph.kernels import swift_support
 
 from ..conftest import data_file
+from ._cli import refused_by_the_cli
 
 
 def test_swift_mw_galaxy_has_no_density():
@@ -171,22 +172,6 @@ def test_temperature_is_derived_from_internal_energy():
 
 
 # ------------------------------------------------------------------ malformed files through the CLI (issue 14)
-def refused_by_the_cli(tmp_path, capsys, path, *words):
-    """``fieldscope info`` and ``render`` of ``path``: exit 2, one stderr line naming the problem, no output."""
-    from fieldscope.cli import main
-
-    out = tmp_path / "out.png"
-    for args in (["info", str(path)], ["render", str(path), "-o", str(out), "--width", "16", "--height", "16"]):
-        code = main(args)
-        err = capsys.readouterr().err
-        assert code == 2, (args, err)
-        assert err.startswith("fieldscope: error: ") and err.count("\n") == 1, err
-        for word in (str(path), *words):
-            assert word in err, (word, err)
-        assert not out.exists() and not list(tmp_path.glob("*.part"))
-    return err
-
-
 def galaxy(tmp_path, name, change):
     """The real SWIFT galaxy with ``change(PartType0)`` applied, written into ``tmp_path``."""
     path = tmp_path / name
