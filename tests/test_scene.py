@@ -91,3 +91,22 @@ def test_saving_into_a_missing_folder_is_one_line(tmp_path):
     with pytest.raises(DataError, match=r"s\.json: cannot write \(No such file or directory\)"):
         fs.Scene().save(tmp_path / "missing" / "s.json")
     assert list(tmp_path.iterdir()) == []
+
+
+def test_a_relative_data_path_is_found_beside_the_session_or_else_in_the_working_directory(tmp_path, monkeypatch):
+    """The explorer saves data paths relative to its root; a session downloaded elsewhere still opens from the
+    data folder, while one beside its data keeps working from anywhere."""
+    data = tmp_path / "data"
+    data.mkdir()
+    np.save(data / "cube.npy", np.ones((4, 4, 4), np.float32))
+    downloads = tmp_path / "downloads"
+    downloads.mkdir()
+    text = fs.Scene(data=fs.DataSource(path="cube.npy")).to_json()
+    (downloads / "s.json").write_text(text)
+    (data / "s.json").write_text(text)
+    monkeypatch.chdir(data)
+    assert fs.Scene.load(downloads / "s.json").data.path == str((data / "cube.npy").resolve())
+    monkeypatch.chdir(downloads)
+    assert fs.Scene.load(data / "s.json").data.path == str((data / "cube.npy").resolve())
+    # Found nowhere: the path beside the session, which the reader then names as missing.
+    assert fs.Scene.load(downloads / "s.json").data.path == str((downloads / "cube.npy").resolve())

@@ -137,7 +137,9 @@ class Scene(Model):
     def load(cls, path: str | Path) -> Scene:
         """Read a scene from ``.json`` or from the metadata of a fieldscope PNG.
 
-        A relative data path is taken relative to the session file, so sessions can travel with their data.
+        A relative data path is taken relative to the session file, so sessions can travel with their data,
+        or, when no such file lies beside it, relative to the working directory (the explorer saves paths
+        relative to its data root, and a session downloaded from the page lands elsewhere).
         """
         from .render.film import read_png_scene
 
@@ -156,7 +158,10 @@ class Scene(Model):
 
             file, dataset = split_dataset_path(scene.data.path)
             try:
-                data = str((path.parent / file).resolve()) + (f":{dataset}" if dataset else "")
+                beside = (path.parent / file).resolve()
+                here = Path.cwd() / file
+                data = str(beside if beside.exists() or not here.exists() else here.resolve())
+                data += f":{dataset}" if dataset else ""
             except (ValueError, OSError, RuntimeError) as e:  # a NUL byte, a symlink loop
                 raise DataError(f"{path}: data.path {scene.data.path!r} is not a usable path ({e})") from None
             scene = scene.model_copy(update=dict(data=scene.data.model_copy(update=dict(path=data))))
