@@ -13,11 +13,12 @@ import shutil
 import signal
 import struct
 import tempfile
+import time
 from pathlib import Path
 
 import h5py
 import numpy as np
-from hypothesis import event
+from hypothesis import event, target
 
 import fieldscope.io as fio
 from fieldscope.errors import FieldscopeError
@@ -62,6 +63,7 @@ def assert_reads_or_refuses(path, **options) -> list:
     """``fieldscope.io.load`` and ``describe`` of ``path``: a valid field / summary, or a one-line
     FieldscopeError. Returns what loaded (for tests that check more)."""
     loaded = []
+    start = time.perf_counter()
     with time_bound():
         for read in (fio.load, fio.describe):
             try:
@@ -78,6 +80,8 @@ def assert_reads_or_refuses(path, **options) -> list:
             else:
                 assert isinstance(result, dict)
             loaded.append(result)
+    # the statistics report the slowest case, and the search leans towards slow inputs (hangs)
+    target(time.perf_counter() - start, label="seconds per case")
     return loaded
 
 

@@ -79,7 +79,7 @@ def mutate_hdf5(data, model: fx.H5Model) -> fx.H5Model:
             if groups:
                 g = data.draw(st.sampled_from(groups))
                 del model.attrs[g][data.draw(st.sampled_from(sorted(model.attrs[g])))]
-        elif op == "drop_group":
+        elif op == "drop_group" and len(model.attrs) > 1:
             g = data.draw(st.sampled_from(sorted({k.split("/")[0] for k in [*keys, *model.attrs] if k != "/"})))
             model.attrs = {k: v for k, v in model.attrs.items() if k.split("/")[0] != g}
             model.datasets = {k: v for k, v in model.datasets.items() if k.split("/")[0] != g}

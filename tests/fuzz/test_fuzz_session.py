@@ -7,9 +7,10 @@ give a Scene or raise a FieldscopeError whose message is one line — never anot
 from __future__ import annotations
 
 import json
+import time
 
 import pytest
-from hypothesis import event, given
+from hypothesis import event, given, target
 from hypothesis import strategies as st
 
 from fieldscope.errors import DataError, FieldscopeError, InvalidParameterError
@@ -92,6 +93,7 @@ def _mutated(data) -> object:
 
 
 def _one_line_or_scene(read, *args) -> None:
+    start = time.perf_counter()
     with fx.time_bound():
         try:
             scene = read(*args)
@@ -99,9 +101,10 @@ def _one_line_or_scene(read, *args) -> None:
             message = str(e)
             assert message and "\n" not in message and "\r" not in message, repr(message)
             event(f"{read.__name__}: {type(e).__name__}")
-            return
-    assert isinstance(scene, Scene)
-    event(f"{read.__name__}: read")
+        else:
+            assert isinstance(scene, Scene)
+            event(f"{read.__name__}: read")
+    target(time.perf_counter() - start, label="seconds per case")
 
 
 @given(data=st.data())
