@@ -70,7 +70,9 @@ def mutate_hdf5(data, model: fx.H5Model) -> fx.H5Model:
     """One to three random breakages of a file's datasets, attributes or groups."""
     model = model.copy()
     for _ in range(data.draw(st.integers(1, 3), label="breakages")):
-        op = data.draw(st.sampled_from(["drop", "drop_attr", "drop_group", "dtype", "shape", "values", "attr"]))
+        op = data.draw(
+            st.sampled_from(["drop", "drop_attr", "drop_group", "group_as_dataset", "dtype", "shape", "values", "attr"])
+        )
         keys = sorted(model.datasets)
         if op == "drop" and keys:
             del model.datasets[data.draw(st.sampled_from(keys))]
@@ -83,6 +85,11 @@ def mutate_hdf5(data, model: fx.H5Model) -> fx.H5Model:
             g = data.draw(st.sampled_from(sorted({k.split("/")[0] for k in [*keys, *model.attrs] if k != "/"})))
             model.attrs = {k: v for k, v in model.attrs.items() if k.split("/")[0] != g}
             model.datasets = {k: v for k, v in model.datasets.items() if k.split("/")[0] != g}
+        elif op == "group_as_dataset" and len(model.attrs) > 1:
+            g = data.draw(st.sampled_from(sorted(k for k in model.attrs if k != "/")))
+            model.attrs = {k: v for k, v in model.attrs.items() if k != g and not k.startswith(g + "/")}
+            model.datasets = {k: v for k, v in model.datasets.items() if not k.startswith(g + "/")}
+            model.datasets[g] = np.zeros(3)
         elif op == "attr":
             g = data.draw(st.sampled_from(sorted(model.attrs)))
             names = sorted(model.attrs[g]) + ["BoxSize", "MassTable", "Redshift", "HubbleParam", "Time"]
@@ -145,6 +152,26 @@ def test_fuzz_pysph_hdf5(data, tmp_path_factory):
     with fx.case_dir(tmp_path_factory) as tmp:
         path = write_and_maybe_truncate(data, model, tmp / "dam.hdf5")
         fx.assert_reads_or_refuses(path, **({"part": part} if part else {}))
+
+
+@given(data=st.data(), named=st.booleans())
+def test_fuzz_hdf5_grid_dataset(data, named, tmp_path_factory):
+    """A 3-D HDF5 dataset (``file.h5:/name``): its dtype, shape, values and spacing/units attributes broken."""
+    block = fx.tooth_block().astype(np.float32)
+    model = fx.H5Model({"/": {}, "grid": {}}, {"grid/tooth": block})
+    model = mutate_hdf5(data, model)
+    with fx.case_dir(tmp_path_factory) as tmp:
+        path = write_and_maybe_truncate(data, model, tmp / "volume.h5")
+        if data.draw(st.booleans(), label="attributes on the dataset"):
+            try:
+                with h5py.File(path, "r+") as h5:
+                    for key in data.draw(
+                        st.lists(st.sampled_from(["spacing", "element_size_um", "units"]), max_size=2)
+                    ):
+                        h5["grid/tooth"].attrs[key] = data.draw(ATTRIBUTE_VALUES)
+            except (OSError, KeyError, TypeError):  # truncated, or the dataset was dropped or replaced
+                pass
+        fx.assert_reads_or_refuses(f"{path}:/grid/tooth" if named else path)
 
 
 # ------------------------------------------------------------------------------------------- Gadget-2 binary

@@ -270,3 +270,13 @@ def test_nifti_headers_that_crashed_nibabel_are_one_line_errors(tmp_path, field,
     with pytest.raises(FieldscopeError) as err:
         fs.load(tmp_path / "v.nii")
     assert "v.nii" in str(err.value) and "\n" not in str(err.value)
+
+
+def test_an_hdf5_spacing_of_four_values_is_named_on_one_line(tmp_path):
+    """The fuzzer's find: the message showed the attribute's array repr, which spans lines."""
+    with h5py.File(tmp_path / "v.h5", "w") as h5:
+        h5["grid/v"] = np.ones((4, 4, 4), dtype=np.float32)
+        h5["grid/v"].attrs["spacing"] = np.array([np.nan, np.nan, np.nan, -1.98e134])
+    with pytest.raises(FieldscopeError, match="spacing must be 1 or 3 numbers") as err:
+        fs.load(tmp_path / "v.h5")
+    assert "\n" not in str(err.value)

@@ -126,7 +126,8 @@ def _spacing(option, meta: dict, default=(1.0, 1.0, 1.0)):
     try:
         sp = [float(x) for x in np.broadcast_to(np.asarray(sp, dtype=np.float64), (3,))]
     except (TypeError, ValueError):
-        raise InvalidParameterError(f"spacing must be 1 or 3 numbers (got {sp!r})") from None
+        shown = " ".join(repr(sp).split())  # an array's repr spans lines
+        raise InvalidParameterError(f"spacing must be 1 or 3 numbers (got {shown[:80]})") from None
     if not all(0 < x <= MAX_EXTENT for x in sp):
         raise InvalidParameterError(f"voxel spacing must be positive and at most {MAX_EXTENT:g} (got {sp})")
     return sp
