@@ -337,13 +337,10 @@ def nrrd_fields(data, sizes: str, type_name: str, encoding: str) -> dict:
         "endian": "little",
         "spacings": "1 1 1",
     }
-    for key in data.draw(
-        st.lists(
-            st.sampled_from([*fields, "space directions", "space origin", "space", "byte skip", "line skip", "kinds"]),
-            max_size=3,
-            unique=True,
-        )
-    ):
+    # a third of the headers keep every field, so the data paths after a good header are fuzzed too
+    changed = data.draw(st.sampled_from([0, 0, 1, 1, 2, 3]), label="fields changed")
+    keys = [*fields, "space directions", "space origin", "space", "byte skip", "line skip", "kinds"]
+    for key in data.draw(st.lists(st.sampled_from(keys), min_size=changed, max_size=changed, unique=True)):
         fields[key] = data.draw(
             st.one_of(
                 numbers_text,
@@ -366,7 +363,8 @@ def test_fuzz_nrrd_attached(data, tmp_path_factory):
     payload = block.transpose(2, 1, 0).tobytes()
     payload = fx.gz(payload) if encoding == "gzip" else payload
     fields = nrrd_fields(data, "8 8 8", "uchar", encoding)
-    payload = payload[: data.draw(st.integers(0, len(payload)))] if data.draw(st.booleans()) else payload
+    if data.draw(st.integers(0, 3), label="truncate?") == 0:
+        payload = payload[: data.draw(st.integers(0, len(payload)))]
     with fx.case_dir(tmp_path_factory) as tmp:
         path = tmp / "tooth.nrrd"
         path.write_bytes(nrrd_header(fields) + b"\n" + payload)
@@ -392,10 +390,11 @@ def test_fuzz_nrrd_detached(data, tmp_path_factory):
     slices, a 0-byte header, random fields."""
     slices = fx.headsq_slices()
     fields = nrrd_fields(data, f"64 64 {len(slices)}", "short", "raw")
-    pattern = data.draw(st.one_of(st.sampled_from(PATTERNS), short_text))
+    pattern = data.draw(st.one_of(st.just("slice.%d"), st.sampled_from(PATTERNS), short_text))
     bounds = data.draw(
         st.one_of(
             st.just(f"1 {len(slices)} 1"),
+            st.sampled_from([f"{len(slices)} 1 -1", "1 2 1", "0 3 1", "1 4 2"]),
             st.lists(st.one_of(st.integers(-5, 10**12).map(str), short_text), max_size=4).map(" ".join),
         )
     )
@@ -404,7 +403,7 @@ def test_fuzz_nrrd_detached(data, tmp_path_factory):
         for i, raw in enumerate(slices, start=1):
             for name in (f"slice.{i}", f"slice.{i:03d}"):
                 (tmp / name).write_bytes(raw)
-        for _ in range(data.draw(st.integers(0, 2), label="damaged slices")):
+        for _ in range(data.draw(st.sampled_from([0, 0, 0, 1, 2]), label="damaged slices")):
             victim = tmp / f"slice.{data.draw(st.integers(1, len(slices)))}"
             if data.draw(st.booleans()):
                 victim.unlink(missing_ok=True)
