@@ -354,3 +354,32 @@ def test_the_explorer_opens_dark_matter_and_draws_its_phase_space_sheet(tmp_path
     image = np.asarray(Image.open(io.BytesIO(png)).convert("RGB"))
     np.testing.assert_array_equal(image, render(viewer.resolved, device="cpu").rgb8())
     assert image.max() > 100 and viewer.resolved.render.k == 8
+
+
+@pytest.mark.parametrize("interacting", [True, False])
+def test_a_change_arriving_as_a_frame_finishes_is_kept(tmp_path, monkeypatch, interacting):
+    """The control thread applies messages while the render thread renders: a camera change that lands just as
+    a frame of the old view is being kept must win (the saved session then held the view before the change)."""
+    import threading
+    import time
+
+    from fieldscope.app.server import apply
+
+    scene = Scene(data=DataSource(demo="shells", options={"n": 16}), render=RenderSettings(width=24, height=24))
+    viewer = Viewer(scene, tmp_path, "cpu")
+    keep = Viewer._full_size  # called as the render thread keeps a finished frame's scene
+    control = []
+
+    def change_meanwhile(self, resolved):
+        if not control:
+            message = parse(json.dumps({"type": "camera", "camera": {"azimuth": 77.0}}))
+            control.append(threading.Thread(target=apply, args=(viewer, message)))
+            control[0].start()
+            control[0].join(0.5)  # with the viewer's lock held, the change waits for the frame's bookkeeping
+        return keep(self, resolved)
+
+    monkeypatch.setattr(Viewer, "_full_size", change_meanwhile)
+    viewer.changed = time.monotonic() if interacting else 0.0
+    viewer.next_frame()
+    control[0].join()
+    assert viewer.session()["scene"]["camera"]["azimuth"] == 77.0

@@ -333,7 +333,13 @@ def _attempt(fn, *args):
 
 def apply(viewer: Viewer, message) -> str | bytes | None:
     """Apply one parsed control message; the reply to send back, if any (an ``info`` reply names the
-    message type that caused it as ``cause``)."""
+    message type that caused it as ``cause``); under the viewer's lock, so a frame finishing meanwhile keeps
+    its result only if it was rendered for the view as it is now."""
+    with viewer.lock:
+        return _apply(viewer, message)
+
+
+def _apply(viewer: Viewer, message) -> str | bytes | None:
     kind = message.type
     if kind == "camera":
         viewer.update_camera(message.camera)

@@ -91,7 +91,10 @@ class Viewer:
         self._interactive_pixels = INTERACTIVE_PIXELS
         self.changed = 0.0  # time of the last change
         self.resolved: Scene | None = None
-        self._lock = threading.Lock()
+        #: Held by every change of the view (the control thread) and by a frame's start and finish (the render
+        #: thread): a frame renders without it, from the state it read, and keeps its result only if no change
+        #: came meanwhile, so a change never interleaves with a frame's bookkeeping.
+        self.lock = threading.RLock()
         self._drag: tuple[float, float, float, float] | None = None
         self._reset_accumulation()
         self.field = load_field(scene.data)
@@ -268,7 +271,7 @@ class Viewer:
         self.closed = True
 
     def _changed(self, reframe: bool = False) -> None:
-        with self._lock:
+        with self.lock:
             self.version += 1
             self.changed = time.monotonic()
             self.resolved = None
@@ -374,77 +377,86 @@ class Viewer:
 
     def next_frame(self) -> tuple[dict, bytes] | None:
         """Render the next frame: ``(header, image bytes)``, or ``None`` when the image has converged."""
-        version = self.version
-        if self.closed:
-            return None
-        if self.interacting():
-            return self._interactive(version)
-        if self.converged():
-            return None
-        return self._progressive(version)
+        with self.lock:
+            version = self.version
+            if self.closed:
+                return None
+            tier = self._interactive if self.interacting() else None if self.converged() else self._progressive
+        return None if tier is None else tier(version)
 
     def _base_scene(self, width: int, height: int) -> Scene:
         render_settings = self.scene.render.model_copy(update=dict(width=width, height=height, frames=1))
         return self.scene.model_copy(update=dict(render=render_settings))
 
     def _interactive(self, version: int) -> tuple[dict, bytes]:
-        scale = min(1.0, math.sqrt(self._interactive_pixels / (self.width * self.height)))
-        w, h = max(1, int(self.width * scale)), max(1, int(self.height * scale))
-        sc = self._base_scene(w, h)
-        r = sc.render
-        fast = dict(preset="fast", step=None, p_min=None, p_max=None)
-        if self._particles() and r.mode == "dvr" and r.renderer in (None, "exact", "stochastic"):
-            fast["renderer"] = "stochastic"
-        sc = sc.model_copy(update=dict(render=r.model_copy(update=fast)))
+        with self.lock:
+            scale = min(1.0, math.sqrt(self._interactive_pixels / (self.width * self.height)))
+            w, h = max(1, int(self.width * scale)), max(1, int(self.height * scale))
+            sc = self._base_scene(w, h)
+            r = sc.render
+            fast = dict(preset="fast", step=None, p_min=None, p_max=None)
+            if self._particles() and r.mode == "dvr" and r.renderer in (None, "exact", "stochastic"):
+                fast["renderer"] = "stochastic"
+            sc = sc.model_copy(update=dict(render=r.model_copy(update=fast)))
+            field = self.field
         t0 = time.perf_counter()
         try:
-            result = render(sc, field=self.field, device=self.device, cancel=lambda: self.closed)
+            result = render(sc, field=field, device=self.device, cancel=lambda: self.closed)
         except Cancelled:  # the client has gone
             return dict(version=version, frames=0, converged=False, cancelled=True, tier="interactive"), b""
         seconds = time.perf_counter() - t0
-        if version == self.version:
-            self.resolved = self._full_size(result.scene)
-        # Level of detail: the next interactive frame's pixel count aims at INTERACTIVE_SECONDS (a frame's
-        # cost is close to proportional to its pixels); half-way steps keep one slow frame from overshooting.
-        aim = w * h * math.sqrt(INTERACTIVE_SECONDS / max(seconds, 1e-3))
-        self._interactive_pixels = int(min(INTERACTIVE_PIXELS, max(MIN_INTERACTIVE_PIXELS, aim)))
-        header = self._header(version, result, 1, False, w, h, seconds)
+        with self.lock:
+            if version == self.version:
+                self.resolved = self._full_size(result.scene)
+            # Level of detail: the next interactive frame's pixel count aims at INTERACTIVE_SECONDS (a frame's
+            # cost is close to proportional to its pixels); half-way steps keep one slow frame from overshooting.
+            aim = w * h * math.sqrt(INTERACTIVE_SECONDS / max(seconds, 1e-3))
+            self._interactive_pixels = int(min(INTERACTIVE_PIXELS, max(MIN_INTERACTIVE_PIXELS, aim)))
+            header = self._header(version, result, 1, False, w, h, seconds)
         return {**header, "tier": "interactive"}, _jpeg(result.rgb8())
 
     def _progressive(self, version: int) -> tuple[dict, bytes]:
-        sc = self._base_scene(self.width, self.height)
-        r = sc.render
-        preview = self._preview_then_exact() and self._frames == 0
-        if self._preview_then_exact():
-            stage = dict(renderer="stochastic", preset="fast" if preview else "exact", p_min=None, p_max=None)
-            sc = sc.model_copy(update=dict(render=r.model_copy(update=stage)))
+        cancelled = dict(version=version, frames=0, converged=False, cancelled=True, tier="progressive"), b""
+        with self.lock:
+            if version != self.version:
+                return cancelled
+            sc = self._base_scene(self.width, self.height)
+            r = sc.render
+            staged = self._preview_then_exact()
+            preview = staged and self._frames == 0
+            if staged:
+                stage = dict(renderer="stochastic", preset="fast" if preview else "exact", p_min=None, p_max=None)
+                sc = sc.model_copy(update=dict(render=r.model_copy(update=stage)))
+            first = 0 if staged else self._frames
+            field = self.field
         t0 = time.perf_counter()
         try:
             # A change of view stops the frame between rounds of its launch: the old view is not wanted.
             stale = lambda: self.closed or version != self.version  # noqa: E731
-            first = 0 if self._preview_then_exact() else self._frames
-            result = render(sc, field=self.field, device=self.device, first_frame=first, cancel=stale)
+            result = render(sc, field=field, device=self.device, first_frame=first, cancel=stale)
         except Cancelled:
-            result = None
-        if result is None or version != self.version:  # changed meanwhile: this frame belongs to the old view
-            return dict(version=version, frames=0, converged=False, cancelled=True, tier="progressive"), b""
-        if self._preview_then_exact():
-            if not preview:  # the session of the exact image names the renderer that made it
+            return cancelled
+        with self.lock:
+            if version != self.version:  # changed meanwhile: this frame belongs to the old view
+                return cancelled
+            if not staged:
+                self.resolved = self._full_size(result.scene)
+            elif not preview:  # the session of the exact image names the renderer that made it
                 self.resolved = result.scene
-        else:
-            self.resolved = self._full_size(result.scene)
-        if result.scene.render.mode == "dvr" and not self._preview_then_exact():
-            self._sum = result.raw.astype(np.float64) if self._sum is None else self._sum + result.raw
-            self._frames += 1
-            rgb8 = rgba_to_rgb8((self._sum / self._frames).astype(np.float32), result.scene.render.background)
-        else:
-            self._frames = 1 if preview else self.target_frames()
-            rgb8 = result.rgb8()
-        self._last = rgb8
-        done = self.converged()
-        image = png_bytes(rgb8, self.public(self.resolved).to_json(indent=None)) if done else _jpeg(rgb8)
-        ms = time.perf_counter() - t0
-        return self._header(version, result, self._frames, done, self.width, self.height, ms), image
+            if result.scene.render.mode == "dvr" and not staged:
+                self._sum = result.raw.astype(np.float64) if self._sum is None else self._sum + result.raw
+                self._frames += 1
+                rgb8 = rgba_to_rgb8((self._sum / self._frames).astype(np.float32), result.scene.render.background)
+            else:
+                self._frames = 1 if preview else self.target_frames()
+                rgb8 = result.rgb8()
+            self._last = rgb8
+            done = self.converged()
+            session = self.public(self.resolved).to_json(indent=None) if done else None
+            header = self._header(version, result, self._frames, done, self.width, self.height, 0.0)
+        image = png_bytes(rgb8, session) if done else _jpeg(rgb8)
+        header["ms"] = round(1000.0 * (time.perf_counter() - t0), 2)
+        return header, image
 
     def _full_size(self, scene: Scene) -> Scene:
         settings = self.scene.render.model_copy(update=dict(width=self.width, height=self.height))
