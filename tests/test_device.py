@@ -51,8 +51,29 @@ def test_cancellable_launch_covers_every_item_or_stops_between_rounds(tiled):
 
     with pytest.raises(devices.Cancelled):
         devices.launch(_mark, n, [out], "cpu", tiled, cancel=cancel)
-    size = -(-n // devices.CANCEL_ROUNDS)
-    assert out.numpy().sum() == 3 * size and out.numpy()[: 3 * size].all()
+    assert len(asked) == 4  # never asked again once it answered true
+    marked = out.numpy()
+    if tiled and devices.cpu_workers() > 1:
+        # Asked before each tile starts (no extra launches): three whole tiles ran, no other item.
+        parts = devices.tiles(n, devices.cpu_workers())
+        ran = [marked[o : o + c].all() for o, c in parts]
+        assert sum(ran) == 3 and all(marked[o : o + c].any() == r for (o, c), r in zip(parts, ran, strict=True))
+    else:
+        size = -(-n // devices.CANCEL_ROUNDS)
+        assert marked.sum() == 3 * size and marked[: 3 * size].all()
+
+
+def test_an_interruptible_cpu_launch_costs_no_more_launches_than_a_plain_one(monkeypatch):
+    """A tiled CPU launch with ``cancel`` asks it per tile instead of splitting the work into rounds of tiles
+    (16× the launches: 0.2 s more for a small SPH projection from the CLI, which always passes one)."""
+    launches = []
+    real = wp.launch
+    monkeypatch.setattr(devices.wp, "launch", lambda *a, **k: launches.append(1) or real(*a, **k))
+    out = wp.zeros(10_000, dtype=wp.int32, device="cpu")
+    devices.launch(_mark, 10_000, [out], "cpu")
+    plain = len(launches)
+    devices.launch(_mark, 10_000, [out], "cpu", cancel=lambda: False)
+    assert len(launches) - plain == plain and out.numpy().all()
 
 
 def test_cuda_rounds_are_awaited_one_round_behind_cpu_rounds_need_no_wait():

@@ -191,17 +191,22 @@ def launch(
     """Launch ``kernel(offset, *inputs)`` over ``n`` items on ``device``.
 
     On the CPU with ``tiled`` (the default) the launch is split into tiles run concurrently on all cores;
-    on CUDA it is one launch. With ``cancel``, the items go in :data:`CANCEL_ROUNDS` consecutive rounds and
-    ``cancel()`` is asked between them: when it answers true the launch stops and :class:`Cancelled` is
-    raised (a viewer whose view changed drops the frame). Without ``cancel`` a CUDA launch returns at once
-    (the device runs it in order with what follows); with it, at most :func:`rounds_in_flight` rounds are
-    queued when ``cancel()`` is asked, so a stale frame stops within one round.
+    on CUDA it is one launch. With ``cancel``, a tiled CPU launch asks ``cancel()`` before each tile starts
+    (no extra launches or waits: a CLI render that can be interrupted costs what one that cannot does);
+    otherwise the items go in :data:`CANCEL_ROUNDS` consecutive rounds and ``cancel()`` is asked between
+    them. When it answers true no more work starts and :class:`Cancelled` is raised (a viewer whose view
+    changed drops the frame); it is not asked again. Without ``cancel`` a CUDA launch returns at once (the
+    device runs it in order with what follows); with it, at most :func:`rounds_in_flight` rounds are queued
+    when ``cancel()`` is asked, so a stale frame stops within one round.
     """
     if n <= 0:
         return
     check_elements(n, f"a launch of {kernel.key}")
-    if cancel is None:
-        _launch_range(kernel, 0, n, inputs, device, tiled)
+    if cancel is None or (device == "cpu" and tiled and cpu_workers() > 1):
+        stop = None if cancel is None else _Stop(cancel)
+        _launch_range(kernel, 0, n, inputs, device, tiled, stop)
+        if stop is not None and stop.stopped:
+            raise Cancelled
         return
     size = -(-n // CANCEL_ROUNDS)
     queued: deque = deque()
@@ -224,16 +229,6 @@ def rounds_in_flight(device: str) -> int:
     the round already running.
     """
     return 0 if device == "cpu" else 1
-
-
-def scatter_rounds(n: int, cancel: Callable[[], bool] | None) -> list[tuple[int, int]]:
-    """``(offset, count)`` rounds of a cancellable scatter over ``n`` items (one round without ``cancel``)."""
-    if n <= 0:
-        return []
-    if cancel is None:
-        return [(0, n)]
-    size = -(-n // CANCEL_ROUNDS)
-    return [(o, min(size, n - o)) for o in range(0, n, size)]
 
 
 def check_elements(count: int, what: str, detail: str = "") -> None:
@@ -269,17 +264,35 @@ def zeros(count: int, dtype, device: str, what: str) -> wp.array:
     return allocate(count, what, device, lambda: wp.zeros(count, dtype=dtype, device=device))
 
 
-def _launch_range(kernel: wp.Kernel, offset: int, n: int, inputs: Sequence, device: str, tiled: bool) -> None:
+class _Stop:
+    """``cancel`` asked from many threads: one at a time, and never again once it has answered true."""
+
+    def __init__(self, cancel: Callable[[], bool]):
+        self.cancel, self.stopped = cancel, False
+        self._lock = threading.Lock()
+
+    def __call__(self) -> bool:
+        with self._lock:
+            self.stopped = self.stopped or bool(self.cancel())
+            return self.stopped
+
+
+def _launch_range(
+    kernel: wp.Kernel, offset: int, n: int, inputs: Sequence, device: str, tiled: bool, stop: _Stop | None = None
+) -> None:
+    """Launch items ``offset`` … ``offset + n``; on the CPU in tiles over all cores, each started only if
+    ``stop`` (if given) does not answer true."""
     if device != "cpu" or not tiled or cpu_workers() == 1:
         wp.launch(kernel, dim=n, inputs=[offset, *inputs], device=device)
         return
     # Compile/load before fanning out, so the threads never race to build the module.
     wp.load_module(kernel.module, device=device)
-    parts = tiles(n, cpu_workers())
-    futures = [
-        _executor().submit(wp.launch, kernel, dim=c, inputs=[offset + o, *inputs], device=device) for o, c in parts
-    ]
-    for f in futures:
+
+    def run(o: int, c: int) -> None:
+        if stop is None or not stop():
+            wp.launch(kernel, dim=c, inputs=[offset + o, *inputs], device=device)
+
+    for f in [_executor().submit(run, o, c) for o, c in tiles(n, cpu_workers())]:
         f.result()
 
 
@@ -296,8 +309,8 @@ def scatter(
 
     The kernel adds into ``out`` with ``wp.atomic_add``. On CUDA that is one launch into one array; on the
     CPU, where Warp's atomics are plain additions, every thread adds into its own private copy and the
-    copies are summed at the end, so the result is the same without races. With ``cancel`` the items go in
-    rounds as in :func:`launch`.
+    copies are summed at the end, so the result is the same without races. ``cancel`` is asked as in
+    :func:`launch`.
     """
     if device != "cpu" or cpu_workers() == 1:
         out = zeros(size, wp.float32, device, what)
@@ -306,18 +319,21 @@ def scatter(
     wp.load_module(kernel.module, device=device)
     private: dict[int, wp.array] = {}
 
+    stop = None if cancel is None else _Stop(cancel)
+
     def run(o: int, c: int) -> None:
+        if stop is not None and stop():
+            return
         key = threading.get_ident()
         if key not in private:
             private[key] = zeros(size, wp.float32, device, what)
         wp.launch(kernel, dim=c, inputs=[o, *inputs, private[key]], device=device)
 
     check_elements(n, f"a launch of {kernel.key}")
-    for r0, rn in scatter_rounds(n, cancel):
-        if cancel is not None and cancel():
-            raise Cancelled
-        for f in [_executor().submit(run, r0 + o, c) for o, c in tiles(rn, cpu_workers())]:
-            f.result()
+    for f in [_executor().submit(run, o, c) for o, c in tiles(n, cpu_workers())] if n > 0 else []:
+        f.result()
+    if stop is not None and stop.stopped:
+        raise Cancelled
     if not private:
         return zeros(size, wp.float32, device, what)
     first, *rest = private.values()
