@@ -2,7 +2,7 @@
 
 ``load(path)`` returns a :class:`~fieldscope.fields.Field`; ``describe(path)`` returns what
 ``fieldscope info`` prints. Grid formats live in :mod:`.grid_formats`, SPH particle formats in
-:mod:`.sph_formats`.
+:mod:`.sph_formats` (HDF5: SWIFT, Gadget, Arepo, PySPH) and :mod:`.binary_formats` (Gadget-2, TIPSY).
 """
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ import functools
 from pathlib import Path
 
 from ..errors import DataError, FieldscopeError, InvalidParameterError
-from . import grid_formats, sph_formats
+from . import binary_formats, grid_formats, sph_formats
 
 __all__ = ["load", "describe", "split_dataset_path"]
 
@@ -104,10 +104,10 @@ def _particle_reader(file: Path):
         return None
     if grid_formats.reader_for(file) is not None:
         return None
-    if sph_formats.gadget_binary_format(file):
-        return sph_formats.read_gadget_binary
-    if sph_formats.tipsy_header(file):
-        return sph_formats.read_tipsy
+    if binary_formats.gadget_binary_format(file):
+        return binary_formats.read_gadget_binary
+    if binary_formats.tipsy_header(file):
+        return binary_formats.read_tipsy
     return None
 
 
