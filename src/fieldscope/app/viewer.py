@@ -7,7 +7,7 @@ DVR — and sent as JPEG. Once idle, the view is rendered at full size with the 
 frame at a time, and sent after each frame until it has converged (:meth:`Viewer.target_frames`); the
 converged image goes as PNG with the scene embedded. Grid and stochastic DVR average jittered frames with
 independent random streams; exact particle DVR shows a full-size ``fast`` stochastic preview, then the
-exact image. A change of view cancels the frame in progress between rounds of its launch.
+exact image. A change of view cancels the frame in progress between tiles (CPU) or rounds (CUDA) of its launch.
 
 Every change bumps :attr:`Viewer.version`; a frame carries the version it was rendered for, so the server
 drops frames that a newer request has made stale. :meth:`Viewer.close` (the client has gone) stops the frame
