@@ -524,3 +524,13 @@ def test_help_states_the_miss_convention_and_the_formats():
     assert "0 where a ray misses, so sum x pixel area is the integral in view" in text
     assert ".jpg/.jpeg, .tif/.tiff, .webp (pixels only: no embedded session" in text
     assert "more than 10^6 steps" in text
+
+
+def test_a_reader_that_goes_away_ends_the_command_quietly():
+    """`fieldscope info f | head -1`: once the reader has gone, the command exits as SIGPIPE would (141), with no
+    traceback."""
+    cmd = [sys.executable, "-m", "fieldscope.cli", "info", str(data_file("sph/swift_MW_galaxy.hdf5"))]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    proc.stdout.close()  # the reader leaves before the first line is written
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 141 and err == b""

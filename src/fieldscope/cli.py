@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import signal
 import sys
 import threading
@@ -669,6 +670,11 @@ def main(argv=None) -> int:
     except Interrupted as e:
         print(f"fieldscope: interrupted ({signal.Signals(e.signum).name})", file=sys.stderr)
         return 128 + e.signum
+    except BrokenPipeError:
+        # The reader of our output has gone (`fieldscope info f | head`): exit as a program stopped by SIGPIPE
+        # would, without a traceback, and with stdout pointed away so that the flush at exit cannot fail again.
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 128 + signal.SIGPIPE
 
 
 if __name__ == "__main__":  # pragma: no cover
