@@ -296,6 +296,11 @@ def _launch_range(
         f.result()
 
 
+#: Tiles per worker of a CPU scatter: each worker takes a fixed, interleaved share of them, so many small tiles
+#: keep the shares' costs close when particles of unequal cost cluster along the array.
+SCATTER_TILES = 32
+
+
 def scatter(
     kernel: wp.Kernel,
     n: int,
@@ -318,7 +323,7 @@ def scatter(
         return out
     wp.load_module(kernel.module, device=device)
     stop = None if cancel is None else _Stop(cancel)
-    parts = tiles(n, cpu_workers()) if n > 0 else []
+    parts = tiles(n, cpu_workers(), SCATTER_TILES) if n > 0 else []
     workers = min(cpu_workers(), len(parts))
     # Each worker adds a fixed, interleaved share of the tiles into its own copy, and the copies are summed in
     # worker order: the float sums are then the same every run (with tiles taken by whichever thread is free,
