@@ -23,6 +23,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from .errors import InvalidParameterError
 from .fields.grid import GridField
+from .models import one_line
 
 
 def _axes(n: int, lo: float = -1.0, hi: float = 1.0):
@@ -303,9 +304,7 @@ def demo_options(name: str | None, options: dict) -> dict:
     try:
         return DEMOS[name][1].model_validate(options).model_dump(exclude_unset=True)
     except ValidationError as e:
-        err = e.errors()[0]
-        where = ".".join(str(x) for x in err["loc"]) or "options"
-        raise InvalidParameterError(f"demo '{name}' option {where}: {err['msg']}") from None
+        raise InvalidParameterError(f"demo '{name}' option {one_line(e)}") from None
 
 
 def load_demo(name: str | None = None, **kwargs):

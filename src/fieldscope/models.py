@@ -25,7 +25,8 @@ def one_line(error: ValidationError, prefix: str = "") -> str:
     if value is None or isinstance(value, int | float | str):
         text = repr(value)
         got = f" (got {text if len(text) <= 40 else text[:37] + '...'})"
-    return " ".join(f"{where}: {err['msg']}{got}".split())  # keys may hold any control character
+    line = " ".join(f"{where}: {err['msg']}{got}".split())  # keys may hold any control character
+    return line if len(line) <= 300 else line[:299] + "…"  # and be of any length
 
 
 class Model(BaseModel):

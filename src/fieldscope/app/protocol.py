@@ -39,6 +39,7 @@ from typing import Annotated, Any, Literal
 from pydantic import BaseModel, ConfigDict, Field, TypeAdapter, ValidationError
 
 from ..errors import InvalidParameterError
+from ..models import one_line
 
 #: Largest control message accepted (bytes).
 MAX_MESSAGE_BYTES = 1 << 20
@@ -160,9 +161,7 @@ def parse(text: str | bytes):
     try:
         return _ADAPTER.validate_python(raw)
     except ValidationError as e:
-        err = e.errors()[0]
-        where = ".".join(str(x) for x in err["loc"]) or "message"
-        raise InvalidParameterError(f"{where}: {_one_line(err['msg'])}") from None
+        raise InvalidParameterError(one_line(e)) from None
 
 
 def _not_a_number(name: str):

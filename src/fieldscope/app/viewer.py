@@ -38,6 +38,7 @@ from PIL import Image
 from ..device import Cancelled, resolve, set_render_device
 from ..errors import DataError, InvalidParameterError
 from ..io import split_dataset_path
+from ..models import one_line
 from ..render.film import png_bytes, rgba_to_rgb8
 from ..render.renderer import RENDERERS, load_field, render
 from ..scene import DataSource, Scene
@@ -499,10 +500,7 @@ def _checked(model_type, values: dict, what: str):
     try:
         return model_type.model_validate(values)
     except ValidationError as e:
-        err = e.errors()[0]
-        where = ".".join(str(x) for x in err["loc"])
-        message = " ".join(str(err["msg"]).split())[:200]
-        raise InvalidParameterError(f"{what}{'.' + where if where else ''}: {message}") from None
+        raise InvalidParameterError(one_line(e, what)) from None
 
 
 def under_root(root: Path, path: str) -> str:
