@@ -296,11 +296,6 @@ def _launch_range(
         f.result()
 
 
-#: Tiles per worker of a CPU scatter: each worker takes a fixed, interleaved share of them, so many small tiles
-#: keep the shares' costs close when particles of unequal cost cluster along the array.
-SCATTER_TILES = 32
-
-
 def scatter(
     kernel: wp.Kernel,
     n: int,
@@ -313,40 +308,35 @@ def scatter(
     """Launch the scatter ``kernel(offset, *inputs, out)`` over ``n`` items and return ``out`` (``size`` floats).
 
     The kernel adds into ``out`` with ``wp.atomic_add``. On CUDA that is one launch into one array; on the
-    CPU, where Warp's atomics are plain additions, each worker adds into its own private copy and the
-    copies are summed at the end, so the result is the same without races, and the same every run.
-    ``cancel`` is asked as in :func:`launch`.
+    CPU, where Warp's atomics are plain additions, every thread adds into its own private copy and the
+    copies are summed at the end, so the result is the same without races. ``cancel`` is asked as in
+    :func:`launch`.
     """
     if device != "cpu" or cpu_workers() == 1:
         out = zeros(size, wp.float32, device, what)
         launch(kernel, n, [*inputs, out], device, tiled=False, cancel=cancel)
         return out
     wp.load_module(kernel.module, device=device)
-    stop = None if cancel is None else _Stop(cancel)
-    parts = tiles(n, cpu_workers(), SCATTER_TILES) if n > 0 else []
-    workers = min(cpu_workers(), len(parts))
-    # Each worker adds a fixed, interleaved share of the tiles into its own copy, and the copies are summed in
-    # worker order: the float sums are then the same every run (with tiles taken by whichever thread is free,
-    # a pixel's rounding changed from run to run, and a session no longer redrew its PNG bit for bit).
-    private: list[wp.array | None] = [None] * workers
+    private: dict[int, wp.array] = {}
 
-    def run(w: int) -> None:
-        for o, c in parts[w::workers]:
-            if stop is not None and stop():
-                return
-            if private[w] is None:
-                private[w] = zeros(size, wp.float32, device, what)
-            wp.launch(kernel, dim=c, inputs=[o, *inputs, private[w]], device=device)
+    stop = None if cancel is None else _Stop(cancel)
+
+    def run(o: int, c: int) -> None:
+        if stop is not None and stop():
+            return
+        key = threading.get_ident()
+        if key not in private:
+            private[key] = zeros(size, wp.float32, device, what)
+        wp.launch(kernel, dim=c, inputs=[o, *inputs, private[key]], device=device)
 
     check_elements(n, f"a launch of {kernel.key}")
-    for f in [_executor().submit(run, w) for w in range(workers)]:
+    for f in [_executor().submit(run, o, c) for o, c in tiles(n, cpu_workers())] if n > 0 else []:
         f.result()
     if stop is not None and stop.stopped:
         raise Cancelled
-    kept = [buf for buf in private if buf is not None]
-    if not kept:
+    if not private:
         return zeros(size, wp.float32, device, what)
-    first, *rest = kept
+    first, *rest = private.values()
     total = first.numpy()  # a view: the sum accumulates in place
     for buf in rest:
         total += buf.numpy()
