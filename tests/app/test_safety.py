@@ -388,3 +388,14 @@ def test_explore_refuses_a_starting_file_outside_its_data_root(root, capsys):
     assert main(["explore", str(secret), "--data-root", str(root), "--no-browser"]) == 2
     err = capsys.readouterr().err
     assert "outside the data root" in err and err.count("\n") == 1
+
+
+@pytest.mark.parametrize("path", ["\n", "a\rb.npy", "../x\n.npy"])
+def test_a_path_with_a_line_break_is_named_on_one_line(tmp_path, path):
+    """Found by the protocol fuzzer: a client's path is quoted when it holds a control character."""
+    from fieldscope.app.viewer import under_root
+    from fieldscope.errors import DataError
+
+    with pytest.raises(DataError) as e:
+        under_root(tmp_path.resolve(), path)
+    assert "\n" not in str(e.value) and "\r" not in str(e.value) and repr(path) in str(e.value)

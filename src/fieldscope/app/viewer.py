@@ -509,6 +509,7 @@ def under_root(root: Path, path: str) -> str:
     ``root`` (itself resolved)."""
     if "\x00" in path:
         raise InvalidParameterError("a path with a NUL character")
+    shown = path if path.isprintable() else repr(path)  # a client's name may hold a line break
     file, dataset = split_dataset_path(path)
     try:
         target = (root / file).resolve()
@@ -516,11 +517,11 @@ def under_root(root: Path, path: str) -> str:
         is_file = inside and target.is_file()
         exists = is_file or (inside and target.exists())
     except (OSError, RuntimeError) as e:  # a name too long, a symlink loop
-        raise DataError(f"{path}: cannot be opened ({getattr(e, 'strerror', None) or e})") from None
+        raise DataError(f"{shown}: cannot be opened ({getattr(e, 'strerror', None) or e})") from None
     if not inside:
-        raise DataError(f"{path}: outside the data root")
+        raise DataError(f"{shown}: outside the data root")
     if not is_file:
-        raise DataError(f"{path}: {'not a file' if exists else 'no such file'} under the data root")
+        raise DataError(f"{shown}: {'not a file' if exists else 'no such file'} under the data root")
     return str(target) + (f":{dataset}" if dataset else "")
 
 
