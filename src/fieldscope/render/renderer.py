@@ -23,6 +23,7 @@ from .. import device as devices
 from ..errors import InvalidParameterError
 from ..fields import SAMPLERS
 from ..scene import DataSource, Scene
+from .clip import Clip
 from .film import Film, check_memory, check_size, rgba_to_rgb8, to_uint8, write_png
 from .integrators.common import MarchParams, work_items
 from .integrators.grid_march import grid_dvr_kernel
@@ -245,9 +246,15 @@ def longest_chord(camera, bounds, aspect: float, samples: int = 9) -> float:
     return float(min(reach.max(), np.linalg.norm(extent)))
 
 
-def _march_params(scene: Scene, frame: int, jitter: bool = False) -> MarchParams:
+def _march_params(scene: Scene, frame: int, jitter: bool = False, clip: Clip | None = None) -> MarchParams:
     r = scene.render
     mp = MarchParams()
+    mp.clip = 0 if clip is None else 1
+    mp.clip_lo = wp.vec3(*(clip.lo if clip else (-1e30,) * 3))
+    mp.clip_hi = wp.vec3(*(clip.hi if clip else (1e30,) * 3))
+    own = clip is None or clip.lattice_lo is None  # the data's own bounds anchor the lattice
+    mp.lattice_lo = wp.vec3(*((1.0, 0.0, 0.0) if own else clip.lattice_lo))
+    mp.lattice_hi = wp.vec3(*((0.0, 0.0, 0.0) if own else clip.lattice_hi))
     mp.step = float(r.step)
     mp.frame = frame
     mp.seed = int(r.seed)
@@ -266,6 +273,7 @@ def render(
     tiled: bool = True,
     first_frame: int = 0,
     cancel=None,
+    clip: Clip | None = None,
 ) -> RenderResult:
     """Render ``scene`` (its data loaded from ``scene.data`` unless ``field`` is given).
 
@@ -287,6 +295,9 @@ def render(
     cancel
         A callable asked between rounds of each frame's launch; when it answers true the render stops
         with :class:`fieldscope.device.Cancelled` (the explorer drops a frame whose view changed).
+    clip
+        Render only the part of each ray inside this box (:class:`~fieldscope.render.clip.Clip`), on the
+        lattice of the whole: the images of adjacent boxes composite to the image of the whole.
     """
     scene = Scene.checked(scene or Scene())  # whatever changed it since it was built meets the same rules
     dev = devices.resolve(device)
@@ -332,7 +343,7 @@ def render(
         field = _resampled(field, r.resample_grid, dev)
 
     if field.kind == "sheet":
-        film, t0, c0, extra = _sheet_frame(scene, field, dev, film, name, progress, cancel)
+        film, t0, c0, extra = _sheet_frame(scene, field, dev, film, name, progress, cancel, clip)
         result = _finish(scene, field, dev, name, load_seconds, auto_range, film, t0, c0)
         result.extra.update(extra)
         return result
@@ -367,9 +378,9 @@ def render(
         kernel = scalar_kernel(*key, r.mode)
         fixed = [cam, field.device_data(dev)]
     if field.kind == "sph" and r.mode == "projection":
-        projected = _sph_projection(scene, field, dev, film, cancel)
+        projected = _sph_projection(scene, field, dev, film, cancel, clip)
         return _finish(scene, field, dev, name, load_seconds, auto_range, *projected)
-    devices.launch(kernel, 1, [*fixed, _march_params(scene, 0), film.accum], dev)  # compile + warm up
+    devices.launch(kernel, 1, [*fixed, _march_params(scene, 0, clip=clip), film.accum], dev)  # compile + warm up
     film.accum.zero_()
     if evals is not None:
         evals.zero_()
@@ -377,7 +388,7 @@ def render(
     t0, c0 = time.perf_counter(), time.process_time()
     frames = tqdm(range(r.frames), desc="rendering", unit="frame", disable=not progress or r.frames < 2, leave=False)
     for frame in frames:
-        mp = _march_params(scene, first_frame + frame, jitter=first_frame > 0)
+        mp = _march_params(scene, first_frame + frame, jitter=first_frame > 0, clip=clip)
         devices.launch(kernel, work_items(r.width, r.height), [*fixed, mp, film.accum], dev, tiled, cancel)
         film.frames += 1
     result = _finish(scene, field, dev, name, load_seconds, auto_range, film, t0, c0)
@@ -432,25 +443,25 @@ def _resampled(field, n: int, dev: str):
     return cache[key]
 
 
-def _sph_projection(scene: Scene, field, dev: str, film: Film, cancel=None):
+def _sph_projection(scene: Scene, field, dev: str, film: Film, cancel=None, clip: Clip | None = None):
     """Exact pixel-averaged SPH projection: column density, or the mass-weighted mean of an attribute."""
     r = scene.render
     t0, c0 = time.perf_counter(), time.process_time()
     column = field.name in ("density", "masses")
 
-    mass = project(field, scene.camera, r.width, r.height, dev, preset=r.preset, cancel=cancel)
+    mass = project(field, scene.camera, r.width, r.height, dev, preset=r.preset, cancel=cancel, clip=clip)
     if column:
         image = mass
     else:
         weights = field.masses * field.particle_values()
-        num = project(field, scene.camera, r.width, r.height, dev, weights, r.preset, cancel)
+        num = project(field, scene.camera, r.width, r.height, dev, weights, r.preset, cancel, clip)
         image = np.where(mass > 0, num / np.maximum(mass, 1e-38), np.nan)
     film.accum = wp.array(image.astype(np.float32).ravel(), dtype=wp.float32, device=dev)
     film.frames = 1
     return film, t0, c0
 
 
-def _sheet_frame(scene: Scene, field, dev: str, film: Film, name: str, progress: bool, cancel=None):
+def _sheet_frame(scene: Scene, field, dev: str, film: Film, name: str, progress: bool, cancel=None, clip=None):
     """A phase-space sheet image (:mod:`.integrators.psea_plan`): the exact column density, Kaehler's
     k-buffer + log-depth slices (``psea``) or every event sorted (``psea-exact``, never coarsened)."""
     from .integrators import psea_plan
@@ -459,13 +470,13 @@ def _sheet_frame(scene: Scene, field, dev: str, film: Film, name: str, progress:
     t0, c0 = time.perf_counter(), time.process_time()
     cam = scene.camera.params(r.width, r.height)
     streams = field.name == "streams"
-    p = psea_plan.plan(field, cam, r.width, r.height, dev, cull=r.cull, lod=r.lod and name == "psea")
+    p = psea_plan.plan(field, cam, r.width, r.height, dev, cull=r.cull, lod=r.lod and name == "psea", clip=clip)
     extra = {"block_pairs": len(p.pair_tile), "coarse_blocks": int((p.inst_stride > 1).sum())}
     if r.mode == "projection":
         film.accum = psea_plan.column(field, cam, p, dev, streams, cancel)
     elif name == "psea":
         tf = scene.transfer.params(dev, step=r.step)
-        mp = _march_params(scene, 0)
+        mp = _march_params(scene, 0, clip=clip)
         psea_plan.kbuffer(field, cam, p, dev, tf, mp, film.accum, r.k, r.voxel_slices, streams, cancel)
         extra.update(k=r.k, voxel_slices=r.voxel_slices)
     else:
@@ -475,7 +486,7 @@ def _sheet_frame(scene: Scene, field, dev: str, film: Film, name: str, progress:
         def advance(done: float) -> None:
             bar.update(round(100 * done) - bar.n)
 
-        mp = _march_params(scene, 0)
+        mp = _march_params(scene, 0, clip=clip)
         extra["events"] = psea_plan.exact(field, cam, p, dev, tf, mp, film.accum, streams, advance, cancel)
         bar.close()
     film.frames = 1

@@ -18,6 +18,14 @@ class MarchParams:
     min_transmittance: float  # early ray termination threshold
     slice_axis: int
     slice_position: float  # world coordinate of the slice plane
+    # Clip range (fieldscope.render.clip): with clip = 1, only the part of each ray inside [clip_lo,
+    # clip_hi] is rendered, on the sample lattice anchored where the ray enters [lattice_lo, lattice_hi]
+    # (lattice_lo[0] > lattice_hi[0]: the data's own bounds). clip = 0: whole rays, as without a clip.
+    clip: int
+    clip_lo: wp.vec3
+    clip_hi: wp.vec3
+    lattice_lo: wp.vec3
+    lattice_hi: wp.vec3
 
 
 @wp.func

@@ -19,6 +19,7 @@ import numpy as np
 import warp as wp
 
 from ... import device as devices
+from ...errors import InvalidParameterError
 from ..film import _available_bytes, check_memory
 from .common import work_items
 from .psea import (
@@ -134,8 +135,11 @@ class Plan:
         return w, len(starts)
 
 
-def plan(field, cam, width: int, height: int, dev: str, cull: bool = True, lod: bool = True) -> Plan:
-    """The work list of one view of ``field`` (a :class:`~fieldscope.fields.tetra.SheetField`)."""
+def plan(field, cam, width: int, height: int, dev: str, cull: bool = True, lod: bool = True, clip=None) -> Plan:
+    """The work list of one view of ``field`` (a :class:`~fieldscope.fields.tetra.SheetField`); ``clip``
+    (:class:`~fieldscope.render.clip.Clip`) keeps only the part of each ray inside its box."""
+    if clip is not None:
+        raise InvalidParameterError("phase-space sheets do not take a clip range yet")
     lo, hi, nb = block_bounds(field, dev)
     m = field.n if field.box is not None else field.n - 1
     blocks = np.arange(nb**3)

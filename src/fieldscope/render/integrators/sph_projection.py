@@ -40,6 +40,7 @@ import warp as wp
 
 from ... import device as devices
 from ...device import KERNEL_OPTIONS, kernel_factory
+from ...errors import InvalidParameterError
 from ...sph import pyramid
 from ...sph.pyramid import MARGIN
 from .common import ceil_int, floor_int, ray_box
@@ -287,12 +288,23 @@ COARSE = {"exact": None, "quality": 4.0, "fast": 3.0}
 
 
 def project(
-    field, camera, width: int, height: int, device: str, weights=None, preset: str = "quality", cancel=None
+    field,
+    camera,
+    width: int,
+    height: int,
+    device: str,
+    weights=None,
+    preset: str = "quality",
+    cancel=None,
+    clip=None,
 ) -> np.ndarray:
     """The pixel-averaged projection of ``weights`` (default masses: column density), ``(height, width)``.
 
     ``cancel`` is asked between rounds of the scatters and refinements (see :func:`fieldscope.device.launch`).
+    ``clip`` (:class:`~fieldscope.render.clip.Clip`) keeps only the part of each ray inside its box.
     """
+    if clip is not None:
+        raise InvalidParameterError("SPH projections do not take a clip range yet")
     regular, cut, size = field.projection_data(camera, width, height, device, weights, COARSE[preset])
     what = f"the projection's lattices for {width}x{height} pixels"
     out = devices.scatter(scatter_kernel(), regular.h.shape[0], [regular], size, device, cancel, what)
