@@ -48,6 +48,27 @@ def ray_box(o: wp.vec3, d: wp.vec3, lo: wp.vec3, hi: wp.vec3):
 
 
 @wp.func
+def ray_span(o: wp.vec3, d: wp.vec3, lo: wp.vec3, hi: wp.vec3, mp: MarchParams) -> wp.vec4:
+    """The ray's sample lattice and the part of it to render: ``(T0, T1, ta, tb)``.
+
+    Segments of ``mp.step`` are laid from T0, where the ray enters the lattice box (the data bounds
+    ``lo``–``hi``, or ``mp.lattice_lo``–``lattice_hi`` when set), the last one ending at its exit T1; only
+    ``ta ≤ t ≤ tb`` is rendered: [T0, T1] itself without a clip, its part inside the clip box with one
+    (:mod:`fieldscope.render.clip`). Nothing is rendered where ``ta ≥ tb``.
+    """
+    t0, t1 = ray_box(o, d, lo, hi)
+    t0 = wp.max(t0, 0.0)
+    span = wp.vec4(t0, t1, t0, t1)
+    if mp.clip != 0:
+        if mp.lattice_lo[0] <= mp.lattice_hi[0]:
+            l0, l1 = ray_box(o, d, mp.lattice_lo, mp.lattice_hi)
+            span = wp.vec4(wp.max(l0, 0.0), l1, t0, t1)
+        c0, c1 = ray_box(o, d, mp.clip_lo, mp.clip_hi)
+        span = wp.vec4(span[0], span[1], wp.max(span[2], wp.max(c0, span[0])), wp.min(span[3], wp.min(c1, span[1])))
+    return span
+
+
+@wp.func
 def box_exit(o: wp.vec3, d: wp.vec3, inv_d: wp.vec3, lo: wp.vec3, hi: wp.vec3) -> float:
     """Parametric exit of ray ``o + t d`` from a box it is inside; ``inv_d`` = 1 / d."""
     t = float(1.0e30)
