@@ -296,6 +296,11 @@ def _launch_range(
         f.result()
 
 
+#: Groups of tiles per worker in a CPU scatter, each with its own copy of the output: more balance the load
+#: (a free thread takes the next group), fewer copies cost less to clear and sum.
+SCATTER_GROUPS = 4
+
+
 def scatter(
     kernel: wp.Kernel,
     n: int,
@@ -308,35 +313,40 @@ def scatter(
     """Launch the scatter ``kernel(offset, *inputs, out)`` over ``n`` items and return ``out`` (``size`` floats).
 
     The kernel adds into ``out`` with ``wp.atomic_add``. On CUDA that is one launch into one array; on the
-    CPU, where Warp's atomics are plain additions, every thread adds into its own private copy and the
-    copies are summed at the end, so the result is the same without races. ``cancel`` is asked as in
-    :func:`launch`.
+    CPU, where Warp's atomics are plain additions, the tiles are dealt into :data:`SCATTER_GROUPS` per worker
+    interleaved groups, each adding into its own private copy; a free thread takes the next group and runs its
+    tiles in order, and the copies are summed in group order. So there are no races, the load stays balanced
+    (every group samples the whole array), and the float sums are the same every run, whichever thread ran
+    which group (with a copy per thread they were not, and a session no longer redrew its PNG bit for bit).
+    ``cancel`` is asked as in :func:`launch`.
     """
     if device != "cpu" or cpu_workers() == 1:
         out = zeros(size, wp.float32, device, what)
         launch(kernel, n, [*inputs, out], device, tiled=False, cancel=cancel)
         return out
     wp.load_module(kernel.module, device=device)
-    private: dict[int, wp.array] = {}
-
     stop = None if cancel is None else _Stop(cancel)
+    parts = tiles(n, cpu_workers()) if n > 0 else []
+    groups = min(len(parts), SCATTER_GROUPS * cpu_workers())
+    private: list[wp.array | None] = [None] * groups
 
-    def run(o: int, c: int) -> None:
-        if stop is not None and stop():
-            return
-        key = threading.get_ident()
-        if key not in private:
-            private[key] = zeros(size, wp.float32, device, what)
-        wp.launch(kernel, dim=c, inputs=[o, *inputs, private[key]], device=device)
+    def run(g: int) -> None:
+        for o, c in parts[g::groups]:
+            if stop is not None and stop():
+                return
+            if private[g] is None:
+                private[g] = zeros(size, wp.float32, device, what)
+            wp.launch(kernel, dim=c, inputs=[o, *inputs, private[g]], device=device)
 
     check_elements(n, f"a launch of {kernel.key}")
-    for f in [_executor().submit(run, o, c) for o, c in tiles(n, cpu_workers())] if n > 0 else []:
+    for f in [_executor().submit(run, g) for g in range(groups)]:
         f.result()
     if stop is not None and stop.stopped:
         raise Cancelled
-    if not private:
+    kept = [buf for buf in private if buf is not None]
+    if not kept:
         return zeros(size, wp.float32, device, what)
-    first, *rest = private.values()
+    first, *rest = kept
     total = first.numpy()  # a view: the sum accumulates in place
     for buf in rest:
         total += buf.numpy()
