@@ -25,6 +25,7 @@ from pathlib import Path
 import fieldscope as fs
 from fieldscope.datasets import sheet
 from fieldscope.render.integrators.psea_plan import EXACT_BAND_BYTES, SLICE_BYTES
+from fieldscope.render.renderers.psea import PseaOptions
 
 ROOT = Path(__file__).resolve().parents[1]
 Z0 = ROOT.parent / "shared" / "data" / "darkmatter" / "arepo_dm_L50n32_snap_007.hdf5"
@@ -67,7 +68,7 @@ def bench(field, size: int, runs: int, device: str, opaque: bool = False) -> dic
             "events_per_pixel": exact.extra["events"] / pixels,
         }
     }
-    default_slices = base.render.voxel_slices
+    default_slices = PseaOptions().voxel_slices
     for k, slices in [(k, default_slices) for k in KS] + [(16, n) for n in SLICES if n != default_slices]:
         r, s, runs_s = timed(renderer="psea", k=k, voxel_slices=slices)
         rows[f"psea k={k} N={slices}"] = {

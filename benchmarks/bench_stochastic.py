@@ -76,7 +76,7 @@ def main() -> None:
         rows[preset] = dict(
             seconds=seconds,
             rmse=rmse(res.rgb8(), reference),
-            p=(res.scene.render.p_min, res.scene.render.p_max),
+            p=(res.scene.render.renderer.p_min, res.scene.render.renderer.p_max),
             evaluations=res.extra["kernel_evaluations"] / exact.extra["kernel_evaluations"],
             image=res.rgb8(),
         )

@@ -21,6 +21,7 @@ from pathlib import Path
 
 import fieldscope as fs
 from fieldscope.datasets import voronoi_cloud
+from fieldscope.render import renderers
 from fieldscope.resample.voronoi_grid import resample
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -40,7 +41,9 @@ def bench(cells, size: int, runs: int, grid: int, device: str) -> dict:
 
     def frame(name, transfer):
         scene = base.model_copy(
-            update=dict(transfer=transfer, render=base.render.model_copy(update=dict(renderer=name)))
+            update=dict(
+                transfer=transfer, render=base.render.model_copy(update=dict(renderer=renderers.get(name).options()))
+            )
         )
         return fs.render(scene, field=cells, device=device)
 

@@ -26,6 +26,7 @@ def main(argv=None) -> dict:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("file", nargs="?", default=str(DEFAULT))
     p.add_argument("--size", type=int, default=384)
+    p.add_argument("--device", default="auto", help="auto (default: cuda:0 if present), cpu or cuda:N")
     p.add_argument("-o", "--output", default=str(ROOT / "docs" / "gallery" / "dm_caustics.png"))
     a = p.parse_args(argv)
 
@@ -38,7 +39,7 @@ def main(argv=None) -> dict:
             transfer=transfer,
             render=fs.RenderSettings(mode=mode, renderer="psea", width=a.size, height=a.size),
         )
-        return fs.render(scene, field=sheet.select(field), device="auto")
+        return fs.render(scene, field=sheet.select(field), device=a.device)
 
     # Opaque enough that the nearest caustics hide the ones behind: opacity rises over the upper half of the
     # log density axis, one unit of optical depth per 1/100 of the box.

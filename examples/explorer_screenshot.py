@@ -46,6 +46,7 @@ def main(argv=None) -> Path:
     p.add_argument("--bump", type=float, metavar="S", help="add a Gaussian opacity bump at s")
     p.add_argument("--viewport", default="1280x760", help="browser window WxH (default 1280x760)")
     p.add_argument("--timeout", type=float, default=300.0, help="seconds to wait for convergence")
+    p.add_argument("--device", default="auto", help="auto (default: cuda:0 if present), cpu or cuda:N")
     p.add_argument("-o", "--output", default="explorer.png")
     a = p.parse_args(argv)
 
@@ -54,7 +55,7 @@ def main(argv=None) -> Path:
         scene, root = Scene(data=DataSource(path=str(path), part=a.part, field=a.field)), path.parent
     else:
         scene, root = Scene(data=DataSource(demo=a.demo, part=a.part, field=a.field)), Path.cwd()
-    url, server = start_server(scene, root)
+    url, server = start_server(scene, root, a.device)
     width, height = (int(v) for v in a.viewport.split("x"))
     try:
         with sync_playwright() as pw:

@@ -17,6 +17,7 @@ CT = ROOT.parent / "shared" / "data" / "grid" / "vis_male_128x256x256_uint8.raw"
 def main(argv=None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--size", type=int, default=256)
+    ap.add_argument("--device", default="auto", help="auto (default: cuda:0 if present), cpu or cuda:N")
     ap.add_argument("--out", type=Path, default=ROOT / "out" / "quickstart")
     a = ap.parse_args(argv)
 
@@ -27,12 +28,12 @@ def main(argv=None) -> dict:
         camera=fs.Camera(up="-z", azimuth=90, elevation=10),
         render=fs.RenderSettings(width=a.size, height=a.size),
     )
-    exact = fs.render(
-        scene.model_copy(update=dict(render=scene.render.model_copy(update=dict(preset="exact")))), field=head
-    )
-    fast = fs.render(
-        scene.model_copy(update=dict(render=scene.render.model_copy(update=dict(preset="fast")))), field=head
-    )
+
+    def at(preset: str) -> fs.Scene:
+        return scene.model_copy(update=dict(render=scene.render.model_copy(update=dict(preset=preset))))
+
+    exact = fs.render(at("exact"), field=head, device=a.device)
+    fast = fs.render(at("fast"), field=head, device=a.device)
     exact.save(a.out / "head_exact.png")
     fast.save(a.out / "head_fast.png")
     metrics = fs.compare(fast.rgb8(), exact.rgb8())

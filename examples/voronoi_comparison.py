@@ -17,6 +17,7 @@ from pathlib import Path
 from PIL import Image, ImageDraw
 
 import fieldscope as fs
+from fieldscope.render import renderers
 
 ROOT = Path(__file__).resolve().parents[1]
 DEFAULT = ROOT.parent / "shared" / "data" / "voronoi" / "arepo_auriga_cosmo.hdf5"
@@ -29,6 +30,7 @@ def main(argv=None) -> dict:
     p.add_argument("--field", default="density")
     p.add_argument("--mode", default="projection", choices=["projection", "dvr", "mip"])
     p.add_argument("--size", type=int, default=256)
+    p.add_argument("--device", default="auto", help="auto (default: cuda:0 if present), cpu or cuda:N")
     p.add_argument("-o", "--output", default=str(ROOT / "docs" / "gallery" / "voronoi_comparison.png"))
     a = p.parse_args(argv)
 
@@ -41,9 +43,11 @@ def main(argv=None) -> dict:
 
     def draw(name: str, transfer: fs.TransferFunction):
         scene = base.model_copy(
-            update=dict(transfer=transfer, render=base.render.model_copy(update=dict(renderer=name)))
+            update=dict(
+                transfer=transfer, render=base.render.model_copy(update=dict(renderer=renderers.get(name).options()))
+            )
         )
-        return fs.render(scene, field=cells, device="auto")
+        return fs.render(scene, field=cells, device=a.device)
 
     walk = draw("voronoi-walk", base.transfer)
     results = {name: walk if name == "voronoi-walk" else draw(name, walk.scene.transfer) for name in RENDERERS}

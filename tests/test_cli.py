@@ -162,7 +162,7 @@ def test_info_and_compare(tmp_path, capsys):
         (["render", "--vmin", "5", "--vmax", "1"], "vmin (5) must be below vmax (1)"),
         (["render", "--device", "cuda:7"], "device 'cuda:7' is not available"),
         (["render", "--opacity", "0:0,1"], "--opacity: each point needs 2 numbers"),
-        (["render", "--demo", "bubble", "--renderer", "stochastic", "--pmin", "2"], "render.p_min"),
+        (["render", "--demo", "bubble", "--renderer", "stochastic", "--pmin", "2"], "render.renderer.p_min"),
         (
             ["render", "--demo", "bubble", "--renderer", "stochastic", "--pmin", "0.5", "--pmax", "0.1"],
             "p_min (0.5) must not exceed p_max (0.1)",
@@ -281,9 +281,11 @@ def test_stochastic_bubble_presets_and_their_session(tmp_path, capsys):
     assert run(capsys, "render", "--session", str(tmp_path / "fast.png"), "-o", str(again))[0] == 0
     np.testing.assert_array_equal(np.asarray(Image.open(again)), images["fast"])
     scene = Scene.load(tmp_path / "fast.png")
-    assert len(scene.phases) == 2 and scene.render.p_min == 0.0005
+    assert len(scene.phases) == 2 and scene.render.renderer.p_min == 0.0005
     code, _, _ = run(capsys, "render", "--session", str(tmp_path / "fast.png"), "--preset", "quality", "-o", str(again))
-    assert code == 0 and Scene.load(again).render.p_max == 1.0  # a new preset's probabilities, not the session's
+    assert (
+        code == 0 and Scene.load(again).render.renderer.p_max == 1.0
+    )  # a new preset's probabilities, not the session's
 
 
 # ---------------------------------------------------------------------------------------------- hardening (issue 14)

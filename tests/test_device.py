@@ -30,6 +30,23 @@ def test_every_kernel_module_compiles_for_cuda_hopper(tmp_path):
     assert all(p.exists() and p.stat().st_size > 1000 for p in cubins)
 
 
+def test_the_kernel_modules_are_found_by_walking_the_package():
+    """No hand-kept list: every module whose source defines a kernel factory is imported, so its kernels
+    are compiled ahead of time too."""
+    from pathlib import Path
+
+    import fieldscope
+
+    root = Path(fieldscope.__file__).parent
+    defining = {
+        "fieldscope." + ".".join(p.relative_to(root).with_suffix("").parts)
+        for p in root.rglob("*.py")
+        if "@kernel_factory(" in p.read_text()
+    }
+    assert len(defining) >= 8
+    assert defining <= set(devices.kernel_modules())
+
+
 @wp.kernel
 def _mark(offset: int, out: wp.array(dtype=wp.int32)):
     out[offset + wp.tid()] = 1

@@ -99,3 +99,10 @@ def test_dm_caustics(tmp_path):
     streams = out["panels"]["streams along the line (mean)"].raw
     depth = streams[streams > 0]
     assert depth.max() > 3 * np.median(depth)  # multi-stream haloes stand out of the single-stream voids
+
+
+@pytest.mark.parametrize("name", sorted(p.stem for p in (ROOT / "examples").glob("*.py")))
+def test_every_example_takes_a_device(name, capsys):
+    with pytest.raises(SystemExit) as done:
+        load_example(name).main(["--help"])
+    assert done.value.code == 0 and "--device" in capsys.readouterr().out

@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 from pydantic import ValidationError
 
+from . import cli_renderers
 from .errors import FieldscopeError, InvalidParameterError
 from .models import one_line
 
@@ -98,48 +99,7 @@ def _render_parser(sub) -> None:
         "a ray misses the data, for every field kind; SPH attributes other than density and mass: their "
         "mass-weighted mean, NaN where no mass), slice (the value on a plane; NaN off the data)",
     )
-    how.add_argument(
-        "--renderer",
-        help="grid_march, exact (SPH), stochastic (SPH, Piochowiak et al. 2020: sums a random subset of the "
-        "particles at each step; --preset sets how many), resampled (SPH → grid, then the grid renderer), "
-        "voronoi-walk (Voronoi cells, e.g. Arepo gas: exact walk through the faces; the default for cells), "
-        "voronoi-nearest / voronoi-linear (ray marching the nearest-cell or Arepo-style linear reconstruction), "
-        "sph-proxy (cells as SPH particles, yt's convention), psea (dark matter as a phase-space sheet, Kaehler "
-        "2018: a k-buffer of the nearest tetrahedron events per pixel plus log-depth slices; reads the dm "
-        "particles), psea-exact (every event sorted: the slow reference), projection; default: the best for the "
-        "field and mode",
-    )
-    how.add_argument("--k", type=int, metavar="K", help="psea: events kept per pixel in the k-buffer (default 16)")
-    how.add_argument(
-        "--voxel-slices",
-        type=int,
-        metavar="N",
-        help="psea: logarithmic depth slices carrying the events beyond the k-buffer (default 256; memory "
-        "12 bytes per pixel and slice)",
-    )
-    how.add_argument(
-        "--lod",
-        choices=["on", "off"],
-        help="psea: draw blocks whose cubes are under a pixel from a coarser Lagrangian grid (default on; "
-        "mass is kept, sub-pixel multi-stream detail is not)",
-    )
-    how.add_argument(
-        "--pmin",
-        type=float,
-        metavar="P",
-        help="stochastic: lowest sampling probability, where the data is simple or hidden (default: preset)",
-    )
-    how.add_argument(
-        "--pmax",
-        type=float,
-        metavar="P",
-        help="stochastic: highest sampling probability, at interfaces in plain view (default: preset)",
-    )
-    how.add_argument(
-        "--sampling",
-        choices=["importance", "uniform"],
-        help="stochastic: importance (p from visibility and data entropy, default) or uniform (p = pmax)",
-    )
+    cli_renderers.add_arguments(how)
     how.add_argument(
         "--single-phase",
         action="store_true",
@@ -153,12 +113,6 @@ def _render_parser(sub) -> None:
         "--renderer stochastic, whose normalised estimate is near-exact where the data are near constant)",
     )
     norm.add_argument("--no-normalise", action="store_true", help="SPH: plain SPH sums, never normalised")
-    how.add_argument(
-        "--resample-grid",
-        type=int,
-        metavar="N",
-        help="voxels along the longest side for --renderer resampled (default 256)",
-    )
     how.add_argument(
         "--preset",
         choices=["exact", "quality", "fast"],
@@ -174,7 +128,6 @@ def _render_parser(sub) -> None:
         help="ray-marching step in field length units (default: preset); refused when a ray across the data "
         "would take more than 10^6 steps",
     )
-    how.add_argument("--no-skip-empty", action="store_true", help="disable empty-space skipping")
     how.add_argument("--slice-axis", choices=["x", "y", "z"], help="slice normal (mode slice, default z)")
     how.add_argument("--slice-position", type=float, help="slice plane coordinate (default: the centre)")
     how.add_argument(
@@ -275,7 +228,6 @@ def _scene_from_args(a):
         k: v
         for k, v in dict(
             mode=a.mode,
-            renderer=a.renderer,
             preset=a.preset,
             interpolation=a.interpolation,
             step=a.step,
@@ -285,13 +237,6 @@ def _scene_from_args(a):
             seed=a.seed,
             width=a.width,
             height=a.height,
-            resample_grid=a.resample_grid,
-            p_min=a.pmin,
-            p_max=a.pmax,
-            sampling=a.sampling,
-            k=a.k,
-            voxel_slices=a.voxel_slices,
-            lod=None if a.lod is None else a.lod == "on",
         ).items()
         if v is not None
     }
@@ -299,15 +244,11 @@ def _scene_from_args(a):
         r["multiphase"] = False
     if a.normalise or a.no_normalise:
         r["normalise"] = bool(a.normalise)
-    if a.no_skip_empty:
-        r["skip_empty"] = False
     if a.background:
         r["background"] = tuple(_numbers(a.background, 3, "--background"))
     if a.preset is not None or a.mode is not None:
         r.setdefault("step", None)
-    if a.preset is not None or a.renderer is not None:
-        r.setdefault("p_min", None)
-        r.setdefault("p_max", None)
+    r["renderer"] = cli_renderers.renderer_spec(a, scene.render.renderer, a.preset is not None)
     c = {
         k: v
         for k, v in dict(
@@ -596,6 +537,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     i.add_argument("file", help="data file (or file.h5 to list its datasets)")
     i.add_argument("--json", action="store_true", help="print one JSON object")
+    rl = sub.add_parser(
+        "renderers",
+        help="list the renderers: the field kinds and modes each draws, its options",
+        description="List the renderers, the field kinds and image modes each draws (and the kinds it draws "
+        "once converted), and their options with defaults.",
+    )
+    rl.add_argument("--json", action="store_true", help="print one JSON list")
     c = sub.add_parser(
         "compare",
         help="RMSE, PSNR and SSIM between two images",
@@ -655,6 +603,7 @@ def main(argv=None) -> int:
         "compare": cmd_compare,
         "resample": cmd_resample,
         "explore": cmd_explore,
+        "renderers": cli_renderers.cmd_renderers,
     }[args.command]
     try:
         if args.command == "explore":  # the server handles its own signals

@@ -22,6 +22,7 @@ import functools
 import importlib
 import itertools
 import os
+import pkgutil
 import sys
 import tempfile
 import threading
@@ -39,21 +40,10 @@ _init_lock = threading.Lock()
 _initialised = False
 _pool: ThreadPoolExecutor | None = None
 
-#: Modules that define kernel factories; imported by :func:`all_kernels`.
-KERNEL_MODULES = (
-    "fieldscope.render.integrators.grid_march",
-    "fieldscope.render.integrators.projection",
-    "fieldscope.render.integrators.psea",
-    "fieldscope.render.integrators.sph_march",
-    "fieldscope.render.integrators.sph_stochastic",
-    "fieldscope.render.integrators.sph_projection",
-    "fieldscope.render.integrators.voronoi_march",
-    "fieldscope.resample.points",
-    "fieldscope.resample.sph_grid",
-    "fieldscope.resample.voronoi_grid",
-    "fieldscope.sph.importance",
-    "fieldscope.sph.pyramid",
-)
+#: Subpackages that hold no kernels and need more than the core install (the explorer's web stack):
+#: :func:`kernel_modules` does not import them.
+NO_KERNELS = ("fieldscope.app",)
+
 
 #: Warp module options of every fieldscope kernel: forward-only (no adjoints to compile) and -O3 on
 #: the CPU (Warp's CPU default is -O2; CUDA builds use -O3 already).
@@ -488,10 +478,23 @@ def product(*choices: Iterable) -> Callable[[], list[tuple]]:
     return lambda: list(itertools.product(*choices))
 
 
+def kernel_modules() -> list[str]:
+    """Every module of the package (but :data:`NO_KERNELS`), imported: a kernel factory anywhere in it is
+    registered, with no list of modules to keep."""
+    import fieldscope
+
+    names = []
+    for info in pkgutil.walk_packages(fieldscope.__path__, "fieldscope."):
+        if info.name.startswith(NO_KERNELS) or info.name.rsplit(".", 1)[-1].startswith("_"):
+            continue
+        importlib.import_module(info.name)
+        names.append(info.name)
+    return names
+
+
 def all_kernels() -> list[wp.Kernel]:
     """Every kernel every factory can make (one per variant)."""
-    for name in KERNEL_MODULES:
-        importlib.import_module(name)
+    kernel_modules()
     kernels = []
     for factory, variants in _FACTORIES:
         for args in variants():

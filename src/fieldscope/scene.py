@@ -13,10 +13,11 @@ from pathlib import Path
 from typing import Annotated, Literal
 
 import numpy as np
-from pydantic import Field, ValidationError
+from pydantic import Field, ValidationError, model_validator
 
 from .errors import DataError, InvalidParameterError
 from .models import Model, one_line
+from .render import renderers
 from .render.camera import Camera
 from .render.transfer import TransferFunction
 
@@ -31,12 +32,6 @@ Unit = Annotated[float, Field(ge=0.0, le=1.0)]
 #: Step multipliers of the presets, relative to the field's default step.
 PRESET_STEP = {"exact": 0.5, "quality": 1.0, "fast": 2.0}
 
-#: (p_min, p_max) of the stochastic SPH renderer's presets (its step stays the quality step, so presets
-#: trade noise for time against the same exact image). Measured on the 1 M-particle bubble at 512², CPU
-#: (benchmarks/bench_stochastic.py, README): fast 12.5× faster than no sampling at RMSE 2.0 on the 0–255
-#: scale, quality 4.2× at RMSE 0.7; at equal time 0.46× and 0.48× the RMSE of uniform subsampling.
-STOCHASTIC_PRESETS = {"exact": (1.0, 1.0), "quality": (0.0005, 1.0), "fast": (0.0005, 0.06)}
-
 
 class DataSource(Model):
     """Where the field comes from: a file (``path``) or a built-in demo (``demo``)."""
@@ -50,41 +45,80 @@ class DataSource(Model):
     options: dict = Field(default_factory=dict)
 
 
+#: Render settings that older sessions kept flat and now belong to one renderer's options:
+#: old key -> (its default then, the option's name now).
+LEGACY_OPTIONS = {
+    "sampling": ("importance", "sampling"),
+    "p_min": (None, "p_min"),
+    "p_max": (None, "p_max"),
+    "skip_empty": (True, "skip_empty"),
+    "resample_grid": (256, "grid"),
+    "k": (16, "k"),
+    "voxel_slices": (256, "voxel_slices"),
+    "lod": (True, "lod"),
+    "cull": (True, "cull"),
+}
+
+
 class RenderSettings(Model):
-    """How to render: mode, renderer, image size, sampling."""
+    """How to render: the mode, the renderer and its options, the image size, the sampling.
+
+    ``renderer`` holds the chosen renderer's own options, tagged by name (``{"name": "psea", "k": 16}``;
+    :mod:`fieldscope.render.renderers`); ``None`` draws with the default renderer for the field's kind and
+    the mode. A renderer may be given by name alone (``renderer="stochastic"``), and the options older
+    sessions kept here flat (``k``, ``p_min``, ``resample_grid``, ...) are moved into it.
+    """
 
     where = "render"
 
     mode: Literal["dvr", "mip", "projection", "slice"] = "dvr"
-    renderer: str | None = None
+    renderer: renderers.options_type() | None = None
     preset: Literal["exact", "quality", "fast"] = "quality"
     interpolation: Literal["nearest", "trilinear"] = "trilinear"
     width: int = Field(512, gt=0)
     height: int = Field(512, gt=0)
     frames: int = Field(1, ge=1, le=MAX_FRAMES)
     seed: int = 0
-    # Stochastic SPH (renderer "stochastic"): sampling probabilities p_min ≤ p ≤ p_max (None = preset's,
-    # STOCHASTIC_PRESETS); "uniform" draws with p = p_max everywhere (the paper's equal-time baseline).
-    sampling: Literal["importance", "uniform"] = "importance"
-    p_min: float | None = Field(None, gt=0, le=1)
-    p_max: float | None = Field(None, gt=0, le=1)
     # SPH DVR: draw each phase with its own transfer function (Scene.phases) when the data has phases;
     # Shepard-normalised interpolation A = Σ a_j W / Σ (m_j/ρ_j) W (None = on for multi-phase images).
     multiphase: bool = True
     normalise: bool | None = None
     step: float | None = Field(None, gt=0)
-    skip_empty: bool = True
-    resample_grid: int = Field(256, ge=8, le=4096)
     min_transmittance: float = Field(1e-4, ge=0, lt=1)
-    # Phase-space sheets (renderer "psea", Kaehler 2018): events kept per pixel, log-depth slices for the
-    # rest, coarser Lagrangian grids for blocks whose cubes are under a pixel, per-tile block culling.
-    k: int = Field(16, ge=1, le=1024)
-    voxel_slices: int = Field(256, ge=1, le=4096)
-    lod: bool = True
-    cull: bool = True
     slice_axis: Literal["x", "y", "z"] = "z"
     slice_position: float | None = None
     background: tuple[Unit, Unit, Unit] = (0.0, 0.0, 0.0)
+
+    @model_validator(mode="before")
+    @classmethod
+    def _renderer_options(cls, data):
+        if not isinstance(data, dict):
+            return data
+        spec = data.get("renderer")
+        flat = {k: data[k] for k in LEGACY_OPTIONS if k in data}
+        if not flat and not isinstance(spec, str):
+            return data
+        data = {k: v for k, v in data.items() if k not in LEGACY_OPTIONS}
+        if isinstance(spec, str):
+            spec = {"name": spec}
+        moved = {LEGACY_OPTIONS[k][1]: v for k, v in flat.items() if v is not None and v != LEGACY_OPTIONS[k][0]}
+        if spec is None and moved:  # options without a renderer: the first renderer that has them all
+            owner = next(
+                (n for n in renderers.names() if moved.keys() <= renderers.get(n).options.model_fields.keys()), None
+            )
+            if owner is None:
+                raise ValueError(f"{', '.join(sorted(flat))} are not the options of one renderer")
+            spec = {"name": owner}
+        if isinstance(spec, dict) and isinstance(spec.get("name"), str):
+            options = renderers.get(spec["name"]).options.model_fields  # an unknown name: one line naming the others
+            spec = {**{k: v for k, v in moved.items() if k in options}, **spec}
+        data["renderer"] = spec
+        return data
+
+    @property
+    def renderer_name(self) -> str | None:
+        """The chosen renderer's name (``None``: the default for the field and mode)."""
+        return None if self.renderer is None else self.renderer.name
 
 
 class Scene(Model):
@@ -168,9 +202,12 @@ class Scene(Model):
         return scene
 
     # ------------------------------------------------------------------ defaults from the data
-    def resolved(self, field) -> Scene:
-        """A copy with every ``None`` default filled in from ``field``."""
+    def resolved(self, field, renderer=None) -> Scene:
+        """A copy with every ``None`` default filled in from ``field`` (the field ``renderer`` draws: its
+        :class:`~fieldscope.render.renderers.Renderer`, by default the scene's or the default one)."""
         r = self.render
+        if renderer is None:
+            renderer = renderers.get(r.renderer.name) if r.renderer else renderers.default_for(field.kind, r.mode)
         cam = self.camera
         mode = r.mode
         updates = {}
@@ -183,21 +220,16 @@ class Scene(Model):
             updates["elevation"] = float(view[1])
         cam = cam.model_copy(update=updates).framed(field.view_bounds(), r.width / r.height)
         render_updates = {}
-        stochastic = r.renderer == "stochastic"
+        options = r.renderer or renderer.options()
         if r.step is None:
-            render_updates["step"] = field.default_step() * PRESET_STEP["quality" if stochastic else r.preset]
-        if stochastic:
-            p_min, p_max = STOCHASTIC_PRESETS[r.preset]
-            p_max = p_max if r.p_max is None else r.p_max
-            p_min = min(p_min, p_max) if r.p_min is None else r.p_min
-            if p_min > p_max:
-                raise InvalidParameterError(f"p_min ({p_min:g}) must not exceed p_max ({p_max:g})")
-            render_updates.update(p_min=p_min, p_max=p_max)
+            render_updates["step"] = field.default_step() * PRESET_STEP[options.step_preset(r.preset)]
+        if r.renderer is not None:
+            render_updates["renderer"] = r.renderer.resolved(self, field)
         if mode == "slice" and r.slice_position is None:
             a = "xyz".index(r.slice_axis)
             render_updates["slice_position"] = float(np.mean(field.bounds[:, a]))
         tf = self.transfer.resolved(field)
-        phases = self._resolved_phases(field, tf)
+        phases = self._resolved_phases(field, tf, renderer)
         if r.normalise is None:
             # Phases meeting at an interface are shares of one normalised interpolant (they add up to the
             # mixture, and a subsampled estimate of a near-constant field stays near-exact).
@@ -206,13 +238,13 @@ class Scene(Model):
             update=dict(camera=cam, transfer=tf, phases=phases, render=r.model_copy(update=render_updates))
         )
 
-    def _resolved_phases(self, field, tf) -> list[TransferFunction]:
+    def _resolved_phases(self, field, tf, renderer) -> list[TransferFunction]:
         """Per-phase transfer functions (resolved), or ``[]`` when the image uses the one ``transfer``."""
         from .sph.importance import MAX_PHASES
 
         r = self.render
         ids = field.phase_ids() if field.kind == "sph" else [0]
-        if not (r.multiphase and r.mode == "dvr" and len(ids) > 1 and r.renderer in (None, "exact", "stochastic")):
+        if not (r.multiphase and r.mode == "dvr" and len(ids) > 1 and renderer.phases):
             return []
         if len(ids) > MAX_PHASES:
             raise InvalidParameterError(

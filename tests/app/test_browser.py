@@ -153,6 +153,21 @@ def test_orbit_by_mouse_drag_changes_the_camera(page):
     assert float(page.input_value("#cam-azimuth")) == pytest.approx(moved["camera"]["azimuth"], abs=0.01)
 
 
+def test_renderer_options_are_controls_generated_from_the_registry(page):
+    """The grid renderer's one option (empty-space skipping) is a control; changing it names the renderer and
+    its option in the session, and the image stays the same (skipping never changes it)."""
+    header = converged(page)
+    before = pixels(page)
+    assert page.input_value("#renderer") == "auto"
+    assert page.input_value("#renderer-option-skip_empty") == "on"  # auto: the drawing renderer's defaults
+    page.select_option("#renderer-option-skip_empty", "off")
+    wait_for(page, "window.fieldscope.scene.render.renderer.skip_empty === false")
+    after = converged(page, header["id"])
+    assert page.input_value("#renderer") == "grid_march"
+    assert page.evaluate("window.fieldscope.scene.render.renderer") == {"name": "grid_march", "skip_empty": False}
+    assert np.abs(pixels(page) - before).max() <= 1 and after["renderer"] == "grid_march"
+
+
 def test_saved_session_reloads_to_the_same_image(page, tmp_path):
     page.fill("#cam-azimuth", "30")
     page.dispatch_event("#cam-azimuth", "change")

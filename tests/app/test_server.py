@@ -312,7 +312,7 @@ def test_particle_dvr_previews_stochastically_then_converges_to_the_exact_image(
     assert preview["renderer"] == "stochastic" and preview["frames"] == 1 and not preview["converged"]
     final, png = viewer.next_frame()
     assert final["renderer"] == "stochastic" and final["frames"] == final["target"] == 2 and final["converged"]
-    assert (viewer.resolved.render.preset, viewer.resolved.render.p_min) == ("exact", 1.0)  # every particle
+    assert (viewer.resolved.render.preset, viewer.resolved.render.renderer.p_min) == ("exact", 1.0)  # every particle
     assert viewer.next_frame() is None  # converged: nothing more to send
     exact = render(viewer.resolved, device="cpu").rgb8()
     np.testing.assert_array_equal(np.asarray(Image.open(io.BytesIO(png)).convert("RGB")), exact)
@@ -353,7 +353,7 @@ def test_the_explorer_opens_dark_matter_and_draws_its_phase_space_sheet(tmp_path
     assert viewer.next_frame() is None
     image = np.asarray(Image.open(io.BytesIO(png)).convert("RGB"))
     np.testing.assert_array_equal(image, render(viewer.resolved, device="cpu").rgb8())
-    assert image.max() > 100 and viewer.resolved.render.k == 8
+    assert image.max() > 100 and viewer.resolved.render.renderer.k == 8
 
 
 @pytest.mark.parametrize("interacting", [True, False])

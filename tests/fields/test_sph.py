@@ -10,6 +10,7 @@ import pytest
 import fieldscope as fs
 from fieldscope.errors import DataError
 from fieldscope.fields import SphField
+from fieldscope.render.renderers.resampled import ResampledOptions
 from fieldscope.resample.points import sample_points
 from fieldscope.sph import kernels as K
 from fieldscope.sph.cellgrid import level_of
@@ -139,7 +140,7 @@ def test_resampled_renderer_approaches_the_exact_one(device):
     coarse, fine = (
         fs.render(
             scene.model_copy(
-                update=dict(render=scene.render.model_copy(update=dict(renderer="resampled", resample_grid=n)))
+                update=dict(render=scene.render.model_copy(update=dict(renderer=ResampledOptions(grid=n))))
             ),
             field=field,
             device=device,

@@ -315,6 +315,6 @@ def test_physical_and_centre_through_the_cli(tmp_path, capsys):
     assert info["renderer"] == "voronoi-walk"  # Arepo gas draws as its cells by default
     assert fs.Scene.load(out).data.options == {"physical": True, "centre": [100.0, 200.0, 300.0]}
     assert main([*common, "--renderer", "sph-proxy"]) == 0  # yt's convention: the cells as SPH particles
-    assert json.loads(capsys.readouterr().out)["renderer"] == "exact"
+    assert json.loads(capsys.readouterr().out)["renderer"] == "sph-proxy"
     assert main([*common, "--centre", "1,2"]) == 2
     assert "--centre: expected 3 numbers" in capsys.readouterr().err

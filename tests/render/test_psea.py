@@ -182,7 +182,9 @@ def test_cli_renders_the_z0_box_with_psea_by_default_as_dvr(tmp_path, capsys):
     image = np.asarray(Image.open(out).convert("L")).astype(float)
     assert image.max() > 100 and (image > 10).mean() > 0.2
     scene_back = fs.Scene.load(out)
-    assert scene_back.render.k == 8 and scene_back.render.lod is False and scene_back.data.part == "dm"
+    assert (
+        scene_back.render.renderer.k == 8 and scene_back.render.renderer.lod is False and scene_back.data.part == "dm"
+    )
 
 
 def test_bad_psea_settings_are_one_line_errors(tmp_path, capsys):

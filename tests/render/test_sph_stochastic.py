@@ -36,7 +36,7 @@ def test_p_one_reproduces_the_exact_integrator(device):
     exact = fs.render(scene(), field=field, device=device)
     assert exact.renderer == "exact"
     one = fs.render(scene(renderer="stochastic", p_min=1.0, p_max=1.0), field=field, device=device)
-    assert one.scene.render.p_min == one.scene.render.p_max == 1.0
+    assert one.scene.render.renderer.p_min == one.scene.render.renderer.p_max == 1.0
     assert exact.raw[..., 3].max() > 0.2
     np.testing.assert_allclose(one.raw, exact.raw, atol=2e-6)  # the same sums, in another order
     preset = fs.render(scene(renderer="stochastic", preset="exact"), field=field, device=device)
@@ -140,7 +140,7 @@ def test_bubble_renders_two_phases_by_default(device):
     result = fs.render(small_bubble(), device=device)
     r = result.scene.render
     assert [p.vmax for p in result.scene.phases] == [1.0, 0.01]  # the demo's liquid and gas
-    assert r.normalise is True and (r.p_min, r.p_max) == (0.0005, 0.06)
+    assert r.normalise is True and (r.renderer.p_min, r.renderer.p_max) == (0.0005, 0.06)
     assert result.extra["importance_seconds"] >= 0 and result.extra["kernel_evaluations"] > 0
     rgb = result.rgb8()
     centre = rgb[18:22, 18:22].reshape(-1, 3).mean(axis=0)

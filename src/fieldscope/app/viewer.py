@@ -37,10 +37,14 @@ from PIL import Image
 
 from ..device import Cancelled, resolve, set_render_device
 from ..errors import DataError, InvalidParameterError
+from ..fields import convert
 from ..io import split_dataset_path
 from ..models import one_line
+from ..render import renderers
 from ..render.film import png_bytes, rgba_to_rgb8
-from ..render.renderer import RENDERERS, load_field, render
+from ..render.renderer import default_renderer, load_field, render
+from ..render.renderers.base import option_controls
+from ..render.renderers.stochastic import StochasticOptions
 from ..scene import DataSource, Scene
 from .protocol import MAX_FRAMES, MAX_SIDE, InteractionEvent
 
@@ -215,14 +219,19 @@ class Viewer:
     def update_render(self, changes: dict) -> None:
         settings = _validated(self.scene.render, changes, "render")
         _check_limits(self.scene.model_copy(update=dict(render=settings)))
-        if settings.renderer is not None and settings.renderer not in self._renderers(settings.mode):
+        name = settings.renderer_name
+        if name is not None and name not in self._renderers(settings.mode):
             if "renderer" in changes:
                 raise InvalidParameterError(
-                    f"renderer '{settings.renderer}' cannot draw '{settings.mode}' images of {self.field.kind} fields "
+                    f"renderer '{name}' cannot draw '{settings.mode}' images of {self.field.kind} fields "
                     f"(available: {', '.join(self._renderers(settings.mode))})"
                 )
             settings = settings.model_copy(update=dict(renderer=None))  # a new mode: its default renderer
-        reset = {k: None for k in ("step", "p_min", "p_max") if k not in changes}
+        reset = {} if "step" in changes else {"step": None}
+        if settings.renderer is not None:  # options the preset sets follow a new preset unless given
+            given = changes.get("renderer") if isinstance(changes.get("renderer"), dict) else {}
+            preset = {k: None for k in settings.renderer.preset_fields if k not in given}
+            reset["renderer"] = settings.renderer.model_copy(update=preset)
         updates = dict(render=settings.model_copy(update=reset))
         if "mode" in changes and changes["mode"] != self.scene.render.mode:
             # Each mode has its own default projection (perspective DVR, orthographic integrals).
@@ -318,6 +327,8 @@ class Viewer:
             selected=self.field.name,
             parts=parts,
             renderers=self._renderers(sc.render.mode),
+            default_renderer=default_renderer(self.field, sc.render.mode).name,
+            renderer_options={n: option_controls(renderers.get(n).options) for n in self._renderers(sc.render.mode)},
             scene=json.loads(self.public(sc).to_json()),
             histogram=self._histogram(sc.transfer),
             phase_histograms=[self._histogram(tf, phase=k) for k, tf in enumerate(sc.phases)],
@@ -325,8 +336,9 @@ class Viewer:
         )
 
     def _renderers(self, mode: str) -> list[str]:
-        """Renderers that can draw ``mode`` images of this field."""
-        return [name for name, (kinds, modes) in RENDERERS.items() if self.field.kind in kinds and mode in modes]
+        """Renderers that can draw ``mode`` images of this field (as it is, or converted)."""
+        kinds = {self.field.kind, *convert.targets(self.field.kind)}
+        return [n for n in renderers.names() if mode in renderers.get(n).modes and kinds & set(renderers.get(n).kinds)]
 
     def _histogram(self, tf, phase: int | None = None) -> dict:
         values = self.field.sample_values()
@@ -351,7 +363,7 @@ class Viewer:
         r = self.scene.render
         if self._preview_then_exact():
             return 2
-        sheet = self.field.kind == "sheet" or (r.renderer or "").startswith("psea")
+        sheet = self.field.kind == "sheet" or (r.renderer_name or "").startswith("psea")
         return max(r.frames, PROGRESSIVE_FRAMES) if r.mode == "dvr" and not sheet else 1
 
     def _preview_then_exact(self) -> bool:
@@ -363,7 +375,7 @@ class Viewer:
         which sums the same kernels as the ``exact`` ray marcher in about half its time.
         """
         r = self.scene.render
-        exact = r.renderer in (None, "exact") or (r.renderer == "stochastic" and r.preset == "exact")
+        exact = r.renderer_name in (None, "exact") or (r.renderer_name == "stochastic" and r.preset == "exact")
         return self._particles() and r.mode == "dvr" and exact
 
     def _particles(self) -> bool:
@@ -395,9 +407,11 @@ class Viewer:
             w, h = max(1, int(self.width * scale)), max(1, int(self.height * scale))
             sc = self._base_scene(w, h)
             r = sc.render
-            fast = dict(preset="fast", step=None, p_min=None, p_max=None)
-            if self._particles() and r.mode == "dvr" and r.renderer in (None, "exact", "stochastic"):
-                fast["renderer"] = "stochastic"
+            fast = dict(preset="fast", step=None)
+            if r.renderer is not None and r.renderer.preset_fields:
+                fast["renderer"] = r.renderer.model_copy(update=dict.fromkeys(r.renderer.preset_fields))
+            if self._particles() and r.mode == "dvr" and r.renderer_name in (None, "exact", "stochastic"):
+                fast["renderer"] = _stochastic(r)
             sc = sc.model_copy(update=dict(render=r.model_copy(update=fast)))
             field = self.field
         t0 = time.perf_counter()
@@ -426,7 +440,7 @@ class Viewer:
             staged = self._preview_then_exact()
             preview = staged and self._frames == 0
             if staged:
-                stage = dict(renderer="stochastic", preset="fast" if preview else "exact", p_min=None, p_max=None)
+                stage = dict(renderer=_stochastic(r), preset="fast" if preview else "exact")
                 sc = sc.model_copy(update=dict(render=r.model_copy(update=stage)))
             first = 0 if staged else self._frames
             field = self.field
@@ -486,6 +500,12 @@ class Viewer:
         while not self.converged():
             self._progressive(self.version)
         return png_bytes(self._last, self.public(self.resolved).to_json(indent=None))
+
+
+def _stochastic(settings) -> StochasticOptions:
+    """The stochastic renderer's options for a preview of ``settings``: its probabilities from the preset."""
+    sampling = settings.renderer.sampling if settings.renderer_name == "stochastic" else "importance"
+    return StochasticOptions(sampling=sampling)
 
 
 def _validated(model, changes: dict, what: str):

@@ -381,7 +381,7 @@ class VoronoiField(Field):
         return len(self.positions) * 120
 
     def sampler_key(self, settings) -> tuple[str, str]:
-        return ("voronoi", "linear" if (settings.renderer or "").endswith("linear") else "nearest")
+        return ("voronoi", "linear" if (settings.renderer_name or "").endswith("linear") else "nearest")
 
     def device_data(self, device: str, linear: bool = False) -> VoronoiData:
         """The device struct of the selected field (uploaded once per field, device and reconstruction)."""

@@ -1,8 +1,7 @@
-"""The render pipeline: scene -> field -> resolved defaults -> integrator frames -> film -> image.
+"""The render pipeline: scene -> renderer -> field -> resolved defaults -> plan -> frames -> film -> image.
 
-Renderers are looked up in :data:`RENDERERS` by name; each names the field kinds and modes it serves,
-and :func:`default_renderer` picks one when the scene does not. All frames of a render accumulate on the
-device; the result carries the linear image, the 8-bit picture and the timing.
+Renderers are plugins (:mod:`fieldscope.render.renderers`); :func:`render` only chains them. All frames of a
+render accumulate on the device; the result carries the linear image, the 8-bit picture and the timing.
 """
 
 from __future__ import annotations
@@ -16,74 +15,24 @@ from dataclasses import field as dc_field
 from pathlib import Path
 
 import numpy as np
-import warp as wp
 from tqdm import tqdm
 
 from .. import device as devices
 from ..errors import InvalidParameterError
-from ..fields import SAMPLERS
+from ..fields import convert
 from ..scene import DataSource, Scene
+from . import renderers
 from .clip import Clip
 from .film import Film, check_memory, check_size, rgba_to_rgb8, to_uint8, write_png
-from .integrators.common import MarchParams, work_items
-from .integrators.grid_march import grid_dvr_kernel
-from .integrators.projection import scalar_kernel
-from .integrators.sph_march import sph_dvr_kernel
-from .integrators.sph_projection import project
-from .integrators.sph_stochastic import SAMPLING, StochasticParams, stochastic_dvr_kernel
-from .integrators.voronoi_march import voronoi_kernel
-from .transfer import phase_params
-
-#: name -> (field kinds, modes)
-RENDERERS = {
-    "grid_march": (("grid",), ("dvr",)),
-    "exact": (("sph",), ("dvr", "projection")),
-    "stochastic": (("sph",), ("dvr",)),
-    "resampled": (("sph",), ("dvr", "mip", "projection", "slice")),
-    # Voronoi cells (Arepo gas read as particles is tessellated on first use).
-    "voronoi-walk": (("voronoi", "sph"), ("dvr", "mip", "projection")),
-    "voronoi-nearest": (("voronoi", "sph"), ("dvr", "mip", "projection", "slice")),
-    "voronoi-linear": (("voronoi", "sph"), ("dvr", "mip", "projection", "slice")),
-    "projection": (tuple(sorted({k for k, _ in SAMPLERS})), ("mip", "projection", "slice")),
-    # yt's convention for Voronoi cells: SPH particles with H = 2 (3V / 4π)^(1/3), for comparison.
-    "sph-proxy": (("voronoi",), ("dvr", "mip", "projection", "slice")),
-    # Dark matter as a phase-space sheet (dm particles with IDs are tessellated on first use): Kaehler's
-    # k-buffer + log-depth slices, and the exact reference that sorts every event.
-    "psea": (("sheet", "sph"), ("dvr", "projection")),
-    "psea-exact": (("sheet", "sph"), ("dvr", "projection")),
-}
-
-#: Renderers a field kind prefers for a mode (before the first match in RENDERERS).
-PREFERRED = {("sph", "projection"): "exact"}
+from .integrators.common import work_items
+from .renderers import Plan, Renderer, Target
+from .renderers.base import march_params
 
 #: What a scalar image holds where a ray misses the data (every field kind, every renderer).
 MISS_CONVENTION = {"projection": 0.0, "mip": float("nan"), "slice": float("nan")}
 
-#: Renderers that walk each ray in steps of ``render.step`` (in the modes listed; SPH projections with
-#: ``exact`` integrate each particle's footprint instead, sheets and the Voronoi walk need no step).
-MARCHING = {
-    "grid_march": ("dvr",),
-    "exact": ("dvr",),
-    "stochastic": ("dvr",),
-    "resampled": ("dvr", "mip", "projection"),
-    "voronoi-nearest": ("dvr", "mip", "projection"),
-    "voronoi-linear": ("dvr", "mip", "projection"),
-    "projection": ("mip", "projection"),
-}
-
 #: Most steps one ray may take: 10⁶ steps resolve 10⁶ voxels along the ray, far past any data this renders.
 MAX_STEPS_PER_RAY = 1_000_000
-
-
-def default_renderer(kind: str, mode: str) -> str:
-    if (kind, mode) in PREFERRED:
-        return PREFERRED[(kind, mode)]
-    for name, (kinds, modes) in RENDERERS.items():
-        if kind in kinds and mode in modes:
-            return name
-    modes = sorted({m for kinds, ms in RENDERERS.values() if kind in kinds for m in ms})
-    hint = f" (use --mode {' or '.join(modes)})" if modes else ""
-    raise InvalidParameterError(f"no renderer draws '{mode}' images of {kind} fields yet{hint}")
 
 
 _FIELD_CACHE: dict[str, object] = {}
@@ -214,11 +163,11 @@ def _image_range(tf, image: np.ndarray, auto_lo: bool, auto_hi: bool):
     return tf.model_copy(update=dict(vmin=lo, vmax=hi))
 
 
-def check_steps(scene: Scene, field, name: str) -> None:
+def check_steps(scene: Scene, field, renderer: Renderer) -> None:
     """Refuse a step so small that a ray of this view through ``field`` would take more than
     :data:`MAX_STEPS_PER_RAY` steps (``--step 1e-7`` on a CT runs for hours), naming the count."""
     r = scene.render
-    if r.mode not in MARCHING.get(name, ()):
+    if r.mode not in renderer.marching:
         return
     longest = longest_chord(scene.camera, field.bounds, r.width / r.height)
     steps = longest / float(r.step)
@@ -246,25 +195,6 @@ def longest_chord(camera, bounds, aspect: float, samples: int = 9) -> float:
     return float(min(reach.max(), np.linalg.norm(extent)))
 
 
-def _march_params(scene: Scene, frame: int, jitter: bool = False, clip: Clip | None = None) -> MarchParams:
-    r = scene.render
-    mp = MarchParams()
-    mp.clip = 0 if clip is None else 1
-    mp.clip_lo = wp.vec3(*(clip.lo if clip else (-1e30,) * 3))
-    mp.clip_hi = wp.vec3(*(clip.hi if clip else (1e30,) * 3))
-    own = clip is None or clip.lattice_lo is None  # the data's own bounds anchor the lattice
-    mp.lattice_lo = wp.vec3(*((1.0, 0.0, 0.0) if own else clip.lattice_lo))
-    mp.lattice_hi = wp.vec3(*((0.0, 0.0, 0.0) if own else clip.lattice_hi))
-    mp.step = float(r.step)
-    mp.frame = frame
-    mp.seed = int(r.seed)
-    mp.jitter = 1 if r.frames > 1 or jitter else 0
-    mp.min_transmittance = float(r.min_transmittance)
-    mp.slice_axis = "xyz".index(r.slice_axis)
-    mp.slice_position = float(r.slice_position or 0.0)
-    return mp
-
-
 def render(
     scene: Scene | None = None,
     field=None,
@@ -276,6 +206,10 @@ def render(
     clip: Clip | None = None,
 ) -> RenderResult:
     """Render ``scene`` (its data loaded from ``scene.data`` unless ``field`` is given).
+
+    The pipeline: resolve the renderer (the scene's, or the default for the field's kind and mode), convert
+    the field to a kind it draws, fill in the scene's defaults from the field, let the renderer prepare its
+    plan, draw the frames, and finish the film.
 
     Parameters
     ----------
@@ -298,199 +232,92 @@ def render(
     clip
         Render only the part of each ray inside this box (:class:`~fieldscope.render.clip.Clip`), on the
         lattice of the whole: the images of adjacent boxes composite to the image of the whole.
+
+    Returns
+    -------
+    RenderResult
+        The resolved scene, the linear image, the 8-bit picture and the timing.
     """
     scene = Scene.checked(scene or Scene())  # whatever changed it since it was built meets the same rules
     dev = devices.resolve(device)
     devices.set_render_device(dev)  # what the field computes for itself runs there too
-    check_size(scene.render.width, scene.render.height, 4 if scene.render.mode == "dvr" else 1, dev)
+    r = scene.render
+    check_size(r.width, r.height, 4 if r.mode == "dvr" else 1, dev)
+    named = renderers.get(r.renderer.name) if r.renderer else None
     t_load = time.perf_counter()
-    chosen = scene.render.renderer or ""
-    if chosen.startswith("psea") and scene.data.path and scene.data.part is None and field is None:
-        scene = scene.model_copy(update=dict(data=scene.data.model_copy(update=dict(part="dm"))))  # sheets are DM
     if field is None:
+        scene = scene.model_copy(update=dict(data=_source(scene.data, named)))
         field = load_field(scene.data)
     load_seconds = time.perf_counter() - t_load
     check_memory(field.device_bytes(), dev, f"{field.kind} field '{field.name}'")
-    auto_range = (scene.transfer.vmin is None, scene.transfer.vmax is None)
-    if not chosen and getattr(field, "moving_mesh", False):
-        chosen = "voronoi-nearest" if scene.render.mode == "slice" else "voronoi-walk"  # Arepo gas: its cells
-    if chosen.startswith("voronoi-") and field.kind == "sph":
-        field = field.voronoi()  # Arepo gas read as particles: its cells (framed and ranged as cells)
-    elif chosen == "sph-proxy" and field.kind == "voronoi":
-        field = field.as_particles()
-    elif chosen.startswith("psea") and field.kind == "sph":
-        field = field.sheet()
-    scene = scene.resolved(field)
-    r = scene.render
-    name = r.renderer or default_renderer(field.kind, r.mode)
-    if name == "sph-proxy":
-        name = default_renderer("sph", r.mode)
-    if name not in RENDERERS:
-        raise InvalidParameterError(f"unknown renderer '{name}' (available: {', '.join(RENDERERS)})")
-    kinds, modes = RENDERERS[name]
-    if field.kind not in kinds or r.mode not in modes:
-        raise InvalidParameterError(f"renderer '{name}' cannot draw '{r.mode}' images of {field.kind} fields")
-    if name == "resampled":  # the grid's own refusal names the outliers, a truer reason than the step count
-        from ..resample.sph_grid import check_spread
-
-        check_spread(field, r.resample_grid)
-    check_steps(scene, field, name)
-
+    renderer = named or default_renderer(field, r.mode)
+    field = _drawn_field(field, renderer, r.mode)
+    scene = scene.resolved(field, renderer)
+    options = scene.render.renderer or renderer.options().resolved(scene, field)
+    if renderer.check is not None:
+        renderer.check(scene, field, options)
+    check_steps(scene, field, renderer)
     film = Film(r.width, r.height, 4 if r.mode == "dvr" else 1, dev)
-    cam = scene.camera.params(r.width, r.height)
-    if name == "resampled":
-        # Piochowiak et al.'s "volume resampling" baseline: exact kernel-volume resampling, then the grid.
-        field = _resampled(field, r.resample_grid, dev)
-
-    if field.kind == "sheet":
-        film, t0, c0, extra = _sheet_frame(scene, field, dev, film, name, progress, cancel, clip)
-        result = _finish(scene, field, dev, name, load_seconds, auto_range, film, t0, c0)
-        result.extra.update(extra)
-        return result
-    key = field.sampler_key(r)
-    evals = None  # per-pixel kernel evaluation counts, where the integrator counts them
-    preprocessing = {}  # seconds of per-field and per-render preparation, where an integrator reports them
-    if field.kind == "voronoi":
-        linear = name == "voronoi-linear"
-        cells = field.device_data(dev, linear)
-        if r.mode != "slice":
-            kernel = voronoi_kernel("walk" if name == "voronoi-walk" else "march", r.mode)
-            fixed = [cam, cells, scene.transfer.params(dev, step=r.step)]
-        else:
-            kernel = scalar_kernel("voronoi", "linear" if linear else "nearest", r.mode)
-            fixed = [cam, cells]
-    elif r.mode == "dvr":
-        if field.kind == "grid":
-            kernel = grid_dvr_kernel(r.interpolation, r.skip_empty)
-            data = field.device_data(dev, scene.transfer if r.skip_empty else None)
-            fixed = [cam, data, scene.transfer.params(dev, step=r.step)]
-        elif name == "stochastic" or scene.phases:
-            kernel = stochastic_dvr_kernel(key)
-            evals = wp.zeros(r.width * r.height, dtype=wp.int32, device=dev)
-            inputs, preprocessing = _stochastic_inputs(scene, field, dev, "none" if name == "exact" else r.sampling)
-            fixed = [cam, *inputs, evals]
-        else:
-            kernel = sph_dvr_kernel(key)
-            evals = wp.zeros(r.width * r.height, dtype=wp.int32, device=dev)
-            tf = scene.transfer.params(dev, step=r.step)
-            fixed = [cam, field.device_data(dev, shepard=bool(r.normalise)), tf, evals]
-    else:
-        kernel = scalar_kernel(*key, r.mode)
-        fixed = [cam, field.device_data(dev)]
-    if field.kind == "sph" and r.mode == "projection":
-        projected = _sph_projection(scene, field, dev, film, cancel, clip)
-        return _finish(scene, field, dev, name, load_seconds, auto_range, *projected)
-    devices.launch(kernel, 1, [*fixed, _march_params(scene, 0, clip=clip), film.accum], dev)  # compile + warm up
-    film.accum.zero_()
-    if evals is not None:
-        evals.zero_()
-
-    t0, c0 = time.perf_counter(), time.process_time()
-    frames = tqdm(range(r.frames), desc="rendering", unit="frame", disable=not progress or r.frames < 2, leave=False)
-    for frame in frames:
-        mp = _march_params(scene, first_frame + frame, jitter=first_frame > 0, clip=clip)
-        devices.launch(kernel, work_items(r.width, r.height), [*fixed, mp, film.accum], dev, tiled, cancel)
-        film.frames += 1
-    result = _finish(scene, field, dev, name, load_seconds, auto_range, film, t0, c0)
-    if evals is not None:
-        result.extra["kernel_evaluations"] = int(evals.numpy().sum(dtype=np.int64))
-    result.extra.update(preprocessing)
+    target = Target(dev, film, clip, cancel, progress)
+    plan = renderer.prepare(scene, field, options, target)
+    t0, c0 = _frames(scene, plan, target, tiled, first_frame)
+    auto_range = (scene.transfer.vmin is None, scene.transfer.vmax is None)
+    result = _finish(scene, plan.field or field, dev, renderer.name, load_seconds, auto_range, film, t0, c0)
+    result.extra.update(plan.extra)
+    if plan.finish is not None:
+        result.extra.update(plan.finish())
     return result
 
 
-def _stochastic_inputs(scene: Scene, field, dev: str, sampling: str):
-    """Inputs ``(cells, transfers, importance, typical, params)`` of the stochastic kernel and the preprocessing
-    seconds (cell tables, once per field; importance, per render)."""
-    from ..sph import importance
-
-    r = scene.render
-    # Rows of cells along the view's main axis: a piece of a ray then spans a few long rows.
-    axis = int(np.argmax(np.abs(scene.camera.frame()[3])))
-    table, table_seconds = field.cell_table(axis)
-    cells = field.cell_data(dev, multiphase=bool(scene.phases), shepard=bool(r.normalise), axis=axis)
-    transfers = scene.phases or [scene.transfer]
-    if sampling == "importance":
-        # Importance depends on the cells and the transfer functions only: a viewer orbiting with one
-        # transfer function reuses it from frame to frame.
-        key = (field.name, axis, dev, bool(scene.phases), [tf.model_dump_json() for tf in transfers])
-        last = field.__dict__.get("_importance")
-        if last is not None and last[0] == key:
-            imp, typical, imp_seconds = last[1], last[2], 0.0
-        else:
-            imp, typical, imp_seconds = importance.compute(table, cells, transfers, dev)
-            field._importance = (key, imp, typical)
-    else:  # uniform sampling (the paper's baseline) and the exact sum use no per-cell preprocessing
-        imp = wp.zeros(table.cell_count, dtype=wp.float32, device=dev)
-        typical, imp_seconds = wp.zeros(table.cell_count, dtype=wp.vec2, device=dev), 0.0
-    sp = StochasticParams()
-    sp.p_min = float(r.p_min or 1.0)
-    sp.p_max = float(r.p_max or 1.0)
-    sp.sampling = SAMPLING[sampling]
-    sp.rounding = 0
-    inputs = [cells, phase_params(transfers, dev, r.step), imp, typical, sp]
-    return inputs, {"cell_table_seconds": table_seconds, "importance_seconds": imp_seconds}
+def _source(data: DataSource, renderer: Renderer | None) -> DataSource:
+    """The data to load (and to record in the image's session): a renderer that reads one particle type by
+    default (sheets: dark matter) gets it from a file whose scene names none."""
+    if renderer is None or renderer.part is None or data.path is None or data.part is not None:
+        return data
+    return data.model_copy(update=dict(part=renderer.part))
 
 
-def _resampled(field, n: int, dev: str):
-    """The field's exact resampling to ``n`` voxels along its longest side (cached on the field)."""
-    from ..resample.sph_grid import resample
-
-    cache = field.__dict__.setdefault("_resampled", {})
-    key = (field.name, n, dev)
-    if key not in cache:
-        cache.clear()
-        cache[key] = resample(field, n, "exact", dev)
-    return cache[key]
+def default_renderer(field, mode: str) -> Renderer:
+    """The renderer that draws ``mode`` images of ``field`` when the scene names none."""
+    if getattr(field, "moving_mesh", False):  # Arepo gas read as particles: drawn as its cells by default
+        return renderers.default_for("voronoi", mode)
+    return renderers.default_for(field.kind, mode)
 
 
-def _sph_projection(scene: Scene, field, dev: str, film: Film, cancel=None, clip: Clip | None = None):
-    """Exact pixel-averaged SPH projection: column density, or the mass-weighted mean of an attribute."""
-    r = scene.render
+def _drawn_field(field, renderer: Renderer, mode: str):
+    """``field`` as the kind ``renderer`` draws (converted, then adapted), or a one-line refusal."""
+    kind = field.kind
+    if mode not in renderer.modes:
+        raise InvalidParameterError(f"renderer '{renderer.name}' cannot draw '{mode}' images of {kind} fields")
+    if kind not in renderer.kinds and not any(k in convert.targets(kind) for k in renderer.kinds):
+        raise InvalidParameterError(f"renderer '{renderer.name}' cannot draw '{mode}' images of {kind} fields")
+    field = convert.convert(field, renderer.kinds)  # framed and ranged as what is drawn
+    return field if renderer.adapt is None else renderer.adapt(field)
+
+
+def _frames(scene: Scene, plan: Plan, target: Target, tiled: bool, first_frame: int) -> tuple[float, float]:
+    """Draw the frames of ``plan`` into the target's film; the wall and CPU clocks at their start."""
+    r, film, dev = scene.render, target.film, target.device
+    if plan.draw is not None:
+        t0, c0 = time.perf_counter(), time.process_time()
+        plan.draw(film)
+        return t0, c0
+    warm = [*plan.inputs, march_params(scene, 0, clip=target.clip), film.accum]
+    devices.launch(plan.kernel, 1, warm, dev)  # compile + warm up
+    film.accum.zero_()
+    for counter in plan.counters:
+        counter.zero_()
     t0, c0 = time.perf_counter(), time.process_time()
-    column = field.name in ("density", "masses")
-
-    mass = project(field, scene.camera, r.width, r.height, dev, preset=r.preset, cancel=cancel, clip=clip)
-    if column:
-        image = mass
-    else:
-        weights = field.masses * field.particle_values()
-        num = project(field, scene.camera, r.width, r.height, dev, weights, r.preset, cancel, clip)
-        image = np.where(mass > 0, num / np.maximum(mass, 1e-38), np.nan)
-    film.accum = wp.array(image.astype(np.float32).ravel(), dtype=wp.float32, device=dev)
-    film.frames = 1
-    return film, t0, c0
-
-
-def _sheet_frame(scene: Scene, field, dev: str, film: Film, name: str, progress: bool, cancel=None, clip=None):
-    """A phase-space sheet image (:mod:`.integrators.psea_plan`): the exact column density, Kaehler's
-    k-buffer + log-depth slices (``psea``) or every event sorted (``psea-exact``, never coarsened)."""
-    from .integrators import psea_plan
-
-    r = scene.render
-    t0, c0 = time.perf_counter(), time.process_time()
-    cam = scene.camera.params(r.width, r.height)
-    streams = field.name == "streams"
-    p = psea_plan.plan(field, cam, r.width, r.height, dev, cull=r.cull, lod=r.lod and name == "psea", clip=clip)
-    extra = {"block_pairs": len(p.pair_tile), "coarse_blocks": int((p.inst_stride > 1).sum())}
-    if r.mode == "projection":
-        film.accum = psea_plan.column(field, cam, p, dev, streams, cancel)
-    elif name == "psea":
-        tf = scene.transfer.params(dev, step=r.step)
-        mp = _march_params(scene, 0, clip=clip)
-        psea_plan.kbuffer(field, cam, p, dev, tf, mp, film.accum, r.k, r.voxel_slices, streams, cancel)
-        extra.update(k=r.k, voxel_slices=r.voxel_slices)
-    else:
-        tf = scene.transfer.params(dev, step=r.step)
-        bar = tqdm(total=100, desc="sorting events", unit="%", disable=not progress, leave=False)
-
-        def advance(done: float) -> None:
-            bar.update(round(100 * done) - bar.n)
-
-        mp = _march_params(scene, 0, clip=clip)
-        extra["events"] = psea_plan.exact(field, cam, p, dev, tf, mp, film.accum, streams, advance, cancel)
-        bar.close()
-    film.frames = 1
-    return film, t0, c0, extra
+    frames = tqdm(
+        range(r.frames), desc="rendering", unit="frame", disable=not target.progress or r.frames < 2, leave=False
+    )
+    for frame in frames:
+        mp = march_params(scene, first_frame + frame, jitter=first_frame > 0, clip=target.clip)
+        devices.launch(
+            plan.kernel, work_items(r.width, r.height), [*plan.inputs, mp, film.accum], dev, tiled, target.cancel
+        )
+        film.frames += 1
+    return t0, c0
 
 
 def _finish(scene, field, dev, name, load_seconds, auto_range, film, t0, c0) -> RenderResult:

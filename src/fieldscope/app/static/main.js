@@ -135,7 +135,8 @@ function populate() {
   options($("field"), info.fields, info.selected);
   $("part-row").hidden = info.parts.length === 0;
   if (info.parts.length) options($("part"), info.parts, scene.data.part || info.field.part || info.parts[0]);
-  options($("renderer"), ["auto", ...info.renderers], scene.render.renderer || "auto");
+  options($("renderer"), ["auto", ...info.renderers], scene.render.renderer?.name || "auto");
+  rendererControls(info, scene.render.renderer);
   $("mode").value = scene.render.mode;
   $("preset").value = scene.render.preset;
   // A multi-phase image is coloured by its phases' transfer functions only: the editor edits one of them.
@@ -252,7 +253,49 @@ fetch(withToken("/api/files"))
   .catch(() => {});
 $("mode").onchange = (e) => send({ type: "render", render: { mode: e.target.value } });
 $("preset").onchange = (e) => send({ type: "render", render: { preset: e.target.value } });
-$("renderer").onchange = (e) => send({ type: "render", render: { renderer: e.target.value === "auto" ? null : e.target.value } });
+$("renderer").onchange = (e) =>
+  send({ type: "render", render: { renderer: e.target.value === "auto" ? null : { name: e.target.value } } });
+
+// The chosen renderer's own options, one control each, built from the registry's description of them
+// (info.renderer_options: type, default, bounds, choices); a change sends the renderer with every option.
+function rendererControls(info, chosen) {
+  const box = $("renderer-options");
+  // Auto: the options of the renderer drawing now, at their defaults (a change names that renderer).
+  const name = chosen?.name ?? info.default_renderer;
+  const controls = info.renderer_options[name] || [];
+  if (!chosen) chosen = Object.fromEntries([["name", name], ...controls.map((c) => [c.option, c.default])]);
+  box.replaceChildren(
+    ...controls.map((c) => {
+      const label = document.createElement("label");
+      label.title = c.description;
+      label.append(`${c.option.replaceAll("_", " ")} `);
+      let input;
+      const value = chosen[c.option];
+      if (c.type === "choice" || c.type === "bool") {
+        input = document.createElement("select");
+        const choices = c.type === "bool" ? ["on", "off"] : c.choices;
+        options(input, choices, c.type === "bool" ? (value ? "on" : "off") : value);
+      } else {
+        input = document.createElement("input");
+        input.type = "number";
+        input.step = c.type === "int" ? "1" : "any";
+        if (c.min !== undefined) input.min = c.min;
+        if (c.max !== undefined) input.max = c.max;
+        input.value = value ?? "";
+        input.placeholder = c.optional ? "preset" : "";
+      }
+      input.id = `renderer-option-${c.option}`;
+      input.onchange = () => {
+        let v = input.value;
+        if (c.type === "bool") v = v === "on";
+        else if (c.type === "int" || c.type === "float") v = v === "" ? null : Number(v);
+        send({ type: "render", render: { renderer: { ...chosen, [c.option]: v } } });
+      };
+      label.append(input);
+      return label;
+    }),
+  );
+}
 $("size").onchange = () => fitView(true);
 
 let lastSize = "";

@@ -1,0 +1,67 @@
+"""``exact``: SPH volume rendering summing every particle at every sample, and the exact pixel-averaged SPH
+projection (:mod:`..integrators.sph_march`, :mod:`..integrators.sph_projection`)."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+import numpy as np
+import warp as wp
+
+from ..integrators.sph_march import sph_dvr_kernel
+from ..integrators.sph_projection import project
+from .base import Plan, Renderer, RendererOptions, Target, register
+from .stochastic import stochastic_plan
+
+
+class ExactOptions(RendererOptions):
+    name: Literal["exact"] = "exact"
+
+
+def prepare(scene, field, options, target: Target) -> Plan:
+    r = scene.render
+    if r.mode == "projection":
+        return Plan(draw=lambda film: _project(scene, field, target, film))
+    if scene.phases:  # one transfer function per phase: the cell-table walk at p = 1 (every particle, weight 1)
+        return stochastic_plan(scene, field, target, "none", 1.0, 1.0)
+    dev = target.device
+    evals = wp.zeros(r.width * r.height, dtype=wp.int32, device=dev)
+    cam = scene.camera.params(r.width, r.height)
+    tf = scene.transfer.params(dev, step=r.step)
+    return Plan(
+        kernel=sph_dvr_kernel(field.sampler_key(r)),
+        inputs=[cam, field.device_data(dev, shepard=bool(r.normalise)), tf, evals],
+        counters=[evals],
+        finish=lambda: {"kernel_evaluations": int(evals.numpy().sum(dtype=np.int64))},
+    )
+
+
+def _project(scene, field, target: Target, film) -> None:
+    """Exact pixel-averaged SPH projection: column density, or the mass-weighted mean of an attribute."""
+    r = scene.render
+    dev, cam = target.device, scene.camera
+    common = dict(preset=r.preset, cancel=target.cancel, clip=target.clip)
+    mass = project(field, cam, r.width, r.height, dev, **common)
+    if field.name in ("density", "masses"):
+        image = mass
+    else:
+        num = project(field, cam, r.width, r.height, dev, field.masses * field.particle_values(), **common)
+        image = np.where(mass > 0, num / np.maximum(mass, 1e-38), np.nan)
+    film.accum = wp.array(image.astype(np.float32).ravel(), dtype=wp.float32, device=dev)
+    film.frames = 1
+
+
+RENDERER = register(
+    Renderer(
+        name="exact",
+        kinds=("sph",),
+        modes=("dvr", "projection"),
+        options=ExactOptions,
+        prepare=prepare,
+        summary="SPH: every particle at every sample (DVR), the exact pixel-averaged column (projection)",
+        rank=10,
+        preferred=(("sph", "projection"),),
+        marching=("dvr",),
+        phases=True,
+    )
+)

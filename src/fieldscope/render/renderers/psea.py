@@ -1,0 +1,87 @@
+"""``psea``: dark matter as a phase-space sheet (Kaehler 2018): a k-buffer of the nearest tetrahedron events
+per pixel plus log-depth slices for the rest (:mod:`..integrators.psea_plan`); projections are the exact
+column density. Reads the ``dm`` particles of a file by default.
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import Field
+
+from ..integrators import psea_plan
+from .base import Plan, Renderer, RendererOptions, Target, march_params, register
+
+#: The cull option every sheet renderer has.
+CULL = Field(True, description="pair each 64² tile only with the Lagrangian blocks it can see")
+
+
+class PseaOptions(RendererOptions):
+    name: Literal["psea"] = "psea"
+    k: int = Field(16, ge=1, le=1024, description="events kept per pixel in the k-buffer")
+    voxel_slices: int = Field(
+        256,
+        ge=1,
+        le=4096,
+        description="logarithmic depth slices carrying the events beyond the k-buffer (memory 12 bytes per "
+        "pixel and slice)",
+    )
+    lod: bool = Field(
+        True,
+        description="draw blocks whose cubes are under a pixel from a coarser Lagrangian grid (mass is kept, "
+        "sub-pixel multi-stream detail is not)",
+    )
+    cull: bool = CULL
+
+
+def sheet_plan(scene, field, target: Target, cull: bool, lod: bool):
+    """The view's work list (block pairs per tile) and the facts the result reports about it."""
+    r = scene.render
+    cam = scene.camera.params(r.width, r.height)
+    p = psea_plan.plan(field, cam, r.width, r.height, target.device, cull=cull, lod=lod, clip=target.clip)
+    return cam, p, {"block_pairs": len(p.pair_tile), "coarse_blocks": int((p.inst_stride > 1).sum())}
+
+
+def column(scene, field, target: Target, film, cull: bool, lod: bool, extra: dict) -> None:
+    """The exact column density (or the stream count's Σ chord) into ``film``."""
+    cam, p, facts = sheet_plan(scene, field, target, cull, lod)
+    extra.update(facts)
+    film.accum = psea_plan.column(field, cam, p, target.device, field.name == "streams", target.cancel)
+    film.frames = 1
+
+
+def prepare(scene, field, options: PseaOptions, target: Target) -> Plan:
+    extra: dict = {}
+    r = scene.render
+    if r.mode == "projection":
+        return Plan(
+            draw=lambda film: column(scene, field, target, film, options.cull, options.lod, extra), finish=lambda: extra
+        )
+
+    def draw(film) -> None:
+        cam, p, facts = sheet_plan(scene, field, target, options.cull, options.lod)
+        extra.update(facts, k=options.k, voxel_slices=options.voxel_slices)
+        tf = scene.transfer.params(target.device, step=r.step)
+        mp = march_params(scene, 0, clip=target.clip)
+        streams = field.name == "streams"
+        psea_plan.kbuffer(
+            field, cam, p, target.device, tf, mp, film.accum, options.k, options.voxel_slices, streams, target.cancel
+        )
+        film.frames = 1
+
+    return Plan(draw=draw, finish=lambda: extra)
+
+
+RENDERER = register(
+    Renderer(
+        name="psea",
+        kinds=("sheet",),
+        modes=("dvr", "projection"),
+        options=PseaOptions,
+        prepare=prepare,
+        summary="dark matter as a phase-space sheet (Kaehler 2018): a k-buffer of the nearest tetrahedron "
+        "events per pixel plus log-depth slices; reads the dm particles",
+        rank=30,
+        part="dm",
+    )
+)
