@@ -93,10 +93,35 @@ def error_map(a, b) -> np.ndarray:
 
 
 def compare(a, b, error_image: str | Path | None = None) -> dict:
-    """All metrics between ``a`` and the reference ``b`` (arrays or image/``.npy`` paths).
+    """All metrics between the image ``a`` and the reference ``b``.
 
-    Returns ``{"rmse_255", "rmse_linear", "psnr", "ssim", "max_abs", "shape"}``; for float images
-    ``rmse_255`` is ``None``.
+    Parameters
+    ----------
+    a, b : numpy.ndarray or str or pathlib.Path
+        The images: arrays (H×W or H×W×C), PNG/JPEG files (compared as 8-bit) or ``.npy`` files (float, e.g.
+        from ``--save-raw``). They must have the same height and width; when only one has an alpha
+        channel, RGB is compared. Pixels non-finite in either image (NaN where a MIP ray met nothing) are
+        set to 0 in both.
+    error_image : str or pathlib.Path, optional
+        Where to write the error map: ``|a − b|`` (maximum over channels) as an 8-bit ``magma`` PNG whose full
+        scale is the largest error.
+
+    Returns
+    -------
+    dict
+        ``rmse_255``: root-mean-square difference on the 0–255 scale (``None`` unless both images are
+        8-bit); ``rmse_linear``: the same on [0, 1] for 8-bit images, else in the images' own units;
+        ``psnr``: peak signal-to-noise ratio in dB (peak 255 for 8-bit images, else the range of ``b``;
+        ``inf`` for identical images); ``ssim``: mean structural similarity (Wang et al. 2004; 1 =
+        identical); ``max_abs``: the largest absolute difference in the images' own units; ``shape``: the
+        compared shape; and ``error_image``, the path written, when asked.
+
+    Raises
+    ------
+    fieldscope.errors.InvalidParameterError
+        The images differ in shape.
+    fieldscope.errors.DataError
+        A path is missing or is not a readable image or ``.npy`` file.
     """
     from .render.film import read_image
 

@@ -492,30 +492,39 @@ def explore(
 ) -> None:
     """Serve the explorer for a file, a demo or a saved session until interrupted.
 
+    Prints the page's address (with its token) and blocks; Ctrl-C stops the server.
+
     Parameters
     ----------
-    path
-        Data file to start with (``file.h5:dataset`` picks a dataset).
-    demo
+    path : str or pathlib.Path, optional
+        Data file to start with (``file.h5:dataset`` picks a dataset), read as by :func:`fieldscope.load`.
+    demo : str, optional
         Built-in demo instead of a file (``shells`` when neither is given).
-    field, part
-        Field and particle type to draw.
-    session
+    field, part : str, optional
+        Field and particle type (``gas``, ``dm``, ``stars``) to draw.
+    session : str or pathlib.Path, optional
         A saved scene (``.json`` or a fieldscope PNG) to start from.
-    host, port
+    host : str
         Address to bind: ``127.0.0.1`` (this machine only) unless told otherwise.
-    data_root
+    port : int
+        TCP port to listen on.
+    data_root : str or pathlib.Path, optional
         Directory the page may open files under (default: the directory of the file, or of the file the
         session names, else the working one); the starting file must lie under it.
-    device
+    device : str
         ``auto``, ``cpu`` or ``cuda:N``.
-    open_browser
+    open_browser : bool
         Open the page in the default browser once the server is up.
-    token
+    token : bool
         Require a random token, printed with the address (``False``: anyone who can reach the address may
         connect).
-    max_clients
+    max_clients : int
         Pages served at once.
+
+    Raises
+    ------
+    fieldscope.FieldscopeError
+        The starting data or session cannot be read (the server does not start).
     """
     from ..render.renderer import load_field
 

@@ -216,18 +216,39 @@ def _block_reduce(a: np.ndarray, b: int, op) -> np.ndarray:
 
 
 class GridField(Field):
-    """A scalar field on a regular grid.
+    """A scalar field on a regular grid of cell-centred voxels.
+
+    Voxel (i, j, k) is centred at ``origin + (i + ½, j + ½, k + ½) · spacing``; the bounds are
+    [``origin``, ``origin + dims · spacing``].
 
     Parameters
     ----------
-    values
-        Array indexed ``[x, y, z]``; any real dtype (stored as float32 on the device).
-    spacing
-        Voxel size along x, y, z in field length units.
-    origin
-        Lower corner of the grid's bounds.
-    name, units
-        Name and units of the value.
+    values : array_like, shape (nx, ny, nz)
+        Values indexed ``[x, y, z]``, in ``units``; any real dtype (stored as float32 on the device), all
+        finite.
+    spacing : array_like of 3 float
+        Voxel size along x, y, z in field length units (> 0).
+    origin : array_like of 3 float
+        Lower corner of the grid's bounds in field length units.
+    name : str
+        Name of the value (what ``--field`` selects).
+    units : str
+        Units of the value (the file's, e.g. ``"g/cm**3"``; ``""`` when unknown).
+    length_units : str
+        Units of ``spacing`` and ``origin`` (``""`` when unknown).
+    source : str, optional
+        The file the grid came from, for messages.
+    meta : dict, optional
+        What the reader knows besides (shown by :meth:`describe`).
+
+    Raises
+    ------
+    fieldscope.errors.DataError
+        ``values`` is not 3-D, has an empty axis, is not real or holds NaN/inf.
+    fieldscope.errors.InvalidParameterError
+        ``spacing`` is not positive, or the bounds are not finite.
+    fieldscope.errors.ResourceError
+        The grid, with its one-voxel padding, has 2³¹ voxels or more.
     """
 
     kind = "grid"
@@ -315,7 +336,15 @@ class GridField(Field):
 
     # ------------------------------------------------------------------ macrocells
     def macrocells(self) -> tuple[np.ndarray, np.ndarray]:
-        """Per-brick (min, max) over the values a sample inside each brick can interpolate."""
+        """The macrocells of empty-space skipping (Levoy 1990), computed once.
+
+        Returns
+        -------
+        lo, hi : numpy.ndarray
+            Per brick of 8³ voxels (:data:`BRICK` per side; shape ⌈dims / 8⌉, float32, in ``units``): the minimum and
+            maximum of the values a sample inside the brick can interpolate (the brick plus a one-voxel
+            apron).
+        """
         if self._macro is None:
             v = self.values.astype(np.float32, copy=False)
             lo = _block_reduce(_dilate(v, np.minimum), BRICK, np.minimum)
@@ -328,7 +357,18 @@ class GridField(Field):
         return int(np.prod(self.dims + 2)) * 4 + int(np.prod(-(-self.dims // BRICK)))
 
     def device_values(self, device: str) -> wp.array:
-        """The padded flat float32 copy on ``device`` (uploaded once)."""
+        """The values on ``device``, uploaded once.
+
+        Parameters
+        ----------
+        device : str
+            Warp device, ``cpu`` or ``cuda:N``.
+
+        Returns
+        -------
+        warp.array
+            Flat float32 copy of the values padded by one edge voxel on every side, x slowest.
+        """
         if device not in self._device_values:
             host = np.pad(np.asarray(self.values, dtype=np.float32), [(1, 1)] * 3, mode="edge")
             self._device_values[device] = wp.array(host.reshape(-1), dtype=wp.float32, device=device)

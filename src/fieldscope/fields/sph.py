@@ -187,36 +187,58 @@ def _checked_attributes(attributes: dict, n: int, source) -> dict:
 class SphField(Field):
     """A set of SPH particles and the field to draw from them.
 
+    The field at x is the SPH interpolant ``A(x) = Σ_j (m_j / ρ_j) A_j W(|x − x_j|, H_j)`` (Monaghan 1992,
+    ARA&A 30, 543); density without densities in the file is the summation ``Σ_j m_j W(|x − x_j|, H_j)``.
+
     Parameters
     ----------
-    positions
-        (N, 3) particle positions (file length units).
-    support
-        (N,) kernel support radii H (file length units), already converted from the file's h; ``None``
-        (or placeholders enclosing no neighbour) = from the nearest neighbours
+    positions : array_like, shape (N, 3)
+        Particle positions in the file's length units.
+    support : array_like, shape (N,), optional
+        Kernel support radii H in the file's length units, already converted from the file's smoothing
+        length h; ``None`` (or placeholders enclosing no neighbour) = from the nearest neighbours
         (:mod:`fieldscope.sph.smoothing`).
-    masses
-        (N,) particle masses (file mass units).
-    attributes
-        Per-particle arrays by name: (N,) scalars or (N, k) vectors (drawn as their magnitude).
-    densities
-        (N,) SPH densities, or ``None`` when the file has none (computed by summation when needed).
-    phase
-        (N,) integer material/phase ids, or ``None``.
-    kernel
+    masses : array_like, shape (N,)
+        Particle masses in the file's mass units.
+    attributes : dict of str to array_like, optional
+        Per-particle arrays by name, in their own units: (N,) scalars or (N, k) vectors (drawn as their
+        magnitude).
+    densities : array_like, shape (N,), optional
+        SPH densities (mass / length³ in the file's units), or ``None`` when the file has none (computed by
+        summation when needed).
+    phase : array_like of int, shape (N,), optional
+        Material / phase ids.
+    kernel : str
         Kernel name (:data:`fieldscope.sph.kernels.KERNELS`).
-    field
-        Name of the field to draw (an attribute, ``density`` or ``masses``).
-    units
+    field : str
+        Name of the field to draw (an attribute, ``density``, ``masses`` or ``smoothing_length``).
+    units : dict of str to str, optional
         Units by field name (strings such as ``"1e10 Msun / kpc**3"``); ``self.units`` is then the unit
         of the selected field, as for every field kind.
-    box
-        Periodic box size (3,) or ``None``.
-    ids
-        Particle IDs (``(n,)``), where the file has them: they place dark matter on its Lagrangian grid.
-    datasets
+    length_units : str
+        Units of positions and supports (``""`` when unknown).
+    box : float or array_like of 3 float, optional
+        Periodic box size in the file's length units.
+    part : str
+        Particle type (``gas``, ``dm``, ``stars``, or a PySPH array name), for messages and ``describe``.
+    source : str, optional
+        The file the particles came from, for messages.
+    meta : dict, optional
+        What the reader knows besides (format, cosmology, ``lagrangian`` ID order, ...).
+    ids : array_like of int, shape (N,), optional
+        Particle IDs, where the file has them: they place dark matter on its Lagrangian grid.
+    datasets : dict of str to str, optional
         The file's names of the arrays by role (``positions``, ``support``, ``masses``, ``densities``,
         ``ids``, ``phase``), for the messages of :mod:`fieldscope.fields.particle_checks`.
+
+    Raises
+    ------
+    fieldscope.errors.DataError
+        The arrays disagree in length or hold non-finite or non-positive values where they cannot.
+    fieldscope.errors.FieldNotFoundError
+        ``field`` is not among :meth:`field_names`.
+    fieldscope.errors.InvalidParameterError
+        ``kernel`` is unknown.
     """
 
     kind = "sph"
@@ -273,12 +295,35 @@ class SphField(Field):
 
     # ------------------------------------------------------------------ fields
     def field_names(self) -> list[str]:
-        """Every field this set can draw (file fields, canonical aliases and derived ones)."""
+        """Every field this set can draw.
+
+        Returns
+        -------
+        list of str
+            Sorted names: ``density``, ``masses``, ``smoothing_length`` and the attributes (the file's
+            fields under their canonical names, and derived ones such as ``temperature``).
+        """
         names = {"density", "masses", "smoothing_length", *self.attributes}
         return sorted(names)
 
     def select(self, field: str | None) -> SphField:
-        """Choose the field to draw (``None`` = density)."""
+        """Choose the field to draw.
+
+        Parameters
+        ----------
+        field : str or None
+            A name of :meth:`field_names` or a common alias, case-insensitive; ``None`` = density.
+
+        Returns
+        -------
+        SphField
+            This set, with ``name`` and ``units`` those of the field.
+
+        Raises
+        ------
+        fieldscope.errors.FieldNotFoundError
+            No such field.
+        """
         name = canonical(field or "density")
         if name not in self.field_names():
             have = ", ".join(self.field_names())
@@ -290,8 +335,20 @@ class SphField(Field):
         return self
 
     def particle_values(self, name: str | None = None) -> np.ndarray | None:
-        """Per-particle values of ``name`` (default: the selected field); ``None`` for density without
-        densities in the file (it is then computed by SPH summation)."""
+        """Per-particle values of a field.
+
+        Parameters
+        ----------
+        name : str, optional
+            A name of :meth:`field_names`; ``None`` = the selected field.
+
+        Returns
+        -------
+        numpy.ndarray or None
+            (N,) values in the field's units (vectors as their magnitude; ``smoothing_length`` is the
+            support H in length units); ``None`` for density without densities in the file (it is then
+            computed by SPH summation, :meth:`summed_densities`).
+        """
         name = canonical(name or self.name)
         if name == "density":
             return self.densities
@@ -460,7 +517,13 @@ class SphField(Field):
 
     # ------------------------------------------------------------------ phases
     def phase_ids(self) -> list[int]:
-        """The distinct phase ids, sorted (``[0]`` without phases)."""
+        """The distinct phase ids.
+
+        Returns
+        -------
+        list of int
+            Sorted; ``[0]`` without phases.
+        """
         if "_phase_ids" not in self.__dict__:
             self._phase_ids = [0] if self.phase is None else sorted(int(p) for p in np.unique(self.phase))
         return list(self._phase_ids)
@@ -475,7 +538,18 @@ class SphField(Field):
         return self._phase_index
 
     def phase_values(self, k: int) -> PhaseValues:
-        """The selected field's values on the particles of the k-th phase (for its transfer function)."""
+        """The selected field's values on the particles of one phase, for its transfer function.
+
+        Parameters
+        ----------
+        k : int
+            Position of the phase in :meth:`phase_ids`.
+
+        Returns
+        -------
+        PhaseValues
+            A field whose values (in the field's units) resolve a transfer function's range.
+        """
         return PhaseValues(self.sample_values()[self.phase_index() == k], self.default_unit_distance())
 
     def phase_transfers(self, base):
@@ -553,7 +627,18 @@ class SphField(Field):
         return self.summed_densities(device)
 
     def summed_densities(self, device: str) -> np.ndarray:
-        """ρ_i = Σ_j m_j W(|x_i − x_j|, H_j) with the supports in use (computed once, on ``device``)."""
+        """SPH summation densities ``ρ_i = Σ_j m_j W(|x_i − x_j|, H_j)``, computed once.
+
+        Parameters
+        ----------
+        device : str
+            Warp device to compute on, ``cpu`` or ``cuda:N``.
+
+        Returns
+        -------
+        numpy.ndarray
+            (N,) densities with the supports in use, in mass / length³ of the file's units.
+        """
         if "_summed" not in self.__dict__:
             from ..resample.points import sample_points
 

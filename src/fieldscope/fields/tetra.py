@@ -133,16 +133,33 @@ def tet_density(s: SheetData, mass: float, a: wp.vec3, b: wp.vec3, c: wp.vec3, d
 
 
 class SheetField(Field):
-    """Dark matter as a phase-space sheet.
+    """Dark matter as a phase-space sheet (Abel, Hahn & Kaehler 2012, MNRAS 427, 61).
+
+    The particles are the vertices of their initial Lagrangian grid, six tetrahedra per cube; the density
+    at a point is the sum of ``ρ = m / (6 |V|)`` over the tetrahedra containing it (clamped at caustics), the
+    ``streams`` field their count.
 
     Parameters
     ----------
-    positions
-        ``(n³, 3)`` particle positions in Lagrangian grid order (x slowest, ``id − 1 = (i n + j) n + k``).
-    particle_mass
-        Mass of one particle; each tetrahedron carries a sixth of it.
-    box
-        Periodic box side, or ``None`` for an open lattice (n − 1 cubes per side).
+    positions : array_like, shape (n³, 3)
+        Particle positions in field length units, in Lagrangian grid order (x slowest,
+        ``id − 1 = (i n + j) n + k``).
+    particle_mass : float
+        Mass of one particle (> 0, in the file's mass units); each tetrahedron carries a sixth of it.
+    box : float, optional
+        Periodic box side in field length units, the box at [0, box]; ``None`` for an open lattice (n − 1
+        cubes per side).
+    units : dict of str to str, optional
+        ``length`` and ``density`` units.
+    source : str, optional
+        The file the particles came from, for messages.
+    meta : dict, optional
+        What the reader knows besides (shown by :meth:`describe`).
+
+    Raises
+    ------
+    fieldscope.errors.DataError
+        The positions are not n³ × 3 (n ≥ 2) or not finite, or the mass is not positive.
     """
 
     kind = "sheet"
@@ -174,6 +191,24 @@ class SheetField(Field):
         self._device: dict = {}
 
     def select(self, field: str | None):
+        """Choose the field to draw.
+
+        Parameters
+        ----------
+        field : {"density", "streams"} or None
+            ``density`` (mass / length³ in the file's units; ``None`` = density) or ``streams``, the number
+            of sheet layers (streams) at a point.
+
+        Returns
+        -------
+        SheetField
+            This sheet, with ``name`` and ``units`` those of the field.
+
+        Raises
+        ------
+        fieldscope.errors.FieldNotFoundError
+            Any other name.
+        """
         if field not in (None, "density", "streams"):
             from ..errors import FieldNotFoundError
 
@@ -205,7 +240,14 @@ class SheetField(Field):
         return col[col > 0] / float(np.ptp(self.bounds[:, 2]))
 
     def tet_densities(self) -> np.ndarray:
-        """Every tetrahedron's density (host, float64), clamped like the device's."""
+        """Every tetrahedron's density, computed on the host.
+
+        Returns
+        -------
+        numpy.ndarray
+            (tetrahedra,) float64 densities ``m / (6 |V|)`` in mass / length³, clamped like the device's at
+            :data:`MAX_CONTRAST` × the mean density.
+        """
         return self._volumes_and_densities(self.vertices)[1]
 
     def _volumes_and_densities(self, vertices: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -222,7 +264,19 @@ class SheetField(Field):
         return self._vertices
 
     def cube_vertices(self, cubes: np.ndarray) -> np.ndarray:
-        """``(len(cubes), 6, 4, 3)`` corners of the tetrahedra of the given cubes (x slowest), unwrapped."""
+        """The corners of the tetrahedra of some Lagrangian cubes.
+
+        Parameters
+        ----------
+        cubes : array_like of int
+            Flat cube indices (x slowest) on the grid of n³ cubes (periodic) or (n − 1)³ (open).
+
+        Returns
+        -------
+        numpy.ndarray
+            ``(len(cubes), 6, 4, 3)`` corners in field length units, unwrapped across a periodic box
+            relative to each cube's corner 0.
+        """
         n = self.n
         m = n if self.box is not None else n - 1
         i, j, k = np.unravel_index(np.asarray(cubes), (m, m, m))

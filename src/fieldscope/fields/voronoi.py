@@ -268,23 +268,37 @@ def _segment_reduce(op, values: np.ndarray, index: np.ndarray, n: int, initial: 
 
 
 class VoronoiField(Field):
-    """Gas on Voronoi cells.
+    """Gas on Voronoi cells (a moving mesh, as Arepo's): each cell holds its generator's values.
 
     Parameters
     ----------
-    positions
-        ``(n, 3)`` generators, field length units.
-    volumes
-        ``(n,)`` cell volumes (m / ρ).
-    attributes
-        Per-cell fields ``name -> (n,)`` (vector fields are drawn as their norm); ``density`` among them.
-    field
+    positions : array_like, shape (n, 3)
+        Cell generators in field length units.
+    volumes : array_like, shape (n,)
+        Cell volumes (m / ρ) in length units³, positive and finite.
+    attributes : dict of str to array_like
+        Per-cell fields ``name -> (n,)`` in their own units (``(n, k)`` vector fields are drawn as their
+        norm); ``density`` among them.
+    field : str, optional
         The field to draw (default ``density``).
-    units
-        Units per field name, plus ``length``.
-    box, boundary
-        See :class:`VoronoiMesh`; ``boundary=None`` picks ``periodic`` when the cells fill the box, else
-        ``cutout``.
+    units : dict of str to str, optional
+        Units per field name, plus ``length`` (the units of positions and box).
+    box : float or array_like of 3 float, optional
+        Box side lengths in field length units, the box at [0, box].
+    boundary : {"periodic", "reflective", "cutout"}, optional
+        How cells at the edge close (:class:`~fieldscope.fields.voronoi.VoronoiMesh`); ``None`` picks
+        ``periodic`` when the cells fill the box, else ``cutout``.
+    source : str, optional
+        The file the cells came from, for messages.
+    meta : dict, optional
+        What the reader knows besides (shown by :meth:`describe`).
+
+    Raises
+    ------
+    fieldscope.errors.DataError
+        The generators are not (n, 3), the volumes are not positive and finite, or the field holds NaN/inf.
+    fieldscope.errors.FieldNotFoundError
+        ``field`` is not among the attributes.
     """
 
     kind = "voronoi"
@@ -362,6 +376,18 @@ class VoronoiField(Field):
         return self
 
     def cell_values(self, name: str | None = None) -> np.ndarray:
+        """Per-cell values of a field.
+
+        Parameters
+        ----------
+        name : str, optional
+            A name of :meth:`field_names`; ``None`` = the selected field.
+
+        Returns
+        -------
+        numpy.ndarray
+            (n,) float64 values in the field's units (vectors as their norm).
+        """
         v = self.attributes[name or self.name]
         return np.linalg.norm(v, axis=1) if v.ndim == 2 else np.asarray(v, dtype=np.float64)
 

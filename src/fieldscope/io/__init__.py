@@ -52,20 +52,44 @@ def _naming_the_file(function):
 
 @_naming_the_file
 def load(path: str | Path, field: str | None = None, **options):
-    """Read ``path`` into a field.
+    """Read ``path`` into a field, the reader chosen by sniffing the file.
 
     Parameters
     ----------
-    path
-        A data file: ``.raw`` (Open SciVis naming), ``.npy``, ``.nrrd``/``.nhdr``, ``.nii``/``.nii.gz``,
-        or ``file.h5:/dataset``.
-    field
-        Field (dataset) name, for files holding several.
-    options
-        Reader options (``spacing``, ``dims``, ``dtype`` for raw files without a conforming name; for particle
-        files ``part``, ``physical``, ``centre``, and ``lagrangian``, the ID → grid map of dark matter drawn
-        as a phase-space sheet: ``"ijk"``, id − base = (i N + j) N + k, x slowest, the default; ``"kji"``,
-        x fastest).
+    path : str or pathlib.Path
+        A data file: ``.raw`` (Open SciVis naming, ``name_XxYxZ_dtype.raw``), ``.npy``, ``.nrrd``/``.nhdr``,
+        ``.nii``/``.nii.gz``, ``file.h5:/dataset`` (a 3-D HDF5 dataset), or a particle file: SWIFT, Gadget or
+        Arepo HDF5 (single or multi-file), PySPH HDF5, Gadget-2 binary (formats 1 and 2), TIPSY.
+    field : str, optional
+        Field (dataset) name, for files holding several, matched case-insensitively, with the common aliases
+        (``density``, ``masses``, ``temperature``, ``smoothing_length``); ``None`` = the file's only field,
+        or density for particles.
+    **options
+        Reader options. Raw files without a conforming name: ``dims`` (x, y, z voxel counts), ``dtype``
+        (numpy name) and ``spacing`` (voxel size along x, y, z, in the file's length units; also for the
+        other grid formats). Particle files: ``part`` (``gas``, ``dm``, ``stars``; for PySPH an array name
+        or ``all``), ``kernel`` (:data:`fieldscope.sph.kernels.KERNELS`), ``physical`` (SWIFT/Gadget/Arepo
+        HDF5: comoving, per-h lengths, masses and densities to physical units: × a/h, / h, × h²/a³),
+        ``centre`` (a point in the file's length units to re-centre a periodic box on) and ``lagrangian``
+        (the ID → grid map of dark matter drawn as a phase-space sheet: ``"ijk"``,
+        id − base = (i N + j) N + k, x slowest, the default; ``"kji"``, x fastest).
+
+    Returns
+    -------
+    fieldscope.fields.Field
+        A :class:`~fieldscope.fields.GridField` for grids, a :class:`~fieldscope.fields.SphField` for
+        particles (Arepo gas cells among them: drawn as Voronoi cells through
+        :meth:`~fieldscope.fields.SphField.voronoi`). Values keep the file's units, recorded in ``units``;
+        positions and bounds are in the file's length units (``length_units`` where the file names them).
+
+    Raises
+    ------
+    fieldscope.errors.DataError
+        The file is missing, unreadable or of an unknown format.
+    fieldscope.errors.FieldNotFoundError
+        ``field`` is not in the file.
+    fieldscope.errors.InvalidParameterError
+        An option does not apply (``part`` for a grid) or has a bad value.
     """
     file, dataset = split_dataset_path(path)
     _check_exists(file)
@@ -113,7 +137,26 @@ def _particle_reader(file: Path):
 
 @_naming_the_file
 def describe(path: str | Path) -> dict:
-    """A summary of ``path``: kind, dimensions, fields, units, bounds."""
+    """A summary of ``path``: what ``fieldscope info`` prints.
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        A data file, as for :func:`load` (an HDF5 file without a dataset path lists its datasets).
+
+    Returns
+    -------
+    dict
+        JSON-serialisable: ``file`` and ``kind`` (``grid``, ``sph``, ``hdf5`` for a listing of datasets, ...);
+        for a field, its fields with their units and value ranges, ``bounds`` (lower and upper corner, in the
+        file's length units) and ``length_units``, plus what the kind knows (grid ``dims``, ``spacing`` and
+        ``origin``; particle counts, ``box``, phases).
+
+    Raises
+    ------
+    fieldscope.errors.DataError
+        The file is missing, unreadable or of an unknown format.
+    """
     file, dataset = split_dataset_path(path)
     _check_exists(file)
     reader = _particle_reader(file) if dataset is None else None

@@ -87,27 +87,30 @@ _UP_ROTATIONS = {
 class Camera(Model):
     """An orbit camera around ``target``.
 
+    Azimuth 0 and elevation 0 look along −z with +x to the right and +y up in the image; azimuth turns the
+    eye about the ``up`` axis, elevation lifts it towards ``up``. Fields left ``None`` are filled in by
+    :meth:`framed` (which :meth:`fieldscope.Scene.resolved` calls) to frame the field's bounds.
+
     Parameters
     ----------
-    projection
-        ``perspective`` or ``ortho``; ``None`` = the render mode's default (perspective for DVR).
-    azimuth, elevation
-        Orbit angles in degrees (see the module docstring); ``None`` = the mode's default view
-        (0, 0; a slice looks along its axis).
-    zoom
-        Magnification relative to the auto-framed view (2 = objects twice as large).
-    fov
-        Vertical field of view in degrees (perspective).
-    up
+    projection : {"perspective", "ortho"}, optional
+        ``None`` = the render mode's default (perspective for ``dvr``, orthographic for the others).
+    azimuth, elevation : float, optional
+        Orbit angles in degrees; ``None`` = the mode's default view (0, 0; a slice looks along its axis).
+    zoom : float
+        Magnification relative to the auto-framed view (dimensionless, > 0; 2 = objects twice as large).
+    fov : float
+        Vertical field of view in degrees, in (0, 180) (perspective).
+    up : {"+y", "-y", "+x", "-x", "+z", "-z"}
         World axis that is "up" in the image at elevation 0; the orbit turns about it. With ``+y`` (the
         default) azimuth 0 looks along −z; with ``+z`` (medical and simulation volumes with z up)
         it looks along +y with +x to the right.
-    target
-        Point looked at, in field units; ``None`` = centre of the field's bounds.
-    distance
-        Eye distance from the target in field units; ``None`` = frame the bounding sphere.
-    ortho_height
-        Height of the orthographic image in field units; ``None`` = frame the bounding sphere.
+    target : tuple of 3 float, optional
+        Point looked at, in field length units; ``None`` = centre of the field's bounds.
+    distance : float, optional
+        Eye distance from the target in field length units (> 0); ``None`` = frame the bounding sphere.
+    ortho_height : float, optional
+        Height of the orthographic image in field length units (> 0); ``None`` = frame the bounding sphere.
     """
 
     where = "camera"
@@ -126,6 +129,24 @@ class Camera(Model):
         """A copy with ``target``, ``distance`` and ``ortho_height`` filled in to frame ``bounds``.
 
         The bounding sphere of the box (plus 8 %) fits in the view (for any orbit angle) at ``zoom`` 1.
+        Fields already set are kept; unset angles become 0 and an unset projection perspective.
+
+        Parameters
+        ----------
+        bounds : array_like, shape (2, 3)
+            Lower and upper corner of the box to frame, in field length units.
+        aspect : float
+            Image width / height (dimensionless).
+
+        Returns
+        -------
+        Camera
+            The framed camera (``target``, ``distance`` and ``ortho_height`` in field length units).
+
+        Raises
+        ------
+        fieldscope.errors.InvalidParameterError
+            The bounds are empty or not finite.
         """
         bounds = np.asarray(bounds, dtype=np.float64)
         centre = 0.5 * (bounds[0] + bounds[1])
@@ -158,7 +179,21 @@ class Camera(Model):
         )
 
     def frame(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """Eye position and the (right, up, forward) unit vectors, float64."""
+        """The camera's position and orientation in world space.
+
+        Returns
+        -------
+        eye : numpy.ndarray, shape (3,)
+            Eye position in field length units (float64).
+        right, up, forward : numpy.ndarray, shape (3,)
+            Unit vectors of the image's right and up directions and of the view direction (float64, a
+            right-handed frame).
+
+        Raises
+        ------
+        fieldscope.errors.InvalidParameterError
+            The camera is not framed yet (no target, distance or angles): call :meth:`framed` first.
+        """
         if self.target is None or self.distance is None or self.azimuth is None or self.elevation is None:
             raise InvalidParameterError("camera has no target/distance: call framed(bounds, aspect) first")
         az, el = math.radians(self.azimuth), math.radians(self.elevation)
@@ -172,7 +207,25 @@ class Camera(Model):
         return eye, right, up / np.linalg.norm(up), forward
 
     def params(self, width: int, height: int) -> CameraParams:
-        """The device struct for an image of ``width`` × ``height`` pixels."""
+        """The device struct for an image of ``width`` × ``height`` pixels.
+
+        Parameters
+        ----------
+        width, height : int
+            Image size in pixels.
+
+        Returns
+        -------
+        CameraParams
+            The Warp struct :func:`generate_ray` reads: eye and frame, and the image plane's half extents
+            (orthographic: in field length units; perspective: tangents of the half angles).
+
+        Raises
+        ------
+        fieldscope.errors.InvalidParameterError
+            The camera is not framed, or the eye or view height is beyond single precision (float32 on the
+            device).
+        """
         eye, right, up, forward = self.frame()
         extent = self.ortho_height if self.projection == "ortho" else math.tan(math.radians(self.fov) / 2)
         if not np.all(np.abs(np.append(eye, extent or 0.0)) < 1e37):  # float32 on the device: inf, then NaN rays
@@ -201,7 +254,19 @@ class Camera(Model):
         return p
 
     def extent(self, width: int, height: int) -> list[float] | None:
-        """Orthographic footprint ``[x0, x1, y0, y1]`` in the image's right/up coordinates (field units)."""
+        """The orthographic image's footprint: what ``--json`` reports as ``extent``.
+
+        Parameters
+        ----------
+        width, height : int
+            Image size in pixels.
+
+        Returns
+        -------
+        list of 4 float or None
+            ``[x0, x1, y0, y1]`` in field length units along the image's right and up vectors (so one pixel
+            covers (x1 − x0) / width × (y1 − y0) / height of area); ``None`` for a perspective camera.
+        """
         if self.projection != "ortho":
             return None
         eye, right, up, _ = self.frame()

@@ -105,26 +105,33 @@ def _named_colormap(name: str):
 class TransferFunction(Model):
     """Colour and opacity as functions of the field value.
 
+    Both are defined on the normalised axis s ∈ [0, 1] spanning [``vmin``, ``vmax``] (linearly, or in
+    log10 with ``scale="log"``); values outside the range are clamped to its ends. Opacity becomes the
+    extinction coefficient σ = opacity / ``unit_distance`` (in 1 / field length unit), composited with
+    α = 1 − exp(−σ Δt) (Max 1995, "Optical models for direct volume rendering"). Fields left ``None`` are
+    filled in from the field by :meth:`resolved`.
+
     Parameters
     ----------
-    colormap
+    colormap : str
         A matplotlib colormap name, used when ``colors`` is empty.
-    colors
-        Explicit colour points ``(s, r, g, b)`` with s, r, g, b in [0, 1].
-    opacity
-        Piecewise-linear opacity control points ``(s, opacity)``.
-    gaussians
-        Opacity bumps ``(centre s, width σ_s, height)`` added to the control points.
-    scale
-        ``linear`` or ``log`` value axis; ``None`` = log when the field is positive and its 1st–99th
-        percentiles span more than three decades (typical of astrophysical densities), else linear.
-    vmin, vmax
+    colors : list of (s, r, g, b)
+        Explicit colour points, s, r, g, b in [0, 1], interpolated linearly in s.
+    opacity : list of (s, opacity)
+        Piecewise-linear opacity control points (opacity dimensionless, ≥ 0; at least one point).
+    gaussians : list of (centre, width, height)
+        Opacity bumps height · exp(−(s − centre)² / 2 width²) added to the control points (centre and
+        width on the s axis, width > 0; height in opacity).
+    scale : {"linear", "log"}, optional
+        Value axis; ``None`` = log when the field is positive and its 1st–99th percentiles span more than
+        three decades (typical of astrophysical densities), else linear.
+    vmin, vmax : float, optional
         Value range in field units; ``None`` = 1st / 99th percentile of the field.
-    unit_distance
-        Length (field units) over which opacity 1 gives optical depth 1; ``None`` = the field's
-        default (a few voxel sizes for a grid).
-    resolution
-        Number of LUT entries.
+    unit_distance : float, optional
+        Length (field length units, > 0) over which opacity 1 gives optical depth 1; ``None`` = the field's
+        default (a few voxel sizes for a grid, the median kernel support for particles).
+    resolution : int
+        Number of LUT entries, 2 to 65536.
     """
 
     where = "transfer"
@@ -161,7 +168,25 @@ class TransferFunction(Model):
 
     # ------------------------------------------------------------------ host side
     def resolved(self, field) -> TransferFunction:
-        """A copy with ``scale``, ``vmin``, ``vmax`` and ``unit_distance`` filled in from ``field``."""
+        """A copy with ``scale``, ``vmin``, ``vmax`` and ``unit_distance`` filled in from ``field``.
+
+        Parameters
+        ----------
+        field : fieldscope.fields.Field
+            The field drawn: its value percentiles give the range (``vmin`` 0 for a positive field that
+            varies by under 10 %), its :meth:`~fieldscope.fields.Field.default_unit_distance` the unit
+            distance.
+
+        Returns
+        -------
+        TransferFunction
+            The resolved transfer function (range in field units, ``unit_distance`` in field length units).
+
+        Raises
+        ------
+        fieldscope.errors.InvalidParameterError
+            The range is not finite, ``vmin`` ≥ ``vmax`` (both given), or a log axis has ``vmin`` ≤ 0.
+        """
         scale = self.scale or field.default_scale()
         if scale is None:
             lo, hi = field.percentiles((1.0, 99.0))
@@ -189,7 +214,18 @@ class TransferFunction(Model):
         return self.model_copy(update=dict(scale=scale, vmin=float(vmin), vmax=float(vmax), unit_distance=float(unit)))
 
     def axis(self) -> tuple[float, float]:
-        """(lo, hi) of the range on the mapped axis (log10 for log scale)."""
+        """The value range on the mapped axis.
+
+        Returns
+        -------
+        lo, hi : float
+            ``vmin`` and ``vmax`` in field units, or their log10 for a log scale.
+
+        Raises
+        ------
+        fieldscope.errors.InvalidParameterError
+            The range is unset: :meth:`resolved` first.
+        """
         if self.vmin is None or self.vmax is None:
             raise InvalidParameterError("transfer function has no range: resolve it against a field first")
         if self.scale == "log":
@@ -197,7 +233,18 @@ class TransferFunction(Model):
         return float(self.vmin), float(self.vmax)
 
     def normalise(self, values: np.ndarray) -> np.ndarray:
-        """Normalised coordinate s ∈ [0, 1] of ``values`` (host version of the device lookup)."""
+        """Normalised coordinate s ∈ [0, 1] of ``values`` (host version of the device lookup).
+
+        Parameters
+        ----------
+        values : array_like
+            Field values in field units.
+
+        Returns
+        -------
+        numpy.ndarray
+            s of each value (float64, same shape), clamped to [0, 1].
+        """
         lo, hi = self.axis()
         x = np.asarray(values, dtype=np.float64)
         if self.scale == "log":
@@ -205,7 +252,18 @@ class TransferFunction(Model):
         return np.clip((x - lo) / (hi - lo), 0.0, 1.0)
 
     def colour(self, s: np.ndarray) -> np.ndarray:
-        """RGB in [0, 1] at normalised coordinates ``s`` (shape (..., 3))."""
+        """The colour at normalised coordinates ``s``.
+
+        Parameters
+        ----------
+        s : array_like
+            Normalised coordinates in [0, 1].
+
+        Returns
+        -------
+        numpy.ndarray
+            RGB in [0, 1], shape ``s.shape + (3,)``.
+        """
         s = np.asarray(s, dtype=np.float64)
         if self.colors:
             pts = np.array(sorted(self.colors), dtype=np.float64)
@@ -213,7 +271,18 @@ class TransferFunction(Model):
         return np.asarray(_named_colormap(self.colormap)(s))[..., :3]
 
     def opacity_at(self, s: np.ndarray) -> np.ndarray:
-        """Opacity (dimensionless, ≥ 0) at normalised coordinates ``s``."""
+        """The opacity at normalised coordinates ``s``: control points plus Gaussian bumps.
+
+        Parameters
+        ----------
+        s : array_like
+            Normalised coordinates in [0, 1].
+
+        Returns
+        -------
+        numpy.ndarray
+            Opacity (dimensionless, ≥ 0), same shape as ``s``.
+        """
         s = np.asarray(s, dtype=np.float64)
         pts = np.array(self.opacity, dtype=np.float64)
         a = np.interp(s, pts[:, 0], pts[:, 1])
@@ -222,7 +291,19 @@ class TransferFunction(Model):
         return np.maximum(a, 0.0)
 
     def bake(self) -> np.ndarray:
-        """The LUT: ``resolution`` × 4 float32 of (r, g, b, σ) over s ∈ [0, 1]."""
+        """The lookup table the device interpolates.
+
+        Returns
+        -------
+        numpy.ndarray
+            ``resolution`` × 4 float32 of (r, g, b, σ) at s = i / (resolution − 1): colour in [0, 1] and
+            extinction σ in 1 / field length unit.
+
+        Raises
+        ------
+        fieldscope.errors.InvalidParameterError
+            ``unit_distance`` is unset: :meth:`resolved` first.
+        """
         if self.unit_distance is None:
             raise InvalidParameterError("transfer function has no unit_distance: resolve it first")
         s = np.linspace(0.0, 1.0, self.resolution)
@@ -232,13 +313,29 @@ class TransferFunction(Model):
         return lut.astype(np.float32)
 
     def zero_opacity_bins(self) -> np.ndarray:
-        """Prefix count of LUT entries with σ > 0 (length resolution + 1), for empty-space tests."""
+        """Prefix count of LUT entries with σ > 0, for empty-space tests.
+
+        Returns
+        -------
+        numpy.ndarray
+            Length ``resolution`` + 1 (int): entry i counts the entries below i with σ > 0.
+        """
         return np.concatenate([[0], np.cumsum(self.bake()[:, 3] > 0)])
 
     def is_transparent(self, vlo: np.ndarray, vhi: np.ndarray) -> np.ndarray:
-        """True where every value in ``[vlo, vhi]`` classifies to σ = 0 (elementwise, conservative).
+        """Where every value in [``vlo``, ``vhi``] classifies to σ = 0, for empty-space skipping.
 
-        One LUT bin of margin on each side absorbs float32 rounding on the device.
+        Conservative: one LUT bin of margin on each side absorbs float32 rounding on the device.
+
+        Parameters
+        ----------
+        vlo, vhi : array_like
+            Lower and upper value bounds in field units (e.g. per brick), of one shape.
+
+        Returns
+        -------
+        numpy.ndarray of bool
+            True where the whole interval is transparent.
         """
         n = self.resolution
         count = self.zero_opacity_bins()
@@ -247,13 +344,38 @@ class TransferFunction(Model):
         return (count[ihi + 1] - count[ilo]) == 0
 
     def step_lut(self, step: float) -> np.ndarray:
-        """The LUT premultiplied for one step of ``step`` field units: (c·α, α), α = 1 − exp(−σ·step)."""
+        """The LUT premultiplied for one ray step (opacity correction, Engel et al. 2006, §9.1).
+
+        Parameters
+        ----------
+        step : float
+            Step length in field length units.
+
+        Returns
+        -------
+        numpy.ndarray
+            ``resolution`` × 4 float32 of (c·α, α) with α = 1 − exp(−σ · step).
+        """
         lut = self.bake().astype(np.float64)
         alpha = -np.expm1(-lut[:, 3] * step)
         return np.concatenate([lut[:, :3] * alpha[:, None], alpha[:, None]], axis=1).astype(np.float32)
 
     def params(self, device: str, step: float | None = None) -> TransferParams:
-        """Upload the LUTs (the step LUT for ``step``, when given) and return the device struct."""
+        """Upload the LUTs and return the device struct.
+
+        Parameters
+        ----------
+        device : str
+            Warp device, ``cpu`` or ``cuda:N``.
+        step : float, optional
+            Ray step in field length units for the premultiplied step LUT (:meth:`step_lut`); ``None`` = the
+            plain LUT in its place.
+
+        Returns
+        -------
+        TransferParams
+            The Warp struct read by :func:`classify` and :func:`classify_step`.
+        """
         lo, hi = self.axis()
         p = TransferParams()
         lut = self.bake()
@@ -269,9 +391,20 @@ class TransferFunction(Model):
         return p
 
     def map_scalar(self, image: np.ndarray, background=(0.0, 0.0, 0.0)) -> np.ndarray:
-        """Colour a scalar image (MIP, projection, slice) with the colormap: H×W×3 float in [0, 1].
+        """Colour a scalar image (MIP, projection, slice) with the colour part of this transfer function.
 
-        Non-finite pixels (rays that missed the data) get ``background``.
+        Parameters
+        ----------
+        image : numpy.ndarray
+            H×W values in the image's units (field units for MIP and slices; the line integral, field
+            units × length units, for projections), mapped through [``vmin``, ``vmax``].
+        background : tuple of 3 float
+            RGB in [0, 1] of non-finite pixels (rays that missed the data).
+
+        Returns
+        -------
+        numpy.ndarray
+            H×W×3 float RGB in [0, 1].
         """
         finite = np.isfinite(image)
         rgb = self.colour(self.normalise(np.where(finite, image, self.vmin)))
