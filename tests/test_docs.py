@@ -54,11 +54,11 @@ DOCUMENTED = [
     SheetField,
     SheetField.select,
     SheetField.cube_vertices,
+    fs.Scene,
+    fs.DataSource,
+    fs.RenderSettings,
+    fs.RenderResult,
 ]
-
-#: Public objects whose docstrings do not document their parameters yet: expected to fail, strictly, so
-#: the test says so when they do and they move to DOCUMENTED.
-UNDOCUMENTED = [fs.Scene, fs.DataSource, fs.RenderSettings, fs.RenderResult]
 
 
 def sections(doc: str) -> dict[str, dict[str, str]]:
@@ -115,12 +115,6 @@ def check(obj) -> None:
 
 @pytest.mark.parametrize("obj", DOCUMENTED, ids=name)
 def test_parameters_documented_with_units(obj):
-    check(obj)
-
-
-@pytest.mark.parametrize("obj", UNDOCUMENTED, ids=name)
-@pytest.mark.xfail(strict=True, reason="docstring without a numpydoc Parameters section")
-def test_parameters_not_yet_documented(obj):
     check(obj)
 
 

@@ -34,7 +34,24 @@ PRESET_STEP = {"exact": 0.5, "quality": 1.0, "fast": 2.0}
 
 
 class DataSource(Model):
-    """Where the field comes from: a file (``path``) or a built-in demo (``demo``)."""
+    """Where the field comes from: a file (``path``) or a built-in demo (``demo``).
+
+    Parameters
+    ----------
+    path
+        The data file (``file.h5:/dataset`` names one dataset of an HDF5 file); a relative path in a saved
+        session is taken beside the session file.
+    demo
+        A built-in demo (:data:`fieldscope.datasets.DEMOS`) when there is no ``path``.
+    field
+        The field (dataset) to draw, by the file's own name or a common alias (``density``, ``masses``,
+        ``temperature``, ``smoothing_length``); ``None``: the file's default.
+    part
+        The particle type of a snapshot: ``gas``, ``dm`` or ``stars`` (PySPH: an array's name).
+    options
+        Reader or demo options (``kernel``, ``physical``, ``centre`` in file length units, ``lagrangian``;
+        a demo's size and seed).
+    """
 
     where = "data"
 
@@ -67,6 +84,38 @@ class RenderSettings(Model):
     :mod:`fieldscope.render.renderers`); ``None`` draws with the default renderer for the field's kind and
     the mode. A renderer may be given by name alone (``renderer="stochastic"``), and the options older
     sessions kept here flat (``k``, ``p_min``, ``resample_grid``, ...) are moved into it.
+
+    Parameters
+    ----------
+    mode
+        ``dvr`` (emission–absorption colour), ``mip`` (the largest value along each ray), ``projection``
+        (the line integral along each ray, field units × length units) or ``slice`` (the value on a plane).
+    renderer
+        The renderer and its options (``fieldscope renderers`` lists them); ``None``: the default.
+    preset
+        ``exact``, ``quality`` or ``fast``: the ray step relative to the field's default, and for some
+        renderers their own accuracy (SPH projections, stochastic sampling probabilities).
+    interpolation
+        Grid sampling, ``trilinear`` or ``nearest``.
+    width, height
+        Image size in pixels.
+    frames
+        Progressive frames averaged (jittered, with independent random streams).
+    seed
+        Seed of the jitter and of the stochastic draws.
+    multiphase
+        SPH DVR: draw each phase of the data with its own transfer function (``Scene.phases``).
+    normalise
+        SPH: Shepard-normalised interpolation; ``None``: on for multi-phase images.
+    step
+        Ray-marching step in field length units; ``None``: the field's default × the preset's factor.
+    min_transmittance
+        Rays stop once their transmittance falls below this (early ray termination).
+    slice_axis, slice_position
+        The slice plane's normal axis and its coordinate along it (field length units; ``None``: the
+        centre of the data).
+    background
+        Background colour, RGB in [0, 1].
     """
 
     where = "render"
@@ -122,7 +171,24 @@ class RenderSettings(Model):
 
 
 class Scene(Model):
-    """Everything needed to reproduce an image."""
+    """Everything needed to reproduce an image.
+
+    Parameters
+    ----------
+    version
+        Schema version of the session (newer than this fieldscope's: refused).
+    data
+        Where the field comes from (:class:`DataSource`).
+    transfer
+        The transfer function (:class:`~fieldscope.render.transfer.TransferFunction`).
+    camera
+        The camera (:class:`~fieldscope.render.camera.Camera`).
+    render
+        How to render (:class:`RenderSettings`).
+    phases
+        One transfer function per phase for multi-phase SPH DVR (in the order of the field's phase ids);
+        empty: filled in from the data when it has several phases.
+    """
 
     version: int = Field(SCHEMA_VERSION, ge=1)
     data: DataSource = Field(default_factory=DataSource)

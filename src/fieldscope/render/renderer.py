@@ -65,7 +65,7 @@ def load_field(source: DataSource):
 class RenderResult:
     """A finished render.
 
-    Attributes
+    Parameters
     ----------
     scene
         The resolved scene (every default filled in); saving it reproduces the image.
@@ -76,7 +76,19 @@ class RenderResult:
         (no sample). SPH projections of an attribute (not density or mass) are its mass-weighted mean
         along the ray, NaN where no mass is met.
     seconds
-        Wall-clock time of the frames (excluding file loading), and ``cpu_seconds`` the process CPU time.
+        Wall-clock time of the frames in seconds (excluding file loading).
+    cpu_seconds
+        Process CPU time of the frames in seconds (all threads).
+    device
+        The device that drew it (``cpu``, ``cuda:N``).
+    renderer
+        The renderer's name.
+    field_name, units
+        The field drawn and its units.
+    load_seconds
+        Seconds spent loading the field (0 when it came cached or was given).
+    extra
+        Renderer-specific facts for the ``--json`` record (preprocessing seconds, kernel evaluations, ...).
     """
 
     scene: Scene
