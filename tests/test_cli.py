@@ -536,3 +536,39 @@ def test_a_reader_that_goes_away_ends_the_command_quietly():
     proc.stdout.close()  # the reader leaves before the first line is written
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 141 and err == b""
+
+
+def test_renderers_lists_every_renderer_with_its_kinds_modes_and_options(capsys):
+    from fieldscope.render import renderers
+
+    code, out, _ = run(capsys, "renderers")
+    assert code == 0 and all(name in out for name in renderers.names())
+    code, out, _ = run(capsys, "renderers", "--json")
+    rows = {row["name"]: row for row in json.loads(out)}
+    assert rows["psea"]["kinds"] == ["sheet"] and rows["psea"]["converts"] == ["sph"]
+    assert rows["psea"]["options"] == {"k": 16, "voxel_slices": 256, "lod": True, "cull": True}
+    assert rows["voronoi-nearest"]["modes"] == ["dvr", "mip", "projection", "slice"]
+
+
+def test_renderer_flags_come_from_the_registry_and_pick_their_renderer(tmp_path, capsys):
+    out = tmp_path / "s.png"
+    common = ["render", "--demo", "sheet", "--width", "24", "--height", "24", "-o", str(out)]
+    code, _, _ = run(capsys, *common, "--k", "4", "--lod", "off")  # psea's options: psea draws it
+    assert code == 0 and Scene.load(out).render.renderer.model_dump() == {
+        "name": "psea", "k": 4, "voxel_slices": 256, "lod": False, "cull": True,
+    }  # fmt: skip
+    code, _, _ = run(capsys, "render", "--session", str(out), "--voxel-slices", "64", "-o", str(out))
+    assert code == 0 and (Scene.load(out).render.renderer.k, Scene.load(out).render.renderer.voxel_slices) == (4, 64)
+    code, _, err = run(capsys, *common, "--renderer", "psea-exact", "--k", "4")
+    assert code == 2 and "--k is an option of psea, not of renderer 'psea-exact'" in err
+    code, _, err = run(capsys, *common, "--k", "4", "--pmin", "0.1")
+    assert code == 2 and "options of different renderers" in err
+    help_text = build_parser_help()
+    assert "--voxel-slices" in help_text and "psea: events kept per pixel in the k-buffer" in help_text
+
+
+def build_parser_help() -> str:
+    from fieldscope.cli import build_parser
+
+    render = next(a for a in build_parser()._subparsers._group_actions[0].choices.values() if a.prog.endswith("render"))
+    return render.format_help()

@@ -110,3 +110,33 @@ def test_a_relative_data_path_is_found_beside_the_session_or_else_in_the_working
     assert fs.Scene.load(data / "s.json").data.path == str((data / "cube.npy").resolve())
     # Found nowhere: the path beside the session, which the reader then names as missing.
     assert fs.Scene.load(downloads / "s.json").data.path == str((downloads / "cube.npy").resolve())
+
+
+def test_renderer_options_are_the_renderers_own_tagged_by_name():
+    r = fs.RenderSettings(renderer={"name": "psea", "k": 8})
+    assert (r.renderer.name, r.renderer.k, r.renderer.voxel_slices) == ("psea", 8, 256)
+    assert fs.RenderSettings(renderer="stochastic").renderer.sampling == "importance"  # a name alone
+    assert fs.RenderSettings.model_validate_json(r.model_dump_json()) == r
+    with pytest.raises(InvalidParameterError, match="unknown renderer 'nope'"):
+        fs.RenderSettings(renderer="nope")
+    with pytest.raises(InvalidParameterError, match="render.renderer"):
+        fs.RenderSettings(renderer={"name": "grid_march", "k": 8})  # psea's option, not the grid's
+    with pytest.raises(InvalidParameterError, match="render.renderer.k"):
+        fs.RenderSettings(renderer={"name": "psea", "k": 0})
+
+
+def test_sessions_written_with_flat_renderer_options_still_load():
+    """Before renderer plugins, every option sat in render itself (and sessions stored all of them)."""
+    old = {
+        "mode": "dvr", "renderer": "psea", "preset": "quality", "width": 64, "height": 64, "sampling": "importance",
+        "p_min": None, "p_max": None, "skip_empty": True, "resample_grid": 256, "k": 32, "voxel_slices": 128,
+        "lod": False, "cull": True,
+    }  # fmt: skip
+    r = fs.Scene.checked({"render": old}).render
+    assert r.renderer.model_dump() == {"name": "psea", "k": 32, "voxel_slices": 128, "lod": False, "cull": True}
+    auto = fs.Scene.checked({"render": {**old, "renderer": None, "k": 16, "voxel_slices": 256, "lod": True}})
+    assert auto.render.renderer is None  # the defaults then are the defaults now: the default renderer
+    grid = fs.Scene.checked({"render": {"renderer": None, "skip_empty": False}}).render.renderer
+    assert grid.model_dump() == {"name": "grid_march", "skip_empty": False}  # the one renderer with the option
+    stochastic = fs.Scene.checked({"render": {"renderer": "stochastic", "p_min": 0.01, "p_max": 0.5}}).render
+    assert (stochastic.renderer.p_min, stochastic.renderer.p_max) == (0.01, 0.5)
