@@ -17,10 +17,14 @@ one of four actions:
     the exact reference (``psea-exact``): count every pixel's events, then write them all into per-pixel
     lists, which :func:`exact_resolve_kernel` sorts and composites exactly.
 
-A tetrahedron is clipped by its four face planes and, in a periodic box, by the box (the plan draws the
-periodic images of blocks that cross its faces). On the CPU each work unit is one whole tile, so no two
-threads touch a pixel and Warp's CPU atomics (plain read–modify–writes) are safe; on CUDA the units are
-(tile, block) pairs spread over many threads and the atomics are real.
+A tetrahedron is clipped by its four face planes, in a periodic box by the box (the plan draws the
+periodic images of blocks that cross its faces) and, with a clip range (:mod:`fieldscope.render.clip`), by
+the clip box: its events then lie inside the box, so the partial images of adjacent boxes composite to the
+whole (their column densities add; the exact reference's intervals split where the boxes meet).
+
+On the CPU each work unit is one whole tile, so no two threads touch a pixel and Warp's CPU atomics (plain
+read–modify–writes) are safe; on CUDA the units are (tile, block) pairs spread over many threads and the
+atomics are real.
 """
 
 # No "from __future__ import annotations": Warp evaluates kernel annotations, closures included.
@@ -58,6 +62,11 @@ class WorkList:
     split: int  # ... worked on by `split` threads (1 on the CPU, whose units are whole tiles)
     blocks: int  # blocks per side
     tiles_x: int
+    # Clip range (fieldscope.render.clip): with clip = 1 only the part of each ray inside [clip_lo, clip_hi]
+    # is drawn; clip = 0: whole rays.
+    clip: int
+    clip_lo: wp.vec3
+    clip_hi: wp.vec3
 
 
 @wp.struct
@@ -260,6 +269,13 @@ def sheet_raster_kernel(action: str) -> wp.Kernel:
                 t_hi = wp.max(wp.max(a, b), wp.max(c, d))
                 # Only images of tetrahedra that cross the periodic box's faces need clipping by the box.
                 in_box = s.periodic == 0 or (wp.min(t_lo - s.lo) >= 0.0 and wp.max(t_hi - s.hi) <= 0.0)
+                # Likewise only tetrahedra crossing the clip box's faces are clipped per pixel; one that at
+                # most touches it from outside has no chord inside.
+                in_clip = True
+                if w.clip != 0:
+                    if wp.max(t_lo - w.clip_hi) >= 0.0 or wp.max(w.clip_lo - t_hi) >= 0.0:
+                        continue
+                    in_clip = wp.min(t_lo - w.clip_lo) >= 0.0 and wp.max(t_hi - w.clip_hi) <= 0.0
                 for py in range(y0, y1 + 1):
                     # A hair off the pixel centre: an undeformed lattice seen along an axis would put
                     # pixel-centre rays exactly on shared diagonal faces (counted twice or not at all).
@@ -289,6 +305,13 @@ def sheet_raster_kernel(action: str) -> wp.Kernel:
                             if not in_box:
                                 o, dd = generate_ray(cam, float(px) + 0.5 + RAY_NUDGE, yc)
                                 b_in, b_out = ray_box(o, dd, s.lo, s.hi)
+                                t_in = wp.max(t_in, b_in)
+                                t_out = wp.min(t_out, b_out)
+                            if not in_clip:
+                                # The clip box's faces cut chords where the adjacent box's cut the same
+                                # ray: a sum of the boxes' chords, or their events composited, is the whole.
+                                o, dd = generate_ray(cam, float(px) + 0.5 + RAY_NUDGE, yc)
+                                b_in, b_out = ray_box(o, dd, w.clip_lo, w.clip_hi)
                                 t_in = wp.max(t_in, b_in)
                                 t_out = wp.min(t_out, b_out)
                         if t_out > t_in:

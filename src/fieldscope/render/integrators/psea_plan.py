@@ -7,6 +7,10 @@ every 32 × 32 tile their projected box touches (Kaehler 2018's per-tile frustum
 projected cubes are smaller than a pixel is drawn from a coarser Lagrangian grid (stride 2, 4 or 8, each
 tetrahedron carrying stride³ × m / 6: the mass is conserved). The depth range of the visible instances
 sets the near and far planes of the logarithmic depth slices.
+
+With a clip range (:class:`~fieldscope.render.clip.Clip`) the instances whose bounds miss the clip box are
+culled too, and the kernels clip every chord to the box. The depth slices still span every visible
+instance, clipped or not: adjacent boxes then share one slice layout, as their images must to composite.
 """
 
 from __future__ import annotations
@@ -19,7 +23,6 @@ import numpy as np
 import warp as wp
 
 from ... import device as devices
-from ...errors import InvalidParameterError
 from ..film import _available_bytes, check_memory
 from .common import work_items
 from .psea import (
@@ -42,6 +45,9 @@ CUDA_SPLIT = 32
 SLICE_BYTES = 12
 #: Bytes of per-pixel event lists the exact reference holds at once (it renders bands of tile rows).
 EXACT_BAND_BYTES = 1 << 30
+#: Block bounds are widened by this fraction of the data's extent before culling them against a clip box:
+#: the host adds a periodic shift in double precision, the kernel in single (the kernel's test is exact).
+CLIP_MARGIN = 1e-5
 
 
 def block_bounds(field, dev: str) -> tuple[np.ndarray, np.ndarray, int]:
@@ -103,6 +109,8 @@ class Plan:
     tiles_y: int
     z_near: float
     z_far: float
+    clip_lo: np.ndarray | None = None  # the clip box (None: whole rays)
+    clip_hi: np.ndarray | None = None
 
     def work(self, dev: str, rows: tuple[int, int] | None = None, per_pair: bool | None = None) -> tuple[WorkList, int]:
         """The device work list for the tile rows ``rows`` (all by default), and its number of work units:
@@ -132,14 +140,16 @@ class Plan:
         w.unit_end = wp.array(ends.astype(np.int32), dtype=int, device=dev)
         w.blocks = self.blocks
         w.tiles_x = self.tiles_x
+        w.clip = int(self.clip_lo is not None)
+        if self.clip_lo is not None:
+            w.clip_lo, w.clip_hi = wp.vec3(*self.clip_lo), wp.vec3(*self.clip_hi)
         return w, len(starts)
 
 
 def plan(field, cam, width: int, height: int, dev: str, cull: bool = True, lod: bool = True, clip=None) -> Plan:
     """The work list of one view of ``field`` (a :class:`~fieldscope.fields.tetra.SheetField`); ``clip``
-    (:class:`~fieldscope.render.clip.Clip`) keeps only the part of each ray inside its box."""
-    if clip is not None:
-        raise InvalidParameterError("phase-space sheets do not take a clip range yet")
+    (:class:`~fieldscope.render.clip.Clip`) keeps only the part of each ray inside its box (its lattice box
+    does not matter: sheets have no sample lattice)."""
     lo, hi, nb = block_bounds(field, dev)
     m = field.n if field.box is not None else field.n - 1
     blocks = np.arange(nb**3)
@@ -161,6 +171,8 @@ def plan(field, cam, width: int, height: int, dev: str, cull: bool = True, lod: 
     rect, near, far, _ = _project(cam, width, height, i_lo, i_hi)
     on_screen = (rect[:, 1] >= 0) & (rect[:, 0] <= width - 1) & (rect[:, 3] >= 0) & (rect[:, 2] <= height - 1)
     visible = on_screen if cull else np.ones(len(rect), dtype=bool)
+    if clip is not None and cull:
+        visible = visible & _meets(i_lo, i_hi, clip, field)
     tiles_x, tiles_y = -(-width // TILE), -(-height // TILE)
 
     stride = np.ones(nb**3, dtype=np.int32)
@@ -208,7 +220,15 @@ def plan(field, cam, width: int, height: int, dev: str, cull: bool = True, lod: 
         tiles_y=tiles_y,
         z_near=z_near,
         z_far=z_far,
+        clip_lo=None if clip is None else np.array(clip.lo),
+        clip_hi=None if clip is None else np.array(clip.hi),
     )
+
+
+def _meets(lo: np.ndarray, hi: np.ndarray, clip, field) -> np.ndarray:
+    """Which boxes ``lo``–``hi`` reach inside the clip box (widened by :data:`CLIP_MARGIN`)."""
+    margin = CLIP_MARGIN * float(np.ptp(field.bounds, axis=0).max())
+    return np.all((lo < np.array(clip.hi) + margin) & (hi > np.array(clip.lo) - margin), axis=1)
 
 
 def _targets(dev: str, streams: bool) -> EventTargets:
