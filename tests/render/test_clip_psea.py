@@ -13,11 +13,12 @@ import functools
 
 import numpy as np
 import pytest
+import warp as wp
 
 import fieldscope as fs
 from fieldscope.datasets import sheet
 from fieldscope.render.clip import Clip
-from fieldscope.render.integrators import psea_plan
+from fieldscope.render.integrators import psea, psea_plan
 
 #: Where the boxes meet: off the 16³ lattice's planes (spacing 6.25) and off the box's centre.
 SPLIT = 43.0
@@ -146,3 +147,18 @@ def test_the_kernel_clips_alone_when_blocks_are_not_culled(device):
     for mode, renderer in (("projection", "psea"), ("dvr", "psea-exact")):
         culled = render(camera, device, mode, renderer=renderer, clip=near)
         np.testing.assert_array_equal(render(camera, device, mode, renderer=renderer, clip=near, cull=False), culled)
+
+
+def test_the_cuda_work_layout_clips_alike(device):
+    """CUDA's layout (each (tile, block) pair over CUDA_SPLIT threads), run on one thread, clips the same."""
+    camera = fs.Camera(projection="perspective", azimuth=30, elevation=20)
+    near, _ = boxes(2)
+    clipped = render(camera, device, "projection", renderer="psea", clip=near)
+    scene = fs.Scene(camera=camera, render=fs.RenderSettings(width=WIDTH, height=HEIGHT, mode="projection"))
+    cam = scene.resolved(field()).camera.params(WIDTH, HEIGHT)
+    work, units = psea_plan.plan(field(), cam, WIDTH, HEIGHT, device, clip=near).work(device, per_pair=True)
+    tg = psea_plan._targets(device, False)
+    tg.column = wp.zeros(WIDTH * HEIGHT, dtype=wp.float32, device=device)
+    inputs = [0, cam, field().device_data(device), work, tg]
+    wp.launch(psea.sheet_raster_kernel("column"), dim=units * work.split, inputs=inputs, device=device)
+    np.testing.assert_allclose(tg.column.numpy().reshape(HEIGHT, WIDTH), clipped, rtol=1e-5, atol=1e-6 * clipped.max())
