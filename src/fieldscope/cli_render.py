@@ -64,7 +64,14 @@ def add_parser(sub) -> None:
         formatter_class=argparse.RawDescriptionHelpFormatter,
         description="Render a field (a file, a built-in demo, or a saved session) to a PNG.",
     )
-    src = p.add_argument_group("data")
+    _data_arguments(p.add_argument_group("data"))
+    _rendering_arguments(p.add_argument_group("rendering"))
+    _camera_arguments(p.add_argument_group("camera"))
+    _transfer_arguments(p.add_argument_group("transfer function"))
+    _output_arguments(p.add_argument_group("output"))
+
+
+def _data_arguments(src) -> None:
     src.add_argument("file", nargs="?", help="data file (.raw, .npy, .nrrd/.nhdr, .nii[.gz], file.h5:/dataset)")
     src.add_argument(
         "--demo", help="built-in demo: shells (default), marschner_lobb, sph_clumps, bubble, sheet, voronoi_cloud"
@@ -87,7 +94,9 @@ def add_parser(sub) -> None:
         help="particle type: gas (default; dm in files without gas and for --renderer psea), dm, stars; PySPH: an "
         "array name or all",
     )
-    how = p.add_argument_group("rendering")
+
+
+def _rendering_arguments(how) -> None:
     how.add_argument(
         "--mode",
         choices=["dvr", "mip", "projection", "slice"],
@@ -134,7 +143,9 @@ def add_parser(sub) -> None:
     )
     how.add_argument("--seed", type=int, help="random seed of the jitter and of the stochastic draws")
     how.add_argument("--device", default="auto", help="auto (default: cuda:0 if present), cpu, cuda:N")
-    cam = p.add_argument_group("camera")
+
+
+def _camera_arguments(cam) -> None:
     cam.add_argument("--width", type=int, help="image width in pixels (default 512)")
     cam.add_argument("--height", type=int, help="image height in pixels (default 512)")
     cam.add_argument(
@@ -149,7 +160,9 @@ def add_parser(sub) -> None:
     )
     cam.add_argument("--zoom", type=float, help="magnification of the auto-framed view (default 1)")
     cam.add_argument("--fov", type=float, metavar="DEG", help="vertical field of view (default 30)")
-    tf = p.add_argument_group("transfer function")
+
+
+def _transfer_arguments(tf) -> None:
     tf.add_argument("--tf", metavar="COLORMAP", help="matplotlib colormap (default inferno)")
     tf.add_argument("--vmin", type=float, help="bottom of the value range (default: 1st percentile)")
     tf.add_argument("--vmax", type=float, help="top of the value range (default: 99th percentile)")
@@ -166,7 +179,9 @@ def add_parser(sub) -> None:
         "--unit-distance", type=float, help="length over which opacity 1 gives optical depth 1 (default: 4 voxels)"
     )
     tf.add_argument("--background", metavar="R,G,B", help="background colour in [0,1] (default 0,0,0)")
-    out = p.add_argument_group("output")
+
+
+def _output_arguments(out) -> None:
     out.add_argument(
         "-o",
         "--output",
@@ -188,55 +203,71 @@ def add_parser(sub) -> None:
     out.add_argument("--json", action="store_true", help="print timing and image facts as one JSON object")
 
 
+def _given(**values) -> dict:
+    return {k: v for k, v in values.items() if v is not None}
+
+
 def _scene_from_args(a):
-    from .io import split_dataset_path
-    from .scene import DataSource, Scene
+    """The scene the arguments describe, over the ``--session``'s (one-line errors)."""
+    from .scene import Scene
 
     scene = Scene.load(a.session) if a.session else Scene()
-    upd_data = {}
+    data = _data_from_args(a, scene)
+    # Framing and range saved in a session for other data no longer apply; for the same data they do.
+    new_data = data.model_dump() != scene.data.model_dump()
+    new_mode = a.mode is not None and a.mode != scene.render.mode
+    r = _render_from_args(a, scene)
+    try:
+        return Scene.model_validate(
+            {
+                **scene.model_dump(),
+                "data": data.model_dump(),
+                "render": {**scene.render.model_dump(), **r},
+                "camera": {**scene.camera.model_dump(), **_camera_from_args(a, new_data, new_mode, r)},
+                "transfer": {**scene.transfer.model_dump(), **_transfer_from_args(a, new_data, new_mode)},
+            }
+        )
+    except ValidationError as e:
+        raise InvalidParameterError(one_line(e)) from None
+
+
+def _data_from_args(a, scene):
+    from .io import split_dataset_path
+    from .scene import DataSource
+
+    upd = {}
     if a.file and a.demo:
         raise InvalidParameterError("give a FILE or --demo, not both")
     if a.file:
         file, dataset = split_dataset_path(a.file)
-        path = str(file.expanduser().resolve()) + (f":{dataset}" if dataset else "")
-        upd_data = dict(path=path, demo=None)
+        upd = dict(path=str(file.expanduser().resolve()) + (f":{dataset}" if dataset else ""), demo=None)
     elif a.demo:
-        upd_data = dict(path=None, demo=a.demo)
-    if a.field is not None:
-        upd_data["field"] = a.field
-    if a.part is not None:
-        upd_data["part"] = a.part
+        upd = dict(path=None, demo=a.demo)
+    upd.update(_given(field=a.field, part=a.part))
     options = dict(scene.data.options)
-    if a.kernel is not None:
-        options["kernel"] = a.kernel
+    options.update(_given(kernel=a.kernel, lagrangian=a.lagrangian_ids))
     if a.physical:
         options["physical"] = True
     if a.centre is not None:
         options["centre"] = _numbers(a.centre, 3, "--centre")
-    if a.lagrangian_ids is not None:
-        options["lagrangian"] = a.lagrangian_ids
     if options != scene.data.options:
-        upd_data["options"] = options
-    data = DataSource(**{**scene.data.model_dump(), **upd_data})
-    # Framing and range saved in a session for other data no longer apply; for the same data they do.
-    new_data = data.model_dump() != scene.data.model_dump()
+        upd["options"] = options
+    return DataSource(**{**scene.data.model_dump(), **upd})
 
-    r = {
-        k: v
-        for k, v in dict(
-            mode=a.mode,
-            preset=a.preset,
-            interpolation=a.interpolation,
-            step=a.step,
-            slice_axis=a.slice_axis,
-            slice_position=a.slice_position,
-            frames=a.frames,
-            seed=a.seed,
-            width=a.width,
-            height=a.height,
-        ).items()
-        if v is not None
-    }
+
+def _render_from_args(a, scene) -> dict:
+    r = _given(
+        mode=a.mode,
+        preset=a.preset,
+        interpolation=a.interpolation,
+        step=a.step,
+        slice_axis=a.slice_axis,
+        slice_position=a.slice_position,
+        frames=a.frames,
+        seed=a.seed,
+        width=a.width,
+        height=a.height,
+    )
     if a.single_phase:
         r["multiphase"] = False
     if a.normalise or a.no_normalise:
@@ -246,50 +277,39 @@ def _scene_from_args(a):
     if a.preset is not None or a.mode is not None:
         r.setdefault("step", None)
     r["renderer"] = cli_renderers.renderer_spec(a, scene.render.renderer, a.preset is not None)
-    c = {
-        k: v
-        for k, v in dict(
-            projection=a.camera, azimuth=a.camera_azimuth, elevation=a.camera_elevation, zoom=a.zoom, fov=a.fov, up=a.up
-        ).items()
-        if v is not None
-    }
-    if a.mode is not None and a.mode != scene.render.mode:  # the new mode's own view and colour range
+    return r
+
+
+def _camera_from_args(a, new_data: bool, new_mode: bool, render: dict) -> dict:
+    c = _given(
+        projection=a.camera, azimuth=a.camera_azimuth, elevation=a.camera_elevation, zoom=a.zoom, fov=a.fov, up=a.up
+    )
+    if new_mode:  # the new mode's own view and colour range
         c.setdefault("projection", None)
         if a.mode == "slice":
             c.setdefault("azimuth", None)
             c.setdefault("elevation", None)
-    if new_data or {"zoom", "fov", "projection", "up"} & c.keys() or {"width", "height"} & r.keys():
+    if new_data or {"zoom", "fov", "projection", "up"} & c.keys() or {"width", "height"} & render.keys():
         c.update(distance=None, ortho_height=None)
     if new_data:
         c["target"] = None
-    t = {
-        k: v
-        for k, v in dict(colormap=a.tf, vmin=a.vmin, vmax=a.vmax, unit_distance=a.unit_distance).items()
-        if v is not None
-    }
+    return c
+
+
+def _transfer_from_args(a, new_data: bool, new_mode: bool) -> dict:
+    t = _given(colormap=a.tf, vmin=a.vmin, vmax=a.vmax, unit_distance=a.unit_distance)
     if a.log or a.linear:
         t["scale"] = "log" if a.log else "linear"
     if a.opacity:
         t["opacity"] = _points(a.opacity, 2, "--opacity")
     if a.gaussian:
         t["gaussians"] = [p for g in a.gaussian for p in _points(g, 3, "--gaussian")]
-    if new_data or a.log or a.linear or (a.mode is not None and a.mode != scene.render.mode):
+    if new_data or a.log or a.linear or new_mode:
         t.setdefault("vmin", None)
         t.setdefault("vmax", None)
     if new_data:
         t.setdefault("unit_distance", None)
-    try:
-        return Scene.model_validate(
-            {
-                **scene.model_dump(),
-                "data": data.model_dump(),
-                "render": {**scene.render.model_dump(), **r},
-                "camera": {**scene.camera.model_dump(), **c},
-                "transfer": {**scene.transfer.model_dump(), **t},
-            }
-        )
-    except ValidationError as e:
-        raise InvalidParameterError(one_line(e)) from None
+    return t
 
 
 def _check_outputs(a) -> None:
