@@ -24,6 +24,7 @@ from pathlib import Path
 
 import fieldscope as fs
 from fieldscope.datasets import sheet
+from fieldscope.fields import convert
 from fieldscope.render.integrators.psea_plan import EXACT_BAND_BYTES, SLICE_BYTES
 from fieldscope.render.renderers.psea import PseaOptions
 
@@ -36,7 +37,7 @@ SLICES = (64, 128, 256, 512)
 def cases(names):
     for name in names:
         if name == "z0":
-            yield "Arepo 32³ z=0", fs.load(str(Z0), part="dm").sheet()
+            yield "Arepo 32³ z=0", convert(fs.load(str(Z0), part="dm"), ("sheet",))
         else:
             yield f"Zel'dovich {name}³", sheet(n=int(name))
 

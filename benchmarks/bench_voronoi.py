@@ -86,7 +86,7 @@ def main(argv=None) -> dict:
 
     datasets = {f"voronoi_cloud ({a.n:,} cells)": lambda: voronoi_cloud(n=a.n)}
     for f in a.files:
-        datasets[Path(f).name] = lambda f=f: fs.load(f).voronoi()
+        datasets[Path(f).name] = lambda f=f: fs.load(f)
     results = {}
     for name, make in datasets.items():
         t0 = time.perf_counter()

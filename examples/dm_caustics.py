@@ -17,6 +17,7 @@ from pathlib import Path
 from PIL import Image, ImageDraw
 
 import fieldscope as fs
+from fieldscope.fields import convert
 
 ROOT = Path(__file__).resolve().parents[1]
 DEFAULT = ROOT.parent / "shared" / "data" / "darkmatter" / "arepo_dm_L50n32_snap_007.hdf5"
@@ -30,7 +31,7 @@ def main(argv=None) -> dict:
     p.add_argument("-o", "--output", default=str(ROOT / "docs" / "gallery" / "dm_caustics.png"))
     a = p.parse_args(argv)
 
-    sheet = fs.load(a.file, part="dm").sheet()
+    sheet = convert(fs.load(a.file, part="dm"), ("sheet",))
     camera = fs.Camera(projection="ortho", azimuth=0, elevation=0, zoom=1.7)  # along z: lines cross one box side
 
     def draw(mode: str, transfer: fs.TransferFunction, field: str = "density"):

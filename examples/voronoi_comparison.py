@@ -34,7 +34,7 @@ def main(argv=None) -> dict:
     p.add_argument("-o", "--output", default=str(ROOT / "docs" / "gallery" / "voronoi_comparison.png"))
     a = p.parse_args(argv)
 
-    cells = fs.load(a.file, field=a.field).voronoi()
+    cells = fs.load(a.file, field=a.field)
     base = fs.Scene(
         transfer=fs.TransferFunction(colormap="magma", scale="log"),
         camera=fs.Camera(projection="ortho", azimuth=30, elevation=20),

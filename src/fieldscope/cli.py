@@ -37,9 +37,10 @@ def cmd_resample(a) -> int:
     field = load(a.file, field=a.field, **extra)
     method = a.method or "exact"
     if method.startswith("voronoi-"):  # Arepo gas as its cells
+        from .fields import convert
         from .resample.voronoi_grid import resample as resample_cells
 
-        cells = field.voronoi() if field.kind == "sph" else field
+        cells = convert(field, ("voronoi",))
         grid = resample_cells(cells, a.grid, method.removeprefix("voronoi-"), a.device)
     elif field.kind == "voronoi":
         from .resample.voronoi_grid import resample as resample_cells
@@ -68,8 +69,9 @@ def cmd_resample(a) -> int:
         raise
     total = float(grid.values.astype(np.float64).sum() * np.prod(grid.spacing))
     summary = {"output": str(out), "dims": [int(x) for x in grid.dims], **sidecar}
-    if grid.name == "density" and field.kind == "sph":
-        summary.update(mass_grid=total, mass_particles=float(field.masses.sum()))
+    masses = field.masses if field.kind == "sph" else getattr(field, "attributes", {}).get("masses")  # or cells'
+    if grid.name == "density" and masses is not None:
+        summary.update(mass_grid=total, mass_particles=float(masses.sum()))
     print(json.dumps(summary) if a.json else f"wrote {out}: {'x'.join(map(str, grid.dims))} {method} {grid.name}")
     return 0
 

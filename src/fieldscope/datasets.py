@@ -180,7 +180,7 @@ def sheet(n: int = 64, box: float = 100.0, growth: float = 1.0, gamma: float = 0
     1970), D scaled so that the rms of δ is ``growth`` — past the first shell crossing (at D λ_max = 1), so
     caustics and multi-stream regions form. Unit mean density; positions wrap into the periodic box.
     """
-    from .fields.tetra import SheetField
+    from .fields.sheet import SheetField
 
     rng = np.random.default_rng(seed)
     k1 = 2.0 * np.pi * np.fft.fftfreq(n, d=box / n)

@@ -19,7 +19,7 @@ from .errors import DataError, InvalidParameterError
 from .models import Model, one_line
 from .render import renderers
 from .render.camera import Camera
-from .render.transfer import TransferFunction
+from .render.transfer import TransferFunction, phase_transfers
 
 SCHEMA_VERSION = 1
 
@@ -317,7 +317,7 @@ class Scene(Model):
                 f"{len(ids)} phases, but at most {MAX_PHASES} can have their own transfer function "
                 "(render them as one field with --single-phase)"
             )
-        phases = self.phases or field.phase_transfers(tf)
+        phases = self.phases or phase_transfers(field, tf)
         if len(phases) != len(ids):
             raise InvalidParameterError(f"the scene has {len(phases)} phase transfer functions for {len(ids)} phases")
         return [p.resolved(field.phase_values(k)) for k, p in enumerate(phases)]

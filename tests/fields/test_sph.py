@@ -10,8 +10,9 @@ import pytest
 import fieldscope as fs
 from fieldscope.errors import DataError
 from fieldscope.fields import SphField
+from fieldscope.fields.base import DeviceRequest
+from fieldscope.fields.points import sample_points
 from fieldscope.render.renderers.resampled import ResampledOptions
-from fieldscope.resample.points import sample_points
 from fieldscope.sph import kernels as K
 from fieldscope.sph.cellgrid import level_of
 
@@ -35,9 +36,9 @@ def test_shepard_density_of_a_uniform_lattice_is_rho0(device, kernel):
     field.kernel = kernel
     H = field.support[0]
     pts = np.random.default_rng(1).uniform(H, size - H, (500, 3))  # inside: full support
-    shepard = sample_points(("sph", kernel), field.device_data(device, shepard=True), pts, device)
+    shepard = sample_points(("sph", kernel), field.device_arg(device, DeviceRequest(shepard=True)), pts, device)
     np.testing.assert_allclose(shepard, 2.0, rtol=1e-5)
-    plain = sample_points(("sph", kernel), field.device_data(device), pts, device)
+    plain = sample_points(("sph", kernel), field.device_arg(device), pts, device)
     np.testing.assert_allclose(plain, 2.0, rtol=0.05)  # Σ m W ripples around ρ0 without normalisation
 
 

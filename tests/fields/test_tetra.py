@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 import fieldscope as fs
-from fieldscope.fields.tetra import SPLIT, SheetField, lagrangian_order
+from fieldscope.fields import SheetField, convert
+from fieldscope.fields.tetra import SPLIT, lagrangian_order
 
 from ..conftest import data_file
 
@@ -93,7 +94,7 @@ def streams(sheet, point) -> int:
 def test_ids_map_particles_onto_the_lagrangian_grid():
     path = data_file("darkmatter/arepo_dm_L50n32_snap_004.hdf5")
     dm = fs.load(path, part="dm")
-    sheet = dm.sheet()
+    sheet = convert(dm, ("sheet",))
     assert sheet.n == 32 and sheet.box == 50000.0 and sheet.tet_count == 6 * 32**3
     assert sheet.particle_mass == pytest.approx(32.70537839)
     # At z = 2 the particles are still near their grid points q = (i, j, k) L / 32 (plus a half cell).
@@ -123,7 +124,7 @@ def test_psea_renders_the_z0_box_with_caustics(tmp_path):
 
 def test_genetic_initial_conditions_are_a_nearly_uniform_sheet():
     """genetIC's TIPSY ICs at z = 99, in Lagrangian order: one stream, densities within a few % of the mean."""
-    sheet = fs.load(data_file("darkmatter/genetic_32cube_z99.tipsy"), part="dm").sheet()
+    sheet = convert(fs.load(data_file("darkmatter/genetic_32cube_z99.tipsy"), part="dm"), ("sheet",))
     assert sheet.n == 32 and sheet.box == 1.0
     rho = sheet.tet_densities() / sheet.mean_density
     assert 0.8 < rho.min() and rho.max() < 1.25 and abs(np.mean(1 / rho) - 1) < 1e-3  # Σ volumes = the box
@@ -166,12 +167,12 @@ def test_cli_and_api_take_the_id_order_and_refuse_a_wrong_one(tmp_path):
     out = tmp_path / "a.png"
     args = ["render", str(path), "--renderer", "psea", "--width", "32", "--height", "32", "-o", str(out)]
     assert main([*args, "--lagrangian-ids", "ijk"]) == 0 and out.exists()
-    kji = fs.load(path, part="dm", lagrangian="kji").sheet().positions.reshape(32, 32, 32, 3)
-    ijk = fs.load(path, part="dm").sheet().positions.reshape(32, 32, 32, 3)
+    kji = convert(fs.load(path, part="dm", lagrangian="kji"), "sheet").positions.reshape(32, 32, 32, 3)
+    ijk = convert(fs.load(path, part="dm"), "sheet").positions.reshape(32, 32, 32, 3)
     np.testing.assert_array_equal(kji, ijk.transpose(2, 1, 0, 3))  # the same lattice, x fastest
     assert main([*args, "--lagrangian-ids", "kji", "--session", str(out)]) == 0  # the option reaches the reader
     with pytest.raises(fs.FieldscopeError, match="unknown Lagrangian ID order 'zyx'"):
-        fs.load(path, part="dm", lagrangian="zyx").sheet()
+        convert(fs.load(path, part="dm", lagrangian="zyx"), "sheet")
 
 
 def test_info_says_whether_the_dark_matter_is_a_lattice(capsys):

@@ -6,8 +6,9 @@ import numpy as np
 import pytest
 
 import fieldscope as fs
+from fieldscope.fields.base import DeviceRequest
+from fieldscope.fields.points import sample_points
 from fieldscope.fields.voronoi import VoronoiField
-from fieldscope.resample.points import sample_points
 
 from ..conftest import data_file
 
@@ -98,7 +99,7 @@ def test_nearest_sampling_finds_the_nearest_generator(device):
     field = VoronoiField(points, np.full(4000, 1 / 4000), {"density": rng.uniform(0, 1, 4000)}, box=1.0)
     assert field.boundary == "periodic"
     queries = rng.uniform(0, 1, (5000, 3))
-    got = sample_points(("voronoi", "nearest"), field.device_data(device), queries, device)
+    got = sample_points(("voronoi", "nearest"), field.device_arg(device), queries, device)
     expected = field.cell_values()[field.mesh.nearest(queries)]
     np.testing.assert_allclose(got, expected, rtol=1e-6)
 
@@ -109,9 +110,9 @@ def test_linear_reconstruction_is_exact_on_a_linear_field(device):
     linear = 2.0 + points @ np.array([1.5, -0.5, 0.25])
     field = VoronoiField(points, np.full(3000, 1 / 3000), {"density": linear}, box=1.0)
     queries = rng.uniform(0.2, 0.8, (2000, 3))  # inside: cells at the faces have periodic images as neighbours
-    got = sample_points(("voronoi", "linear"), field.device_data(device, linear=True), queries, device)
+    got = sample_points(("voronoi", "linear"), field.device_arg(device, DeviceRequest(linear=True)), queries, device)
     np.testing.assert_allclose(got, 2.0 + queries @ np.array([1.5, -0.5, 0.25]), rtol=1e-5)
-    nearest = sample_points(("voronoi", "nearest"), field.device_data(device), queries, device)
+    nearest = sample_points(("voronoi", "nearest"), field.device_arg(device), queries, device)
     assert np.abs(nearest - (2.0 + queries @ np.array([1.5, -0.5, 0.25]))).max() > 0.05  # nearest is not
 
 
@@ -119,21 +120,20 @@ def test_linear_reconstruction_is_exact_on_a_linear_field(device):
     "name,volume", [("arepo_noh3d_snap_004.hdf5", 216.0), ("arepo_sfbox_L8n32_z15.hdf5", 7500.0**3)]
 )
 def test_cell_volumes_fill_the_box(name, volume):
-    field = fs.load(data_file(f"voronoi/{name}")).voronoi()
+    field = fs.load(data_file(f"voronoi/{name}"))
     assert field.volumes.sum() == pytest.approx(volume, rel=1e-4)
     assert field.boundary == ("reflective" if "noh" in name else "periodic")
 
 
 def test_walked_mean_column_density_is_mass_over_area():
     """Looking down z through the whole periodic box, the mean column density is the total mass / face area."""
-    sph = fs.load(data_file("voronoi/arepo_sfbox_L8n32_z15.hdf5"))
-    field = sph.voronoi()
+    field = fs.load(data_file("voronoi/arepo_sfbox_L8n32_z15.hdf5"))
     box = 7500.0
     cam = fs.Camera(projection="ortho", azimuth=0, elevation=0, target=(box / 2,) * 3, ortho_height=box, distance=box)
     settings = fs.RenderSettings(mode="projection", width=256, height=256, renderer="voronoi-walk")
     column = fs.render(fs.Scene(camera=cam, render=settings), field=field, device="cpu").raw
     assert np.isfinite(column).all()
-    assert column.mean() == pytest.approx(float(np.sum(sph.masses)) / box**2, rel=2e-3)
+    assert column.mean() == pytest.approx(float(np.sum(field.attributes["masses"])) / box**2, rel=2e-3)
 
 
 def test_temperature_of_arepo_gas():
@@ -141,7 +141,7 @@ def test_temperature_of_arepo_gas():
 
     assert temperature(1e4, 1.157) == pytest.approx(4.75e5, rel=0.01)
     assert temperature(100.0, 0.0) == pytest.approx(9.85e3, rel=0.01)
-    field = fs.load(data_file("voronoi/arepo_sfbox_L8n32_z15.hdf5"), field="temperature").voronoi()
+    field = fs.load(data_file("voronoi/arepo_sfbox_L8n32_z15.hdf5"), field="temperature")
     assert field.name == "temperature" and field.units == "K" and 10 < np.median(field.cell_values()) < 1e6
 
 
@@ -266,7 +266,7 @@ def test_multi_file_snapshot_reads_every_piece(tmp_path):
     for named in (files[0], files[2]):  # any piece names the snapshot
         split = fs.load(named)
         np.testing.assert_array_equal(split.positions, whole.positions)
-        assert split.voronoi().volumes.sum() == pytest.approx(7500.0**3, rel=1e-4)
+        assert split.volumes.sum() == pytest.approx(7500.0**3, rel=1e-4)
     files[1].unlink()
     with pytest.raises(fs.FieldscopeError, match=r"snapshot of 3 files, but snap_004.1.hdf5 missing"):
         fs.load(files[0])
@@ -277,7 +277,7 @@ def test_corrupt_arepo_file_is_a_clear_error(tmp_path):
     cut = tmp_path / "noh.hdf5"
     cut.write_bytes(source.read_bytes()[:200_000])
     with pytest.raises(fs.FieldscopeError):
-        fs.load(cut).voronoi()
+        fs.load(cut).mesh.nearest(np.zeros((1, 3)))  # the file cannot be read, or its cells tessellated
 
 
 def test_units_physical_conversion_and_recentring():
@@ -288,16 +288,15 @@ def test_units_physical_conversion_and_recentring():
     physical = fs.load(path, physical=True)
     assert physical.length_units == "kpc" and physical.field_units["density"] == "1e10 Msun / (kpc)^3"
     np.testing.assert_allclose(physical.positions, comoving.positions * a / h)
-    np.testing.assert_allclose(physical.masses, comoving.masses / h)
+    np.testing.assert_allclose(physical.attributes["masses"], comoving.attributes["masses"] / h)
     # Mass is invariant: Σ ρ V in physical units is the physical mass.
-    cells = physical.voronoi()
-    assert cells.volumes.sum() == pytest.approx((7500.0 * a / h) ** 3, rel=1e-4)
+    assert physical.volumes.sum() == pytest.approx((7500.0 * a / h) ** 3, rel=1e-4)
     # Re-centred on a point, positions wrap into the box with the point at its centre.
     point = comoving.positions[123]
     moved = fs.load(path, centre=point)
     np.testing.assert_allclose(moved.positions[123], 3750.0, atol=1e-6)
     assert moved.positions.min() >= 0 and moved.positions.max() < 7500.0
-    assert moved.voronoi().volumes.sum() == pytest.approx(7500.0**3, rel=1e-4)
+    assert moved.volumes.sum() == pytest.approx(7500.0**3, rel=1e-4)
     with pytest.raises(fs.FieldscopeError, match="physical units apply to cosmological runs"):
         fs.load(data_file("voronoi/arepo_noh3d_snap_004.hdf5"), physical=True)
 

@@ -167,7 +167,7 @@ def test_temperature_is_derived_from_internal_energy():
     with h5py.File(data_file("voronoi/arepo_sfbox_L8n32_z15.hdf5")) as h5:
         u = h5["PartType0/InternalEnergy"][...]
         xe = h5["PartType0/ElectronAbundance"][...]
-    np.testing.assert_allclose(arepo.particle_values(), temperature(u, xe), rtol=1e-6)
+    np.testing.assert_allclose(arepo.cell_values(), temperature(u, xe), rtol=1e-6)
     assert arepo.units == "K" and "temperature" in fs.load(data_file("sph/gadget2_cosmo_z00.dat")).field_names()
 
 

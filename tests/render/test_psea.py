@@ -10,7 +10,7 @@ import warp as wp
 
 import fieldscope as fs
 from fieldscope.datasets import sheet as zeldovich
-from fieldscope.fields.tetra import SheetField
+from fieldscope.fields.sheet import SheetField
 from fieldscope.render.integrators import psea
 
 from ..conftest import data_file
@@ -211,7 +211,7 @@ def test_the_cuda_work_layout_draws_the_same_image(device):
     assert work.split == psea_plan.CUDA_SPLIT and units == len(p.pair_tile)
     tg = psea_plan._targets(device, False)
     tg.column = wp.zeros(96 * 96, dtype=wp.float32, device=device)
-    wp.launch(psea.sheet_raster_kernel("column"), dim=units * work.split, inputs=[0, cam, field.device_data(device),
+    wp.launch(psea.sheet_raster_kernel("column"), dim=units * work.split, inputs=[0, cam, field.device_arg(device),
               work, tg], device=device)  # fmt: skip
     np.testing.assert_allclose(tg.column.numpy().reshape(96, 96), result.raw, rtol=1e-5, atol=1e-6)
 

@@ -11,13 +11,13 @@ import fieldscope as fs
 from fieldscope import datasets
 from fieldscope import device as devices
 from fieldscope.fields import SphField
+from fieldscope.fields.points import sample_points
 from fieldscope.render.integrators.sph_stochastic import (
     SAMPLING,
     StochasticParams,
     estimate,
     sampling_probability,
 )
-from fieldscope.resample.points import sample_points
 
 from ..fields.test_sph import brute_density, clustered
 
@@ -54,7 +54,7 @@ def jittered(n=14, seed=2):
 def test_the_estimate_is_unbiased_and_floor_rounding_is_not(device):
     field = jittered()
     pts = np.random.default_rng(4).uniform(0.2, 0.8, (12, 3))
-    exact = sample_points(("sph", field.kernel), field.device_data_for_mass(device), pts, device)
+    exact = sample_points(("sph", field.kernel), field.device_arg(device), pts, device)
     seeds = 4000
     for p in (0.04, 0.3):
         draws = estimate(field, pts, p, seeds, device)

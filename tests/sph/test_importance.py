@@ -8,7 +8,7 @@ import pytest
 
 import fieldscope as fs
 from fieldscope.fields import SphField
-from fieldscope.sph import importance
+from fieldscope.sph import cellgrid, importance
 from fieldscope.sph.cellgrid import PAD
 
 
@@ -34,9 +34,9 @@ def cell_importance(values, phase=None, device="cpu"):
         kernel="wendland_c2",
     )
     tf = fs.TransferFunction(vmin=0.0, vmax=float(importance.NBINS), scale="linear", unit_distance=1.0)
-    table, _ = field.cell_table()
+    table, _ = cellgrid.cell_table(field)
     assert table.levels == 1 and table.cell[0] == 1.0
-    cells = field.cell_data(device, multiphase=phase is not None)
+    cells = cellgrid.cell_data(field, device, multiphase=phase is not None)
     out, typical, seconds = importance.compute(table, cells, [tf] * (1 if phase is None else 2), device)
     assert seconds >= 0
     nx, ny, nz = table.dims[0]

@@ -379,8 +379,8 @@ class Viewer:
         return self._particles() and r.mode == "dvr" and exact
 
     def _particles(self) -> bool:
-        """SPH particles (Arepo cells read as particles draw as cells, with no stochastic tier)."""
-        return self.field.kind == "sph" and not getattr(self.field, "moving_mesh", False)
+        """SPH particles (Arepo gas is read as its Voronoi cells, with no stochastic tier)."""
+        return self.field.kind == "sph"
 
     def converged(self) -> bool:
         return self._frames >= self.target_frames()

@@ -1,23 +1,18 @@
 """Fields: things that answer "what is the scalar value here?" on the device.
 
-Each field kind lives in its own module with the same small interface (:class:`~.base.Field`) and registers
+Each field kind lives in its own module with the interface of :mod:`.base` (:class:`~.base.Field`: bounds,
+value range, histogram, :meth:`~.base.Field.device_arg` for a :class:`~.base.DeviceRequest`) and registers
 its device samplers in :data:`SAMPLERS`: ``(kind, variant) -> (device struct, sampler @wp.func, bounds
-@wp.func)``, where the variant is the grid interpolation or the SPH kernel. Integrators are kernel
-factories over these entries, so one source serves every field kind and device.
+@wp.func)``, where the variant is the grid interpolation, the SPH kernel or the Voronoi reconstruction.
+Integrators are kernel factories over these entries, so one source serves every field kind and device
+(:mod:`.base` says how one plugs in). :func:`.convert.convert` turns a field into the kind a renderer draws.
 """
 
-from .base import Field
-from .grid import SAMPLERS as _GRID
+from . import convert
+from .base import SAMPLERS, DeviceRequest, Field
 from .grid import GridField
-from .sph import SAMPLERS as _SPH
+from .sheet import SheetField
 from .sph import SphField
-from .voronoi import SAMPLERS as _VORONOI
 from .voronoi import VoronoiField
 
-SAMPLERS = {
-    **{("grid", k): v for k, v in _GRID.items()},
-    **{("sph", k): v for k, v in _SPH.items()},
-    **{("voronoi", k): v for k, v in _VORONOI.items()},
-}
-
-__all__ = ["SAMPLERS", "Field", "GridField", "SphField", "VoronoiField"]
+__all__ = ["SAMPLERS", "DeviceRequest", "Field", "GridField", "SheetField", "SphField", "VoronoiField", "convert"]

@@ -1,16 +1,85 @@
-"""The interface every field kind implements (grid, SPH, Voronoi, phase-space tetrahedra)."""
+"""The interface every field kind implements (grid, SPH, Voronoi, phase-space sheet), and the sampler registry.
+
+A field is host data plus a **device struct** (a ``@wp.struct``) that device code reads. Shaped after
+warp.fem's ``FieldLike``, every kind answers the same questions: its bounds, its value range and histogram
+(:class:`Field`), and :meth:`Field.device_arg`, the struct an integrator passes to its kernel, built for a
+:class:`DeviceRequest` (what that integrator needs of it).
+
+How an integrator plugs a kind's sampler in
+-------------------------------------------
+Each kind registers its device functions in :data:`SAMPLERS` under a *sampler key* ``(kind, variant)``
+(the variant: the grid's interpolation, the SPH kernel, the Voronoi reconstruction)::
+
+    SAMPLERS[("sph", "cubic")] == (SphData, sample_sph, sph_bounds)
+    #         struct type   sample(data, p: vec3) -> float   bounds(data) -> (lo: vec3, hi: vec3)
+
+An integrator is a kernel factory (:func:`fieldscope.device.kernel_factory`) over sampler keys: it looks
+the triple up and closes its kernel over the two ``@wp.func`` s, so one kernel source serves every kind and
+device, and AOT compilation enumerates the variants from this registry::
+
+    @kernel_factory(variants=lambda: [(key,) for key in SAMPLERS])
+    def my_kernel(key):
+        data_type, sample, bounds = SAMPLERS[key]
+
+        @wp.kernel(module="unique", module_options=KERNEL_OPTIONS)
+        def k(offset: int, data: data_type, points: wp.array(dtype=wp.vec3), out: wp.array(dtype=float)):
+            i = wp.tid() + offset
+            out[i] = sample(data, points[i])
+
+        return k
+
+On the host it launches ``my_kernel(field.sampler_key(request))`` with ``field.device_arg(device, request)``
+(:func:`fieldscope.fields.points.sample_points` is exactly this). Integrators that walk a kind's own
+structure (the grid's macrocells, the Voronoi cell walk, the sheet's tetrahedra) import that kind's struct
+and ``@wp.func`` s directly and take the same :meth:`Field.device_arg`.
+"""
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
+
+#: ``(kind, variant) -> (device struct type, sampler @wp.func, bounds @wp.func)``; filled by each kind's module
+#: through :func:`register_samplers` when :mod:`fieldscope.fields` is imported.
+SAMPLERS: dict[tuple[str, str], tuple] = {}
+
+
+def register_samplers(kind: str, entries: dict) -> None:
+    """Add a kind's ``variant -> (struct, sampler, bounds)`` entries to :data:`SAMPLERS`."""
+    SAMPLERS.update({(kind, variant): entry for variant, entry in entries.items()})
+
+
+@dataclass(frozen=True)
+class DeviceRequest:
+    """What an integrator asks of a field's device struct and sampler; each kind reads the parts it has.
+
+    Parameters
+    ----------
+    interpolation
+        Grid: the sampler variant, ``trilinear`` or ``nearest``.
+    transfer
+        Grid: a :class:`~fieldscope.render.transfer.TransferFunction` under which bricks that it makes fully
+        transparent are flagged empty, for empty-space skipping (Levoy 1990); ``None`` flags none.
+    shepard
+        SPH: divide the interpolant by Σ_j (m_j / ρ_j) W (Shepard normalisation).
+    linear
+        Voronoi: the limited least-squares gradients of the linear reconstruction (Springel 2010, §3.1);
+        ``False`` draws the nearest cell's value.
+    """
+
+    interpolation: str = "trilinear"
+    transfer: object | None = None
+    shepard: bool = False
+    linear: bool = False
 
 
 class Field:
     """A scalar field with bounds, a value distribution and a device-side sampler.
 
     Subclasses set ``kind``, ``name``, ``units`` and ``bounds`` and implement :meth:`sample_values`
-    (the values whose distribution defines the default transfer-function range), and the device
-    plumbing used by their integrators.
+    (the values whose distribution defines the default transfer-function range), :meth:`device_arg` and,
+    where the kind has a point sampler, :meth:`sampler_key`.
     """
 
     kind: str = "field"
@@ -77,6 +146,14 @@ class Field:
     def device_bytes(self) -> int:
         """Estimate of the device memory the field's upload needs (bytes)."""
         return 0
+
+    def sampler_key(self, request: DeviceRequest | None = None) -> tuple[str, str]:
+        """The :data:`SAMPLERS` entry that samples this field for ``request`` (``None``: the defaults)."""
+        raise NotImplementedError(f"{self.kind} fields have no point sampler")
+
+    def device_arg(self, device: str, request: DeviceRequest | None = None):
+        """The device struct of the selected field on ``device`` for ``request`` (``None``: the defaults)."""
+        raise NotImplementedError
 
     def describe(self) -> dict:
         """What ``fieldscope info`` prints."""

@@ -18,7 +18,7 @@ import numpy as np
 import warp as wp
 
 from ..errors import DataError, InvalidParameterError, ResourceError
-from .base import Field
+from .base import DeviceRequest, Field, register_samplers
 
 BRICK = 8
 
@@ -187,10 +187,10 @@ def brick_box(g: GridData, b: wp.vec3i):
     return lo, hi
 
 
-SAMPLERS = {
-    "nearest": (GridData, sample_nearest, grid_bounds),
-    "trilinear": (GridData, sample_trilinear, grid_bounds),
-}
+register_samplers(
+    "grid",
+    {"nearest": (GridData, sample_nearest, grid_bounds), "trilinear": (GridData, sample_trilinear, grid_bounds)},
+)
 
 
 def _dilate(a: np.ndarray, op) -> np.ndarray:
@@ -374,12 +374,14 @@ class GridField(Field):
             self._device_values[device] = wp.array(host.reshape(-1), dtype=wp.float32, device=device)
         return self._device_values[device]
 
-    def sampler_key(self, settings) -> tuple[str, str]:
-        """The :data:`fieldscope.fields.SAMPLERS` entry drawing this field under render ``settings``."""
-        return ("grid", settings.interpolation)
+    def sampler_key(self, request: DeviceRequest | None = None) -> tuple[str, str]:
+        """The :data:`fieldscope.fields.SAMPLERS` entry drawing this field with ``request.interpolation``."""
+        return ("grid", (request or DeviceRequest()).interpolation)
 
-    def device_data(self, device: str, transfer=None) -> GridData:
-        """The device struct; with ``transfer``, bricks it makes transparent are flagged empty."""
+    def device_arg(self, device: str, request: DeviceRequest | None = None) -> GridData:
+        """The device struct (values uploaded once); with ``request.transfer``, the bricks that transfer
+        function makes transparent are flagged empty (empty-space skipping)."""
+        transfer = (request or DeviceRequest()).transfer
         g = GridData()
         g.values = self.device_values(device)
         nx, ny, nz = (int(x) + 2 for x in self.dims)

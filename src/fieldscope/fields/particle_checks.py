@@ -1,4 +1,5 @@
-"""Checks of particle arrays, shared by every particle reader and by :class:`~fieldscope.fields.sph.SphField`.
+"""Checks of particle arrays, shared by every particle reader, :class:`~fieldscope.fields.sph.SphField` and the
+Voronoi cells the Arepo reader builds.
 
 A file can hold arrays of the wrong length, strings where numbers belong, NaN/inf, massless particles, or
 values so large that single-precision arithmetic on the device overflows. Each is refused here with one line
@@ -10,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import DataError
+from .aliases import canonical
 
 #: Largest |coordinate| (and |coordinate| + support radius) accepted: squared distances between two such
 #: points, summed over three axes, stay below float32's 3.4e38 (the device computes in single precision).
@@ -130,3 +132,49 @@ def check_support(support: np.ndarray, positions: np.ndarray, where: str, label:
 def check_densities(densities: np.ndarray, where: str, label: str) -> None:
     """Densities without NaN/inf (zero or negative ones are replaced by summation, as placeholders)."""
     _finite(densities, where, label)
+
+
+def checked_particles(positions, support, masses, densities, phase, ids, source, part, datasets):
+    """The particle arrays as numbers of one length, finite, with positive masses and sane supports.
+
+    Every reader and the Python API pass through here; messages name the file (``source``) and the dataset
+    (``datasets``, by role: see :data:`DEFAULT_LABELS`). Returns ``(positions, support, masses, densities,
+    phase, ids)``, the per-particle floats as float64 (``None`` stays ``None``).
+    """
+    where = source or "particles"
+    labels = {**DEFAULT_LABELS, **(datasets or {})}
+    positions = numeric_array(positions, where, labels["positions"], width=3)
+    n = len(positions)
+    if n == 0:
+        raise DataError(f"no {part} particles in {source or 'the data'}")
+    if positions.dtype not in (np.float32, np.float64):
+        positions = positions.astype(np.float64)
+    check_positions(positions, where, labels["positions"])
+    per_particle = {}
+    for role, values in (("masses", masses), ("support", support), ("densities", densities)):
+        if values is not None:
+            values = np.asarray(values)
+            values = np.full(n, values) if values.ndim == 0 else values
+            per_particle[role] = numeric_array(values, where, labels[role], n).astype(np.float64)
+    check_masses(per_particle["masses"], where, labels["masses"])
+    if support is not None:
+        check_support(per_particle["support"], positions, where, labels["support"])
+    if densities is not None:
+        check_densities(per_particle["densities"], where, labels["densities"])
+    phase = None if phase is None else numeric_array(phase, where, labels["phase"], n, integer=True)
+    ids = None if ids is None else numeric_array(ids, where, labels["ids"], n, integer=True)
+    return positions, per_particle.get("support"), per_particle["masses"], per_particle.get("densities"), phase, ids
+
+
+def checked_attributes(attributes: dict, n: int, source) -> dict:
+    """Per-particle fields by canonical name (:mod:`fieldscope.fields.aliases`): numeric arrays of ``n`` rows
+    (other datasets cannot be drawn and are left out)."""
+    out = {}
+    for k, v in attributes.items():
+        v = np.asarray(v)
+        if v.dtype.kind not in "biuf":
+            continue
+        if v.ndim not in (1, 2) or len(v) != n:
+            raise DataError(f"{source or 'particles'}: field '{k}' has shape {v.shape} for {n} particles")
+        out[canonical(k)] = v
+    return out

@@ -4,6 +4,14 @@ The interpolated field is A(x) = Σ_j (m_j / ρ_j) A_j W(|x − x_j|, H_j) (Mona
 Σ_j m_j W; Shepard normalisation divides by Σ_j (m_j / ρ_j) W. Smoothing lengths are stored as the
 kernel's **support radius** H: readers convert each code's h with its convention
 (:mod:`fieldscope.sph.kernels`).
+
+This module holds the field kind: the particles, the fields they carry, their device struct and sampler.
+What other parts make of particles lives beside those parts: the checks of the arrays
+(:mod:`.particle_checks`), the field-name aliases (:mod:`.aliases`), the stochastic renderer's cell tables
+(:mod:`fieldscope.sph.cellgrid`), the projection's inputs
+(:mod:`fieldscope.render.integrators.sph_projection_inputs`), the phases' default transfer functions
+(:mod:`fieldscope.render.transfer`) and the particles as Voronoi cells or a phase-space sheet
+(:mod:`.convert`).
 """
 
 from __future__ import annotations
@@ -13,12 +21,14 @@ import functools
 import numpy as np
 import warp as wp
 
-from ..errors import DataError, FieldNotFoundError, InvalidParameterError
+from ..errors import DataError, FieldNotFoundError
 from ..sph.cellgrid import ParticleGrid
 from ..sph.kernels import DEVICE_KERNELS, check_kernel
 from ..sph.smoothing import usable_support
-from . import particle_checks as checks
-from .base import Field
+from .aliases import canonical
+from .base import DeviceRequest, Field, register_samplers
+from .particle_checks import checked_attributes, checked_particles
+from .tetra import lagrangian_order
 
 
 @wp.struct
@@ -45,50 +55,6 @@ class SphData:
 @wp.func
 def sph_bounds(s: SphData):
     return s.lo, s.hi
-
-
-def _periodic_images(pos, support, weights, box):
-    """Particles of a periodic box with those a box face cuts replaced by their images overlapping the box.
-
-    Positions lie in [0, box] (:attr:`SphField.periodic`). Returns positions, supports, weights and a mask
-    of the images the box cuts (which a projection integrates inside the box only).
-    """
-    box = np.asarray(box, dtype=np.float64)
-    h = support[:, None]
-    straddles = np.any((pos - h < 0.0) | (pos + h > box), axis=1)
-    keep = ~straddles
-    out_p, out_h, out_w = [pos[keep]], [support[keep]], [weights[keep]]
-    sp, sh, sw = pos[straddles], support[straddles], weights[straddles]
-    for shift in np.array(np.meshgrid([-1, 0, 1], [-1, 0, 1], [-1, 0, 1], indexing="ij")).reshape(3, -1).T:
-        q = sp + shift * box
-        hits = np.all((q - sh[:, None] < box) & (q + sh[:, None] > 0.0), axis=1)
-        out_p.append(q[hits])
-        out_h.append(sh[hits])
-        out_w.append(sw[hits])
-    cut = np.zeros(sum(len(x) for x in out_h), dtype=bool)
-    cut[int(keep.sum()) :] = True
-    return np.concatenate(out_p), np.concatenate(out_h), np.concatenate(out_w), cut
-
-
-#: Colours of phases that have no transfer function of their own (tab10's first four).
-#: Device uploads of the stochastic renderer's cell data kept per field (one per view axis and variant).
-CELL_DATA_KEPT = 4
-PHASE_COLOURS = ((0.12, 0.47, 0.71), (1.0, 0.50, 0.05), (0.17, 0.63, 0.17), (0.84, 0.15, 0.16))
-
-
-class PhaseValues(Field):
-    """The values of one phase's particles, as a field whose distribution sets that phase's transfer
-    function range."""
-
-    def __init__(self, values: np.ndarray, unit_distance: float):
-        self.values = np.asarray(values, dtype=np.float64)
-        self.unit_distance = unit_distance
-
-    def sample_values(self) -> np.ndarray:
-        return self.values
-
-    def default_unit_distance(self) -> float:
-        return self.unit_distance
 
 
 @functools.cache
@@ -118,70 +84,22 @@ def make_sampler(kernel: str):
     return sample_sph
 
 
-SAMPLERS = {k: (SphData, make_sampler(k), sph_bounds) for k in DEVICE_KERNELS}
-
-#: canonical name -> names codes use (matched case-insensitively)
-ALIASES = {
-    "density": ("density", "densities", "rho"),
-    "masses": ("masses", "mass", "m"),
-    "smoothing_length": ("smoothing_length", "smoothinglength", "smoothinglengths", "hsml", "hsmooth", "h"),
-    "internal_energy": ("internal_energy", "internalenergy", "internalenergies", "u"),
-    "temperature": ("temperature", "temp"),
-    "velocities": ("velocities", "velocity", "vel"),
-}
+register_samplers("sph", {k: (SphData, make_sampler(k), sph_bounds) for k in DEVICE_KERNELS})
 
 
-def canonical(name: str) -> str:
-    """The canonical name of a field name or alias (the name itself, lower-cased, if it has none)."""
-    key = name.lower().replace(" ", "_")
-    for canon, names in ALIASES.items():
-        if key == canon or key in names:
-            return canon
-    return key
+class PhaseValues(Field):
+    """The values of one phase's particles, as a field whose distribution sets that phase's transfer
+    function range."""
 
+    def __init__(self, values: np.ndarray, unit_distance: float):
+        self.values = np.asarray(values, dtype=np.float64)
+        self.unit_distance = unit_distance
 
-def _checked_particles(positions, support, masses, densities, phase, ids, source, part, datasets):
-    """The particle arrays as numbers of one length, finite, with positive masses and sane supports.
+    def sample_values(self) -> np.ndarray:
+        return self.values
 
-    Every reader and the Python API pass through here (:mod:`fieldscope.fields.particle_checks`); messages
-    name the file (``source``) and the dataset (``datasets``, by role).
-    """
-    where = source or "particles"
-    labels = {**checks.DEFAULT_LABELS, **(datasets or {})}
-    positions = checks.numeric_array(positions, where, labels["positions"], width=3)
-    n = len(positions)
-    if n == 0:
-        raise DataError(f"no {part} particles in {source or 'the data'}")
-    if positions.dtype not in (np.float32, np.float64):
-        positions = positions.astype(np.float64)
-    checks.check_positions(positions, where, labels["positions"])
-    per_particle = {}
-    for role, values in (("masses", masses), ("support", support), ("densities", densities)):
-        if values is not None:
-            values = np.asarray(values)
-            values = np.full(n, values) if values.ndim == 0 else values
-            per_particle[role] = checks.numeric_array(values, where, labels[role], n).astype(np.float64)
-    checks.check_masses(per_particle["masses"], where, labels["masses"])
-    if support is not None:
-        checks.check_support(per_particle["support"], positions, where, labels["support"])
-    if densities is not None:
-        checks.check_densities(per_particle["densities"], where, labels["densities"])
-    phase = None if phase is None else checks.numeric_array(phase, where, labels["phase"], n, integer=True)
-    ids = None if ids is None else checks.numeric_array(ids, where, labels["ids"], n, integer=True)
-    return positions, per_particle.get("support"), per_particle["masses"], per_particle.get("densities"), phase, ids
-
-
-def _checked_attributes(attributes: dict, n: int, source) -> dict:
-    """Per-particle fields by canonical name: numeric arrays of ``n`` rows (other datasets cannot be drawn)."""
-    out = {}
-    for k, v in attributes.items():
-        v = np.asarray(v)
-        if v.dtype.kind not in "biuf":
-            continue
-        if v.ndim not in (1, 2) or len(v) != n:
-            raise DataError(f"{source or 'particles'}: field '{k}' has shape {v.shape} for {n} particles")
-        out[canonical(k)] = v
-    return out
+    def default_unit_distance(self) -> float:
+        return self.unit_distance
 
 
 class SphField(Field):
@@ -262,7 +180,7 @@ class SphField(Field):
         ids=None,
         datasets=None,
     ):
-        positions, support, masses, densities, phase, ids = _checked_particles(
+        positions, support, masses, densities, phase, ids = checked_particles(
             positions, support, masses, densities, phase, ids, source, part, datasets
         )
         n = len(positions)
@@ -279,7 +197,7 @@ class SphField(Field):
         self.masses = masses
         self.densities = densities
         self.phase = phase
-        self.attributes = _checked_attributes(attributes, n, source)
+        self.attributes = checked_attributes(attributes, n, source)
         self.kernel = check_kernel(kernel)
         self.field_units = {canonical(k): v for k, v in (units or {}).items()}
         self.length_units = length_units
@@ -370,71 +288,6 @@ class SphField(Field):
     def sample_positions(self) -> np.ndarray:
         return self.positions
 
-    def sheet(self):
-        """These dark-matter particles as a phase-space sheet (:class:`~fieldscope.fields.tetra.SheetField`,
-        built once): ordered onto their Lagrangian grid by ID (``id − base = (i n + j) n + k``, or x fastest
-        with the ``lagrangian="kji"`` load option; files without IDs must store the particles in grid order),
-        one mass per particle, the file's periodic box."""
-        from .tetra import SheetField, lagrangian_order
-
-        if "_sheet" not in self.__dict__:
-            ids, code = self.ids, self.meta.get("lagrangian", "ijk")
-            try:
-                order = np.arange(len(self.positions)) if ids is None else lagrangian_order(ids, code)
-            except DataError as e:
-                where = f"{self.source or 'particles'}: {self.part} particles as a phase-space sheet"
-                raise DataError(f"{where}: {e}") from None
-            masses = np.asarray(self.masses, dtype=np.float64)
-            if not np.allclose(masses, masses[0], rtol=1e-6):
-                raise InvalidParameterError(f"{self.source or 'particles'}: a phase-space sheet needs equal masses")
-            box = None if self.box is None else float(self.box[0])
-            positions = self.positions[order]
-            if box is None and str(self.meta.get("format", "")).startswith("tipsy"):
-                # TIPSY cosmological runs live in a periodic unit box centred on the origin.
-                positions, box = np.mod(positions + 0.5, 1.0), 1.0
-            self._sheet = SheetField(
-                positions,
-                float(masses[0]),
-                box=box,
-                units={"length": self.length_units, "density": self.field_units.get("density", "")},
-                source=self.source,
-                meta={"part": self.part},
-            )
-        return self._sheet
-
-    @property
-    def moving_mesh(self) -> bool:
-        """Whether these "particles" are the generators of a moving mesh's cells (Arepo gas: Masses and
-        Density, no smoothing length), drawn as Voronoi cells by default."""
-        return "voronoi_boundary" in self.meta
-
-    def voronoi(self):
-        """These particles as Voronoi cells (:class:`~fieldscope.fields.voronoi.VoronoiField`, built once):
-        each generator's cell volume is m / ρ, its fields those of the particle. Meant for moving-mesh gas
-        (Arepo), whose "particles" are cell generators; the boundary follows the file (``voronoi_boundary``
-        in the reader's meta: periodic, reflective or cutout)."""
-        from .voronoi import VoronoiField
-
-        if "_voronoi" not in self.__dict__:
-            if self.densities is None:
-                raise InvalidParameterError(
-                    f"{self.source or 'particles'}: Voronoi rendering needs each cell's Density (volume = m / ρ)"
-                )
-            # Vector fields go as vectors (the cells draw their norm; CenterOfMass is a position).
-            names = [name for name in self.field_names() if name != "smoothing_length"]
-            fields = {name: self.attributes.get(name, self.particle_values(name)) for name in names}
-            self._voronoi = VoronoiField(
-                self.positions,
-                np.asarray(self.masses, dtype=np.float64) / np.asarray(self.densities, dtype=np.float64),
-                {k: v for k, v in fields.items() if v is not None},
-                units={**self.field_units, "length": self.length_units},
-                box=self.box,
-                boundary=self.meta.get("voronoi_boundary"),
-                source=self.source,
-                meta={k: v for k, v in self.meta.items() if k != "support_convention"},
-            )
-        return self._voronoi.select(self.name)
-
     def view_bounds(self) -> np.ndarray:
         """The central 98 % of the particles on each axis, so a few outliers with large supports (halo
         or background particles) do not shrink the object of interest to a dot."""
@@ -453,7 +306,7 @@ class SphField(Field):
         return float(0.25 * np.median(self.support))
 
     # ------------------------------------------------------------------ device
-    def sampler_key(self, settings) -> tuple[str, str]:
+    def sampler_key(self, request: DeviceRequest | None = None) -> tuple[str, str]:
         """The :data:`fieldscope.fields.SAMPLERS` entry drawing this field (its kernel)."""
         return ("sph", self.kernel)
 
@@ -495,25 +348,25 @@ class SphField(Field):
             grids[device] = ParticleGrid(self.positions, self.support, device)
         return grids[device]
 
-    def device_data(self, device: str, transfer=None, values=None, shepard: bool = False) -> SphData:
-        """The device struct for the selected field (or per-particle ``values`` A_j).
+    def device_arg(self, device: str, request: DeviceRequest | None = None) -> SphData:
+        """The device struct of the selected field; ``request.shepard`` normalises the interpolant.
 
         The interpolation weights m_j / ρ_j use :meth:`weight_densities`. Density without file densities is
         the summation Σ m_j W itself; with them it is their interpolant, which is the same thing when the
         file's supports are used and keeps the file's values when the supports were recomputed.
         """
+        request = request or DeviceRequest()
         pg = self.particle_grid(device)
-        a, w = self._interpolation_weights(device, values)
-        return self._sph_struct(pg, a[pg.order], w[pg.order], shepard, device)
+        a, w = self.interpolation_weights(device)
+        return self._sph_struct(pg, a[pg.order], w[pg.order], request.shepard, device)
 
-    def _interpolation_weights(self, device: str, values=None) -> tuple[np.ndarray, np.ndarray]:
+    def interpolation_weights(self, device: str) -> tuple[np.ndarray, np.ndarray]:
         """(a_j, w_j) = (m_j A_j / ρ_j, m_j / ρ_j) in particle order (a_j = m_j for summed density)."""
         m = self.masses
         rho = self.weight_densities(device)
-        if values is None and self.name == "density" and not self._file_densities_valid():
+        if self.name == "density" and not self._file_densities_valid():
             return m, m / rho
-        vals = self.particle_values() if values is None else np.asarray(values)
-        return m * np.asarray(vals, dtype=np.float64) / rho, m / rho
+        return m * np.asarray(self.particle_values(), dtype=np.float64) / rho, m / rho
 
     # ------------------------------------------------------------------ phases
     def phase_ids(self) -> list[int]:
@@ -551,53 +404,6 @@ class SphField(Field):
             A field whose values (in the field's units) resolve a transfer function's range.
         """
         return PhaseValues(self.sample_values()[self.phase_index() == k], self.default_unit_distance())
-
-    def phase_transfers(self, base):
-        """Default transfer functions of the phases, unresolved: the file's (demo's) choice where it has
-        one, else ``base``'s opacity with one hue per phase."""
-        from ..render.transfer import TransferFunction
-
-        chosen = self.meta.get("phase_transfers", {})
-        out = []
-        for k, pid in enumerate(self.phase_ids()):
-            if pid in chosen or str(pid) in chosen:
-                out.append(TransferFunction.model_validate(chosen.get(pid, chosen.get(str(pid)))))
-                continue
-            r, g, b = PHASE_COLOURS[k % len(PHASE_COLOURS)]
-            colours = [(0.0, 0.25 * r, 0.25 * g, 0.25 * b), (1.0, r, g, b)]
-            out.append(base.model_copy(update=dict(colors=colours, vmin=None, vmax=None, scale=None)))
-        return out
-
-    def cell_table(self, axis: int = 0):
-        """The dense cell tables of the stochastic renderer (:class:`~fieldscope.sph.cellgrid.CellTable`)
-        with rows along world axis ``axis``, built once per axis; returns the table and the seconds its
-        build took."""
-        import time
-
-        from ..sph.cellgrid import CellTable
-
-        tables = self.__dict__.setdefault("_cell_tables", {})
-        if axis not in tables:
-            t0 = time.perf_counter()
-            table = CellTable(self.positions, self.support, axis=axis)
-            tables[axis] = (table, time.perf_counter() - t0)
-        return tables[axis]
-
-    def cell_data(self, device: str, multiphase: bool = False, shepard: bool = False, axis: int = 0):
-        """The :class:`~fieldscope.sph.cellgrid.CellData` of the selected field on ``device`` (rows along
-        world axis ``axis``); the last few are kept, since a viewer renders many frames of one field."""
-        phases = len(self.phase_ids()) if multiphase else 1
-        cache = self.__dict__.setdefault("_cell_data", {})
-        key = (self.name, device, phases, bool(shepard), axis)
-        if key not in cache:
-            table, _ = self.cell_table(axis)
-            a, w = self._interpolation_weights(device)
-            values, index = self.sample_values(), self.phase_index()
-            data = table.data(self.positions, self.support, a, w, values, index, phases, shepard, self.bounds, device)
-            while len(cache) >= CELL_DATA_KEPT:
-                cache.pop(next(iter(cache)))
-            cache[key] = data
-        return cache[key]
 
     def _sph_struct(self, pg: ParticleGrid, a: np.ndarray, w: np.ndarray, shepard: bool, device: str) -> SphData:
         """SphData over ``pg`` with level-ordered per-particle values ``a`` and weights ``w``."""
@@ -640,94 +446,16 @@ class SphField(Field):
             (N,) densities with the supports in use, in mass / length³ of the file's units.
         """
         if "_summed" not in self.__dict__:
-            from ..resample.points import sample_points
+            from .points import sample_points
 
-            mass_field = self.device_data_for_mass(device)
-            self._summed = sample_points(("sph", self.kernel), mass_field, self.positions, device)
+            self._summed = sample_points(("sph", self.kernel), self._mass_struct(device), self.positions, device)
         return self._summed
 
-    def device_data_for_mass(self, device: str) -> SphData:
-        """Device struct whose field is density Σ_j m_j W (needs no densities)."""
+    def _mass_struct(self, device: str) -> SphData:
+        """Device struct whose field is density Σ_j m_j W (needs no densities: it computes them)."""
         pg = self.particle_grid(device)
         m = self.masses[pg.order]
         return self._sph_struct(pg, m, m, False, device)
-
-    def projection_data(self, camera, width: int, height: int, device: str, weights=None, coarse: float | None = 4.0):
-        """Device structs of the particles projected on ``camera``'s (orthographic) image plane.
-
-        ``weights`` (per particle, default the masses) is what is projected: masses give column density.
-        ``coarse`` is the support, in lattice spacings, from which particles move up the pyramid
-        (:mod:`fieldscope.render.integrators.sph_projection`); ``None`` gives every particle the exact
-        pixel integral on the image lattice (the reference). Returns the regular particles, the periodic images a box
-        face cuts (``None`` without a box) and the number of lattice floats.
-        """
-        from ..errors import InvalidParameterError
-        from ..render.integrators.sph_projection import ProjectionData
-        from ..sph import pyramid
-        from ..sph.kernels import area_table, column_table, depth_table, lattice_sum_table
-
-        if camera.projection != "ortho":
-            raise InvalidParameterError("SPH projections need an orthographic camera (--camera ortho)")
-        eye, right, up, forward = camera.frame()
-        x0, x1, y0, y1 = camera.extent(width, height)
-        pixel = (x1 - x0) / width
-        w = self.masses if weights is None else np.asarray(weights, dtype=np.float64)
-        pos, support, cut = self.positions, self.support, None
-        if self.periodic:
-            pos, support, w, cut = _periodic_images(pos, support, w, self.box)
-        # The image's top-left corner on the eye plane (the extent is in world right/up coordinates).
-        corner = x0 * right + y1 * up + np.dot(eye, forward) * forward
-
-        axes = np.stack([right, up, forward], axis=1)
-
-        def particles(sel):
-            # Image-plane coordinates from the top-left corner (in float64, then float32: stays precise).
-            uvd = pos[sel] @ axes - corner @ axes
-            return uvd.astype(np.float32), support[sel].astype(np.float32), w[sel].astype(np.float32)
-
-        levels = 1 if coarse is None else pyramid.levels_for(float(support.max(initial=0.0)) / pixel, coarse)
-        level_dims = pyramid.dims((width, height), levels)
-        start = pyramid.starts(level_dims)
-        nx, ny = [d[0] for d in level_dims], [d[1] for d in level_dims]
-        threshold = 1.0e30 if coarse is None else coarse
-        shared = dict(
-            column=wp.array(column_table(self.kernel), dtype=wp.float32, device=device),
-            area=wp.array(area_table(self.kernel), dtype=wp.float32, device=device),
-            # Only periodic images cut by a face need partial line integrals (a table that takes 0.6 s to build).
-            depth=wp.array(
-                depth_table(self.kernel) if self.periodic else np.zeros((2, 2), np.float32),
-                dtype=wp.float32,
-                device=device,
-            ),
-            sums=wp.array(
-                lattice_sum_table(self.kernel, coarse, 2.0 * coarse) if coarse else np.ones((2, 2, 2, 2), np.float32),
-                dtype=wp.float32,
-                device=device,
-            ),
-            level_start=wp.array(start[:-1].astype(np.int32), dtype=wp.int32, device=device),
-            level_nx=wp.array(np.array(nx, np.int32), dtype=wp.int32, device=device),
-            level_ny=wp.array(np.array(ny, np.int32), dtype=wp.int32, device=device),
-        )
-        lo, hi = (np.zeros(3), self.box) if self.periodic else (np.zeros(3), np.zeros(3))
-
-        def struct(sel):
-            c, h, m = particles(sel)
-            p = ProjectionData()
-            p.c = wp.array(c, dtype=wp.vec3, device=device)
-            p.h = wp.array(h, dtype=wp.float32, device=device)
-            p.m = wp.array(m, dtype=wp.float32, device=device)
-            for k, v in shared.items():
-                setattr(p, k, v)
-            p.levels = levels
-            p.pixel = pixel
-            p.coarse = threshold
-            p.corner, p.right, p.up, p.forward = (wp.vec3(*map(float, x)) for x in (corner, right, up, forward))
-            p.box_lo, p.box_hi = wp.vec3(*map(float, lo)), wp.vec3(*map(float, hi))
-            return p
-
-        if cut is None:
-            return struct(slice(None)), None, int(start[-1])
-        return struct(~cut), struct(cut), int(start[-1])
 
     def describe(self) -> dict:
         fields = {}
@@ -756,8 +484,6 @@ class SphField(Field):
     def _lattice(self) -> str:
         """Whether the IDs put these particles on a Lagrangian lattice (what ``fieldscope info`` and the
         explorer's info say; sorted once)."""
-        from .tetra import lagrangian_order
-
         if "_lattice_note" not in self.__dict__:
             try:
                 lagrangian_order(self.ids, self.meta.get("lagrangian", "ijk"))

@@ -38,8 +38,9 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
-from ..errors import DataError, InvalidParameterError
-from .base import Field
+from ..errors import DataError, FieldNotFoundError, InvalidParameterError
+from .aliases import canonical
+from .base import DeviceRequest, Field, register_samplers
 
 #: Generators per seed-grid cell (on average): the greedy walk from a seed then takes a step or two.
 SEED_OCCUPANCY = 2.0
@@ -120,11 +121,23 @@ def sample_voronoi(v: VoronoiData, p: wp.vec3) -> float:
     return voronoi_value(v, c, p)
 
 
-#: ``(data struct, sampler, bounds)`` per variant, for :data:`fieldscope.fields.SAMPLERS`.
-SAMPLERS = {
-    "nearest": (VoronoiData, sample_voronoi, voronoi_bounds),
-    "linear": (VoronoiData, sample_voronoi, voronoi_bounds),
-}
+# One sampler for both reconstructions: "nearest" structs carry zero gradients (:meth:`VoronoiMesh.device_data`).
+register_samplers(
+    "voronoi",
+    {"nearest": (VoronoiData, sample_voronoi, voronoi_bounds), "linear": (VoronoiData, sample_voronoi, voronoi_bounds)},
+)
+
+
+def cell_domain(points: np.ndarray, volumes: np.ndarray, box, boundary: str) -> tuple[np.ndarray, np.ndarray]:
+    """The box ``(lo, hi)`` the cells fill: ``[0, box]`` for a periodic or reflective box; for a cutout the
+    generators' box grown by twice the median cell radius (what bounds the mesh; needs no tessellation)."""
+    if boundary in ("periodic", "reflective"):
+        if box is None:
+            raise InvalidParameterError(f"a {boundary} Voronoi mesh needs a box size")
+        return np.zeros(3), np.asarray(box, dtype=np.float64) * np.ones(3)
+    radius = (3.0 * np.asarray(volumes, dtype=np.float64) / (4.0 * np.pi)) ** (1.0 / 3.0)
+    pad = float(np.median(radius)) * 2.0
+    return points.min(axis=0) - pad, points.max(axis=0) + pad
 
 
 class VoronoiMesh:
@@ -154,13 +167,7 @@ class VoronoiMesh:
         if not np.all(np.isfinite(points)):
             raise DataError("Voronoi generators have non-finite coordinates")
         radius = (3.0 * np.asarray(volumes, dtype=np.float64) / (4.0 * np.pi)) ** (1.0 / 3.0)
-        if boundary in ("periodic", "reflective"):
-            if box is None:
-                raise InvalidParameterError(f"a {boundary} Voronoi mesh needs a box size")
-            lo, hi = np.zeros(3), np.asarray(box, dtype=np.float64) * np.ones(3)
-        else:
-            pad = float(np.median(radius)) * 2.0
-            lo, hi = points.min(axis=0) - pad, points.max(axis=0) + pad
+        lo, hi = cell_domain(points, volumes, box, boundary)
         ext, owner = points, np.arange(n)
         ext_c = points if centres is None else np.asarray(centres, dtype=np.float64)
         for a in range(3):  # images face by face: edges and corners come from images of images
@@ -346,7 +353,10 @@ class VoronoiField(Field):
 
     @property
     def bounds(self) -> np.ndarray:
-        return np.stack([self.mesh.lo, self.mesh.hi])
+        """The box the cells fill (:func:`cell_domain`: known without building the mesh)."""
+        if "_bounds" not in self.__dict__:
+            self._bounds = np.stack(cell_domain(self.positions, self.volumes, self.box, self.boundary))
+        return self._bounds
 
     def field_names(self) -> list[str]:
         return sorted(self.attributes)
@@ -361,9 +371,6 @@ class VoronoiField(Field):
         return np.stack([lo - pad, hi + pad])
 
     def select(self, field: str | None):
-        from ..errors import FieldNotFoundError
-        from .sph import canonical
-
         name = canonical(field or "density")
         if name not in self.attributes:
             have = ", ".join(self.field_names())
@@ -406,44 +413,24 @@ class VoronoiField(Field):
     def device_bytes(self) -> int:
         return len(self.positions) * 120
 
-    def sampler_key(self, settings) -> tuple[str, str]:
-        return ("voronoi", "linear" if (settings.renderer_name or "").endswith("linear") else "nearest")
+    def sampler_key(self, request: DeviceRequest | None = None) -> tuple[str, str]:
+        """The :data:`fieldscope.fields.SAMPLERS` entry: the linear reconstruction if ``request.linear``."""
+        return ("voronoi", "linear" if (request or DeviceRequest()).linear else "nearest")
 
-    def device_data(self, device: str, linear: bool = False) -> VoronoiData:
-        """The device struct of the selected field (uploaded once per field, device and reconstruction)."""
+    def device_arg(self, device: str, request: DeviceRequest | None = None) -> VoronoiData:
+        """The device struct of the selected field, with limited gradients if ``request.linear`` (uploaded
+        once per field, device and reconstruction; the first call builds the mesh)."""
+        linear = (request or DeviceRequest()).linear
         key = (self.name, device, linear)
         if key not in self._device:
             self._device[key] = self.mesh.device_data(self.cell_values(), linear, device)
         return self._device[key]
 
-    def as_particles(self):
-        """The cells as SPH particles of support H = 2 (3V / 4π)^(1/3) — yt's convention for Arepo data,
-        offered for comparison (``--renderer sph-proxy``); cached."""
-        from .sph import SphField
-
-        if "_particles" not in self.__dict__:
-            density = self.cell_values("density")
-            support = 2.0 * (3.0 * self.volumes / (4.0 * np.pi)) ** (1.0 / 3.0)
-            self._particles = SphField(
-                self.positions,
-                support,
-                density * self.volumes,
-                attributes={k: v for k, v in self.attributes.items() if k not in ("density", "masses")},
-                densities=density,
-                kernel="cubic",
-                units=self.field_units,
-                length_units=self.length_units,
-                box=self.box if self.boundary == "periodic" else None,
-                source=self.source,
-                meta={**self.meta, "support_convention": "Voronoi cells as particles: H = 2 (3V / 4π)^(1/3)"},
-            )
-        return self._particles.select(self.name)
-
     def describe(self) -> dict:
         return {
             "kind": "voronoi",
             "cells": len(self.positions),
-            "fields": {k: {"units": self.field_units.get(k, "")} for k in self.field_names()},
+            "fields": {k: self._field_summary(k) for k in self.field_names()},
             "bounds": [list(map(float, self.bounds[0])), list(map(float, self.bounds[1]))],
             "length_units": self.length_units,
             "box": None if self.box is None else [float(x) for x in self.box],
@@ -451,3 +438,10 @@ class VoronoiField(Field):
             "volume": float(self.volumes.sum()),
             **self.meta,
         }
+
+    def _field_summary(self, name: str) -> dict:
+        """Units and value range of one cell field (``fieldscope info``)."""
+        v = self.cell_values(name)
+        finite = v[np.isfinite(v)]
+        span = [float(finite.min()), float(finite.max())] if finite.size else None
+        return {"units": self.field_units.get(name, ""), "range": span}

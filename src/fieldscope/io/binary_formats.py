@@ -82,6 +82,9 @@ def read_tipsy(
         "format": f"tipsy ({'big' if endian == '>' else 'little'}-endian)",
         "parts": counts,
         "support_convention": "ChaNGa/Gasoline: H = 2 hsmooth" if gas else "nearest neighbours",
+        # The header has no box size: cosmological TIPSY runs live in a periodic unit box centred on the
+        # origin, the box these particles wrap into as a phase-space sheet (:mod:`fieldscope.fields.convert`).
+        "sheet_box": {"lo": -0.5, "size": 1.0},
     }
     return SphField(
         positions,

@@ -4,7 +4,9 @@ are in :mod:`.binary_formats`).
 Each returns a :class:`~fieldscope.fields.sph.SphField` for one particle type (``part``: ``gas``, ``dm``,
 ``stars``; for PySPH the particle array's name, or ``all`` for every array with its index as phase id),
 with smoothing lengths converted to kernel support radii by the code's convention
-(:mod:`fieldscope.sph.kernels`) and units recorded as the file defines them.
+(:mod:`fieldscope.sph.kernels`) and units recorded as the file defines them. Moving-mesh gas (Arepo: Masses
+and Density, no smoothing length) is the generators of Voronoi cells and is read as a
+:class:`~fieldscope.fields.voronoi.VoronoiField`, whose mesh is built on first use, never at load.
 """
 
 from __future__ import annotations
@@ -15,7 +17,9 @@ import numpy as np
 
 from ..errors import DataError, InvalidParameterError
 from ..fields import particle_checks as checks
+from ..fields.aliases import canonical
 from ..fields.sph import SphField
+from ..fields.voronoi import VoronoiField
 from ..sph.kernels import SUPPORT, check_kernel, swift_support
 from .grid_formats import reason
 
@@ -247,8 +251,9 @@ def read_gadget_hdf5(
     physical: bool = False,
     centre=None,
     **_,
-) -> SphField:
-    """SWIFT, Gadget and Arepo HDF5 snapshots (``PartType<N>`` groups), single or multi-file.
+) -> SphField | VoronoiField:
+    """SWIFT, Gadget and Arepo HDF5 snapshots (``PartType<N>`` groups), single or multi-file: particles, or
+    for moving-mesh gas (Masses and Density, no smoothing length) its Voronoi cells.
 
     ``centre`` (in the file's length units) re-centres a periodic box on a point (a halo centre), wrapping
     positions into the box; ``physical`` converts a cosmological run's comoving, per-h lengths, masses and
@@ -320,12 +325,12 @@ def read_gadget_hdf5(
             kernel = check_kernel(kernel or "cubic")
             factor = SUPPORT["gadget"]
             convention = "Gadget/Arepo: H = h"
+        cells = h_key is None and densities is not None  # moving-mesh cells (Arepo): generators, m and ρ
         if h_key is not None:
             support = factor * np.asarray(data[h_key], dtype=np.float64)
             datasets["support"] = f"{group}/{names[h_key]} (× {factor:g})"
-        elif densities is not None:
-            support = _cell_support(path, masses, densities, datasets)
-            convention = "Arepo cells: H = 2 (3V / 4π)^(1/3), V = m / ρ"
+        elif cells:
+            support, volumes = None, _cell_volumes(path, masses, densities, datasets)
         else:
             support, convention = None, "from the nearest neighbours"
         attributes = {k: v for k, v in data.items() if k not in _SKIP and _per_particle(v, n)}
@@ -336,10 +341,13 @@ def read_gadget_hdf5(
             units["temperature"] = "K"
             meta["derived"] = ["temperature"]
         redshift = _number(path, header, "Redshift", default=0.0)
-        meta.update(support_convention=convention, redshift=redshift)
-        if h_key is None and densities is not None:  # moving-mesh cells: how the run bounded its mesh
+        if cells:  # how the run bounded its mesh: walls, or the box (periodic) or the cells' own extent
             config = h5["Config"].attrs if "Config" in h5 else {}
-            meta["voronoi_boundary"] = "reflective" if any(k.startswith("REFLECTIVE_") for k in config) else None
+            boundary = "reflective" if any(k.startswith("REFLECTIVE_") for k in config) else None
+            meta.update(redshift=redshift, part=part)
+            return _voronoi_cells(path, data["coordinates"], volumes, masses, densities, attributes, field, units,
+                                  box, boundary, meta, datasets)  # fmt: skip
+        meta.update(support_convention=convention, redshift=redshift)
     return SphField(
         data["coordinates"],
         support,
@@ -364,8 +372,8 @@ def _per_particle(values: np.ndarray, n: int) -> bool:
     return values.dtype.kind in "biuf" and values.ndim in (1, 2) and len(values) == n and values.size > 0
 
 
-def _cell_support(path: Path, masses, densities, datasets: dict) -> np.ndarray:
-    """Arepo gas cells as particles: the sphere of the cell's volume m / ρ, doubled (yt's convention)."""
+def _cell_volumes(path: Path, masses, densities, datasets: dict) -> np.ndarray:
+    """Arepo gas cells' volumes V = m / ρ (float64), every density positive."""
     densities = np.asarray(densities, dtype=np.float64)
     bad = int(np.count_nonzero(~(densities > 0)))
     if bad:
@@ -373,9 +381,30 @@ def _cell_support(path: Path, masses, densities, datasets: dict) -> np.ndarray:
             f"{path}: {datasets['densities']}: {bad} cells have a density that is not positive "
             "(the cell volume m / ρ needs one)"
         )
-    volume = np.asarray(masses, dtype=np.float64) / densities
-    datasets["support"] = f"2 (3 V / 4π)^(1/3) with V = {datasets['masses']} / {datasets['densities']}"
-    return 2.0 * (3.0 * volume / (4.0 * np.pi)) ** (1.0 / 3.0)
+    return np.asarray(masses, dtype=np.float64) / densities
+
+
+def _voronoi_cells(path: Path, positions, volumes, masses, densities, attributes, field, units, box, boundary,
+                   meta, datasets) -> VoronoiField:  # fmt: skip
+    """Moving-mesh gas as its Voronoi cells, checked like particles (:mod:`fieldscope.fields.particle_checks`):
+    the fields are the file's per-cell datasets by canonical name, with ``density`` and ``masses``; the
+    Delaunay mesh is built on first use (it costs ~80 s per 10⁶ cells)."""
+    where = str(path)
+    positions, _, masses, densities, _, _ = checks.checked_particles(
+        positions, None, masses, densities, None, None, where, "gas", datasets
+    )
+    fields = {"density": densities, "masses": masses, **checks.checked_attributes(attributes, len(positions), where)}
+    return VoronoiField(
+        positions,
+        volumes,
+        fields,
+        field=field,
+        units={canonical(k): v for k, v in units.items()},
+        box=box,
+        boundary=boundary,
+        source=where,
+        meta=meta,
+    )
 
 
 def _snapshot_pieces(path: Path, header) -> list[Path]:

@@ -291,8 +291,6 @@ def _source(data: DataSource, renderer: Renderer | None) -> DataSource:
 
 def default_renderer(field, mode: str) -> Renderer:
     """The renderer that draws ``mode`` images of ``field`` when the scene names none."""
-    if getattr(field, "moving_mesh", False):  # Arepo gas read as particles: drawn as its cells by default
-        return renderers.default_for("voronoi", mode)
     return renderers.default_for(field.kind, mode)
 
 

@@ -412,6 +412,26 @@ class TransferFunction(Model):
         return rgb
 
 
+#: Colours of phases that have no transfer function of their own (tab10's first four).
+PHASE_COLOURS = ((0.12, 0.47, 0.71), (1.0, 0.50, 0.05), (0.17, 0.63, 0.17), (0.84, 0.15, 0.16))
+
+
+def phase_transfers(field, base: TransferFunction) -> list[TransferFunction]:
+    """Default transfer functions of a multi-phase field's phases, unresolved: the file's (demo's) choice
+    where it has one (``field.meta["phase_transfers"]``, by phase id), else ``base``'s opacity with one hue
+    per phase (:data:`PHASE_COLOURS`)."""
+    chosen = field.meta.get("phase_transfers", {})
+    out = []
+    for k, pid in enumerate(field.phase_ids()):
+        if pid in chosen or str(pid) in chosen:
+            out.append(TransferFunction.model_validate(chosen.get(pid, chosen.get(str(pid)))))
+            continue
+        r, g, b = PHASE_COLOURS[k % len(PHASE_COLOURS)]
+        colours = [(0.0, 0.25 * r, 0.25 * g, 0.25 * b), (1.0, r, g, b)]
+        out.append(base.model_copy(update=dict(colors=colours, vmin=None, vmax=None, scale=None)))
+    return out
+
+
 @wp.struct
 class PhaseTransfers:
     """One transfer function per phase (multi-material rendering), their LUTs end to end.

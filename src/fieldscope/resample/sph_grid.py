@@ -29,9 +29,9 @@ import warp as wp
 from .. import device as devices
 from ..device import KERNEL_OPTIONS, kernel_factory
 from ..errors import InvalidParameterError, ResourceError
+from ..fields.points import sample_points
 from ..sph import pyramid
 from ..sph.kernels import kernel_table, volume_table
-from .points import sample_points
 
 #: Supports (in cells) under which cell integrals come from the cumulative volume table, and from which
 #: particles move up the pyramid (:mod:`fieldscope.sph.pyramid`), where they span COARSE to 2 COARSE cells.
@@ -225,7 +225,7 @@ def resample(field, n: int, method: str = "exact", device: str = "auto", bounds=
     if method == "point":
         axes = [origin[a] + (np.arange(dims[a]) + 0.5) * voxel for a in range(3)]
         centres = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
-        values = sample_points(("sph", field.kernel), field.device_data(dev), centres, dev).reshape(dims)
+        values = sample_points(("sph", field.kernel), field.device_arg(dev), centres, dev).reshape(dims)
     elif method == "exact":
         mass = _deposit(field, None, origin, voxel, dims, dev)  # per unit volume: density
         if field.name in ("density", "masses"):

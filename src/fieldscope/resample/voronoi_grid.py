@@ -16,6 +16,7 @@ import warp as wp
 from .. import device as devices
 from ..device import KERNEL_OPTIONS, kernel_factory
 from ..errors import InvalidParameterError
+from ..fields.base import DeviceRequest
 from ..fields.voronoi import VoronoiData, voronoi_locate, voronoi_seed, voronoi_value
 from .sph_grid import check_spread, grid_geometry, resampled_grid
 
@@ -35,7 +36,7 @@ def resample(field, n: int, method: str = "nearest", device: str = "auto", bound
         check_spread(field, n, "cells")
     origin, voxel, dims = grid_geometry(np.asarray(field.bounds if bounds is None else bounds), n)
     linear = method == "linear"
-    data = field.device_data(dev, linear)
+    data = field.device_arg(dev, DeviceRequest(linear=linear))
     sub = SUBSAMPLES if method == "mean" else 1
     out = wp.zeros(int(np.prod(dims)), dtype=wp.float32, device=dev)
     args = [data, wp.vec3(*map(float, origin)), float(voxel), wp.vec3i(*dims), sub, out]

@@ -246,6 +246,42 @@ class CellTable:
         return c
 
 
+#: Device uploads of one field's cell data kept at once (one per view axis and variant): a viewer renders
+#: many frames of one field, turning it now and then.
+CELL_DATA_KEPT = 4
+
+
+def cell_table(field, axis: int = 0) -> tuple[CellTable, float]:
+    """The :class:`CellTable` of an :class:`~fieldscope.fields.sph.SphField` with rows along world axis
+    ``axis``, built once per field and axis (kept on the field); returns the table and the seconds its build
+    took (the stochastic renderer reports them as preprocessing)."""
+    import time
+
+    tables = field.__dict__.setdefault("_cell_tables", {})
+    if axis not in tables:
+        t0 = time.perf_counter()
+        table = CellTable(field.positions, field.support, axis=axis)
+        tables[axis] = (table, time.perf_counter() - t0)
+    return tables[axis]
+
+
+def cell_data(field, device: str, multiphase: bool = False, shepard: bool = False, axis: int = 0) -> CellData:
+    """The :class:`CellData` of an SPH field's selected field on ``device`` (rows along world axis ``axis``;
+    one phase per transfer function if ``multiphase``); the last :data:`CELL_DATA_KEPT` are kept on the field."""
+    phases = len(field.phase_ids()) if multiphase else 1
+    cache = field.__dict__.setdefault("_cell_data", {})
+    key = (field.name, device, phases, bool(shepard), axis)
+    if key not in cache:
+        table, _ = cell_table(field, axis)
+        a, w = field.interpolation_weights(device)
+        values, index = field.sample_values(), field.phase_index()
+        data = table.data(field.positions, field.support, a, w, values, index, phases, shepard, field.bounds, device)
+        while len(cache) >= CELL_DATA_KEPT:
+            cache.pop(next(iter(cache)))
+        cache[key] = data
+    return cache[key]
+
+
 def _near_cells(cells: np.ndarray, dims: np.ndarray) -> np.ndarray:
     """Indices of the cells within one cell (27-neighbourhood) of the given ones, in a table of ``dims``."""
     i = cells % dims[0]

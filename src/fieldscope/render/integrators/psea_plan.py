@@ -58,7 +58,7 @@ def block_bounds(field, dev: str) -> tuple[np.ndarray, np.ndarray, int]:
         nb = -(-m // BLOCK)
         lo = wp.zeros(nb**3, dtype=wp.vec3, device=dev)
         hi = wp.zeros(nb**3, dtype=wp.vec3, device=dev)
-        devices.launch(block_bounds_kernel(), nb**3, [field.device_data(dev), nb, lo, hi], dev)
+        devices.launch(block_bounds_kernel(), nb**3, [field.device_arg(dev), nb, lo, hi], dev)
         cache[dev] = (lo.numpy().astype(np.float64), hi.numpy().astype(np.float64), nb)
     return cache[dev]
 
@@ -246,7 +246,7 @@ def _targets(dev: str, streams: bool) -> EventTargets:
 
 def _raster(action: str, cam, field, p: Plan, tg: EventTargets, dev: str, rows=None, cancel=None) -> None:
     work, units = p.work(dev, rows)
-    inputs = [cam, field.device_data(dev), work, tg]
+    inputs = [cam, field.device_arg(dev), work, tg]
     devices.launch(sheet_raster_kernel(action), units * work.split, inputs, dev, cancel=cancel)
 
 

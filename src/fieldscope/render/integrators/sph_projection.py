@@ -44,6 +44,7 @@ from ...errors import InvalidParameterError
 from ...sph import pyramid
 from ...sph.pyramid import MARGIN
 from .common import ceil_int, floor_int, ray_box
+from .sph_projection_inputs import projection_inputs
 
 #: Corner values of one row of an exactly integrated particle, kept in registers (footprints ≤ 11 pixels).
 CORNERS = 12
@@ -305,7 +306,9 @@ def project(
     """
     if clip is not None:
         raise InvalidParameterError("SPH projections do not take a clip range yet")
-    regular, cut, size = field.projection_data(camera, width, height, device, weights, COARSE[preset])
+    regular, cut, size = projection_inputs(
+        ProjectionData, field, camera, width, height, device, weights, COARSE[preset]
+    )
     what = f"the projection's lattices for {width}x{height} pixels"
     out = devices.scatter(scatter_kernel(), regular.h.shape[0], [regular], size, device, cancel, what)
     if cut is not None and cut.h.shape[0]:

@@ -456,8 +456,9 @@ def estimate(field, points, p: float, seeds: int, device: str, rounding: str = "
     import numpy as np
 
     from ... import device as devices
+    from ...sph.cellgrid import cell_data
 
-    cells = field.cell_data(device)
+    cells = cell_data(field, device)
     pts = wp.array(np.ascontiguousarray(points, dtype=np.float32), dtype=wp.vec3, device=device)
     out = wp.zeros(len(points) * seeds, dtype=wp.float32, device=device)
     kernel = estimate_kernel(field.sampler_key(None))

@@ -1,4 +1,9 @@
-"""Point sampling of any field at arbitrary positions (voxel centres, particle positions)."""
+"""Any field at arbitrary points (voxel centres, particle positions): the one point-sampling kernel.
+
+The simplest integrator of :mod:`fieldscope.fields.base`'s recipe: a kernel factory over the sampler
+registry. It lives beside the fields because a field needs it for itself (the SPH summation density
+ρ_i = Σ_j m_j W(|x_i − x_j|, H_j) samples the particles at their own positions), and resampling uses it too.
+"""
 
 # No "from __future__ import annotations": Warp evaluates kernel annotations, closures included.
 
@@ -7,7 +12,7 @@ import warp as wp
 
 from .. import device as devices
 from ..device import KERNEL_OPTIONS, kernel_factory
-from ..fields import SAMPLERS
+from .base import SAMPLERS
 
 
 @kernel_factory(variants=lambda: [(key,) for key in SAMPLERS])
