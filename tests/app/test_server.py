@@ -326,7 +326,9 @@ def test_the_explorer_opens_arepo_cells_and_draws_them_as_cells(tmp_path):
     viewer = Viewer(scene, path.parent, "cpu")
     viewer.open(path.name, field="temperature")
     info = viewer.info("open")
-    assert info["field"]["kind"] == "voronoi" and "voronoi-walk" in info["renderers"] and info["selected"] == "temperature"
+    assert (
+        info["field"]["kind"] == "voronoi" and "voronoi-walk" in info["renderers"] and info["selected"] == "temperature"
+    )
     viewer.changed -= 1.0
     header, image = viewer.next_frame()
     assert header["renderer"] == "voronoi-walk" and header["converged"] is False  # 16 jittered frames follow
