@@ -49,7 +49,8 @@ def sph_to_voronoi(field: SphField) -> VoronoiField:
 
 def voronoi_to_sph(cells: VoronoiField) -> SphField:
     """The cells as SPH particles of support H = 2 (3V / 4π)^(1/3) (yt's convention for Arepo data), with
-    the cells' masses (ρ V where they have none) and densities, and the box only where the cells fill it."""
+    the cells' masses (ρ V where they have none) and densities, and the box only where the cells fill it; the
+    cubic spline kernel unless the reader was asked for another (``meta["sph_kernel"]``)."""
     density = cells.cell_values("density")
     support = 2.0 * (3.0 * cells.volumes / (4.0 * np.pi)) ** (1.0 / 3.0)
     masses = cells.attributes.get("masses")
@@ -59,7 +60,7 @@ def voronoi_to_sph(cells: VoronoiField) -> SphField:
         density * cells.volumes if masses is None else masses,
         attributes={k: v for k, v in cells.attributes.items() if k not in ("density", "masses")},
         densities=density,
-        kernel="cubic",
+        kernel=cells.meta.get("sph_kernel", "cubic"),  # a reader's choice (--kernel), else yt's
         units=cells.field_units,
         length_units=cells.length_units,
         box=cells.box if cells.boundary == "periodic" else None,

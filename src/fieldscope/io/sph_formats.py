@@ -261,7 +261,7 @@ def read_gadget_hdf5(
     """
     import h5py
 
-    asked = part
+    asked, asked_kernel = part, kernel
     part, index = part_index(part)
     try:
         h5 = h5py.File(path, "r")
@@ -345,6 +345,8 @@ def read_gadget_hdf5(
             config = h5["Config"].attrs if "Config" in h5 else {}
             boundary = "reflective" if any(k.startswith("REFLECTIVE_") for k in config) else None
             meta.update(redshift=redshift, part=part)
+            if asked_kernel:  # the kernel the cells take when drawn as SPH particles (fields.convert)
+                meta["sph_kernel"] = kernel
             return _voronoi_cells(path, data["coordinates"], volumes, masses, densities, attributes, field, units,
                                   box, boundary, meta, datasets)  # fmt: skip
         meta.update(support_convention=convention, redshift=redshift)
