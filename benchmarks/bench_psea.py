@@ -24,7 +24,7 @@ from pathlib import Path
 
 import fieldscope as fs
 from fieldscope.datasets import sheet
-from fieldscope.fields import convert
+from fieldscope.fields.convert import convert
 from fieldscope.render.integrators.psea_plan import EXACT_BAND_BYTES, SLICE_BYTES
 from fieldscope.render.renderers.psea import PseaOptions
 

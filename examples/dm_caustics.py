@@ -17,7 +17,7 @@ from pathlib import Path
 from PIL import Image, ImageDraw
 
 import fieldscope as fs
-from fieldscope.fields import convert
+from fieldscope.fields.convert import convert
 
 ROOT = Path(__file__).resolve().parents[1]
 DEFAULT = ROOT.parent / "shared" / "data" / "darkmatter" / "arepo_dm_L50n32_snap_007.hdf5"

@@ -15,7 +15,7 @@ import pytest
 
 import fieldscope as fs
 from fieldscope.fields import GridField, SphField, VoronoiField
-from fieldscope.fields.tetra import SheetField
+from fieldscope.fields.sheet import SheetField
 
 #: Parameters that are lengths (their description must name length units) and angles (degrees).
 LENGTHS = {"positions", "support", "box", "spacing", "origin", "target", "distance", "ortho_height", "bounds"}

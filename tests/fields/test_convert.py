@@ -10,17 +10,8 @@ import pytest
 import fieldscope as fs
 from fieldscope import datasets
 from fieldscope.errors import InvalidParameterError
-from fieldscope.fields import (
-    CONVERSIONS,
-    SAMPLERS,
-    DeviceRequest,
-    GridField,
-    SheetField,
-    SphField,
-    VoronoiField,
-    convert,
-    converts_to,
-)
+from fieldscope.fields import SAMPLERS, DeviceRequest, GridField, SheetField, SphField, VoronoiField
+from fieldscope.fields.convert import CONVERSIONS, convert, targets
 from fieldscope.fields.points import sample_points
 from fieldscope.io import describe
 
@@ -59,8 +50,8 @@ def test_cells_as_particles_take_yts_support_and_the_cells_masses():
 
 
 def test_every_kind_lists_what_it_converts_to():
-    assert converts_to("sph") == ("voronoi", "sheet") and converts_to("voronoi") == ("sph",)
-    assert converts_to("grid") == () and converts_to("sheet") == ()
+    assert targets("sph") == ("voronoi", "sheet") and targets("voronoi") == ("sph",)
+    assert targets("grid") == () and targets("sheet") == ()
     assert all(callable(c.build) for c in CONVERSIONS.values())
 
 

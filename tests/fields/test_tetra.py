@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 import fieldscope as fs
-from fieldscope.fields import SheetField, convert
+from fieldscope.fields import SheetField
+from fieldscope.fields.convert import convert
 from fieldscope.fields.tetra import SPLIT, lagrangian_order
 
 from ..conftest import data_file

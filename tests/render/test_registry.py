@@ -17,10 +17,10 @@ import pytest
 
 import fieldscope as fs
 from fieldscope import datasets
-from fieldscope.fields import SphField, convert
-from fieldscope.fields.tetra import SheetField
+from fieldscope.fields import DeviceRequest, SphField, convert
+from fieldscope.fields.points import sample_points
+from fieldscope.fields.sheet import SheetField
 from fieldscope.render import renderers
-from fieldscope.resample.points import sample_points
 
 from ._reference import reference_image
 
@@ -83,9 +83,8 @@ def scene_for(name: str, mode: str, **options) -> fs.Scene:
 
 def sampled(field, scene, device: str, name: str):
     """The reference's point sampler: the drawn field's own device sampler, as the kernels call it."""
-    linear = name == "voronoi-linear"
-    data = field.device_data(device, linear) if field.kind == "voronoi" else field.device_data(device)
-    key = field.sampler_key(scene.render)
+    request = DeviceRequest(interpolation=scene.render.interpolation, linear=name == "voronoi-linear")
+    data, key = field.device_arg(device, request), field.sampler_key(request)
     return lambda points: sample_points(key, data, points, device)
 
 

@@ -8,6 +8,7 @@ from typing import Literal
 import numpy as np
 import warp as wp
 
+from ...fields.base import DeviceRequest
 from ..integrators.sph_march import sph_dvr_kernel
 from ..integrators.sph_projection import project
 from .base import Plan, Renderer, RendererOptions, Target, register
@@ -29,8 +30,8 @@ def prepare(scene, field, options, target: Target) -> Plan:
     cam = scene.camera.params(r.width, r.height)
     tf = scene.transfer.params(dev, step=r.step)
     return Plan(
-        kernel=sph_dvr_kernel(field.sampler_key(r)),
-        inputs=[cam, field.device_data(dev, shepard=bool(r.normalise)), tf, evals],
+        kernel=sph_dvr_kernel(field.sampler_key()),
+        inputs=[cam, field.device_arg(dev, DeviceRequest(shepard=bool(r.normalise))), tf, evals],
         counters=[evals],
         finish=lambda: {"kernel_evaluations": int(evals.numpy().sum(dtype=np.int64))},
     )

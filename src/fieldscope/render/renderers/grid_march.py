@@ -6,6 +6,7 @@ from typing import Literal
 
 from pydantic import Field
 
+from ...fields.base import DeviceRequest
 from ..integrators.grid_march import grid_dvr_kernel
 from .base import Plan, Renderer, RendererOptions, Target, register
 
@@ -23,7 +24,7 @@ class GridMarchOptions(RendererOptions):
 def prepare(scene, field, options, target: Target) -> Plan:
     r = scene.render
     skip = options.skip_empty
-    data = field.device_data(target.device, scene.transfer if skip else None)
+    data = field.device_arg(target.device, DeviceRequest(transfer=scene.transfer if skip else None))
     tf = scene.transfer.params(target.device, step=r.step)
     cam = scene.camera.params(r.width, r.height)
     return Plan(kernel=grid_dvr_kernel(r.interpolation, skip), inputs=[cam, data, tf])

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from typing import Literal
 
-from ...fields import SAMPLERS
+from ...fields import SAMPLERS, DeviceRequest
 from ..integrators.projection import scalar_kernel
 from .base import Plan, Renderer, RendererOptions, Target, register
 
@@ -17,7 +17,11 @@ class ProjectionOptions(RendererOptions):
 def prepare(scene, field, options, target: Target) -> Plan:
     r = scene.render
     cam = scene.camera.params(r.width, r.height)
-    return Plan(kernel=scalar_kernel(*field.sampler_key(r), r.mode), inputs=[cam, field.device_data(target.device)])
+    request = DeviceRequest(interpolation=r.interpolation)
+    return Plan(
+        kernel=scalar_kernel(*field.sampler_key(request), r.mode),
+        inputs=[cam, field.device_arg(target.device, request)],
+    )
 
 
 RENDERER = register(

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from typing import Literal
 
+from ...fields import convert
 from .base import Plan, Renderer, RendererOptions, Target, register
 
 
@@ -40,6 +41,6 @@ RENDERER = register(
         rank=60,
         marching=("dvr", "mip"),
         check=check,
-        adapt=lambda cells: cells.as_particles(),
+        adapt=lambda cells: convert.convert(cells, ("sph",)),
     )
 )

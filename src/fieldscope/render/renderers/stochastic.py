@@ -65,14 +65,14 @@ class StochasticOptions(RendererOptions):
 def stochastic_plan(scene, field, target: Target, sampling: str, p_min: float, p_max: float) -> Plan:
     """The stochastic kernel's plan (``sampling="none"``: every particle, the exact sum) with the
     preprocessing seconds (cell tables, once per field; importance, per render)."""
-    from ...sph import importance
+    from ...sph import cellgrid, importance
 
     r = scene.render
     dev = target.device
     # Rows of cells along the view's main axis: a piece of a ray then spans a few long rows.
     axis = int(np.argmax(np.abs(scene.camera.frame()[3])))
-    table, table_seconds = field.cell_table(axis)
-    cells = field.cell_data(dev, multiphase=bool(scene.phases), shepard=bool(r.normalise), axis=axis)
+    table, table_seconds = cellgrid.cell_table(field, axis)
+    cells = cellgrid.cell_data(field, dev, multiphase=bool(scene.phases), shepard=bool(r.normalise), axis=axis)
     transfers = scene.phases or [scene.transfer]
     if sampling == "importance":
         key = (field.name, axis, dev, bool(scene.phases), [tf.model_dump_json() for tf in transfers])
@@ -93,7 +93,7 @@ def stochastic_plan(scene, field, target: Target, sampling: str, p_min: float, p
     evals = wp.zeros(r.width * r.height, dtype=wp.int32, device=dev)
     cam = scene.camera.params(r.width, r.height)
     return Plan(
-        kernel=stochastic_dvr_kernel(field.sampler_key(r)),
+        kernel=stochastic_dvr_kernel(field.sampler_key()),
         inputs=[cam, cells, phase_params(transfers, dev, r.step), imp, typical, sp, evals],
         counters=[evals],
         finish=lambda: {"kernel_evaluations": int(evals.numpy().sum(dtype=np.int64))},

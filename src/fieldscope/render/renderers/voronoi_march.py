@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from typing import Literal
 
+from ...fields.base import DeviceRequest
 from ..integrators.projection import scalar_kernel
 from ..integrators.voronoi_march import voronoi_kernel
 from .base import Plan, Renderer, RendererOptions, Target, register
@@ -27,7 +28,7 @@ def _prepare(linear: bool):
     def prepare(scene, field, options, target: Target) -> Plan:
         r = scene.render
         cam = scene.camera.params(r.width, r.height)
-        cells = field.device_data(target.device, linear)
+        cells = field.device_arg(target.device, DeviceRequest(linear=linear))
         if r.mode == "slice":
             return Plan(
                 kernel=scalar_kernel("voronoi", "linear" if linear else "nearest", "slice"), inputs=[cam, cells]

@@ -15,7 +15,7 @@ class VoronoiWalkOptions(RendererOptions):
 def prepare(scene, field, options, target: Target) -> Plan:
     r = scene.render
     cam = scene.camera.params(r.width, r.height)
-    cells = field.device_data(target.device, False)
+    cells = field.device_arg(target.device)
     tf = scene.transfer.params(target.device, step=r.step)
     return Plan(kernel=voronoi_kernel("walk", r.mode), inputs=[cam, cells, tf])
 
