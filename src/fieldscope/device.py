@@ -481,10 +481,10 @@ def product(*choices: Iterable) -> Callable[[], list[tuple]]:
 def kernel_modules() -> list[str]:
     """Every module of the package (but :data:`NO_KERNELS`), imported: a kernel factory anywhere in it is
     registered, with no list of modules to keep."""
-    import fieldscope
-
     names = []
-    for info in pkgutil.walk_packages(fieldscope.__path__, "fieldscope."):
+    # The package's folder, not ``import fieldscope``: this low-level module stays out of the import graph's
+    # circles (tests/fields/test_module_graph.py).
+    for info in pkgutil.walk_packages([str(Path(__file__).parent)], "fieldscope."):
         if info.name.startswith(NO_KERNELS) or info.name.rsplit(".", 1)[-1].startswith("_"):
             continue
         importlib.import_module(info.name)

@@ -1,5 +1,6 @@
 """fieldscope's modules form no import circle, counting the imports inside functions (issue 15: the circles
-fields ↔ resample.points and fields/tetra ↔ render/integrators/psea_plan were lazy imports)."""
+fields ↔ resample.points and fields/tetra ↔ render/integrators/psea_plan were lazy imports) but not those made
+for annotations only (``if TYPE_CHECKING:``)."""
 
 from __future__ import annotations
 
@@ -9,6 +10,20 @@ from pathlib import Path
 import fieldscope
 
 PACKAGE = Path(fieldscope.__file__).parent
+
+
+def runtime_nodes(tree: ast.AST):
+    """Every node of ``tree`` but those under ``if TYPE_CHECKING:`` (imports for annotations only)."""
+    stack = [tree]
+    while stack:
+        node = stack.pop()
+        yield node
+        for child in ast.iter_child_nodes(node):
+            test = child.test if isinstance(child, ast.If) else None
+            if isinstance(test, ast.Name | ast.Attribute) and ast.unparse(test).endswith("TYPE_CHECKING"):
+                stack.extend(child.orelse)
+                continue
+            stack.append(child)
 
 
 def module_graph() -> dict[str, set[str]]:
@@ -22,7 +37,7 @@ def module_graph() -> dict[str, set[str]]:
     for name, f in files.items():
         package = name if f.name == "__init__.py" else name.rpartition(".")[0]
         deps = set()
-        for node in ast.walk(ast.parse(f.read_text())):
+        for node in runtime_nodes(ast.parse(f.read_text())):
             if isinstance(node, ast.Import):
                 targets = [a.name for a in node.names]
             elif isinstance(node, ast.ImportFrom):
@@ -73,5 +88,6 @@ def circles(graph: dict[str, set[str]]) -> list[list[str]]:
 def test_no_module_takes_part_in_an_import_circle():
     graph = module_graph()
     assert "fieldscope.fields.points" in graph["fieldscope.fields.sph"]  # lazy imports are counted
+    assert "fieldscope.scene" not in graph["fieldscope.render.renderers.base"]  # annotations' are not
     assert circles({"a": {"b"}, "b": {"a"}, "c": {"a"}}) == [["a", "b"]]
     assert circles(graph) == []

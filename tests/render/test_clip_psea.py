@@ -159,6 +159,6 @@ def test_the_cuda_work_layout_clips_alike(device):
     work, units = psea_plan.plan(field(), cam, WIDTH, HEIGHT, device, clip=near).work(device, per_pair=True)
     tg = psea_plan._targets(device, False)
     tg.column = wp.zeros(WIDTH * HEIGHT, dtype=wp.float32, device=device)
-    inputs = [0, cam, field().device_data(device), work, tg]
+    inputs = [0, cam, field().device_arg(device), work, tg]
     wp.launch(psea.sheet_raster_kernel("column"), dim=units * work.split, inputs=inputs, device=device)
     np.testing.assert_allclose(tg.column.numpy().reshape(HEIGHT, WIDTH), clipped, rtol=1e-5, atol=1e-6 * clipped.max())

@@ -147,7 +147,7 @@ class Plan:
 
 
 def plan(field, cam, width: int, height: int, dev: str, cull: bool = True, lod: bool = True, clip=None) -> Plan:
-    """The work list of one view of ``field`` (a :class:`~fieldscope.fields.tetra.SheetField`); ``clip``
+    """The work list of one view of ``field`` (a :class:`~fieldscope.fields.sheet.SheetField`); ``clip``
     (:class:`~fieldscope.render.clip.Clip`) keeps only the part of each ray inside its box (its lattice box
     does not matter: sheets have no sample lattice)."""
     lo, hi, nb = block_bounds(field, dev)
