@@ -37,7 +37,7 @@ def cmd_resample(a) -> int:
     field = load(a.file, field=a.field, **extra)
     method = a.method or "exact"
     if method.startswith("voronoi-"):  # Arepo gas as its cells
-        from .fields import convert
+        from .fields.convert import convert
         from .resample.voronoi_grid import resample as resample_cells
 
         cells = convert(field, ("voronoi",))
