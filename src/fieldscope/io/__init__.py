@@ -78,8 +78,8 @@ def load(path: str | Path, field: str | None = None, **options):
     -------
     fieldscope.fields.Field
         A :class:`~fieldscope.fields.GridField` for grids, a :class:`~fieldscope.fields.SphField` for
-        particles (Arepo gas cells among them: drawn as Voronoi cells through
-        :meth:`~fieldscope.fields.SphField.voronoi`). Values keep the file's units, recorded in ``units``;
+        particles, a :class:`~fieldscope.fields.VoronoiField` for moving-mesh gas (Arepo: its cells, the
+        mesh built on first use). Values keep the file's units, recorded in ``units``;
         positions and bounds are in the file's length units (``length_units`` where the file names them).
 
     Raises
