@@ -146,9 +146,14 @@ def test_a_live_explorer_serves_the_folder_of_its_session_file(root):
                 info = json.loads(await ws.recv())
                 assert info["scene"]["data"]["path"] == "cube.npy"
                 await ws.send(json.dumps({"type": "scene", "scene": info["scene"]}))
-                while (reply := json.loads(await ws.recv()))["type"] != "info":
+                while True:
+                    message = await ws.recv()
+                    if isinstance(message, bytes):  # a frame of the first view, sent while it loads
+                        continue
+                    reply = json.loads(message)
+                    if reply["type"] == "info":
+                        return reply
                     assert reply["type"] == "status", reply
-                return reply
 
         assert asyncio.run(asyncio.wait_for(reload_own_session(), 120))["field"]["dims"] == [4, 5, 6]
 
