@@ -49,7 +49,8 @@ def bench(field, size: int, runs: int, device: str, opaque: bool = False) -> dic
         base = base.model_copy(update=dict(transfer=tf))
 
     def frame(**settings):
-        scene = base.model_copy(update=dict(render=base.render.model_copy(update=settings)))
+        # Validated, so that flat renderer options (k, voxel_slices, lod, cull) reach the renderer's own.
+        scene = base.model_copy(update=dict(render=fs.RenderSettings(**{**base.render.model_dump(), **settings})))
         return fs.render(scene, field=field, device=device)
 
     def timed(**settings):
