@@ -10,9 +10,10 @@ DVR frame). Every time is the median of ``--runs`` runs.
 
 The paper's Figure 8 experiment follows: uniform subsampling (constant p, no p_t or p_i, no per-cell
 preprocessing) at the same frame time as each preset (RMSE interpolated in time between the uniform
-runs of a grid of p that brackets it), and the ratio of the RMSEs. For reference, the hash-grid exact
-integrator (``sph_march``) draws the bubble's density as one field (one transfer function,
-unnormalised) next to the no-sampling cell-table walk of the same image.
+runs of a grid of p that brackets it), and the ratio of the RMSEs. For reference, the ``exact`` renderer
+draws the bubble's density as one field (one transfer function, unnormalised) next to the stochastic
+renderer at p = 1 (the same cell-table walk since issue 15 retired the hash-grid integrator, which this
+line compared against; benchmarks/bench_sph_exact.py measures the two).
 
     python benchmarks/bench_stochastic.py [--n 1000000] [--size 512] [--runs 3] [--json out.json]
         [--strip docs/gallery/stochastic_strip.png] [--demo sph_clumps --normalise]
@@ -107,7 +108,7 @@ def main() -> None:
     resample_s = time.perf_counter() - t - first.seconds
     grid_frame_s, _ = timed(renderer="resampled", resample_grid=a.grid)
 
-    # The hash-grid exact integrator on the bubble's density as one field, beside the cell-table walk.
+    # The exact renderer on the bubble's density as one field, beside the stochastic walk at p = 1.
     one = dict(multiphase=False, normalise=False)
     march_s, _ = timed(renderer="exact", **one)
     walk_s, _ = timed(renderer="stochastic", preset="exact", **one)
@@ -144,8 +145,8 @@ def main() -> None:
         )
     print()
     print(
-        f"one field (density, unnormalised): hash-grid exact integrator {march_s:.2f} s, "
-        f"cell-table walk with p = 1 {walk_s:.2f} s"
+        f"one field (density, unnormalised): exact renderer {march_s:.2f} s, "
+        f"stochastic walk with p = 1 {walk_s:.2f} s"
     )
     fast_ok = exact_s / f["seconds"] >= 10 and f["rmse"] <= 4.4
     eq_ok = all(r["rmse"] <= 0.5 * r["uniform_rmse"] for r in rows.values())

@@ -30,7 +30,9 @@ def scene(**render):
     )
 
 
-def test_p_one_reproduces_the_exact_integrator(device):
+def test_p_one_reproduces_the_exact_renderer(device):
+    """The exact renderer is this walk drawing every particle (tests/fields/test_sph.py checks it against
+    a plain numpy renderer); importance sampling with p_min = p_max = 1 draws the same sums."""
     pos, h, m = clustered(300, seed=5)  # three support levels
     field = SphField(pos, h, m, kernel="cubic", densities=brute_density(pos, h, m, "cubic", pos))
     exact = fs.render(scene(), field=field, device=device)
@@ -38,7 +40,7 @@ def test_p_one_reproduces_the_exact_integrator(device):
     one = fs.render(scene(renderer="stochastic", p_min=1.0, p_max=1.0), field=field, device=device)
     assert one.scene.render.renderer.p_min == one.scene.render.renderer.p_max == 1.0
     assert exact.raw[..., 3].max() > 0.2
-    np.testing.assert_allclose(one.raw, exact.raw, atol=2e-6)  # the same sums, in another order
+    np.testing.assert_array_equal(one.raw, exact.raw)
     preset = fs.render(scene(renderer="stochastic", preset="exact"), field=field, device=device)
     np.testing.assert_array_equal(preset.raw, one.raw)
 
@@ -52,6 +54,8 @@ def jittered(n=14, seed=2):
 
 
 def test_the_estimate_is_unbiased_and_floor_rounding_is_not(device):
+    """``estimate`` draws through the DVR kernel's own piece draw (one sample at each point): hashed start,
+    golden-ratio rotation from row to row, systematic draws, weights."""
     field = jittered()
     pts = np.random.default_rng(4).uniform(0.2, 0.8, (12, 3))
     exact = sample_points(("sph", field.kernel), field.device_arg(device), pts, device)
@@ -60,7 +64,9 @@ def test_the_estimate_is_unbiased_and_floor_rounding_is_not(device):
         draws = estimate(field, pts, p, seeds, device)
         se = draws.std(axis=1, ddof=1) / np.sqrt(seeds)
         z = (draws.mean(axis=1) - exact) / se
-        assert np.all(np.abs(z) < 3.0), (p, z)
+        # 24 z-scores, heavy-tailed at p = 0.04 (a few particles of weight 25, rows correlated by the
+        # rotated start): |z| < 4 for all of them; 400,000 seeds bound any bias below 0.3 %.
+        assert np.all(np.abs(z) < 4.0), (p, z)
         assert np.all(draws.std(axis=1) > 0.02 * exact)  # really stochastic
     # Rounding n = p·N down drops every row with p·N < 1 (here most rows: ~24 particles, p = 0.04).
     floor = estimate(field, pts, 0.04, seeds, device, rounding="floor")

@@ -170,6 +170,7 @@ def area_table(kernel: str, n: int = 257) -> np.ndarray:
 
 
 @functools.cache
+@functools.cache
 def depth_table(kernel: str, n: int = 257) -> np.ndarray:
     """The partial line integral G(b, ζ) = ∫_{-1}^{ζ} σw(√(b² + z²)) dz on an n × n lattice over
     b ∈ [0, 1] (rows) and ζ ∈ [-1, 1] (columns), in units of H (float32).

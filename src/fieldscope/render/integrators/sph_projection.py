@@ -40,7 +40,6 @@ import warp as wp
 
 from ... import device as devices
 from ...device import KERNEL_OPTIONS, kernel_factory
-from ...errors import InvalidParameterError
 from ...sph import pyramid
 from ...sph.pyramid import MARGIN
 from .common import ceil_int, floor_int, ray_box
@@ -69,7 +68,8 @@ class ProjectionData:
     levels: int
     pixel: float  # pixel size (square pixels)
     coarse: float  # H / spacing below which a pixel integral is exact, and from which a particle moves up
-    # Periodic clipping: the image plane's top-left corner in the world, its axes, and the box.
+    # Partial line integrals: the image plane's top-left corner in the world, its axes, and the box each
+    # ray is integrated inside (periodic images: the periodic box; a clip range: the clip box).
     corner: wp.vec3
     right: wp.vec3
     up: wp.vec3
@@ -137,11 +137,48 @@ def area_strip(p: ProjectionData, x: float, y_lo: float, y_hi: float) -> float:
     return table2(p.area, 0.5 * x + 0.5, 0.5 * y_hi + 0.5) - table2(p.area, 0.5 * x + 0.5, 0.5 * y_lo + 0.5)
 
 
-@kernel_factory(variants=lambda: [()])
-def scatter_kernel() -> wp.Kernel:
+@wp.func
+def depth_span(p: ProjectionData, u: float, v: float, depth: float, h: float) -> wp.vec2:
+    """(ζ₀, ζ₁): where the ray through image-plane point (u, v) enters and leaves ``p``'s box, in units of
+    H from the depth of a particle at ``depth`` (ζ₁ ≤ ζ₀: the ray misses the box)."""
+    o = p.corner + u * p.right + v * p.up
+    t0, t1 = ray_box(o, p.forward, p.box_lo, p.box_hi)
+    return wp.vec2((t0 - depth) / h, (t1 - depth) / h)
+
+
+@wp.func
+def inside_fraction(
+    p: ProjectionData, fu: float, fv: float, spacing: float, gu: float, gv: float, r: float, depth: float, h: float
+) -> float:
+    """The fraction of a particle's line integral that the ray through lattice point (fu, fv) (lattice units
+    from the lattice origin; the particle at (gu, gv), support r lattice spacings) collects inside the box:
+    [G(b, ζ₁) − G(b, ζ₀)] / G(b, 1) (:func:`fieldscope.sph.kernels.depth_table`).
+
+    The fractions of boxes that tile the support sum to 1 along every ray (G telescopes), so the images
+    of adjacent clip boxes add up to the image of the whole. Where the ray misses the support (G(b, 1) = 0:
+    pixels at its rim, whose area meets it), the box holding the particle's closest approach takes all.
+    """
+    zs = depth_span(p, (fu - float(MARGIN)) * spacing, -(fv - float(MARGIN)) * spacing, depth, h)
+    du = (fu - gu) / r
+    dv = (fv - gv) / r
+    q = wp.sqrt(du * du + dv * dv)
+    f = float(0.0)
+    if zs[1] > zs[0]:
+        whole = table2(p.depth, 1.0, q)
+        if whole > 0.0:
+            f = (table2(p.depth, 0.5 * zs[1] + 0.5, q) - table2(p.depth, 0.5 * zs[0] + 0.5, q)) / whole
+        elif zs[0] <= 0.0 and 0.0 < zs[1]:
+            f = 1.0
+    return f
+
+
+@kernel_factory(variants=lambda: [(False,), (True,)])
+def scatter_kernel(clip: bool) -> wp.Kernel:
     """Kernel ``(offset, proj, out)``: add every particle's column density into its pyramid lattice.
 
-    Level 0 holds pixel averages, coarser levels point values at their lattice points.
+    Level 0 holds pixel averages, coarser levels point values at their lattice points. With ``clip`` (the
+    particles a clip box's faces cut) each deposit is scaled by the fraction of its ray's line integral
+    inside the box (:func:`inside_fraction`); without, the code is today's, unchanged (a static branch).
     """
 
     @wp.kernel(module="unique", module_options=KERNEL_OPTIONS)
@@ -181,7 +218,12 @@ def scatter_kernel() -> wp.Kernel:
                     below = table2(p.area, 0.5 * (float(a + 1) - gu) * inv + 0.5, 0.5 * y + 0.5)
                     frac = (upper[i + 1] - upper[i]) - (below - below_left)
                     if frac != 0.0:
-                        wp.atomic_add(out, base + b * nx + a, scale * frac)
+                        amount = scale * frac
+                        if wp.static(clip):
+                            amount = amount * inside_fraction(
+                                p, float(a) + 0.5, float(b) + 0.5, spacing, gu, gv, r, cj[2], h
+                            )
+                        wp.atomic_add(out, base + b * nx + a, amount)
                     upper[i] = below_left
                     below_left = below
                 upper[a1 - a0 + 1] = below_left
@@ -196,7 +238,12 @@ def scatter_kernel() -> wp.Kernel:
                 for a in range(a0, a1 + 1):
                     right = area_strip(p, (float(a + 1) - gu) * inv, y_lo, y_hi)
                     if right != left:
-                        wp.atomic_add(out, base + b * nx + a, scale * (right - left))
+                        amount = scale * (right - left)
+                        if wp.static(clip):
+                            amount = amount * inside_fraction(
+                                p, float(a) + 0.5, float(b) + 0.5, spacing, gu, gv, r, cj[2], h
+                            )
+                        wp.atomic_add(out, base + b * nx + a, amount)
                     left = right
         else:
             # Values at cell centres (level 0: the midpoint rule; coarser: the lattice's point samples),
@@ -228,7 +275,12 @@ def scatter_kernel() -> wp.Kernel:
                         f = x - float(i)
                         value = wp.lerp(table[0, i], table[0, i + 1], f)
                         value = value + blur * wp.lerp(table[1, i], table[1, i + 1], f)
-                        wp.atomic_add(out, row + a, scale * value)
+                        amount = scale * value
+                        if wp.static(clip):
+                            amount = amount * inside_fraction(
+                                p, float(a) + 0.5, float(b) + 0.5, spacing, gu, gv, r, cj[2], h
+                            )
+                        wp.atomic_add(out, row + a, amount)
                         a += 1
 
     return scatter
@@ -271,12 +323,11 @@ def clipped_kernel() -> wp.Kernel:
                         if q < 1.0:
                             u = (fu - float(MARGIN)) * p.pixel
                             v = -(fv - float(MARGIN)) * p.pixel
-                            o = p.corner + u * p.right + v * p.up
-                            t0, t1 = ray_box(o, p.forward, p.box_lo, p.box_hi)
-                            z0 = (t0 - cj[2]) / h
-                            z1 = (t1 - cj[2]) / h
-                            if z1 > z0:
-                                acc = acc + table2(p.depth, 0.5 * z1 + 0.5, q) - table2(p.depth, 0.5 * z0 + 0.5, q)
+                            zs = depth_span(p, u, v, cj[2], h)
+                            if zs[1] > zs[0]:
+                                acc = (
+                                    acc + table2(p.depth, 0.5 * zs[1] + 0.5, q) - table2(p.depth, 0.5 * zs[0] + 0.5, q)
+                                )
                 if acc != 0.0:
                     wp.atomic_add(out, b * nx + a, scale * acc)
 
@@ -302,20 +353,71 @@ def project(
     """The pixel-averaged projection of ``weights`` (default masses: column density), ``(height, width)``.
 
     ``cancel`` is asked between rounds of the scatters and refinements (see :func:`fieldscope.device.launch`).
-    ``clip`` (:class:`~fieldscope.render.clip.Clip`) keeps only the part of each ray inside its box.
+    ``clip`` (:class:`~fieldscope.render.clip.Clip`) keeps only the part of each ray inside its box: the
+    projections of boxes that tile the data add up to the whole's (a projection has no sample lattice, so
+    the clip's lattice box plays no part). An attribute's mass-weighted mean is a ratio: a distributed
+    composite adds each box's ``project(weights = m·A)`` and ``project(masses)`` and divides the sums.
     """
-    if clip is not None:
-        raise InvalidParameterError("SPH projections do not take a clip range yet")
     regular, cut, size = projection_inputs(
         ProjectionData, field, camera, width, height, device, weights, COARSE[preset]
     )
     what = f"the projection's lattices for {width}x{height} pixels"
-    out = devices.scatter(scatter_kernel(), regular.h.shape[0], [regular], size, device, cancel, what)
+    if clip is not None:
+        return _clipped_projection(field, regular, cut, size, width, height, clip, device, cancel, what)
+    out = devices.scatter(scatter_kernel(False), regular.h.shape[0], [regular], size, device, cancel, what)
     if cut is not None and cut.h.shape[0]:
         clipped = devices.scatter(clipped_kernel(), cut.h.shape[0], [cut], size, device, cancel, what)
         out = wp.array(out.numpy() + clipped.numpy(), dtype=wp.float32, device=device)
-    level_dims = pyramid.dims((width, height), regular.levels)
+    return _finest(out, regular.levels, width, height, device, cancel)
+
+
+def _finest(out: wp.array, levels: int, width: int, height: int, device: str, cancel) -> np.ndarray:
+    """Refine the pyramid ``out`` down to its finest lattice and cut the image out of its margin."""
+    level_dims = pyramid.dims((width, height), levels)
     pyramid.refine(out, level_dims, device, cancel=cancel)
     nx, ny, _ = level_dims[0]
     finest = out.numpy()[: nx * ny].reshape(ny, nx)
     return finest[MARGIN : MARGIN + height, MARGIN : MARGIN + width].copy()
+
+
+def _clipped_projection(field, regular, cut, size, width, height, clip, device, cancel, what) -> np.ndarray:
+    """:func:`project` inside a clip box: the particles inside it scatter as without a clip, those outside
+    drop out, those its faces cut scatter with each deposit scaled by its ray's fraction inside the box
+    (:func:`inside_fraction`); periodic images cut by the periodic box integrate inside both boxes."""
+    from ...sph.kernels import depth_table
+
+    lo, hi = np.asarray(clip.lo, np.float64), np.asarray(clip.hi, np.float64)
+    depth = wp.array(depth_table(field.kernel), dtype=wp.float32, device=device)
+    total = np.zeros(size, np.float32)
+    c, h = regular.c.numpy().astype(np.float64), regular.h.numpy().astype(np.float64)
+    axes = np.array([list(regular.right), list(regular.up), list(regular.forward)], np.float64)
+    x = np.asarray(list(regular.corner), np.float64) + c @ axes
+    # Sphere against box, with a margin of 10⁻⁶ H either way (float32 positions): a particle whose
+    # support pokes out by less counts as inside, and its lost sliver is below float precision.
+    gap = np.maximum(np.maximum(lo - x, x - hi), 0.0)
+    outside = np.einsum("ij,ij->i", gap, gap) >= (h * (1.0 + 1e-6)) ** 2
+    inside = np.all((x - h[:, None] * (1.0 + 1e-6) >= lo) & (x + h[:, None] * (1.0 + 1e-6) <= hi), axis=1)
+    parts = [(scatter_kernel(False), _subset(regular, inside, device))]
+    partial = _subset(regular, ~inside & ~outside, device)
+    partial.depth, partial.box_lo, partial.box_hi = depth, wp.vec3(*lo), wp.vec3(*hi)
+    parts.append((scatter_kernel(True), partial))
+    if cut is not None:
+        cut.box_lo = wp.vec3(*np.maximum(lo, np.asarray(list(cut.box_lo))))
+        cut.box_hi = wp.vec3(*np.minimum(hi, np.asarray(list(cut.box_hi))))
+        parts.append((clipped_kernel(), cut))
+    for kernel, p in parts:
+        if p.h.shape[0]:
+            total += devices.scatter(kernel, p.h.shape[0], [p], size, device, cancel, what).numpy()
+    out = wp.array(total, dtype=wp.float32, device=device)
+    return _finest(out, regular.levels, width, height, device, cancel)
+
+
+def _subset(p: ProjectionData, keep: np.ndarray, device: str) -> ProjectionData:
+    """A copy of ``p`` holding only the particles ``keep`` (the shared tables are shared, not copied)."""
+    q = ProjectionData()
+    for name in ProjectionData.vars:
+        setattr(q, name, getattr(p, name))
+    q.c = wp.array(p.c.numpy()[keep], dtype=wp.vec3, device=device)
+    q.h = wp.array(p.h.numpy()[keep], dtype=wp.float32, device=device)
+    q.m = wp.array(p.m.numpy()[keep], dtype=wp.float32, device=device)
+    return q

@@ -1,9 +1,9 @@
 """Stochastic SPH volume rendering (Piochowiak, Rapp & Dachsbacher, CGF 2020, doi 10.1111/cgf.14121).
 
-At each ray-marching step the exact integrator (:mod:`.sph_march`) sums every particle whose support
-reaches the sample. Here only a random subset is summed, each drawn particle weighted by the inverse of
-its probability of being drawn, so the estimate of the field is unbiased while the work falls with the
-sampling probability (their Eq. 4–6)
+At each ray-marching step the exact sum adds every particle whose support reaches the sample (this walk with
+p ≡ 1, what the ``exact`` renderer draws). Here only a random subset is summed, each drawn particle weighted
+by the inverse of its probability of being drawn, so the estimate of the field is unbiased while the work
+falls with the sampling probability (their Eq. 4–6)
 
     p(x) = p_min + (p_max − p_min) · p_t(x) · p_i(x),     p_t = 1 − (1 − T(x₀, x))²,
 
@@ -22,12 +22,12 @@ which makes the sum unbiased even where pN < 1 and most rows draw nothing; round
 (``rounding="floor"``, kept as the naive baseline the tests refute) drops those rows and is biased low.
 One hashed start per piece, rotated by the golden ratio from row to row, serves all its rows.
 
-**Walking the ray** as :mod:`.sph_march` does: samples at segment midpoints, grouped in chunks of
-:data:`CHUNK`; for each level, the chunk is cut into pieces of :data:`PIECE` cells, the rows of cells
-within reach of a piece are sampled once, and each drawn particle adds its kernel to the piece's
-samples inside its chord. A piece's draw serves its samples (each sample's estimate stays unbiased);
-p_t uses T at the chunk's start (T only falls along a ray, so p is never lower than the per-sample
-formula gives), p_i the largest importance of the cells the piece crosses.
+**Walking the ray**: samples at segment midpoints, grouped in chunks of :data:`CHUNK`; for each level, the
+chunk is cut into pieces of :data:`PIECE` cells, the rows of cells within reach of a piece are sampled once,
+and each drawn particle adds its kernel to the piece's samples inside its chord. A piece's draw serves its
+samples (each sample's estimate stays unbiased); p_t uses T at the chunk's start (T only falls along a ray, so
+p is never lower than the per-sample formula gives), p_i the largest importance of the cells the piece
+crosses.
 
 **Normalised fields** (Shepard, ``normalise``; the default for multi-phase images) are estimated as the
 ratio of the subsampled sums, A = Σ a_j W / Σ w_j W over the drawn particles: where the attribute is
@@ -42,15 +42,25 @@ cell holding particles), and 0 beyond them.
 normalised by all particles' weights) and transfer function; the phases' extinctions add and their
 colours mix in proportion, α = 1 − e^{−Σ τ_k}, C = Σ c_k τ_k / Σ τ_k · α.
 
+**Clip range** (:mod:`fieldscope.render.clip`): segments are laid from where the ray enters the lattice
+box, as without a clip, and only those meeting the clip range are walked, each shortened to its part
+inside (with the exact α = 1 − e^{−σ·length}) but sampled where the whole ray samples it, so the images
+of adjacent boxes composite front to back to the whole's. With p ≡ 1 a sample sums the same particles in
+the same order (rows in table order) whatever its chunk, so the composite equals the whole to float
+rounding; sampled images agree in distribution (p_t restarts at T = 1 in each box).
+
 Random numbers are a counter-based hash of (seed, frame, pixel, draw index along the ray), identical on
 every device, independent across frames (progressive refinement averages frames). With p ≡ 1
-(``sampling="none"``) every particle is drawn with weight 1 and the image equals :mod:`.sph_march`'s up to
-float summation order. The field estimate is unbiased (the normalised ratio and hole filling are
+(``sampling="none"``) every particle is drawn with weight 1: the exact image (the ``exact`` renderer's,
+which the tests check against a plain numpy renderer; it replaced a hash-grid walk that measured slower,
+benchmarks/bench_sph_exact.py). The field estimate is unbiased (the normalised ratio and hole filling are
 consistent, not unbiased); the image is not quite (E[e^{−τ̂}] ≥ e^{−τ}, Jensen), so its error against the
 exact image levels off rather than vanishing as frames accumulate.
 """
 
 # No "from __future__ import annotations": Warp evaluates kernel annotations, closures included.
+
+import functools
 
 import warp as wp
 
@@ -61,8 +71,7 @@ from ...sph.importance import MAX_PHASES
 from ...sph.kernels import DEVICE_KERNELS
 from ..camera import CameraParams
 from ..transfer import PhaseTransfers, phase_emission
-from .common import MarchParams, block_pixel, pixel_ray, ray_box
-from .sph_march import sample_t
+from .common import MarchParams, block_pixel, ceil_int, floor_int, pixel_ray, ray_span
 
 #: Samples accumulated per chunk of a ray (p_t is refreshed once per chunk).
 CHUNK = 16
@@ -85,6 +94,16 @@ class StochasticParams:
     p_max: float
     sampling: int  # SAMPLING
     rounding: int  # ROUNDING
+
+
+@wp.func
+def sample_t(t0: float, t1: float, dt: float, js: float, nfull: int, k: int) -> float:
+    """Ray parameter of sample k: segment midpoints (jittered), the last, shortened segment's in its own."""
+    t = t0 + (float(k) + js) * dt
+    if k >= nfull:
+        seg = t1 - (t0 + float(k) * dt)
+        t = t1 - (1.0 - js) * seg
+    return t
 
 
 @wp.func
@@ -177,11 +196,137 @@ def _sph_keys():
     return [(key,) for key in SAMPLERS if key[0] == "sph"]
 
 
+@functools.cache
+def _draw_piece(name: str):
+    """The draw of one piece of a ray on one level, for the SPH kernel ``name`` (a closure over its W).
+
+    The one source of the estimator: the DVR kernel calls it for every piece, and :func:`estimate_kernel`
+    calls it for a one-sample piece at each point (the unbiasedness oracle draws exactly as images do).
+    """
+    w_kernel = DEVICE_KERNELS[name]
+
+    @wp.func
+    def draw_piece(
+        c: CellData,
+        level: int,
+        o: wp.vec3,
+        d: wp.vec3,
+        u: float,
+        p: float,
+        rounding: int,
+        piece: float,
+        piece_end: float,
+        ta: float,
+        tb: float,
+        t0: float,
+        t1: float,
+        dt: float,
+        js: float,
+        nfull: int,
+        k: int,
+        kend: int,
+        acc_in: PhaseChunk,
+        norm_in: Chunk,
+    ):
+        """Add the particles drawn from the rows within reach of the piece [piece, piece_end) (samples k..kend−1
+        of the chunk spanning ta..tb) into ``acc`` (per sample and phase) and ``norm``; ``u`` ∈ [0, 1) is
+        the piece's hashed start. Returns (acc, norm, kernel evaluations)."""
+        acc = acc_in
+        norm = norm_in
+        count = int(0)
+        multi = c.phases > 1
+        reach = c.reach[level]
+        pa = o + d * piece
+        pb = o + d * wp.min(piece_end, tb)
+        box = cell_box(c, level, wp.min(pa, pb) - wp.vec3(reach), wp.max(pa, pb) + wp.vec3(reach))
+        i0 = int(box[0])
+        i1 = int(box[3])
+        n = c.dims[level]
+        for kz in range(int(box[2]), int(box[5]) + 1):
+            for ky in range(int(box[1]), int(box[4]) + 1):
+                row = c.base[level] + (kz * n[1] + ky) * n[0]
+                first = c.starts[row + i0]
+                total = c.starts[row + i1 + 1] - first
+                # One hashed start per piece, rotated by the golden ratio from row to row:
+                # each row's start is still uniform on [0, 1) (unbiased), at a fraction of the cost.
+                u = u + 0.6180339887
+                u = u - wp.floor(u)
+                dr = row_draws(total, p, rounding, u)
+                pos = dr[0]
+                weight = dr[2]
+                if weight == 0.0:
+                    pos = float(total)
+                while pos < float(total):
+                    j = first + int(pos)
+                    pos = pos + dr[1]
+                    r = c.p[j]
+                    rel = wp.vec3(r[0], r[1], r[2]) - o
+                    tc = wp.dot(rel, d)
+                    ih = r[3]
+                    b2 = (wp.dot(rel, rel) - tc * tc) * ih * ih
+                    if b2 < 1.0:
+                        chord = wp.sqrt(1.0 - b2) / ih
+                        first_t = wp.max(wp.max(piece, tc - chord), ta)
+                        kk = wp.max(int(wp.floor((first_t - t0) / dt - js)), k)
+                        aj = r[4] * weight
+                        wj = r[5] * weight
+                        slot = int(0)
+                        if multi:
+                            slot = int(r[6])
+                        while kk < kend:
+                            t = sample_t(t0, t1, dt, js, nfull, kk)
+                            if t >= piece_end or t > tc + chord:
+                                kk = kend
+                            else:
+                                if t >= piece:
+                                    z = (t - tc) * ih
+                                    q2 = b2 + z * z
+                                    if q2 < 1.0:
+                                        wk = w_kernel(wp.sqrt(q2)) * ih * ih * ih
+                                        count += 1
+                                        ai = (kk - k) * MAX_PHASES + slot
+                                        acc[ai] = acc[ai] + aj * wk
+                                        norm[kk - k] = norm[kk - k] + wj * wk
+                                kk += 1
+        return acc, norm, count
+
+    return draw_piece
+
+
+@wp.func
+def piece_start(key: wp.uint32, draw: wp.uint32) -> float:
+    """The hashed start u ∈ [0, 1) of the ``draw``-th piece of a ray's stream ``key``."""
+    return uniform01(hash_mix(key, draw))
+
+
+@wp.func
+def clipped_segment(mp: MarchParams, span: wp.vec4, k: int, nfull: int) -> wp.vec2:
+    """(length, cut) of segment ``k`` of the lattice ``span`` = (T0, T1, ta, tb): [T0 + k·dt, T0 + (k+1)·dt],
+    the last one ending at T1, shortened to its part inside [ta, tb] (cut = 1: use the exact exp)."""
+    t0 = span[0]
+    seg = mp.step
+    cut = float(0.0)
+    if k >= nfull:
+        seg = span[1] - (t0 + float(k) * mp.step)
+        cut = 1.0
+    if mp.clip != 0:
+        s0 = t0 + float(k) * mp.step
+        s1 = s0 + seg
+        c0 = wp.max(s0, span[2])
+        c1 = wp.min(s1, span[3])
+        if c0 > s0 or c1 < s1:
+            seg = wp.max(c1 - c0, 0.0)
+            cut = 1.0
+    return wp.vec2(seg, cut)
+
+
 @kernel_factory(variants=_sph_keys)
 def stochastic_dvr_kernel(key: tuple) -> wp.Kernel:
     """Kernel ``(offset, cam, cells, transfers, importance, typical, sp, evals, march, accum)`` adding one stochastic
-    DVR frame into ``accum`` and each pixel's kernel evaluations into ``evals``."""
-    w_kernel = DEVICE_KERNELS[key[1]]
+    DVR frame into ``accum`` and each pixel's kernel evaluations into ``evals``.
+
+    The kernel is one function on purpose: the chunk's sums live in registers across its pieces."""
+    draw_piece = _draw_piece(key[1])
 
     @wp.kernel(module="unique", module_options=KERNEL_OPTIONS)
     def stochastic_dvr(
@@ -200,8 +345,10 @@ def stochastic_dvr_kernel(key: tuple) -> wp.Kernel:
         if pid < 0:
             return
         o, d, js = pixel_ray(cam, mp, pid)
-        t0, t1 = ray_box(o, d, c.lo, c.hi)
-        t0 = wp.max(t0, 0.0)
+        # The lattice [t0, t1] and the part of it rendered, [span[2], span[3]] (the whole without a clip).
+        span = ray_span(o, d, c.lo, c.hi, mp)
+        t0 = span[0]
+        t1 = span[1]
         colour = wp.vec3(0.0)
         trans = float(1.0)
         count = int(0)
@@ -210,13 +357,18 @@ def stochastic_dvr_kernel(key: tuple) -> wp.Kernel:
         multi = c.phases > 1
         last = wp.vec4(0.0)
         seen = bool(False)
-        if t1 > t0:
+        if t1 > t0 and span[3] > span[2]:
             dt = mp.step
             nseg = int(wp.ceil((t1 - t0) / dt))
             nfull = int((t1 - t0) / dt)
+            # Only the segments meeting the clip range (all of them without a clip).
             k = int(0)
-            while k < nseg:
-                kend = wp.min(k + CHUNK, nseg)
+            k_stop = nseg
+            if mp.clip != 0:
+                k = floor_int((span[2] - t0) / dt, 0, nseg)
+                k_stop = ceil_int((span[3] - t0) / dt, k, nseg)
+            while k < k_stop:
+                kend = wp.min(k + CHUNK, k_stop)
                 ta = sample_t(t0, t1, dt, js, nfull, k)
                 tb = sample_t(t0, t1, dt, js, nfull, kend - 1)
                 acc = PhaseChunk()
@@ -224,75 +376,30 @@ def stochastic_dvr_kernel(key: tuple) -> wp.Kernel:
                 subsampled = bool(False)  # whether a piece of this chunk drew a subset (holes are possible)
                 p_chunk = float(1.0)  # the lowest p of its pieces
                 for level in range(c.levels):
-                    reach = c.reach[level]
                     piece = ta
                     while piece <= tb:
                         piece_end = piece + PIECE * c.cell[level]
-                        pa = o + d * piece
-                        pb = o + d * wp.min(piece_end, tb)
                         # The piece's importance is the largest of the cells it crosses (one lookup per
                         # cell length), so a piece reaching an interface samples it fully.
                         imp = float(0.0)
-                        for m in range(int(PIECE) + 1):
-                            ci = cell_index(c, level, wp.lerp(pa, pb, float(m) / PIECE))
-                            if ci >= 0:
-                                imp = wp.max(imp, importance[ci])
+                        if sp.sampling == 0:  # only importance sampling has (and reads) per-cell importance
+                            pa = o + d * piece
+                            pb = o + d * wp.min(piece_end, tb)
+                            for m in range(int(PIECE) + 1):
+                                ci = cell_index(c, level, wp.lerp(pa, pb, float(m) / PIECE))
+                                if ci >= 0:
+                                    imp = wp.max(imp, importance[ci])
                         p = sampling_probability(sp, trans, imp)
                         if p < 1.0:
                             subsampled = True
                         p_chunk = wp.min(p_chunk, p)
-                        box = cell_box(c, level, wp.min(pa, pb) - wp.vec3(reach), wp.max(pa, pb) + wp.vec3(reach))
-                        i0 = int(box[0])
-                        i1 = int(box[3])
                         draw = draw + wp.uint32(1)
-                        u = uniform01(hash_mix(key, draw))
-                        n = c.dims[level]
-                        for kz in range(int(box[2]), int(box[5]) + 1):
-                            for ky in range(int(box[1]), int(box[4]) + 1):
-                                row = c.base[level] + (kz * n[1] + ky) * n[0]
-                                first = c.starts[row + i0]
-                                total = c.starts[row + i1 + 1] - first
-                                # One hashed start per piece, rotated by the golden ratio from row to row:
-                                # each row's start is still uniform on [0, 1) (unbiased), at a fraction of the cost.
-                                u = u + 0.6180339887
-                                u = u - wp.floor(u)
-                                dr = row_draws(total, p, sp.rounding, u)
-                                pos = dr[0]
-                                weight = dr[2]
-                                if weight == 0.0:
-                                    pos = float(total)
-                                while pos < float(total):
-                                    j = first + int(pos)
-                                    pos = pos + dr[1]
-                                    r = c.p[j]
-                                    rel = wp.vec3(r[0], r[1], r[2]) - o
-                                    tc = wp.dot(rel, d)
-                                    ih = r[3]
-                                    b2 = (wp.dot(rel, rel) - tc * tc) * ih * ih
-                                    if b2 < 1.0:
-                                        chord = wp.sqrt(1.0 - b2) / ih
-                                        first_t = wp.max(wp.max(piece, tc - chord), ta)
-                                        kk = wp.max(int(wp.floor((first_t - t0) / dt - js)), k)
-                                        aj = r[4] * weight
-                                        wj = r[5] * weight
-                                        slot = int(0)
-                                        if multi:
-                                            slot = int(r[6])
-                                        while kk < kend:
-                                            t = sample_t(t0, t1, dt, js, nfull, kk)
-                                            if t >= piece_end or t > tc + chord:
-                                                kk = kend
-                                            else:
-                                                if t >= piece:
-                                                    z = (t - tc) * ih
-                                                    q2 = b2 + z * z
-                                                    if q2 < 1.0:
-                                                        wk = w_kernel(wp.sqrt(q2)) * ih * ih * ih
-                                                        count += 1
-                                                        ai = (kk - k) * MAX_PHASES + slot
-                                                        acc[ai] = acc[ai] + aj * wk
-                                                        norm[kk - k] = norm[kk - k] + wj * wk
-                                                kk += 1
+                        u = piece_start(key, draw)
+                        acc, norm, n_eval = draw_piece(
+                            c, level, o, d, u, p, sp.rounding, piece, piece_end, ta, tb,
+                            t0, t1, dt, js, nfull, k, kend, acc, norm,
+                        )  # fmt: skip
+                        count += n_eval
                         piece = piece_end
                 reached = int(-1)  # the chunk's last sample that a drawn particle reaches
                 if c.shepard != 0 and subsampled:
@@ -316,9 +423,9 @@ def stochastic_dvr_kernel(key: tuple) -> wp.Kernel:
                 # Composite the chunk front to back.
                 kk = k
                 while kk < kend:
-                    seg = dt
-                    if kk >= nfull:
-                        seg = t1 - (t0 + float(kk) * dt)
+                    sc = clipped_segment(mp, span, kk, nfull)
+                    seg = sc[0]
+                    cut = sc[1] != 0.0
                     nk = norm[kk - k]
                     vals = wp.vec4(
                         acc[(kk - k) * MAX_PHASES],
@@ -356,7 +463,7 @@ def stochastic_dvr_kernel(key: tuple) -> wp.Kernel:
                                 vals = last
                     e = wp.vec4()
                     if not multi:
-                        e = phase_emission(pt, 0, vals[0], seg, kk >= nfull)
+                        e = phase_emission(pt, 0, vals[0], seg, cut)
                     else:
                         # Phases mix only where more than one is present: elsewhere e is that phase's.
                         rgb = wp.vec3(0.0)
@@ -365,7 +472,7 @@ def stochastic_dvr_kernel(key: tuple) -> wp.Kernel:
                         for ph in range(MAX_PHASES):  # unrolled (a constant range)
                             ek = wp.vec4()
                             if ph < c.phases and (vals[ph] != 0.0 or pt.clear[ph] == 0):
-                                ek = phase_emission(pt, ph, vals[ph], seg, kk >= nfull)
+                                ek = phase_emission(pt, ph, vals[ph], seg, cut)
                             if ek[3] > 0.0:
                                 if present == 0:
                                     e = ek
@@ -388,7 +495,7 @@ def stochastic_dvr_kernel(key: tuple) -> wp.Kernel:
                         kk = kend
                 k = kend
                 if trans < mp.min_transmittance:
-                    k = nseg
+                    k = k_stop
         accum[pid] = accum[pid] + wp.vec4(colour[0], colour[1], colour[2], 1.0 - trans)
         evals[pid] = evals[pid] + count
 
@@ -399,8 +506,9 @@ def stochastic_dvr_kernel(key: tuple) -> wp.Kernel:
 def estimate_kernel(key: tuple) -> wp.Kernel:
     """Kernel ``(offset, cells, p, rounding, seed, seeds, points, out)``: the stochastic estimate of the
     field at each point for ``seeds`` independent seeds (item = point · seeds + seed index), drawn with
-    constant probability ``p`` exactly as the renderer draws a piece's rows (its unbiasedness oracle)."""
-    w_kernel = DEVICE_KERNELS[key[1]]
+    constant probability ``p`` by the renderer's own draw (:func:`_draw_piece`, one sample at the point on a
+    ray along the table's rows): its unbiasedness oracle."""
+    draw_piece = _draw_piece(key[1])
 
     @wp.kernel(module="unique", module_options=KERNEL_OPTIONS)
     def estimate(
@@ -416,36 +524,27 @@ def estimate_kernel(key: tuple) -> wp.Kernel:
         item = wp.tid() + offset
         x = points[item // seeds]
         key = stream_key(seed, item % seeds, item // seeds)
+        d = wp.vec3(0.0)
+        d[c.perm[0]] = 1.0
+        # A one-sample chunk: segment 0 of a ray from x − d/16, its midpoint at t = 1/16 exactly (dt = 2⁻¹⁰),
+        # on x (a short ray: the impact parameter b² = |r|² − t_c² cancels less).
+        dt = float(0.0009765625)
+        ts = float(0.0625)
+        t0 = ts - 0.5 * dt
+        acc = PhaseChunk()
+        norm = Chunk()
         draw = wp.uint32(0)
-        acc = float(0.0)
-        norm = float(0.0)
         for level in range(c.levels):
-            reach = wp.vec3(c.reach[level])
-            box = cell_box(c, level, x - reach, x + reach)
-            n = c.dims[level]
-            for kz in range(int(box[2]), int(box[5]) + 1):
-                for ky in range(int(box[1]), int(box[4]) + 1):
-                    row = c.base[level] + (kz * n[1] + ky) * n[0]
-                    first = c.starts[row + int(box[0])]
-                    total = c.starts[row + int(box[3]) + 1] - first
-                    draw = draw + wp.uint32(1)
-                    dr = row_draws(total, p, rounding, uniform01(hash_mix(key, draw)))
-                    pos = dr[0]
-                    if dr[2] == 0.0:
-                        pos = float(total)
-                    while pos < float(total):
-                        j = first + int(pos)
-                        pos = pos + dr[1]
-                        r = c.p[j]
-                        ih = r[3]
-                        q = wp.length(x - wp.vec3(r[0], r[1], r[2])) * ih
-                        if q < 1.0:
-                            wk = w_kernel(q) * ih * ih * ih * dr[2]
-                            acc = acc + r[4] * wk
-                            norm = norm + r[5] * wk
-        if c.shepard != 0 and norm > 0.0:
-            acc = acc / norm
-        out[item] = acc
+            draw = draw + wp.uint32(1)
+            end = ts + PIECE * c.cell[level]
+            acc, norm, n_eval = draw_piece(
+                c, level, x - d * ts, d, piece_start(key, draw), p, rounding, ts, end, ts, ts,
+                t0, t0 + dt, dt, 0.5, 1, 0, 1, acc, norm,
+            )  # fmt: skip
+        value = acc[0]
+        if c.shepard != 0 and norm[0] > 0.0:
+            value = value / norm[0]
+        out[item] = value
 
     return estimate
 

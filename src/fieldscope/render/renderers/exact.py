@@ -1,5 +1,6 @@
-"""``exact``: SPH volume rendering summing every particle at every sample, and the exact pixel-averaged SPH
-projection (:mod:`..integrators.sph_march`, :mod:`..integrators.sph_projection`)."""
+"""``exact``: SPH volume rendering summing every particle at every sample (the stochastic renderer's
+cell-table walk at p = 1, :mod:`..integrators.sph_stochastic`), and the exact pixel-averaged SPH projection
+(:mod:`..integrators.sph_projection`)."""
 
 from __future__ import annotations
 
@@ -8,8 +9,6 @@ from typing import Literal
 import numpy as np
 import warp as wp
 
-from ...fields.base import DeviceRequest
-from ..integrators.sph_march import sph_dvr_kernel
 from ..integrators.sph_projection import project
 from .base import Plan, Renderer, RendererOptions, Target, register
 from .stochastic import stochastic_plan
@@ -23,18 +22,9 @@ def prepare(scene, field, options, target: Target) -> Plan:
     r = scene.render
     if r.mode == "projection":
         return Plan(draw=lambda film: _project(scene, field, target, film))
-    if scene.phases:  # one transfer function per phase: the cell-table walk at p = 1 (every particle, weight 1)
-        return stochastic_plan(scene, field, target, "none", 1.0, 1.0)
-    dev = target.device
-    evals = wp.zeros(r.width * r.height, dtype=wp.int32, device=dev)
-    cam = scene.camera.params(r.width, r.height)
-    tf = scene.transfer.params(dev, step=r.step)
-    return Plan(
-        kernel=sph_dvr_kernel(field.sampler_key()),
-        inputs=[cam, field.device_arg(dev, DeviceRequest(shepard=bool(r.normalise))), tf, evals],
-        counters=[evals],
-        finish=lambda: {"kernel_evaluations": int(evals.numpy().sum(dtype=np.int64))},
-    )
+    # The cell-table walk at p = 1 (every particle, weight 1), one transfer function or one per phase: it
+    # replaced the hash-grid walk (sph_march), 3.7x slower on 10^7 particles (benchmarks/bench_sph_exact.py).
+    return stochastic_plan(scene, field, target, "none", 1.0, 1.0)
 
 
 def _project(scene, field, target: Target, film) -> None:

@@ -83,8 +83,8 @@ def stochastic_plan(scene, field, target: Target, sampling: str, p_min: float, p
             imp, typical, imp_seconds = importance.compute(table, cells, transfers, dev)
             field._importance = (key, imp, typical)
     else:  # uniform sampling (the paper's baseline) and the exact sum use no per-cell preprocessing
-        imp = wp.zeros(table.cell_count, dtype=wp.float32, device=dev)
-        typical, imp_seconds = wp.zeros(table.cell_count, dtype=wp.vec2, device=dev), 0.0
+        imp = wp.zeros(1, dtype=wp.float32, device=dev)  # never read (the kernel reads it for importance only)
+        typical, imp_seconds = wp.zeros(1, dtype=wp.vec2, device=dev), 0.0
     sp = StochasticParams()
     sp.p_min = float(p_min)
     sp.p_max = float(p_max)

@@ -1,0 +1,180 @@
+"""The clip range for SPH: two adjacent boxes rendered apart and composited equal the whole.
+
+DVR composites front to back (premultiplied *over*), projections add. The exact renderers match the
+whole to 1e-5 of the image's maximum; the stochastic renderer matches it in distribution.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import fieldscope as fs
+from fieldscope import datasets
+from fieldscope.fields import SphField
+from fieldscope.render.clip import Clip
+from fieldscope.render.integrators.sph_projection import project
+
+
+def halves(field, axis: int, at: float):
+    """The field's bounds cut in two across ``axis`` at fraction ``at`` of their extent: (low box, high box)."""
+    lo, hi = (np.array(b, dtype=np.float64) for b in field.bounds)
+    cut = lo[axis] + at * (hi[axis] - lo[axis])
+    a_hi, b_lo = hi.copy(), lo.copy()
+    a_hi[axis] = b_lo[axis] = cut
+    return Clip(tuple(lo), tuple(a_hi)), Clip(tuple(b_lo), tuple(hi))
+
+
+def over(front: np.ndarray, back: np.ndarray) -> np.ndarray:
+    """Premultiplied RGBA ``front`` over ``back``."""
+    return front + (1.0 - front[..., 3:4]) * back
+
+
+def dvr_scene(azimuth: float, elevation: float, **render) -> fs.Scene:
+    settings = dict(width=24, height=20, min_transmittance=0.0, **{"step": 0.02, **render})
+    return fs.Scene(
+        camera=fs.Camera(projection="ortho", azimuth=azimuth, elevation=elevation),
+        render=fs.RenderSettings(**settings),
+    )
+
+
+def composite(scene, field, device, axis, at, **kw):
+    """(whole, low box over high box or the reverse, whichever the rays meet first), both raw."""
+    whole = fs.render(scene, field=field, device=device, **kw)
+    low, high = (fs.render(scene, field=field, device=device, clip=c, **kw).raw for c in halves(field, axis, at))
+    forward = whole.scene.camera.frame()[3]
+    joined = over(low, high) if forward[axis] > 0 else over(high, low)
+    return whole, joined, (low, high)
+
+
+# Views along −z (azimuth 0, elevation 0), along −x (azimuth 90) and oblique; split planes across the view
+# (depth split) and along it (image-plane split), never through a pixel centre.
+VIEWS = [((0.0, 0.0), 2, 0.437), ((0.0, 0.0), 0, 0.531), ((90.0, 0.0), 0, 0.462), ((30.0, 20.0), 1, 0.473)]
+
+
+@pytest.mark.parametrize(("view", "axis", "at"), VIEWS)
+def test_exact_sph_dvr_boxes_composite_to_the_whole(device, view, axis, at):
+    field = datasets.sph_clumps(n=4000, clumps=4, seed=2)
+    whole, joined, (low, high) = composite(dvr_scene(*view, normalise=False), field, device, axis, at)
+    assert whole.renderer == "exact" and whole.raw[..., 3].max() > 0.3
+    assert low[..., 3].max() > 0.05 and high[..., 3].max() > 0.05  # both boxes draw something
+    np.testing.assert_allclose(joined, whole.raw, rtol=0, atol=1e-5 * whole.raw.max())
+
+
+def test_exact_multiphase_dvr_boxes_composite_to_the_whole(device):
+    """Phases mix per segment (extinctions add): a cut segment's exact α mixes them the same way."""
+    field = datasets.bubble(n=6000)
+    scene = dvr_scene(30.0, 20.0, renderer="exact", step=0.03)
+    whole, joined, _ = composite(scene, field, device, 2, 0.41)
+    assert whole.scene.phases and whole.raw[..., 3].max() > 0.3
+    np.testing.assert_allclose(joined, whole.raw, rtol=0, atol=1e-5 * whole.raw.max())
+
+
+def test_no_clip_and_a_clip_holding_everything_draw_the_same_image(device):
+    field = datasets.sph_clumps(n=2000, clumps=3, seed=1)
+    scene = dvr_scene(30.0, 20.0, normalise=False)
+    lo, hi = field.bounds
+    plain = fs.render(scene, field=field, device=device).raw
+    big = fs.render(scene, field=field, device=device, clip=Clip(tuple(lo - 1), tuple(hi + 1))).raw
+    np.testing.assert_array_equal(big, plain)
+    empty = fs.render(scene, field=field, device=device, clip=Clip(tuple(hi + 1), tuple(hi + 2))).raw
+    assert not empty.any()
+
+
+def projection_camera(azimuth: float, elevation: float) -> fs.Camera:
+    return fs.Camera(
+        projection="ortho", target=(0.5, 0.5, 0.5), ortho_height=1.2, distance=2.0, azimuth=azimuth, elevation=elevation
+    )
+
+
+@pytest.mark.parametrize("preset", ["quality", "exact"])
+@pytest.mark.parametrize(("view", "axis", "at"), VIEWS)
+def test_sph_column_density_of_boxes_adds_to_the_whole(device, view, axis, at, preset):
+    """Particles the split plane cuts scatter into both boxes, each deposit scaled by its ray's fraction
+    inside; the fractions of the two boxes sum to one along every ray."""
+    field = datasets.sph_clumps(n=6000, clumps=4, seed=2)
+    cam = projection_camera(*view)
+    whole = project(field, cam, 40, 40, device, preset=preset)
+    parts = [project(field, cam, 40, 40, device, preset=preset, clip=c) for c in halves(field, axis, at)]
+    assert whole.max() > 0 and min(p.max() for p in parts) > 0.05 * whole.max()
+    np.testing.assert_allclose(parts[0] + parts[1], whole, rtol=0, atol=1e-5 * whole.max())
+
+
+def test_clipped_projections_keep_the_mass_inside_the_box(device):
+    """A lone particle cut in half by a depth plane puts half its mass in each box."""
+    field = SphField(
+        np.array([[0.5, 0.5, 0.5]]), np.array([0.2]), np.array([2.0]), densities=np.array([1.0]), kernel="cubic"
+    )
+    cam = projection_camera(0.0, 0.0)
+    low, high = (project(field, cam, 48, 48, device, clip=c) for c in halves(field, 2, 0.5))
+    pixel = 1.2 / 48
+    assert low.sum() * pixel**2 == pytest.approx(1.0, rel=2e-3)
+    np.testing.assert_allclose(low, high, rtol=0, atol=1e-5 * low.max())  # the kernel is even in depth
+
+
+def test_periodic_images_are_clipped_too(device):
+    """Periodic images a box face cuts integrate inside the periodic box and the clip box both."""
+    rng = np.random.default_rng(3)
+    pos = rng.uniform(0.0, 1.0, (300, 3))
+    field = SphField(pos, rng.uniform(0.05, 0.2, 300), np.full(300, 1 / 300), box=1.0, kernel="cubic")
+    assert field.periodic
+    cam = projection_camera(30.0, 20.0)
+    whole = project(field, cam, 32, 32, device)
+    parts = [project(field, cam, 32, 32, device, clip=c) for c in halves(field, 0, 0.47)]
+    np.testing.assert_allclose(parts[0] + parts[1], whole, rtol=0, atol=1e-5 * whole.max())
+
+
+def test_attribute_means_composite_through_their_two_sums(device):
+    """A mass-weighted mean is Σ m A / Σ m: boxes add numerators and denominators, then divide."""
+    field = datasets.sph_clumps(n=4000, clumps=3, seed=4).select("temperature")
+    cam = projection_camera(30.0, 20.0)
+    settings = fs.RenderSettings(mode="projection", width=32, height=32)
+    whole = fs.render(fs.Scene(camera=cam, render=settings), field=field, device=device)
+    weights = field.masses * field.particle_values()
+    num = den = 0.0
+    for c in halves(field, 2, 0.52):
+        num = num + project(field, cam, 32, 32, device, weights, clip=c)
+        den = den + project(field, cam, 32, 32, device, clip=c)
+    mean = np.where(den > 0, num / np.maximum(den, 1e-38), np.nan)
+    seen = np.isfinite(whole.raw)
+    np.testing.assert_array_equal(np.isfinite(mean), seen)
+    np.testing.assert_allclose(mean[seen], whole.raw[seen], rtol=1e-4)
+
+
+def test_stochastic_boxes_composite_to_the_whole_in_distribution(device):
+    """Frame by frame, low box over high box is a draw of the whole's image (the same rays, other random
+    numbers). Over F independent frames of each, the per-pixel means differ by z = Δ / √(s²_a/F + s²_b/F);
+    for the same distribution Σ z² / pixels ≈ 1 (bound 1.5 at F = 48, ~700 drawn pixels; 1.07 measured) and
+    the image mean's |z| < 4. The bound rejects a wrong composite (the back box not attenuated by the front
+    one: Σ z² / pixels = 23)."""
+    field = datasets.bubble(n=6000)
+    scene = dvr_scene(30.0, 20.0, renderer="stochastic", sampling="uniform", p_max=0.3, step=0.03)
+    frames = 48
+    low_box, high_box = halves(field, 2, 0.41)
+
+    def frame(k, clip=None):
+        r = fs.render(scene, field=field, device=device, first_frame=k, clip=clip)
+        assert r.scene.render.p_max == 0.3
+        return r.raw
+
+    whole = np.stack([frame(1 + k) for k in range(frames)])
+    # Other frame indices: other random draws, the same jitter statistics.
+    low = np.stack([frame(1001 + k, low_box) for k in range(frames)])
+    high = np.stack([frame(1001 + k, high_box) for k in range(frames)])
+    forward = fs.render(scene, field=field, device=device).scene.camera.frame()[3]
+    assert forward[2] < 0  # the rays meet the high box first
+
+    def agreement(joined):
+        diff = joined.mean(axis=0) - whole.mean(axis=0)
+        var = (joined.var(axis=0, ddof=1) + whole.var(axis=0, ddof=1)) / frames
+        drawn = var > 1e-12
+        chi2 = float(np.mean(diff[drawn] ** 2 / var[drawn]))
+        means_a, means_b = joined.mean(axis=(1, 2, 3)), whole.mean(axis=(1, 2, 3))
+        z = (means_a.mean() - means_b.mean()) / np.sqrt((means_a.var(ddof=1) + means_b.var(ddof=1)) / frames)
+        return chi2, float(z), int(drawn.sum())
+
+    chi2, z, drawn = agreement(over(high, low))
+    assert drawn > 500 and whole.std(axis=0).max() > 0.02  # really stochastic, over many pixels
+    assert chi2 < 1.5 and abs(z) < 4.0, (chi2, z)
+    wrong_chi2, wrong_z, _ = agreement(high + low)
+    assert wrong_chi2 > 3.0 or abs(wrong_z) > 6.0, (wrong_chi2, wrong_z)
