@@ -145,8 +145,7 @@ def main() -> None:
         )
     print()
     print(
-        f"one field (density, unnormalised): exact renderer {march_s:.2f} s, "
-        f"stochastic walk with p = 1 {walk_s:.2f} s"
+        f"one field (density, unnormalised): exact renderer {march_s:.2f} s, stochastic walk with p = 1 {walk_s:.2f} s"
     )
     fast_ok = exact_s / f["seconds"] >= 10 and f["rmse"] <= 4.4
     eq_ok = all(r["rmse"] <= 0.5 * r["uniform_rmse"] for r in rows.values())

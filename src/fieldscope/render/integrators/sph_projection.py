@@ -29,6 +29,13 @@ box face cuts are replaced by their periodic images, each integrated only along 
 the box (the partial line integral table :func:`~fieldscope.sph.kernels.depth_table`), so a particle
 straddling a face contributes its mass once, for any view direction.
 
+**Clip range** (:mod:`fieldscope.render.clip`): only the part of each ray inside an axis-aligned box counts.
+Particles inside the box scatter as above and those outside drop out; a particle the box's faces cut
+scatters the same deposits, each scaled by the fraction of its line integral that the deposit's ray (pixel
+or lattice-point centre) collects inside the box, [G(b, ζ₁) − G(b, ζ₀)] / G(b, 1) from the depth table.
+Boxes that tile the data give fractions summing to one along every ray, so their images add up to the
+whole's to float rounding; within one box a cut pixel's value is its centre ray's share of the pixel average.
+
 Scattering adds into the lattices with atomics on CUDA and into one private copy per thread on the CPU
 (:func:`fieldscope.device.scatter`).
 """
