@@ -14,6 +14,7 @@ from fieldscope import datasets
 from fieldscope.fields import SphField
 from fieldscope.render.clip import Clip
 from fieldscope.render.integrators.sph_projection import project
+from fieldscope.render.renderers.stochastic import StochasticOptions
 
 
 def halves(field, axis: int, at: float):
@@ -58,6 +59,16 @@ def test_exact_sph_dvr_boxes_composite_to_the_whole(device, view, axis, at):
     whole, joined, (low, high) = composite(dvr_scene(*view, normalise=False), field, device, axis, at)
     assert whole.renderer == "exact" and whole.raw[..., 3].max() > 0.3
     assert low[..., 3].max() > 0.05 and high[..., 3].max() > 0.05  # both boxes draw something
+    np.testing.assert_allclose(joined, whole.raw, rtol=0, atol=1e-5 * whole.raw.max())
+
+
+def test_exact_sph_dvr_boxes_composite_to_the_whole_in_perspective(device):
+    """Perspective rays all cross a depth plane: the lattice of each is anchored at the data's bounds."""
+    field = datasets.sph_clumps(n=4000, clumps=4, seed=2)
+    scene = dvr_scene(20.0, 10.0, normalise=False)
+    scene = scene.model_copy(update=dict(camera=fs.Camera(projection="perspective", azimuth=20.0, elevation=10.0)))
+    whole, joined, _ = composite(scene, field, device, 2, 0.52)
+    assert whole.raw[..., 3].max() > 0.3
     np.testing.assert_allclose(joined, whole.raw, rtol=0, atol=1e-5 * whole.raw.max())
 
 
@@ -148,13 +159,14 @@ def test_stochastic_boxes_composite_to_the_whole_in_distribution(device):
     the image mean's |z| < 4. The bound rejects a wrong composite (the back box not attenuated by the front
     one: Σ z² / pixels = 23)."""
     field = datasets.bubble(n=6000)
-    scene = dvr_scene(30.0, 20.0, renderer="stochastic", sampling="uniform", p_max=0.3, step=0.03)
+    options = StochasticOptions(sampling="uniform", p_max=0.3)
+    scene = dvr_scene(30.0, 20.0, renderer=options, step=0.03)
     frames = 48
     low_box, high_box = halves(field, 2, 0.41)
 
     def frame(k, clip=None):
         r = fs.render(scene, field=field, device=device, first_frame=k, clip=clip)
-        assert r.scene.render.p_max == 0.3
+        assert r.scene.render.renderer.p_max == 0.3
         return r.raw
 
     whole = np.stack([frame(1 + k) for k in range(frames)])
