@@ -59,8 +59,9 @@ def main() -> None:
     base = fs.Scene(data=fs.DataSource(demo=a.demo), render=fs.RenderSettings(**settings))
 
     def render(**settings):
-        sc = base.model_copy(update=dict(render=base.render.model_copy(update=settings)))
-        return fs.render(sc, field=field, device=a.device)
+        # Validated, so that renderer options given flat (sampling, p_max, resample_grid) reach the renderer.
+        r = fs.RenderSettings.model_validate({**base.render.model_dump(exclude_none=True), **settings})
+        return fs.render(base.model_copy(update=dict(render=r)), field=field, device=a.device)
 
     def timed(**settings):
         results = [render(**settings) for _ in range(a.runs)]
