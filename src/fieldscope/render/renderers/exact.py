@@ -22,8 +22,10 @@ def prepare(scene, field, options, target: Target) -> Plan:
     r = scene.render
     if r.mode == "projection":
         return Plan(draw=lambda film: _project(scene, field, target, film))
-    # The cell-table walk at p = 1 (every particle, weight 1), one transfer function or one per phase: it
-    # replaced the hash-grid walk (sph_march), 3.7x slower on 10^7 particles (benchmarks/bench_sph_exact.py).
+    # The cell-table walk at p = 1 (every particle, weight 1), one transfer function or one per phase. It
+    # replaced the hash-grid walk (sph_march): 71 s against 16 s a frame on 10^7 particles, 34 s against 22 s
+    # on supports spanning 3.5 decades, though there the hash grid held 58 MiB against the dense cell tables'
+    # 370 MiB (10^6 particles; benchmarks/bench_sph_exact.py, CPU).
     return stochastic_plan(scene, field, target, "none", 1.0, 1.0)
 
 
