@@ -137,3 +137,95 @@ def pixel_ray(cam: CameraParams, mp: MarchParams, pid: int):
         js = wp.randf(rng)
     o, d = generate_ray(cam, float(px) + jx, float(py) + jy)
     return o, d, js
+
+
+@wp.struct
+class Ray:
+    """One pixel's ray and its sample lattice, from :func:`ray_prologue` (ray parameters in field units).
+
+    Segment k of the lattice is [t0 + k·dt, min(t0 + (k+1)·dt, t1)]; its sample sits at t0 + (k + js)·dt, the
+    last, shortened one's at t1 − (1 − js)·seg. Segments ``first`` ≤ k < ``end`` meet the rendered range
+    [ta, tb] and are drawn; those from ``special`` on, and ``head``, need :func:`segment`'s slow path.
+    """
+
+    o: wp.vec3
+    d: wp.vec3
+    js: float  # step offset in [0, 1)
+    dt: float
+    t0: float  # lattice entry T0 and exit T1
+    t1: float
+    ta: float  # rendered range: ta = t0 and tb = t1 without a clip
+    tb: float
+    nfull: int  # segments of full length
+    first: int
+    end: int
+    head: int  # the first drawn segment when ta cuts it, else −1
+    tail: int  # the last drawn segment when tb cuts it, else past every segment
+    special: int  # min(nfull, tail): from here on a segment is shortened or cut
+
+
+@wp.func
+def ray_prologue(cam: CameraParams, mp: MarchParams, pid: int, lo: wp.vec3, hi: wp.vec3) -> Ray:
+    """Pixel ``pid``'s camera ray (:func:`pixel_ray`), its entry and exit of the data box ``lo``–``hi``
+    and of the lattice and clip boxes (:func:`ray_span`), and the lattice segments that meet the clipped range.
+
+    Without a clip (``mp.clip == 0``) every segment of [T0, T1] is drawn, as the integrators always have.
+    Nothing is drawn where ``ta ≥ tb`` (``first == end``).
+    """
+    r = Ray()
+    o, d, js = pixel_ray(cam, mp, pid)
+    span = ray_span(o, d, lo, hi, mp)
+    r.o = o
+    r.d = d
+    r.js = js
+    r.dt = mp.step
+    r.t0 = span[0]
+    r.t1 = span[1]
+    r.ta = span[2]
+    r.tb = span[3]
+    r.first = 0
+    r.end = 0
+    r.nfull = 0
+    r.head = -1
+    r.tail = 0
+    if r.tb > r.ta:  # then T0 ≤ ta < tb ≤ T1: the counts below are finite
+        nseg = int(wp.ceil((r.t1 - r.t0) / r.dt))
+        r.nfull = int((r.t1 - r.t0) / r.dt)
+        r.end = nseg
+        r.tail = nseg
+        if mp.clip != 0:
+            # The same float expression gives one box's tb and its neighbour's ta, so floor and ceil of it
+            # hand a segment the split plane cuts to both boxes and no segment to neither.
+            r.first = floor_int((r.ta - r.t0) / r.dt, 0, nseg)
+            r.end = ceil_int((r.tb - r.t0) / r.dt, r.first, nseg)
+            if r.ta > r.t0:
+                r.head = r.first
+            if r.tb < r.t1:
+                r.tail = r.end - 1
+    r.special = wp.min(r.nfull, r.tail)
+    return r
+
+
+@wp.func
+def segment(r: Ray, k: int) -> wp.vec3:
+    """Lattice segment ``k`` of ray ``r``: ``(t, length, exact)``, its sample's ray parameter, the length
+    drawn and 1 where that length is not the full step (α then needs the exact exp, not the step LUT).
+
+    The last segment ends at T1, shortened; a segment the clip range cuts keeps its own sample and is
+    shortened to its overlap with [ta, tb], so the two boxes' α = 1 − e^{−σa}, 1 − e^{−σ(dt−a)} composite to
+    the whole segment's. A full segment inside the range costs the two compares before the slow path.
+    """
+    t = r.t0 + (float(k) + r.js) * r.dt
+    seg = r.dt
+    exact = float(0.0)
+    if k >= r.special or k == r.head:
+        s = r.t0 + float(k) * r.dt
+        e = r.t0 + float(k + 1) * r.dt
+        if k >= r.nfull:  # the last segment ends at the exit, shortened
+            seg = r.t1 - s
+            t = r.t1 - (1.0 - r.js) * seg
+            e = r.t1
+        if k == r.head or k == r.tail:  # cut by the clip range
+            seg = wp.max(wp.min(e, r.tb) - wp.max(s, r.ta), 0.0)
+        exact = 1.0
+    return wp.vec3(t, seg, exact)

@@ -32,7 +32,7 @@ from ...fields.grid import (
 )
 from ..camera import CameraParams
 from ..transfer import TransferParams, segment_emission
-from .common import MarchParams, block_pixel, box_exit, pixel_ray, ray_box
+from .common import MarchParams, block_pixel, box_exit, ray_prologue, segment
 
 
 @kernel_factory(variants=product(("nearest", "trilinear"), (False, True)))
@@ -53,27 +53,27 @@ def grid_dvr_kernel(interpolation: str, skip_empty: bool) -> wp.Kernel:
         pid = block_pixel(cam, wp.tid() + offset)
         if pid < 0:
             return
-        o, d, js = pixel_ray(cam, mp, pid)
-        t0, t1 = ray_box(o, d, g.lo, g.hi)
-        t0 = wp.max(t0, 0.0)
+        r = ray_prologue(cam, mp, pid, g.lo, g.hi)
         colour = wp.vec3(0.0)
         trans = float(1.0)
-        if t1 > t0:
+        if r.end > r.first:
             # March in voxel coordinates: c(t) = ov + dv t.
-            ov = to_voxel(g, o)
-            dv = wp.cw_mul(d, g.inv_spacing)
+            ov = to_voxel(g, r.o)
+            dv = wp.cw_mul(r.d, g.inv_spacing)
             inv_dv = wp.vec3(1.0 / dv[0], 1.0 / dv[1], 1.0 / dv[2])  # inf on axis-parallel rays: unused there
-            dt = mp.step
-            nseg = int(wp.ceil((t1 - t0) / dt))
-            nfull = int((t1 - t0) / dt)  # segments of full length; a last shorter one if nfull < nseg
-            k = int(0)
+            t0 = r.t0
+            t1 = r.t1
+            js = r.js
+            dt = r.dt
+            k = r.first
             t_ref = float(0.0)
             tau_exit = float(-1.0)  # no cell yet
             cubic = wp.vec4()
-            while k < nseg:
-                k_end = nseg
+            while k < r.end:
+                k_end = r.end
                 if wp.static(skip == 1):
-                    # One macrocell at a time: skip it whole if transparent, else march its samples.
+                    # One macrocell at a time: skip it whole if transparent, else march its samples. The
+                    # bricks hold the samples at their lattice places, whatever the clip cuts of the segments.
                     ts = t0 + float(k) * dt
                     c = ov + dv * (ts + js * (wp.min(ts + dt, t1) - ts))
                     b = brick_of(g, c)
@@ -83,17 +83,12 @@ def grid_dvr_kernel(interpolation: str, skip_empty: bool) -> wp.Kernel:
                     if g.empty[b[0], b[1], b[2]] != wp.uint8(0):
                         # One sample early, so that rounding never skips a sample outside the brick.
                         k_end = k
-                        k = wp.clamp(past - 1, k + 1, nseg)
+                        k = wp.clamp(past - 1, k + 1, r.end)
                     else:
-                        k_end = wp.clamp(past, k + 1, nseg)
+                        k_end = wp.clamp(past, k + 1, r.end)
                 while k < k_end:
-                    # Inline on purpose (sph_march has the same lines): as a tuple-returning @wp.func this
-                    # segment arithmetic made the CPU kernel 70 % slower.
-                    t = t0 + (float(k) + js) * dt
-                    seg = dt
-                    if k >= nfull:  # the last segment ends at the exit, shortened
-                        seg = t1 - (t0 + float(k) * dt)
-                        t = t1 - (1.0 - js) * seg
+                    sg = segment(r, k)
+                    t = sg[0]
                     v = float(0.0)
                     if wp.static(trilinear):
                         # Inside a cell the interpolant along the ray is a cubic in t (ray_cubic):
@@ -109,12 +104,12 @@ def grid_dvr_kernel(interpolation: str, skip_empty: bool) -> wp.Kernel:
                         v = ((cubic[3] * tau + cubic[2]) * tau + cubic[1]) * tau + cubic[0]
                     else:
                         v = nearest_voxel(g, ov + dv * t)
-                    e = segment_emission(tf, v, seg, k >= nfull)
+                    e = segment_emission(tf, v, sg[1], sg[2] != 0.0)
                     colour = colour + wp.vec3(e[0], e[1], e[2]) * trans
                     trans = trans * (1.0 - e[3])
                     if trans < mp.min_transmittance:
                         k_end = k
-                        k = nseg
+                        k = r.end
                     k = k + 1
         accum[pid] = accum[pid] + wp.vec4(colour[0], colour[1], colour[2], 1.0 - trans)
 

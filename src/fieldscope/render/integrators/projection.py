@@ -5,6 +5,10 @@
   0 where the ray misses the data (an integral over nothing), so the image sums to the integral in view.
 * ``slice``: the value where the ray crosses the plane ``x[slice_axis] = slice_position`` (NaN off the data).
 
+With a clip range (:mod:`fieldscope.render.clip`) MIP takes the samples of the lattice segments that meet the
+range, the projection weighs each by its overlap with the range, and a slice is drawn only where its point
+lies in the range, so the boxes of a decomposition composite (max, sum, the one drawn) to the whole image.
+
 The kernels are built per sampler: a field kind registers ``(data struct, sampler, bounds)`` in
 :data:`fieldscope.fields.SAMPLERS`, and the factory closes over them, so one source serves every field and
 device.
@@ -17,7 +21,7 @@ import warp as wp
 from ...device import KERNEL_OPTIONS, kernel_factory
 from ...fields import SAMPLERS
 from ..camera import CameraParams
-from .common import MarchParams, block_pixel, pixel_ray, ray_box
+from .common import MarchParams, block_pixel, ray_prologue
 
 MODES = ("mip", "projection", "slice")
 
@@ -39,10 +43,10 @@ def scalar_kernel(kind: str, variant: str, mode: str) -> wp.Kernel:
         pid = block_pixel(cam, wp.tid() + offset)
         if pid < 0:
             return
-        o, d, js = pixel_ray(cam, mp, pid)
         lo, hi = bounds(data)
-        t0, t1 = ray_box(o, d, lo, hi)
-        t0 = wp.max(t0, 0.0)
+        r = ray_prologue(cam, mp, pid, lo, hi)
+        o = r.o
+        d = r.d
         result = float(wp.nan)  # no sample (mip, slice)
         if wp.static(m == 1):
             result = 0.0  # a line integral over nothing
@@ -50,21 +54,24 @@ def scalar_kernel(kind: str, variant: str, mode: str) -> wp.Kernel:
             a = mp.slice_axis
             if wp.abs(d[a]) > 1.0e-20:
                 t = (mp.slice_position - o[a]) / d[a]
-                if t >= t0 and t <= t1:
+                if t >= r.ta and t <= r.tb:
                     result = sample(data, o + d * t)
-        elif t1 > t0:
-            dt = mp.step
-            nseg = int(wp.ceil((t1 - t0) / dt))
+        elif r.end > r.first:
+            dt = r.dt
             acc = float(0.0)
             if wp.static(m == 0):
                 acc = -float(wp.inf)
-            for k in range(nseg):
-                ts = t0 + float(k) * dt
-                seg = wp.min(ts + dt, t1) - ts
-                v = sample(data, o + d * (ts + js * seg))
+            for k in range(r.first, r.end):
+                # The midpoint rule's own arithmetic (not segment()'s): it draws today's images bit for bit.
+                ts = r.t0 + float(k) * dt
+                te = wp.min(ts + dt, r.t1)
+                seg = te - ts
+                v = sample(data, o + d * (ts + r.js * seg))
                 if wp.static(m == 0):
-                    acc = wp.max(acc, v)
+                    acc = wp.max(acc, v)  # every sample of a segment that meets the range
                 else:
+                    if k == r.head or k == r.tail:  # cut by the clip range: its overlap with [ta, tb]
+                        seg = wp.max(wp.min(te, r.tb) - wp.max(ts, r.ta), 0.0)
                     acc = acc + v * seg
             result = acc
         accum[pid] = accum[pid] + result

@@ -22,7 +22,7 @@ from ...device import KERNEL_OPTIONS, kernel_factory, product
 from ...fields.voronoi import MAX_WALK, VoronoiData, voronoi_locate, voronoi_seed, voronoi_value
 from ..camera import CameraParams
 from ..transfer import TransferParams, segment_emission
-from .common import MarchParams, block_pixel, pixel_ray, ray_box
+from .common import MarchParams, block_pixel, ray_prologue, segment
 
 MODES = ("dvr", "mip", "projection")
 
@@ -70,25 +70,25 @@ def voronoi_kernel(method: str, mode: str) -> wp.Kernel:
         pid = block_pixel(cam, wp.tid() + offset)
         if pid < 0:
             return
-        o, d, js = pixel_ray(cam, mp, pid)
-        t0, t1 = ray_box(o, d, v.lo, v.hi)
-        t0 = wp.max(t0, 0.0)
+        r = ray_prologue(cam, mp, pid, v.lo, v.hi)
+        o = r.o
+        d = r.d
         colour = wp.vec3(0.0)
         trans = float(1.0)
         total = float(0.0)
         if wp.static(m == 1):
             total = -float(wp.inf)
-        if t1 > t0:
-            p0 = o + d * t0
+        if r.tb > r.ta:
+            # The walk starts in the cell holding the range's start and needs no lattice; the march starts
+            # from the first drawn segment (each sample is located from the previous one's cell).
+            p0 = o + d * r.ta
             c = voronoi_seed(v, p0)
             if wp.static(walk):
                 c = voronoi_locate(v, p0, c)
-            nseg = int(wp.ceil((t1 - t0) / mp.step))
-            nfull = int((t1 - t0) / mp.step)
-            t = t0
-            t_out = t0
+            t = r.ta
+            t_out = r.ta
             nxt = int(-1)
-            k = int(0)
+            k = r.first
             for _ in range(MAX_WALK):
                 # One segment: a cell's chord (walk) or a step (march), with the value that fills it.
                 seg = float(0.0)
@@ -96,18 +96,15 @@ def voronoi_kernel(method: str, mode: str) -> wp.Kernel:
                 shortened = True
                 if wp.static(walk):
                     t_out, nxt = cell_exit(v, c, o, d, t)
-                    seg = wp.min(t_out, t1) - t
+                    seg = wp.min(t_out, r.tb) - t
                     val = v.value[v.owner[c]]
                 else:
-                    if k >= nseg:
+                    if k >= r.end:
                         break
-                    ts = t0 + (float(k) + js) * mp.step
-                    seg = mp.step
-                    shortened = k >= nfull
-                    if shortened:  # the last segment ends at the exit
-                        seg = t1 - (t0 + float(k) * mp.step)
-                        ts = t1 - (1.0 - js) * seg
-                    p = o + d * ts
+                    sg = segment(r, k)
+                    seg = sg[1]
+                    shortened = sg[2] != 0.0
+                    p = o + d * sg[0]
                     c = voronoi_locate(v, p, c)  # from the previous sample's cell: a step or two
                     val = voronoi_value(v, c, p)
                 if wp.static(m == 0):
@@ -122,7 +119,7 @@ def voronoi_kernel(method: str, mode: str) -> wp.Kernel:
                 else:
                     total = total + val * seg
                 if wp.static(walk):
-                    if t_out >= t1 or nxt < 0:
+                    if t_out >= r.tb or nxt < 0:
                         break
                     t = t_out
                     c = nxt
@@ -132,7 +129,10 @@ def voronoi_kernel(method: str, mode: str) -> wp.Kernel:
             accum[pid] = accum[pid] + wp.vec4(colour[0], colour[1], colour[2], 1.0 - trans)
         else:
             if wp.static(m == 1):
-                if t1 <= t0:
+                nothing = r.tb <= r.ta
+                if wp.static(not walk):
+                    nothing = r.end <= r.first  # no segment drawn (first = end = 0 where ta ≥ tb)
+                if nothing:
                     total = float(wp.nan)  # mip: no sample; a projection that misses stays 0
             accum[pid] = accum[pid] + total
 
