@@ -1,0 +1,188 @@
+"""The clip range: two adjacent boxes, rendered apart and composited, give the image of the whole.
+
+For every renderer and mode of the shared ray prologue (grid DVR, the scalar kernels on grids, SPH and
+Voronoi fields, the Voronoi walk and marches) the data is split by one plane into two boxes, each box is
+rendered with ``render(clip=Clip(box))`` on the whole's lattice, and the two images are composited: DVR
+premultiplied *over*, the box on the camera's side in front; projections summed; MIP the NaN-aware maximum;
+slices the one drawn (finite). The composite must equal the whole image to 1e-5, absolute, on values
+divided by the whole image's largest magnitude. Early ray termination is off (``min_transmittance=0``):
+a box cannot know that the boxes in front of it made the ray opaque.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import fieldscope as fs
+from fieldscope import datasets
+from fieldscope.render.clip import Clip
+
+SIZE = 32
+TOLERANCE = 1e-5
+#: Where the split plane lies, as a fraction of the data's extent (off the voxel and lattice planes).
+SPLIT = 0.43
+
+
+@pytest.fixture(scope="module")
+def fields() -> dict:
+    return {
+        "grid": datasets.load_demo("shells", n=32),
+        "smooth": datasets.load_demo("marschner_lobb", n=24),
+        "sph": datasets.load_demo("sph_clumps", n=2000),
+        "voronoi": datasets.load_demo("voronoi_cloud", n=1500),
+    }
+
+
+def scene_of(mode: str, projection: str | None = None, **render) -> fs.Scene:
+    camera = fs.Camera(projection=projection, azimuth=25, elevation=15) if mode != "slice" else fs.Camera()
+    settings = dict(mode=mode, width=SIZE, height=SIZE, min_transmittance=0.0, resample_grid=16)
+    settings.update(render)
+    return fs.Scene(camera=camera, render=fs.RenderSettings(**settings))
+
+
+def halves(field, axis: int) -> tuple[Clip, Clip, float]:
+    """Two boxes either side of the plane x[axis] = s, reaching far past the data on every other side (the
+    grid an SPH field is resampled to is larger than the particles' bounds), and s."""
+    lo, hi = (np.asarray(b, dtype=np.float64) for b in field.bounds)
+    s = float(lo[axis] + SPLIT * (hi[axis] - lo[axis]))
+    lo, hi = lo - 100.0 * (hi - lo), hi + 100.0 * (hi - lo)
+    low_hi, high_lo = hi.copy(), lo.copy()
+    low_hi[axis] = s
+    high_lo[axis] = s
+    return Clip(tuple(lo), tuple(low_hi)), Clip(tuple(high_lo), tuple(hi)), s
+
+
+def composite(mode: str, front: np.ndarray, back: np.ndarray) -> np.ndarray:
+    """The two boxes' images combined as a sort-last compositor does."""
+    if mode == "dvr":  # premultiplied over, front to back
+        return front + (1.0 - front[..., 3:4]) * back
+    if mode == "projection":
+        return front + back
+    if mode == "mip":
+        return np.fmax(front, back)
+    return np.where(np.isfinite(front), front, back)  # slice: drawn in one box only
+
+
+def assert_split_composites(field, scene: fs.Scene, axis: int, **options) -> None:
+    """Render the whole and its two halves across x[axis] = s; their composite equals the whole."""
+    whole = fs.render(scene, field=field, device="cpu", **options)
+    low, high, s = halves(field, axis)
+    a = fs.render(scene, field=field, device="cpu", clip=low, **options).raw
+    b = fs.render(scene, field=field, device="cpu", clip=high, **options).raw
+    camera = whole.scene.camera
+    eye, _, _, forward = camera.frame()
+    high_first = forward[axis] < 0 if camera.projection == "ortho" else eye[axis] > s
+    front, back = (b, a) if high_first else (a, b)
+    mode = scene.render.mode
+    image = whole.raw
+    scale = float(np.nanmax(np.abs(image)))
+    assert scale > 0
+    got = composite(mode, front, back)
+    np.testing.assert_array_equal(np.isnan(got), np.isnan(image))
+    np.testing.assert_allclose(np.nan_to_num(got) / scale, np.nan_to_num(image) / scale, rtol=0, atol=TOLERANCE)
+    # Both boxes draw something of the data, or the test would prove nothing (a slice plane lies in one).
+    drawn = [bool(np.abs(np.nan_to_num(part)).max() > 1e-3 * scale) for part in (a, b)]
+    assert drawn.count(True) == (1 if mode == "slice" and axis == "xyz".index(scene.render.slice_axis) else 2)
+
+
+AXES = {"along": 2, "across": 0}  # the views look about −z: z-planes cut the rays, x-planes run beside them
+
+
+@pytest.mark.parametrize("split", AXES)
+@pytest.mark.parametrize("projection", ["ortho", "perspective"])
+@pytest.mark.parametrize("skip_empty", [False, True])
+@pytest.mark.parametrize("interpolation", ["nearest", "trilinear"])
+def test_grid_dvr_boxes_composite_to_the_whole(fields, interpolation, skip_empty, projection, split):
+    scene = scene_of("dvr", projection, interpolation=interpolation, skip_empty=skip_empty)
+    assert_split_composites(fields["grid"], scene, AXES[split])
+
+
+@pytest.mark.parametrize("split", AXES)
+def test_jittered_grid_dvr_boxes_composite_to_the_whole(fields, split):
+    """A progressive frame jitters its rays and steps per (pixel, frame): every box draws the same streams.
+    (One frame: the average of several frames' composites is not the composite of their averages.)"""
+    assert_split_composites(fields["grid"], scene_of("dvr", "perspective"), AXES[split], first_frame=3)
+
+
+@pytest.mark.parametrize("split", AXES)
+@pytest.mark.parametrize("mode", ["mip", "projection", "slice"])
+def test_grid_scalar_boxes_composite_to_the_whole(fields, mode, split):
+    assert_split_composites(fields["smooth"], scene_of(mode), AXES[split])
+
+
+@pytest.mark.parametrize("split", AXES)
+@pytest.mark.parametrize(
+    "renderer, mode",
+    [
+        ("projection", "mip"),
+        ("projection", "slice"),
+        ("resampled", "dvr"),
+        ("resampled", "mip"),
+        ("resampled", "projection"),
+        ("resampled", "slice"),
+    ],
+)
+def test_sph_boxes_composite_to_the_whole(fields, renderer, mode, split):
+    assert_split_composites(fields["sph"], scene_of(mode, renderer=renderer), AXES[split])
+
+
+VORONOI = [
+    ("voronoi-walk", "dvr"),
+    ("voronoi-walk", "mip"),
+    ("voronoi-walk", "projection"),
+    *((r, m) for r in ("voronoi-nearest", "voronoi-linear") for m in ("dvr", "mip", "projection", "slice")),
+    ("projection", "mip"),
+    ("projection", "projection"),
+    ("projection", "slice"),
+]
+
+
+@pytest.mark.parametrize("split", AXES)
+@pytest.mark.parametrize("renderer, mode", VORONOI)
+def test_voronoi_boxes_composite_to_the_whole(fields, renderer, mode, split):
+    assert_split_composites(fields["voronoi"], scene_of(mode, renderer=renderer), AXES[split])
+
+
+@pytest.mark.parametrize(
+    "kind, renderer, mode",
+    [
+        ("grid", None, "dvr"),
+        ("smooth", None, "mip"),
+        ("smooth", None, "projection"),
+        ("smooth", None, "slice"),
+        ("voronoi", "voronoi-walk", "dvr"),
+        ("voronoi", "voronoi-walk", "mip"),
+        ("voronoi", "voronoi-linear", "projection"),
+    ],
+)
+def test_a_clip_box_outside_the_data_draws_nothing(fields, kind, renderer, mode):
+    field = fields[kind]
+    hi = np.asarray(field.bounds[1], dtype=np.float64)
+    away = Clip(tuple(hi + 1.0), tuple(hi + 2.0))
+    raw = fs.render(scene_of(mode, renderer=renderer), field=field, device="cpu", clip=away).raw
+    if mode in ("dvr", "projection"):
+        np.testing.assert_array_equal(raw, 0.0)
+    else:
+        assert np.all(np.isnan(raw))
+
+
+@pytest.mark.parametrize("kind, mode", [("grid", "dvr"), ("smooth", "projection"), ("voronoi", "dvr")])
+def test_the_data_bounds_as_lattice_box_are_the_default(fields, kind, mode):
+    """Clip(lattice = the data's bounds) draws what the default lattice (the field's own bounds) draws, and a
+    clip box holding all the data draws the image without a clip, bit for bit."""
+    field = fields[kind]
+    renderer = "voronoi-nearest" if kind == "voronoi" else None
+    scene = scene_of(mode, renderer=renderer)
+    lo, hi = (tuple(float(x) for x in b) for b in field.bounds)
+    low, _, _ = halves(field, AXES["along"])
+    lattice = Clip(low.lo, low.hi, lattice_lo=lo, lattice_hi=hi)
+    np.testing.assert_array_equal(
+        fs.render(scene, field=field, device="cpu", clip=lattice).raw,
+        fs.render(scene, field=field, device="cpu", clip=low).raw,
+    )
+    everything = Clip(tuple(x - 1.0 for x in lo), tuple(x + 1.0 for x in hi), lattice_lo=lo, lattice_hi=hi)
+    np.testing.assert_array_equal(
+        fs.render(scene, field=field, device="cpu", clip=everything).raw,
+        fs.render(scene, field=field, device="cpu").raw,
+    )
