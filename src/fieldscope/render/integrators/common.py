@@ -1,4 +1,9 @@
-"""Device pieces every integrator shares: march settings, ray–box clipping, per-pixel random streams."""
+"""Device pieces every integrator shares: march settings, the ray prologue, ray–box clipping, random streams.
+
+Every ray-marching kernel starts with :func:`ray_prologue` (pixel → camera ray → entry and exit of the data,
+lattice and clip boxes → the lattice segments to draw) and takes its segments from :func:`segment`, so the
+clip range (:mod:`fieldscope.render.clip`) and the sample lattice mean the same in every integrator.
+"""
 
 # No "from __future__ import annotations": Warp evaluates kernel annotations, closures included.
 
@@ -209,11 +214,14 @@ def ray_prologue(cam: CameraParams, mp: MarchParams, pid: int, lo: wp.vec3, hi: 
 @wp.func
 def segment(r: Ray, k: int) -> wp.vec3:
     """Lattice segment ``k`` of ray ``r``: ``(t, length, exact)``, its sample's ray parameter, the length
-    drawn and 1 where that length is not the full step (α then needs the exact exp, not the step LUT).
+    drawn, and 1 where that length is not the full step (α then needs the exact exp, not the step LUT).
 
     The last segment ends at T1, shortened; a segment the clip range cuts keeps its own sample and is
-    shortened to its overlap with [ta, tb], so the two boxes' α = 1 − e^{−σa}, 1 − e^{−σ(dt−a)} composite to
-    the whole segment's. A full segment inside the range costs the two compares before the slow path.
+    shortened to its overlap with [ta, tb], so the two boxes' α = 1 − e^{−σa} and 1 − e^{−σ(dt−a)} composite
+    to the whole segment's. A full segment inside the range costs two integer compares. The compiler inlines
+    this function (and :func:`ray_prologue`) into each kernel: benchmarks/bench_prologue.py measures the
+    kernels at the cost of the inline lines they replaced. A vector, not a tuple: returned as a tuple, the
+    compiler contracted the Voronoi march's arithmetic differently and moved some of its images by an ulp.
     """
     t = r.t0 + (float(k) + r.js) * r.dt
     seg = r.dt

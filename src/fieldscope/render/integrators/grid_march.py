@@ -9,6 +9,8 @@ the transmittance drops below ``min_transmittance``.
 
 With ``skip_empty`` the walk goes one macrocell at a time and jumps over those whose value range is
 transparent (:mod:`fieldscope.fields.grid`) to the first sample past them, so the image is unchanged.
+With a clip range only the lattice segments meeting it are drawn (:func:`~.common.segment`), the walk
+starting at the first of them; bricks are judged at the segments' own samples, so skipping stays exact.
 Trilinear samples inside one cell of the stencil come from the cell's exact cubic along the ray
 (:func:`~fieldscope.fields.grid.ray_cubic`), rebuilt only when the ray leaves the cell (Amanatides & Woo
 1987 for the cell exits).

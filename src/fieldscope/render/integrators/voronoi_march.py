@@ -12,6 +12,10 @@ the cells gives 0 in a projection and NaN (no sample) in a MIP, as every integra
 **March** (``voronoi-nearest``, ``voronoi-linear``): DVR, MIP and projections sample at segment midpoints
 (jittered with the frame), each located by a greedy Delaunay walk from the previous sample's cell and
 reconstructed there (:mod:`fieldscope.fields.voronoi`); slices go through the shared scalar kernel.
+
+With a clip range (:mod:`fieldscope.render.clip`) the walk starts in the cell holding the range's start and
+clips its chords to the range (it needs no lattice); the march draws the lattice segments meeting the range
+(:func:`~.common.segment`).
 """
 
 # No "from __future__ import annotations": Warp evaluates kernel annotations, closures included.

@@ -1,0 +1,110 @@
+"""Cost of the shared ray prologue: CPU-seconds per frame of every integrator it serves, against a baseline.
+
+Each frame is one untiled launch (one thread), timed by process CPU time. With ``--baseline SRC`` (the
+``src`` folder of another checkout, e.g. a ``git worktree`` of the commit before the prologue) the
+baseline's integrator modules are loaded beside this tree's and the renderer draws every case with the two
+kernels in turn, frame by frame, in one process: both see the same load from whatever else shares the
+cores, which a comparison of two separate runs on a busy machine does not.
+
+    PYTHONPATH=src python benchmarks/bench_prologue.py [--baseline OLD/src] [--size 256] [--runs 7] [--json]
+
+Cases: grid DVR of the Visible Male CT head (../shared/data/grid, bench_grid's view and translucent TF,
+x voxel / 5 steps) with and without empty-space skipping, trilinear and nearest; grid MIP and line integral;
+the Voronoi walk and the linear march (``voronoi_cloud`` demo, 20,000 cells) in DVR and projection. Prints
+the median over ``--runs`` of each case's CPU-seconds per frame and the ratio to the baseline.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import json
+import statistics
+import sys
+from pathlib import Path
+
+import fieldscope as fs
+from fieldscope import datasets
+from fieldscope.render import renderer
+
+ROOT = Path(__file__).resolve().parents[1]
+SESSION = ROOT / "examples" / "sessions" / "vis_male_bone_skin.json"
+#: The renderer's kernel factories the prologue serves, and the modules that define them.
+FACTORIES = {"grid_dvr_kernel": "grid_march", "scalar_kernel": "projection", "voronoi_kernel": "voronoi_march"}
+
+
+def cases(size: int):
+    """(name, scene, field) of each measured render."""
+    session = fs.Scene.load(SESSION)
+    ct = fs.load(session.data.path)
+    cam = fs.Camera(projection="ortho", up="-z", azimuth=90, elevation=0)
+    step = float(ct.spacing[0]) / 5
+    for interpolation in ("trilinear", "nearest"):
+        for skip in (True, False):
+            render = fs.RenderSettings(width=size, height=size, step=step, skip_empty=skip, interpolation=interpolation)
+            name = f"grid dvr {interpolation} {'+' if skip else '-'}ESS"
+            yield name, fs.Scene(transfer=session.transfer, camera=cam, render=render), ct
+    for mode in ("mip", "projection"):
+        render = fs.RenderSettings(width=size, height=size, step=step, mode=mode)
+        yield f"grid {mode}", fs.Scene(camera=cam, render=render), ct
+    cloud = datasets.load_demo("voronoi_cloud", n=20_000)
+    for name in ("voronoi-walk", "voronoi-linear"):
+        for mode in ("dvr", "projection"):
+            render = fs.RenderSettings(width=size, height=size, mode=mode, renderer=name)
+            yield f"{name} {mode}", fs.Scene(camera=fs.Camera(azimuth=30, elevation=20), render=render), cloud
+
+
+def baseline_factories(src: Path) -> dict:
+    """The kernel factories of the checkout whose package is ``src/fieldscope``, loaded as extra modules of
+    this tree's ``fieldscope.render.integrators`` (their relative imports resolve to this tree's helpers)."""
+    found = {}
+    folder = src / "fieldscope" / "render" / "integrators"
+    for factory, module in FACTORIES.items():
+        name = f"fieldscope.render.integrators._baseline_{module}"
+        spec = importlib.util.spec_from_file_location(name, folder / f"{module}.py")
+        loaded = importlib.util.module_from_spec(spec)
+        sys.modules[name] = loaded
+        spec.loader.exec_module(loaded)
+        found[factory] = getattr(loaded, factory)
+    return found
+
+
+def frame_seconds(scene: fs.Scene, field, factories: dict) -> float:
+    """CPU seconds of one untiled frame drawn with ``factories`` (after a launch that compiles)."""
+    for name, factory in factories.items():
+        setattr(renderer, name, factory)
+    return fs.render(scene, field=field, device="cpu", tiled=False).cpu_seconds
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--baseline", type=Path, help="src folder of the checkout to compare with")
+    ap.add_argument("--size", type=int, default=256)
+    ap.add_argument("--runs", type=int, default=7)
+    ap.add_argument("--json", action="store_true", help="also print the rows as JSON")
+    a = ap.parse_args()
+
+    trees = {"this": {name: getattr(renderer, name) for name in FACTORIES}}
+    if a.baseline:
+        trees = {"baseline": baseline_factories(a.baseline.resolve()), **trees}
+    rows = []
+    for name, scene, field in cases(a.size):
+        for factories in trees.values():
+            frame_seconds(scene, field, factories)  # compile, upload, warm the caches
+        times = {tree: [] for tree in trees}
+        for _ in range(a.runs):  # the trees in turn, so that both meet the same load
+            for tree, factories in trees.items():
+                times[tree].append(frame_seconds(scene, field, factories))
+        rows.append(dict(case=name, **{tree: statistics.median(t) for tree, t in times.items()}))
+    print(f"CPU-seconds per frame, one thread, {a.size}x{a.size}, median of {a.runs}")
+    head = "".join(f" {tree:>9}" for tree in trees) + (f" {'ratio':>7}" if a.baseline else "")
+    print(f"{'case':<26}{head}")
+    for r in rows:
+        ratio = f" {r['this'] / r['baseline']:>7.3f}" if a.baseline else ""
+        print(f"{r['case']:<26}" + "".join(f" {r[tree]:>9.4f}" for tree in trees) + ratio)
+    if a.json:
+        print(json.dumps(rows))
+
+
+if __name__ == "__main__":
+    main()
