@@ -25,11 +25,11 @@ from pathlib import Path
 
 import fieldscope as fs
 from fieldscope import datasets
-from fieldscope.render import renderer
+from fieldscope.render import renderers
 
 ROOT = Path(__file__).resolve().parents[1]
 SESSION = ROOT / "examples" / "sessions" / "vis_male_bone_skin.json"
-#: The renderer's kernel factories the prologue serves, and the modules that define them.
+#: The kernel factories the prologue serves, and the integrator modules that define them.
 FACTORIES = {"grid_dvr_kernel": "grid_march", "scalar_kernel": "projection", "voronoi_kernel": "voronoi_march"}
 
 
@@ -41,7 +41,8 @@ def cases(size: int):
     step = float(ct.spacing[0]) / 5
     for interpolation in ("trilinear", "nearest"):
         for skip in (True, False):
-            render = fs.RenderSettings(width=size, height=size, step=step, skip_empty=skip, interpolation=interpolation)
+            march = {"name": "grid_march", "skip_empty": skip}
+            render = fs.RenderSettings(width=size, height=size, step=step, renderer=march, interpolation=interpolation)
             name = f"grid dvr {interpolation} {'+' if skip else '-'}ESS"
             yield name, fs.Scene(transfer=session.transfer, camera=cam, render=render), ct
     for mode in ("mip", "projection"):
@@ -69,10 +70,18 @@ def baseline_factories(src: Path) -> dict:
     return found
 
 
+def plugins() -> list:
+    """The renderer plugin modules that call the factories of :data:`FACTORIES`."""
+    modules = {sys.modules[r.prepare.__module__] for r in renderers.REGISTRY.values()}
+    return [m for m in modules if any(hasattr(m, name) for name in FACTORIES)]
+
+
 def frame_seconds(scene: fs.Scene, field, factories: dict) -> float:
     """CPU seconds of one untiled frame drawn with ``factories`` (after a launch that compiles)."""
-    for name, factory in factories.items():
-        setattr(renderer, name, factory)
+    for module in plugins():
+        for name, factory in factories.items():
+            if hasattr(module, name):
+                setattr(module, name, factory)
     return fs.render(scene, field=field, device="cpu", tiled=False).cpu_seconds
 
 
@@ -84,7 +93,8 @@ def main() -> None:
     ap.add_argument("--json", action="store_true", help="also print the rows as JSON")
     a = ap.parse_args()
 
-    trees = {"this": {name: getattr(renderer, name) for name in FACTORIES}}
+    folder = "fieldscope.render.integrators"
+    trees = {"this": {name: getattr(sys.modules[f"{folder}.{module}"], name) for name, module in FACTORIES.items()}}
     if a.baseline:
         trees = {"baseline": baseline_factories(a.baseline.resolve()), **trees}
     rows = []

@@ -34,9 +34,10 @@ def fields() -> dict:
     }
 
 
-def scene_of(mode: str, projection: str | None = None, **render) -> fs.Scene:
+def scene_of(mode: str, projection: str | None = None, renderer: str | dict | None = None, **render) -> fs.Scene:
     camera = fs.Camera(projection=projection, azimuth=25, elevation=15) if mode != "slice" else fs.Camera()
-    settings = dict(mode=mode, width=SIZE, height=SIZE, min_transmittance=0.0, resample_grid=16)
+    spec = {"name": "resampled", "grid": 16} if renderer == "resampled" else renderer
+    settings = dict(mode=mode, width=SIZE, height=SIZE, min_transmittance=0.0, renderer=spec)
     settings.update(render)
     return fs.Scene(camera=camera, render=fs.RenderSettings(**settings))
 
@@ -94,7 +95,8 @@ AXES = {"along": 2, "across": 0}  # the views look about −z: z-planes cut the 
 @pytest.mark.parametrize("skip_empty", [False, True])
 @pytest.mark.parametrize("interpolation", ["nearest", "trilinear"])
 def test_grid_dvr_boxes_composite_to_the_whole(fields, interpolation, skip_empty, projection, split):
-    scene = scene_of("dvr", projection, interpolation=interpolation, skip_empty=skip_empty)
+    march = {"name": "grid_march", "skip_empty": skip_empty}
+    scene = scene_of("dvr", projection, renderer=march, interpolation=interpolation)
     assert_split_composites(fields["grid"], scene, AXES[split])
 
 
