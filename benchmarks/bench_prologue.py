@@ -90,6 +90,7 @@ def main() -> None:
     ap.add_argument("--baseline", type=Path, help="src folder of the checkout to compare with")
     ap.add_argument("--size", type=int, default=256)
     ap.add_argument("--runs", type=int, default=7)
+    ap.add_argument("--cases", default="", help="only the cases whose name holds this text")
     ap.add_argument("--json", action="store_true", help="also print the rows as JSON")
     a = ap.parse_args()
 
@@ -99,6 +100,8 @@ def main() -> None:
         trees = {"baseline": baseline_factories(a.baseline.resolve()), **trees}
     rows = []
     for name, scene, field in cases(a.size):
+        if a.cases not in name:
+            continue
         for factories in trees.values():
             frame_seconds(scene, field, factories)  # compile, upload, warm the caches
         times = {tree: [] for tree in trees}

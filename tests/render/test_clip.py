@@ -42,16 +42,23 @@ def scene_of(mode: str, projection: str | None = None, renderer: str | dict | No
     return fs.Scene(camera=camera, render=fs.RenderSettings(**settings))
 
 
-def halves(field, axis: int) -> tuple[Clip, Clip, float]:
-    """Two boxes either side of the plane x[axis] = s, reaching far past the data on every other side (the
-    grid an SPH field is resampled to is larger than the particles' bounds), and s."""
+def slabs(field, axis: int, cuts: list[float]) -> list[Clip]:
+    """The boxes between consecutive planes x[axis] = cut, low to high, reaching far past the data on every
+    other side (the grid an SPH field is resampled to is larger than the particles' bounds)."""
     lo, hi = (np.asarray(b, dtype=np.float64) for b in field.bounds)
-    s = float(lo[axis] + SPLIT * (hi[axis] - lo[axis]))
     lo, hi = lo - 100.0 * (hi - lo), hi + 100.0 * (hi - lo)
-    low_hi, high_lo = hi.copy(), lo.copy()
-    low_hi[axis] = s
-    high_lo[axis] = s
-    return Clip(tuple(lo), tuple(low_hi)), Clip(tuple(high_lo), tuple(hi)), s
+    planes = [lo[axis], *cuts, hi[axis]]
+    boxes = []
+    for a, b in zip(planes[:-1], planes[1:], strict=True):
+        box_lo, box_hi = lo.copy(), hi.copy()
+        box_lo[axis], box_hi[axis] = a, b
+        boxes.append(Clip(tuple(box_lo), tuple(box_hi)))
+    return boxes
+
+
+def split_at(field, axis: int, fraction: float = SPLIT) -> float:
+    lo, hi = field.bounds
+    return float(lo[axis] + fraction * (hi[axis] - lo[axis]))
 
 
 def composite(mode: str, front: np.ndarray, back: np.ndarray) -> np.ndarray:
@@ -65,26 +72,29 @@ def composite(mode: str, front: np.ndarray, back: np.ndarray) -> np.ndarray:
     return np.where(np.isfinite(front), front, back)  # slice: drawn in one box only
 
 
-def assert_split_composites(field, scene: fs.Scene, axis: int, **options) -> None:
-    """Render the whole and its two halves across x[axis] = s; their composite equals the whole."""
+def assert_split_composites(field, scene: fs.Scene, axis: int, cuts: list[float] | None = None, **options):
+    """Render the whole and the boxes between the planes x[axis] = cut (default: one plane, at ``SPLIT``);
+    their composite, front to back, equals the whole."""
+    cuts = cuts or [split_at(field, axis)]
     whole = fs.render(scene, field=field, device="cpu", **options)
-    low, high, s = halves(field, axis)
-    a = fs.render(scene, field=field, device="cpu", clip=low, **options).raw
-    b = fs.render(scene, field=field, device="cpu", clip=high, **options).raw
+    parts = [fs.render(scene, field=field, device="cpu", clip=box, **options).raw for box in slabs(field, axis, cuts)]
     camera = whole.scene.camera
     eye, _, _, forward = camera.frame()
-    high_first = forward[axis] < 0 if camera.projection == "ortho" else eye[axis] > s
-    front, back = (b, a) if high_first else (a, b)
+    # The eye is outside the data: the boxes on its side come first (orthographic: against the view).
+    high_first = forward[axis] < 0 if camera.projection == "ortho" else eye[axis] > cuts[-1]
     mode = scene.render.mode
+    got = None
+    for part in parts[::-1] if high_first else parts:
+        got = part if got is None else composite(mode, got, part)
     image = whole.raw
     scale = float(np.nanmax(np.abs(image)))
     assert scale > 0
-    got = composite(mode, front, back)
     np.testing.assert_array_equal(np.isnan(got), np.isnan(image))
     np.testing.assert_allclose(np.nan_to_num(got) / scale, np.nan_to_num(image) / scale, rtol=0, atol=TOLERANCE)
-    # Both boxes draw something of the data, or the test would prove nothing (a slice plane lies in one).
-    drawn = [bool(np.abs(np.nan_to_num(part)).max() > 1e-3 * scale) for part in (a, b)]
-    assert drawn.count(True) == (1 if mode == "slice" and axis == "xyz".index(scene.render.slice_axis) else 2)
+    # Both halves draw something of the data, or the test would prove nothing (a slice plane lies in one).
+    if len(parts) == 2:
+        drawn = [bool(np.abs(np.nan_to_num(part)).max() > 1e-3 * scale) for part in parts]
+        assert drawn.count(True) == (1 if mode == "slice" and axis == "xyz".index(scene.render.slice_axis) else 2)
 
 
 AXES = {"along": 2, "across": 0}  # the views look about −z: z-planes cut the rays, x-planes run beside them
@@ -105,6 +115,29 @@ def test_jittered_grid_dvr_boxes_composite_to_the_whole(fields, split):
     """A progressive frame jitters its rays and steps per (pixel, frame): every box draws the same streams.
     (One frame: the average of several frames' composites is not the composite of their averages.)"""
     assert_split_composites(fields["grid"], scene_of("dvr", "perspective"), AXES[split], first_frame=3)
+
+
+@pytest.mark.parametrize(
+    "kind, renderer, mode, interpolation",
+    [
+        ("grid", "grid_march", "dvr", "nearest"),
+        ("grid", "grid_march", "dvr", "trilinear"),
+        ("smooth", None, "projection", "trilinear"),
+        ("smooth", None, "mip", "trilinear"),
+        ("voronoi", "voronoi-linear", "dvr", "trilinear"),
+        ("voronoi", "voronoi-walk", "dvr", "trilinear"),
+    ],
+)
+def test_a_slab_thinner_than_a_step_composites(fields, kind, renderer, mode, interpolation):
+    """Four boxes along the view, one 0.3 steps deep: its ta and tb cut one segment, the same one its
+    neighbours cut; and one holding the last 0.2 steps of the rays that leave through z = lo, which cuts their
+    last, shortened segment."""
+    field = fields[kind]
+    scene = scene_of(mode, renderer=renderer, interpolation=interpolation)
+    step = fs.render(scene, field=field, device="cpu").scene.render.step
+    middle = split_at(field, AXES["along"])
+    cuts = [float(field.bounds[0][AXES["along"]]) + 0.2 * step, middle, middle + 0.3 * step]
+    assert_split_composites(field, scene, AXES["along"], cuts)
 
 
 @pytest.mark.parametrize("split", AXES)
@@ -177,7 +210,7 @@ def test_the_data_bounds_as_lattice_box_are_the_default(fields, kind, mode):
     renderer = "voronoi-nearest" if kind == "voronoi" else None
     scene = scene_of(mode, renderer=renderer)
     lo, hi = (tuple(float(x) for x in b) for b in field.bounds)
-    low, _, _ = halves(field, AXES["along"])
+    low = slabs(field, AXES["along"], [split_at(field, AXES["along"])])[0]
     lattice = Clip(low.lo, low.hi, lattice_lo=lo, lattice_hi=hi)
     np.testing.assert_array_equal(
         fs.render(scene, field=field, device="cpu", clip=lattice).raw,

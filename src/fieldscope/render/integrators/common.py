@@ -150,7 +150,7 @@ class Ray:
 
     Segment k of the lattice is [t0 + k·dt, min(t0 + (k+1)·dt, t1)]; its sample sits at t0 + (k + js)·dt, the
     last, shortened one's at t1 − (1 − js)·seg. Segments ``first`` ≤ k < ``end`` meet the rendered range
-    [ta, tb] and are drawn; those from ``special`` on, and ``head``, need :func:`segment`'s slow path.
+    [ta, tb] and are drawn; those outside [``regular``, ``special``) are shortened or cut by the range.
     """
 
     o: wp.vec3
@@ -167,6 +167,7 @@ class Ray:
     head: int  # the first drawn segment when ta cuts it, else −1
     tail: int  # the last drawn segment when tb cuts it, else past every segment
     special: int  # min(nfull, tail): from here on a segment is shortened or cut
+    regular: int  # the first segment neither shortened nor cut: first, or first + 1 where ta cuts first
 
 
 @wp.func
@@ -208,25 +209,28 @@ def ray_prologue(cam: CameraParams, mp: MarchParams, pid: int, lo: wp.vec3, hi: 
             if r.tb < r.t1:
                 r.tail = r.end - 1
     r.special = wp.min(r.nfull, r.tail)
+    r.regular = r.first
+    if r.head >= 0:
+        r.regular = wp.min(r.first + 1, r.special)  # ≤ special, so that special − regular ≥ 0
     return r
 
 
 @wp.func
-def segment(r: Ray, k: int) -> wp.vec3:
+def segment(r: Ray, k: int):
     """Lattice segment ``k`` of ray ``r``: ``(t, length, exact)``, its sample's ray parameter, the length
-    drawn, and 1 where that length is not the full step (α then needs the exact exp, not the step LUT).
+    drawn, and whether that length is not the full step (α then needs the exact exp, not the step LUT).
 
     The last segment ends at T1, shortened; a segment the clip range cuts keeps its own sample and is
     shortened to its overlap with [ta, tb], so the two boxes' α = 1 − e^{−σa} and 1 − e^{−σ(dt−a)} composite
-    to the whole segment's. A full segment inside the range costs two integer compares. The compiler inlines
-    this function (and :func:`ray_prologue`) into each kernel: benchmarks/bench_prologue.py measures the
-    kernels at the cost of the inline lines they replaced. A vector, not a tuple: returned as a tuple, the
-    compiler contracted the Voronoi march's arithmetic differently and moved some of its images by an ulp.
+    to the whole segment's. The compiler inlines this function (and :func:`ray_prologue`) into each kernel.
+    A full segment inside the range costs one unsigned compare, k − regular < special − regular, as the
+    inline ``k < nfull`` it replaced did: two signed compares (``k < special and k != head``) made the
+    nearest-neighbour DVR kernel 2–4 % slower (benchmarks/bench_prologue.py).
     """
     t = r.t0 + (float(k) + r.js) * r.dt
     seg = r.dt
-    exact = float(0.0)
-    if k >= r.special or k == r.head:
+    exact = False
+    if wp.uint32(k - r.regular) >= wp.uint32(r.special - r.regular):
         s = r.t0 + float(k) * r.dt
         e = r.t0 + float(k + 1) * r.dt
         if k >= r.nfull:  # the last segment ends at the exit, shortened
@@ -235,5 +239,5 @@ def segment(r: Ray, k: int) -> wp.vec3:
             e = r.t1
         if k == r.head or k == r.tail:  # cut by the clip range
             seg = wp.max(wp.min(e, r.tb) - wp.max(s, r.ta), 0.0)
-        exact = 1.0
-    return wp.vec3(t, seg, exact)
+        exact = True
+    return t, seg, exact

@@ -89,8 +89,7 @@ def grid_dvr_kernel(interpolation: str, skip_empty: bool) -> wp.Kernel:
                     else:
                         k_end = wp.clamp(past, k + 1, r.end)
                 while k < k_end:
-                    sg = segment(r, k)
-                    t = sg[0]
+                    t, seg, exact = segment(r, k)
                     v = float(0.0)
                     if wp.static(trilinear):
                         # Inside a cell the interpolant along the ray is a cubic in t (ray_cubic):
@@ -106,7 +105,7 @@ def grid_dvr_kernel(interpolation: str, skip_empty: bool) -> wp.Kernel:
                         v = ((cubic[3] * tau + cubic[2]) * tau + cubic[1]) * tau + cubic[0]
                     else:
                         v = nearest_voxel(g, ov + dv * t)
-                    e = segment_emission(tf, v, sg[1], sg[2] != 0.0)
+                    e = segment_emission(tf, v, seg, exact)
                     colour = colour + wp.vec3(e[0], e[1], e[2]) * trans
                     trans = trans * (1.0 - e[3])
                     if trans < mp.min_transmittance:

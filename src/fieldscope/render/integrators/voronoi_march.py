@@ -105,10 +105,8 @@ def voronoi_kernel(method: str, mode: str) -> wp.Kernel:
                 else:
                     if k >= r.end:
                         break
-                    sg = segment(r, k)
-                    seg = sg[1]
-                    shortened = sg[2] != 0.0
-                    p = o + d * sg[0]
+                    ts, seg, shortened = segment(r, k)
+                    p = o + d * ts
                     c = voronoi_locate(v, p, c)  # from the previous sample's cell: a step or two
                     val = voronoi_value(v, c, p)
                 if wp.static(m == 0):
