@@ -6,7 +6,8 @@ baseline's integrator modules are loaded beside this tree's and the renderer dra
 kernels in turn, frame by frame, in one process: both see the same load from whatever else shares the
 cores, which a comparison of two separate runs on a busy machine does not.
 
-    PYTHONPATH=src python benchmarks/bench_prologue.py [--baseline OLD/src] [--size 256] [--runs 7] [--json]
+    PYTHONPATH=src python benchmarks/bench_prologue.py [--baseline OLD/src] [--size 256] [--runs 7]
+        [--cases TEXT] [--json]
 
 Cases: grid DVR of the Visible Male CT head (../shared/data/grid, bench_grid's view and translucent TF,
 x voxel / 5 steps) with and without empty-space skipping, trilinear and nearest; grid MIP and line integral;

@@ -1,12 +1,13 @@
-"""The clip range: two adjacent boxes, rendered apart and composited, give the image of the whole.
+"""The clip range: adjacent boxes, rendered apart and composited, give the image of the whole.
 
 For every renderer and mode of the shared ray prologue (grid DVR, the scalar kernels on grids, SPH and
-Voronoi fields, the Voronoi walk and marches) the data is split by one plane into two boxes, each box is
-rendered with ``render(clip=Clip(box))`` on the whole's lattice, and the two images are composited: DVR
-premultiplied *over*, the box on the camera's side in front; projections summed; MIP the NaN-aware maximum;
-slices the one drawn (finite). The composite must equal the whole image to 1e-5, absolute, on values
-divided by the whole image's largest magnitude. Early ray termination is off (``min_transmittance=0``):
-a box cannot know that the boxes in front of it made the ray opaque.
+Voronoi fields, the Voronoi walk and marches) the data is split by a plane into two boxes (by three planes
+into four, one thinner than a step, for some), each box is rendered with ``render(clip=Clip(box))`` on the
+whole's lattice, and the images are composited: DVR premultiplied *over*, front to back (the box on the
+camera's side first); projections summed; MIP the NaN-aware maximum; slices the one drawn (finite). The
+composite must equal the whole image to 1e-5, absolute, on values divided by the whole image's largest
+magnitude. Early ray termination is off (``min_transmittance=0``): a box cannot know that the boxes in front
+of it made the ray opaque.
 """
 
 from __future__ import annotations
@@ -151,6 +152,7 @@ def test_grid_scalar_boxes_composite_to_the_whole(fields, mode, split):
     "renderer, mode",
     [
         ("projection", "mip"),
+        ("projection", "projection"),
         ("projection", "slice"),
         ("resampled", "dvr"),
         ("resampled", "mip"),
