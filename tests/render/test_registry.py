@@ -130,3 +130,18 @@ def _against_the_sheet_reference(result, sheet, name, mode, device, tolerance):
         return
     exact = fs.render(scene_for("psea-exact", mode), field=sheet, device=device)
     assert relative_l1(result.raw, exact.raw) < tolerance
+
+
+@pytest.mark.parametrize(("name", "kind", "mode"), cases())
+def test_the_same_seed_draws_the_same_image_on_the_cpu_and_on_cuda(name, kind, mode):
+    """Counter-based random streams and one kernel source: jittered frames of every renderer agree across
+    devices (to float32 rounding: the devices may contract and order float operations differently)."""
+    from fieldscope import device as devices
+
+    if not devices.cuda_available():
+        pytest.skip("no CUDA device")
+    scene = scene_for(name, mode)
+    scene = fs.Scene.checked({**scene.model_dump(), "render": {**scene.render.model_dump(), "frames": 2, "seed": 7}})
+    cpu = fs.render(scene, field=tiny(kind), device="cpu")
+    cuda = fs.render(scene, field=tiny(kind), device="cuda:0")
+    assert relative_l1(cuda.raw, cpu.raw) < max(DEFAULT_TOLERANCE, 1e-4 if name == "stochastic" else 0.0)
