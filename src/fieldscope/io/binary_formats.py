@@ -182,13 +182,7 @@ def read_gadget_binary(
     data, recs = _records(path)
     head, blocks = _gadget_blocks(path, fmt, data, recs)
     order = list(blocks)
-    o, _ = head
-    npart = np.array(struct.unpack("<6i", data[o : o + 24]), dtype=np.int64)
-    massarr = np.array(struct.unpack("<6d", data[o + 24 : o + 72]))
-    redshift = struct.unpack("<d", data[o + 80 : o + 88])[0]
-    box = struct.unpack("<d", data[o + 128 : o + 136])[0]
-    if np.any(npart < 0) or not np.all(np.isfinite(massarr)) or np.any(massarr < 0):
-        raise DataError(f"{path}: corrupt Gadget-2 header (counts {npart.tolist()}, masses {massarr.tolist()})")
+    npart, massarr, redshift, box = _gadget_header(path, data, head[0])
     counts = {k: int(npart[i]) for k, i in PART_TYPES.items()}
     part, index = part_index(_default_part(part, counts))
     n = int(npart[index])
@@ -237,16 +231,7 @@ def read_gadget_binary(
             datasets=datasets,
             **common,
         )
-    extra = {}
-    for name in order:
-        if name in ("POS", "VEL", "ID", "MASS"):
-            continue
-        off, size = blocks[name]
-        if size in (4 * n, 8 * n):
-            extra[name] = np.frombuffer(data, dtype="<f4" if size == 4 * n else "<f8", count=n, offset=off)
-    for required in ("RHO", "HSML"):
-        if required not in extra:
-            raise FieldNotFoundError(f"{path}: gas has no {required} block (blocks: {', '.join(order)})")
+    extra = _gas_blocks(path, data, blocks, n)
     if "U" in extra:
         attributes["internal_energy"] = extra.pop("U")
         attributes["temperature"] = temperature(attributes["internal_energy"])
@@ -264,3 +249,26 @@ def read_gadget_binary(
         datasets={**datasets, "support": "block HSML", "densities": "block RHO"},
         **common,
     )
+
+
+def _gadget_header(path: Path, data, o: int):
+    """Particle counts and mass table per type, redshift and box size from the header block at ``o``."""
+    npart = np.array(struct.unpack("<6i", data[o : o + 24]), dtype=np.int64)
+    massarr = np.array(struct.unpack("<6d", data[o + 24 : o + 72]))
+    redshift = struct.unpack("<d", data[o + 80 : o + 88])[0]
+    box = struct.unpack("<d", data[o + 128 : o + 136])[0]
+    if np.any(npart < 0) or not np.all(np.isfinite(massarr)) or np.any(massarr < 0):
+        raise DataError(f"{path}: corrupt Gadget-2 header (counts {npart.tolist()}, masses {massarr.tolist()})")
+    return npart, massarr, redshift, box
+
+
+def _gas_blocks(path: Path, data, blocks: dict, n: int) -> dict:
+    """The gas's scalar blocks (one value per gas particle) by name; RHO and HSML must be among them."""
+    extra = {}
+    for name, (off, size) in blocks.items():
+        if name not in ("POS", "VEL", "ID", "MASS") and size in (4 * n, 8 * n):
+            extra[name] = np.frombuffer(data, dtype="<f4" if size == 4 * n else "<f8", count=n, offset=off)
+    for required in ("RHO", "HSML"):
+        if required not in extra:
+            raise FieldNotFoundError(f"{path}: gas has no {required} block (blocks: {', '.join(blocks)})")
+    return extra

@@ -268,26 +268,12 @@ def read_gadget_hdf5(
     except OSError as e:
         raise DataError(f"{path}: cannot open HDF5 file ({reason(e)})") from None
     with h5:
-        if asked is None and "PartType0" not in h5:
-            # No gas (a dark-matter-only run): the first particle type the file has.
-            part, index = next(((n, i) for n, i in PART_TYPES.items() if f"PartType{i}" in h5), (part, index))
-        group = f"PartType{index}"
+        part, index, group = _particle_group(path, h5, asked, part, index)
         present = [k for k in h5 if k.startswith("PartType")]
-        if group not in h5:
-            have = ", ".join(n for n, i in PART_TYPES.items() if f"PartType{i}" in h5) or "none"
-            raise DataError(f"{path}: no {part} particles ({group}); particle types present: {have}")
         swift = "Units" in h5
         header = h5["Header"].attrs
         units, a, h_param, comoving = (_cgs_units(path, h5), 1.0, 1.0, False) if swift else _header_units(path, header)
-        pieces = _snapshot_pieces(path, header)
-        if pieces:  # a multi-file snapshot: every piece's particles, in the snapshot's order
-            data, names = {}, {}
-            for piece in pieces:
-                _append_piece(data, names, piece, group)
-        else:
-            data, names = _read_group(path, h5, group)
-        if "coordinates" not in data:
-            raise DataError(f"{path}: {group} has no Coordinates")
+        data, names = _group_columns(path, h5, header, group)
         n = _checked_columns(path, group, data, names)
         box = _box_size(path, header)
         if centre is not None:
@@ -302,29 +288,14 @@ def read_gadget_hdf5(
         datasets = {"positions": f"{group}/{names['coordinates']}"}
         if "particleids" in names:
             datasets["ids"] = f"{group}/{names['particleids']}"
-        if "masses" in data:
-            masses = data["masses"]
-            datasets["masses"] = f"{group}/{names['masses']}"
-        else:
-            table = _numbers(path, header["MassTable"], "Header/MassTable") if "MassTable" in header else np.zeros(6)
-            if index >= len(table) or table[index] == 0:
-                raise DataError(f"{path}: {group} has no Masses and MassTable gives none")
-            masses = np.full(n, float(table[index]))
-            datasets["masses"] = f"Header/MassTable[{index}]"
+        masses = _masses(path, header, data, names, group, index, n, datasets)
         density_key = next((k for k in ("densities", "density") if k in data), None)
         densities = None if density_key is None else data[density_key]
         if density_key is not None:
             datasets["densities"] = f"{group}/{names[density_key]}"
         h_key = next((k for k in ("smoothinglength", "smoothinglengths") if k in data), None)
         meta = {"format": "swift" if swift else "gadget-hdf5", "parts_in_file": present}
-        if swift:
-            kernel = check_kernel(kernel or _swift_kernel(h5))
-            factor = swift_support(kernel)
-            convention = f"SWIFT: H = {factor} h ({kernel})"
-        else:
-            kernel = check_kernel(kernel or "cubic")
-            factor = SUPPORT["gadget"]
-            convention = "Gadget/Arepo: H = h"
+        kernel, factor, convention = _kernel_convention(h5, kernel, swift)
         cells = h_key is None and densities is not None  # moving-mesh cells (Arepo): generators, m and ρ
         if h_key is not None:
             support = factor * np.asarray(data[h_key], dtype=np.float64)
@@ -334,12 +305,7 @@ def read_gadget_hdf5(
         else:
             support, convention = None, "from the nearest neighbours"
         attributes = {k: v for k, v in data.items() if k not in _SKIP and _per_particle(v, n)}
-        u = attributes.get("internalenergy", attributes.get("internalenergies"))
-        if u is not None and units["internal_energy"] == "(km/s)^2" and "temperature" not in attributes:
-            x_e = attributes.get("electronabundance")
-            attributes["temperature"] = temperature(u, x_e if x_e is not None and x_e.ndim == 1 else None)
-            units["temperature"] = "K"
-            meta["derived"] = ["temperature"]
+        _derive_temperature(attributes, units, meta)
         redshift = _number(path, header, "Redshift", default=0.0)
         if cells:  # how the run bounded its mesh: walls, or the box (periodic) or the cells' own extent
             config = h5["Config"].attrs if "Config" in h5 else {}
@@ -367,6 +333,64 @@ def read_gadget_hdf5(
         ids=data.get("particleids"),
         datasets=datasets,
     )
+
+
+def _group_columns(path: Path, h5, header, group: str) -> tuple[dict, dict]:
+    """The group's datasets (``data`` and their names in the file, by lower-case key), gathered from every
+    piece of a multi-file snapshot in the snapshot's order."""
+    pieces = _snapshot_pieces(path, header)
+    if pieces:
+        data, names = {}, {}
+        for piece in pieces:
+            _append_piece(data, names, piece, group)
+    else:
+        data, names = _read_group(path, h5, group)
+    if "coordinates" not in data:
+        raise DataError(f"{path}: {group} has no Coordinates")
+    return data, names
+
+
+def _particle_group(path: Path, h5, asked: str | None, part: str, index: int) -> tuple[str, int, str]:
+    """``(part, index, group)`` of the particles to read: the one asked for, or in a file without gas (a
+    dark-matter-only run) the first particle type it has; a one-line error listing those present."""
+    if asked is None and "PartType0" not in h5:
+        part, index = next(((n, i) for n, i in PART_TYPES.items() if f"PartType{i}" in h5), (part, index))
+    group = f"PartType{index}"
+    if group not in h5:
+        have = ", ".join(n for n, i in PART_TYPES.items() if f"PartType{i}" in h5) or "none"
+        raise DataError(f"{path}: no {part} particles ({group}); particle types present: {have}")
+    return part, index, group
+
+
+def _masses(path: Path, header, data: dict, names: dict, group: str, index: int, n: int, datasets: dict):
+    """Per-particle masses: the group's Masses, or the header's MassTable entry for the type."""
+    if "masses" in data:
+        datasets["masses"] = f"{group}/{names['masses']}"
+        return data["masses"]
+    table = _numbers(path, header["MassTable"], "Header/MassTable") if "MassTable" in header else np.zeros(6)
+    if index >= len(table) or table[index] == 0:
+        raise DataError(f"{path}: {group} has no Masses and MassTable gives none")
+    datasets["masses"] = f"Header/MassTable[{index}]"
+    return np.full(n, float(table[index]))
+
+
+def _kernel_convention(h5, kernel: str | None, swift: bool) -> tuple[str, float, str]:
+    """The kernel, the factor from the file's smoothing length h to the support H, and its description."""
+    if swift:
+        kernel = check_kernel(kernel or _swift_kernel(h5))
+        factor = swift_support(kernel)
+        return kernel, factor, f"SWIFT: H = {factor} h ({kernel})"
+    return check_kernel(kernel or "cubic"), SUPPORT["gadget"], "Gadget/Arepo: H = h"
+
+
+def _derive_temperature(attributes: dict, units: dict, meta: dict) -> None:
+    """Temperature from a Gadget-unit internal energy (and electron abundance), when the file has none."""
+    u = attributes.get("internalenergy", attributes.get("internalenergies"))
+    if u is not None and units["internal_energy"] == "(km/s)^2" and "temperature" not in attributes:
+        x_e = attributes.get("electronabundance")
+        attributes["temperature"] = temperature(u, x_e if x_e is not None and x_e.ndim == 1 else None)
+        units["temperature"] = "K"
+        meta["derived"] = ["temperature"]
 
 
 def _per_particle(values: np.ndarray, n: int) -> bool:
