@@ -241,3 +241,19 @@ def segment(r: Ray, k: int):
             seg = wp.max(wp.min(e, r.tb) - wp.max(s, r.ta), 0.0)
         exact = True
     return t, seg, exact
+
+
+@wp.func
+def segment_t(r: Ray, k: int) -> float:
+    """The ray parameter of segment ``k``'s sample alone: :func:`segment`'s ``t``, to the bit (the same
+    float expressions), for walks that place samples apart from drawing them.
+
+    The clip range only shortens segments, never moves their samples, so this needs no clip test: the SPH
+    particle walk (:mod:`.sph_stochastic`) finds the samples inside each particle's chord with it, in its
+    innermost loop, where the length :func:`segment` also works out would be wasted.
+    """
+    t = r.t0 + (float(k) + r.js) * r.dt
+    if k >= r.nfull:  # the last segment ends at the exit, shortened; its sample sits in its own length
+        s = r.t0 + float(k) * r.dt
+        t = r.t1 - (1.0 - r.js) * (r.t1 - s)
+    return t

@@ -71,7 +71,7 @@ from ...sph.importance import MAX_PHASES
 from ...sph.kernels import DEVICE_KERNELS
 from ..camera import CameraParams
 from ..transfer import PhaseTransfers, phase_emission
-from .common import MarchParams, block_pixel, ceil_int, floor_int, pixel_ray, ray_span
+from .common import MarchParams, Ray, block_pixel, ray_prologue, segment, segment_t
 
 #: Samples accumulated per chunk of a ray (p_t is refreshed once per chunk).
 CHUNK = 16
@@ -94,16 +94,6 @@ class StochasticParams:
     p_max: float
     sampling: int  # SAMPLING
     rounding: int  # ROUNDING
-
-
-@wp.func
-def sample_t(t0: float, t1: float, dt: float, js: float, nfull: int, k: int) -> float:
-    """Ray parameter of sample k: segment midpoints (jittered), the last, shortened segment's in its own."""
-    t = t0 + (float(k) + js) * dt
-    if k >= nfull:
-        seg = t1 - (t0 + float(k) * dt)
-        t = t1 - (1.0 - js) * seg
-    return t
 
 
 @wp.func
@@ -209,35 +199,32 @@ def _draw_piece(name: str):
     def draw_piece(
         c: CellData,
         level: int,
-        o: wp.vec3,
-        d: wp.vec3,
+        r: Ray,
         u: float,
         p: float,
         rounding: int,
         piece: float,
         piece_end: float,
-        ta: float,
-        tb: float,
-        t0: float,
-        t1: float,
-        dt: float,
-        js: float,
-        nfull: int,
+        sa: float,
+        sb: float,
         k: int,
         kend: int,
         acc_in: PhaseChunk,
         norm_in: Chunk,
     ):
-        """Add the particles drawn from the rows within reach of the piece [piece, piece_end) (samples k..kend−1
-        of the chunk spanning ta..tb) into ``acc`` (per sample and phase) and ``norm``; ``u`` ∈ [0, 1) is
-        the piece's hashed start. Returns (acc, norm, kernel evaluations)."""
+        """Add the particles drawn from the rows within reach of the piece [piece, piece_end) of ray ``r``
+        (samples k..kend−1 of its lattice, the chunk whose samples span sa..sb) into ``acc`` (per sample and
+        phase) and ``norm``; ``u`` ∈ [0, 1) is the piece's hashed start. Returns (acc, norm, kernel
+        evaluations)."""
         acc = acc_in
         norm = norm_in
         count = int(0)
         multi = c.phases > 1
         reach = c.reach[level]
+        o = r.o
+        d = r.d
         pa = o + d * piece
-        pb = o + d * wp.min(piece_end, tb)
+        pb = o + d * wp.min(piece_end, sb)
         box = cell_box(c, level, wp.min(pa, pb) - wp.vec3(reach), wp.max(pa, pb) + wp.vec3(reach))
         i0 = int(box[0])
         i1 = int(box[3])
@@ -259,22 +246,23 @@ def _draw_piece(name: str):
                 while pos < float(total):
                     j = first + int(pos)
                     pos = pos + dr[1]
-                    r = c.p[j]
-                    rel = wp.vec3(r[0], r[1], r[2]) - o
+                    q = c.p[j]
+                    rel = wp.vec3(q[0], q[1], q[2]) - o
                     tc = wp.dot(rel, d)
-                    ih = r[3]
+                    ih = q[3]
                     b2 = (wp.dot(rel, rel) - tc * tc) * ih * ih
                     if b2 < 1.0:
                         chord = wp.sqrt(1.0 - b2) / ih
-                        first_t = wp.max(wp.max(piece, tc - chord), ta)
-                        kk = wp.max(int(wp.floor((first_t - t0) / dt - js)), k)
-                        aj = r[4] * weight
-                        wj = r[5] * weight
+                        first_t = wp.max(wp.max(piece, tc - chord), sa)
+                        # The first sample at or past first_t (at most one early: the loop skips it).
+                        kk = wp.max(int(wp.floor((first_t - r.t0) / r.dt - r.js)), k)
+                        aj = q[4] * weight
+                        wj = q[5] * weight
                         slot = int(0)
                         if multi:
-                            slot = int(r[6])
+                            slot = int(q[6])
                         while kk < kend:
-                            t = sample_t(t0, t1, dt, js, nfull, kk)
+                            t = segment_t(r, kk)
                             if t >= piece_end or t > tc + chord:
                                 kk = kend
                             else:
@@ -297,27 +285,6 @@ def _draw_piece(name: str):
 def piece_start(key: wp.uint32, draw: wp.uint32) -> float:
     """The hashed start u ∈ [0, 1) of the ``draw``-th piece of a ray's stream ``key``."""
     return uniform01(hash_mix(key, draw))
-
-
-@wp.func
-def clipped_segment(mp: MarchParams, span: wp.vec4, k: int, nfull: int) -> wp.vec2:
-    """(length, cut) of segment ``k`` of the lattice ``span`` = (T0, T1, ta, tb): [T0 + k·dt, T0 + (k+1)·dt],
-    the last one ending at T1, shortened to its part inside [ta, tb] (cut = 1: use the exact exp)."""
-    t0 = span[0]
-    seg = mp.step
-    cut = float(0.0)
-    if k >= nfull:
-        seg = span[1] - (t0 + float(k) * mp.step)
-        cut = 1.0
-    if mp.clip != 0:
-        s0 = t0 + float(k) * mp.step
-        s1 = s0 + seg
-        c0 = wp.max(s0, span[2])
-        c1 = wp.min(s1, span[3])
-        if c0 > s0 or c1 < s1:
-            seg = wp.max(c1 - c0, 0.0)
-            cut = 1.0
-    return wp.vec2(seg, cut)
 
 
 @kernel_factory(variants=_sph_keys)
@@ -344,11 +311,9 @@ def stochastic_dvr_kernel(key: tuple) -> wp.Kernel:
         pid = block_pixel(cam, wp.tid() + offset)
         if pid < 0:
             return
-        o, d, js = pixel_ray(cam, mp, pid)
-        # The lattice [t0, t1] and the part of it rendered, [span[2], span[3]] (the whole without a clip).
-        span = ray_span(o, d, c.lo, c.hi, mp)
-        t0 = span[0]
-        t1 = span[1]
+        # The ray, its lattice and the segments r.first ≤ k < r.end that meet the clip range (all of them
+        # without a clip; none where the ray misses the data).
+        r = ray_prologue(cam, mp, pid, c.lo, c.hi)
         colour = wp.vec3(0.0)
         trans = float(1.0)
         count = int(0)
@@ -357,34 +322,27 @@ def stochastic_dvr_kernel(key: tuple) -> wp.Kernel:
         multi = c.phases > 1
         last = wp.vec4(0.0)
         seen = bool(False)
-        if t1 > t0 and span[3] > span[2]:
-            dt = mp.step
-            nseg = int(wp.ceil((t1 - t0) / dt))
-            nfull = int((t1 - t0) / dt)
-            # Only the segments meeting the clip range (all of them without a clip).
-            k = int(0)
-            k_stop = nseg
-            if mp.clip != 0:
-                k = floor_int((span[2] - t0) / dt, 0, nseg)
-                k_stop = ceil_int((span[3] - t0) / dt, k, nseg)
-            while k < k_stop:
-                kend = wp.min(k + CHUNK, k_stop)
-                ta = sample_t(t0, t1, dt, js, nfull, k)
-                tb = sample_t(t0, t1, dt, js, nfull, kend - 1)
+        if r.end > r.first:
+            k = r.first
+            while k < r.end:
+                kend = wp.min(k + CHUNK, r.end)
+                # The chunk's pieces cover its samples, sa = the first's ray parameter to sb = the last's.
+                sa = segment_t(r, k)
+                sb = segment_t(r, kend - 1)
                 acc = PhaseChunk()
                 norm = Chunk()
                 subsampled = bool(False)  # whether a piece of this chunk drew a subset (holes are possible)
                 p_chunk = float(1.0)  # the lowest p of its pieces
                 for level in range(c.levels):
-                    piece = ta
-                    while piece <= tb:
+                    piece = sa
+                    while piece <= sb:
                         piece_end = piece + PIECE * c.cell[level]
                         # The piece's importance is the largest of the cells it crosses (one lookup per
                         # cell length), so a piece reaching an interface samples it fully.
                         imp = float(0.0)
                         if sp.sampling == 0:  # only importance sampling has (and reads) per-cell importance
-                            pa = o + d * piece
-                            pb = o + d * wp.min(piece_end, tb)
+                            pa = r.o + r.d * piece
+                            pb = r.o + r.d * wp.min(piece_end, sb)
                             for m in range(int(PIECE) + 1):
                                 ci = cell_index(c, level, wp.lerp(pa, pb, float(m) / PIECE))
                                 if ci >= 0:
@@ -396,8 +354,7 @@ def stochastic_dvr_kernel(key: tuple) -> wp.Kernel:
                         draw = draw + wp.uint32(1)
                         u = piece_start(key, draw)
                         acc, norm, n_eval = draw_piece(
-                            c, level, o, d, u, p, sp.rounding, piece, piece_end, ta, tb,
-                            t0, t1, dt, js, nfull, k, kend, acc, norm,
+                            c, level, r, u, p, sp.rounding, piece, piece_end, sa, sb, k, kend, acc, norm,
                         )  # fmt: skip
                         count += n_eval
                         piece = piece_end
@@ -423,9 +380,7 @@ def stochastic_dvr_kernel(key: tuple) -> wp.Kernel:
                 # Composite the chunk front to back.
                 kk = k
                 while kk < kend:
-                    sc = clipped_segment(mp, span, kk, nfull)
-                    seg = sc[0]
-                    cut = sc[1] != 0.0
+                    t, seg, exact = segment(r, kk)
                     nk = norm[kk - k]
                     vals = wp.vec4(
                         acc[(kk - k) * MAX_PHASES],
@@ -439,7 +394,7 @@ def stochastic_dvr_kernel(key: tuple) -> wp.Kernel:
                             last = vals
                         elif subsampled:
                             # No drawn particle reaches this sample (a hole).
-                            x = o + d * sample_t(t0, t1, dt, js, nfull, kk)
+                            x = r.o + r.d * t
                             if sp.sampling == 0 and c.levels == 1:
                                 # Importance sampling knows each cell's neighbourhood, which holds every
                                 # particle that could reach x when there is one level: where it holds one
@@ -463,7 +418,7 @@ def stochastic_dvr_kernel(key: tuple) -> wp.Kernel:
                                 vals = last
                     e = wp.vec4()
                     if not multi:
-                        e = phase_emission(pt, 0, vals[0], seg, cut)
+                        e = phase_emission(pt, 0, vals[0], seg, exact)
                     else:
                         # Phases mix only where more than one is present: elsewhere e is that phase's.
                         rgb = wp.vec3(0.0)
@@ -472,7 +427,7 @@ def stochastic_dvr_kernel(key: tuple) -> wp.Kernel:
                         for ph in range(MAX_PHASES):  # unrolled (a constant range)
                             ek = wp.vec4()
                             if ph < c.phases and (vals[ph] != 0.0 or pt.clear[ph] == 0):
-                                ek = phase_emission(pt, ph, vals[ph], seg, cut)
+                                ek = phase_emission(pt, ph, vals[ph], seg, exact)
                             if ek[3] > 0.0:
                                 if present == 0:
                                     e = ek
@@ -495,7 +450,7 @@ def stochastic_dvr_kernel(key: tuple) -> wp.Kernel:
                         kk = kend
                 k = kend
                 if trans < mp.min_transmittance:
-                    k = k_stop
+                    k = r.end
         accum[pid] = accum[pid] + wp.vec4(colour[0], colour[1], colour[2], 1.0 - trans)
         evals[pid] = evals[pid] + count
 
@@ -526,11 +481,18 @@ def estimate_kernel(key: tuple) -> wp.Kernel:
         key = stream_key(seed, item % seeds, item // seeds)
         d = wp.vec3(0.0)
         d[c.perm[0]] = 1.0
-        # A one-sample chunk: segment 0 of a ray from x − d/16, its midpoint at t = 1/16 exactly (dt = 2⁻¹⁰),
-        # on x (a short ray: the impact parameter b² = |r|² − t_c² cancels less).
-        dt = float(0.0009765625)
+        # A one-sample chunk: the one segment of a ray from x − d/16, its midpoint at t = 1/16 exactly
+        # (dt = 2⁻¹⁰), on x (a short ray: the impact parameter b² = |r|² − t_c² cancels less).
         ts = float(0.0625)
-        t0 = ts - 0.5 * dt
+        r = Ray()
+        r.d = d
+        r.o = x - d * ts
+        r.dt = float(0.0009765625)
+        r.js = 0.5
+        r.t0 = ts - 0.5 * r.dt
+        r.t1 = r.t0 + r.dt
+        r.nfull = 1
+        r.end = 1
         acc = PhaseChunk()
         norm = Chunk()
         draw = wp.uint32(0)
@@ -538,8 +500,7 @@ def estimate_kernel(key: tuple) -> wp.Kernel:
             draw = draw + wp.uint32(1)
             end = ts + PIECE * c.cell[level]
             acc, norm, n_eval = draw_piece(
-                c, level, x - d * ts, d, piece_start(key, draw), p, rounding, ts, end, ts, ts,
-                t0, t0 + dt, dt, 0.5, 1, 0, 1, acc, norm,
+                c, level, r, piece_start(key, draw), p, rounding, ts, end, ts, ts, 0, 1, acc, norm,
             )  # fmt: skip
         value = acc[0]
         if c.shepard != 0 and norm[0] > 0.0:
