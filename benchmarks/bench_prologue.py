@@ -7,17 +7,21 @@ kernels in turn, frame by frame, in one process: both see the same load from wha
 cores, which a comparison of two separate runs on a busy machine does not.
 
     PYTHONPATH=src python benchmarks/bench_prologue.py [--baseline OLD/src] [--size 256] [--runs 7]
-        [--cases TEXT] [--json]
+        [--cases TEXT] [--sph-n N] [--json]
 
 Cases: grid DVR of the Visible Male CT head (../shared/data/grid, bench_grid's view and translucent TF,
 x voxel / 5 steps) with and without empty-space skipping, trilinear and nearest; grid MIP and line integral;
-the Voronoi walk and the linear march (``voronoi_cloud`` demo, 20,000 cells) in DVR and projection. Prints
+the Voronoi walk and the linear march (``voronoi_cloud`` demo, 20,000 cells) in DVR and projection; the
+stochastic SPH walk on the two-phase ``bubble`` demo (``--sph-n`` particles) at each preset, ``exact`` being
+its p ≡ 1 walk (what the ``exact`` renderer draws), and the ``exact`` renderer on the one-phase ``sph_clumps``
+(30,000 particles, supports over two decades: several levels of cells) in an orthographic view. Prints
 the median over ``--runs`` of each case's CPU-seconds per frame and the ratio to the baseline.
 """
 
 from __future__ import annotations
 
 import argparse
+import functools
 import importlib.util
 import json
 import statistics
@@ -31,29 +35,53 @@ from fieldscope.render import renderers
 ROOT = Path(__file__).resolve().parents[1]
 SESSION = ROOT / "examples" / "sessions" / "vis_male_bone_skin.json"
 #: The kernel factories the prologue serves, and the integrator modules that define them.
-FACTORIES = {"grid_dvr_kernel": "grid_march", "scalar_kernel": "projection", "voronoi_kernel": "voronoi_march"}
+FACTORIES = {
+    "grid_dvr_kernel": "grid_march",
+    "scalar_kernel": "projection",
+    "voronoi_kernel": "voronoi_march",
+    "stochastic_dvr_kernel": "sph_stochastic",
+}
 
 
-def cases(size: int):
-    """(name, scene, field) of each measured render."""
+@functools.cache
+def head():
+    """The CT head session and its grid (loaded once, and only for the cases that draw it)."""
     session = fs.Scene.load(SESSION)
-    ct = fs.load(session.data.path)
+    return session, fs.load(session.data.path)
+
+
+def cases(size: int, sph_n: int):
+    """(name, build) of each measured render: ``build()`` gives its (scene, field), the data loaded once."""
     cam = fs.Camera(projection="ortho", up="-z", azimuth=90, elevation=0)
-    step = float(ct.spacing[0]) / 5
+
+    def grid(**render):
+        session, ct = head()
+        settings = fs.RenderSettings(width=size, height=size, step=float(ct.spacing[0]) / 5, **render)
+        tf = {"transfer": session.transfer} if settings.mode == "dvr" else {}
+        return fs.Scene(camera=cam, render=settings, **tf), ct
+
     for interpolation in ("trilinear", "nearest"):
         for skip in (True, False):
             march = {"name": "grid_march", "skip_empty": skip}
-            render = fs.RenderSettings(width=size, height=size, step=step, renderer=march, interpolation=interpolation)
             name = f"grid dvr {interpolation} {'+' if skip else '-'}ESS"
-            yield name, fs.Scene(transfer=session.transfer, camera=cam, render=render), ct
+            yield name, functools.partial(grid, renderer=march, interpolation=interpolation)
     for mode in ("mip", "projection"):
-        render = fs.RenderSettings(width=size, height=size, step=step, mode=mode)
-        yield f"grid {mode}", fs.Scene(camera=cam, render=render), ct
-    cloud = datasets.load_demo("voronoi_cloud", n=20_000)
+        yield f"grid {mode}", functools.partial(grid, mode=mode)
+    cloud = functools.cache(lambda: datasets.load_demo("voronoi_cloud", n=20_000))
+    view = fs.Camera(azimuth=30, elevation=20)
     for name in ("voronoi-walk", "voronoi-linear"):
         for mode in ("dvr", "projection"):
             render = fs.RenderSettings(width=size, height=size, mode=mode, renderer=name)
-            yield f"{name} {mode}", fs.Scene(camera=fs.Camera(azimuth=30, elevation=20), render=render), cloud
+            yield f"{name} {mode}", functools.partial(lambda r: (fs.Scene(camera=view, render=r), cloud()), render)
+    # The bubble's scene names its demo, so that its per-phase transfer functions apply (as in bench_stochastic).
+    bubble = functools.cache(lambda: datasets.load_demo("bubble", n=sph_n))
+    for preset in ("exact", "quality", "fast"):
+        render = fs.RenderSettings(width=size, height=size, renderer="stochastic", preset=preset)
+        scene = fs.Scene(data=fs.DataSource(demo="bubble"), render=render)
+        yield f"stochastic {preset}", functools.partial(lambda s: (s, bubble()), scene)
+    render = fs.RenderSettings(width=size, height=size, renderer="exact")
+    scene = fs.Scene(camera=fs.Camera(projection="ortho", azimuth=30, elevation=20), render=render)
+    yield "exact sph_clumps", lambda: (scene, datasets.load_demo("sph_clumps", n=30_000))
 
 
 def baseline_factories(src: Path) -> dict:
@@ -92,6 +120,7 @@ def main() -> None:
     ap.add_argument("--size", type=int, default=256)
     ap.add_argument("--runs", type=int, default=7)
     ap.add_argument("--cases", default="", help="only the cases whose name holds this text")
+    ap.add_argument("--sph-n", type=int, default=200_000, help="particles of the stochastic cases' bubble")
     ap.add_argument("--json", action="store_true", help="also print the rows as JSON")
     a = ap.parse_args()
 
@@ -100,9 +129,10 @@ def main() -> None:
     if a.baseline:
         trees = {"baseline": baseline_factories(a.baseline.resolve()), **trees}
     rows = []
-    for name, scene, field in cases(a.size):
+    for name, build in cases(a.size, a.sph_n):
         if a.cases not in name:
             continue
+        scene, field = build()
         for factories in trees.values():
             frame_seconds(scene, field, factories)  # compile, upload, warm the caches
         times = {tree: [] for tree in trees}

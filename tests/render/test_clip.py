@@ -14,10 +14,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import warp as wp
 
 import fieldscope as fs
 from fieldscope import datasets
+from fieldscope.render.camera import CameraParams
 from fieldscope.render.clip import Clip
+from fieldscope.render.integrators.common import MarchParams, ray_prologue, segment, segment_t
 
 SIZE = 32
 TOLERANCE = 1e-5
@@ -223,3 +226,45 @@ def test_the_data_bounds_as_lattice_box_are_the_default(fields, kind, mode):
         fs.render(scene, field=field, device="cpu", clip=everything).raw,
         fs.render(scene, field=field, device="cpu").raw,
     )
+
+
+@wp.kernel
+def _sample_places(
+    cam: CameraParams,
+    mp: MarchParams,
+    lo: wp.vec3,
+    hi: wp.vec3,
+    t_segment: wp.array2d(dtype=wp.float32),
+    t_alone: wp.array2d(dtype=wp.float32),
+    cut: wp.array(dtype=wp.int32),
+):
+    pid = wp.tid()
+    r = ray_prologue(cam, mp, pid, lo, hi)
+    for k in range(r.first, wp.min(r.end, r.first + t_segment.shape[1])):
+        t, seg, exact = segment(r, k)
+        t_segment[pid, k - r.first] = t
+        t_alone[pid, k - r.first] = segment_t(r, k)
+    if r.head >= 0 and r.tail < r.nfull:
+        cut[pid] = 1
+
+
+def test_segment_t_is_the_sample_that_segment_gives(device):
+    """:func:`segment_t` (the SPH walk's sample places) equals :func:`segment`'s t bit for bit on every
+    drawn segment: full ones, the last shortened one, and those a clip slab cuts at both ends."""
+    from fieldscope.render.renderers.base import march_params
+
+    scene = scene_of("dvr", step=0.07, frames=2)
+    mp = march_params(scene, frame=1, clip=Clip((0.31, -1.0, -1.0), (0.62, 2.0, 2.0), (0.0,) * 3, (1.0,) * 3))
+    cam = scene.camera.framed(np.array([[0.0] * 3, [1.0] * 3]), 1.0).params(SIZE, SIZE)
+    shape = (SIZE * SIZE, 32)  # every segment of the slab: its depth over the step is below 32 on any ray
+    t_segment = wp.full(shape, np.nan, dtype=wp.float32, device=device)
+    t_alone = wp.full(shape, np.nan, dtype=wp.float32, device=device)
+    cut = wp.zeros(SIZE * SIZE, dtype=wp.int32, device=device)
+    lo, hi = wp.vec3(0.0, 0.0, 0.0), wp.vec3(1.0, 1.0, 1.0)
+    wp.launch(_sample_places, SIZE * SIZE, [cam, mp, lo, hi, t_segment, t_alone, cut], device=device)
+    a, b = t_segment.numpy(), t_alone.numpy()
+    assert np.isfinite(a).sum() > SIZE * SIZE and cut.numpy().sum() > SIZE
+    np.testing.assert_array_equal(a, b)
+    mp.clip = 0  # whole rays: the last segment of each is the shortened one
+    wp.launch(_sample_places, SIZE * SIZE, [cam, mp, lo, hi, t_segment, t_alone, cut], device=device)
+    np.testing.assert_array_equal(t_segment.numpy(), t_alone.numpy())
