@@ -70,7 +70,8 @@ def main() -> None:
 
     exact_s, exact = timed(renderer="stochastic", preset="exact")  # no sampling: every particle, p = 1
     reference = exact.rgb8()
-    table_s, importance_s = exact.extra["cell_table_seconds"], None
+    # The exact frame draws with importance sampling at p = 1: the importance is computed there, first.
+    table_s, importance_s = exact.extra["cell_table_seconds"], timed.importance
     rows = {}
     for preset in ("fast", "quality"):
         seconds, res = timed(renderer="stochastic", preset=preset)
