@@ -2,7 +2,9 @@
 
 The modules of this package are found by walking it, so a new renderer is one new module (and its tests):
 it appears in ``--renderer``, its options become command-line flags and explorer controls, and sessions
-store them as ``render.renderer = {"name": ..., ...}``.
+store them as ``render.renderer = {"name": ..., ...}``. A plugin imports its integrator only when it prepares
+a render: every command imports the session schema, which needs no more than the options models (the
+integrators' kernel modules cost 0.1 s of start-up).
 """
 
 from __future__ import annotations

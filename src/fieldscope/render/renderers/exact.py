@@ -9,7 +9,6 @@ from typing import Literal
 import numpy as np
 import warp as wp
 
-from ..integrators.sph_projection import project
 from .base import Plan, Renderer, RendererOptions, Target, register
 from .stochastic import stochastic_plan
 
@@ -31,6 +30,8 @@ def prepare(scene, field, options, target: Target) -> Plan:
 
 def _project(scene, field, target: Target, film) -> None:
     """Exact pixel-averaged SPH projection: column density, or the mass-weighted mean of an attribute."""
+    from ..integrators.sph_projection import project
+
     r = scene.render
     dev, cam = target.device, scene.camera
     common = dict(preset=r.preset, cancel=target.cancel, clip=target.clip)

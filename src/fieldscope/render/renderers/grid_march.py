@@ -7,7 +7,6 @@ from typing import Literal
 from pydantic import Field
 
 from ...fields.base import DeviceRequest
-from ..integrators.grid_march import grid_dvr_kernel
 from .base import Plan, Renderer, RendererOptions, Target, register
 
 
@@ -22,6 +21,8 @@ class GridMarchOptions(RendererOptions):
 
 
 def prepare(scene, field, options, target: Target) -> Plan:
+    from ..integrators.grid_march import grid_dvr_kernel
+
     r = scene.render
     skip = options.skip_empty
     data = field.device_arg(target.device, DeviceRequest(transfer=scene.transfer if skip else None))

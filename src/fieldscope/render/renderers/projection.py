@@ -6,7 +6,6 @@ from __future__ import annotations
 from typing import Literal
 
 from ...fields import SAMPLERS, DeviceRequest
-from ..integrators.projection import scalar_kernel
 from .base import Plan, Renderer, RendererOptions, Target, register
 
 
@@ -15,6 +14,8 @@ class ProjectionOptions(RendererOptions):
 
 
 def prepare(scene, field, options, target: Target) -> Plan:
+    from ..integrators.projection import scalar_kernel
+
     r = scene.render
     cam = scene.camera.params(r.width, r.height)
     request = DeviceRequest(interpolation=r.interpolation)

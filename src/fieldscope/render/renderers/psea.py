@@ -9,7 +9,6 @@ from typing import Literal
 
 from pydantic import Field
 
-from ..integrators import psea_plan
 from .base import Plan, Renderer, RendererOptions, Target, march_params, register
 
 #: The cull option every sheet renderer has.
@@ -36,6 +35,8 @@ class PseaOptions(RendererOptions):
 
 def sheet_plan(scene, field, target: Target, cull: bool, lod: bool):
     """The view's work list (block pairs per tile) and the facts the result reports about it."""
+    from ..integrators import psea_plan
+
     r = scene.render
     cam = scene.camera.params(r.width, r.height)
     p = psea_plan.plan(field, cam, r.width, r.height, target.device, cull=cull, lod=lod, clip=target.clip)
@@ -44,6 +45,8 @@ def sheet_plan(scene, field, target: Target, cull: bool, lod: bool):
 
 def column(scene, field, target: Target, film, cull: bool, lod: bool, extra: dict) -> None:
     """The exact column density (or the stream count's Σ chord) into ``film``."""
+    from ..integrators import psea_plan
+
     cam, p, facts = sheet_plan(scene, field, target, cull, lod)
     extra.update(facts)
     film.accum = psea_plan.column(field, cam, p, target.device, field.name == "streams", target.cancel)
@@ -59,6 +62,8 @@ def prepare(scene, field, options: PseaOptions, target: Target) -> Plan:
         )
 
     def draw(film) -> None:
+        from ..integrators import psea_plan
+
         cam, p, facts = sheet_plan(scene, field, target, options.cull, options.lod)
         extra.update(facts, k=options.k, voxel_slices=options.voxel_slices)
         tf = scene.transfer.params(target.device, step=r.step)

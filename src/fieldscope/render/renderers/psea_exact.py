@@ -7,7 +7,6 @@ from typing import Literal
 
 from tqdm import tqdm
 
-from ..integrators import psea_plan
 from .base import Plan, Renderer, RendererOptions, Target, march_params, register
 from .psea import CULL, column, sheet_plan
 
@@ -26,6 +25,8 @@ def prepare(scene, field, options: PseaExactOptions, target: Target) -> Plan:
         )
 
     def draw(film) -> None:
+        from ..integrators import psea_plan
+
         cam, p, facts = sheet_plan(scene, field, target, options.cull, False)
         extra.update(facts)
         tf = scene.transfer.params(target.device, step=r.step)

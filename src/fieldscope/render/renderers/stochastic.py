@@ -15,7 +15,6 @@ import warp as wp
 from pydantic import Field
 
 from ...errors import InvalidParameterError
-from ..integrators.sph_stochastic import SAMPLING, StochasticParams, stochastic_dvr_kernel
 from ..transfer import phase_params
 from .base import Plan, Renderer, RendererOptions, Target, register
 
@@ -66,6 +65,7 @@ def stochastic_plan(scene, field, target: Target, sampling: str, p_min: float, p
     """The stochastic kernel's plan (``sampling="none"``: every particle, the exact sum) with the
     preprocessing seconds (cell tables, once per field; importance, per render)."""
     from ...sph import cellgrid, importance
+    from ..integrators.sph_stochastic import SAMPLING, StochasticParams, stochastic_dvr_kernel
 
     r = scene.render
     dev = target.device

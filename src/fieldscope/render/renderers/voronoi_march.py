@@ -9,8 +9,6 @@ from __future__ import annotations
 from typing import Literal
 
 from ...fields.base import DeviceRequest
-from ..integrators.projection import scalar_kernel
-from ..integrators.voronoi_march import voronoi_kernel
 from .base import Plan, Renderer, RendererOptions, Target, register
 
 MODES = ("dvr", "mip", "projection", "slice")
@@ -26,6 +24,9 @@ class VoronoiLinearOptions(RendererOptions):
 
 def _prepare(linear: bool):
     def prepare(scene, field, options, target: Target) -> Plan:
+        from ..integrators.projection import scalar_kernel
+        from ..integrators.voronoi_march import voronoi_kernel
+
         r = scene.render
         cam = scene.camera.params(r.width, r.height)
         cells = field.device_arg(target.device, DeviceRequest(linear=linear))

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 from typing import Literal
 
-from ..integrators.voronoi_march import voronoi_kernel
 from .base import Plan, Renderer, RendererOptions, Target, register
 
 
@@ -13,6 +12,8 @@ class VoronoiWalkOptions(RendererOptions):
 
 
 def prepare(scene, field, options, target: Target) -> Plan:
+    from ..integrators.voronoi_march import voronoi_kernel
+
     r = scene.render
     cam = scene.camera.params(r.width, r.height)
     cells = field.device_arg(target.device)
