@@ -16,6 +16,8 @@ from fieldscope.render.renderers.resampled import ResampledOptions
 from fieldscope.sph import kernels as K
 from fieldscope.sph.cellgrid import level_of
 
+from ..render._reference import reference_image
+
 
 def lattice(n=12, spacing=0.1, rho0=2.0, h_factor=2.4):
     c = (np.arange(n) + 0.5) * spacing
@@ -67,48 +69,8 @@ def test_summation_density_equals_brute_force_across_levels(device):
 
 def numpy_dvr(field, scene):
     """Plain reference: every pixel, every sample, every particle (float64)."""
-    r = scene.render
-    cam = scene.camera
-    eye, right, up, forward = cam.frame()
-    half_h = cam.ortho_height / 2
-    half_w = half_h * r.width / r.height
-    lo, hi = field.bounds
-    tf = scene.transfer
-    step_lut = tf.step_lut(r.step).astype(np.float64)
-    lut = tf.bake().astype(np.float64)
-    n = tf.resolution
-    image = np.zeros((r.height, r.width, 4))
-    for py in range(r.height):
-        for px in range(r.width):
-            u = (2 * (px + 0.5) / r.width - 1) * half_w
-            v = (1 - 2 * (py + 0.5) / r.height) * half_h
-            o = eye + right * u + up * v
-            with np.errstate(divide="ignore"):
-                ta, tb = (lo - o) / forward, (hi - o) / forward
-            t0 = max(np.max(np.minimum(ta, tb)), 0.0)
-            t1 = np.min(np.maximum(ta, tb))
-            colour, trans = np.zeros(3), 1.0
-            if t1 > t0:
-                nseg, nfull = int(np.ceil((t1 - t0) / r.step)), int((t1 - t0) / r.step)
-                for k in range(nseg):
-                    seg = r.step if k < nfull else t1 - (t0 + k * r.step)
-                    t = t0 + (k + 0.5) * r.step if k < nfull else t1 - 0.5 * seg
-                    val = brute_density(
-                        field.positions, field.support, field.masses, field.kernel, (o + forward * t)[None]
-                    )[0]
-                    uu = tf.normalise(val) * (n - 1)
-                    i = min(int(uu), n - 2)
-                    f = uu - i
-                    if k < nfull:
-                        e = step_lut[i] * (1 - f) + step_lut[i + 1] * f
-                    else:
-                        e = lut[i] * (1 - f) + lut[i + 1] * f
-                        a = 1 - np.exp(-e[3] * seg)
-                        e = np.array([e[0] * a, e[1] * a, e[2] * a, a])
-                    colour += e[:3] * trans
-                    trans *= 1 - e[3]
-            image[py, px] = [*colour, 1 - trans]
-    return image
+    density = lambda pts: brute_density(field.positions, field.support, field.masses, field.kernel, pts)  # noqa: E731
+    return reference_image(scene, field.bounds, density)
 
 
 def test_exact_dvr_equals_the_numpy_reference(device):
