@@ -169,6 +169,7 @@ def test_renderer_options_are_controls_generated_from_the_registry(page):
 
 
 def test_saved_session_reloads_to_the_same_image(page, tmp_path):
+    converged(page)  # the page has its scene: an edit made before would be overwritten when it arrives
     page.fill("#cam-azimuth", "30")
     page.dispatch_event("#cam-azimuth", "change")
     page.select_option("#colormap", "viridis")
@@ -206,6 +207,7 @@ def test_screenshot_downloads_the_png_with_the_session(page, tmp_path):
 
 
 def test_a_shared_link_opens_the_same_view(page, browser):
+    converged(page)  # the page has its scene: an edit made before would be overwritten when it arrives
     page.fill("#cam-elevation", "40")
     page.dispatch_event("#cam-elevation", "change")
     header = converged(page)
