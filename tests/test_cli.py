@@ -572,3 +572,24 @@ def build_parser_help() -> str:
 
     render = next(a for a in build_parser()._subparsers._group_actions[0].choices.values() if a.prog.endswith("render"))
     return render.format_help()
+
+
+def test_json_total_seconds_is_the_whole_command(tmp_path, capsys):
+    """``total_seconds``: as a process, from its start (imports and loading included) to the written file."""
+    out = tmp_path / "t.png"
+    t0 = time.perf_counter()
+    r = subprocess.run(
+        [sys.executable, "-m", "fieldscope.cli", "render", "--demo", "shells", "--width", "32", "--height", "32",
+         "--json", "-o", str(out)], capture_output=True, text=True, check=True,
+    )  # fmt: skip
+    wall = time.perf_counter() - t0
+    info = json.loads(r.stdout)
+    assert info["seconds"] + info["load_seconds"] < info["total_seconds"] <= wall
+    assert info["total_seconds"] > 0.2  # the interpreter and fieldscope's imports are in it
+    from fieldscope.cli_render import process_age
+
+    code, stdout, _ = run(
+        capsys, "render", "--demo", "shells", "--width", "32", "--height", "32", "--json", "-o", str(out)
+    )
+    inside = json.loads(stdout)  # called with arguments (from Python): from the call, not from this process's start
+    assert code == 0 and inside["seconds"] + inside["load_seconds"] < inside["total_seconds"] < process_age() - 0.5

@@ -12,6 +12,7 @@ import os
 import signal
 import sys
 import threading
+import time
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -253,9 +254,12 @@ def _signals_stop_the_work():
 def main(argv=None) -> int:
     """Run the command line; the exit status: 0, 2 for bad input, 128 + the signal's number (130 for
     SIGINT, 143 for SIGTERM) when interrupted."""
+    # The command's whole time (--json total_seconds): from the process's start when this process runs it
+    # (the console script), from here when a caller passes its arguments.
+    started = time.perf_counter() - (cli_render.process_age() if argv is None else 0.0)
     args = build_parser().parse_args(argv)
     handler = {
-        "render": functools.partial(cli_render.cmd_render, cancel=_INTERRUPTED.is_set),
+        "render": functools.partial(cli_render.cmd_render, cancel=_INTERRUPTED.is_set, started=started),
         "info": cmd_info,
         "compare": cmd_compare,
         "resample": cmd_resample,

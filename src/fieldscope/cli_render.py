@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
+import time
 from pathlib import Path
 
 import numpy as np
@@ -357,13 +359,31 @@ def _write_outputs(a, result) -> None:
         raise
 
 
+#: When this module was imported: the start of a command whose process start is not known.
+_IMPORTED = time.perf_counter()
+
+
+def process_age() -> float:
+    """Wall-clock seconds since this process started (interpreter start-up and imports included, as a user
+    waits for them; 10 ms resolution); without ``/proc``, since the command line was imported."""
+    try:
+        fields = Path("/proc/self/stat").read_text().rsplit(")", 1)[1].split()
+        started = int(fields[19]) / os.sysconf("SC_CLK_TCK")  # field 22 of stat(5): start time after boot
+        uptime = float(Path("/proc/uptime").read_text().split()[0])
+        return max(uptime - started, 0.0)
+    except (OSError, ValueError, IndexError):
+        return time.perf_counter() - _IMPORTED
+
+
 def save_npy(path: Path, array: np.ndarray) -> None:
     with open(path, "wb") as f:  # a file object: np.save would append .npy to the temporary name
         np.save(f, array)
 
 
-def cmd_render(a, cancel=None) -> int:
-    """Render the scene the arguments describe; ``cancel`` is asked between rounds of the work."""
+def cmd_render(a, cancel=None, started: float | None = None) -> int:
+    """Render the scene the arguments describe; ``cancel`` is asked between rounds of the work, and
+    ``started`` (a :func:`time.perf_counter` value) is when the command began, for ``total_seconds``."""
+    started = time.perf_counter() if started is None else started
     from .render.film import image_format
     from .render.renderer import render
 
@@ -373,7 +393,8 @@ def cmd_render(a, cancel=None) -> int:
     _write_outputs(a, result)
     embedded = image_format(a.output) == "PNG"
     if a.json:
-        print(json.dumps({**result.info(), "output": str(a.output), "session_embedded": embedded}))
+        facts = {**result.info(), "total_seconds": time.perf_counter() - started}
+        print(json.dumps({**facts, "output": str(a.output), "session_embedded": embedded}))
     else:
         r = result.scene.render
         note = "" if embedded else " (no embedded session: only .png carries one)"
