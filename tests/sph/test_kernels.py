@@ -82,3 +82,18 @@ def test_device_kernels_equal_host_kernels(device):
     assert list(K.DEVICE_KERNELS) == list(K.KERNELS)
     for row, name in enumerate(K.KERNELS):
         np.testing.assert_allclose(got[row], K.w(name, q.astype(np.float64)), rtol=2e-5, atol=2e-6)
+
+
+def test_kernel_tables_are_kept_on_disk_between_processes(tmp_path, monkeypatch):
+    """A table is built once and read back (the same bytes) by later processes; a damaged file is rebuilt."""
+    monkeypatch.setenv("FIELDSCOPE_CACHE_DIR", str(tmp_path))
+    K.area_table.cache_clear()
+    built = K.area_table("quartic", 33)
+    (stored,) = (tmp_path / "tables").glob("area_table-quartic-33-*.npy")
+    K.area_table.cache_clear()
+    again = K.area_table("quartic", 33)
+    assert again.dtype == np.float32 and np.array_equal(again, built)
+    stored.write_bytes(stored.read_bytes()[:40])  # truncated, as by a crash mid-write elsewhere
+    K.area_table.cache_clear()
+    assert np.array_equal(K.area_table("quartic", 33), built) and np.load(stored).shape == built.shape
+    K.area_table.cache_clear()

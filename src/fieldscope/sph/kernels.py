@@ -19,12 +19,59 @@ the projection's other tables (:func:`area_table`, :func:`depth_table`, :func:`l
 from __future__ import annotations
 
 import functools
+import hashlib
 import math
+import os
+from pathlib import Path
 
 import numpy as np
 import warp as wp
 
 from ..errors import InvalidParameterError
+
+#: This module's source, hashed: a stored table of an older version of the kernels is never read.
+_SOURCE = hashlib.sha256(Path(__file__).read_bytes()).hexdigest()[:16]
+
+
+def table_dir() -> Path:
+    """Where kernel tables are kept between processes: ``$FIELDSCOPE_CACHE_DIR/tables``, else
+    ``~/.cache/fieldscope/tables`` (``$XDG_CACHE_HOME`` if set), beside Warp's kernel cache."""
+    if os.environ.get("FIELDSCOPE_CACHE_DIR"):
+        return Path(os.environ["FIELDSCOPE_CACHE_DIR"]) / "tables"
+    return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "fieldscope" / "tables"
+
+
+def stored(build):
+    """Keep a table in memory and on disk, one ``.npy`` per arguments and version of this module.
+
+    The tables are the same every time but cost 0.05–0.3 s each to build, and every command (a process)
+    would build them again: a projection's whole command spent 0.4 s on them. A file that cannot be read
+    (missing, truncated, not float32) is built again; a cache that cannot be written is skipped.
+    """
+
+    @functools.cache
+    @functools.wraps(build)
+    def table(*args, **kwargs):
+        key = "-".join([build.__name__, *map(str, args), *(f"{k}={v}" for k, v in sorted(kwargs.items())), _SOURCE])
+        path = table_dir() / f"{key}.npy"
+        try:
+            kept = np.load(path, allow_pickle=False)
+            if kept.dtype == np.float32:
+                return kept
+        except (OSError, ValueError, EOFError):
+            pass
+        built = build(*args, **kwargs)
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
+            with open(tmp, "wb") as f:
+                np.save(f, built)
+            os.replace(tmp, path)  # whole or not at all: a reader never sees a partial file
+        except OSError:
+            pass
+        return built
+
+    return table
 
 
 def _pos(x):
@@ -113,7 +160,7 @@ def line_integral(kernel: str, b) -> np.ndarray:
     return 2.0 * out
 
 
-@functools.cache
+@stored
 def column_table(kernel: str, n: int = 2048) -> np.ndarray:
     """σF and its 2-D Laplacian tabulated against b², shape (2, n) float32: entry i is at b = √(i / (n − 1)).
 
@@ -128,7 +175,7 @@ def column_table(kernel: str, n: int = 2048) -> np.ndarray:
     return np.stack([g, lap]).astype(np.float32)
 
 
-@functools.cache
+@stored
 def lattice_sum_table(kernel: str, lo: float, hi: float, nr: int = 65, nd: int = 9) -> np.ndarray:
     """Riemann sums of the projected kernel on a unit lattice, shape (2, nr, nd, nd) float32.
 
@@ -150,7 +197,7 @@ def lattice_sum_table(kernel: str, lo: float, hi: float, nr: int = 65, nd: int =
     return out.astype(np.float32)
 
 
-@functools.cache
+@stored
 def area_table(kernel: str, n: int = 257) -> np.ndarray:
     """The projected kernel's cumulative area integral A(x, y) = ∫_{-1}^{x} ∫_{-1}^{y} σF(√(x'² + y'²)) dy' dx'.
 
@@ -169,8 +216,7 @@ def area_table(kernel: str, n: int = 257) -> np.ndarray:
     return (a / a[-1, -1]).astype(np.float32)
 
 
-@functools.cache
-@functools.cache
+@stored
 def depth_table(kernel: str, n: int = 257) -> np.ndarray:
     """The partial line integral G(b, ζ) = ∫_{-1}^{ζ} σw(√(b² + z²)) dz on an n × n lattice over
     b ∈ [0, 1] (rows) and ζ ∈ [-1, 1] (columns), in units of H (float32).
@@ -187,7 +233,7 @@ def depth_table(kernel: str, n: int = 257) -> np.ndarray:
     return g.astype(np.float32)
 
 
-@functools.cache
+@stored
 def kernel_table(kernel: str, n: int = 2048) -> np.ndarray:
     """σw and its 3-D Laplacian tabulated against q², shape (2, n) float32: entry i is at q = √(i / (n − 1)).
 
@@ -201,7 +247,7 @@ def kernel_table(kernel: str, n: int = 2048) -> np.ndarray:
     return np.stack([g, lap]).astype(np.float32)
 
 
-@functools.cache
+@stored
 def volume_table(kernel: str, n: int = 65) -> np.ndarray:
     """The kernel's cumulative volume integral V(x, y, z) = ∫_{-1}^{x}∫_{-1}^{y}∫_{-1}^{z} σw dz' dy' dx'.
 
