@@ -37,7 +37,6 @@ from PIL import Image
 
 from ..device import Cancelled, resolve, set_render_device
 from ..errors import DataError, InvalidParameterError
-from ..fields import convert
 from ..io import split_dataset_path
 from ..models import one_line
 from ..render import renderers
@@ -337,8 +336,7 @@ class Viewer:
 
     def _renderers(self, mode: str) -> list[str]:
         """Renderers that can draw ``mode`` images of this field (as it is, or converted)."""
-        kinds = {self.field.kind, *convert.targets(self.field.kind)}
-        return [n for n in renderers.names() if mode in renderers.get(n).modes and kinds & set(renderers.get(n).kinds)]
+        return [n for n in renderers.names() if renderers.get(n).accepts(self.field.kind, mode)]
 
     def _histogram(self, tf, phase: int | None = None) -> dict:
         values = self.field.sample_values()

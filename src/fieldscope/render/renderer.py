@@ -296,11 +296,8 @@ def default_renderer(field, mode: str) -> Renderer:
 
 def _drawn_field(field, renderer: Renderer, mode: str):
     """``field`` as the kind ``renderer`` draws (converted, then adapted), or a one-line refusal."""
-    kind = field.kind
-    if mode not in renderer.modes:
-        raise InvalidParameterError(f"renderer '{renderer.name}' cannot draw '{mode}' images of {kind} fields")
-    if kind not in renderer.kinds and not any(k in convert.targets(kind) for k in renderer.kinds):
-        raise InvalidParameterError(f"renderer '{renderer.name}' cannot draw '{mode}' images of {kind} fields")
+    if not renderer.accepts(field.kind, mode):
+        raise InvalidParameterError(f"renderer '{renderer.name}' cannot draw '{mode}' images of {field.kind} fields")
     field = convert.convert(field, renderer.kinds)  # framed and ranged as what is drawn
     return field if renderer.adapt is None else renderer.adapt(field)
 

@@ -144,7 +144,15 @@ class Renderer:
     check: Callable[[Scene, Any, RendererOptions], None] | None = None
 
     def draws(self, kind: str, mode: str) -> bool:
+        """Whether it draws ``mode`` images of ``kind`` fields natively."""
         return kind in self.kinds and mode in self.modes
+
+    def accepts(self, kind: str, mode: str) -> bool:
+        """Whether it draws ``mode`` images of ``kind`` fields, natively or converted
+        (:mod:`fieldscope.fields.convert`)."""
+        from ...fields import convert
+
+        return mode in self.modes and bool({kind, *convert.targets(kind)} & set(self.kinds))
 
 
 #: The renderers by name, in registration order.

@@ -40,27 +40,32 @@ def _prepare(linear: bool):
     return prepare
 
 
-NEAREST = register(
-    Renderer(
-        name="voronoi-nearest",
-        kinds=("voronoi",),
-        modes=MODES,
-        options=VoronoiNearestOptions,
-        prepare=_prepare(False),
-        summary="Voronoi cells: ray marching the nearest-cell (piecewise constant) reconstruction",
-        rank=21,
-        marching=("dvr", "mip", "projection"),
+def _renderer(name: str, options: type[RendererOptions], linear: bool, summary: str, rank: int) -> Renderer:
+    return register(
+        Renderer(
+            name=name,
+            kinds=("voronoi",),
+            modes=MODES,
+            options=options,
+            prepare=_prepare(linear),
+            summary=summary,
+            rank=rank,
+            marching=("dvr", "mip", "projection"),
+        )
     )
+
+
+NEAREST = _renderer(
+    "voronoi-nearest",
+    VoronoiNearestOptions,
+    False,
+    "Voronoi cells: ray marching the nearest-cell (piecewise constant) reconstruction",
+    21,
 )
-LINEAR = register(
-    Renderer(
-        name="voronoi-linear",
-        kinds=("voronoi",),
-        modes=MODES,
-        options=VoronoiLinearOptions,
-        prepare=_prepare(True),
-        summary="Voronoi cells: ray marching Arepo's linear reconstruction (slope-limited gradients)",
-        rank=22,
-        marching=("dvr", "mip", "projection"),
-    )
+LINEAR = _renderer(
+    "voronoi-linear",
+    VoronoiLinearOptions,
+    True,
+    "Voronoi cells: ray marching Arepo's linear reconstruction (slope-limited gradients)",
+    22,
 )
