@@ -268,9 +268,12 @@ class Scene(Model):
         return scene
 
     # ------------------------------------------------------------------ defaults from the data
-    def resolved(self, field, renderer=None) -> Scene:
+    def resolved(self, field, renderer=None, image_range: bool = False) -> Scene:
         """A copy with every ``None`` default filled in from ``field`` (the field ``renderer`` draws: its
-        :class:`~fieldscope.render.renderers.Renderer`, by default the scene's or the default one)."""
+        :class:`~fieldscope.render.renderers.Renderer`, by default the scene's or the default one).
+
+        With ``image_range``, a projection's or MIP's open transfer-function range (and scale) is left for the
+        rendered image to set (:meth:`~fieldscope.render.transfer.TransferFunction.resolved`)."""
         r = self.render
         if renderer is None:
             renderer = renderers.get(r.renderer.name) if r.renderer else renderers.default_for(field.kind, r.mode)
@@ -294,7 +297,7 @@ class Scene(Model):
         if mode == "slice" and r.slice_position is None:
             a = "xyz".index(r.slice_axis)
             render_updates["slice_position"] = float(np.mean(field.bounds[:, a]))
-        tf = self.transfer.resolved(field)
+        tf = self.transfer.resolved(field, from_image=image_range and mode in ("mip", "projection"))
         phases = self._resolved_phases(field, tf, renderer)
         if r.normalise is None:
             # Phases meeting at an interface are shares of one normalised interpolant (they add up to the

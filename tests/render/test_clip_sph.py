@@ -141,10 +141,9 @@ def test_attribute_means_composite_through_their_two_sums(device):
     cam = projection_camera(30.0, 20.0)
     settings = fs.RenderSettings(mode="projection", width=32, height=32)
     whole = fs.render(fs.Scene(camera=cam, render=settings), field=field, device=device)
-    weights = field.masses * field.particle_values()
     num = den = 0.0
     for c in halves(field, 2, 0.52):
-        num = num + project(field, cam, 32, 32, device, weights, clip=c)
+        num = num + project(field, cam, 32, 32, device, "temperature", clip=c)
         den = den + project(field, cam, 32, 32, device, clip=c)
     mean = np.where(den > 0, num / np.maximum(den, 1e-38), np.nan)
     seen = np.isfinite(whole.raw)

@@ -174,3 +174,46 @@ def test_a_recentred_cut_out_is_not_wrapped():
     assert not SphField(pos, np.full(2, 0.1), np.ones(2), box=1.0).periodic
     assert SphField(pos + 0.5, np.full(2, 0.1), np.ones(2), box=1.0).periodic
     assert not SphField(pos + 0.5, np.full(2, 0.1), np.ones(2)).periodic
+
+
+def _lattice_box(n=16, rho0=3.0, support=2.5):
+    g = (np.arange(n) + 0.5) / n
+    pos = np.stack(np.meshgrid(g, g, g, indexing="ij"), axis=-1).reshape(-1, 3)
+    mass = np.full(len(pos), rho0 / n**3)
+    return SphField(pos, np.full(len(pos), support / n), mass, densities=np.full(len(pos), rho0), box=1.0)
+
+
+@pytest.mark.parametrize(("azimuth", "elevation"), [(0, 0), (90, 0), (0, 90), (180, 0)])
+def test_periodic_box_along_an_axis_is_uniform_and_cut_at_its_silhouette(device, azimuth, elevation):
+    """Seen along a box axis, a uniform periodic lattice projects to ρ0 L in every pixel of the box's face
+    (the images cut by faces parallel to the view deposit whole columns, those cut across it integrate
+    inside the box), and to 0 outside it."""
+    rho0, size = 3.0, 64
+    cam = fs.Camera(
+        projection="ortho", target=(0.5, 0.5, 0.5), ortho_height=1.5, distance=3.0, azimuth=azimuth, elevation=elevation
+    )
+    settings = fs.RenderSettings(mode="projection", width=size, height=size)
+    image = fs.render(fs.Scene(camera=cam, render=settings), field=_lattice_box(rho0=rho0), device=device).raw
+    centre = (np.arange(size) + 0.5) * 1.5 / size - 0.75  # pixel centres from the box centre
+    inside = (np.abs(centre)[:, None] < 0.48) & (np.abs(centre)[None, :] < 0.48)
+    outside = (np.abs(centre)[:, None] > 0.52) | (np.abs(centre)[None, :] > 0.52)
+    np.testing.assert_allclose(image[inside], rho0, rtol=3e-3)
+    assert np.abs(image[outside]).max() == 0.0
+    assert image.sum() * (1.5 / size) ** 2 == pytest.approx(rho0, rel=1e-3)
+
+
+def test_axis_views_of_a_periodic_box_match_the_general_path(device, monkeypatch):
+    """The axis-aligned split of periodic images gives the image of the general (sub-pixel, whole-box) path."""
+    from fieldscope.datasets import sph_clumps
+    from fieldscope.render.integrators import sph_projection_inputs
+    from fieldscope.render.integrators.sph_projection import project
+
+    f = sph_clumps(20_000, seed=2)
+    field = SphField(f.positions, f.support, f.masses, box=1.0, kernel=f.kernel)
+    assert field.periodic
+    cam = fs.Camera(projection="ortho", target=(0.5, 0.5, 0.5), ortho_height=1.0, distance=2.0, azimuth=0, elevation=0)
+    fast = project(field, cam, 128, 128, device)
+    monkeypatch.setattr(sph_projection_inputs, "view_axis", lambda forward: None)
+    general = project(field, cam, 128, 128, device)
+    assert np.abs(fast - general).sum() / general.sum() < 2e-3
+    assert fast.sum() == pytest.approx(general.sum(), rel=1e-4)

@@ -104,6 +104,35 @@ class Field:
         """Representative values (all of them, or a deterministic subset) as a flat array."""
         raise NotImplementedError
 
+    def prepared(self, stage: str, key, build):
+        """What ``build()`` returns, built once per ``key`` and kept on the field; the seconds each build took
+        add up under ``stage`` in :attr:`preparation`.
+
+        Per-field preparation (device uploads, projection inputs, cell tables, neighbour grids) goes through
+        here, so a render reports what it prepared by name (``--json`` ``prepare``) and a second render of the
+        same field pays none of it.
+        """
+        import time
+
+        cache = self.__dict__.setdefault("_prepared", {})
+        if key not in cache:
+            t0 = time.perf_counter()
+            cache[key] = build()
+            seconds = self.preparation.get(stage, 0.0) + time.perf_counter() - t0
+            self.preparation[stage] = seconds
+        return cache[key]
+
+    def forget(self, predicate) -> None:
+        """Drop the prepared entries whose key ``predicate(key)`` accepts (to bound what a field keeps)."""
+        cache = self.__dict__.get("_prepared", {})
+        for key in [k for k in cache if predicate(k)]:
+            del cache[key]
+
+    @property
+    def preparation(self) -> dict[str, float]:
+        """Seconds of per-field preparation so far, by stage (see :meth:`prepared`)."""
+        return self.__dict__.setdefault("_preparation", {})
+
     def sample_positions(self) -> np.ndarray | None:
         """Positions ``(n, 3)`` of :meth:`sample_values` in field units, where a kind knows them."""
         return None

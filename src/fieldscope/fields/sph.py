@@ -30,6 +30,11 @@ from .base import DeviceRequest, Field, register_samplers
 from .particle_checks import checked_attributes, checked_particles
 from .tetra import lagrangian_order
 
+#: Particles whose summation densities stand for all when a file has no densities: the transfer function's
+#: range and the histogram come from them (the 1st–99th percentiles of 10⁵ values are within about 0.1 % in
+#: rank of the whole set's), not from a summation at every particle.
+DENSITY_SAMPLE = 100_000
+
 
 @wp.struct
 class SphData:
@@ -278,15 +283,46 @@ class SphField(Field):
         return np.linalg.norm(v, axis=1) if v.ndim == 2 else v
 
     def sample_values(self) -> np.ndarray:
+        """The selected field's values at every particle; for a density the file does not hold, the
+        summation at a deterministic sample of :data:`DENSITY_SAMPLE` particles (:meth:`sample_index`), so a
+        transfer function's range and histogram cost the same at 10⁶ particles as at 10¹⁰."""
         v = self.particle_values()
         if v is None:  # density from summation, on the device rendering (never another one)
             from .. import device as devices
 
-            v = self.summed_densities(devices.render_device())
+            return self.sampled_densities(devices.render_device())
         return np.asarray(v, dtype=np.float64)
 
+    def sample_index(self) -> slice | np.ndarray:
+        """The particles :meth:`sample_values` stands for: all (a slice), or :data:`DENSITY_SAMPLE` of them
+        drawn without replacement by a fixed seed when their densities are summed."""
+        n = len(self.positions)
+        if self.particle_values() is not None or n <= DENSITY_SAMPLE:
+            return slice(None)
+        if "_sample_index" not in self.__dict__:
+            self._sample_index = np.sort(np.random.default_rng(0).choice(n, DENSITY_SAMPLE, replace=False))
+        return self._sample_index
+
+    def sampled_densities(self, device: str) -> np.ndarray:
+        """Summation densities at the particles of :meth:`sample_index` (all of them when already summed)."""
+        index = self.sample_index()
+        if isinstance(index, slice) or "_summed" in self.__dict__:
+            return self.summed_densities(device)[index]
+
+        def build():
+            from .points import sample_points
+
+            return sample_points(("sph", self.kernel), self._mass_struct(device), self.positions[index], device)
+
+        return self.prepared("density sample", ("density sample", device), build)
+
+    def particle_field(self, device: str) -> np.ndarray:
+        """The selected field's value at every particle (a density the file lacks: the summation)."""
+        v = self.particle_values()
+        return self.summed_densities(device) if v is None else np.asarray(v, dtype=np.float64)
+
     def sample_positions(self) -> np.ndarray:
-        return self.positions
+        return self.positions[self.sample_index()]
 
     def view_bounds(self) -> np.ndarray:
         """The central 98 % of the particles on each axis, so a few outliers with large supports (halo
@@ -343,10 +379,9 @@ class SphField(Field):
         from .. import device as devices
 
         devices.init()
-        grids = self.__dict__.setdefault("_grids", {})
-        if device not in grids:
-            grids[device] = ParticleGrid(self.positions, self.support, device)
-        return grids[device]
+        return self.prepared(
+            "neighbour grid", ("neighbour grid", device), lambda: ParticleGrid(self.positions, self.support, device)
+        )
 
     def device_arg(self, device: str, request: DeviceRequest | None = None) -> SphData:
         """The device struct of the selected field; ``request.shepard`` normalises the interpolant.
@@ -403,7 +438,8 @@ class SphField(Field):
         PhaseValues
             A field whose values (in the field's units) resolve a transfer function's range.
         """
-        return PhaseValues(self.sample_values()[self.phase_index() == k], self.default_unit_distance())
+        index = self.phase_index()[self.sample_index()]
+        return PhaseValues(self.sample_values()[index == k], self.default_unit_distance())
 
     def _sph_struct(self, pg: ParticleGrid, a: np.ndarray, w: np.ndarray, shepard: bool, device: str) -> SphData:
         """SphData over ``pg`` with level-ordered per-particle values ``a`` and weights ``w``."""
@@ -448,7 +484,11 @@ class SphField(Field):
         if "_summed" not in self.__dict__:
             from .points import sample_points
 
-            self._summed = sample_points(("sph", self.kernel), self._mass_struct(device), self.positions, device)
+            self._summed = self.prepared(
+                "density summation",
+                ("density summation", device),
+                lambda: sample_points(("sph", self.kernel), self._mass_struct(device), self.positions, device),
+            )
         return self._summed
 
     def _mass_struct(self, device: str) -> SphData:

@@ -159,11 +159,17 @@ def _image_range(tf, image: np.ndarray, auto_lo: bool, auto_hi: bool):
     four decades down (kernel tails reach far below anything worth a colour, and dense cores are rare).
     """
     v = image[np.isfinite(image)]
-    if tf.scale == "log":
+    scale = tf.scale
+    if scale is None:  # the field named none: decades of positive values (misses are 0) ask for a log axis
+        positive = v[v > 0]
+        lo, hi = np.percentile(positive, (1.0, 99.0)) if positive.size else (0.0, 0.0)
+        scale = "log" if lo > 0 and hi > 1e3 * lo else "linear"
+        tf = tf.model_copy(update=dict(scale=scale))
+    if scale == "log":
         v = v[v > 0]
     if v.size == 0:
-        return tf
-    if tf.scale == "log":
+        return tf.model_copy(update=dict(vmin=1.0 if auto_lo else tf.vmin, vmax=10.0 if auto_hi else tf.vmax))
+    if scale == "log":
         lo, hi = (float(x) for x in np.percentile(v, (1.0, 99.5)))
         lo = max(lo, hi * 1e-4)
     else:
@@ -264,20 +270,26 @@ def render(
     check_memory(field.device_bytes(), dev, f"{field.kind} field '{field.name}'")
     renderer = named or default_renderer(field, r.mode)
     field = _drawn_field(field, renderer, r.mode)
-    scene = scene.resolved(field, renderer)
+    auto_range = (scene.transfer.vmin is None, scene.transfer.vmax is None)
+    scene = scene.resolved(field, renderer, image_range=True)
     options = scene.render.renderer or renderer.options().resolved(scene, field)
     if renderer.check is not None:
         renderer.check(scene, field, options)
     check_steps(scene, field, renderer)
     film = Film(r.width, r.height, 4 if r.mode == "dvr" else 1, dev)
     target = Target(dev, film, clip, cancel, progress)
+    before = dict(field.preparation)
     plan = renderer.prepare(scene, field, options, target)
     t0, c0 = _frames(scene, plan, target, tiled, first_frame)
-    auto_range = (scene.transfer.vmin is None, scene.transfer.vmax is None)
     result = _finish(scene, plan.field or field, dev, renderer.name, load_seconds, auto_range, film, t0, c0)
     result.extra.update(plan.extra)
     if plan.finish is not None:
         result.extra.update(plan.finish())
+    # What this render prepared for the field (kept for the next), by stage; draws that prepare inside
+    # their frames have it counted in ``seconds`` too.
+    prepared = {k: v - before.get(k, 0.0) for k, v in field.preparation.items() if v > before.get(k, 0.0)}
+    result.extra["prepare"] = prepared
+    result.extra["prepare_seconds"] = sum(prepared.values())
     return result
 
 
@@ -331,7 +343,7 @@ def _finish(scene, field, dev, name, load_seconds, auto_range, film, t0, c0) -> 
     r = scene.render
     raw = film.mean()  # synchronises with the device
     seconds, cpu = time.perf_counter() - t0, time.process_time() - c0
-    if r.mode in ("mip", "projection") and (auto_range[0] or auto_range[1]):
+    if r.mode in ("mip", "projection") and (auto_range[0] or auto_range[1] or scene.transfer.scale is None):
         scene = scene.model_copy(update=dict(transfer=_image_range(scene.transfer, raw, *auto_range)))
     return RenderResult(
         scene=scene,

@@ -167,7 +167,7 @@ class TransferFunction(Model):
         return sorted(pts)
 
     # ------------------------------------------------------------------ host side
-    def resolved(self, field) -> TransferFunction:
+    def resolved(self, field, from_image: bool = False) -> TransferFunction:
         """A copy with ``scale``, ``vmin``, ``vmax`` and ``unit_distance`` filled in from ``field``.
 
         Parameters
@@ -176,6 +176,10 @@ class TransferFunction(Model):
             The field drawn: its value percentiles give the range (``vmin`` 0 for a positive field that
             varies by under 10 %), its :meth:`~fieldscope.fields.Field.default_unit_distance` the unit
             distance.
+        from_image : bool
+            The image will set the open ends of the range and, unless the field names one, the scale
+            (projections and MIP, whose values are line integrals and maxima, not field values): they stay
+            ``None`` here, and the field's values are not looked at.
 
         Returns
         -------
@@ -188,6 +192,9 @@ class TransferFunction(Model):
             The range is not finite, ``vmin`` ≥ ``vmax`` (both given), or a log axis has ``vmin`` ≤ 0.
         """
         scale = self.scale or field.default_scale()
+        unit = self.unit_distance if self.unit_distance is not None else field.default_unit_distance()
+        if from_image:
+            return self.model_copy(update=dict(scale=scale, unit_distance=float(unit)))
         if scale is None:
             lo, hi = field.percentiles((1.0, 99.0))
             scale = "log" if lo > 0 and hi > 1e3 * lo else "linear"
@@ -210,7 +217,6 @@ class TransferFunction(Model):
             vmin, vmax = vmin - pad, vmax + pad
         if scale == "log" and vmin <= 0:
             raise InvalidParameterError(f"log scale needs vmin > 0 (got vmin={vmin:g})")
-        unit = self.unit_distance if self.unit_distance is not None else field.default_unit_distance()
         return self.model_copy(update=dict(scale=scale, vmin=float(vmin), vmax=float(vmax), unit_distance=float(unit)))
 
     def axis(self) -> tuple[float, float]:

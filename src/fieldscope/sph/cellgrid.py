@@ -257,29 +257,30 @@ def cell_table(field, axis: int = 0) -> tuple[CellTable, float]:
     took (the stochastic renderer reports them as preprocessing)."""
     import time
 
-    tables = field.__dict__.setdefault("_cell_tables", {})
-    if axis not in tables:
+    def build():
         t0 = time.perf_counter()
         table = CellTable(field.positions, field.support, axis=axis)
-        tables[axis] = (table, time.perf_counter() - t0)
-    return tables[axis]
+        return table, time.perf_counter() - t0
+
+    return field.prepared("cell table", ("cell table", axis), build)
 
 
 def cell_data(field, device: str, multiphase: bool = False, shepard: bool = False, axis: int = 0) -> CellData:
     """The :class:`CellData` of an SPH field's selected field on ``device`` (rows along world axis ``axis``;
     one phase per transfer function if ``multiphase``); the last :data:`CELL_DATA_KEPT` are kept on the field."""
     phases = len(field.phase_ids()) if multiphase else 1
-    cache = field.__dict__.setdefault("_cell_data", {})
-    key = (field.name, device, phases, bool(shepard), axis)
-    if key not in cache:
+    key = ("cell data", field.name, device, phases, bool(shepard), axis)
+    kept = [k for k in field.__dict__.get("_prepared", {}) if k[0] == "cell data" and k != key]
+    if len(kept) >= CELL_DATA_KEPT and key not in field.__dict__.get("_prepared", {}):
+        field.forget(lambda k: k == kept[0])
+
+    def build():
         table, _ = cell_table(field, axis)
         a, w = field.interpolation_weights(device)
-        values, index = field.sample_values(), field.phase_index()
-        data = table.data(field.positions, field.support, a, w, values, index, phases, shepard, field.bounds, device)
-        while len(cache) >= CELL_DATA_KEPT:
-            cache.pop(next(iter(cache)))
-        cache[key] = data
-    return cache[key]
+        values, index = field.particle_field(device), field.phase_index()
+        return table.data(field.positions, field.support, a, w, values, index, phases, shepard, field.bounds, device)
+
+    return field.prepared("cell data", key, build)
 
 
 def _near_cells(cells: np.ndarray, dims: np.ndarray) -> np.ndarray:

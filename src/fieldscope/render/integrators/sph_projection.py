@@ -50,7 +50,7 @@ from ...device import KERNEL_OPTIONS, kernel_factory
 from ...sph import pyramid
 from ...sph.pyramid import MARGIN
 from .common import ceil_int, floor_int, ray_box
-from .sph_projection_inputs import projection_inputs
+from .sph_projection_inputs import projection_inputs, silhouette_cover
 
 #: Corner values of one row of an exactly integrated particle, kept in registers (footprints ≤ 11 pixels).
 CORNERS = 12
@@ -352,30 +352,38 @@ def project(
     width: int,
     height: int,
     device: str,
-    weights=None,
+    attribute: str | None = None,
     preset: str = "quality",
     cancel=None,
     clip=None,
 ) -> np.ndarray:
-    """The pixel-averaged projection of ``weights`` (default masses: column density), ``(height, width)``.
+    """The pixel-averaged projection of the masses (column density) or, given ``attribute`` (a field name),
+    of m × that field, ``(height, width)``.
 
     ``cancel`` is asked between rounds of the scatters and refinements (see :func:`fieldscope.device.launch`).
     ``clip`` (:class:`~fieldscope.render.clip.Clip`) keeps only the part of each ray inside its box: the
     projections of boxes that tile the data add up to the whole's (a projection has no sample lattice, so
     the clip's lattice box plays no part). An attribute's mass-weighted mean is a ratio: a distributed
-    composite adds each box's ``project(weights = m·A)`` and ``project(masses)`` and divides the sums.
+    composite adds each box's ``project(attribute=A)`` and ``project()`` and divides the sums.
     """
-    regular, cut, size = projection_inputs(
-        ProjectionData, field, camera, width, height, device, weights, COARSE[preset]
+    inputs = projection_inputs(
+        ProjectionData, field, camera, width, height, device, attribute, COARSE[preset], axis_aligned=clip is None
     )
+    regular, cut, size = inputs.regular, inputs.cut, inputs.size
     what = f"the projection's lattices for {width}x{height} pixels"
     if clip is not None:
         return _clipped_projection(field, regular, cut, size, width, height, clip, device, cancel, what)
     out = devices.scatter(scatter_kernel(False), regular.h.shape[0], [regular], size, device, cancel, what)
     if cut is not None and cut.h.shape[0]:
-        clipped = devices.scatter(clipped_kernel(), cut.h.shape[0], [cut], size, device, cancel, what)
+        kernel = scatter_kernel(True) if inputs.depth_only else clipped_kernel()
+        clipped = devices.scatter(kernel, cut.h.shape[0], [cut], size, device, cancel, what)
         out = wp.array(out.numpy() + clipped.numpy(), dtype=wp.float32, device=device)
-    return _finest(out, regular.levels, width, height, device, cancel)
+    image = _finest(out, regular.levels, width, height, device, cancel)
+    if inputs.silhouette is not None:
+        cover = silhouette_cover(inputs.silhouette, regular.pixel, width, height)
+        if cover is not None:
+            image *= cover.astype(np.float32)
+    return image
 
 
 def _finest(out: wp.array, levels: int, width: int, height: int, device: str, cancel) -> np.ndarray:

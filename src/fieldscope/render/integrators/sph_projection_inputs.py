@@ -1,43 +1,170 @@
 """The inputs of an SPH projection (:mod:`.sph_projection`): particles on the image plane, the kernel's tables
 and the pyramid of lattices they scatter into.
 
-Each particle's position is expressed in image-plane coordinates (u right, v up from the image's top-left
-corner, depth along the view) in float64 before the float32 upload, so a view far from the origin keeps its
-precision. Periodic boxes: particles whose support a box face cuts are replaced by their periodic images
-(:func:`periodic_images`), and those images are integrated only inside the box.
+What depends on the field alone is prepared once and kept on the field's device arrays
+(:meth:`~fieldscope.fields.base.Field.prepared`): positions relative to the field's centre in float32 (so a view
+far from the origin keeps its precision), supports, the periodic images of a box's particles and the weights.
+A render then only moves them onto its image plane, in one device kernel (:func:`image_plane_kernel`): no host
+pass over the particles. Periodic boxes: particles whose support a box face cuts are replaced by their
+periodic images (:func:`periodic_images`).
+
+Which images need the partial line integrals depends on the view. Seen along a box axis, an image cut only by
+faces parallel to the view deposits its whole column, and the pixels outside the box's silhouette (the only
+ones its cut-off part reaches) are set to zero afterwards; only images cut by the faces across the view
+integrate inside the box, a fraction that varies smoothly over their footprint and so goes through the
+pyramid. Other views integrate every cut image inside the box with sub-pixel rays (:func:`.clipped_kernel`).
 """
 
-from __future__ import annotations
+# No "from __future__ import annotations": Warp evaluates kernel annotations, closures included.
+
+from dataclasses import dataclass
 
 import numpy as np
 import warp as wp
 
+from ... import device as devices
+from ...device import KERNEL_OPTIONS, kernel_factory
 from ...errors import InvalidParameterError
 from ...sph import pyramid
 from ...sph.kernels import area_table, column_table, depth_table, lattice_sum_table
 
+#: Cosine from which a view direction counts as along a box axis (its silhouette is then a rectangle).
+AXIS_ALIGNED = 1.0 - 1e-9
 
-def periodic_images(pos, support, weights, box):
-    """Particles of a periodic box with those a box face cuts replaced by their images overlapping the box.
 
-    Positions lie in [0, box] (:attr:`~fieldscope.fields.sph.SphField.periodic`). Returns positions,
-    supports, weights and a mask of the images the box cuts (which a projection integrates inside the box only).
+def periodic_images(pos, support, box):
+    """The images of a periodic box's particles whose support a box face cuts, overlapping the box.
+
+    Positions lie in [0, box] (:attr:`~fieldscope.fields.sph.SphField.periodic`).
+
+    Returns
+    -------
+    keep : numpy.ndarray of bool
+        The particles no face cuts (drawn as they are).
+    images, source : numpy.ndarray
+        (M, 3) image positions (float64) and the particle each is an image of (int64).
+    faces : numpy.ndarray of uint8
+        Per image, bit ``a`` set where a face across axis ``a`` cuts its support.
     """
     box = np.asarray(box, dtype=np.float64)
     h = support[:, None]
-    straddles = np.any((pos - h < 0.0) | (pos + h > box), axis=1)
-    keep = ~straddles
-    out_p, out_h, out_w = [pos[keep]], [support[keep]], [weights[keep]]
-    sp, sh, sw = pos[straddles], support[straddles], weights[straddles]
+    straddles = np.flatnonzero(np.any((pos - h < 0.0) | (pos + h > box), axis=1))
+    keep = np.ones(len(pos), dtype=bool)
+    keep[straddles] = False
+    sp, sh = pos[straddles], support[straddles, None]
+    images, source, faces = [], [], []
     for shift in np.array(np.meshgrid([-1, 0, 1], [-1, 0, 1], [-1, 0, 1], indexing="ij")).reshape(3, -1).T:
         q = sp + shift * box
-        hits = np.all((q - sh[:, None] < box) & (q + sh[:, None] > 0.0), axis=1)
-        out_p.append(q[hits])
-        out_h.append(sh[hits])
-        out_w.append(sw[hits])
-    cut = np.zeros(sum(len(x) for x in out_h), dtype=bool)
-    cut[int(keep.sum()) :] = True
-    return np.concatenate(out_p), np.concatenate(out_h), np.concatenate(out_w), cut
+        hits = np.all((q - sh < box) & (q + sh > 0.0), axis=1)
+        q, qh = q[hits], sh[hits]
+        cut = (q - qh < 0.0) | (q + qh > box)
+        images.append(q)
+        source.append(straddles[hits])
+        faces.append((cut * np.array([1, 2, 4])).sum(axis=1).astype(np.uint8))
+    return keep, np.concatenate(images), np.concatenate(source), np.concatenate(faces)
+
+
+@dataclass
+class ParticleSet:
+    """Particles (or periodic images) of one scatter on the device: positions relative to the field's
+    ``origin`` (float32), supports, and the particle each is an image of (``None``: the particles themselves)."""
+
+    x: wp.array
+    h: wp.array
+    source: wp.array | None
+    largest: float
+
+    @property
+    def count(self) -> int:
+        return self.h.shape[0]
+
+
+def _upload(field, device: str, rows, positions=None, source=None) -> ParticleSet:
+    """A :class:`ParticleSet` of ``field``'s particles ``rows`` (or of given image ``positions`` of ``source``)."""
+    origin = _origin(field)
+    if positions is None:
+        positions, support = field.positions[rows], field.support[rows]
+        source = None if isinstance(rows, slice) else rows
+    else:
+        support = field.support[source]
+    x = wp.array((positions - origin).astype(np.float32), dtype=wp.vec3, device=device)
+    h = wp.array(support.astype(np.float32), dtype=wp.float32, device=device)
+    src = None if source is None else wp.array(source.astype(np.int32), dtype=wp.int32, device=device)
+    return ParticleSet(x, h, src, float(support.max(initial=0.0)))
+
+
+def _origin(field) -> np.ndarray:
+    return 0.5 * (field.bounds[0] + field.bounds[1])
+
+
+def view_axis(forward: np.ndarray) -> int | None:
+    """The box axis a view direction runs along, or ``None`` for an oblique view."""
+    a = int(np.argmax(np.abs(forward)))
+    return a if abs(forward[a]) >= AXIS_ALIGNED else None
+
+
+def particle_sets(field, device: str, axis: int | None) -> tuple[ParticleSet, ParticleSet | None]:
+    """The regular and the cut particle sets of a projection along box axis ``axis`` (``None``: oblique),
+    prepared once per field, device and kind of view (only the last kind is kept: a field seen along x after
+    z rebuilds them)."""
+    group = "all" if not field.periodic else axis
+
+    def build():
+        if not field.periodic:
+            return _upload(field, device, slice(None)), None
+        keep, images, source, faces = periodic_images(field.positions, field.support, field.box)
+        if axis is None:
+            regular = _upload(field, device, np.flatnonzero(keep))
+            return regular, _upload(field, device, None, images, source)
+        across = (faces & (1 << axis)) != 0
+        whole = np.concatenate([field.positions[keep], images[~across]])
+        whole_source = np.concatenate([np.flatnonzero(keep), source[~across]])
+        cut = _upload(field, device, None, images[across], source[across])
+        return _upload(field, device, None, whole, whole_source), cut
+
+    key = ("projection particles", device, group)
+    field.forget(lambda k: k[0] == "projection particles" and k[1] == device and k != key)
+    return field.prepared("projection particles", key, build)
+
+
+def weights_array(field, device: str, attribute: str | None) -> wp.array:
+    """Per-particle masses (``attribute=None``: column density) or masses × ``attribute``, on the device."""
+
+    def build():
+        w = field.masses if attribute is None else field.masses * np.asarray(field.particle_values(attribute))
+        return wp.array(np.asarray(w, dtype=np.float32), dtype=wp.float32, device=device)
+
+    return field.prepared("projection weights", ("projection weights", device, attribute), build)
+
+
+@kernel_factory(variants=lambda: [(False,), (True,)])
+def image_plane_kernel(gather: bool) -> wp.Kernel:
+    """Kernel ``(offset, x, source, w, corner, right, up, forward, c, m)``: each particle's image-plane
+    position ``c = ((x − corner)·right, (x − corner)·up, (x − corner)·forward)`` and weight ``m`` (its own, or
+    with ``gather`` that of the particle it is an image of)."""
+
+    @wp.kernel(module="unique", module_options=KERNEL_OPTIONS)
+    def image_plane(
+        offset: int,
+        x: wp.array(dtype=wp.vec3),
+        source: wp.array(dtype=wp.int32),
+        w: wp.array(dtype=wp.float32),
+        corner: wp.vec3,
+        right: wp.vec3,
+        up: wp.vec3,
+        forward: wp.vec3,
+        c: wp.array(dtype=wp.vec3),
+        m: wp.array(dtype=wp.float32),
+    ):
+        i = wp.tid() + offset
+        d = x[i] - corner
+        c[i] = wp.vec3(wp.dot(d, right), wp.dot(d, up), wp.dot(d, forward))
+        if wp.static(gather):
+            m[i] = w[source[i]]
+        else:
+            m[i] = w[i]
+
+    return image_plane
 
 
 def _tables(kernel: str, coarse: float | None, periodic: bool, device: str) -> dict:
@@ -45,7 +172,7 @@ def _tables(kernel: str, coarse: float | None, periodic: bool, device: str) -> d
     return dict(
         column=wp.array(column_table(kernel), dtype=wp.float32, device=device),
         area=wp.array(area_table(kernel), dtype=wp.float32, device=device),
-        # Only periodic images cut by a face need partial line integrals (a table that takes 0.6 s to build).
+        # Only periodic images cut by a face need partial line integrals.
         depth=wp.array(
             depth_table(kernel) if periodic else np.zeros((2, 2), np.float32), dtype=wp.float32, device=device
         ),
@@ -57,7 +184,27 @@ def _tables(kernel: str, coarse: float | None, periodic: bool, device: str) -> d
     )
 
 
-def projection_inputs(struct, field, camera, width: int, height: int, device: str, weights=None, coarse=4.0):
+@dataclass
+class ProjectionInputs:
+    """What :func:`.sph_projection.project` scatters.
+
+    ``regular`` and ``cut`` are ``ProjectionData`` structs (``cut`` ``None`` without a box); ``size`` the number
+    of lattice floats; ``depth_only`` whether the cut images integrate inside the box's depth range only
+    (a view along a box axis: through the pyramid), else inside the whole box with sub-pixel rays;
+    ``silhouette`` the box's rectangle ``(u0, u1, v0, v1)`` on the image plane (image-plane coordinates from
+    the top-left corner), outside which the image is zero, or ``None`` where nothing needs to be cut away.
+    """
+
+    regular: object
+    cut: object | None
+    size: int
+    depth_only: bool
+    silhouette: tuple[float, float, float, float] | None
+
+
+def projection_inputs(
+    struct, field, camera, width: int, height: int, device: str, attribute=None, coarse=4.0, axis_aligned=True
+):
     """Device structs of an SPH field's particles projected on ``camera``'s (orthographic) image plane.
 
     Parameters
@@ -71,32 +218,33 @@ def projection_inputs(struct, field, camera, width: int, height: int, device: st
         The :class:`~fieldscope.render.camera.Camera`; must be orthographic.
     width, height
         Image size (pixels).
-    weights
-        What is projected, per particle (default the masses: column density).
+    attribute
+        What is projected: ``None`` the masses (column density), else the name of a field whose mass-weighted
+        column (m × value) is projected.
     coarse
         The support, in lattice spacings, from which particles move up the pyramid (:mod:`.sph_projection`);
         ``None`` gives every particle the exact pixel integral on the image lattice (the reference).
+    axis_aligned
+        Use the cheaper split of periodic images for views along a box axis (off for clipped projections,
+        whose cut images need the whole box).
 
     Returns
     -------
-    regular, cut, size
-        The regular particles, the periodic images a box face cuts (``None`` without a box) and the number of
-        lattice floats.
+    ProjectionInputs
     """
     if camera.projection != "ortho":
         raise InvalidParameterError("SPH projections need an orthographic camera (--camera ortho)")
     eye, right, up, forward = camera.frame()
     x0, x1, y0, y1 = camera.extent(width, height)
     pixel = (x1 - x0) / width
-    w = field.masses if weights is None else np.asarray(weights, dtype=np.float64)
-    pos, support, cut = field.positions, field.support, None
-    if field.periodic:
-        pos, support, w, cut = periodic_images(pos, support, w, field.box)
+    axis = view_axis(forward) if (field.periodic and axis_aligned) else None
+    regular_set, cut_set = particle_sets(field, device, axis)
+    weights = weights_array(field, device, attribute)
     # The image's top-left corner on the eye plane (the extent is in world right/up coordinates).
     corner = x0 * right + y1 * up + np.dot(eye, forward) * forward
-    axes = np.stack([right, up, forward], axis=1)
 
-    levels = 1 if coarse is None else pyramid.levels_for(float(support.max(initial=0.0)) / pixel, coarse)
+    largest = max(regular_set.largest, 0.0 if cut_set is None else cut_set.largest)
+    levels = 1 if coarse is None else pyramid.levels_for(largest / pixel, coarse)
     level_dims = pyramid.dims((width, height), levels)
     start = pyramid.starts(level_dims)
     shared = _tables(field.kernel, coarse, field.periodic, device)
@@ -105,24 +253,47 @@ def projection_inputs(struct, field, camera, width: int, height: int, device: st
         level_nx=wp.array(np.array([d[0] for d in level_dims], np.int32), dtype=wp.int32, device=device),
         level_ny=wp.array(np.array([d[1] for d in level_dims], np.int32), dtype=wp.int32, device=device),
     )
-    lo, hi = (np.zeros(3), field.box) if field.periodic else (np.zeros(3), np.zeros(3))
+    lo, hi = (np.zeros(3), np.asarray(field.box, np.float64)) if field.periodic else (np.zeros(3), np.zeros(3))
+    if axis is not None:  # only the depth range clips: the silhouette cuts the rest away
+        lo = np.where(np.arange(3) == axis, lo, -1.0e30)
+        hi = np.where(np.arange(3) == axis, hi, 1.0e30)
+    frame = [wp.vec3(*map(float, v)) for v in (corner - _origin(field), right, up, forward)]
 
-    def particles(sel):
+    def on_plane(s: ParticleSet):
         p = struct()
-        # Image-plane coordinates from the top-left corner (in float64, then float32: stays precise).
-        uvd = pos[sel] @ axes - corner @ axes
-        p.c = wp.array(uvd.astype(np.float32), dtype=wp.vec3, device=device)
-        p.h = wp.array(support[sel].astype(np.float32), dtype=wp.float32, device=device)
-        p.m = wp.array(w[sel].astype(np.float32), dtype=wp.float32, device=device)
+        p.c = devices.empty(s.count, wp.vec3, device, "projected particle positions")
+        p.m = devices.empty(s.count, wp.float32, device, "projected particle weights")
+        p.h = s.h
+        gather = s.source is not None
+        source = s.source if gather else wp.zeros(1, dtype=wp.int32, device=device)
+        devices.launch(image_plane_kernel(gather), s.count, [s.x, source, weights, *frame, p.c, p.m], device)
         for k, v in shared.items():
             setattr(p, k, v)
         p.levels = levels
         p.pixel = pixel
         p.coarse = 1.0e30 if coarse is None else coarse
-        p.corner, p.right, p.up, p.forward = (wp.vec3(*map(float, x)) for x in (corner, right, up, forward))
+        p.corner, p.right, p.up, p.forward = (wp.vec3(*map(float, v)) for v in (corner, right, up, forward))
         p.box_lo, p.box_hi = wp.vec3(*map(float, lo)), wp.vec3(*map(float, hi))
         return p
 
-    if cut is None:
-        return particles(slice(None)), None, int(start[-1])
-    return particles(~cut), particles(cut), int(start[-1])
+    regular = on_plane(regular_set)
+    cut = None if cut_set is None else on_plane(cut_set)
+    silhouette = None
+    if axis is not None:
+        corners = np.array(np.meshgrid(*[[0.0, b] for b in field.box], indexing="ij")).reshape(3, -1).T
+        u, v = (corners - corner) @ right, (corners - corner) @ up
+        silhouette = (u.min(), u.max(), v.min(), v.max())
+    return ProjectionInputs(regular, cut, int(start[-1]), axis is not None, silhouette)
+
+
+def silhouette_cover(silhouette, pixel: float, width: int, height: int) -> np.ndarray | None:
+    """Each pixel's covered fraction of the box's silhouette ``(u0, u1, v0, v1)`` (image-plane units from the
+    top-left corner, v up), ``(height, width)``; ``None`` where the silhouette covers the whole image."""
+    u0, u1, v0, v1 = silhouette
+    a = np.arange(width + 1) * pixel
+    b = -np.arange(height + 1) * pixel
+    cu = np.clip((np.minimum(a[1:], u1) - np.maximum(a[:-1], u0)) / pixel, 0.0, 1.0)
+    cv = np.clip((np.minimum(b[:-1], v1) - np.maximum(b[1:], v0)) / pixel, 0.0, 1.0)
+    if cu.min() >= 1.0 and cv.min() >= 1.0:
+        return None
+    return cv[:, None] * cu[None, :]

@@ -169,6 +169,17 @@ def register(renderer: Renderer) -> Renderer:
     return renderer
 
 
+def transfer_params(scene, device: str):
+    """The transfer function's device struct for a kernel that takes one in every mode: the scene's for DVR;
+    for the scalar modes, which map their values after the render (with a range the image itself may set), a
+    neutral one the kernel carries but does not read."""
+    from ..transfer import TransferFunction
+
+    r = scene.render
+    tf = scene.transfer if r.mode == "dvr" else TransferFunction(vmin=0.0, vmax=1.0, scale="linear", unit_distance=1.0)
+    return tf.params(device, step=r.step)
+
+
 def march_params(scene: Scene, frame: int, jitter: bool = False, clip: Clip | None = None):
     """The :class:`~fieldscope.render.integrators.common.MarchParams` of frame ``frame`` of ``scene``
     (jittered from the second frame on, or when ``jitter``), with ``clip``'s boxes."""

@@ -39,7 +39,7 @@ def _project(scene, field, target: Target, film) -> None:
     if field.name in ("density", "masses"):
         image = mass
     else:
-        num = project(field, cam, r.width, r.height, dev, field.masses * field.particle_values(), **common)
+        num = project(field, cam, r.width, r.height, dev, field.name, **common)
         image = np.where(mass > 0, num / np.maximum(mass, 1e-38), np.nan)
     film.accum = wp.array(image.astype(np.float32).ravel(), dtype=wp.float32, device=dev)
     film.frames = 1

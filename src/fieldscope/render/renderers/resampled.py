@@ -30,12 +30,9 @@ def resampled(field, n: int, dev: str):
     """The field's exact resampling to ``n`` voxels along its longest side (cached on the field)."""
     from ...resample.sph_grid import resample
 
-    cache = field.__dict__.setdefault("_resampled", {})
-    key = (field.name, n, dev)
-    if key not in cache:
-        cache.clear()
-        cache[key] = resample(field, n, "exact", dev)
-    return cache[key]
+    key = ("resample", field.name, n, dev)
+    field.forget(lambda k: k[0] == "resample" and k != key)
+    return field.prepared("resample", key, lambda: resample(field, n, "exact", dev))
 
 
 def prepare(scene, field, options: ResampledOptions, target: Target) -> Plan:

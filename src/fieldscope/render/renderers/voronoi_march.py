@@ -9,7 +9,7 @@ from __future__ import annotations
 from typing import Literal
 
 from ...fields.base import DeviceRequest
-from .base import Plan, Renderer, RendererOptions, Target, register
+from .base import Plan, Renderer, RendererOptions, Target, register, transfer_params
 
 MODES = ("dvr", "mip", "projection", "slice")
 
@@ -34,7 +34,7 @@ def _prepare(linear: bool):
             return Plan(
                 kernel=scalar_kernel("voronoi", "linear" if linear else "nearest", "slice"), inputs=[cam, cells]
             )
-        tf = scene.transfer.params(target.device, step=r.step)
+        tf = transfer_params(scene, target.device)
         return Plan(kernel=voronoi_kernel("march", r.mode), inputs=[cam, cells, tf])
 
     return prepare

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Literal
 
-from .base import Plan, Renderer, RendererOptions, Target, register
+from .base import Plan, Renderer, RendererOptions, Target, register, transfer_params
 
 
 class VoronoiWalkOptions(RendererOptions):
@@ -17,7 +17,7 @@ def prepare(scene, field, options, target: Target) -> Plan:
     r = scene.render
     cam = scene.camera.params(r.width, r.height)
     cells = field.device_arg(target.device)
-    tf = scene.transfer.params(target.device, step=r.step)
+    tf = transfer_params(scene, target.device)
     return Plan(kernel=voronoi_kernel("walk", r.mode), inputs=[cam, cells, tf])
 
 

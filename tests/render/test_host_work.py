@@ -1,0 +1,71 @@
+"""No hidden work: what a render prepares for its field is done once, reported by name, and bounded."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import fieldscope as fs
+from fieldscope.datasets import sph_clumps
+from fieldscope.fields import SphField
+from fieldscope.fields import sph as sph_module
+
+
+def _no_densities(n=6000, seed=1):
+    f = sph_clumps(n, seed=seed)
+    return SphField(f.positions, f.support, f.masses, kernel=f.kernel)
+
+
+def _projection(size=64):
+    return fs.Scene(render=fs.RenderSettings(mode="projection", width=size, height=size))
+
+
+def test_a_projection_takes_its_colour_range_from_the_image_and_sums_no_densities(device):
+    """A projection's values are columns, not densities: its open range comes from the image's own
+    percentiles (log: 1st to 99.5th, at most four decades), and a file without densities pays no
+    summation for a range it never uses."""
+    field = _no_densities()
+    result = fs.render(_projection(), field=field, device=device)
+    tf = result.scene.transfer
+    positive = result.raw[result.raw > 0]
+    assert tf.scale == "log"
+    hi = np.percentile(positive, 99.5)
+    assert tf.vmax == pytest.approx(hi, rel=1e-6)
+    assert tf.vmin == pytest.approx(max(np.percentile(positive, 1.0), hi * 1e-4), rel=1e-6)
+    assert "density summation" not in field.preparation and "density sample" not in field.preparation
+    assert "neighbour grid" not in field.preparation
+
+
+def test_a_given_end_of_the_range_is_kept_and_the_other_comes_from_the_image(device):
+    scene = _projection().model_copy(update=dict(transfer=fs.TransferFunction(vmax=123.0, scale="linear")))
+    result = fs.render(scene, field=_no_densities(), device=device)
+    assert result.scene.transfer.vmax == 123.0
+    assert result.scene.transfer.vmin == pytest.approx(np.percentile(result.raw, 1.0))
+
+
+def test_preparation_is_reported_once_by_name(device):
+    """The first render reports what it prepared for the field (by stage, in seconds); the second prepares
+    nothing and reports so."""
+    field = _no_densities()
+    first = fs.render(_projection(), field=field, device=device)
+    assert set(first.extra["prepare"]) == {"projection particles", "projection weights"}
+    assert first.extra["prepare_seconds"] == pytest.approx(sum(first.extra["prepare"].values()))
+    second = fs.render(_projection(), field=field, device=device)
+    assert second.extra["prepare"] == {} and second.extra["prepare_seconds"] == 0.0
+    np.testing.assert_array_equal(first.raw, second.raw)
+
+
+def test_summed_density_ranges_come_from_a_bounded_sample(device, monkeypatch):
+    """Without file densities, the range and histogram of a DVR come from the summation at a fixed sample
+    of particles: the same values as the full summation there, and no summation at the others."""
+    monkeypatch.setattr(sph_module, "DENSITY_SAMPLE", 1000)
+    field = _no_densities(5000)
+    values = field.sample_values()
+    index = field.sample_index()
+    assert values.shape == (1000,) and len(np.unique(index)) == 1000
+    np.testing.assert_array_equal(field.sample_index(), index)  # the same sample every time
+    assert "density summation" not in field.preparation
+    full = _no_densities(5000).summed_densities(device)
+    np.testing.assert_allclose(values, full[index], rtol=1e-6)
+    np.testing.assert_array_equal(field.sample_positions(), field.positions[index])
+    assert len(field.phase_values(0).sample_values()) == 1000
