@@ -15,6 +15,7 @@ rendering"). Unset ``vmin``/``vmax`` default to the 1st and 99th percentiles of 
 
 from __future__ import annotations
 
+import functools
 from typing import Literal
 
 import numpy as np
@@ -91,15 +92,45 @@ def segment_emission(tf: TransferParams, v: float, seg: float, shortened: bool) 
     return e
 
 
-def _named_colormap(name: str):
-    import matplotlib
+@functools.cache
+def colormap_table(name: str) -> np.ndarray:
+    """The ``(N, 3)`` RGB table of matplotlib's colormap ``name`` (N = 256 for the named maps), kept on disk
+    (:func:`fieldscope.cache.stored_array`, keyed by the matplotlib version) so that a command mapping its
+    image does not import matplotlib (0.25 s of every command's start).
 
-    try:
-        return matplotlib.colormaps[name]
-    except KeyError:
-        raise InvalidParameterError(
-            f"unknown colormap '{name}' (try viridis, inferno, magma, plasma, gray, bone, coolwarm)"
-        ) from None
+    Raises
+    ------
+    fieldscope.errors.InvalidParameterError
+        No colormap of that name.
+    """
+    from importlib.metadata import version
+
+    from ..cache import stored_array
+
+    def build():
+        import matplotlib
+
+        try:
+            cmap = matplotlib.colormaps[name]
+        except KeyError:
+            raise InvalidParameterError(
+                f"unknown colormap '{name}' (try viridis, inferno, magma, plasma, gray, bone, coolwarm)"
+            ) from None
+        return cmap(np.arange(cmap.N))[:, :3]
+
+    if not name or not all(c.isalnum() or c in "_-." for c in name):  # a key that is a safe file name
+        raise InvalidParameterError(f"unknown colormap '{name}'")
+    return stored_array("colormaps", f"{name}-matplotlib-{version('matplotlib')}", np.float64, build)
+
+
+def colormap_rgb(name: str, s: np.ndarray) -> np.ndarray:
+    """Colormap ``name`` at ``s`` (NaN black), exactly as matplotlib's lookup: entry ⌊s N⌋, clamped."""
+    table = colormap_table(name)
+    n = len(table)
+    with np.errstate(invalid="ignore"):
+        index = np.clip(np.where(np.isnan(s), 0, s * n), 0, n - 1).astype(np.int64)
+    rgb = table[index]
+    return np.where(np.isnan(s)[..., None], 0.0, rgb)
 
 
 class TransferFunction(Model):
@@ -149,7 +180,7 @@ class TransferFunction(Model):
     @field_validator("colormap")
     @classmethod
     def _known_colormap(cls, name: str) -> str:
-        _named_colormap(name)
+        colormap_table(name)
         return name
 
     @field_validator("gaussians")
@@ -274,7 +305,7 @@ class TransferFunction(Model):
         if self.colors:
             pts = np.array(sorted(self.colors), dtype=np.float64)
             return np.stack([np.interp(s, pts[:, 0], pts[:, c]) for c in (1, 2, 3)], axis=-1)
-        return np.asarray(_named_colormap(self.colormap)(s))[..., :3]
+        return colormap_rgb(self.colormap, s)
 
     def opacity_at(self, s: np.ndarray) -> np.ndarray:
         """The opacity at normalised coordinates ``s``: control points plus Gaussian bumps.

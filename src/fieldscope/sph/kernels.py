@@ -21,12 +21,12 @@ from __future__ import annotations
 import functools
 import hashlib
 import math
-import os
 from pathlib import Path
 
 import numpy as np
 import warp as wp
 
+from ..cache import cache_dir, stored_array
 from ..errors import InvalidParameterError
 
 #: This module's source, hashed: a stored table of an older version of the kernels is never read.
@@ -34,42 +34,23 @@ _SOURCE = hashlib.sha256(Path(__file__).read_bytes()).hexdigest()[:16]
 
 
 def table_dir() -> Path:
-    """Where kernel tables are kept between processes: ``$FIELDSCOPE_CACHE_DIR/tables``, else
-    ``~/.cache/fieldscope/tables`` (``$XDG_CACHE_HOME`` if set), beside Warp's kernel cache."""
-    if os.environ.get("FIELDSCOPE_CACHE_DIR"):
-        return Path(os.environ["FIELDSCOPE_CACHE_DIR"]) / "tables"
-    return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "fieldscope" / "tables"
+    """Where kernel tables are kept between processes (:func:`fieldscope.cache.cache_dir`)."""
+    return cache_dir("tables")
 
 
 def stored(build):
-    """Keep a table in memory and on disk, one ``.npy`` per arguments and version of this module.
+    """Keep a table in memory and on disk (:func:`fieldscope.cache.stored_array`), one ``.npy`` per
+    arguments and version of this module.
 
     The tables are the same every time but cost 0.05–0.3 s each to build, and every command (a process)
-    would build them again: a projection's whole command spent 0.4 s on them. A file that cannot be read
-    (missing, truncated, not float32) is built again; a cache that cannot be written is skipped.
+    would build them again: a projection's whole command spent 0.4 s on them.
     """
 
     @functools.cache
     @functools.wraps(build)
     def table(*args, **kwargs):
         key = "-".join([build.__name__, *map(str, args), *(f"{k}={v}" for k, v in sorted(kwargs.items())), _SOURCE])
-        path = table_dir() / f"{key}.npy"
-        try:
-            kept = np.load(path, allow_pickle=False)
-            if kept.dtype == np.float32:
-                return kept
-        except (OSError, ValueError, EOFError):
-            pass
-        built = build(*args, **kwargs)
-        try:
-            path.parent.mkdir(parents=True, exist_ok=True)
-            tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
-            with open(tmp, "wb") as f:
-                np.save(f, built)
-            os.replace(tmp, path)  # whole or not at all: a reader never sees a partial file
-        except OSError:
-            pass
-        return built
+        return stored_array("tables", key, np.float32, lambda: build(*args, **kwargs))
 
     return table
 

@@ -8,9 +8,12 @@ lengths, far too small for the particles left: :func:`usable_support` detects bo
 be drawn.
 """
 
-from __future__ import annotations
+# No "from __future__ import annotations": Warp evaluates kernel annotations, closures included.
 
 import numpy as np
+import warp as wp
+
+from ..device import KERNEL_OPTIONS, kernel_factory
 
 #: neighbours within the support radius
 N_NGB = 48
@@ -32,22 +35,68 @@ def knn_support(positions: np.ndarray, n_ngb: int = N_NGB) -> np.ndarray:
     return np.maximum(h, positive.min() if positive.size else 1.0)
 
 
-def median_neighbours(positions: np.ndarray, support: np.ndarray, sample: int = 2000) -> float:
+def median_neighbours(positions: np.ndarray, support: np.ndarray, sample: int = 2000, cap: int | None = None) -> float:
     """Median number of particles within each particle's support, over a deterministic subsample of
-    ``sample`` particles (exact counts among all particles).
+    ``sample`` particles, each count stopped at ``cap`` (default :data:`MIN_MEDIAN_NEIGHBOURS`), so the result
+    is min(median, cap), exactly.
 
     The check only tells placeholders (a median of about 1: each particle alone in its support) from real
-    supports (tens of neighbours), so 2000 particles decide it as well as 20000 did, at a tenth of the
-    queries; an unbalanced tree builds in half the time and finds the same neighbours (0.26 s against 1.1 s
-    for 10⁶ clustered particles).
+    supports (tens of neighbours), so 2000 particles decide it as well as 20000 did, and a count need go no
+    further than the threshold. The counts run on Warp's hash grid over all particles (cells of the samples'
+    90th-percentile support, at most 64 per axis): 0.2 s for 10⁶ clustered particles, where a k-d tree took
+    0.46 s and SciPy's import 0.4 s more.
     """
-    from scipy.spatial import cKDTree
+    cap = MIN_MEDIAN_NEIGHBOURS if cap is None else cap
+    from .. import device as devices
 
-    pos = np.asarray(positions, dtype=np.float64)
-    idx = np.linspace(0, len(pos) - 1, min(sample, len(pos))).astype(np.int64)
-    tree = cKDTree(pos, balanced_tree=False, compact_nodes=False)
-    counts = tree.query_ball_point(pos[idx], np.asarray(support)[idx], return_length=True, workers=-1)
-    return float(np.median(counts))
+    devices.init()
+    n = len(positions)
+    idx = np.linspace(0, n - 1, min(sample, n)).astype(np.int64)
+    h = np.asarray(support, dtype=np.float64)[idx]
+    lo = positions.min(axis=0)
+    # Relative to the lower corner in float32; a rounding of 10⁻⁶ H either way cannot move a count's median.
+    points = wp.array(np.asarray(positions - lo, dtype=np.float32), dtype=wp.vec3, device="cpu")
+    cell = float(np.percentile(h, 90.0)) or 1.0
+    extent = np.ptp(positions, axis=0)
+    dims = np.clip(np.ceil(extent / cell), 1, 64).astype(int)
+    grid = wp.HashGrid(int(dims[0]), int(dims[1]), int(dims[2]), device="cpu")
+    grid.build(points, cell)
+    queries = wp.array(np.asarray(positions[idx] - lo, dtype=np.float32), dtype=wp.vec3, device="cpu")
+    radii = wp.array(h.astype(np.float32), dtype=wp.float32, device="cpu")
+    counts = wp.zeros(len(idx), dtype=wp.int32, device="cpu")
+    devices.launch(neighbour_count_kernel(), len(idx), [grid.id, points, queries, radii, int(cap), counts], "cpu")
+    return float(np.median(counts.numpy()))
+
+
+@kernel_factory(variants=lambda: [()])
+def neighbour_count_kernel() -> wp.Kernel:
+    """Kernel ``(offset, grid, points, queries, radii, cap, counts)``: how many ``points`` lie within
+    ``radii[i]`` of ``queries[i]`` (stopping at ``cap``)."""
+
+    @wp.kernel(module="unique", module_options=KERNEL_OPTIONS)
+    def neighbour_count(
+        offset: int,
+        grid: wp.uint64,
+        points: wp.array(dtype=wp.vec3),
+        queries: wp.array(dtype=wp.vec3),
+        radii: wp.array(dtype=wp.float32),
+        cap: int,
+        counts: wp.array(dtype=wp.int32),
+    ):
+        i = wp.tid() + offset
+        p = queries[i]
+        r = radii[i]
+        found = int(0)
+        j = int(0)
+        query = wp.hash_grid_query(grid, p, r)
+        while wp.hash_grid_query_next(query, j):
+            if wp.length_sq(points[j] - p) <= r * r:
+                found += 1
+                if found >= cap:
+                    break
+        counts[i] = found
+
+    return neighbour_count
 
 
 def usable_support(positions: np.ndarray, support: np.ndarray | None) -> tuple[np.ndarray, str | None]:
