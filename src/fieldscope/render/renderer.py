@@ -155,15 +155,17 @@ def _image_range(tf, image: np.ndarray, auto_lo: bool, auto_hi: bool):
     """The transfer function with its unset ends moved to percentiles of a scalar image.
 
     MIP and projection values are maxima and line integrals, not field values: their colour scale must
-    come from the image itself. Linear: the 1st to 99th percentile. Log: up to the 99.5th percentile, at most
-    four decades down (kernel tails reach far below anything worth a colour, and dense cores are rare).
+    come from the image itself. An open scale is log when the brightest pixels (99.9th percentile) stand two
+    decades above the median positive pixel (clustered matter: clumps in a diffuse background), else linear.
+    Linear: the 1st to 99th percentile. Log: up to the 99.5th percentile, at most four decades down (kernel
+    tails reach far below anything worth a colour, and dense cores are rare).
     """
     v = image[np.isfinite(image)]
     scale = tf.scale
-    if scale is None:  # the field named none: decades of positive values (misses are 0) ask for a log axis
+    if scale is None:  # no scale given: peaks two decades above the typical pixel ask for a log axis
         positive = v[v > 0]
-        lo, hi = np.percentile(positive, (1.0, 99.0)) if positive.size else (0.0, 0.0)
-        scale = "log" if lo > 0 and hi > 1e3 * lo else "linear"
+        typical, peak = np.percentile(positive, (50.0, 99.9)) if positive.size else (0.0, 0.0)
+        scale = "log" if typical > 0 and peak > 100.0 * typical else "linear"
         tf = tf.model_copy(update=dict(scale=scale))
     if scale == "log":
         v = v[v > 0]
