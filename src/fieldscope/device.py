@@ -32,6 +32,7 @@ from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
+import numpy as np
 import warp as wp
 
 from .errors import DeviceError, ResourceError
@@ -247,6 +248,14 @@ def allocate(count: int, what: str, device: str, make: Callable[[], wp.array]) -
 def empty(count: int, dtype, device: str, what: str) -> wp.array:
     """An uninitialised flat array through :func:`allocate`."""
     return allocate(count, what, device, lambda: wp.empty(count, dtype=dtype, device=device))
+
+
+def upload(values, dtype, device: str) -> wp.array:
+    """A device array of the numpy array ``values``; on the CPU it shares ``values``' memory (no second copy
+    of a large input: Warp keeps the numpy array alive), elsewhere it is copied over."""
+    if device == "cpu":
+        return wp.array(np.ascontiguousarray(values), dtype=dtype, device=device, copy=False)
+    return wp.array(values, dtype=dtype, device=device)
 
 
 def zeros(count: int, dtype, device: str, what: str) -> wp.array:

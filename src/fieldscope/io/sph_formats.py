@@ -170,18 +170,25 @@ def _to_physical(path: Path, data: dict, units: dict, a: float, h: float) -> dic
     """Comoving, per-h quantities in physical units: lengths × a / h, masses / h, densities × h² / a³."""
     if a <= 0 or h <= 0:
         raise DataError(f"{path}: Header Time {a:g} and HubbleParam {h:g} must be positive for physical units")
-    for key in ("coordinates", "smoothinglength", "smoothinglengths", "centerofmass"):
-        if key in data:
-            data[key] = np.asarray(data[key], dtype=np.float64) * (a / h)
-    for key in ("masses",):
-        if key in data:
-            data[key] = np.asarray(data[key], dtype=np.float64) / h
-    for key in ("density", "densities"):
-        if key in data:
-            data[key] = np.asarray(data[key], dtype=np.float64) * (h * h / a**3)
+    factors = {
+        **dict.fromkeys(("coordinates", "smoothinglength", "smoothinglengths", "centerofmass"), a / h),
+        "masses": 1.0 / h,
+        **dict.fromkeys(("density", "densities"), h * h / a**3),
+    }
+    for key, factor in factors.items():
+        if key in data and factor != 1.0:
+            data[key] = _scaled(data[key], factor)
     length = units["length"].removeprefix("c").removesuffix("/h")
     mass = units["masses"].removesuffix("/h")
     return {**units, "length": length, "smoothing_length": length, "masses": mass, "density": f"{mass} / ({length})^3"}
+
+
+def _scaled(values, factor: float) -> np.ndarray:
+    """``values`` × ``factor`` in the file's precision (float32 positions stay 12 bytes a particle, where a
+    float64 copy would double them for one rounding's worth of accuracy); integers become float64."""
+    values = np.asarray(values)
+    dtype = values.dtype if values.dtype.kind == "f" else np.float64
+    return np.multiply(values, factor, dtype=dtype)
 
 
 def _recentred(coordinates: np.ndarray, centre, box: float) -> np.ndarray:

@@ -30,6 +30,8 @@ from ...sph.kernels import area_table, column_table, depth_table, lattice_sum_ta
 
 #: Cosine from which a view direction counts as along a box axis (its silhouette is then a rectangle).
 AXIS_ALIGNED = 1.0 - 1e-9
+#: Particles converted at a time on the host (bounds the float64 temporaries to a few tens of MB).
+CHUNK = 1 << 20
 
 
 def periodic_images(pos, support, box):
@@ -47,10 +49,11 @@ def periodic_images(pos, support, box):
         Per image, bit ``a`` set where a face across axis ``a`` cuts its support.
     """
     box = np.asarray(box, dtype=np.float64)
-    h = support[:, None]
-    straddles = np.flatnonzero(np.any((pos - h < 0.0) | (pos + h > box), axis=1))
     keep = np.ones(len(pos), dtype=bool)
-    keep[straddles] = False
+    for a in range(0, len(pos), CHUNK):  # in pieces: no float64 copy of every position at once
+        p, h = pos[a : a + CHUNK], support[a : a + CHUNK, None]
+        keep[a : a + CHUNK] = ~np.any((p - h < 0.0) | (p + h > box), axis=1)
+    straddles = np.flatnonzero(~keep)
     sp, sh = pos[straddles], support[straddles, None]
     images, source, faces = [], [], []
     for shift in np.array(np.meshgrid([-1, 0, 1], [-1, 0, 1], [-1, 0, 1], indexing="ij")).reshape(3, -1).T:
@@ -83,14 +86,18 @@ def _upload(field, device: str, rows, positions=None, source=None) -> ParticleSe
     """A :class:`ParticleSet` of ``field``'s particles ``rows`` (or of given image ``positions`` of ``source``)."""
     origin = _origin(field)
     if positions is None:
-        positions, support = field.positions[rows], field.support[rows]
         source = None if isinstance(rows, slice) else rows
-    else:
-        support = field.support[source]
-    x = wp.array((positions - origin).astype(np.float32), dtype=wp.vec3, device=device)
-    h = wp.array(support.astype(np.float32), dtype=wp.float32, device=device)
-    src = None if source is None else wp.array(source.astype(np.int32), dtype=wp.int32, device=device)
-    return ParticleSet(x, h, src, float(support.max(initial=0.0)))
+        positions = field.positions if source is None else field.positions[source]
+    support = field.support if source is None else field.support[source]
+    count = len(positions)
+    x = np.empty((count, 3), np.float32)
+    h = np.empty(count, np.float32)
+    for a in range(0, count, CHUNK):  # relative to the centre in float64, a piece at a time
+        x[a : a + CHUNK] = positions[a : a + CHUNK] - origin
+        h[a : a + CHUNK] = support[a : a + CHUNK]
+    src = None if source is None else devices.upload(source.astype(np.int32), wp.int32, device)
+    largest = float(h.max(initial=0.0))
+    return ParticleSet(devices.upload(x, wp.vec3, device), devices.upload(h, wp.float32, device), src, largest)
 
 
 def _origin(field) -> np.ndarray:
@@ -132,7 +139,7 @@ def weights_array(field, device: str, attribute: str | None) -> wp.array:
 
     def build():
         w = field.masses if attribute is None else field.masses * np.asarray(field.particle_values(attribute))
-        return wp.array(np.asarray(w, dtype=np.float32), dtype=wp.float32, device=device)
+        return devices.upload(np.asarray(w, dtype=np.float32), wp.float32, device)
 
     return field.prepared("projection weights", ("projection weights", device, attribute), build)
 
