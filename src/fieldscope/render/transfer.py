@@ -127,10 +127,14 @@ def colormap_rgb(name: str, s: np.ndarray) -> np.ndarray:
     """Colormap ``name`` at ``s`` (NaN black), exactly as matplotlib's lookup: entry ⌊s N⌋, clamped."""
     table = colormap_table(name)
     n = len(table)
-    with np.errstate(invalid="ignore"):
-        index = np.clip(np.where(np.isnan(s), 0, s * n), 0, n - 1).astype(np.int64)
-    rgb = table[index]
-    return np.where(np.isnan(s)[..., None], 0.0, rgb)
+    bad = np.isnan(s)
+    index = np.multiply(s, n)
+    index[bad] = 0.0
+    np.clip(index, 0, n - 1, out=index)
+    rgb = table[index.astype(np.intp)]
+    if bad.any():
+        rgb[bad] = 0.0
+    return rgb
 
 
 class TransferFunction(Model):
