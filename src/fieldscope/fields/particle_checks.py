@@ -139,7 +139,8 @@ def checked_particles(positions, support, masses, densities, phase, ids, source,
 
     Every reader and the Python API pass through here; messages name the file (``source``) and the dataset
     (``datasets``, by role: see :data:`DEFAULT_LABELS`). Returns ``(positions, support, masses, densities,
-    phase, ids)``, the per-particle floats as float64 (``None`` stays ``None``).
+    phase, ids)``, the per-particle floats as float32 or float64 as given (other numbers as float64; ``None``
+    stays ``None``).
     """
     where = source or "particles"
     labels = {**DEFAULT_LABELS, **(datasets or {})}
@@ -155,7 +156,10 @@ def checked_particles(positions, support, masses, densities, phase, ids, source,
         if values is not None:
             values = np.asarray(values)
             values = np.full(n, values) if values.ndim == 0 else values
-            per_particle[role] = numeric_array(values, where, labels[role], n).astype(np.float64)
+            values = numeric_array(values, where, labels[role], n)
+            # Single precision as read stays so (what the device gets): a float64 copy is 4 bytes a particle
+            # more per array, for precision no kernel uses.
+            per_particle[role] = values if values.dtype in (np.float32, np.float64) else values.astype(np.float64)
     check_masses(per_particle["masses"], where, labels["masses"])
     if support is not None:
         check_support(per_particle["support"], positions, where, labels["support"])

@@ -30,10 +30,23 @@ from .base import DeviceRequest, Field, register_samplers
 from .particle_checks import checked_attributes, checked_particles
 from .tetra import lagrangian_order
 
+#: Particles taken at a time by host passes over all of them (bounds their float64 temporaries).
+CHUNK = 1 << 20
+
 #: Particles whose summation densities stand for all when a file has no densities: the transfer function's
 #: range and the histogram come from them (the 1st–99th percentiles of 10⁵ values are within about 0.1 % in
 #: rank of the whole set's), not from a summation at every particle.
 DENSITY_SAMPLE = 100_000
+
+
+def _support_bounds(positions: np.ndarray, support: np.ndarray) -> np.ndarray:
+    """``(2, 3)`` float64 corners of the box holding every particle's support (a piece at a time)."""
+    lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
+    for a in range(0, len(positions), CHUNK):
+        p, h = positions[a : a + CHUNK], support[a : a + CHUNK, None]
+        lo = np.minimum(lo, (p - h).min(axis=0))
+        hi = np.maximum(hi, (p + h).max(axis=0))
+    return np.stack([lo, hi]).astype(np.float64)
 
 
 @wp.struct
@@ -211,9 +224,7 @@ class SphField(Field):
         self.source = source
         self.meta = meta
         self.ids = ids
-        lo = (positions - support[:, None]).min(axis=0)
-        hi = (positions + support[:, None]).max(axis=0)
-        self.bounds = np.stack([lo, hi]).astype(np.float64)
+        self.bounds = _support_bounds(positions, support)
         self.select(field)
 
     # ------------------------------------------------------------------ fields

@@ -305,7 +305,7 @@ def read_gadget_hdf5(
         kernel, factor, convention = _kernel_convention(h5, kernel, swift)
         cells = h_key is None and densities is not None  # moving-mesh cells (Arepo): generators, m and ρ
         if h_key is not None:
-            support = factor * np.asarray(data[h_key], dtype=np.float64)
+            support = data[h_key] if factor == 1.0 else factor * np.asarray(data[h_key], dtype=np.float64)
             datasets["support"] = f"{group}/{names[h_key]} (× {factor:g})"
         elif cells:
             support, volumes = None, _cell_volumes(path, masses, densities, datasets)

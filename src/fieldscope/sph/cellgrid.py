@@ -24,6 +24,8 @@ import warp as wp
 from .. import device as devices
 
 LEVEL_RATIO = 2.0
+#: Particles written at a time into a cell table's records.
+CHUNK = 1 << 20
 MAX_LEVELS = 10
 OCCUPANCY = 64
 
@@ -165,12 +167,11 @@ class CellTable:
         levels = level_of(support)
         # Table coordinates: world axis ``axis`` varies fastest, so rows run along it.
         self.perm = (axis, (axis + 1) % 3, (axis + 2) % 3)
-        positions = positions[:, self.perm]
         order, starts, base, dims, origin, cells, reach, near = [], [], [], [], [], [], [], []
         first = 0
         for L in np.unique(levels):
             idx = np.nonzero(levels == L)[0]
-            p = positions[idx].astype(np.float32)
+            p = positions[idx][:, self.perm].astype(np.float32)
             radius = float(support[idx].max())
             extent = np.maximum(p.max(axis=0) - p.min(axis=0), 0.0).astype(np.float64)
             cell = radius
@@ -219,17 +220,19 @@ class CellTable:
 
     def data(self, positions, support, a, w, value, phase, phases: int, shepard: bool, bounds, device: str) -> CellData:
         """The device struct with per-particle arrays given in the original particle order."""
-        o = self.order
-        rec = np.empty((len(o), 8), dtype=np.float32)
-        rec[:, :3] = positions[o]
-        rec[:, 3] = 1.0 / support[o]
-        rec[:, 4] = np.asarray(a)[o]
-        rec[:, 5] = np.asarray(w)[o]
-        rec[:, 6] = np.asarray(phase)[o]
-        rec[:, 7] = np.asarray(value)[o]
+        rec = np.empty((len(self.order), 8), dtype=np.float32)
+        for start in range(0, len(rec), CHUNK):  # a piece at a time: no float64 copy of every column
+            o = self.order[start : start + CHUNK]
+            piece = rec[start : start + CHUNK]
+            piece[:, :3] = positions[o]
+            piece[:, 3] = 1.0 / support[o]
+            piece[:, 4] = np.asarray(a)[o]
+            piece[:, 5] = np.asarray(w)[o]
+            piece[:, 6] = np.asarray(phase)[o]
+            piece[:, 7] = np.asarray(value)[o]
         c = CellData()
         c.p = devices.allocate(
-            len(rec), "the particles' cell table", device, lambda: wp.array(rec, dtype=Particle, device=device)
+            len(rec), "the particles' cell table", device, lambda: devices.upload(rec, Particle, device)
         )
         c.perm = wp.vec3i(*self.perm)
         c.starts = wp.array(self.starts, dtype=wp.int32, device=device)

@@ -55,7 +55,7 @@ def median_neighbours(positions: np.ndarray, support: np.ndarray, sample: int = 
     h = np.asarray(support, dtype=np.float64)[idx]
     lo = positions.min(axis=0)
     # Relative to the lower corner in float32; a rounding of 10⁻⁶ H either way cannot move a count's median.
-    points = wp.array(np.asarray(positions - lo, dtype=np.float32), dtype=wp.vec3, device="cpu")
+    points = wp.array(np.subtract(positions, lo, dtype=np.float32), dtype=wp.vec3, device="cpu")
     cell = float(np.percentile(h, 90.0)) or 1.0
     extent = np.ptp(positions, axis=0)
     dims = np.clip(np.ceil(extent / cell), 1, 64).astype(int)
