@@ -20,6 +20,15 @@ def test_sph_clumps_is_deterministic_and_clustered():
     assert "temperature" in a.field_names() and a.field_units["temperature"] == "K"
 
 
+def test_clump_positions_are_the_demo_positions_without_the_neighbour_search():
+    positions, centres, scales = datasets.clump_positions(20_000, seed=4)
+    np.testing.assert_array_equal(positions, datasets.sph_clumps(20_000, seed=4).positions)
+    assert centres.shape == (16, 3) and np.all((0.005 <= scales) & (scales <= 0.05))
+    background = positions[20_000 - 6_000 :]  # the last ⌊0.3 n⌋ are uniform in the unit cube
+    np.testing.assert_allclose(background.mean(axis=0), 0.5, atol=0.02)
+    np.testing.assert_allclose(background.var(axis=0), 1 / 12, rtol=0.05)
+
+
 def test_bubble_has_two_phases_and_a_light_bubble():
     b = datasets.bubble(8000)
     counts = np.bincount(b.phase)

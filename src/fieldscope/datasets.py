@@ -68,10 +68,19 @@ def shells(n: int = 128) -> GridField:
     )
 
 
-def sph_clumps(n: int = 100_000, clumps: int = 16, background: float = 0.3, seed: int = 0):
-    """Plummer clumps in a uniform background: ``n`` particles of equal mass (total 1) in [0, 1]³."""
-    from .fields.sph import SphField
+def clump_positions(n: int = 100_000, clumps: int = 16, background: float = 0.3, seed: int = 0):
+    """The positions of :func:`sph_clumps`, without its neighbour search (benchmarks write them to files of
+    10⁷ particles, where the search would cost minutes).
 
+    Returns
+    -------
+    positions : numpy.ndarray
+        (n, 3) float64 in [0, 1]³: ``n − ⌊n background⌋`` particles in Plummer spheres, the rest uniform.
+    centres : numpy.ndarray
+        (clumps, 3) the spheres' centres.
+    scales : numpy.ndarray
+        (clumps,) their Plummer radii a.
+    """
     rng = np.random.default_rng(seed)
     nb = int(n * background)
     centres = rng.uniform(0.2, 0.8, (clumps, 3))
@@ -83,7 +92,14 @@ def sph_clumps(n: int = 100_000, clumps: int = 16, background: float = 0.3, seed
     direction = rng.normal(size=(n - nb, 3))
     direction /= np.linalg.norm(direction, axis=1, keepdims=True)
     inner = centres[owner] + direction * np.minimum(r, 0.25)[:, None]
-    pos = np.clip(np.concatenate([inner, rng.uniform(0, 1, (nb, 3))]), 0.0, 1.0)
+    return np.clip(np.concatenate([inner, rng.uniform(0, 1, (nb, 3))]), 0.0, 1.0), centres, scales
+
+
+def sph_clumps(n: int = 100_000, clumps: int = 16, background: float = 0.3, seed: int = 0):
+    """Plummer clumps in a uniform background: ``n`` particles of equal mass (total 1) in [0, 1]³."""
+    from .fields.sph import SphField
+
+    pos, centres, scales = clump_positions(n, clumps, background, seed)
     # A temperature that falls into the clumps (hot diffuse gas, cold cores), for colouring by attribute.
     d = np.full(n, np.inf)
     for c, a in zip(centres, scales, strict=True):
