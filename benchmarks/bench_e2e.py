@@ -27,8 +27,8 @@ Cases (``--only`` picks some):
     mesh cached per file cannot serve it; ``voronoi-again`` renders the same copy a second time.
 ``first-render``
     In one process through the Python API: ``fs.load``, then the same 1024² projection twice; the first
-    call's seconds less its reported per-field preparation (the ``preparation`` record of ``--json``,
-    name → seconds, where the renderer reports one) against the second call's.
+    call's seconds less its reported per-field preparation (``--json``'s ``prepare_seconds``, the sum of its
+    ``prepare`` record, stage → seconds) against the second call's.
 ``huge`` (only with ``--huge``)
     5·10⁷ particles, projection and stochastic ``fast`` DVR at 1024²: whether they fit.
 
@@ -362,16 +362,18 @@ class Bench:
 
 # ---------------------------------------------------------------------------------------------- targets
 def preparation(info: dict) -> float:
-    """Seconds of per-field preparation a render reports (its ``preparation`` record, name → seconds)."""
-    prep = info.get("preparation") or {}
-    return float(sum(v for v in prep.values() if isinstance(v, (int, float)))) if isinstance(prep, dict) else 0.0
+    """Seconds of per-field preparation a render reports (``prepare_seconds``: its ``prepare`` record, stage →
+    seconds, summed); 0 where it reports none."""
+    if "prepare_seconds" in info:
+        return float(info["prepare_seconds"])
+    return float(sum((info.get("prepare") or {}).values()))
 
 
 def mesh_seconds(info: dict | None) -> float | None:
     """The Voronoi mesh's seconds where the ``--json`` record names them, else ``None``."""
     if not info:
         return None
-    for record in (info.get("preparation") or {}, info):
+    for record in (info.get("prepare") or {}, info):
         for key, value in record.items():
             if "mesh" in key and isinstance(value, (int, float)):
                 return float(value)
@@ -477,7 +479,7 @@ def markdown(rows: list[Row]) -> str:
 
 def json_table(rows: list[Row]) -> str:
     """fieldscope's own ``--json`` seconds beside the process's: where the time goes."""
-    head = "| case | N | process s | total_seconds | load_seconds | seconds (frames) | preparation s | note |"
+    head = "| case | N | process s | total_seconds | load_seconds | seconds (frames) | prepare_seconds | note |"
     lines = [head, "|---" * 8 + "|"]
     for row in rows:
         ok = [r for r in row.runs if r.rc == 0 and r.info]
@@ -498,8 +500,8 @@ def json_table(rows: list[Row]) -> str:
             return statistics.median(values) if all(isinstance(v, (int, float)) for v in values) else None
 
         prep = statistics.median(preparation(r.info) for r in ok)
-        mesh = [mesh_seconds(r.info) for r in ok]
-        note = f"mesh {statistics.median(mesh):.2f} s" if all(m is not None for m in mesh) else row.note
+        stages = ok[-1].info.get("prepare") or {}
+        note = ", ".join(f"{k} {v:.2f}" for k, v in stages.items()) or row.note
         lines.append(
             f"| {row.case} | {row.n:,} | {num(row.seconds())} | {num(med('total_seconds'))} "
             f"| {num(med('load_seconds'))} | {num(med('seconds'))} | {num(prep)} | {note} |"

@@ -112,7 +112,9 @@ def test_targets_are_judged_on_their_rows():
     framed = bench_e2e.Row("projection", 1_000_000, _runs(1.2, {"extent": [-38, 138, -38, 138]}), {"yt": _runs(3.0)})
     slow = bench_e2e.Row("projection-nodens", 1_000_000, _runs(1.7))
     memory = bench_e2e.Row("dvr", 10_000_000, _runs(9.0), bytes_per_particle=120.0)
-    renders = {"renders": [{"call_seconds": 2.0, "preparation": {"upload": 0.9}}, {"call_seconds": 1.0}]}
+    renders = {
+        "renders": [{"call_seconds": 2.0, "prepare": {"upload": 0.9}, "prepare_seconds": 0.9}, {"call_seconds": 1.0}]
+    }
     first = bench_e2e.Row("first-render", 1_000_000, _runs(3.0, renders))
     bench_e2e.set_targets([projection, framed, slow, memory, first])
     assert projection.target == "≤ 1.5 s **pass**; ≥ 3× yt **pass**; the box fills the image **pass**"
