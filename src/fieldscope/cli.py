@@ -258,6 +258,17 @@ def main(argv=None) -> int:
     # (the console script), from here when a caller passes its arguments.
     started = time.perf_counter() - (cli_render.process_age() if argv is None else 0.0)
     args = build_parser().parse_args(argv)
+    code = _run(args, started)
+    if argv is None and args.command != "explore":
+        # This process is the command and its outputs are written: tearing the interpreter down (freeing
+        # every array, Warp's shutdown) would keep the user waiting another second for nothing.
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
+    return code
+
+
+def _run(args, started: float) -> int:
     handler = {
         "render": functools.partial(cli_render.cmd_render, cancel=_INTERRUPTED.is_set, started=started),
         "info": cmd_info,
