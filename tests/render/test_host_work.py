@@ -69,3 +69,30 @@ def test_summed_density_ranges_come_from_a_bounded_sample(device, monkeypatch):
     np.testing.assert_allclose(values, full[index], rtol=1e-6)
     np.testing.assert_array_equal(field.sample_positions(), field.positions[index])
     assert len(field.phase_values(0).sample_values()) == 1000
+
+
+@pytest.mark.parametrize(
+    "settings",
+    [
+        dict(mode="projection", width=48, height=48),
+        dict(mode="dvr", width=24, height=24, renderer="stochastic", preset="fast"),
+    ],
+    ids=["projection", "stochastic"],
+)
+def test_a_repeated_render_allocates_nothing_per_particle_on_the_host(settings):
+    """Per-render host work does not grow with N: numpy's allocations (traced by tracemalloc; Warp's own
+    arrays are not) during a repeated render stay far below one float per particle."""
+    import tracemalloc
+
+    n = 200_000
+    f = sph_clumps(n, seed=3)
+    field = SphField(f.positions, f.support, f.masses, densities=np.ones(n), box=1.0, kernel=f.kernel)
+    scene = fs.Scene(render=fs.RenderSettings(**settings))
+    fs.render(scene, field=field, device="cpu")
+    tracemalloc.start()
+    try:
+        fs.render(scene, field=field, device="cpu")
+        _, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    assert peak < n  # bytes: a single float32 pass over the particles would be 4 n

@@ -340,17 +340,23 @@ class SphField(Field):
         or background particles) do not shrink the object of interest to a dot."""
         if "_view_bounds" not in self.__dict__:
             lo, hi = np.percentile(self.positions, [1.0, 99.0], axis=0)
-            pad = np.median(self.support)
+            pad = self.median_support()
             self._view_bounds = np.stack([lo - pad, hi + pad]).astype(np.float64)
         return self._view_bounds
 
+    def median_support(self) -> float:
+        """The median support radius H (computed once: every render's defaults ask for it)."""
+        if "_median_support" not in self.__dict__:
+            self._median_support = float(np.median(self.support))
+        return self._median_support
+
     def default_unit_distance(self) -> float:
-        return float(np.median(self.support))
+        return self.median_support()
 
     def default_step(self) -> float:
         """A quarter of the median support: finer structure (dense cores) is resolved by jittered frames
         or the ``exact`` preset, without paying the smallest particles' step everywhere."""
-        return float(0.25 * np.median(self.support))
+        return 0.25 * self.median_support()
 
     # ------------------------------------------------------------------ device
     def sampler_key(self, request: DeviceRequest | None = None) -> tuple[str, str]:
