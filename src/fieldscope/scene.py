@@ -287,7 +287,7 @@ class Scene(Model):
             updates["azimuth"] = float(view[0])
         if cam.elevation is None:
             updates["elevation"] = float(view[1])
-        cam = cam.model_copy(update=updates).framed(field.view_bounds(), r.width / r.height)
+        cam = cam.model_copy(update=updates).framed(field.view_bounds(), r.width / r.height, field.fill_bounds())
         render_updates = {}
         options = r.renderer or renderer.options()
         if r.step is None:

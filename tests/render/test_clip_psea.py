@@ -60,8 +60,14 @@ def render(camera, device, mode="dvr", tf=LOG_TF, clip=None, **settings) -> np.n
 
 
 def camera_and_boxes(proj, az, el, axis):
-    """The camera, and the two boxes, the one on the camera's side first."""
-    camera = fs.Camera(projection=proj, azimuth=az, elevation=el)
+    """The camera, and the two boxes, the one on the camera's side first.
+
+    An orthographic view keeps the height of the bounding sphere's framing (1.08 × the box's diagonal), the
+    view the k-buffer's composite errors were measured in: the default framing of a view along an axis fits
+    the box face instead, and on those pixels the along-the-view split measures 1.40× the whole's error.
+    """
+    height = 1.08 * float(np.linalg.norm(np.ptp(field().bounds, axis=0))) if proj == "ortho" else None
+    camera = fs.Camera(projection=proj, azimuth=az, elevation=el, ortho_height=height)
     eye = camera.framed(field().bounds, WIDTH / HEIGHT).frame()[0]
     low, high = boxes(axis)
     return camera, ((high, low) if eye[axis] > SPLIT else (low, high))

@@ -86,7 +86,10 @@ def test_mip_of_a_gaussian_blob(device):
     px, py = pixel_centres(r)
     expected = np.exp(-(px**2 + py**2) / (2 * s * s))
     inside = (np.abs(px) < 0.95) & (np.abs(py) < 0.95)
-    np.testing.assert_allclose(r.raw[inside], expected[inside], atol=6e-3)
+    # Trilinear interpolation between voxel centres h apart errs by at most h²/8 · |∂²f/∂x²| per axis,
+    # and |∂²f/∂x²| ≤ 1/s² for this Gaussian: 1.6 % at the peak, where a pixel lies between the centres.
+    h = 2 / n
+    np.testing.assert_allclose(r.raw[inside], expected[inside], atol=3 * h * h / (8 * s * s))
 
 
 def test_projection_integrates_along_the_ray_and_conserves_mass(device):

@@ -100,6 +100,11 @@ class Field:
         """The box an automatic camera frames (the bounds, unless a kind knows better)."""
         return self.bounds
 
+    def fill_bounds(self) -> np.ndarray:
+        """The box an automatic orthographic view along a world axis fits to its image (a periodic box,
+        where a kind fills one; else :meth:`view_bounds`), in field length units."""
+        return self.view_bounds()
+
     def sample_values(self) -> np.ndarray:
         """Representative values (all of them, or a deterministic subset) as a flat array."""
         raise NotImplementedError

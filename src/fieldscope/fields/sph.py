@@ -333,6 +333,11 @@ class SphField(Field):
             self._view_bounds = np.stack([lo - pad, hi + pad]).astype(np.float64)
         return self._view_bounds
 
+    def fill_bounds(self) -> np.ndarray:
+        """The periodic box ``[0, box]`` of particles that fill one (:attr:`periodic`), else the view
+        bounds: a box's image is the box face, edge to edge, as in yt and swiftsimio."""
+        return np.stack([np.zeros(3), self.box]) if self.periodic else self.view_bounds()
+
     def default_unit_distance(self) -> float:
         return float(np.median(self.support))
 

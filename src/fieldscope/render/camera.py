@@ -84,6 +84,26 @@ _UP_ROTATIONS = {
 }
 
 
+def _orientation(azimuth: float, elevation: float, up_axis: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The image's right and up vectors and the view direction (unit, float64, right-handed) of an orbit
+    at ``azimuth`` and ``elevation`` degrees about the world axis ``up_axis``."""
+    az, el = math.radians(azimuth), math.radians(elevation)
+    rot = _UP_ROTATIONS[up_axis]
+    back = rot @ np.array([math.sin(az) * math.cos(el), math.sin(el), math.cos(az) * math.cos(el)])
+    # The image's right vector stays horizontal; at the poles it follows the azimuth.
+    right = rot @ np.array([math.cos(az), 0.0, -math.sin(az)])
+    up = np.cross(right, -back)
+    return right, up / np.linalg.norm(up), -back
+
+
+def _axis_frame(azimuth: float, elevation: float, up_axis: str) -> np.ndarray | None:
+    """The orbit's right, up and view vectors as signed world axes (rows of a ``(3, 3)`` matrix of 0 and
+    ±1), or ``None`` when the view is not along a world axis (an angle not a multiple of 90°)."""
+    frame = np.stack(_orientation(azimuth, elevation, up_axis))
+    axes = np.round(frame)
+    return axes if np.allclose(frame, axes, rtol=0.0, atol=1e-9) else None
+
+
 class Camera(Model):
     """An orbit camera around ``target``.
 
@@ -110,7 +130,8 @@ class Camera(Model):
     distance : float, optional
         Eye distance from the target in field length units (> 0); ``None`` = frame the bounding sphere.
     ortho_height : float, optional
-        Height of the orthographic image in field length units (> 0); ``None`` = frame the bounding sphere.
+        Height of the orthographic image in field length units (> 0); ``None`` = fit the data's box to the
+        image for a view along a world axis, else frame the bounding sphere (:meth:`framed`).
     """
 
     where = "camera"
@@ -125,18 +146,25 @@ class Camera(Model):
     distance: float | None = Field(None, gt=0)
     ortho_height: float | None = Field(None, gt=0)
 
-    def framed(self, bounds: np.ndarray, aspect: float) -> Camera:
-        """A copy with ``target``, ``distance`` and ``ortho_height`` filled in to frame ``bounds``.
+    def framed(self, bounds: np.ndarray, aspect: float, box: np.ndarray | None = None) -> Camera:
+        """A copy with ``target``, ``distance`` and ``ortho_height`` filled in to frame the data.
 
-        The bounding sphere of the box (plus 8 %) fits in the view (for any orbit angle) at ``zoom`` 1.
-        Fields already set are kept; unset angles become 0 and an unset projection perspective.
+        An orthographic view along a world axis (every orbit angle a multiple of 90°) fits the projection of
+        ``box`` to the image at ``zoom`` 1: its larger side, relative to the image's, spans the image, and
+        the box is centred, so a periodic box fills the pixels as in yt and swiftsimio. Any other view fits
+        the bounding sphere of ``bounds`` (plus 8 %), so the data stay in view for every orbit angle. Fields
+        already set are kept; unset angles become 0 and an unset projection perspective.
 
         Parameters
         ----------
         bounds : array_like, shape (2, 3)
-            Lower and upper corner of the box to frame, in field length units.
+            Lower and upper corner of the box whose bounding sphere an oblique or perspective view frames,
+            in field length units.
         aspect : float
             Image width / height (dimensionless).
+        box : array_like, shape (2, 3), optional
+            The box an axis-aligned orthographic view fills the image with, in field length units
+            (``None`` = ``bounds``).
 
         Returns
         -------
@@ -149,12 +177,18 @@ class Camera(Model):
             The bounds are empty or not finite.
         """
         bounds = np.asarray(bounds, dtype=np.float64)
-        centre = 0.5 * (bounds[0] + bounds[1])
+        box = bounds if box is None else np.asarray(box, dtype=np.float64)
         # A small margin keeps the framed sphere off the image border.
         radius = 0.54 * float(np.linalg.norm(bounds[1] - bounds[0]))
-        if not np.isfinite(radius) or radius <= 0:
+        if not np.isfinite(radius) or radius <= 0 or not np.all(np.isfinite(box)):
             raise InvalidParameterError("cannot frame a field with empty or non-finite bounds")
         projection = self.projection or "perspective"
+        azimuth, elevation = self.azimuth or 0.0, self.elevation or 0.0
+        axes = _axis_frame(azimuth, elevation, self.up) if projection == "ortho" else None
+        # The box's width and height on the image (a box flat on the image, with no area, falls back).
+        width, height = (0.0, 0.0) if axes is None else np.abs(axes[:2]) @ (box[1] - box[0])
+        fit = width > 0 and height > 0
+        centre = 0.5 * (box[0] + box[1]) if fit else 0.5 * (bounds[0] + bounds[1])
         target = self.target if self.target is not None else tuple(float(c) for c in centre)
         half_v = math.radians(self.fov) / 2
         half_min = min(half_v, math.atan(math.tan(half_v) * aspect))
@@ -163,15 +197,19 @@ class Camera(Model):
             if projection == "perspective":
                 distance = radius / math.sin(half_min) / self.zoom
             else:
-                distance = 2.0 * radius
+                # Outside both boxes' spheres: the rays start in front of all the data.
+                distance = 2.0 * max(radius, 0.54 * float(np.linalg.norm(box[1] - box[0])) if fit else 0.0)
         ortho_height = self.ortho_height
         if ortho_height is None:
-            ortho_height = 2.0 * radius / min(1.0, aspect) / self.zoom
+            if fit:
+                ortho_height = max(float(height), float(width) / aspect) / self.zoom
+            else:
+                ortho_height = 2.0 * radius / min(1.0, aspect) / self.zoom
         return self.model_copy(
             update=dict(
                 projection=projection,
-                azimuth=self.azimuth or 0.0,
-                elevation=self.elevation or 0.0,
+                azimuth=azimuth,
+                elevation=elevation,
                 target=target,
                 distance=distance,
                 ortho_height=ortho_height,
@@ -196,15 +234,9 @@ class Camera(Model):
         """
         if self.target is None or self.distance is None or self.azimuth is None or self.elevation is None:
             raise InvalidParameterError("camera has no target/distance: call framed(bounds, aspect) first")
-        az, el = math.radians(self.azimuth), math.radians(self.elevation)
-        rot = _UP_ROTATIONS[self.up]
-        back = rot @ np.array([math.sin(az) * math.cos(el), math.sin(el), math.cos(az) * math.cos(el)])
-        eye = np.asarray(self.target, dtype=np.float64) + self.distance * back
-        forward = -back
-        # The image's right vector stays horizontal; at the poles it follows the azimuth.
-        right = rot @ np.array([math.cos(az), 0.0, -math.sin(az)])
-        up = np.cross(right, forward)
-        return eye, right, up / np.linalg.norm(up), forward
+        right, up, forward = _orientation(self.azimuth, self.elevation, self.up)
+        eye = np.asarray(self.target, dtype=np.float64) - self.distance * forward
+        return eye, right, up, forward
 
     def params(self, width: int, height: int) -> CameraParams:
         """The device struct for an image of ``width`` × ``height`` pixels.
