@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import cli_render, cli_renderers
+from . import cli_render, cli_renderers, progress
 from .errors import FieldscopeError, InvalidParameterError
 
 
@@ -159,6 +159,7 @@ def build_parser() -> argparse.ArgumentParser:
     rs.add_argument("--kernel", help="SPH kernel (default: the file's code's)")
     rs.add_argument("--device", default="auto", help="auto, cpu, cuda:N")
     rs.add_argument("--json", action="store_true", help="print one JSON object")
+    rs.add_argument("--no-progress", action="store_true", help=cli_render.NO_PROGRESS_HELP)
     rs.add_argument("-o", "--output", required=True, help="output .npy")
     e = sub.add_parser(
         "explore",
@@ -269,7 +270,8 @@ def main(argv=None) -> int:
     try:
         if args.command == "explore":  # the server handles its own signals
             return handler(args)
-        with _signals_stop_the_work():
+        bars = progress.bars_wanted() and not getattr(args, "no_progress", False)
+        with _signals_stop_the_work(), progress.reporting(*([progress.Bars()] if bars else [])):
             return handler(args)
     except FieldscopeError as e:
         print(f"fieldscope: error: {e}", file=sys.stderr)

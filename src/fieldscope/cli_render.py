@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 from pydantic import ValidationError
 
-from . import cli_renderers
+from . import cli_renderers, progress
 from .errors import InvalidParameterError
 from .models import one_line
 
@@ -203,6 +203,14 @@ def _output_arguments(out) -> None:
         "--save-session", metavar="S.json", help="also save the resolved scene as JSON (its folder must exist)"
     )
     out.add_argument("--json", action="store_true", help="print timing and image facts as one JSON object")
+    out.add_argument("--no-progress", action="store_true", help=NO_PROGRESS_HELP)
+
+
+#: The help of ``--no-progress`` (render and resample).
+NO_PROGRESS_HELP = (
+    "draw no progress bars (shown on stderr when it is a terminal, for stages over 2 s: reading, mesh and "
+    "table building, preparation; FIELDSCOPE_PROGRESS=1 forces them, 0 turns them off)"
+)
 
 
 def _given(**values) -> dict:
@@ -389,11 +397,13 @@ def cmd_render(a, cancel=None, started: float | None = None) -> int:
 
     _check_outputs(a)
     scene = _scene_from_args(a)
-    result = render(scene, device=a.device, progress=True, cancel=cancel)
+    timings = progress.Timings()
+    with progress.reporting(timings):
+        result = render(scene, device=a.device, cancel=cancel)
     _write_outputs(a, result)
     embedded = image_format(a.output) == "PNG"
     if a.json:
-        facts = {**result.info(), "total_seconds": time.perf_counter() - started}
+        facts = {**result.info(), "stages": timings.seconds, "total_seconds": time.perf_counter() - started}
         print(json.dumps({**facts, "output": str(a.output), "session_embedded": embedded}))
     else:
         r = result.scene.render

@@ -96,6 +96,31 @@ def test_info_describes_the_field_and_open_switches_files(client, tmp_path):
         assert image.shape == (48, 64, 3)
 
 
+def test_status_messages_name_the_stages_of_reading_and_preparing(tmp_path, monkeypatch):
+    """The stages the command line draws as bars come to the page as status lines (here with no delay; the
+    explorer names a stage once it has run half a second)."""
+    from fieldscope import progress
+
+    monkeypatch.setattr(progress, "STATUS_DELAY", 0.0)
+    np.save(tmp_path / "cube.npy", np.ones((4, 5, 6), np.float32))
+    scene = Scene(data=DataSource(demo="voronoi_cloud", options={"n": 200}), render=RenderSettings(
+        mode="projection", width=32, height=24))  # fmt: skip
+    statuses = []
+
+    def until_converged(ws) -> None:
+        while (message := ws.receive()).get("text") is not None or not unpack_frame(message["bytes"])[0]["converged"]:
+            if message.get("text") is not None and json.loads(message["text"])["type"] == "status":
+                statuses.append(json.loads(message["text"]))
+
+    with make_client(scene, tmp_path).websocket_connect("/ws") as ws:
+        until_converged(ws)  # the first frame draws the cells: their mesh is built for it
+        ws.send_text(json.dumps({"type": "open", "path": "cube.npy"}))
+        until_converged(ws)
+    messages = [s["message"] for s in statuses]
+    assert "mesh…" in messages and "read cube.npy…" in messages, messages
+    assert all(set(s) == {"type", "message", "done", "total"} for s in statuses if s["message"] != "loading (open)")
+
+
 def test_bad_messages_get_errors_and_the_server_keeps_serving(client, tmp_path):
     (tmp_path.parent / "secret.npy").write_bytes(b"")
     with client.websocket_connect("/ws") as ws:

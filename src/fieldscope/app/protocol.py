@@ -19,7 +19,8 @@ A client sends JSON text messages, each an object with a ``type``:
 The server answers with binary frames — a 4-byte little-endian header length, a JSON header
 (``id``, ``version``, ``frames``, ``converged``, ``ms``, ``width``, ``height``, ``format``) and a JPEG
 (while interacting) or PNG (converged, with the scene embedded) image — and with JSON text messages of
-``type`` ``error`` (``message``), ``status`` (``message``, while a file loads), ``info`` (the field's
+``type`` ``error`` (``message``), ``status`` (``message``, and ``done`` of ``total`` steps where known:
+while a file loads, and for each stage of reading and preparation running over half a second), ``info`` (the field's
 description, the fields and renderers to choose from, the resolved scene, histograms, colormap previews)
 or ``session`` (the resolved scene). Data paths in the scenes a client sends and receives are relative to
 the data root.

@@ -46,6 +46,7 @@ from fastapi.staticfiles import StaticFiles
 from starlette.datastructures import Headers
 from starlette.requests import cookie_parser
 
+from .. import progress
 from ..errors import FieldscopeError
 from ..scene import Scene
 from . import protocol
@@ -227,11 +228,24 @@ class _Client:
         self.wake = asyncio.Event()
         self.control = ThreadPoolExecutor(1, thread_name_prefix="fieldscope-control")
         self.renderer = ThreadPoolExecutor(1, thread_name_prefix="fieldscope-render")
+        self.stages: progress.Status | None = None  # set once the loop runs
+
+    def _stage_status(self, loop: asyncio.AbstractEventLoop) -> progress.Status:
+        """A sink sending the stages of this client's work (reading, mesh, tables, preparation) as ``status``
+        messages, from whichever thread does the work."""
+
+        def send(message: str, done: int, total: int | None) -> None:
+            text = json.dumps({"type": "status", "message": message, "done": done, "total": total})
+            asyncio.run_coroutine_threadsafe(self.ws.send_text(text), loop)
+
+        return progress.Status(send)
 
     async def _on(self, pool: ThreadPoolExecutor, fn, *args):
         """``fn(*args)`` on ``pool``: ``(result, None)``, or ``(None, the error to send)``; an error names
         files relative to the data root, as the client names them (where the root lies is not its business)."""
-        result, problem = await asyncio.get_running_loop().run_in_executor(pool, _attempt, fn, *args)
+        loop = asyncio.get_running_loop()
+        self.stages = self.stages or self._stage_status(loop)
+        result, problem = await loop.run_in_executor(pool, _attempt, self.stages, fn, *args)
         if problem is not None:
             problem = problem.replace(f"{self.root}{os.sep}", "").replace(str(self.root), "the data root")
         return result, problem
@@ -316,12 +330,13 @@ def _error(message: str) -> str:
     return json.dumps({"type": "error", "message": message})
 
 
-def _attempt(fn, *args):
-    """``(fn(*args), None)``, or ``(None, a one-line error)``: a :class:`FieldscopeError` (the client's
-    input) says what was wrong; anything else is a bug, logged with its traceback, and the client is told
-    so in one line."""
+def _attempt(stages: progress.Sink, fn, *args):
+    """``(fn(*args), None)``, its stages reported to ``stages``, or ``(None, a one-line error)``: a
+    :class:`FieldscopeError` (the client's input) says what was wrong; anything else is a bug, logged with
+    its traceback, and the client is told so in one line."""
     try:
-        return fn(*args), None
+        with progress.reporting(stages):
+            return fn(*args), None
     except FieldscopeError as e:
         return None, " ".join(str(e).split())
     except MemoryError:

@@ -40,6 +40,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .. import progress
+
 #: ``(kind, variant) -> (device struct type, sampler @wp.func, bounds @wp.func)``; filled by each kind's module
 #: through :func:`register_samplers` when :mod:`fieldscope.fields` is imported.
 SAMPLERS: dict[tuple[str, str], tuple] = {}
@@ -111,7 +113,8 @@ class Field:
 
     def prepared(self, stage: str, key, build):
         """What ``build()`` returns, built once per ``key`` and kept on the field; the seconds each build took
-        add up under ``stage`` in :attr:`preparation`.
+        add up under ``stage`` in :attr:`preparation`, and each build runs as that
+        :func:`~fieldscope.progress.stage` (a bar in the CLI, a status line in the explorer).
 
         Per-field preparation (device uploads, projection inputs, cell tables, neighbour grids) goes through
         here, so a render reports what it prepared by name (``--json`` ``prepare``) and a second render of the
@@ -122,7 +125,8 @@ class Field:
         cache = self.__dict__.setdefault("_prepared", {})
         if key not in cache:
             t0 = time.perf_counter()
-            cache[key] = build()
+            with progress.stage(stage):
+                cache[key] = build()
             seconds = self.preparation.get(stage, 0.0) + time.perf_counter() - t0
             self.preparation[stage] = seconds
         return cache[key]

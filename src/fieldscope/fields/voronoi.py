@@ -38,6 +38,7 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
+from .. import progress
 from ..errors import DataError, FieldNotFoundError, InvalidParameterError
 from .aliases import canonical
 from .base import DeviceRequest, Field, register_samplers
@@ -348,7 +349,8 @@ class VoronoiField(Field):
         """The Delaunay adjacency with boundary images (built on first use)."""
         if self._mesh is None:
             centres = self.attributes.get("centerofmass")
-            self._mesh = VoronoiMesh(self.positions, self.volumes, self.box, self.boundary, centres)
+            with progress.stage("mesh"):
+                self._mesh = VoronoiMesh(self.positions, self.volumes, self.box, self.boundary, centres)
         return self._mesh
 
     @property

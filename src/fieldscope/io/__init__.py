@@ -10,6 +10,7 @@ from __future__ import annotations
 import functools
 from pathlib import Path
 
+from .. import progress
 from ..errors import DataError, FieldscopeError, InvalidParameterError
 from . import binary_formats, grid_formats, sph_formats
 
@@ -51,6 +52,7 @@ def _naming_the_file(function):
 
 
 @_naming_the_file
+@progress.staged("read", what=lambda path, *args, **kwargs: split_dataset_path(path)[0].name)
 def load(path: str | Path, field: str | None = None, **options):
     """Read ``path`` into a field, the reader chosen by sniffing the file.
 

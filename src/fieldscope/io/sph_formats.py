@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .. import progress
 from ..errors import DataError, InvalidParameterError
 from ..fields import particle_checks as checks
 from ..fields.aliases import canonical
@@ -222,7 +223,13 @@ def _read_group(path: Path, h5, group: str) -> tuple[dict, dict]:
                 names[name.lower()] = name
         except (OSError, KeyError) as e:
             raise DataError(f"{path}: {group}/{name} cannot be read (truncated or corrupt: {reason(e)})") from None
-    return {key: _dataset(path, g, name) for key, name in names.items()}, names
+    counted = progress.current()  # the read's bar counts datasets
+    counted.extend(len(names))
+    data = {}
+    for key, name in names.items():
+        data[key] = _dataset(path, g, name)
+        counted.update()
+    return data, names
 
 
 def _box_size(path: Path, header) -> np.ndarray | None:

@@ -6,6 +6,7 @@ render accumulate on the device; the result carries the linear image, the 8-bit 
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
@@ -15,9 +16,9 @@ from dataclasses import field as dc_field
 from pathlib import Path
 
 import numpy as np
-from tqdm import tqdm
 
 from .. import device as devices
+from .. import progress as stages
 from ..errors import InvalidParameterError
 from ..fields import convert
 from ..scene import DataSource, Scene
@@ -240,7 +241,9 @@ def render(
     device
         ``auto``, ``cpu`` or ``cuda:N``.
     progress
-        Show a progress bar over frames.
+        Show ``tqdm`` bars on stderr for the stages (reading, preparation, frames) that run longer than
+        :data:`fieldscope.progress.BAR_DELAY` seconds (:func:`fieldscope.progress.reporting` chooses any
+        other display).
     tiled
         Split CPU launches over all cores (turn off only to test that tiling changes nothing).
     first_frame
@@ -258,6 +261,9 @@ def render(
     RenderResult
         The resolved scene, the linear image, the 8-bit picture and the timing.
     """
+    if progress:
+        with stages.reporting(stages.Bars()):
+            return render(scene, field, device, False, tiled, first_frame, cancel, clip)
     scene = Scene.checked(scene or Scene())  # whatever changed it since it was built meets the same rules
     dev = devices.resolve(device)
     devices.set_render_device(dev)  # what the field computes for itself runs there too
@@ -279,7 +285,7 @@ def render(
         renderer.check(scene, field, options)
     check_steps(scene, field, renderer)
     film = Film(r.width, r.height, 4 if r.mode == "dvr" else 1, dev)
-    target = Target(dev, film, clip, cancel, progress)
+    target = Target(dev, film, clip, cancel)
     before = dict(field.preparation)
     plan = renderer.prepare(scene, field, options, target)
     t0, c0 = _frames(scene, plan, target, tiled, first_frame)
@@ -329,15 +335,16 @@ def _frames(scene: Scene, plan: Plan, target: Target, tiled: bool, first_frame: 
     for counter in plan.counters:
         counter.zero_()
     t0, c0 = time.perf_counter(), time.process_time()
-    frames = tqdm(
-        range(r.frames), desc="rendering", unit="frame", disable=not target.progress or r.frames < 2, leave=False
-    )
-    for frame in frames:
-        mp = march_params(scene, first_frame + frame, jitter=first_frame > 0, clip=target.clip)
-        devices.launch(
-            plan.kernel, work_items(r.width, r.height), [*plan.inputs, mp, film.accum], dev, tiled, target.cancel
-        )
-        film.frames += 1
+    # One frame is the render itself (the explorer draws one at a time): only several make a stage.
+    with stages.stage("frames", total=r.frames) if r.frames > 1 else contextlib.nullcontext() as counted:
+        for frame in range(r.frames):
+            mp = march_params(scene, first_frame + frame, jitter=first_frame > 0, clip=target.clip)
+            devices.launch(
+                plan.kernel, work_items(r.width, r.height), [*plan.inputs, mp, film.accum], dev, tiled, target.cancel
+            )
+            film.frames += 1
+            if counted is not None:
+                counted.update()
     return t0, c0
 
 

@@ -27,6 +27,7 @@ import numpy as np
 import warp as wp
 
 from .. import device as devices
+from .. import progress
 from ..device import KERNEL_OPTIONS, kernel_factory
 from ..errors import InvalidParameterError, ResourceError
 from ..fields.points import sample_points
@@ -210,6 +211,7 @@ def grid_geometry(bounds: np.ndarray, n: int) -> tuple[np.ndarray, float, tuple[
     return bounds[0].astype(np.float64), voxel, dims
 
 
+@progress.staged("resample")
 def resample(field, n: int, method: str = "exact", device: str = "auto", bounds=None):
     """Resample an SPH field onto a regular grid of ``n`` voxels along its longest side.
 

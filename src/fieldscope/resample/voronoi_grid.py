@@ -14,6 +14,7 @@ import numpy as np
 import warp as wp
 
 from .. import device as devices
+from .. import progress
 from ..device import KERNEL_OPTIONS, kernel_factory
 from ..errors import InvalidParameterError
 from ..fields.base import DeviceRequest
@@ -26,6 +27,7 @@ SUBSAMPLES = 3
 METHODS = ("nearest", "linear", "mean")
 
 
+@progress.staged("resample")
 def resample(field, n: int, method: str = "nearest", device: str = "auto", bounds=None):
     """Resample a :class:`~fieldscope.fields.voronoi.VoronoiField` onto ``n`` voxels along its longest side;
     a :class:`~fieldscope.fields.grid.GridField` of the selected field."""

@@ -24,6 +24,7 @@ import numpy as np
 import warp as wp
 
 from .. import device as devices
+from .. import progress
 from ..device import KERNEL_OPTIONS, kernel_factory
 from .cellgrid import CellData
 
@@ -153,6 +154,7 @@ def phase_axes(transfers) -> PhaseAxes:
     return ax
 
 
+@progress.staged("importance")
 def compute(table, cells: CellData, transfers, device: str) -> tuple[wp.array, wp.array, float]:
     """Per-cell importance of every level of ``table`` (aligned with its ``starts``), each cell's typical
     value (phase, mean attribute) over its neighbourhood, and the seconds taken.

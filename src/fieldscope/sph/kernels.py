@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 import warp as wp
 
+from .. import progress
 from ..cache import cache_dir, stored_array
 from ..errors import InvalidParameterError
 
@@ -50,7 +51,12 @@ def stored(build):
     @functools.wraps(build)
     def table(*args, **kwargs):
         key = "-".join([build.__name__, *map(str, args), *(f"{k}={v}" for k, v in sorted(kwargs.items())), _SOURCE])
-        return stored_array("tables", key, np.float32, lambda: build(*args, **kwargs))
+
+        def built() -> np.ndarray:
+            with progress.stage("kernel tables", what=build.__name__):
+                return build(*args, **kwargs)
+
+        return stored_array("tables", key, np.float32, built)
 
     return table
 

@@ -13,6 +13,7 @@ be drawn.
 import numpy as np
 import warp as wp
 
+from .. import progress
 from ..device import KERNEL_OPTIONS, kernel_factory
 
 #: neighbours within the support radius
@@ -21,6 +22,7 @@ N_NGB = 48
 MIN_MEDIAN_NEIGHBOURS = 4
 
 
+@progress.staged("smoothing lengths")
 def knn_support(positions: np.ndarray, n_ngb: int = N_NGB) -> np.ndarray:
     """Support radius H_i = distance to the ``n_ngb``-th nearest particle (float64, all cores)."""
     from scipy.spatial import cKDTree

@@ -57,7 +57,9 @@ function onText(message) {
     $("progress").value = 0;
     setStatus(`error: ${message.message}`, "error");
   } else if (message.type === "status") {
-    $("progress").removeAttribute("value"); // indeterminate while a file loads
+    // A stage that counts its steps shows them; otherwise indeterminate while a file loads or prepares.
+    if (message.total) $("progress").value = message.done / message.total;
+    else $("progress").removeAttribute("value");
     setStatus(message.message);
   } else if (message.type === "info") {
     state.info = message;

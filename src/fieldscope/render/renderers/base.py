@@ -57,7 +57,6 @@ class Target:
     film: Film
     clip: Clip | None = None
     cancel: Callable[[], bool] | None = None
-    progress: bool = False
 
 
 @dataclass

@@ -5,8 +5,7 @@ from __future__ import annotations
 
 from typing import Literal
 
-from tqdm import tqdm
-
+from ... import progress
 from .base import Plan, Renderer, RendererOptions, Target, march_params, register
 from .psea import CULL, column, sheet_plan
 
@@ -30,17 +29,16 @@ def prepare(scene, field, options: PseaExactOptions, target: Target) -> Plan:
         cam, p, facts = sheet_plan(scene, field, target, options.cull, False)
         extra.update(facts)
         tf = scene.transfer.params(target.device, step=r.step)
-        bar = tqdm(total=100, desc="sorting events", unit="%", disable=not target.progress, leave=False)
-
-        def advance(done: float) -> None:
-            bar.update(round(100 * done) - bar.n)
-
         mp = march_params(scene, 0, clip=target.clip)
         streams = field.name == "streams"
-        extra["events"] = psea_plan.exact(
-            field, cam, p, target.device, tf, mp, film.accum, streams, advance, target.cancel
-        )
-        bar.close()
+        with progress.stage("sorting events", total=100) as counted:
+
+            def advance(done: float) -> None:  # the fraction of the image's rows done
+                counted.update(round(100 * done) - counted.done)
+
+            extra["events"] = psea_plan.exact(
+                field, cam, p, target.device, tf, mp, film.accum, streams, advance, target.cancel
+            )
         film.frames = 1
 
     return Plan(draw=draw, finish=lambda: extra)
