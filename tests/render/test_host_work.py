@@ -96,3 +96,52 @@ def test_a_repeated_render_allocates_nothing_per_particle_on_the_host(settings):
     finally:
         tracemalloc.stop()
     assert peak < n  # bytes: a single float32 pass over the particles would be 4 n
+
+
+def test_a_render_too_large_for_memory_is_refused_naming_the_bytes(monkeypatch):
+    """The renderer's memory formula is checked before anything is prepared: one line naming the bytes."""
+    from fieldscope.errors import ResourceError
+    from fieldscope.render import film
+
+    monkeypatch.setattr(film, "_available_bytes", lambda device: 16 << 20)  # the field and the image fit
+    field = _no_densities(20_000)
+    expected = r"renderer 'exact' on 20,000 sph elements at 1024x1024 needs [\d,]+ bytes = 0.\d GiB on cpu"
+    with pytest.raises(ResourceError, match=expected):
+        fs.render(_projection(1024), field=field, device="cpu")
+    assert field.preparation == {}  # refused before any preparation
+
+
+PEAK_SCRIPT = """
+import re, sys, numpy as np
+import fieldscope as fs
+from fieldscope import device as devices
+from fieldscope.datasets import sph_clumps
+from fieldscope.fields import SphField
+from fieldscope.render import memory
+devices.init()
+n = int(sys.argv[1])
+rng = np.random.default_rng(0)
+field = SphField(rng.random((n, 3), dtype=np.float32), np.full(n, 0.02, np.float32),
+                 np.full(n, 1.0 / n, np.float32), densities=np.ones(n, np.float32), box=1.0)
+settings = fs.RenderSettings(mode="projection", width=256, height=256)
+fs.render(fs.Scene(render=settings), field=sph_clumps(2000), device="cpu")  # kernels loaded
+def status(name):
+    with open("/proc/self/status") as f:
+        return int(re.search(name + r":\\s+(\\d+)", f.read()).group(1)) * 1024
+with open("/proc/self/clear_refs", "w") as f:
+    f.write("5")  # the peak (VmHWM) starts again from here
+before = status("VmRSS")
+fs.render(fs.Scene(render=settings), field=field, device="cpu")
+print(status("VmHWM") - before, memory.projection_bytes(field, 256, 256, "cpu"))
+"""
+
+
+def test_the_projection_memory_formula_bounds_the_measured_peak():
+    """The formula of :mod:`fieldscope.render.memory` against the peak RSS a projection of 2·10⁶ particles
+    adds in a fresh process: the formula is an upper bound, and not a loose one."""
+    import subprocess
+    import sys
+
+    out = subprocess.run([sys.executable, "-c", PEAK_SCRIPT, "2000000"], capture_output=True, text=True, check=True)
+    measured, formula = (int(x) for x in out.stdout.split()[-2:])
+    assert 0.5 * formula < measured <= formula

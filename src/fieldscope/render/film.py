@@ -41,7 +41,9 @@ def check_memory(need: int, device: str, what: str) -> None:
     """Refuse an upload of ``need`` bytes that would not fit on ``device``."""
     limit = _available_bytes(device)
     if need > limit:
-        raise ResourceError(f"{what} needs {need / 2**30:.1f} GiB on {device}, only {limit / 2**30:.1f} GiB free")
+        raise ResourceError(
+            f"{what} needs {need:,} bytes = {need / 2**30:.1f} GiB on {device}, only {limit / 2**30:.1f} GiB free"
+        )
 
 
 def _available_bytes(device: str) -> int:

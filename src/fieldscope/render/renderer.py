@@ -283,6 +283,9 @@ def render(
     options = scene.render.renderer or renderer.options().resolved(scene, field)
     if renderer.check is not None:
         renderer.check(scene, field, options)
+    if renderer.memory is not None:
+        need = renderer.memory(scene, field, options, dev)
+        check_memory(need, dev, f"renderer '{renderer.name}' on {_elements(field)} at {r.width}x{r.height}")
     check_steps(scene, field, renderer)
     film = Film(r.width, r.height, 4 if r.mode == "dvr" else 1, dev)
     target = Target(dev, film, clip, cancel)
@@ -299,6 +302,11 @@ def render(
     result.extra["prepare"] = prepared
     result.extra["prepare_seconds"] = sum(prepared.values())
     return result
+
+
+def _elements(field) -> str:
+    n = len(getattr(field, "positions", ()))
+    return f"{n:,} {field.kind} elements" if n else f"the {field.kind} field"
 
 
 def _source(data: DataSource, renderer: Renderer | None) -> DataSource:

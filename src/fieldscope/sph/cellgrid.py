@@ -110,6 +110,12 @@ class ParticleGrid:
 # --------------------------------------------------------------------------- dense cell tables
 #: Largest number of cells of one level's dense table; a level that would need more gets larger cells.
 MAX_TABLE_CELLS = 1 << 24
+#: A level's table holds at most this many cells per particle of the level (above :data:`MIN_TABLE_CELLS`):
+#: a few small particles spread over a big box would otherwise get millions of empty cells (a clustered
+#: 10⁷ set had 9 cells, 37 bytes of table and 110 of importance, per particle), where larger cells only
+#: add candidates to a sample of the level.
+CELLS_PER_PARTICLE = 16
+MIN_TABLE_CELLS = 1 << 20
 #: Empty cells around each level's particles, so the cells next to a free surface exist (and see it).
 PAD = 2
 
@@ -176,7 +182,7 @@ class CellTable:
             extent = np.maximum(p.max(axis=0) - p.min(axis=0), 0.0).astype(np.float64)
             cell = radius
             n = np.maximum(np.ceil(extent / cell), 1).astype(np.int64) + 2 * PAD
-            while np.prod(n) > MAX_TABLE_CELLS:
+            while np.prod(n) > max(MIN_TABLE_CELLS, min(MAX_TABLE_CELLS, CELLS_PER_PARTICLE * len(idx))):
                 cell *= 1.25
                 n = np.maximum(np.ceil(extent / cell), 1).astype(np.int64) + 2 * PAD
             lo = (p.min(axis=0) - PAD * cell).astype(np.float32)
@@ -185,7 +191,7 @@ class CellTable:
             ijk = np.minimum(np.floor((p - lo) * inv).astype(np.int64), n - 1)
             cid = (ijk[:, 2] * n[1] + ijk[:, 1]) * n[0] + ijk[:, 0]
             perm = np.lexsort((rng.random(len(idx)), cid))
-            order.append(idx[perm])
+            order.append(idx[perm].astype(np.int32))  # particle counts stay below 2³¹ (device.MAX_ELEMENTS)
             counts = np.bincount(cid, minlength=int(np.prod(n)))
             base.append(sum(len(s) for s in starts))
             near.append(base[-1] + _near_cells(np.unique(cid), n))
@@ -235,7 +241,7 @@ class CellTable:
             len(rec), "the particles' cell table", device, lambda: devices.upload(rec, Particle, device)
         )
         c.perm = wp.vec3i(*self.perm)
-        c.starts = wp.array(self.starts, dtype=wp.int32, device=device)
+        c.starts = devices.upload(self.starts, wp.int32, device)
         c.base = wp.array(self.base, dtype=wp.int32, device=device)
         c.dims = wp.array(self.dims, dtype=wp.vec3i, device=device)
         c.origin = wp.array(self.origin, dtype=wp.vec3, device=device)

@@ -20,7 +20,6 @@ recomputed when the range changes (milliseconds: one pass over 27 cells' particl
 
 import time
 
-import numpy as np
 import warp as wp
 
 from .. import device as devices
@@ -163,9 +162,8 @@ def compute(table, cells: CellData, transfers, device: str) -> tuple[wp.array, w
     """
     ax = phase_axes(transfers)
     out = wp.zeros(table.cell_count, dtype=wp.float32, device=device)
-    nothing = np.zeros((table.cell_count, 2), dtype=np.float32)
-    nothing[:, 0] = -1.0
-    typical = wp.array(nothing, dtype=wp.vec2, device=device)
+    # No typical value yet (phase −1): filled on the device, with no host copy (8 bytes a cell).
+    typical = wp.full(table.cell_count, wp.vec2(-1.0, 0.0), dtype=wp.vec2, device=device)
     near = table.near_on(device)
     wp.synchronize_device(device)
     t0 = time.perf_counter()

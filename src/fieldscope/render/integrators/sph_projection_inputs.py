@@ -82,20 +82,27 @@ class ParticleSet:
         return self.h.shape[0]
 
 
-def _upload(field, device: str, rows, positions=None, source=None) -> ParticleSet:
-    """A :class:`ParticleSet` of ``field``'s particles ``rows`` (or of given image ``positions`` of ``source``)."""
+def _upload(field, device: str, parts) -> ParticleSet:
+    """A :class:`ParticleSet` of ``parts``: ``(positions, source)`` pairs, the given positions of the images
+    of particles ``source``, or (``positions`` ``None``) the particles ``source`` themselves (``None``: all)."""
     origin = _origin(field)
-    if positions is None:
-        source = None if isinstance(rows, slice) else rows
-        positions = field.positions if source is None else field.positions[source]
-    support = field.support if source is None else field.support[source]
-    count = len(positions)
-    x = np.empty((count, 3), np.float32)
-    h = np.empty(count, np.float32)
-    for a in range(0, count, CHUNK):  # relative to the centre in float64, a piece at a time
-        x[a : a + CHUNK] = positions[a : a + CHUNK] - origin
-        h[a : a + CHUNK] = support[a : a + CHUNK]
-    src = None if source is None else devices.upload(source.astype(np.int32), wp.int32, device)
+    sizes = [len(field.positions) if src is None else len(src) for _, src in parts]
+    x = np.empty((sum(sizes), 3), np.float32)
+    h = np.empty(len(x), np.float32)
+    gather = any(src is not None for _, src in parts)
+    src_all = np.empty(len(x), np.int32) if gather else None
+    start = 0
+    for (pos, src), size in zip(parts, sizes, strict=True):
+        for a in range(0, size, CHUNK):  # relative to the centre in float64, a piece at a time
+            rows = slice(a, min(a + CHUNK, size))
+            index = rows if src is None else src[rows]
+            out = slice(start + rows.start, start + rows.stop)
+            x[out] = (field.positions[index] if pos is None else pos[rows]) - origin
+            h[out] = field.support[index]
+            if gather:
+                src_all[out] = np.arange(rows.start, rows.stop) if src is None else index
+        start += size
+    src = None if src_all is None else devices.upload(src_all, wp.int32, device)
     largest = float(h.max(initial=0.0))
     return ParticleSet(devices.upload(x, wp.vec3, device), devices.upload(h, wp.float32, device), src, largest)
 
@@ -118,16 +125,14 @@ def particle_sets(field, device: str, axis: int | None) -> tuple[ParticleSet, Pa
 
     def build():
         if not field.periodic:
-            return _upload(field, device, slice(None)), None
+            return _upload(field, device, [(None, None)]), None
         keep, images, source, faces = periodic_images(field.positions, field.support, field.box)
+        inside = np.flatnonzero(keep)
         if axis is None:
-            regular = _upload(field, device, np.flatnonzero(keep))
-            return regular, _upload(field, device, None, images, source)
+            return _upload(field, device, [(None, inside)]), _upload(field, device, [(images, source)])
         across = (faces & (1 << axis)) != 0
-        whole = np.concatenate([field.positions[keep], images[~across]])
-        whole_source = np.concatenate([np.flatnonzero(keep), source[~across]])
-        cut = _upload(field, device, None, images[across], source[across])
-        return _upload(field, device, None, whole, whole_source), cut
+        regular = _upload(field, device, [(None, inside), (images[~across], source[~across])])
+        return regular, _upload(field, device, [(images[across], source[across])])
 
     key = ("projection particles", device, group)
     field.forget(lambda k: k[0] == "projection particles" and k[1] == device and k != key)

@@ -126,6 +126,9 @@ class Renderer:
         A last change of the converted field before the scene is resolved (cells as SPH particles).
     check
         ``check(scene, field, options)``: a refusal of its own before anything is prepared (one-line error).
+    memory
+        ``memory(scene, field, options, device)``: the bytes the render allocates beyond the field's arrays
+        (:mod:`fieldscope.render.memory`), refused before anything is prepared when the device lacks them.
     """
 
     name: str
@@ -141,6 +144,7 @@ class Renderer:
     part: str | None = None
     adapt: Callable[[Any], Any] | None = None
     check: Callable[[Scene, Any, RendererOptions], None] | None = None
+    memory: Callable[[Scene, Any, RendererOptions, str], int] | None = None
 
     def draws(self, kind: str, mode: str) -> bool:
         """Whether it draws ``mode`` images of ``kind`` fields natively."""

@@ -45,6 +45,16 @@ def _project(scene, field, target: Target, film) -> None:
     film.frames = 1
 
 
+def _memory(scene, field, device: str) -> int:
+    from .. import memory
+
+    r = scene.render
+    if r.mode == "projection":
+        weighted = 0 if field.name in ("density", "masses") else 4 * len(field.positions)  # m × the attribute
+        return memory.projection_bytes(field, r.width, r.height, device) + weighted
+    return memory.cell_table_bytes(field)
+
+
 RENDERER = register(
     Renderer(
         name="exact",
@@ -57,5 +67,6 @@ RENDERER = register(
         preferred=(("sph", "projection"),),
         marching=("dvr",),
         phases=True,
+        memory=lambda scene, field, options, device: _memory(scene, field, device),
     )
 )

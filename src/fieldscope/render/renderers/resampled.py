@@ -45,6 +45,12 @@ def prepare(scene, field, options: ResampledOptions, target: Target) -> Plan:
     return plan
 
 
+def _grid_bytes(field, options: ResampledOptions) -> int:
+    from ..memory import resample_bytes
+
+    return resample_bytes(options.grid, field.bounds)
+
+
 RENDERER = register(
     Renderer(
         name="resampled",
@@ -56,5 +62,6 @@ RENDERER = register(
         rank=12,
         marching=("dvr", "mip", "projection"),
         check=check,
+        memory=lambda scene, field, options, device: _grid_bytes(field, options),
     )
 )

@@ -105,6 +105,12 @@ def prepare(scene, field, options: StochasticOptions, target: Target) -> Plan:
     return stochastic_plan(scene, field, target, options.sampling, options.p_min, options.p_max)
 
 
+def _cell_table_bytes(field) -> int:
+    from ..memory import cell_table_bytes
+
+    return cell_table_bytes(field)
+
+
 RENDERER = register(
     Renderer(
         name="stochastic",
@@ -117,5 +123,6 @@ RENDERER = register(
         rank=11,
         marching=("dvr",),
         phases=True,
+        memory=lambda scene, field, options, device: _cell_table_bytes(field),
     )
 )
