@@ -147,20 +147,36 @@ class Row:
         return statistics.median(r.rss for r in runs) if runs else float("nan")
 
 
+#: Runs the command from a small process and writes its rusage (peak RSS in KiB, CPU seconds) to a file. A
+#: child forked straight from a large parent (a test session) carries the parent's pages into its peak RSS
+#: until it execs (Linux keeps that high-water mark across exec); forked from this launcher, it starts small.
+LAUNCHER = """
+import json, os, sys
+pid = os.fork()
+if pid == 0:
+    os.execvp(sys.argv[2], sys.argv[2:])
+_, status, usage = os.wait4(pid, 0)  # this child's rusage alone, not the maximum over all
+with open(sys.argv[1], "w") as f:
+    json.dump([usage.ru_maxrss, usage.ru_utime + usage.ru_stime], f)
+sys.exit(os.waitstatus_to_exitcode(status))
+"""
+
+
 def measure(cmd: list[str], sidecar: Path | None = None) -> Run:
     """Run ``cmd`` as a fresh process: its wall time, its own peak RSS, and the last JSON line it printed."""
     if sidecar is not None:
         sidecar.unlink(missing_ok=True)
-    with tempfile.TemporaryFile() as out, tempfile.TemporaryFile() as err:
+    with tempfile.TemporaryFile() as out, tempfile.TemporaryFile() as err, tempfile.TemporaryDirectory() as tmp:
+        usage_file = Path(tmp) / "usage.json"
         t0 = time.perf_counter()
-        proc = subprocess.Popen(cmd, stdout=out, stderr=err)
-        _, status, usage = os.wait4(proc.pid, 0)  # this child's rusage alone, not the maximum over all
+        launch = [sys.executable, "-S", "-c", LAUNCHER, str(usage_file), *cmd]
+        rc = subprocess.run(launch, stdout=out, stderr=err).returncode
         seconds = time.perf_counter() - t0
-        proc.returncode = os.waitstatus_to_exitcode(status)
+        maxrss, cpu = json.loads(usage_file.read_text()) if usage_file.exists() else (0, 0.0)
         out.seek(0)
         err.seek(0)
         stdout, stderr = out.read().decode(errors="replace"), err.read().decode(errors="replace")
-    run = Run(seconds, usage.ru_utime + usage.ru_stime, usage.ru_maxrss * 1024, proc.returncode)
+    run = Run(seconds, cpu, maxrss * 1024, rc)
     lines = [line for line in stdout.splitlines() if line.startswith("{")]
     if lines:
         run.info = json.loads(lines[-1])
