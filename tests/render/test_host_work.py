@@ -48,7 +48,7 @@ def test_preparation_is_reported_once_by_name(device):
     nothing and reports so."""
     field = _no_densities()
     first = fs.render(_projection(), field=field, device=device)
-    assert set(first.extra["prepare"]) == {"projection particles", "projection weights"}
+    assert set(first.extra["prepare"]) == {"field statistics", "projection particles", "projection weights"}
     assert first.extra["prepare_seconds"] == pytest.approx(sum(first.extra["prepare"].values()))
     second = fs.render(_projection(), field=field, device=device)
     assert second.extra["prepare"] == {} and second.extra["prepare_seconds"] == 0.0
@@ -108,7 +108,7 @@ def test_a_render_too_large_for_memory_is_refused_naming_the_bytes(monkeypatch):
     expected = r"renderer 'exact' on 20,000 sph elements at 1024x1024 needs [\d,]+ bytes = 0.\d GiB on cpu"
     with pytest.raises(ResourceError, match=expected):
         fs.render(_projection(1024), field=field, device="cpu")
-    assert field.preparation == {}  # refused before any preparation
+    assert set(field.preparation) == {"field statistics"}  # refused before the renderer prepared anything
 
 
 PEAK_SCRIPT = """

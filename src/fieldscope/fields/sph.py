@@ -338,17 +338,17 @@ class SphField(Field):
     def view_bounds(self) -> np.ndarray:
         """The central 98 % of the particles on each axis, so a few outliers with large supports (halo
         or background particles) do not shrink the object of interest to a dot."""
-        if "_view_bounds" not in self.__dict__:
+
+        def build():
             lo, hi = np.percentile(self.positions, [1.0, 99.0], axis=0)
             pad = self.median_support()
-            self._view_bounds = np.stack([lo - pad, hi + pad]).astype(np.float64)
-        return self._view_bounds
+            return np.stack([lo - pad, hi + pad]).astype(np.float64)
+
+        return self.prepared("field statistics", ("view bounds",), build)
 
     def median_support(self) -> float:
         """The median support radius H (computed once: every render's defaults ask for it)."""
-        if "_median_support" not in self.__dict__:
-            self._median_support = float(np.median(self.support))
-        return self._median_support
+        return self.prepared("field statistics", ("median support",), lambda: float(np.median(self.support)))
 
     def fill_bounds(self) -> np.ndarray:
         """The periodic box ``[0, box]`` of particles that fill one (:attr:`periodic`), else the view
@@ -378,10 +378,11 @@ class SphField(Field):
         wrapped."""
         if self.box is None:
             return False
-        if "_periodic" not in self.__dict__:
-            inside = np.all(self.positions >= 0.0) and np.all(self.positions <= self.box)
-            self.__dict__["_periodic"] = bool(inside)
-        return self.__dict__["_periodic"]
+
+        def inside() -> bool:
+            return bool(np.all(self.positions >= 0.0) and np.all(self.positions <= self.box))
+
+        return self.prepared("field statistics", ("periodic",), inside)
 
     def spatial_order(self) -> np.ndarray:
         """Particle indices along a 3-D Morton curve (10 bits per axis; computed once): scatters that walk
