@@ -35,6 +35,9 @@ def cmd_resample(a) -> int:
     extra = {"part": a.part} if a.part else {}
     if a.kernel:
         extra["kernel"] = a.kernel
+    region = cli_render.region_from_args(a)
+    if region is not None:
+        extra["region"] = region
     field = load(a.file, field=a.field, **extra)
     method = a.method or "exact"
     if method.startswith("voronoi-"):  # Arepo gas as its cells
@@ -42,15 +45,16 @@ def cmd_resample(a) -> int:
         from .resample.voronoi_grid import resample as resample_cells
 
         cells = convert(field, ("voronoi",))
-        grid = resample_cells(cells, a.grid, method.removeprefix("voronoi-"), a.device)
+        grid = resample_cells(cells, a.grid, method.removeprefix("voronoi-"), a.device, bounds=field.framing)
     elif field.kind == "voronoi":
         from .resample.voronoi_grid import resample as resample_cells
 
-        grid = resample_cells(field, a.grid, "mean" if method == "exact" else "nearest", a.device)
+        cell_method = "mean" if method == "exact" else "nearest"
+        grid = resample_cells(field, a.grid, cell_method, a.device, bounds=field.framing)
     elif field.kind != "sph":
         raise InvalidParameterError(f"{a.file}: resampling needs particles or cells; this is a {field.kind} field")
-    else:
-        grid = resample(field, a.grid, method, a.device)
+    else:  # a region's grid covers the region, from every particle reaching into it
+        grid = resample(field, a.grid, method, a.device, bounds=field.framing)
     out.parent.mkdir(parents=True, exist_ok=True)
     sidecar = {
         "spacing": [float(x) for x in grid.spacing],
@@ -60,6 +64,7 @@ def cmd_resample(a) -> int:
         "length_units": grid.length_units,
         "method": method,
         "source": str(a.file),
+        **({"region": region} if region is not None else {}),
     }
     side = out.with_suffix(".json")
     atomic_write(out, lambda tmp: cli_render.save_npy(tmp, grid.values))
@@ -71,8 +76,10 @@ def cmd_resample(a) -> int:
     total = float(grid.values.astype(np.float64).sum() * np.prod(grid.spacing))
     summary = {"output": str(out), "dims": [int(x) for x in grid.dims], **sidecar}
     masses = field.masses if field.kind == "sph" else getattr(field, "attributes", {}).get("masses")  # or cells'
-    if grid.name == "density" and masses is not None:
+    if grid.name == "density" and masses is not None and region is None:
         summary.update(mass_grid=total, mass_particles=float(masses.sum()))
+    if "bytes_read" in getattr(field, "meta", {}):
+        summary["bytes_read"] = field.meta["bytes_read"]
     print(json.dumps(summary) if a.json else f"wrote {out}: {'x'.join(map(str, grid.dims))} {method} {grid.name}")
     return 0
 
@@ -80,7 +87,8 @@ def cmd_resample(a) -> int:
 def cmd_info(a) -> int:
     from .io import describe
 
-    d = describe(a.file)
+    region = cli_render.region_from_args(a)
+    d = describe(a.file) if region is None else describe(a.file, region=region)
     if a.json:
         print(json.dumps(d))
     else:
@@ -119,6 +127,7 @@ def cmd_explore(a) -> int:
         demo=a.demo,
         field=a.field,
         part=a.part,
+        region=cli_render.region_from_args(a),
         session=a.session,
         host=a.host,
         port=a.port,
@@ -157,6 +166,7 @@ def build_parser() -> argparse.ArgumentParser:
     rs.add_argument("--field", help="field to resample (default density)")
     rs.add_argument("--part", help="particle type: gas (default), dm, stars")
     rs.add_argument("--kernel", help="SPH kernel (default: the file's code's)")
+    cli_render.region_arguments(rs)
     rs.add_argument("--device", default="auto", help="auto, cpu, cuda:N")
     rs.add_argument("--json", action="store_true", help="print one JSON object")
     rs.add_argument("--no-progress", action="store_true", help=cli_render.NO_PROGRESS_HELP)
@@ -174,6 +184,7 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--session", metavar="S", help="start from a saved scene (.json, or a fieldscope PNG)")
     e.add_argument("--field", help="field to draw")
     e.add_argument("--part", help="particle type or PySPH array")
+    cli_render.region_arguments(e)
     e.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1: this machine only)")
     e.add_argument("--port", type=int, default=8000, help="port (default 8000)")
     e.add_argument(
@@ -195,6 +206,7 @@ def build_parser() -> argparse.ArgumentParser:
         description="Describe a data file: kind, dimensions, fields, units, bounds, value range.",
     )
     i.add_argument("file", help="data file (or file.h5 to list its datasets)")
+    cli_render.region_arguments(i)
     i.add_argument("--json", action="store_true", help="print one JSON object")
     rl = sub.add_parser(
         "renderers",

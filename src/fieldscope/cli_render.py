@@ -57,6 +57,37 @@ def _points(text: str, n: int, what: str) -> list[tuple[float, ...]]:
     return pts
 
 
+def region_arguments(group, recentres: bool = False) -> None:
+    """Add ``--region``, ``--centre`` and ``--radius`` to an argument group (``recentres``: ``--centre`` alone
+    re-centres a periodic box, as ``render`` and ``explore`` have always done)."""
+    group.add_argument(
+        "--region",
+        metavar="X0,Y0,Z0,X1,Y1,Z1",
+        help="SWIFT/Gadget/Arepo HDF5: read only this box (file length units, as stored: comoving), with the "
+        "particles whose support reaches into it; a box crossing a periodic box's face wraps",
+    )
+    centre = "re-centre a periodic box on this point (file units), wrapping; " if recentres else ""
+    group.add_argument(
+        "--centre", metavar="X,Y,Z", help=f"{centre}with --radius: the centre of the cube --region reads"
+    )
+    group.add_argument("--radius", type=float, metavar="R", help="with --centre: read the cube of half-side R")
+
+
+def region_from_args(a, recentres: bool = False) -> list[float] | None:
+    """The region the arguments name (``[x0, y0, z0, x1, y1, z1]``) or ``None``; one-line errors."""
+    from .io.region import Region
+
+    if a.radius is not None and a.region is not None:
+        raise InvalidParameterError("give --region or --centre with --radius, not both")
+    if a.radius is not None:
+        if a.centre is None:
+            raise InvalidParameterError("--radius needs --centre X,Y,Z (the cube of half-side R around it)")
+        return Region.around(_numbers(a.centre, 3, "--centre"), a.radius).numbers
+    if a.centre is not None and not recentres:
+        raise InvalidParameterError("--centre needs --radius R (the cube of half-side R around the centre)")
+    return None if a.region is None else Region.parse(a.region, "--region").numbers
+
+
 def add_parser(sub) -> None:
     """Add the ``render`` subcommand to the subparsers ``sub``."""
     p = sub.add_parser(
@@ -84,7 +115,7 @@ def _data_arguments(src) -> None:
     src.add_argument(
         "--physical", action="store_true", help="cosmological snapshots: physical units (comoving × a/h, masses / h)"
     )
-    src.add_argument("--centre", metavar="X,Y,Z", help="re-centre a periodic box on this point (file units), wrapping")
+    region_arguments(src, recentres=True)
     src.add_argument(
         "--lagrangian-ids",
         choices=["ijk", "kji"],
@@ -258,7 +289,10 @@ def _data_from_args(a, scene):
     options.update(_given(kernel=a.kernel, lagrangian=a.lagrangian_ids))
     if a.physical:
         options["physical"] = True
-    if a.centre is not None:
+    region = region_from_args(a, recentres=True)
+    if region is not None:
+        upd["region"] = region
+    elif a.centre is not None:
         options["centre"] = _numbers(a.centre, 3, "--centre")
     if options != scene.data.options:
         upd["options"] = options

@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import Annotated, Literal
 
 import numpy as np
-from pydantic import Field, ValidationError, model_validator
+from pydantic import Field, ValidationError, field_validator, model_validator
 
 from .errors import DataError, InvalidParameterError
 from .models import Model, one_line
@@ -51,6 +51,10 @@ class DataSource(Model):
     options
         Reader or demo options (``kernel``, ``physical``, ``centre`` in file length units, ``lagrangian``;
         a demo's size and seed).
+    region
+        Read only this box of a SWIFT/Gadget/Arepo HDF5 snapshot: ``[x0, y0, z0, x1, y1, z1]`` in the file's
+        length units as stored (comoving), with the particles whose support reaches into it
+        (:mod:`fieldscope.io.region`); ``None``: the whole file.
     """
 
     where = "data"
@@ -60,6 +64,20 @@ class DataSource(Model):
     field: str | None = None
     part: str | None = None
     options: dict = Field(default_factory=dict)
+    region: list[float] | None = None
+
+    @field_validator("region")
+    @classmethod
+    def _region(cls, value):
+        from .errors import FieldscopeError
+        from .io.region import Region
+
+        if value is None:
+            return None
+        try:
+            return Region.parse(value, "six numbers").numbers
+        except FieldscopeError as e:
+            raise ValueError(str(e)) from None
 
 
 #: Render settings that older sessions kept flat and now belong to one renderer's options:

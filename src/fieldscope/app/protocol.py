@@ -10,7 +10,9 @@ A client sends JSON text messages, each an object with a ``type``:
 * ``interaction`` — a pointer event in the trame remote-controlled-area vocabulary
   (``LeftButtonPress``, ``MouseMove``, ``LeftButtonRelease``, ``MouseWheel``, with ``x``, ``y`` in [0, 1]
   of the view, ``shiftKey``, and the wheel's ``delta``);
-* ``open`` — a file under the server's data root (``path``, relative to the root; optional ``field``, ``part``);
+* ``open`` — a file under the server's data root (``path``, relative to the root; optional ``field``, ``part``,
+  and ``region``, six finite numbers x0, y0, z0, x1, y1, z1 with each lower corner below the upper, to read one
+  box of a snapshot);
 * ``data`` — another ``field`` (or particle type ``part``) of the data shown;
 * ``range`` — rescale a transfer function (of ``phase``, if given) to the ``clip`` … 100 − ``clip``
   percentiles of the values in the field (``to: "data"``) or in view (``to: "visible"``);
@@ -110,6 +112,8 @@ class OpenMessage(_Message):
     path: _Name
     field: _Name | None = None
     part: _Name | None = None
+    #: checked as :class:`~fieldscope.scene.DataSource` checks it (finite, lower corner below the upper)
+    region: list[Annotated[float, Field(allow_inf_nan=False)]] | None = Field(None, min_length=6, max_length=6)
 
 
 class DataMessage(_Message):

@@ -373,7 +373,7 @@ def _apply(viewer: Viewer, message) -> str | bytes | None:
         viewer.set_scene(Scene.from_json(json.dumps(message.scene), origin="scene message"))
         return json.dumps(viewer.info(kind))
     elif kind == "open":
-        viewer.open(message.path, message.field, message.part)
+        viewer.open(message.path, message.field, message.part, message.region)
         return json.dumps(viewer.info(kind))
     elif kind == "data":
         viewer.select(message.field, message.part)
@@ -455,6 +455,7 @@ def starting_view(
     demo: str | None = None,
     field: str | None = None,
     part: str | None = None,
+    region=None,
     session: str | Path | None = None,
     data_root: str | Path | None = None,
 ) -> tuple[Scene, Path]:
@@ -476,10 +477,18 @@ def starting_view(
             raise InvalidParameterError(f"{file}: no such file")
         file = file.expanduser().resolve()
         scene = scene.model_copy(
-            update=dict(data=DataSource(path=str(file) + (f":{dataset}" if dataset else ""), field=field, part=part))
+            update=dict(
+                data=DataSource(
+                    path=str(file) + (f":{dataset}" if dataset else ""), field=field, part=part, region=region
+                )
+            )
         )
     elif demo is not None or session is None:
+        if region is not None:
+            raise InvalidParameterError("a region applies to snapshot files, not to the built-in demos")
         scene = scene.model_copy(update=dict(data=DataSource(demo=demo or "shells", field=field, part=part)))
+    elif region is not None:  # a session's file, read for this region
+        scene = scene.model_copy(update=dict(data=DataSource(**{**scene.data.model_dump(), "region": region})))
     file = split_dataset_path(scene.data.path)[0].resolve() if scene.data.path is not None else None
     root = Path(data_root) if data_root is not None else file.parent if file is not None else Path.cwd()
     if not root.is_dir():
@@ -496,6 +505,7 @@ def explore(
     demo: str | None = None,
     field: str | None = None,
     part: str | None = None,
+    region=None,
     session: str | Path | None = None,
     host: str = "127.0.0.1",
     port: int = 8000,
@@ -517,6 +527,9 @@ def explore(
         Built-in demo instead of a file (``shells`` when neither is given).
     field, part : str, optional
         Field and particle type (``gas``, ``dm``, ``stars``) to draw.
+    region : optional
+        Read only this box of a snapshot (six numbers x0, y0, z0, x1, y1, z1 in the file's length units, as
+        :func:`fieldscope.load` takes it).
     session : str or pathlib.Path, optional
         A saved scene (``.json`` or a fieldscope PNG) to start from.
     host : str
@@ -543,7 +556,9 @@ def explore(
     """
     from ..render.renderer import load_field
 
-    scene, root = starting_view(path, demo=demo, field=field, part=part, session=session, data_root=data_root)
+    scene, root = starting_view(
+        path, demo=demo, field=field, part=part, region=region, session=session, data_root=data_root
+    )
     load_field(scene.data)  # a bad file fails here, with its one-line message, before the server starts
     # One small frame builds what every view reuses (kernel modules, particle cell tables), so the first
     # frame a page asks for comes quickly.

@@ -249,9 +249,10 @@ class Viewer:
         self.height = min(scene.render.height, MAX_SIDE)
         self._changed()
 
-    def open(self, path: str, field: str | None = None, part: str | None = None) -> None:
-        """Open a file under the data root (path traversal and absolute paths outside it refused)."""
-        data = DataSource(path=self.under_root(path), field=field, part=part)
+    def open(self, path: str, field: str | None = None, part: str | None = None, region=None) -> None:
+        """Open a file under the data root (path traversal and absolute paths outside it refused), or only
+        the box ``region`` of a snapshot (six numbers, :class:`~fieldscope.scene.DataSource`)."""
+        data = DataSource(path=self.under_root(path), field=field, part=part, region=region)
         self.set_scene(Scene(data=data, render=self.scene.render.model_copy(update=dict(step=None))))
 
     def select(self, field: str | None = None, part: str | None = None) -> None:

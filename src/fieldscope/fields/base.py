@@ -89,6 +89,9 @@ class Field:
     units: str = ""
     #: ``(2, 3)`` array: lower and upper corner in field length units.
     bounds: np.ndarray
+    #: ``(2, 3)`` box an automatic camera frames instead of the kind's own choice (the region a region read
+    #: asked for), or ``None``.
+    framing: np.ndarray | None = None
 
     def select(self, field: str | None):
         """Choose the field to draw; a single-field kind accepts its own name and common aliases."""
@@ -99,8 +102,8 @@ class Field:
         return self
 
     def view_bounds(self) -> np.ndarray:
-        """The box an automatic camera frames (the bounds, unless a kind knows better)."""
-        return self.bounds
+        """The box an automatic camera frames (:attr:`framing`, else the bounds, unless a kind knows better)."""
+        return self.bounds if self.framing is None else self.framing
 
     def fill_bounds(self) -> np.ndarray:
         """The box an automatic orthographic view along a world axis fits to its image (a periodic box,

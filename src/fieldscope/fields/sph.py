@@ -337,7 +337,10 @@ class SphField(Field):
 
     def view_bounds(self) -> np.ndarray:
         """The central 98 % of the particles on each axis, so a few outliers with large supports (halo
-        or background particles) do not shrink the object of interest to a dot."""
+        or background particles) do not shrink the object of interest to a dot; the region read, for a region
+        read (:attr:`framing`)."""
+        if self.framing is not None:
+            return self.framing
         if "_view_bounds" not in self.__dict__:
             lo, hi = np.percentile(self.positions, [1.0, 99.0], axis=0)
             pad = self.median_support()

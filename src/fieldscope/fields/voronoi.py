@@ -365,7 +365,10 @@ class VoronoiField(Field):
 
     def view_bounds(self) -> np.ndarray:
         """The box an automatic camera frames: the whole box for a box; for a cutout the central 98 % of the
-        generators on each axis, so the sparse outskirts do not shrink the object to a dot."""
+        generators on each axis, so the sparse outskirts do not shrink the object to a dot; the region read,
+        for a region read (:attr:`framing`)."""
+        if self.framing is not None:
+            return self.framing
         if self.boundary != "cutout":
             return self.bounds
         lo, hi = np.percentile(self.positions, [1.0, 99.0], axis=0)

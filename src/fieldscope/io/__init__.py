@@ -74,7 +74,11 @@ def load(path: str | Path, field: str | None = None, **options):
         HDF5: comoving, per-h lengths, masses and densities to physical units: × a/h, / h, × h²/a³),
         ``centre`` (a point in the file's length units to re-centre a periodic box on) and ``lagrangian``
         (the ID → grid map of dark matter drawn as a phase-space sheet: ``"ijk"``,
-        id − base = (i N + j) N + k, x slowest, the default; ``"kji"``, x fastest).
+        id − base = (i N + j) N + k, x slowest, the default; ``"kji"``, x fastest). SWIFT/Gadget/Arepo
+        HDF5 also ``region``: a :class:`~fieldscope.io.region.Region`, six numbers x0, y0, z0, x1, y1, z1 or
+        corners ``(lo, hi)`` in the file's length units as stored (comoving), to read only the particles
+        or cells whose support meets that box (:mod:`fieldscope.io.region`; the field's ``meta["region"]``
+        says how, and ``meta["bytes_read"]`` how much was read).
 
     Returns
     -------
@@ -96,6 +100,12 @@ def load(path: str | Path, field: str | None = None, **options):
     file, dataset = split_dataset_path(path)
     _check_exists(file)
     reader = _particle_reader(file) if dataset is None else None
+    if options.get("region") is not None and reader is not sph_formats.read_gadget_hdf5:
+        raise InvalidParameterError(
+            f"{file}: region reads apply to SWIFT, Gadget and Arepo HDF5 snapshots; read this file whole"
+        )
+    if options.get("region") is None:
+        options.pop("region", None)
     if reader is not None:
         lagrangian = options.pop("lagrangian", None)
         particles = reader(file, field=field, **options)
@@ -138,13 +148,15 @@ def _particle_reader(file: Path):
 
 
 @_naming_the_file
-def describe(path: str | Path) -> dict:
+def describe(path: str | Path, region=None) -> dict:
     """A summary of ``path``: what ``fieldscope info`` prints.
 
     Parameters
     ----------
     path : str or pathlib.Path
         A data file, as for :func:`load` (an HDF5 file without a dataset path lists its datasets).
+    region : optional
+        Describe only the particles a region read of this box gets (as for :func:`load`).
 
     Returns
     -------
@@ -162,10 +174,11 @@ def describe(path: str | Path) -> dict:
     file, dataset = split_dataset_path(path)
     _check_exists(file)
     reader = _particle_reader(file) if dataset is None else None
+    options = {} if region is None else {"region": region}
     if reader is sph_formats.read_gadget_hdf5:
-        return {"file": str(file), **sph_formats.describe_gadget_hdf5(file), **load(path).describe()}
-    if reader is None and grid_formats.is_hdf5(file) and dataset is None:
+        return {"file": str(file), **sph_formats.describe_gadget_hdf5(file), **load(path, **options).describe()}
+    if reader is None and grid_formats.is_hdf5(file) and dataset is None and region is None:
         return grid_formats.describe_hdf5(file)
-    d = load(path).describe()
+    d = load(path, **options).describe()
     d["file"] = str(file)
     return d

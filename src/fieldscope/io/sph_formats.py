@@ -23,6 +23,7 @@ from ..fields.sph import SphField
 from ..fields.voronoi import VoronoiField
 from ..sph.kernels import SUPPORT, check_kernel, swift_support
 from .grid_formats import reason
+from .region import CELL_MARGIN, RadiusOf, Region, read_rows
 
 PART_TYPES = {"gas": 0, "dm": 1, "stars": 4}
 #: Most files a multi-file snapshot may name (Gadget/Arepo runs use up to a few thousand).
@@ -264,6 +265,7 @@ def read_gadget_hdf5(
     kernel: str | None = None,
     physical: bool = False,
     centre=None,
+    region=None,
     **_,
 ) -> SphField | VoronoiField:
     """SWIFT, Gadget and Arepo HDF5 snapshots (``PartType<N>`` groups), single or multi-file: particles, or
@@ -271,12 +273,20 @@ def read_gadget_hdf5(
 
     ``centre`` (in the file's length units) re-centres a periodic box on a point (a halo centre), wrapping
     positions into the box; ``physical`` converts a cosmological run's comoving, per-h lengths, masses and
-    densities to physical units (× a/h, / h, × h²/a³).
+    densities to physical units (× a/h, / h, × h²/a³). ``region`` (a :class:`~fieldscope.io.region.Region`
+    or six numbers x0, y0, z0, x1, y1, z1 in the file's length units, as stored) reads only the particles
+    whose support meets that box (:mod:`fieldscope.io.region`).
     """
     import h5py
 
     asked, asked_kernel = part, kernel
     part, index = part_index(part)
+    if region is not None:
+        region = Region.parse(region)
+        if centre is not None:
+            raise InvalidParameterError(
+                f"{path}: re-centring (centre) and a region do not combine; give the region in the file's coordinates"
+            )
     try:
         h5 = h5py.File(path, "r")
     except OSError as e:
@@ -287,18 +297,31 @@ def read_gadget_hdf5(
         swift = "Units" in h5
         header = h5["Header"].attrs
         units, a, h_param, comoving = (_cgs_units(path, h5), 1.0, 1.0, False) if swift else _header_units(path, header)
-        data, names = _group_columns(path, h5, header, group)
-        n = _checked_columns(path, group, data, names)
         box = _box_size(path, header)
+        kernel, factor, convention = _kernel_convention(h5, kernel, swift)
+        if region is None:
+            data, names = _group_columns(path, h5, header, group)
+            read_facts = {"bytes_read": int(sum(v.nbytes for v in data.values()))}  # every dataset, whole
+        else:
+            box3 = None if box is None else np.broadcast_to(box, (3,)).astype(np.float64)
+            radius_of = _selection_radius(path, h5, header, group, index, factor, box3)
+            pieces = _snapshot_pieces(path, header) or [path]
+            read = read_rows(path, pieces, group, region, radius_of, box3)
+            data, names = read.data, read.names
+            read_facts = {"bytes_read": read.facts.pop("bytes_read"), "region": read.facts}
+            box = None  # a region is not periodic: its particles sit at their images beside the box
+        n = _checked_columns(path, group, data, names)
         if centre is not None:
             if box is None:
                 raise InvalidParameterError(f"{path}: re-centring needs a periodic box (the header has no BoxSize)")
             data["coordinates"] = _recentred(data["coordinates"], centre, float(box[0]))
+        framing = None if region is None else region.box
         if physical:
             if not comoving:
                 raise InvalidParameterError(f"{path}: physical units apply to cosmological runs; this one is not")
             units = _to_physical(path, data, units, a, h_param)
             box = None if box is None else box * a / h_param
+            framing = None if framing is None else framing * (a / h_param)
         datasets = {"positions": f"{group}/{names['coordinates']}"}
         if "particleids" in names:
             datasets["ids"] = f"{group}/{names['particleids']}"
@@ -308,8 +331,7 @@ def read_gadget_hdf5(
         if density_key is not None:
             datasets["densities"] = f"{group}/{names[density_key]}"
         h_key = next((k for k in ("smoothinglength", "smoothinglengths") if k in data), None)
-        meta = {"format": "swift" if swift else "gadget-hdf5", "parts_in_file": present}
-        kernel, factor, convention = _kernel_convention(h5, kernel, swift)
+        meta = {"format": "swift" if swift else "gadget-hdf5", "parts_in_file": present, **read_facts}
         cells = h_key is None and densities is not None  # moving-mesh cells (Arepo): generators, m and ρ
         if h_key is not None:
             support = data[h_key] if factor == 1.0 else factor * np.asarray(data[h_key], dtype=np.float64)
@@ -327,10 +349,10 @@ def read_gadget_hdf5(
             meta.update(redshift=redshift, part=part)
             if asked_kernel:  # the kernel the cells take when drawn as SPH particles (fields.convert)
                 meta["sph_kernel"] = kernel
-            return _voronoi_cells(path, data["coordinates"], volumes, masses, densities, attributes, field, units,
-                                  box, boundary, meta, datasets)  # fmt: skip
+            return _framed(_voronoi_cells(path, data["coordinates"], volumes, masses, densities, attributes, field,
+                                          units, box, boundary, meta, datasets), framing)  # fmt: skip
         meta.update(support_convention=convention, redshift=redshift)
-    return SphField(
+    particles = SphField(
         data["coordinates"],
         support,
         masses,
@@ -347,6 +369,61 @@ def read_gadget_hdf5(
         ids=data.get("particleids"),
         datasets=datasets,
     )
+    return _framed(particles, framing)
+
+
+def _framed(field, framing):
+    """``field`` with the box an automatic camera frames set to the region read (``None``: its own)."""
+    field.framing = framing
+    return field
+
+
+def _selection_radius(path: Path, h5, header, group: str, index: int, factor: float, box) -> RadiusOf:
+    """How far from a region a particle of ``group`` may lie and still be read (:mod:`.region`): its kernel
+    support (× ``factor``, the code's convention); for moving-mesh cells :data:`~.region.CELL_MARGIN` cell
+    radii from V = m / ρ; for particles without smoothing lengths, whose supports come from their
+    neighbours, twice the radius holding :data:`~fieldscope.sph.smoothing.N_NGB` particles at the mean
+    density of the periodic box."""
+    from ..sph.smoothing import N_NGB
+
+    g = h5[group]
+    keys = {name.lower() for name in g}
+    h_key = next((k for k in ("smoothinglength", "smoothinglengths") if k in keys), None)
+    density_key = next((k for k in ("densities", "density") if k in keys), None)
+    if h_key is not None:
+        return lambda read, a, b: factor * np.asarray(read(h_key, a, b), dtype=np.float64).ravel()
+    if density_key is not None:
+        table = _numbers(path, header["MassTable"], "Header/MassTable") if "MassTable" in header else np.zeros(6)
+        fixed = float(table[index]) if index < len(table) else 0.0
+
+        def cell_radius(read, a, b):
+            m = np.asarray(read("masses", a, b), dtype=np.float64).ravel() if "masses" in keys else fixed
+            rho = np.asarray(read(density_key, a, b), dtype=np.float64).ravel()
+            with np.errstate(divide="ignore", invalid="ignore"):
+                r = np.cbrt(3.0 * m / (4.0 * np.pi * rho))
+            return CELL_MARGIN * np.where(np.isfinite(r), r, 0.0)  # bad cells are refused once read
+
+        return cell_radius
+    if box is None:
+        raise InvalidParameterError(
+            f"{path}: a region read of {group}, which has no smoothing lengths, needs a periodic box (BoxSize) "
+            "to size its margin"
+        )
+    total = _total_count(path, header, index, g)
+    spacing = float(np.cbrt(np.prod(box) / max(total, 1)))
+    margin = 2.0 * spacing * float(np.cbrt(3.0 * N_NGB / (4.0 * np.pi)))
+    return lambda read, a, b: np.full(b - a, margin)
+
+
+def _total_count(path: Path, header, index: int, g) -> int:
+    """Particles of type ``index`` in the whole snapshot (``NumPart_Total``, with its high word), or in the
+    file when the header has none."""
+    if "NumPart_Total" not in header:
+        return int(g["Coordinates"].shape[0])
+    low = _numbers(path, header["NumPart_Total"], "Header/NumPart_Total")
+    high = _numbers(path, header["NumPart_Total_HighWord"], "Header/NumPart_Total_HighWord") if (
+        "NumPart_Total_HighWord" in header) else np.zeros_like(low)  # fmt: skip
+    return int(low[index] + (high[index] if index < len(high) else 0) * 2**32) if index < len(low) else 0
 
 
 def _group_columns(path: Path, h5, header, group: str) -> tuple[dict, dict]:

@@ -45,16 +45,20 @@ def load_field(source: DataSource):
     from .. import datasets, io
 
     if source.path is None:
+        if source.region is not None:
+            raise InvalidParameterError("a region applies to snapshot files, not to the built-in demos")
         key = json.dumps(["demo", source.demo, source.field, source.options], sort_keys=True)
     else:
         file, _ = io.split_dataset_path(source.path)
         mtime = file.stat().st_mtime_ns if file.exists() else None
-        key = json.dumps([source.path, mtime, source.field, source.part, source.options], sort_keys=True)
+        key = json.dumps([source.path, mtime, source.field, source.part, source.options, source.region], sort_keys=True)
     if key not in _FIELD_CACHE:
         if source.path is None:
             f = datasets.load_demo(source.demo, **source.options).select(source.field)
         else:
             extra = {"part": source.part} if source.part else {}
+            if source.region is not None:
+                extra["region"] = source.region
             f = io.load(source.path, field=source.field, **extra, **source.options)
         while len(_FIELD_CACHE) >= _FIELD_CACHE_SIZE:
             _FIELD_CACHE.pop(next(iter(_FIELD_CACHE)))
@@ -275,6 +279,8 @@ def render(
         scene = scene.model_copy(update=dict(data=_source(scene.data, named)))
         field = load_field(scene.data)
     load_seconds = time.perf_counter() - t_load
+    meta = getattr(field, "meta", {})
+    read = {k: meta[k] for k in ("bytes_read", "region") if k in meta}  # what reading the file cost
     check_memory(field.device_bytes(), dev, f"{field.kind} field '{field.name}'")
     renderer = named or default_renderer(field, r.mode)
     field = _drawn_field(field, renderer, r.mode)
@@ -301,6 +307,7 @@ def render(
     prepared = {k: v - before.get(k, 0.0) for k, v in field.preparation.items() if v > before.get(k, 0.0)}
     result.extra["prepare"] = prepared
     result.extra["prepare_seconds"] = sum(prepared.values())
+    result.extra.update(read)
     return result
 
 
