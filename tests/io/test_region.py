@@ -151,6 +151,7 @@ def test_regions_parse_and_select():
     assert r == Region.parse([0, 1, 2, 3, 4, 5]) == Region.parse(((0, 1, 2), (3, 4, 5))) == Region.parse(r)
     assert Region.around((1, 1, 1), 0.5).numbers == [0.5, 0.5, 0.5, 1.5, 1.5, 1.5]
     assert runs(np.array([3, 4, 5, 9, 2000, 2001])) == [(3, 10), (2000, 2002)]
+    assert runs(np.arange(0, 25, 2), longest=10) == [(0, 10), (10, 20), (20, 25)]
     # a sphere meets the box when its centre lies within its radius of the box (corners included)
     keep, moved = kept(np.array([[1.3, 1.3, 0.5], [1.2, 0.5, 0.5], [0.95, 0.5, 0.5]]), np.array([0.4, 0.09, 0.1]),
                        Region((0, 0, 0), (0.1, 1, 1)), np.ones(3))  # fmt: skip

@@ -217,14 +217,18 @@ def _windows(start: int, stop: int, dataset) -> list[tuple[int, int]]:
     return [(a, b) for a, b in zip(edges[:-1], edges[1:], strict=True) if b > a]
 
 
-def runs(rows: np.ndarray, gap: int = GAP_ROWS) -> list[tuple[int, int]]:
-    """Sorted row indices as runs [a, b) of rows to read, runs closer than ``gap`` rows merged."""
+def runs(rows: np.ndarray, gap: int = GAP_ROWS, longest: int = SCAN_ROWS) -> list[tuple[int, int]]:
+    """Sorted row indices as runs [a, b) of rows to read, runs closer than ``gap`` rows merged, none longer
+    than ``longest`` rows (a file in no spatial order merges into one run: read it a window at a time)."""
     if len(rows) == 0:
         return []
     cut = np.flatnonzero(np.diff(rows) > gap)
     starts = np.concatenate([[rows[0]], rows[cut + 1]])
     stops = np.concatenate([rows[cut], [rows[-1]]]) + 1
-    return list(zip(starts.tolist(), stops.tolist(), strict=True))
+    out = []
+    for a, b in zip(starts.tolist(), stops.tolist(), strict=True):
+        out.extend((u, min(u + longest, b)) for u in range(a, b, longest))
+    return out
 
 
 @dataclass
