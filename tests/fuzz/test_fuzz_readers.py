@@ -456,3 +456,31 @@ def test_fuzz_nifti(data, compressed, tmp_path_factory):
         path = tmp / ("brain.nii.gz" if compressed else "brain.nii")
         path.write_bytes(fx.gz(bytes(raw)) if compressed else bytes(raw))
         fx.assert_reads_or_refuses(path)
+
+
+@pytest.fixture(scope="module")
+def swift_cells(tmp_path_factory):
+    """A small SWIFT-like snapshot with top-level cell metadata (``Cells/``), as a model to break."""
+    from ..io._snapshots import write_snapshot
+
+    path = tmp_path_factory.mktemp("cells") / "cells.hdf5"
+    write_snapshot(path, 3000, swift=True, cells=True)
+    return fx.H5Model.of(path, rows=3000)
+
+
+REGIONS = st.one_of(
+    st.just([0.3, 0.3, 0.3, 0.55, 0.55, 0.55]),
+    st.just([-0.1, 0.3, 0.3, 0.15, 0.55, 0.55]),
+    st.lists(floats, min_size=6, max_size=6),
+    st.lists(st.floats(-2, 3), min_size=0, max_size=7),
+)
+
+
+@given(data=st.data())
+def test_fuzz_region_reads(swift_cells, data, tmp_path_factory):
+    """Region reads of a SWIFT file whose particles and cell metadata (counts, offsets, centres, bounds) are
+    broken as above, with regions valid and not: a field or one line."""
+    model = mutate_hdf5(data, swift_cells)
+    with fx.case_dir(tmp_path_factory) as tmp:
+        path = write_and_maybe_truncate(data, model, tmp / "cells.hdf5")
+        fx.assert_reads_or_refuses(path, region=data.draw(REGIONS, label="region"))

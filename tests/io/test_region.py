@@ -269,3 +269,24 @@ def test_the_explorer_takes_a_region_and_checks_it(tmp_path, snapshots):
         fs.Scene.from_json(json.dumps({"data": {"path": str(path), "region": [1, 0, 0, 0, 1, 1]}}))
     with pytest.raises(InvalidParameterError, match="demos"):
         starting_view(demo="shells", region=[*LO, *HI])
+
+
+def test_a_region_is_given_comoving_and_framed_physical(tmp_path):
+    """The region is in the file's units as stored (comoving, per h); with ``physical`` the particles and
+    the box the camera frames are both × a / h."""
+    rng = np.random.default_rng(5)
+    pos = rng.random((5000, 3))
+    with h5py.File(tmp_path / "cosmo.hdf5", "w") as f:
+        header = f.create_group("Header")
+        header.attrs.update({"BoxSize": 1.0, "MassTable": np.zeros(6), "Redshift": 1.0, "Time": 0.5,
+                             "HubbleParam": 0.7, "UnitLength_in_cm": 3.085678e21})  # fmt: skip
+        f["PartType0/Coordinates"] = pos
+        f["PartType0/Masses"] = np.ones(len(pos))
+        f["PartType0/SmoothingLength"] = np.full(len(pos), 0.05)
+    comoving = fs.load(tmp_path / "cosmo.hdf5", region=(*LO, *HI))
+    physical = fs.load(tmp_path / "cosmo.hdf5", region=(*LO, *HI), physical=True)
+    np.testing.assert_allclose(physical.positions, comoving.positions * 0.5 / 0.7)
+    np.testing.assert_allclose(physical.view_bounds(), np.array([LO, HI]) * 0.5 / 0.7)
+    assert physical.length_units == "kpc" and comoving.length_units == "ckpc/h"
+    with pytest.raises(InvalidParameterError, match="re-centring"):
+        fs.load(tmp_path / "cosmo.hdf5", region=(*LO, *HI), centre=(0.5, 0.5, 0.5))

@@ -53,6 +53,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import DataError, InvalidParameterError
+from ..fields.particle_checks import numeric_array
 
 #: Rows of one window of the chunked scan (rounded to whole HDF5 chunks): 2²¹ rows of float32 positions
 #: are 24 MiB, so a window's arrays stay small while each read is large enough to run at the disk's speed.
@@ -157,12 +158,15 @@ class ReadCounter:
 
     def read(self, path: Path, dataset, rows: slice | None = None) -> np.ndarray:
         """``dataset[rows]`` (all of it for ``None``), counted; a one-line error for a damaged file."""
+        import h5py
+
         from .grid_formats import reason
 
         try:
-            values = np.asarray(dataset[()] if rows is None else dataset[rows])
-        except (OSError, KeyError, ValueError) as e:
+            values = dataset[()] if rows is None else dataset[rows]
+        except (OSError, KeyError, ValueError, TypeError) as e:
             raise DataError(f"{path}: {dataset.name} cannot be read (truncated or corrupt: {reason(e)})") from None
+        values = np.empty(0) if isinstance(values, h5py.Empty) else np.asarray(values)
         self.bytes += values.nbytes
         self.reads += 1
         return values
@@ -320,7 +324,8 @@ def _check_periodic(region: Region, box: np.ndarray) -> None:
         )
     if np.any(np.asarray(region.hi) < 0) or np.any(np.asarray(region.lo) > box):
         raise InvalidParameterError(
-            f"region {region.numbers} lies outside the periodic box [0, {box.tolist()}] (one crossing a face wraps)"
+            f"region {region.numbers} lies outside the periodic box from 0 to {box.tolist()} (a region crossing "
+            "its faces wraps)"
         )
 
 
@@ -338,13 +343,15 @@ def _group_of(file: Path, h5, group: str):
 
 
 def _reader(file: Path, g, counter: ReadCounter):
-    """``read(name, a, b)``: rows [a, b) of the group's dataset of lower-case ``name``."""
+    """``read(name, a, b)``: rows [a, b) of the group's dataset of lower-case ``name``, one number a row."""
     spelled = {name.lower(): name for name in g}
 
     def read(name: str, a: int, b: int) -> np.ndarray:
-        return counter.read(file, g[spelled[name]], slice(a, b))
+        if name not in spelled:
+            raise DataError(f"{file}: {g.name} has no {name} (the selection of a region needs it)")
+        values = counter.read(file, g[spelled[name]], slice(a, b))
+        return numeric_array(values, str(file), f"{g.name}/{spelled[name]}", n=b - a)
 
-    read.has = lambda name: name in spelled  # type: ignore[attr-defined]
     return read
 
 
@@ -366,7 +373,7 @@ def _scan(file: Path, group: str, region: Region, radius_of: RadiusOf, box, coun
                 if b > coords.shape[0]:
                     raise DataError(f"{file}: cell metadata names rows up to {b}, but {group} has {coords.shape[0]}")
                 for u, v in _windows(a, b, coords):
-                    p = counter.read(file, coords, slice(u, v))
+                    p = numeric_array(counter.read(file, coords, slice(u, v)), str(file), coords.name, width=3)
                     if box is not None and (np.any(p < 0) or np.any(p > box)):
                         selection.outside = True
                     r = radius_of(read, u, v)

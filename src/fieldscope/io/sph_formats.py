@@ -384,9 +384,13 @@ def _selection_radius(path: Path, h5, header, group: str, index: int, factor: fl
     radii from V = m / ρ; for particles without smoothing lengths, whose supports come from their
     neighbours, twice the radius holding :data:`~fieldscope.sph.smoothing.N_NGB` particles at the mean
     density of the periodic box."""
+    import h5py
+
     from ..sph.smoothing import N_NGB
 
     g = h5[group]
+    if not isinstance(g, h5py.Group):
+        raise DataError(f"{path}: {group} is not a group of datasets")
     keys = {name.lower() for name in g}
     h_key = next((k for k in ("smoothinglength", "smoothinglengths") if k in keys), None)
     density_key = next((k for k in ("densities", "density") if k in keys), None)
