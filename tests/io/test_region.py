@@ -155,7 +155,7 @@ def test_regions_parse_and_select():
     # a sphere meets the box when its centre lies within its radius of the box (corners included)
     keep, moved = kept(np.array([[1.3, 1.3, 0.5], [1.2, 0.5, 0.5], [0.95, 0.5, 0.5]]), np.array([0.4, 0.09, 0.1]),
                        Region((0, 0, 0), (0.1, 1, 1)), np.ones(3))  # fmt: skip
-    assert keep.tolist() == [True, False, True] and moved[2, 0] == pytest.approx(-0.05)
+    assert keep.tolist() == [0, 2] and moved[1, 0] == pytest.approx(-0.05)
 
 
 @pytest.mark.parametrize(
@@ -290,3 +290,23 @@ def test_a_region_is_given_comoving_and_framed_physical(tmp_path):
     assert physical.length_units == "kpc" and comoving.length_units == "ckpc/h"
     with pytest.raises(InvalidParameterError, match="re-centring"):
         fs.load(tmp_path / "cosmo.hdf5", region=(*LO, *HI), centre=(0.5, 0.5, 0.5))
+
+
+@pytest.mark.parametrize("periodic", [True, False])
+def test_the_coarse_pass_keeps_every_row_the_exact_test_keeps(periodic):
+    """:func:`kept` prefilters in float32 against the box grown by the largest radius (and its periodic
+    images): it keeps exactly the rows the plain float64 sphere-box test keeps, for boxes across faces too."""
+    rng = np.random.default_rng(7)
+    pos = rng.random((20_000, 3)).astype(np.float32)
+    radii = rng.random(len(pos)) ** 4 * 0.2
+    box = np.ones(3) if periodic else None
+    for lo, hi in [((0.3, 0.3, 0.3), (0.55, 0.55, 0.55)), ((-0.1, 0.2, 0.9), (0.15, 0.45, 1.15)),
+                   ((0.0, 0.0, 0.0), (0.05, 1.0, 0.01)), ((0.95, 0.6, -0.2), (1.3, 0.7, 0.1))]:  # fmt: skip
+        rows, moved = kept(pos, radii, Region(lo, hi), box)
+        p = pos.astype(np.float64)
+        if periodic:
+            p = p + np.round(0.5 * (np.add(lo, hi)) - p)
+        gap = np.maximum(np.maximum(np.subtract(lo, p), p - hi), 0.0)
+        expected = np.flatnonzero(np.sum(gap * gap, axis=1) <= radii * radii)
+        np.testing.assert_array_equal(rows, expected)
+        np.testing.assert_array_equal(moved, p[expected])

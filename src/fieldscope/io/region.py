@@ -188,11 +188,11 @@ class Selection:
     #: whether a position scanned lay outside [0, box]: a cut-out stored with a BoxSize, not to be wrapped
     outside: bool = False
 
-    def add(self, start: int, keep: np.ndarray, positions: np.ndarray, radii: np.ndarray) -> None:
-        rows = np.flatnonzero(keep)
+    def add(self, start: int, rows: np.ndarray, positions: np.ndarray, radii: np.ndarray) -> None:
+        """Record the kept ``rows`` (relative to ``start``) of a window of ``len(radii)`` rows scanned."""
         self.indices.append(start + rows)
-        self.positions.append(positions[rows])
-        self.scanned += len(keep)
+        self.positions.append(positions)
+        self.scanned += len(radii)
         if len(radii):
             self.largest = max(self.largest, float(np.max(radii)))
 
@@ -201,16 +201,52 @@ class Selection:
 
 
 def kept(positions: np.ndarray, radii: np.ndarray, region: Region, box: np.ndarray | None):
-    """Which rows meet ``region`` (their sphere of radius ``radii`` reaches the box) and their positions,
-    moved to the periodic image nearest the region's centre when ``box`` (the periodic box) is given."""
-    p = np.asarray(positions, dtype=np.float64)
-    lo, hi = np.asarray(region.lo), np.asarray(region.hi)
-    if box is not None:
-        centre = 0.5 * (lo + hi)
-        p = p + box * np.round((centre - p) / box)
-    gap = np.maximum(np.maximum(lo - p, p - hi), 0.0)
+    """The rows that meet ``region`` (their sphere of radius ``radii`` reaches the box) and their positions,
+    moved to the periodic image nearest the region's centre when ``box`` (the periodic box) is given.
+
+    A coarse pass of comparisons in the positions' own precision keeps the rows inside the box grown by the
+    largest radius (and its periodic images), with a slack above that precision's rounding; the exact
+    sphere-box test, in float64, then runs on those alone (over 10⁷ rows the float64 test alone cost 1.8 s).
+    """
+    p = np.asarray(positions)
     reach = np.asarray(radii, dtype=np.float64)
-    return np.einsum("ij,ij->i", gap, gap) <= reach * reach, p
+    grow = float(reach.max()) if len(reach) else 0.0
+    lo = np.asarray(region.lo) - grow
+    width = np.subtract(region.hi, region.lo) + 2.0 * grow
+    scale = float(np.max(np.abs(p))) if len(p) else 1.0
+    slack = 1e-5 * max(scale + float(np.max(np.abs(lo) + width)), 1e-300)
+    candidate = np.ones(len(p), dtype=bool)
+    for axis in range(3):
+        if box is not None and width[axis] + 2.0 * slack >= box[axis]:
+            continue  # the grown region spans the periodic box along this axis: every row may meet it
+        x = p[:, axis]
+        inside = np.zeros(len(p), dtype=bool)
+        for a, b in _intervals(lo[axis], width[axis], None if box is None else box[axis], slack):
+            inside |= (x >= a) & (x <= b)
+        candidate &= inside
+    rows = np.flatnonzero(candidate)
+    q = p[rows].astype(np.float64)
+    r = reach[rows]
+    rlo, rhi = np.asarray(region.lo), np.asarray(region.hi)
+    if box is not None:
+        q = q + box * np.round((0.5 * (rlo + rhi) - q) / box)
+    gap = np.maximum(np.maximum(rlo - q, q - rhi), 0.0)
+    inside = np.einsum("ij,ij->i", gap, gap) <= r * r
+    return rows[inside], q[inside]
+
+
+def _intervals(lo: float, width: float, box: float | None, slack: float) -> list[tuple[float, float]]:
+    """[lo, lo + width] widened by ``slack``, as intervals of positions: itself, or for a periodic box its
+    images in [0, box] (two where it crosses a face)."""
+    if box is None:
+        return [(lo - slack, lo + width + slack)]
+    a = lo % box
+    out = [(a - slack, a + width + slack)]
+    if a + width + slack > box:
+        out.append((-slack, a + width + slack - box))
+    if a - slack < 0:
+        out.append((a - slack + box, box + slack))
+    return out
 
 
 def _windows(start: int, stop: int, dataset) -> list[tuple[int, int]]:
@@ -377,8 +413,8 @@ def _scan(file: Path, group: str, region: Region, radius_of: RadiusOf, box, coun
                     if box is not None and (np.any(p < 0) or np.any(p > box)):
                         selection.outside = True
                     r = radius_of(read, u, v)
-                    keep, moved = kept(p, r, region, box)
-                    selection.add(u, keep, moved, r)
+                    rows, moved = kept(p, r, region, box)
+                    selection.add(u, rows, moved, r)
     except OSError as e:
         raise DataError(f"{file}: snapshot cannot be read ({e})") from None
 
@@ -404,29 +440,47 @@ def _cell_table(path: Path, h5, group: str, counter: ReadCounter) -> CellTable |
     need = ("Centres", f"Counts/{group}", f"OffsetsInFile/{group}")
     if not isinstance(cells, h5py.Group) or "Meta-data" not in cells or not all(n in cells for n in need):
         return None
-    size = np.asarray(cells["Meta-data"].attrs.get("size", np.zeros(0)), dtype=np.float64).ravel()
-    centres = counter.read(path, cells["Centres"]).astype(np.float64)
-    counts = counter.read(path, cells[f"Counts/{group}"]).ravel()
-    offsets = counter.read(path, cells[f"OffsetsInFile/{group}"]).ravel()
-    n = len(centres)
-    files = counter.read(path, cells[f"Files/{group}"]).ravel() if f"Files/{group}" in cells else np.zeros(n, np.int64)
+    try:
+        size = np.asarray(cells["Meta-data"].attrs.get("size", np.zeros(0)), dtype=np.float64).ravel()
+    except (TypeError, ValueError):
+        size = np.zeros(0)
     if size.shape != (3,) or not np.all(np.isfinite(size)) or np.any(size <= 0):
         raise DataError(f"{path}: attribute Cells/Meta-data/size is {size.tolist()}, expected three positive numbers")
-    if centres.shape != (n, 3) or not np.all(np.isfinite(centres)):
-        raise DataError(f"{path}: Cells/Centres has shape {centres.shape}, expected finite (Ncells, 3)")
-    for name, values in (("Counts", counts), ("OffsetsInFile", offsets), ("Files", files)):
+    centres = _table(path, cells, "Centres", counter)
+    if centres.ndim != 2 or centres.shape[1] != 3 or not np.all(np.isfinite(centres)):
+        raise DataError(f"{path}: Cells/Centres has shape {centres.shape}, expected finite numbers (Ncells, 3)")
+    n = len(centres)
+    columns = {}
+    for name in ("Counts", "OffsetsInFile", "Files"):
+        key = f"{name}/{group}"
+        values = _table(path, cells, key, counter).ravel() if key in cells else np.zeros(n, np.int64)
         if len(values) != n or values.dtype.kind not in "iu" or np.any(values < 0):
-            raise DataError(f"{path}: Cells/{name}/{group} must hold {n} whole numbers ≥ 0, one per cell")
-    lo, hi = centres - 0.5 * size - SWIFT_DRIFT * size, centres + 0.5 * size + SWIFT_DRIFT * size
+            raise DataError(f"{path}: Cells/{key} must hold {n} whole numbers ≥ 0, one per cell")
+        columns[name] = values.astype(np.int64)
+    counts, offsets, files = columns["Counts"], columns["OffsetsInFile"], columns["Files"]
+    lo, hi = centres - (0.5 + SWIFT_DRIFT) * size, centres + (0.5 + SWIFT_DRIFT) * size
     bounds = (f"MinPositions/{group}", f"MaxPositions/{group}")
     if all(b in cells for b in bounds):
-        lo = counter.read(path, cells[bounds[0]]).astype(np.float64)
-        hi = counter.read(path, cells[bounds[1]]).astype(np.float64)
-        if lo.shape != (n, 3) or hi.shape != (n, 3):
-            raise DataError(f"{path}: Cells/MinPositions and MaxPositions of {group} must be (Ncells, 3)")
+        low, high = (_table(path, cells, b, counter) for b in bounds)
+        if low.shape != (n, 3) or high.shape != (n, 3):
+            raise DataError(f"{path}: Cells/MinPositions and MaxPositions of {group} must be (Ncells, 3) numbers")
+        known = np.all(np.isfinite(low) & np.isfinite(high) & (low <= high), axis=1)  # others: the drift rule
+        lo[known], hi[known] = low[known], high[known]
     full = counts > 0
-    return CellTable(lo[full], hi[full], files[full].astype(np.int64), offsets[full].astype(np.int64),
-                     counts[full].astype(np.int64))  # fmt: skip
+    return CellTable(lo[full], hi[full], files[full], offsets[full], counts[full])
+
+
+def _table(path: Path, cells, name: str, counter: ReadCounter) -> np.ndarray:
+    """A dataset of the ``Cells`` group as numbers; a one-line error for anything else."""
+    import h5py
+
+    ds = cells.get(name)
+    if not isinstance(ds, h5py.Dataset):
+        raise DataError(f"{path}: Cells/{name} is not a dataset")
+    values = counter.read(path, ds)
+    if values.dtype.kind not in "iuf":
+        raise DataError(f"{path}: Cells/{name} holds {values.dtype}, not numbers")
+    return values
 
 
 def _cells_meeting(cells: CellTable, region: Region, margin: float, box) -> np.ndarray:
