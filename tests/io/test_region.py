@@ -216,6 +216,12 @@ def test_regions_refused_where_they_do_not_apply(tmp_path, capsys, snapshots):
         f.create_dataset("PartType0/Masses", data=np.ones(500))
         f.create_dataset("PartType0/SmoothingLength", data=np.full(500, 0.1))
     cases.append((["info", str(tmp_path / "isolated.hdf5"), "--region", "5,5,5,6,6,6"], "holds no PartType0"))
+    with h5py.File(tmp_path / "nan.hdf5", "w") as f:  # refused as the whole-file read refuses it
+        f.create_group("Header").attrs["MassTable"] = np.zeros(6)
+        f["PartType0/Coordinates"] = np.array([[0.5, 0.5, 0.5], [np.nan, 0.5, 0.5]])
+        f["PartType0/Masses"] = np.ones(2)
+        f["PartType0/SmoothingLength"] = np.full(2, 0.1)
+    cases.append((["info", str(tmp_path / "nan.hdf5"), "--region", "0,0,0,1,1,1"], "positions that are not finite"))
     for args, words in cases:
         assert main(args) == 2, args
         err = capsys.readouterr().err

@@ -413,7 +413,11 @@ def _scan(file: Path, group: str, region: Region, radius_of: RadiusOf, box, coun
                     if box is not None and (np.any(p < 0) or np.any(p > box)):
                         selection.outside = True
                     r = radius_of(read, u, v)
-                    rows, moved = kept(p, r, region, box)
+                    if not (np.all(np.isfinite(p)) and np.all(np.isfinite(r))):  # as the whole-file read refuses
+                        what = "positions" if not np.all(np.isfinite(p)) else "smoothing lengths (or cell sizes)"
+                        raise DataError(f"{file}: {group} has {what} that are not finite (rows {u} to {v})")
+                    with np.errstate(over="ignore", invalid="ignore"):  # huge supports: every row a candidate
+                        rows, moved = kept(p, r, region, box)
                     selection.add(u, rows, moved, r)
     except OSError as e:
         raise DataError(f"{file}: snapshot cannot be read ({e})") from None
