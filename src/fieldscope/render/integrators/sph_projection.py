@@ -166,6 +166,13 @@ def inside_fraction(
     pixels at its rim, whose area meets it), the box holding the particle's closest approach takes all.
     """
     zs = depth_span(p, (fu - float(MARGIN)) * spacing, -(fv - float(MARGIN)) * spacing, depth, h)
+    return span_fraction(p, zs, fu, fv, gu, gv, r)
+
+
+@wp.func
+def span_fraction(p: ProjectionData, zs: wp.vec2, fu: float, fv: float, gu: float, gv: float, r: float) -> float:
+    """:func:`inside_fraction` for a ray whose depth span (ζ₀, ζ₁) is known (a view along a box axis, where
+    it is the same for every ray through a particle)."""
     du = (fu - gu) / r
     dv = (fv - gv) / r
     q = wp.sqrt(du * du + dv * dv)
@@ -179,13 +186,15 @@ def inside_fraction(
     return f
 
 
-@kernel_factory(variants=lambda: [(False,), (True,)])
-def scatter_kernel(clip: bool) -> wp.Kernel:
+@kernel_factory(variants=lambda: [(False, False), (True, False), (True, True)])
+def scatter_kernel(clip: bool, depth_only: bool = False) -> wp.Kernel:
     """Kernel ``(offset, proj, out)``: add every particle's column density into its pyramid lattice.
 
     Level 0 holds pixel averages, coarser levels point values at their lattice points. With ``clip`` (the
     particles a clip box's faces cut) each deposit is scaled by the fraction of its ray's line integral
     inside the box (:func:`inside_fraction`); without, the code is today's, unchanged (a static branch).
+    With ``depth_only`` too, the box cuts only the view's depth range (a view along a box axis): every ray
+    through the particle has the same depth span, found once (:func:`span_fraction`).
     """
 
     @wp.kernel(module="unique", module_options=KERNEL_OPTIONS)
@@ -208,6 +217,9 @@ def scatter_kernel(clip: bool) -> wp.Kernel:
         b0 = floor_int(gv - r, 0, ny)
         b1 = floor_int(gv + r, -1, ny - 1)
         mj = p.m[j]
+        zs = wp.vec2(0.0, 0.0)
+        if wp.static(depth_only):
+            zs = depth_span(p, cj[0], cj[1], cj[2], h)
         if k == 0 and r < p.coarse and a1 - a0 < CORNERS - 1:
             # Exact pixel integrals from the corner values of A, each looked up once: the previous row of
             # corners stays in registers. u, v in units of H from the particle, y pointing up.
@@ -226,7 +238,9 @@ def scatter_kernel(clip: bool) -> wp.Kernel:
                     frac = (upper[i + 1] - upper[i]) - (below - below_left)
                     if frac != 0.0:
                         amount = scale * frac
-                        if wp.static(clip):
+                        if wp.static(depth_only):
+                            amount = amount * span_fraction(p, zs, float(a) + 0.5, float(b) + 0.5, gu, gv, r)
+                        elif wp.static(clip):
                             amount = amount * inside_fraction(
                                 p, float(a) + 0.5, float(b) + 0.5, spacing, gu, gv, r, cj[2], h
                             )
@@ -246,7 +260,9 @@ def scatter_kernel(clip: bool) -> wp.Kernel:
                     right = area_strip(p, (float(a + 1) - gu) * inv, y_lo, y_hi)
                     if right != left:
                         amount = scale * (right - left)
-                        if wp.static(clip):
+                        if wp.static(depth_only):
+                            amount = amount * span_fraction(p, zs, float(a) + 0.5, float(b) + 0.5, gu, gv, r)
+                        elif wp.static(clip):
                             amount = amount * inside_fraction(
                                 p, float(a) + 0.5, float(b) + 0.5, spacing, gu, gv, r, cj[2], h
                             )
@@ -283,7 +299,9 @@ def scatter_kernel(clip: bool) -> wp.Kernel:
                         value = wp.lerp(table[0, i], table[0, i + 1], f)
                         value = value + blur * wp.lerp(table[1, i], table[1, i + 1], f)
                         amount = scale * value
-                        if wp.static(clip):
+                        if wp.static(depth_only):
+                            amount = amount * span_fraction(p, zs, float(a) + 0.5, float(b) + 0.5, gu, gv, r)
+                        elif wp.static(clip):
                             amount = amount * inside_fraction(
                                 p, float(a) + 0.5, float(b) + 0.5, spacing, gu, gv, r, cj[2], h
                             )
@@ -373,9 +391,9 @@ def project(
     what = f"the projection's lattices for {width}x{height} pixels"
     if clip is not None:
         return _clipped_projection(field, regular, cut, size, width, height, clip, device, cancel, what)
-    out = devices.scatter(scatter_kernel(False), regular.h.shape[0], [regular], size, device, cancel, what)
+    out = devices.scatter(scatter_kernel(False, False), regular.h.shape[0], [regular], size, device, cancel, what)
     if cut is not None and cut.h.shape[0]:
-        kernel = scatter_kernel(True) if inputs.depth_only else clipped_kernel()
+        kernel = scatter_kernel(True, True) if inputs.depth_only else clipped_kernel()
         clipped = devices.scatter(kernel, cut.h.shape[0], [cut], size, device, cancel, what)
         out = wp.array(out.numpy() + clipped.numpy(), dtype=wp.float32, device=device)
     image = _finest(out, regular.levels, width, height, device, cancel)
@@ -412,10 +430,10 @@ def _clipped_projection(field, regular, cut, size, width, height, clip, device, 
     gap = np.maximum(np.maximum(lo - x, x - hi), 0.0)
     outside = np.einsum("ij,ij->i", gap, gap) >= (h * (1.0 + 1e-6)) ** 2
     inside = np.all((x - h[:, None] * (1.0 + 1e-6) >= lo) & (x + h[:, None] * (1.0 + 1e-6) <= hi), axis=1)
-    parts = [(scatter_kernel(False), _subset(regular, inside, device))]
+    parts = [(scatter_kernel(False, False), _subset(regular, inside, device))]
     partial = _subset(regular, ~inside & ~outside, device)
     partial.depth, partial.box_lo, partial.box_hi = depth, wp.vec3(*lo), wp.vec3(*hi)
-    parts.append((scatter_kernel(True), partial))
+    parts.append((scatter_kernel(True, False), partial))
     if cut is not None:
         cut.box_lo = wp.vec3(*np.maximum(lo, np.asarray(list(cut.box_lo))))
         cut.box_hi = wp.vec3(*np.minimum(hi, np.asarray(list(cut.box_hi))))
