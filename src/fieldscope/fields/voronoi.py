@@ -3,8 +3,9 @@
 A moving-mesh code stores one generating point per cell with the cell's mass and density (volume
 V = m / ρ) and no smoothing length. The field is piecewise constant: the value of the nearest generator.
 
-The host builds, once per field, the Delaunay tetrahedralisation of the generators (scipy / Qhull) and
-keeps its vertex adjacency — the Voronoi neighbours — as a CSR list. Boundaries follow the run:
+The host builds, once per field, the Delaunay tetrahedralisation of the generators (TetGen, else Qhull) and
+keeps its vertex adjacency — the Voronoi neighbours — as a CSR list, stored on disk so that another process
+reading the same cells skips the build (:mod:`fieldscope.fields.delaunay`). Boundaries follow the run:
 
 * **periodic** boxes (cosmological runs) add the periodic images of the generators within a margin of each
   face, so the cells inside the box are the run's own cells;
@@ -35,11 +36,14 @@ Images carry the index of the cell they copy (:attr:`VoronoiMesh.owner`). On the
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 import warp as wp
 
 from .. import progress
 from ..errors import DataError, FieldNotFoundError, InvalidParameterError
+from . import delaunay
 from .aliases import canonical
 from .base import DeviceRequest, Field, register_samplers
 
@@ -156,11 +160,15 @@ class VoronoiMesh:
         ``periodic``, ``reflective`` or ``cutout`` (see the module docstring).
     centres
         ``(n, 3)`` cell centres of mass the linear reconstruction expands about (default: the generators).
+
+    Attributes
+    ----------
+    built_by : str
+        ``tetgen`` or ``qhull`` (which built the adjacency), or ``cache`` (read back from disk:
+        :mod:`fieldscope.fields.delaunay`).
     """
 
     def __init__(self, points: np.ndarray, volumes: np.ndarray, box=None, boundary: str = "cutout", centres=None):
-        from scipy.spatial import Delaunay, cKDTree
-
         points = np.asarray(points, dtype=np.float64)
         n = len(points)
         if n < 5:
@@ -191,26 +199,28 @@ class VoronoiMesh:
                 owner = np.concatenate([owner, owner[near_lo], owner[near_hi]])
             else:
                 owner = np.concatenate([owner, owner[near_hi], owner[near_lo]])
-        # Qhull's joggle-free options: "Qbb" scales the last coordinate, "Qz" adds a point at infinity for
-        # cospherical input (lattices), "Qc" keeps coplanar points; degenerate tetrahedra only add
-        # neighbours whose faces have zero area, which the walk never takes.
-        try:
-            tri = Delaunay(ext, qhull_options="Qbb Qc Qz")
-        except Exception as e:  # QhullError has no stable import path
-            raise DataError(
-                f"Delaunay tetrahedralisation of the generators failed ({str(e).splitlines()[0]})"
-            ) from None
-        self.nbr_start, self.nbr = (x.astype(np.int32) for x in tri.vertex_neighbor_vertices)
         self.points, self.centres, self.owner = ext, ext_c, owner.astype(np.int32)
         self.count, self.lo, self.hi, self.boundary = n, lo, hi, boundary
         # Seed grid: the nearest generator of each seed-cell centre.
         side = int(np.clip(round((len(ext) / SEED_OCCUPANCY) ** (1.0 / 3.0)), 1, SEED_MAX_SIDE))
         extent = hi - lo
         dims = np.maximum(1, np.round(side * extent / extent.max())).astype(int)
-        axes = [lo[a] + (np.arange(dims[a]) + 0.5) * extent[a] / dims[a] for a in range(3)]
-        centres = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
-        self.seed = cKDTree(ext).query(centres)[1].astype(np.int32)
         self.seed_dims, self.seed_lo, self.seed_inv = dims, lo, dims / extent
+        # The adjacency and seeds depend on the generators with their images and on the box alone.
+        key = delaunay.mesh_key(ext, lo, hi, dims)
+        kept = delaunay.load(key)
+        if kept is not None and _fits(kept, len(ext), dims):
+            self.nbr_start, self.nbr, self.seed = kept["nbr_start"], kept["nbr"], kept["seed"]
+            self.built_by = "cache"
+        else:
+            from scipy.spatial import cKDTree
+
+            self.built_by = delaunay.backend()
+            self.nbr_start, self.nbr = delaunay.adjacency(ext, self.built_by)
+            axes = [lo[a] + (np.arange(dims[a]) + 0.5) * extent[a] / dims[a] for a in range(3)]
+            centres = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+            self.seed = cKDTree(ext).query(centres)[1].astype(np.int32)
+            delaunay.save(key, {"nbr_start": self.nbr_start, "nbr": self.nbr, "seed": self.seed})
 
     def nearest(self, p: np.ndarray) -> np.ndarray:
         """Cell (owner index) of the generator nearest each point of ``p`` (host, for tests and resampling)."""
@@ -267,6 +277,15 @@ class VoronoiMesh:
         d.lo = wp.vec3(*map(float, self.lo))
         d.hi = wp.vec3(*map(float, self.hi))
         return d
+
+
+def _fits(kept: dict, points: int, dims) -> bool:
+    """Whether stored mesh arrays have the names, types and sizes of a mesh of ``points`` generators."""
+    arrays = [kept.get(k) for k in ("nbr_start", "nbr", "seed")]
+    if any(a is None or a.dtype != np.int32 or a.ndim != 1 for a in arrays):
+        return False
+    start, nbr, seed = arrays
+    return len(start) == points + 1 and start[-1] == len(nbr) and len(seed) == int(np.prod(dims))
 
 
 def _segment_reduce(op, values: np.ndarray, index: np.ndarray, n: int, initial: float) -> np.ndarray:
@@ -342,15 +361,19 @@ class VoronoiField(Field):
         self.meta = dict(meta or {})
         self._mesh: VoronoiMesh | None = None
         self._device: dict = {}
+        #: Seconds of per-field preparation by step (``mesh``: building or reading back the mesh).
+        self.prepared: dict[str, float] = {}
         self.select(field)
 
     @property
     def mesh(self) -> VoronoiMesh:
         """The Delaunay adjacency with boundary images (built on first use)."""
         if self._mesh is None:
+            t = time.perf_counter()
             centres = self.attributes.get("centerofmass")
             with progress.stage("mesh"):
                 self._mesh = VoronoiMesh(self.positions, self.volumes, self.box, self.boundary, centres)
+            self.prepared["mesh"] = time.perf_counter() - t
         return self._mesh
 
     @property

@@ -509,7 +509,8 @@ def _voronoi_cells(path: Path, positions, volumes, masses, densities, attributes
                    meta, datasets) -> VoronoiField:  # fmt: skip
     """Moving-mesh gas as its Voronoi cells, checked like particles (:mod:`fieldscope.fields.particle_checks`):
     the fields are the file's per-cell datasets by canonical name, with ``density`` and ``masses``; the
-    Delaunay mesh is built on first use (it costs ~80 s per 10⁶ cells)."""
+    Delaunay mesh is built on first use (about 12 s per 10⁶ cells with TetGen, 80 s with Qhull) and kept on disk
+    (:mod:`fieldscope.fields.delaunay`)."""
     where = str(path)
     positions, _, masses, densities, _, _ = checks.checked_particles(
         positions, None, masses, densities, None, None, where, "gas", datasets
