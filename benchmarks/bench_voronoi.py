@@ -1,7 +1,8 @@
 """Voronoi cells: preprocessing, seconds per frame of each reconstruction, their error against the walk, resampling.
 
 For the ``voronoi_cloud`` demo (``--n`` cells, default 10⁶) and each real Arepo file in
-``../shared/data/voronoi``: the mesh build (Delaunay adjacency with boundary images, seed grid), then
+``../shared/data/voronoi``: the mesh build (Delaunay adjacency with boundary images, seed grid; built,
+not read back from the disk cache: ``benchmarks/bench_mesh.py`` measures that), then
 ``--size``² column-density projections by ``voronoi-nearest``, ``voronoi-linear`` (default quality step),
 the exact ``voronoi-walk`` and ``sph-proxy`` (yt's convention: cells as SPH particles with
 H = 2 (3V/4π)^(1/3), fieldscope's exact SPH projection), all from one orthographic camera and on the walk's
@@ -15,7 +16,9 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
+import tempfile
 import time
 from pathlib import Path
 
@@ -83,6 +86,8 @@ def main(argv=None) -> dict:
     p.add_argument("--files", nargs="*", default=sorted(str(f) for f in DATA.glob("*.hdf5")))
     p.add_argument("--json", action="store_true")
     a = p.parse_args(argv)
+    # The mesh column is the build: meshes kept on disk by an earlier run (fields/delaunay.py) are not read.
+    os.environ["FIELDSCOPE_CACHE_DIR"] = tempfile.mkdtemp(prefix="bench-voronoi-")
 
     datasets = {f"voronoi_cloud ({a.n:,} cells)": lambda: voronoi_cloud(n=a.n)}
     for f in a.files:
