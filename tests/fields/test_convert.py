@@ -84,7 +84,7 @@ def test_arepo_gas_is_read_as_voronoi_cells_whose_mesh_waits_for_first_use():
     assert info["kind"] == "voronoi" and info["cells"] == 27000 and info["parts"] == {"gas": 27000}
     assert info["fields"]["density"]["range"][0] > 0 and info["bounds"] == [[0.0] * 3, [6.0] * 3]
     assert cells.describe()["boundary"] == "reflective"
-    assert cells._mesh is None  # neither loading nor describing tessellates (~80 s per 10⁶ cells)
+    assert "mesh" not in cells.preparation  # neither loading nor describing tessellates (~12 s per 10⁶ cells)
     assert (
         convert(cells, "sph").kernel == "cubic" and convert(fs.load(path, kernel="quintic"), "sph").kernel == "quintic"
     )

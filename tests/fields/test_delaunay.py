@@ -147,12 +147,12 @@ def test_a_second_mesh_of_the_same_cells_is_read_back_not_built(tmp_path, monkey
     builds = counted_builds(monkeypatch)
     first = cells()
     built = first.mesh
-    assert built.built_by == delaunay.backend() and len(builds) == 1 and first.prepared["mesh"] > 0
+    assert built.built_by == delaunay.backend() and len(builds) == 1 and first.preparation["mesh"] > 0
     stored = list((tmp_path / "cache" / "meshes").glob("*.npz"))  # FIELDSCOPE_CACHE_DIR/meshes
     assert len(stored) == 1 and stored[0].stat().st_size < 100 * len(built.points)  # ~70 bytes per generator
     again = cells()
     kept = again.mesh
-    assert kept.built_by == "cache" and len(builds) == 1 and "mesh" in again.prepared
+    assert kept.built_by == "cache" and len(builds) == 1 and "mesh" in again.preparation
     for name in ("points", "centres", "owner", "nbr_start", "nbr", "seed", "seed_dims", "seed_inv", "lo", "hi"):
         np.testing.assert_array_equal(getattr(kept, name), getattr(built, name))
     _ = cells(seed=1).mesh  # other cells: another mesh

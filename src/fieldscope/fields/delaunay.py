@@ -14,23 +14,22 @@ The adjacency is a CSR list over the points, each row in increasing index order 
 library built them (the walk takes the first of equally near exits, so the order is part of the mesh).
 
 **Keeping.** A mesh is stored as one ``.npz`` per input in ``$FIELDSCOPE_CACHE_DIR/meshes`` (else
-``~/.cache/fieldscope/meshes``, ``$XDG_CACHE_HOME`` if set), beside the kernel tables. The key is a digest of
-the arrays the mesh is built from (so a changed file, another particle type, region, re-centring or unit
-choice is another key, and an unchanged file read again is the same one) and of this module's and the
-Voronoi module's source (a stored mesh of an older version is never read). A file is written whole or not at
-all (a temporary file, then a rename); one that cannot be read is built again; the directory is kept under
-:data:`CACHE_BYTES` by removing the least recently used files.
+``~/.cache/fieldscope/meshes``, ``$XDG_CACHE_HOME`` if set; :mod:`fieldscope.cache`), beside the kernel
+tables. The key is a digest of the arrays the mesh is built from (so a changed file, another particle type,
+region, re-centring or unit choice is another key, and an unchanged file read again is the same one) and of
+this module's and the Voronoi module's source (a stored mesh of an older version is never read). A file is
+written whole or not at all (a temporary file, then a rename); one that cannot be read is built again; the
+directory is kept under :data:`CACHE_BYTES` by removing the least recently used files.
 """
 
 from __future__ import annotations
 
 import hashlib
-import os
-import zipfile
 from pathlib import Path
 
 import numpy as np
 
+from ..cache import load_arrays, save_arrays
 from ..errors import DataError
 
 #: Most bytes the stored meshes may take together (about 70 bytes per cell: 4 GiB is ~6·10⁷ cells).
@@ -117,14 +116,6 @@ def _qhull_edges(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return np.repeat(np.arange(len(points)), np.diff(start)), nbr
 
 
-def mesh_dir() -> Path:
-    """Where meshes are kept between processes: ``$FIELDSCOPE_CACHE_DIR/meshes``, else
-    ``~/.cache/fieldscope/meshes`` (``$XDG_CACHE_HOME`` if set)."""
-    if os.environ.get("FIELDSCOPE_CACHE_DIR"):
-        return Path(os.environ["FIELDSCOPE_CACHE_DIR"]) / "meshes"
-    return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "fieldscope" / "meshes"
-
-
 def mesh_key(*arrays) -> str:
     """The name a mesh built from ``arrays`` is stored under: a digest of their bytes, shapes and dtypes and
     of the mesh code's version."""
@@ -137,43 +128,10 @@ def mesh_key(*arrays) -> str:
 
 
 def load(key: str) -> dict[str, np.ndarray] | None:
-    """The arrays stored under ``key``, or ``None`` when there are none or the file cannot be read."""
-    path = mesh_dir() / f"{key}.npz"
-    try:
-        with np.load(path, allow_pickle=False) as kept:
-            arrays = {name: kept[name] for name in kept.files}
-        os.utime(path)  # recently used: the last to go when the directory is pruned
-    except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile):
-        return None
-    return arrays
+    """The mesh arrays stored under ``key``, or ``None`` when there are none or the file cannot be read."""
+    return load_arrays("meshes", key)
 
 
 def save(key: str, arrays: dict[str, np.ndarray]) -> None:
-    """Store ``arrays`` under ``key`` (atomically; a cache that cannot be written is skipped)."""
-    path = mesh_dir() / f"{key}.npz"
-    tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        with open(tmp, "wb") as f:
-            np.savez(f, **arrays)
-        os.replace(tmp, path)  # whole or not at all: a reader never sees a partial file
-        _prune(path.parent, CACHE_BYTES)
-    except OSError:
-        tmp.unlink(missing_ok=True)
-
-
-def _prune(folder: Path, limit: int) -> None:
-    """Remove the least recently used meshes until those left take at most ``limit`` bytes."""
-    files = []
-    for p in folder.glob("*.npz"):
-        try:
-            st = p.stat()
-        except OSError:  # removed meanwhile by another process
-            continue
-        files.append((st.st_mtime, st.st_size, p))
-    total = sum(size for _, size, _ in files)
-    for _, size, p in sorted(files):
-        if total <= limit:
-            break
-        p.unlink(missing_ok=True)
-        total -= size
+    """Store mesh ``arrays`` under ``key``, keeping the stored meshes under :data:`CACHE_BYTES`."""
+    save_arrays("meshes", key, arrays, CACHE_BYTES)

@@ -36,8 +36,6 @@ Images carry the index of the cell they copy (:attr:`VoronoiMesh.owner`). On the
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 import warp as wp
 
@@ -359,22 +357,19 @@ class VoronoiField(Field):
         self.boundary = boundary
         self.source = source
         self.meta = dict(meta or {})
-        self._mesh: VoronoiMesh | None = None
-        self._device: dict = {}
-        #: Seconds of per-field preparation by step (``mesh``: building or reading back the mesh).
-        self.prepared: dict[str, float] = {}
         self.select(field)
 
     @property
     def mesh(self) -> VoronoiMesh:
-        """The Delaunay adjacency with boundary images (built on first use)."""
-        if self._mesh is None:
-            t = time.perf_counter()
+        """The Delaunay adjacency with boundary images (built, or read back from disk, on first use: its seconds
+        are the ``mesh`` stage of :attr:`preparation`)."""
+
+        def build():
             centres = self.attributes.get("centerofmass")
             with progress.stage("mesh"):
-                self._mesh = VoronoiMesh(self.positions, self.volumes, self.box, self.boundary, centres)
-            self.prepared["mesh"] = time.perf_counter() - t
-        return self._mesh
+                return VoronoiMesh(self.positions, self.volumes, self.box, self.boundary, centres)
+
+        return self.prepared("mesh", "mesh", build)
 
     @property
     def bounds(self) -> np.ndarray:
@@ -449,10 +444,12 @@ class VoronoiField(Field):
         """The device struct of the selected field, with limited gradients if ``request.linear`` (uploaded
         once per field, device and reconstruction; the first call builds the mesh)."""
         linear = (request or DeviceRequest()).linear
-        key = (self.name, device, linear)
-        if key not in self._device:
-            self._device[key] = self.mesh.device_data(self.cell_values(), linear, device)
-        return self._device[key]
+        mesh = self.mesh
+        return self.prepared(
+            "cells upload",
+            ("cells upload", self.name, device, linear),
+            lambda: mesh.device_data(self.cell_values(), linear, device),
+        )
 
     def describe(self) -> dict:
         return {
