@@ -217,7 +217,7 @@ class VoronoiMesh:
             self.nbr_start, self.nbr = delaunay.adjacency(ext, self.built_by)
             axes = [lo[a] + (np.arange(dims[a]) + 0.5) * extent[a] / dims[a] for a in range(3)]
             centres = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
-            self.seed = cKDTree(ext).query(centres)[1].astype(np.int32)
+            self.seed = cKDTree(ext).query(centres, workers=-1)[1].astype(np.int32)
             delaunay.save(key, {"nbr_start": self.nbr_start, "nbr": self.nbr, "seed": self.seed})
 
     def nearest(self, p: np.ndarray) -> np.ndarray:
