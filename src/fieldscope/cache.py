@@ -10,6 +10,7 @@ is skipped, so a read-only home costs time, never a failure.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import zipfile
 from collections.abc import Callable
@@ -54,9 +55,12 @@ def load_arrays(kind: str, key: str) -> dict[str, np.ndarray] | None:
     try:
         with np.load(path, allow_pickle=False) as kept:
             arrays = {name: kept[name] for name in kept.files}
-        os.utime(path)
     except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile):
         return None
+    try:
+        os.utime(path)
+    except OSError:  # a read-only cache still serves what it holds
+        pass
     return arrays
 
 
@@ -72,7 +76,8 @@ def save_arrays(kind: str, key: str, arrays: dict[str, np.ndarray], limit: int) 
         os.replace(tmp, path)
         _prune(path.parent, "*.npz", limit)
     except OSError:
-        tmp.unlink(missing_ok=True)
+        with contextlib.suppress(OSError):  # nothing was written where the folder cannot be made
+            tmp.unlink()
 
 
 def _prune(folder: Path, pattern: str, limit: int) -> None:

@@ -163,14 +163,13 @@ def test_a_damaged_stored_mesh_is_built_again(tmp_path, monkeypatch):
     builds = counted_builds(monkeypatch)
     built = cells().mesh
     (path,) = (tmp_path / "cache" / "meshes").glob("*.npz")
-    for damage in (path.read_bytes()[:1000], b"not a mesh"):
+    for damage in (path.read_bytes()[:1000], b"not a mesh"):  # truncated, not a zip
         path.write_bytes(damage)
+        before = len(builds)
         again = cells().mesh
-        assert again.built_by != "cache" and len(builds) == 2
+        assert again.built_by != "cache" and len(builds) == before + 1
         np.testing.assert_array_equal(again.nbr, built.nbr)
-        assert cells().mesh.built_by == "cache"  # and stored whole again
-        builds.clear()
-        builds.append(0)
+        assert cells().mesh.built_by == "cache" and len(builds) == before + 1  # and stored whole again
 
 
 def test_a_mesh_of_the_wrong_shape_is_not_used(tmp_path, monkeypatch):
@@ -208,3 +207,11 @@ def test_a_second_load_of_a_file_skips_the_build_and_a_changed_file_rebuilds(tmp
         h5["PartType0/Coordinates"][0] += 1e-3 * np.ones(3)
     changed = fs.load(path)
     assert changed.mesh.built_by != "cache" and len(builds) == 2
+
+
+def test_a_cache_that_cannot_be_written_costs_builds_not_failures(tmp_path, monkeypatch):
+    blocked = tmp_path / "a_file"
+    blocked.write_text("")
+    monkeypatch.setenv("FIELDSCOPE_CACHE_DIR", str(blocked))  # its meshes folder cannot be made
+    builds = counted_builds(monkeypatch)
+    assert cells().mesh.built_by != "cache" and cells().mesh.built_by != "cache" and len(builds) == 2
