@@ -23,8 +23,10 @@ Cases (``--only`` picks some):
     whole file's projection; skipped, with a note, where the CLI has no ``--region``.
 ``voronoi``
     ``fieldscope render CELLS --mode projection --width 1024 --height 1024``: the whole process, the
-    Delaunay mesh included. Each run reads a fresh copy of the file (a new path and modification time), so a
-    mesh cached per file cannot serve it; ``voronoi-again`` renders the same copy a second time.
+    Delaunay mesh included. Meshes are kept on disk keyed by the cells themselves (a copy of a file is the
+    same key), so each cold run starts from an empty mesh cache (``FIELDSCOPE_CACHE_DIR`` is the benchmark's
+    own, its ``meshes`` folder removed first); ``voronoi-again`` renders the same file a second time, its mesh
+    read back.
 ``first-render``
     In one process through the Python API: ``fs.load``, then the same 1024² projection twice; the first
     call's seconds less its reported per-field preparation (``--json``'s ``prepare_seconds``, the sum of its
@@ -341,15 +343,25 @@ class Bench:
         file = snapshots.arepo_cells(cells, self.dir, log=self.log)
         cold, again = Row("voronoi", cells), Row("voronoi-again", cells)
         self.log(f"voronoi, {cells:,} cells")
-        for k in range(self.a.repeat):
-            copy = self.dir / f"voronoi-run-{os.getpid()}-{k}.hdf5"
-            shutil.copyfile(file, copy)
-            cmd = self.render(copy, self.out / "voronoi.png", *PROJECTION)
-            try:
-                cold.runs += self.repeat("fieldscope, fresh file", cmd, times=1)
-                again.runs += self.repeat("fieldscope, same file again", cmd, times=1)
-            finally:
-                copy.unlink(missing_ok=True)
+        cache = self.dir / "cache"
+        before = os.environ.get("FIELDSCOPE_CACHE_DIR")
+        os.environ["FIELDSCOPE_CACHE_DIR"] = str(cache)  # the children's caches: never the user's meshes
+        try:
+            for k in range(self.a.repeat):
+                copy = self.dir / f"voronoi-run-{os.getpid()}-{k}.hdf5"
+                shutil.copyfile(file, copy)
+                shutil.rmtree(cache / "meshes", ignore_errors=True)
+                cmd = self.render(copy, self.out / "voronoi.png", *PROJECTION)
+                try:
+                    cold.runs += self.repeat("fieldscope, fresh file", cmd, times=1)
+                    again.runs += self.repeat("fieldscope, same file again", cmd, times=1)
+                finally:
+                    copy.unlink(missing_ok=True)
+        finally:
+            if before is None:
+                del os.environ["FIELDSCOPE_CACHE_DIR"]
+            else:
+                os.environ["FIELDSCOPE_CACHE_DIR"] = before
         self.rows += [cold, again]
 
     def first_render(self, n: int) -> Row:
