@@ -7,8 +7,10 @@ in a Hilbert-curve BRIO order (Amenta, Choi & Rote 2003) with exact predicates: 
 Qhull (it picks its own insertion order; measured 7.4 s against 7.7 s for 10⁵ cells), nor do its options
 (``Qbb Qc Qz`` with or without ``Q12``/``Q3 Q5 Q8``: 4.7–5.8 s for 10⁵). Where the points are in general
 position the Delaunay tetrahedralisation is unique, so both give the same edges (tested against Qhull); where
-five or more generators are cospherical (lattices, mirror images at a wall) each picks one of the valid
-tetrahedralisations, and they differ only in neighbours whose shared Voronoi face has zero area.
+five or more generators are cospherical, exactly or to rounding (lattices, mirror images at a wall, a
+generator and its periodic image with others), Qhull decides by its tolerances (adding flat tetrahedra) and
+TetGen by exact predicates, and they differ only in neighbours whose shared Voronoi face has zero area — in
+periodic clouds only between images at the outer edge of the image band, never at a cell (tested).
 
 The adjacency is a CSR list over the points, each row in increasing index order — the same lists whichever
 library built them (the walk takes the first of equally near exits, so the order is part of the mesh).
