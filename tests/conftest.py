@@ -27,18 +27,6 @@ settings.register_profile("fuzz", max_examples=2000, **_FUZZ)
 settings.load_profile("ci")
 
 
-@pytest.fixture(autouse=True, scope="session")
-def _own_cache_dir(tmp_path_factory):
-    """What fieldscope keeps on disk between processes (kernel tables, Voronoi meshes) goes to this run's own
-    directory, never the user's ``~/.cache`` (unless ``FIELDSCOPE_CACHE_DIR`` names one)."""
-    if "FIELDSCOPE_CACHE_DIR" not in os.environ:
-        os.environ["FIELDSCOPE_CACHE_DIR"] = str(tmp_path_factory.mktemp("cache"))
-        yield
-        del os.environ["FIELDSCOPE_CACHE_DIR"]
-    else:
-        yield
-
-
 def pytest_configure(config):
     if config.getoption("markexpr", "") == "fuzz" and not config.getoption("hypothesis_profile", None):
         settings.load_profile("fuzz")
