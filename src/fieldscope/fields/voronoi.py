@@ -389,9 +389,13 @@ class VoronoiField(Field):
             return self.framing
         if self.boundary != "cutout":
             return self.bounds
-        lo, hi = np.percentile(self.positions, [1.0, 99.0], axis=0)
-        pad = float(np.median((3.0 * self.volumes / (4.0 * np.pi)) ** (1.0 / 3.0)))
-        return np.stack([lo - pad, hi + pad])
+
+        def build():
+            lo, hi = np.percentile(self.positions, [1.0, 99.0], axis=0)
+            pad = float(np.median((3.0 * self.volumes / (4.0 * np.pi)) ** (1.0 / 3.0)))
+            return np.stack([lo - pad, hi + pad])
+
+        return self.prepared("field statistics", ("view bounds",), build)
 
     def select(self, field: str | None):
         name = canonical(field or "density")
@@ -428,10 +432,16 @@ class VoronoiField(Field):
         return self.positions
 
     def default_unit_distance(self) -> float:
-        return float(np.median(self.volumes) ** (1.0 / 3.0)) * 4.0
+        return self._median_spacing() * 4.0
 
     def default_step(self) -> float:
-        return float(np.median(self.volumes) ** (1.0 / 3.0)) * 0.25
+        return self._median_spacing() * 0.25
+
+    def _median_spacing(self) -> float:
+        """The cube root of the median cell volume (once per field: every render's defaults ask for it)."""
+        return self.prepared(
+            "field statistics", ("median spacing",), lambda: float(np.median(self.volumes) ** (1.0 / 3.0))
+        )
 
     def device_bytes(self) -> int:
         return len(self.positions) * 120
