@@ -166,21 +166,32 @@ def inside_fraction(
     pixels at its rim, whose area meets it), the box holding the particle's closest approach takes all.
     """
     zs = depth_span(p, (fu - float(MARGIN)) * spacing, -(fv - float(MARGIN)) * spacing, depth, h)
-    return span_fraction(p, zs, fu, fv, gu, gv, r)
+    return span_fraction(p.depth, zs, fu, fv, gu, gv, r)
 
 
 @wp.func
-def span_fraction(p: ProjectionData, zs: wp.vec2, fu: float, fv: float, gu: float, gv: float, r: float) -> float:
+def span_fraction(
+    depth: wp.array2d(dtype=wp.float32), zs: wp.vec2, fu: float, fv: float, gu: float, gv: float, r: float
+) -> float:
     """:func:`inside_fraction` for a ray whose depth span (ζ₀, ζ₁) is known (a view along a box axis, where
-    it is the same for every ray through a particle)."""
+    it is the same for every ray through a particle). Takes the depth table alone: a ``ProjectionData``
+    argument is copied at every call on the CPU (11× the cost of a deposit)."""
     du = (fu - gu) / r
     dv = (fv - gv) / r
     q = wp.sqrt(du * du + dv * dv)
     f = float(0.0)
     if zs[1] > zs[0]:
-        whole = table2(p.depth, 1.0, q)
+        whole = table2(depth, 1.0, q)
         if whole > 0.0:
-            f = (table2(p.depth, 0.5 * zs[1] + 0.5, q) - table2(p.depth, 0.5 * zs[0] + 0.5, q)) / whole
+            # A span reaching past the support's far (near) side collects G(b, 1) (G(b, −1) = 0): one lookup
+            # fewer, the same floats (the table is clamped there).
+            hi = whole
+            if zs[1] < 1.0:
+                hi = table2(depth, 0.5 * zs[1] + 0.5, q)
+            lo = float(0.0)
+            if zs[0] > -1.0:
+                lo = table2(depth, 0.5 * zs[0] + 0.5, q)
+            f = (hi - lo) / whole
         elif zs[0] <= 0.0 and 0.0 < zs[1]:
             f = 1.0
     return f
@@ -218,6 +229,7 @@ def scatter_kernel(clip: bool, depth_only: bool = False) -> wp.Kernel:
         b1 = floor_int(gv + r, -1, ny - 1)
         mj = p.m[j]
         zs = wp.vec2(0.0, 0.0)
+        depth = p.depth
         if wp.static(depth_only):
             zs = depth_span(p, cj[0], cj[1], cj[2], h)
         if k == 0 and r < p.coarse and a1 - a0 < CORNERS - 1:
@@ -239,7 +251,7 @@ def scatter_kernel(clip: bool, depth_only: bool = False) -> wp.Kernel:
                     if frac != 0.0:
                         amount = scale * frac
                         if wp.static(depth_only):
-                            amount = amount * span_fraction(p, zs, float(a) + 0.5, float(b) + 0.5, gu, gv, r)
+                            amount = amount * span_fraction(depth, zs, float(a) + 0.5, float(b) + 0.5, gu, gv, r)
                         elif wp.static(clip):
                             amount = amount * inside_fraction(
                                 p, float(a) + 0.5, float(b) + 0.5, spacing, gu, gv, r, cj[2], h
@@ -261,7 +273,7 @@ def scatter_kernel(clip: bool, depth_only: bool = False) -> wp.Kernel:
                     if right != left:
                         amount = scale * (right - left)
                         if wp.static(depth_only):
-                            amount = amount * span_fraction(p, zs, float(a) + 0.5, float(b) + 0.5, gu, gv, r)
+                            amount = amount * span_fraction(depth, zs, float(a) + 0.5, float(b) + 0.5, gu, gv, r)
                         elif wp.static(clip):
                             amount = amount * inside_fraction(
                                 p, float(a) + 0.5, float(b) + 0.5, spacing, gu, gv, r, cj[2], h
@@ -300,7 +312,7 @@ def scatter_kernel(clip: bool, depth_only: bool = False) -> wp.Kernel:
                         value = value + blur * wp.lerp(table[1, i], table[1, i + 1], f)
                         amount = scale * value
                         if wp.static(depth_only):
-                            amount = amount * span_fraction(p, zs, float(a) + 0.5, float(b) + 0.5, gu, gv, r)
+                            amount = amount * span_fraction(depth, zs, float(a) + 0.5, float(b) + 0.5, gu, gv, r)
                         elif wp.static(clip):
                             amount = amount * inside_fraction(
                                 p, float(a) + 0.5, float(b) + 0.5, spacing, gu, gv, r, cj[2], h
