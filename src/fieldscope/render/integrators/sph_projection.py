@@ -101,11 +101,14 @@ def table2(t: wp.array2d(dtype=wp.float32), x: float, y: float) -> float:
 
 
 @wp.func
-def lattice_sum(p: ProjectionData, k: int, r: float, dx: float, dy: float) -> float:
-    """Trilinear lookup of lattice sum ``k`` at support ``r`` (lattice spacings) and offsets dx, dy ∈ [0, 1)."""
-    nr = p.sums.shape[1]
-    nd = p.sums.shape[2]
-    fr = wp.clamp((r - p.coarse) / p.coarse, 0.0, 1.0) * float(nr - 1)
+def lattice_sum(sums: wp.array4d(dtype=wp.float32), coarse: float, k: int, r: float, dx: float, dy: float) -> float:
+    """Trilinear lookup of lattice sum ``k`` at support ``r`` (lattice spacings) and offsets dx, dy ∈ [0, 1).
+
+    The device functions a particle calls take the arrays they read, not the ``ProjectionData``: a struct
+    argument is copied at every call on the CPU."""
+    nr = sums.shape[1]
+    nd = sums.shape[2]
+    fr = wp.clamp((r - coarse) / coarse, 0.0, 1.0) * float(nr - 1)
     fx = wp.min(dx, 1.0 - dx) * 2.0 * float(nd - 1)
     fy = wp.min(dy, 1.0 - dy) * 2.0 * float(nd - 1)
     i = wp.min(int(fr), nr - 2)
@@ -115,24 +118,24 @@ def lattice_sum(p: ProjectionData, k: int, r: float, dx: float, dy: float) -> fl
     tx = fx - float(a)
     ty = fy - float(b)
     lo = wp.lerp(
-        wp.lerp(p.sums[k, i, a, b], p.sums[k, i, a + 1, b], tx),
-        wp.lerp(p.sums[k, i, a, b + 1], p.sums[k, i, a + 1, b + 1], tx),
+        wp.lerp(sums[k, i, a, b], sums[k, i, a + 1, b], tx),
+        wp.lerp(sums[k, i, a, b + 1], sums[k, i, a + 1, b + 1], tx),
         ty,
     )
     hi = wp.lerp(
-        wp.lerp(p.sums[k, i + 1, a, b], p.sums[k, i + 1, a + 1, b], tx),
-        wp.lerp(p.sums[k, i + 1, a, b + 1], p.sums[k, i + 1, a + 1, b + 1], tx),
+        wp.lerp(sums[k, i + 1, a, b], sums[k, i + 1, a + 1, b], tx),
+        wp.lerp(sums[k, i + 1, a, b + 1], sums[k, i + 1, a + 1, b + 1], tx),
         ty,
     )
     return wp.lerp(lo, hi, tr)
 
 
 @wp.func
-def level_of(p: ProjectionData, h: float) -> int:
+def level_of(levels: int, pixel: float, coarse: float, h: float) -> int:
     """The pyramid level a particle of support ``h`` scatters into."""
     k = int(0)
-    spacing = p.pixel
-    while k + 1 < p.levels and h >= p.coarse * 2.0 * spacing:
+    spacing = pixel
+    while k + 1 < levels and h >= coarse * 2.0 * spacing:
         k += 1
         spacing = spacing * 2.0
     return k
@@ -213,7 +216,7 @@ def scatter_kernel(clip: bool, depth_only: bool = False) -> wp.Kernel:
         j = wp.tid() + offset
         h = p.h[j]
         cj = p.c[j]
-        k = level_of(p, h)
+        k = level_of(p.levels, p.pixel, p.coarse, h)
         spacing = p.pixel * float(1 << k)
         nx = p.level_nx[k]
         ny = p.level_ny[k]
@@ -291,7 +294,7 @@ def scatter_kernel(clip: bool, depth_only: bool = False) -> wp.Kernel:
             # Dividing by the samples' lattice sum makes them deposit exactly the particle's mass.
             dx = gu - 0.5 - wp.floor(gu - 0.5)
             dy = gv - 0.5 - wp.floor(gv - 0.5)
-            total = lattice_sum(p, 0, r, dx, dy) + blur * lattice_sum(p, 1, r, dx, dy)
+            total = lattice_sum(p.sums, p.coarse, 0, r, dx, dy) + blur * lattice_sum(p.sums, p.coarse, 1, r, dx, dy)
             scale = mj / (h * h * total)
             for b in range(b0, b1 + 1):
                 dv = (float(b) + 0.5 - gv) * inv
