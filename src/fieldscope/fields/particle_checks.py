@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..arrays import column_ptp, column_range
 from ..errors import DataError
 from .aliases import canonical
 
@@ -86,8 +87,10 @@ def _finite(arr: np.ndarray, where: str, label: str) -> None:
 
 def check_positions(positions: np.ndarray, where: str, label: str) -> None:
     """Finite positions whose squared distances fit in single precision."""
-    _finite(positions, where, label)
-    big = float(np.abs(positions).max(initial=0.0))
+    lo, hi = column_range(positions)
+    if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
+        _finite(positions, where, label)
+    big = float(max(-lo.min(initial=0.0), hi.max(initial=0.0), 0.0))
     if big > MAX_COORDINATE:
         raise DataError(
             f"{where}: {label}: a coordinate of {big:.3g} is beyond ±{MAX_COORDINATE:.0e} "
@@ -112,7 +115,7 @@ def check_support(support: np.ndarray, positions: np.ndarray, where: str, label:
     bad = int(np.count_nonzero(support <= 0))
     if bad:
         raise DataError(f"{where}: {label}: {_particles(bad)} with smoothing length <= 0")
-    extent = float(np.ptp(positions, axis=0).max()) if len(positions) else 0.0
+    extent = float(column_ptp(positions).max()) if len(positions) else 0.0
     scale = max(extent, float(np.median(support)))
     largest = float(support.max())
     if largest > MAX_SUPPORT_OVER_EXTENT * scale:

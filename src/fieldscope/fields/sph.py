@@ -21,6 +21,7 @@ import functools
 import numpy as np
 import warp as wp
 
+from ..arrays import column_range
 from ..errors import DataError, FieldNotFoundError
 from ..sph.cellgrid import ParticleGrid
 from ..sph.kernels import DEVICE_KERNELS, check_kernel
@@ -44,8 +45,8 @@ def _support_bounds(positions: np.ndarray, support: np.ndarray) -> np.ndarray:
     lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
     for a in range(0, len(positions), CHUNK):
         p, h = positions[a : a + CHUNK], support[a : a + CHUNK, None]
-        lo = np.minimum(lo, (p - h).min(axis=0))
-        hi = np.maximum(hi, (p + h).max(axis=0))
+        lo = np.minimum(lo, column_range(p - h)[0])
+        hi = np.maximum(hi, column_range(p + h)[1])
     return np.stack([lo, hi]).astype(np.float64)
 
 

@@ -22,6 +22,7 @@ import numpy as np
 import warp as wp
 
 from .. import device as devices
+from ..arrays import column_ptp, column_range
 
 LEVEL_RATIO = 2.0
 #: Particles written at a time into a cell table's records.
@@ -64,7 +65,7 @@ class ParticleGrid:
             lambda: wp.array(sorted_pos, dtype=wp.vec3, device=device),
         )
         self.grids, offsets, radii = [], [], []
-        extent = np.ptp(sorted_pos, axis=0) if len(sorted_pos) > 1 else np.ones(3)
+        extent = column_ptp(sorted_pos) if len(sorted_pos) > 1 else np.ones(3)
         for L in used:
             a, b = int(starts[L]), int(starts[L + 1])
             radius = float(sorted_h[a:b].max())
@@ -89,8 +90,8 @@ class ParticleGrid:
 
         # The lattice covers everything within 1.5 H_max of a particle: outside it, no level has neighbours.
         pad = 1.5 * max(radii)
-        lo = (pos.min(axis=0) if len(pos) else np.zeros(3)) - pad
-        extent = (np.ptp(pos, axis=0) if len(pos) else np.zeros(3)) + 2 * pad
+        lo = column_range(pos)[0] - pad
+        extent = column_ptp(pos) + 2 * pad
         cell = float(extent.max()) / OCCUPANCY
         dims = np.maximum(np.ceil(extent / cell).astype(int), 1)
         maps = []
@@ -179,13 +180,14 @@ class CellTable:
             idx = np.nonzero(levels == L)[0]
             p = positions[idx][:, self.perm].astype(np.float32)
             radius = float(support[idx].max())
-            extent = np.maximum(p.max(axis=0) - p.min(axis=0), 0.0).astype(np.float64)
+            p_lo, p_hi = column_range(p)
+            extent = np.maximum(p_hi - p_lo, 0.0).astype(np.float64)
             cell = radius
             n = np.maximum(np.ceil(extent / cell), 1).astype(np.int64) + 2 * PAD
             while np.prod(n) > max(MIN_TABLE_CELLS, min(MAX_TABLE_CELLS, CELLS_PER_PARTICLE * len(idx))):
                 cell *= 1.25
                 n = np.maximum(np.ceil(extent / cell), 1).astype(np.int64) + 2 * PAD
-            lo = (p.min(axis=0) - PAD * cell).astype(np.float32)
+            lo = (p_lo - PAD * cell).astype(np.float32)
             # The same float32 arithmetic as the kernels, so host and device agree on every particle's cell.
             inv = np.float32(1.0) / np.float32(cell)
             ijk = np.minimum(np.floor((p - lo) * inv).astype(np.int64), n - 1)

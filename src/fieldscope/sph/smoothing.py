@@ -14,6 +14,7 @@ import numpy as np
 import warp as wp
 
 from .. import progress
+from ..arrays import column_range
 from ..device import KERNEL_OPTIONS, kernel_factory
 
 #: neighbours within the support radius
@@ -55,11 +56,11 @@ def median_neighbours(positions: np.ndarray, support: np.ndarray, sample: int = 
     n = len(positions)
     idx = np.linspace(0, n - 1, min(sample, n)).astype(np.int64)
     h = np.asarray(support, dtype=np.float64)[idx]
-    lo = positions.min(axis=0)
+    lo, hi = column_range(positions)
     # Relative to the lower corner in float32; a rounding of 10⁻⁶ H either way cannot move a count's median.
     points = wp.array(np.subtract(positions, lo, dtype=np.float32), dtype=wp.vec3, device="cpu")
     cell = float(np.percentile(h, 90.0)) or 1.0
-    extent = np.ptp(positions, axis=0)
+    extent = hi - lo
     dims = np.clip(np.ceil(extent / cell), 1, 64).astype(int)
     grid = wp.HashGrid(int(dims[0]), int(dims[1]), int(dims[2]), device="cpu")
     grid.build(points, cell)
