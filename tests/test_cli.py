@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import signal
 import subprocess
 import sys
@@ -497,12 +498,13 @@ def test_a_signal_stops_the_render_quietly_and_leaves_nothing(tmp_path, signum, 
         stderr=subprocess.PIPE,
         text=True,
         cwd=ROOT,
+        env={**os.environ, "FIELDSCOPE_PROGRESS": "1"},  # the bars on a pipe: they say when frames are drawn
     )
     err: list[str] = []
     reader = threading.Thread(target=lambda: err.extend(iter(lambda: proc.stderr.read(1), "")))
     reader.start()
     deadline = time.monotonic() + 60
-    while "rendering" not in "".join(err) and proc.poll() is None and time.monotonic() < deadline:
+    while "frames" not in "".join(err) and proc.poll() is None and time.monotonic() < deadline:
         time.sleep(0.05)  # the progress bar: frames are being drawn
     time.sleep(0.3)
     proc.send_signal(signum)
