@@ -138,3 +138,16 @@ def test_non_finite_transfer_functions_are_refused():
         fs.TransferFunction(gaussians=[(0.5, 0.0, 1.0)])  # today: a NaN opacity table
     with pytest.raises(InvalidParameterError, match=r"^transfer\.colors\.0\.1: Input should be a finite number"):
         fs.TransferFunction(colors=[(0.0, float("nan"), 0.0, 0.0)])
+
+
+@pytest.mark.parametrize("scale", ["linear", "log"])
+@pytest.mark.parametrize("colors", [[], [(0.0, 0.1, 0.2, 0.3), (1.0, 0.9, 0.5, 0.0)]])
+def test_the_8_bit_mapping_is_the_rounded_float_mapping(scale, colors):
+    """The 8-bit lookup table gives the bytes of rounding the float colours, background and all."""
+    from fieldscope.render.film import to_uint8
+
+    image = np.random.default_rng(3).lognormal(0.0, 2.0, (40, 50))
+    image[3, 4], image[5, 6], image[0, 0] = np.nan, np.inf, 0.0
+    tf = fs.TransferFunction(colormap="magma", colors=colors, scale=scale, vmin=0.05, vmax=20.0, unit_distance=1.0)
+    background = (0.2, 0.4, 0.6)
+    np.testing.assert_array_equal(tf.map_scalar8(image, background), to_uint8(tf.map_scalar(image, background)))

@@ -24,7 +24,7 @@ from ..fields import convert
 from ..scene import DataSource, Scene
 from . import renderers
 from .clip import Clip
-from .film import Film, check_memory, check_size, rgba_to_rgb8, to_uint8, write_png
+from .film import Film, check_memory, check_size, rgba_to_rgb8, write_png
 from .integrators.common import work_items
 from .renderers import Plan, Renderer, Target
 from .renderers.base import march_params
@@ -42,7 +42,7 @@ _FIELD_CACHE_SIZE = 4
 
 def load_field(source: DataSource):
     """Load (and cache, keyed by path, modification time and options) the field a scene names."""
-    from .. import datasets, io
+    from .. import io  # the demos' module only for a demo: 0.1 s of every file's render
 
     if source.path is None:
         if source.region is not None:
@@ -54,6 +54,8 @@ def load_field(source: DataSource):
         key = json.dumps([source.path, mtime, source.field, source.part, source.options, source.region], sort_keys=True)
     if key not in _FIELD_CACHE:
         if source.path is None:
+            from .. import datasets
+
             f = datasets.load_demo(source.demo, **source.options).select(source.field)
         else:
             extra = {"part": source.part} if source.part else {}
@@ -112,7 +114,7 @@ class RenderResult:
         r = self.scene.render
         if r.mode == "dvr":
             return rgba_to_rgb8(self.raw, r.background)
-        return to_uint8(self.scene.transfer.map_scalar(self.raw, r.background))
+        return self.scene.transfer.map_scalar8(self.raw, r.background)
 
     def info(self) -> dict:
         """The ``--json`` record of this render."""

@@ -126,15 +126,18 @@ def colormap_table(name: str) -> np.ndarray:
 def colormap_rgb(name: str, s: np.ndarray) -> np.ndarray:
     """Colormap ``name`` at ``s`` (NaN black), exactly as matplotlib's lookup: entry ⌊s N⌋, clamped."""
     table = colormap_table(name)
-    n = len(table)
     bad = np.isnan(s)
-    index = np.multiply(s, n)
-    index[bad] = 0.0
-    np.clip(index, 0, n - 1, out=index)
-    rgb = table[index.astype(np.intp)]
+    rgb = table[_colormap_index(np.where(bad, 0.0, s), len(table))]
     if bad.any():
         rgb[bad] = 0.0
     return rgb
+
+
+def _colormap_index(s: np.ndarray, n: int) -> np.ndarray:
+    """matplotlib's entry of a table of ``n`` colours at (finite) ``s``: ⌊s n⌋, clamped to the table."""
+    index = np.multiply(s, n)
+    np.clip(index, 0, n - 1, out=index)
+    return index.astype(np.intp)
 
 
 class TransferFunction(Model):
@@ -450,6 +453,19 @@ class TransferFunction(Model):
         finite = np.isfinite(image)
         rgb = self.colour(self.normalise(np.where(finite, image, self.vmin)))
         rgb[~finite] = background
+        return rgb
+
+    def map_scalar8(self, image: np.ndarray, background=(0.0, 0.0, 0.0)) -> np.ndarray:
+        """:meth:`map_scalar` rounded to 8 bits, H×W×3 uint8: the same bytes, looked up in a table of 8-bit
+        colours for a named colormap (a third of the time for a 1024² image)."""
+        from .film import to_uint8
+
+        if self.colors:
+            return to_uint8(self.map_scalar(image, background))
+        finite = np.isfinite(image)
+        table = to_uint8(colormap_table(self.colormap))
+        rgb = table[_colormap_index(self.normalise(np.where(finite, image, self.vmin)), len(table))]
+        rgb[~finite] = to_uint8(np.asarray(background, dtype=np.float64))
         return rgb
 
 
