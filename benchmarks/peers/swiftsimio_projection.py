@@ -14,12 +14,12 @@ log-scaled PNG over its 1st–99th percentile (matplotlib ``imsave``, no axes) a
 import argparse
 import json
 
-import h5py
 import matplotlib
 import numpy as np
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
+from _gas import read_gas  # noqa: E402 (beside this script)
 from swiftsimio.visualisation.projection_backends import backends_parallel  # noqa: E402
 from swiftsimio.visualisation.projection_backends.kernels import kernel_gamma  # noqa: E402
 
@@ -28,12 +28,7 @@ parser.add_argument("file")
 parser.add_argument("out")
 parser.add_argument("--size", type=int, default=1024)
 a = parser.parse_args()
-with h5py.File(a.file, "r") as h5:
-    box = float(np.ravel(h5["Header"].attrs["BoxSize"])[0])
-    gas = h5["PartType0"]
-    pos = gas["Coordinates"][()]
-    m = gas["Masses"][()].astype(np.float32)
-    h = (gas["SmoothingLength"][()] / (kernel_gamma * box)).astype(np.float32)
+box, pos, m, h = read_gas(a.file, kernel_gamma)
 x = pos[:, 0].astype(np.float64) / box
 y = pos[:, 1].astype(np.float64) / box
 del pos

@@ -13,8 +13,8 @@ support is γ h; the file's SmoothingLength is the support H). The density grid 
 import argparse
 import json
 
-import h5py
 import numpy as np
+from _gas import read_gas  # beside this script
 from swiftsimio.visualisation.slice_backends.sph import kernel_gamma
 from swiftsimio.visualisation.volume_render_backends import backends_parallel
 
@@ -23,12 +23,7 @@ parser.add_argument("file")
 parser.add_argument("out")
 parser.add_argument("--grid", type=int, default=256)
 a = parser.parse_args()
-with h5py.File(a.file, "r") as h5:
-    box = float(np.ravel(h5["Header"].attrs["BoxSize"])[0])
-    gas = h5["PartType0"]
-    pos = gas["Coordinates"][()]
-    m = gas["Masses"][()].astype(np.float32)
-    h = (gas["SmoothingLength"][()] / (kernel_gamma * box)).astype(np.float32)
+box, pos, m, h = read_gas(a.file, kernel_gamma)
 x, y, z = (pos[:, i].astype(np.float64) / box for i in range(3))
 del pos
 grid = backends_parallel["scatter"](x, y, z, m, h, a.grid, 1.0, 1.0, 1.0) / box**3

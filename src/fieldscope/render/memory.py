@@ -18,6 +18,8 @@ Bytes per particle (float32 device arrays; measured peaks in ``benchmarks/bench_
 
 from __future__ import annotations
 
+import numpy as np
+
 #: Bytes per particle (and per periodic image) of an SPH projection.
 PROJECTION_BYTES = 36
 #: Share of extra periodic images assumed for a periodic box before they are counted.
@@ -53,8 +55,6 @@ def cell_table_bytes(field) -> int:
 
 def resample_bytes(n: int, bounds) -> int:
     """Bytes of a resampling to ``n`` voxels along the longest side of ``bounds``."""
-    import numpy as np
-
     extent = np.ptp(np.asarray(bounds, dtype=np.float64), axis=0)
     dims = np.maximum(np.ceil(extent / (extent.max() / n)), 1)
     return int(RESAMPLE_VOXEL_BYTES * np.prod(dims))
