@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 import pytest
 
@@ -142,6 +144,11 @@ def test_the_projection_memory_formula_bounds_the_measured_peak():
     import subprocess
     import sys
 
-    out = subprocess.run([sys.executable, "-c", PEAK_SCRIPT, "2000000"], capture_output=True, text=True, check=True)
+    # Large blocks mapped and unmapped on their own: freed heap pages the peak would reuse unseen (the
+    # field's construction leaves some) otherwise make the measured figure depend on what ran before.
+    env = dict(os.environ, MALLOC_MMAP_THRESHOLD_="131072")
+    out = subprocess.run(
+        [sys.executable, "-c", PEAK_SCRIPT, "2000000"], capture_output=True, text=True, check=True, env=env
+    )
     measured, formula = (int(x) for x in out.stdout.split()[-2:])
     assert 0.5 * formula < measured <= formula

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..arrays import column_ptp, column_range
+from ..arrays import column_range
 from ..errors import DataError
 from .aliases import canonical
 
@@ -79,10 +79,16 @@ def _particles(count: int) -> str:
     return f"{count} particle" + ("" if count == 1 else "s")
 
 
-def _finite(arr: np.ndarray, where: str, label: str) -> None:
-    bad = int(np.count_nonzero(~np.isfinite(arr)))
-    if bad:
+def _finite(arr: np.ndarray, where: str, label: str) -> tuple[float, float]:
+    """The smallest and largest of ``arr``, refused where any value is NaN or infinite.
+
+    Two reductions, no temporaries: a minimum or maximum is NaN when any value is, and ±inf when the extreme
+    is; only then are the bad values counted for the message."""
+    lo, hi = (float(arr.min()), float(arr.max())) if arr.size else (0.0, 0.0)
+    if not (np.isfinite(lo) and np.isfinite(hi)):
+        bad = int(np.count_nonzero(~np.isfinite(arr)))
         raise DataError(f"{where}: {label}: {bad} NaN/inf values")
+    return lo, hi
 
 
 def check_positions(positions: np.ndarray, where: str, label: str) -> None:
@@ -100,31 +106,32 @@ def check_positions(positions: np.ndarray, where: str, label: str) -> None:
 
 def check_masses(masses: np.ndarray, where: str, label: str) -> None:
     """Finite, positive masses: a massless or negative particle is no matter to draw or integrate."""
-    _finite(masses, where, label)
-    bad = int(np.count_nonzero(masses <= 0))
-    if bad:
+    lo, _ = _finite(masses, where, label)
+    if lo <= 0:
+        bad = int(np.count_nonzero(masses <= 0))
         raise DataError(
-            f"{where}: {label}: {_particles(bad)} with zero or negative mass (min {float(masses.min()):.3g}); "
+            f"{where}: {label}: {_particles(bad)} with zero or negative mass (min {lo:.3g}); "
             "every particle needs a positive mass"
         )
 
 
 def check_support(support: np.ndarray, positions: np.ndarray, where: str, label: str) -> None:
     """Finite, positive support radii no larger than the data allows (see :data:`MAX_SUPPORT_OVER_EXTENT`)."""
-    _finite(support, where, label)
-    bad = int(np.count_nonzero(support <= 0))
-    if bad:
+    smallest, largest = _finite(support, where, label)
+    if smallest <= 0:
+        bad = int(np.count_nonzero(support <= 0))
         raise DataError(f"{where}: {label}: {_particles(bad)} with smoothing length <= 0")
-    extent = float(column_ptp(positions).max()) if len(positions) else 0.0
-    scale = max(extent, float(np.median(support)))
-    largest = float(support.max())
+    lo, hi = column_range(positions)
+    scale = float((hi - lo).max(initial=0.0))
+    if largest > MAX_SUPPORT_OVER_EXTENT * scale:  # the median only where the extent alone would refuse
+        scale = max(scale, float(np.median(support)))
     if largest > MAX_SUPPORT_OVER_EXTENT * scale:
         count = int(np.count_nonzero(support > MAX_SUPPORT_OVER_EXTENT * scale))
         raise DataError(
             f"{where}: {label}: {_particles(count)} with a support radius up to {largest:.3g}, more than "
             f"{MAX_SUPPORT_OVER_EXTENT:g} times the data's extent ({scale:.3g}); the view would be that large"
         )
-    reach = float(np.abs(positions).max(initial=0.0)) + largest
+    reach = float(max(-lo.min(initial=0.0), hi.max(initial=0.0), 0.0)) + largest
     if reach > MAX_COORDINATE:
         raise DataError(
             f"{where}: {label}: particles reach {reach:.3g} with their support, beyond ±{MAX_COORDINATE:.0e} "

@@ -57,14 +57,18 @@ def median_neighbours(positions: np.ndarray, support: np.ndarray, sample: int = 
     idx = np.linspace(0, n - 1, min(sample, n)).astype(np.int64)
     h = np.asarray(support, dtype=np.float64)[idx]
     lo, hi = column_range(positions)
-    # Relative to the lower corner in float32; a rounding of 10⁻⁶ H either way cannot move a count's median.
-    points = wp.array(np.subtract(positions, lo, dtype=np.float32), dtype=wp.vec3, device="cpu")
+    if positions.dtype == np.float32:  # as they are (no copy): relative to a corner they would round the same
+        corner = np.zeros(3, np.float32)
+        points = wp.array(np.ascontiguousarray(positions), dtype=wp.vec3, device="cpu", copy=False)
+    else:  # relative to the lower corner in float32; a rounding of 10⁻⁶ H cannot move a count's median
+        corner = lo
+        points = wp.array(np.subtract(positions, corner, dtype=np.float32), dtype=wp.vec3, device="cpu")
     cell = float(np.percentile(h, 90.0)) or 1.0
     extent = hi - lo
     dims = np.clip(np.ceil(extent / cell), 1, 64).astype(int)
     grid = wp.HashGrid(int(dims[0]), int(dims[1]), int(dims[2]), device="cpu")
     grid.build(points, cell)
-    queries = wp.array(np.asarray(positions[idx] - lo, dtype=np.float32), dtype=wp.vec3, device="cpu")
+    queries = wp.array(np.asarray(positions[idx] - corner, dtype=np.float32), dtype=wp.vec3, device="cpu")
     radii = wp.array(h.astype(np.float32), dtype=wp.float32, device="cpu")
     counts = wp.zeros(len(idx), dtype=wp.int32, device="cpu")
     devices.launch(neighbour_count_kernel(), len(idx), [grid.id, points, queries, radii, int(cap), counts], "cpu")

@@ -65,7 +65,7 @@ class ProjectionData:
     c: wp.array(dtype=wp.vec3)  # (u, v, depth along the view direction)
     h: wp.array(dtype=wp.float32)  # support radius H
     m: wp.array(dtype=wp.float32)  # mass (or mass × attribute)
-    column: wp.array2d(dtype=wp.float32)  # σF(√t) and its Laplacian, t = b² = i / (n − 1)
+    column: wp.array(dtype=wp.vec2)  # (σF(√t), its Laplacian), t = b² = i / (n − 1)
     area: wp.array2d(dtype=wp.float32)  # cumulative area table A[y, x] over [-1, 1]²
     depth: wp.array2d(dtype=wp.float32)  # partial line integrals G[b, ζ]
     sums: wp.array4d(dtype=wp.float32)  # lattice sums of σF and ∇²σF over r ∈ [coarse, 2 coarse]
@@ -176,9 +176,8 @@ def inside_fraction(
 def span_fraction(
     depth: wp.array2d(dtype=wp.float32), zs: wp.vec2, fu: float, fv: float, gu: float, gv: float, r: float
 ) -> float:
-    """:func:`inside_fraction` for a ray whose depth span (ζ₀, ζ₁) is known (a view along a box axis, where
-    it is the same for every ray through a particle). Takes the depth table alone: a ``ProjectionData``
-    argument is copied at every call on the CPU (11× the cost of a deposit)."""
+    """:func:`inside_fraction` for a ray whose depth span (ζ₀, ζ₁) is known. Takes the depth table alone: a
+    ``ProjectionData`` argument is copied at every call on the CPU (11× the cost of a deposit)."""
     du = (fu - gu) / r
     dv = (fv - gv) / r
     q = wp.sqrt(du * du + dv * dv)
@@ -200,15 +199,13 @@ def span_fraction(
     return f
 
 
-@kernel_factory(variants=lambda: [(False, False), (True, False), (True, True)])
-def scatter_kernel(clip: bool, depth_only: bool = False) -> wp.Kernel:
+@kernel_factory(variants=lambda: [(False,), (True,)])
+def scatter_kernel(clip: bool) -> wp.Kernel:
     """Kernel ``(offset, proj, out)``: add every particle's column density into its pyramid lattice.
 
     Level 0 holds pixel averages, coarser levels point values at their lattice points. With ``clip`` (the
     particles a clip box's faces cut) each deposit is scaled by the fraction of its ray's line integral
     inside the box (:func:`inside_fraction`); without, the code is today's, unchanged (a static branch).
-    With ``depth_only`` too, the box cuts only the view's depth range (a view along a box axis): every ray
-    through the particle has the same depth span, found once (:func:`span_fraction`).
     """
 
     @wp.kernel(module="unique", module_options=KERNEL_OPTIONS)
@@ -231,10 +228,6 @@ def scatter_kernel(clip: bool, depth_only: bool = False) -> wp.Kernel:
         b0 = floor_int(gv - r, 0, ny)
         b1 = floor_int(gv + r, -1, ny - 1)
         mj = p.m[j]
-        zs = wp.vec2(0.0, 0.0)
-        depth = p.depth
-        if wp.static(depth_only):
-            zs = depth_span(p, cj[0], cj[1], cj[2], h)
         if k == 0 and r < p.coarse and a1 - a0 < CORNERS - 1:
             # Exact pixel integrals from the corner values of A, each looked up once: the previous row of
             # corners stays in registers. u, v in units of H from the particle, y pointing up.
@@ -253,9 +246,7 @@ def scatter_kernel(clip: bool, depth_only: bool = False) -> wp.Kernel:
                     frac = (upper[i + 1] - upper[i]) - (below - below_left)
                     if frac != 0.0:
                         amount = scale * frac
-                        if wp.static(depth_only):
-                            amount = amount * span_fraction(depth, zs, float(a) + 0.5, float(b) + 0.5, gu, gv, r)
-                        elif wp.static(clip):
+                        if wp.static(clip):
                             amount = amount * inside_fraction(
                                 p, float(a) + 0.5, float(b) + 0.5, spacing, gu, gv, r, cj[2], h
                             )
@@ -275,9 +266,7 @@ def scatter_kernel(clip: bool, depth_only: bool = False) -> wp.Kernel:
                     right = area_strip(p, (float(a + 1) - gu) * inv, y_lo, y_hi)
                     if right != left:
                         amount = scale * (right - left)
-                        if wp.static(depth_only):
-                            amount = amount * span_fraction(depth, zs, float(a) + 0.5, float(b) + 0.5, gu, gv, r)
-                        elif wp.static(clip):
+                        if wp.static(clip):
                             amount = amount * inside_fraction(
                                 p, float(a) + 0.5, float(b) + 0.5, spacing, gu, gv, r, cj[2], h
                             )
@@ -288,7 +277,8 @@ def scatter_kernel(clip: bool, depth_only: bool = False) -> wp.Kernel:
             # row by row over the cells inside the support only.
             inv = 1.0 / r
             table = p.column
-            last = float(table.shape[1] - 1)
+            last = float(table.shape[0] - 1)
+            top = table.shape[0] - 2
             # The Laplacian term turns centre samples into fine-pixel averages to O((Δ/H)⁴).
             blur = p.pixel * p.pixel / (24.0 * h * h)
             # Dividing by the samples' lattice sum makes them deposit exactly the particle's mass.
@@ -296,6 +286,8 @@ def scatter_kernel(clip: bool, depth_only: bool = False) -> wp.Kernel:
             dy = gv - 0.5 - wp.floor(gv - 0.5)
             total = lattice_sum(p.sums, p.coarse, 0, r, dx, dy) + blur * lattice_sum(p.sums, p.coarse, 1, r, dx, dy)
             scale = mj / (h * h * total)
+            weights = wp.vec2(scale, scale * blur)  # a deposit: (σF, ∇²σF) · weights
+            step = wp.sqrt(last) * inv  # table rows per lattice spacing, in √(q²)
             for b in range(b0, b1 + 1):
                 dv = (float(b) + 0.5 - gv) * inv
                 half = 1.0 - dv * dv
@@ -305,18 +297,14 @@ def scatter_kernel(clip: bool, depth_only: bool = False) -> wp.Kernel:
                     # The hot loop, inline; a while loop compiles tighter than range() on the CPU.
                     a = ceil_int(gu - reach - 0.5, a0, a1 + 1)
                     a_end = floor_int(gu + reach - 0.5, a0 - 1, a1)
+                    rows_v = dv * dv * last
                     while a <= a_end:
-                        du = (float(a) + 0.5 - gu) * inv
-                        # σF by linear interpolation in q² (no square root).
-                        x = wp.min((du * du + dv * dv) * last, last)
-                        i = wp.min(int(x), int(last) - 1)
-                        f = x - float(i)
-                        value = wp.lerp(table[0, i], table[0, i + 1], f)
-                        value = value + blur * wp.lerp(table[1, i], table[1, i + 1], f)
-                        amount = scale * value
-                        if wp.static(depth_only):
-                            amount = amount * span_fraction(depth, zs, float(a) + 0.5, float(b) + 0.5, gu, gv, r)
-                        elif wp.static(clip):
+                        du = (float(a) + 0.5 - gu) * step
+                        # σF and its Laplacian by linear interpolation in q² (no square root), one row pair.
+                        x = wp.min(du * du + rows_v, last)
+                        i = wp.min(int(x), top)
+                        amount = wp.dot(wp.lerp(table[i], table[i + 1], x - float(i)), weights)
+                        if wp.static(clip):
                             amount = amount * inside_fraction(
                                 p, float(a) + 0.5, float(b) + 0.5, spacing, gu, gv, r, cj[2], h
                             )
@@ -406,10 +394,9 @@ def project(
     what = f"the projection's lattices for {width}x{height} pixels"
     if clip is not None:
         return _clipped_projection(field, regular, cut, size, width, height, clip, device, cancel, what)
-    out = devices.scatter(scatter_kernel(False, False), regular.h.shape[0], [regular], size, device, cancel, what)
+    out = devices.scatter(scatter_kernel(False), regular.h.shape[0], [regular], size, device, cancel, what)
     if cut is not None and cut.h.shape[0]:
-        kernel = scatter_kernel(True, True) if inputs.depth_only else clipped_kernel()
-        clipped = devices.scatter(kernel, cut.h.shape[0], [cut], size, device, cancel, what)
+        clipped = devices.scatter(clipped_kernel(), cut.h.shape[0], [cut], size, device, cancel, what)
         out = wp.array(out.numpy() + clipped.numpy(), dtype=wp.float32, device=device)
     image = _finest(out, regular.levels, width, height, device, cancel)
     if inputs.silhouette is not None:
@@ -445,10 +432,10 @@ def _clipped_projection(field, regular, cut, size, width, height, clip, device, 
     gap = np.maximum(np.maximum(lo - x, x - hi), 0.0)
     outside = np.einsum("ij,ij->i", gap, gap) >= (h * (1.0 + 1e-6)) ** 2
     inside = np.all((x - h[:, None] * (1.0 + 1e-6) >= lo) & (x + h[:, None] * (1.0 + 1e-6) <= hi), axis=1)
-    parts = [(scatter_kernel(False, False), _subset(regular, inside, device))]
+    parts = [(scatter_kernel(False), _subset(regular, inside, device))]
     partial = _subset(regular, ~inside & ~outside, device)
     partial.depth, partial.box_lo, partial.box_hi = depth, wp.vec3(*lo), wp.vec3(*hi)
-    parts.append((scatter_kernel(True, False), partial))
+    parts.append((scatter_kernel(True), partial))
     if cut is not None:
         cut.box_lo = wp.vec3(*np.maximum(lo, np.asarray(list(cut.box_lo))))
         cut.box_hi = wp.vec3(*np.minimum(hi, np.asarray(list(cut.box_hi))))

@@ -8,11 +8,12 @@ A render then only moves them onto its image plane, in one device kernel (:func:
 pass over the particles. Periodic boxes: particles whose support a box face cuts are replaced by their
 periodic images (:func:`periodic_images`).
 
-Which images need the partial line integrals depends on the view. Seen along a box axis, an image cut only by
-faces parallel to the view deposits its whole column, and the pixels outside the box's silhouette (the only
-ones its cut-off part reaches) are set to zero afterwards; only images cut by the faces across the view
-integrate inside the box, a fraction that varies smoothly over their footprint and so goes through the
-pyramid. Other views integrate every cut image inside the box with sub-pixel rays (:func:`.clipped_kernel`).
+Which images need the partial line integrals depends on the view. Seen along a box axis, every ray inside the
+box's silhouette crosses the whole box depth, so the images shifted along the view add up to one whole column
+of the particle: only the images shifted across the view are made, each deposits its whole column, and the
+pixels outside the silhouette (the only ones a cut-off part reaches) are set to zero afterwards. No partial
+line integral is needed. Other views integrate every cut image inside the box with sub-pixel rays
+(:func:`.clipped_kernel`).
 """
 
 # No "from __future__ import annotations": Warp evaluates kernel annotations, closures included.
@@ -34,37 +35,37 @@ AXIS_ALIGNED = 1.0 - 1e-9
 CHUNK = 1 << 20
 
 
-def periodic_images(pos, support, box):
+def periodic_images(pos, support, box, axis=None):
     """The images of a periodic box's particles whose support a box face cuts, overlapping the box.
 
-    Positions lie in [0, box] (:attr:`~fieldscope.fields.sph.SphField.periodic`).
+    Positions lie in [0, box] (:attr:`~fieldscope.fields.sph.SphField.periodic`). With ``axis`` (a view along
+    that box axis) only the faces across the other two axes count, and images are shifted across them only.
 
     Returns
     -------
     keep : numpy.ndarray of bool
-        The particles no face cuts (drawn as they are).
+        The particles no (counted) face cuts (drawn as they are).
     images, source : numpy.ndarray
         (M, 3) image positions (float64) and the particle each is an image of (int64).
-    faces : numpy.ndarray of uint8
-        Per image, bit ``a`` set where a face across axis ``a`` cuts its support.
     """
     box = np.asarray(box, dtype=np.float64)
+    axes = [a for a in range(3) if a != axis]
     keep = np.ones(len(pos), dtype=bool)
-    for a in range(0, len(pos), CHUNK):  # in pieces: no float64 copy of every position at once
-        p, h = pos[a : a + CHUNK], support[a : a + CHUNK, None]
-        keep[a : a + CHUNK] = ~np.any((p - h < 0.0) | (p + h > box), axis=1)
+    for a in range(0, len(pos), CHUNK):  # in pieces, a column at a time: no (N, 3) temporaries
+        h = support[a : a + CHUNK]
+        for k in axes:
+            x = pos[a : a + CHUNK, k]
+            keep[a : a + CHUNK] &= (x - h >= 0.0) & (x + h <= box[k])
     straddles = np.flatnonzero(~keep)
-    sp, sh = pos[straddles], support[straddles, None]
-    images, source, faces = [], [], []
-    for shift in np.array(np.meshgrid([-1, 0, 1], [-1, 0, 1], [-1, 0, 1], indexing="ij")).reshape(3, -1).T:
+    sp, sh = np.asarray(pos[straddles], np.float64), support[straddles, None]
+    images, source = [], []
+    steps = [[0] if k == axis else [-1, 0, 1] for k in range(3)]
+    for shift in np.array(np.meshgrid(*steps, indexing="ij")).reshape(3, -1).T:
         q = sp + shift * box
-        hits = np.all((q - sh < box) & (q + sh > 0.0), axis=1)
-        q, qh = q[hits], sh[hits]
-        cut = (q - qh < 0.0) | (q + qh > box)
-        images.append(q)
+        hits = np.all(((q - sh < box) & (q + sh > 0.0))[:, axes], axis=1)
+        images.append(q[hits])
         source.append(straddles[hits])
-        faces.append((cut * np.array([1, 2, 4])).sum(axis=1).astype(np.uint8))
-    return keep, np.concatenate(images), np.concatenate(source), np.concatenate(faces)
+    return keep, np.concatenate(images), np.concatenate(source)
 
 
 @dataclass
@@ -97,7 +98,8 @@ def _upload(field, device: str, parts) -> ParticleSet:
             rows = slice(a, min(a + CHUNK, size))
             index = rows if src is None else src[rows]
             out = slice(start + rows.start, start + rows.stop)
-            x[out] = (field.positions[index] if pos is None else pos[rows]) - origin
+            # In float64 (the origin is), a buffered loop into the float32 rows: no (n, 3) float64 temporary.
+            np.subtract(field.positions[index] if pos is None else pos[rows], origin, out=x[out], casting="unsafe")
             h[out] = field.support[index]
             if gather:
                 src_all[out] = np.arange(rows.start, rows.stop) if src is None else index
@@ -126,13 +128,11 @@ def particle_sets(field, device: str, axis: int | None) -> tuple[ParticleSet, Pa
     def build():
         if not field.periodic:
             return _upload(field, device, [(None, None)]), None
-        keep, images, source, faces = periodic_images(field.positions, field.support, field.box)
+        keep, images, source = periodic_images(field.positions, field.support, field.box, axis)
         inside = np.flatnonzero(keep)
         if axis is None:
             return _upload(field, device, [(None, inside)]), _upload(field, device, [(images, source)])
-        across = (faces & (1 << axis)) != 0
-        regular = _upload(field, device, [(None, inside), (images[~across], source[~across])])
-        return regular, _upload(field, device, [(images[across], source[across])])
+        return _upload(field, device, [(None, inside), (images, source)]), None
 
     key = ("projection particles", device, group)
     field.forget(lambda k: k[0] == "projection particles" and k[1] == device and k != key)
@@ -182,7 +182,7 @@ def image_plane_kernel(gather: bool) -> wp.Kernel:
 def _tables(kernel: str, coarse: float | None, periodic: bool, device: str) -> dict:
     """The kernel's line-integral, area, depth and lattice-sum tables on ``device``."""
     return dict(
-        column=wp.array(column_table(kernel), dtype=wp.float32, device=device),
+        column=wp.array(np.ascontiguousarray(column_table(kernel).T), dtype=wp.vec2, device=device),
         area=wp.array(area_table(kernel), dtype=wp.float32, device=device),
         # Only periodic images cut by a face need partial line integrals.
         depth=wp.array(
@@ -200,17 +200,15 @@ def _tables(kernel: str, coarse: float | None, periodic: bool, device: str) -> d
 class ProjectionInputs:
     """What :func:`.sph_projection.project` scatters.
 
-    ``regular`` and ``cut`` are ``ProjectionData`` structs (``cut`` ``None`` without a box); ``size`` the number
-    of lattice floats; ``depth_only`` whether the cut images integrate inside the box's depth range only
-    (a view along a box axis: through the pyramid), else inside the whole box with sub-pixel rays;
-    ``silhouette`` the box's rectangle ``(u0, u1, v0, v1)`` on the image plane (image-plane coordinates from
+    ``regular`` and ``cut`` are ``ProjectionData`` structs (``cut``, the images integrated inside the box with
+    sub-pixel rays, ``None`` without a box or for a view along a box axis); ``size`` the number of lattice
+    floats; ``silhouette`` the box's rectangle ``(u0, u1, v0, v1)`` on the image plane (image-plane coordinates from
     the top-left corner), outside which the image is zero, or ``None`` where nothing needs to be cut away.
     """
 
     regular: object
     cut: object | None
     size: int
-    depth_only: bool
     silhouette: tuple[float, float, float, float] | None
 
 
@@ -266,9 +264,6 @@ def projection_inputs(
         level_ny=wp.array(np.array([d[1] for d in level_dims], np.int32), dtype=wp.int32, device=device),
     )
     lo, hi = (np.zeros(3), np.asarray(field.box, np.float64)) if field.periodic else (np.zeros(3), np.zeros(3))
-    if axis is not None:  # only the depth range clips: the silhouette cuts the rest away
-        lo = np.where(np.arange(3) == axis, lo, -1.0e30)
-        hi = np.where(np.arange(3) == axis, hi, 1.0e30)
     frame = [wp.vec3(*map(float, v)) for v in (corner - _origin(field), right, up, forward)]
 
     def on_plane(s: ParticleSet):
@@ -295,7 +290,7 @@ def projection_inputs(
         corners = np.array(np.meshgrid(*[[0.0, b] for b in field.box], indexing="ij")).reshape(3, -1).T
         u, v = (corners - corner) @ right, (corners - corner) @ up
         silhouette = (u.min(), u.max(), v.min(), v.max())
-    return ProjectionInputs(regular, cut, int(start[-1]), axis is not None, silhouette)
+    return ProjectionInputs(regular, cut, int(start[-1]), silhouette)
 
 
 def silhouette_cover(silhouette, pixel: float, width: int, height: int) -> np.ndarray | None:
