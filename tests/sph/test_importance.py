@@ -40,8 +40,17 @@ def cell_importance(values, phase=None, device="cpu"):
     out, typical, seconds = importance.compute(table, cells, [tf] * (1 if phase is None else 2), device)
     assert seconds >= 0
     nx, ny, nz = table.dims[0]
-    cell_importance.typical = typical.numpy()[: nx * ny * nz].reshape(nz, ny, nx, 2)
-    return out.numpy()[: nx * ny * nz].reshape(nz, ny, nx)  # [k, j, i]
+    slot = np.full(len(table.starts), -1)  # each cell's place among the cells with particles near (−1: none)
+    for level, cells in enumerate(table.near):
+        slot[cells] = np.arange(table.near_first[level], table.near_first[level + 1])
+    slot = slot[: nx * ny * nz]
+    near = slot >= 0  # the other cells: importance 0, no typical value (phase −1)
+    per_cell = np.zeros(len(slot), np.float32)
+    per_cell[near] = out.numpy()[slot[near]]
+    typical_per_cell = np.tile(np.float32([-1.0, 0.0]), (len(slot), 1))
+    typical_per_cell[near] = typical.numpy()[slot[near]]
+    cell_importance.typical = typical_per_cell.reshape(nz, ny, nx, 2)
+    return per_cell.reshape(nz, ny, nx)  # [k, j, i]
 
 
 INNER = 2 * (PAD + 3)  # table coordinates of an interior cell: its 27 neighbours hold particles

@@ -332,9 +332,9 @@ class SphField(Field):
         return self.prepared("density sample", ("density sample", device), build)
 
     def particle_field(self, device: str) -> np.ndarray:
-        """The selected field's value at every particle (a density the file lacks: the summation)."""
+        """The selected field's value at every particle, as stored (a density the file lacks: the summation)."""
         v = self.particle_values()
-        return self.summed_densities(device) if v is None else np.asarray(v, dtype=np.float64)
+        return self.summed_densities(device) if v is None else np.asarray(v)
 
     def sample_positions(self) -> np.ndarray:
         return self.positions[self.sample_index()]
@@ -347,7 +347,8 @@ class SphField(Field):
             return self.framing
 
         def build():
-            lo, hi = np.percentile(self.positions, [1.0, 99.0], axis=0)
+            # A column at a time: the partition copies one column, not every position.
+            lo, hi = np.array([np.percentile(self.positions[:, k], [1.0, 99.0]) for k in range(3)]).T
             pad = self.median_support()
             return np.stack([lo - pad, hi + pad]).astype(np.float64)
 
@@ -425,13 +426,15 @@ class SphField(Field):
         a, w = self.interpolation_weights(device)
         return self._sph_struct(pg, a[pg.order], w[pg.order], request.shepard, device)
 
-    def interpolation_weights(self, device: str) -> tuple[np.ndarray, np.ndarray]:
-        """(a_j, w_j) = (m_j A_j / ρ_j, m_j / ρ_j) in particle order (a_j = m_j for summed density)."""
-        m = self.masses
-        rho = self.weight_densities(device)
+    def interpolation_weights(self, device: str, index=slice(None)) -> tuple[np.ndarray, np.ndarray]:
+        """(a_j, w_j) = (m_j A_j / ρ_j, m_j / ρ_j) of the particles ``index`` (default all), in that order
+        (a_j = m_j for summed density); in float64 a piece at a time, so a caller that takes them in chunks
+        holds no float64 copy of every particle."""
+        m = self.masses[index]
+        rho = np.asarray(self.weight_densities(device)[index], dtype=np.float64)
         if self.name == "density" and not self._file_densities_valid():
             return m, m / rho
-        return m * np.asarray(self.particle_values(), dtype=np.float64) / rho, m / rho
+        return m * np.asarray(self.particle_values()[index], dtype=np.float64) / rho, m / rho
 
     # ------------------------------------------------------------------ phases
     def phase_ids(self) -> list[int]:
@@ -495,7 +498,7 @@ class SphField(Field):
         """ρ_j in the weights m_j / ρ_j: the file's densities when they belong to the supports in use,
         else the summation with the supports in use (self-consistent)."""
         if self._file_densities_valid() and "smoothing" not in self.meta:
-            return np.asarray(self.densities, dtype=np.float64)
+            return self.densities  # as stored: callers widen the pieces they use
         return self.summed_densities(device)
 
     def summed_densities(self, device: str) -> np.ndarray:

@@ -391,7 +391,8 @@ class VoronoiField(Field):
             return self.bounds
 
         def build():
-            lo, hi = np.percentile(self.positions, [1.0, 99.0], axis=0)
+            # A column at a time: the partition copies one column, not every position.
+            lo, hi = np.array([np.percentile(self.positions[:, k], [1.0, 99.0]) for k in range(3)]).T
             pad = float(np.median((3.0 * self.volumes / (4.0 * np.pi)) ** (1.0 / 3.0)))
             return np.stack([lo - pad, hi + pad])
 

@@ -34,7 +34,7 @@ OCCUPANCY = 64
 def level_of(support: np.ndarray) -> np.ndarray:
     """Level index of each particle: ⌊log_ratio(H / H_min)⌋, the top levels merged into the last."""
     ratio = np.log(support / support.min()) / np.log(LEVEL_RATIO)
-    return np.minimum(np.floor(ratio).astype(np.int64), MAX_LEVELS - 1)
+    return np.minimum(np.floor(ratio), MAX_LEVELS - 1).astype(np.int8)
 
 
 class ParticleGrid:
@@ -139,6 +139,11 @@ class CellData:
     # (x, y, z, 1/H, m_j A_j / ρ_j, m_j / ρ_j, phase index, A_j); A_j is what the importance bins.
     p: wp.array(dtype=Particle)
     starts: wp.array(dtype=wp.int32)
+    # Which cells have a particle in their 27-neighbourhood (a few per cent of them), one bit each, and the
+    # number of such cells before each 32-bit word: a cell's place in the per-cell arrays that only those
+    # cells have (importance, typical value) is a rank (:func:`near_slot`), 1/4 byte a cell.
+    near_bits: wp.array(dtype=wp.uint32)
+    near_rank: wp.array(dtype=wp.int32)
     base: wp.array(dtype=wp.int32)
     dims: wp.array(dtype=wp.vec3i)
     origin: wp.array(dtype=wp.vec3)
@@ -164,7 +169,7 @@ class CellTable:
     Attributes
     ----------
     order
-        Particle index of each table slot (host, int64): level, then cell, then a fixed random shuffle.
+        Particle index of each table slot (host, int32): level, then cell, then a fixed random shuffle.
     starts, base, dims, origin, cell, reach
         The :class:`CellData` tables (host numpy arrays).
     """
@@ -174,45 +179,80 @@ class CellTable:
         levels = level_of(support)
         # Table coordinates: world axis ``axis`` varies fastest, so rows run along it.
         self.perm = (axis, (axis + 1) % 3, (axis + 2) % 3)
-        order, starts, base, dims, origin, cells, reach, near = [], [], [], [], [], [], [], []
-        first = 0
-        for L in np.unique(levels):
-            idx = np.nonzero(levels == L)[0]
-            p = positions[idx][:, self.perm].astype(np.float32)
-            radius = float(support[idx].max())
-            p_lo, p_hi = column_range(p)
-            extent = np.maximum(p_hi - p_lo, 0.0).astype(np.float64)
-            cell = radius
-            n = np.maximum(np.ceil(extent / cell), 1).astype(np.int64) + 2 * PAD
-            while np.prod(n) > max(MIN_TABLE_CELLS, min(MAX_TABLE_CELLS, CELLS_PER_PARTICLE * len(idx))):
-                cell *= 1.25
-                n = np.maximum(np.ceil(extent / cell), 1).astype(np.int64) + 2 * PAD
-            lo = (p_lo - PAD * cell).astype(np.float32)
+        self.order = np.empty(len(positions), np.int32)  # particle counts stay below 2³¹ (MAX_ELEMENTS)
+        used = np.unique(levels)
+        # Each level's table first (so the starts of all levels fill one array), then its particles: one
+        # level's temporaries at a time.
+        plans = [self._level_shape(self._table_coords(positions, levels == L), support[levels == L]) for L in used]
+        self.starts = np.empty(sum(int(np.prod(n)) + 1 for _, n, _ in plans), np.int32)
+        self.base = np.zeros(len(plans), np.int32)
+        near, first = [], 0
+        for level, (L, (cell, n, lo)) in enumerate(zip(used, plans, strict=True)):
+            base = int(self.base[level])
+            if level + 1 < len(plans):
+                self.base[level + 1] = base + int(np.prod(n)) + 1
+            idx = np.flatnonzero(levels == L)
+            p = self._table_coords(positions, idx)
             # The same float32 arithmetic as the kernels, so host and device agree on every particle's cell.
             inv = np.float32(1.0) / np.float32(cell)
-            ijk = np.minimum(np.floor((p - lo) * inv).astype(np.int64), n - 1)
-            cid = (ijk[:, 2] * n[1] + ijk[:, 1]) * n[0] + ijk[:, 0]
-            perm = np.lexsort((rng.random(len(idx)), cid))
-            order.append(idx[perm].astype(np.int32))  # particle counts stay below 2³¹ (device.MAX_ELEMENTS)
+            cid = np.zeros(len(idx), np.int64)
+            for k in (2, 1, 0):
+                cid *= int(n[k])
+                cid += np.minimum(np.floor((p[:, k] - lo[k]) * inv).astype(np.int64), int(n[k]) - 1)
+            del p
+            shuffle = np.lexsort((rng.random(len(idx)), cid))
+            self.order[first : first + len(idx)] = idx[shuffle]
+            cid = cid[shuffle]
+            del shuffle
+            occupied = cid[np.concatenate([[True], cid[1:] != cid[:-1]])]
+            near.append(base + _near_cells(occupied, n))
             counts = np.bincount(cid, minlength=int(np.prod(n)))
-            base.append(sum(len(s) for s in starts))
-            near.append(base[-1] + _near_cells(np.unique(cid), n))
-            starts.append((first + np.concatenate([[0], np.cumsum(counts)])).astype(np.int32))
+            del cid
+            starts = self.starts[base : base + len(counts) + 1]
+            starts[0] = 0
+            np.cumsum(counts, out=starts[1:])
+            starts += first
             first += len(idx)
-            dims.append(n.astype(np.int32))
-            origin.append(lo)
-            cells.append(np.float32(cell))
-            reach.append(radius * (1.0 + 1e-5))  # float32 rounding must never drop a neighbour
-        self.order = np.concatenate(order)
-        self.starts = np.concatenate(starts)
-        # The cells with a particle in their 27-neighbourhood, per level (the others need no importance pass).
+        self.dims = np.array([n for _, n, _ in plans], dtype=np.int32)
+        self.origin = np.array([lo for _, _, lo in plans], dtype=np.float32)
+        self.cell = np.array([cell for cell, _, _ in plans], dtype=np.float32)
+        # float32 rounding must never drop a neighbour
+        self.reach = np.array([float(support[levels == L].max()) * (1.0 + 1e-5) for L in used], dtype=np.float32)
+        self.levels = len(plans)
+        # The cells with a particle in their 27-neighbourhood, per level (the others need no importance pass),
+        # as a bit set with a rank per word (:attr:`CellData.near_bits`).
         self.near = [x.astype(np.int32) for x in near]
-        self.base = np.array(base, dtype=np.int32)
-        self.dims = np.array(dims, dtype=np.int32)
-        self.origin = np.array(origin, dtype=np.float32)
-        self.cell = np.array(cells, dtype=np.float32)
-        self.reach = np.array(reach, dtype=np.float32)
-        self.levels = len(base)
+        self.near_first = np.concatenate([[0], np.cumsum([len(x) for x in near])]).astype(np.int64)
+        words = -(-len(self.starts) // 32)
+        flags = np.zeros(32 * words, dtype=bool)
+        for cells_near in self.near:
+            flags[cells_near] = True
+        self.near_bits = np.packbits(flags, bitorder="little").view(np.uint32)
+        del flags
+        self.near_rank = np.zeros(words, np.int32)
+        np.cumsum(np.bitwise_count(self.near_bits[:-1]), out=self.near_rank[1:])
+
+    def _table_coords(self, positions: np.ndarray, which) -> np.ndarray:
+        """The positions of the particles ``which`` (index or mask) in table axis order, float32."""
+        first = positions[which, self.perm[0]]
+        p = np.empty((len(first), 3), np.float32)
+        p[:, 0] = first
+        for k in (1, 2):  # a column at a time: no (n, 3) temporaries
+            p[:, k] = positions[which, self.perm[k]]
+        return p
+
+    @staticmethod
+    def _level_shape(p: np.ndarray, support: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+        """Cell edge, cell counts and float32 origin of the table of one level's particles ``p`` (table
+        coordinates) with supports ``support``."""
+        p_lo, p_hi = column_range(p)
+        extent = np.maximum(p_hi - p_lo, 0.0).astype(np.float64)
+        cell = float(support.max())
+        n = np.maximum(np.ceil(extent / cell), 1).astype(np.int64) + 2 * PAD
+        while np.prod(n) > max(MIN_TABLE_CELLS, min(MAX_TABLE_CELLS, CELLS_PER_PARTICLE * len(p))):
+            cell *= 1.25
+            n = np.maximum(np.ceil(extent / cell), 1).astype(np.int64) + 2 * PAD
+        return cell, n, (p_lo - PAD * cell).astype(np.float32)
 
     def near_on(self, device: str) -> list:
         """:attr:`near` per level on ``device`` (uploaded once)."""
@@ -222,20 +262,20 @@ class CellTable:
         return cache[device]
 
     @property
-    def cell_count(self) -> int:
-        """Number of entries of a per-cell array (the cells of every level, plus one end slot per level)."""
-        return len(self.starts)
+    def near_count(self) -> int:
+        """Number of cells with a particle in their neighbourhood: the length of the per-cell arrays."""
+        return int(self.near_first[-1])
 
-    def data(self, positions, support, a, w, value, phase, phases: int, shepard: bool, bounds, device: str) -> CellData:
-        """The device struct with per-particle arrays given in the original particle order."""
+    def data(self, positions, support, weights, value, phase, phases: int, shepard: bool, bounds, device: str):
+        """The device :class:`CellData` of per-particle arrays given in the original particle order;
+        ``weights(index)`` gives the interpolation weights (a_j, w_j) of the particles ``index``."""
         rec = np.empty((len(self.order), 8), dtype=np.float32)
         for start in range(0, len(rec), CHUNK):  # a piece at a time: no float64 copy of every column
             o = self.order[start : start + CHUNK]
             piece = rec[start : start + CHUNK]
             piece[:, :3] = positions[o]
             piece[:, 3] = 1.0 / support[o]
-            piece[:, 4] = np.asarray(a)[o]
-            piece[:, 5] = np.asarray(w)[o]
+            piece[:, 4], piece[:, 5] = weights(o)
             piece[:, 6] = np.asarray(phase)[o]
             piece[:, 7] = np.asarray(value)[o]
         c = CellData()
@@ -244,6 +284,8 @@ class CellTable:
         )
         c.perm = wp.vec3i(*self.perm)
         c.starts = devices.upload(self.starts, wp.int32, device)
+        c.near_bits = devices.upload(self.near_bits, wp.uint32, device)
+        c.near_rank = devices.upload(self.near_rank, wp.int32, device)
         c.base = wp.array(self.base, dtype=wp.int32, device=device)
         c.dims = wp.array(self.dims, dtype=wp.vec3i, device=device)
         c.origin = wp.array(self.origin, dtype=wp.vec3, device=device)
@@ -287,9 +329,12 @@ def cell_data(field, device: str, multiphase: bool = False, shepard: bool = Fals
 
     def build():
         table, _ = cell_table(field, axis)
-        a, w = field.interpolation_weights(device)
         values, index = field.particle_field(device), field.phase_index()
-        return table.data(field.positions, field.support, a, w, values, index, phases, shepard, field.bounds, device)
+
+        def weights(o):
+            return field.interpolation_weights(device, o)
+
+        return table.data(field.positions, field.support, weights, values, index, phases, shepard, field.bounds, device)
 
     return field.prepared("cell data", key, build)
 
@@ -350,4 +395,17 @@ def cell_index(c: CellData, level: int, p: wp.vec3) -> int:
     out = int(-1)
     if i >= 0 and j >= 0 and k >= 0 and i < n[0] and j < n[1] and k < n[2]:
         out = c.base[level] + (k * n[1] + j) * n[0] + i
+    return out
+
+
+@wp.func
+def near_slot(bits: wp.array(dtype=wp.uint32), rank: wp.array(dtype=wp.int32), ci: int) -> int:
+    """Place of cell ``ci`` among the cells with a particle in their neighbourhood (the index into their
+    per-cell arrays), or −1 for any other cell. Takes the bit set and ranks, not the ``CellData``: a struct
+    argument is copied at every call on the CPU."""
+    word = bits[ci >> 5]
+    bit = wp.uint32(1) << wp.uint32(ci & 31)
+    out = int(-1)
+    if (word & bit) != wp.uint32(0):
+        out = rank[ci >> 5] + wp.bit_count(word & (bit - wp.uint32(1)))
     return out

@@ -61,8 +61,9 @@ def axis_position(ax: PhaseAxes, phase: int, v: float) -> float:
 
 @kernel_factory(variants=lambda: [()])
 def importance_kernel() -> wp.Kernel:
-    """Kernel ``(offset, cells, level, axes, near, out, typical)`` writing the importance of level
-    ``level``'s cells listed in ``near`` and their typical value."""
+    """Kernel ``(offset, cells, level, axes, near, first, out, typical)`` writing the importance of level
+    ``level``'s cells listed in ``near`` and their typical value, at their slots ``first`` + their place in
+    ``near`` (:func:`~fieldscope.sph.cellgrid.near_slot`)."""
 
     @wp.kernel(module="unique", module_options=KERNEL_OPTIONS)
     def importance(
@@ -71,11 +72,13 @@ def importance_kernel() -> wp.Kernel:
         level: int,
         ax: PhaseAxes,
         near: wp.array(dtype=wp.int32),
+        first: int,
         out: wp.array(dtype=wp.float32),
         typical: wp.array(dtype=wp.vec2),
     ):
         base = c.base[level]
         cid = near[wp.tid() + offset] - base
+        slot = first + wp.tid() + offset
         n = c.dims[level]
         i = cid % n[0]
         j = (cid // n[0]) % n[1]
@@ -122,7 +125,7 @@ def importance_kernel() -> wp.Kernel:
             p = spread
             if ph_hi != ph_lo or empty > 0:
                 p = 1.0
-        out[base + cid] = p
+        out[slot] = p
         # (phase, mean A) of a one-phase neighbourhood whose values fill at most TYPICAL_BINS bins' worth of
         # entropy (near constant on the transfer function's axis); phase −1 = no particles, −2 = no typical
         # value (several phases, or values that vary).
@@ -133,7 +136,7 @@ def importance_kernel() -> wp.Kernel:
             mean = total / float(count)
             if ph_hi != ph_lo or spread > float(TYPICAL_BINS) / float(NBINS):
                 kind = -2.0
-        typical[base + cid] = wp.vec2(kind, mean)
+        typical[slot] = wp.vec2(kind, mean)
 
     return importance
 
@@ -155,21 +158,21 @@ def phase_axes(transfers) -> PhaseAxes:
 
 @progress.staged("importance")
 def compute(table, cells: CellData, transfers, device: str) -> tuple[wp.array, wp.array, float]:
-    """Per-cell importance of every level of ``table`` (aligned with its ``starts``), each cell's typical
-    value (phase, mean attribute) over its neighbourhood, and the seconds taken.
+    """The importance of the cells of ``table`` with a particle in their neighbourhood, their typical values
+    (phase, mean attribute) over it, and the seconds taken. Both arrays are indexed by the cells' slots
+    (:func:`~fieldscope.sph.cellgrid.near_slot`); every other cell has importance 0 and no typical
+    value (phase −1), and holds no entry: 12 bytes a cell of the table less, most of its memory.
 
     ``transfers`` holds one resolved transfer function per phase index of the particles (or one for all).
     """
     ax = phase_axes(transfers)
-    out = wp.zeros(table.cell_count, dtype=wp.float32, device=device)
-    # No typical value yet (phase −1): filled on the device, with no host copy (8 bytes a cell).
-    typical = wp.full(table.cell_count, wp.vec2(-1.0, 0.0), dtype=wp.vec2, device=device)
+    out = wp.zeros(table.near_count, dtype=wp.float32, device=device)
+    typical = wp.empty(table.near_count, dtype=wp.vec2, device=device)
     near = table.near_on(device)
     wp.synchronize_device(device)
     t0 = time.perf_counter()
-    # Only cells with a particle in their neighbourhood: the rest keep importance 0 and no typical value.
     for level in range(table.levels):
-        inputs = [cells, level, ax, near[level], out, typical]
+        inputs = [cells, level, ax, near[level], int(table.near_first[level]), out, typical]
         devices.launch(importance_kernel(), len(table.near[level]), inputs, device)
     wp.synchronize_device(device)
     return out, typical, time.perf_counter() - t0

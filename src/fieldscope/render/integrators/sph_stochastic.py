@@ -66,7 +66,7 @@ import warp as wp
 
 from ...device import KERNEL_OPTIONS, kernel_factory
 from ...fields import SAMPLERS
-from ...sph.cellgrid import CellData, cell_box, cell_index
+from ...sph.cellgrid import CellData, cell_box, cell_index, near_slot
 from ...sph.importance import MAX_PHASES
 from ...sph.kernels import DEVICE_KERNELS
 from ..camera import CameraParams
@@ -166,7 +166,9 @@ def typical_value(c: CellData, typical: wp.array(dtype=wp.vec2), x: wp.vec3) -> 
     for level in range(c.levels):
         ci = cell_index(c, level, x)
         if ci >= 0 and out[0] == -1.0:
-            out = typical[ci]
+            slot = near_slot(c.near_bits, c.near_rank, ci)
+            if slot >= 0:
+                out = typical[slot]
     return out
 
 
@@ -346,7 +348,9 @@ def stochastic_dvr_kernel(key: tuple) -> wp.Kernel:
                             for m in range(int(PIECE) + 1):
                                 ci = cell_index(c, level, wp.lerp(pa, pb, float(m) / PIECE))
                                 if ci >= 0:
-                                    imp = wp.max(imp, importance[ci])
+                                    slot = near_slot(c.near_bits, c.near_rank, ci)
+                                    if slot >= 0:
+                                        imp = wp.max(imp, importance[slot])
                         p = sampling_probability(sp, trans, imp)
                         if p < 1.0:
                             subsampled = True
