@@ -138,17 +138,53 @@ print(status("VmHWM") - before, memory.projection_bytes(field, 256, 256, "cpu"))
 """
 
 
-def test_the_projection_memory_formula_bounds_the_measured_peak():
-    """The formula of :mod:`fieldscope.render.memory` against the peak RSS a projection of 2·10⁶ particles
-    adds in a fresh process: the formula is an upper bound, and not a loose one."""
+RESAMPLE_PEAK_SCRIPT = """
+import re, sys, numpy as np
+import fieldscope as fs
+from fieldscope import device as devices
+from fieldscope.datasets import sph_clumps
+from fieldscope.fields import SphField
+from fieldscope.render import memory
+devices.init()
+n, grid = int(sys.argv[1]), int(sys.argv[2])
+rng = np.random.default_rng(0)
+field = SphField(rng.random((n, 3), dtype=np.float32), np.full(n, 0.02, np.float32),
+                 np.full(n, 1.0 / n, np.float32), densities=np.ones(n, np.float32))
+def settings(g):
+    return fs.RenderSettings(mode="dvr", width=64, height=64, renderer={"name": "resampled", "grid": g})
+fs.render(fs.Scene(render=settings(16)), field=sph_clumps(2000), device="cpu")  # kernels loaded
+def status(name):
+    with open("/proc/self/status") as f:
+        return int(re.search(name + r":\\s+(\\d+)", f.read()).group(1)) * 1024
+with open("/proc/self/clear_refs", "w") as f:
+    f.write("5")
+before = status("VmRSS")
+fs.render(fs.Scene(render=settings(grid)), field=field, device="cpu")
+print(status("VmHWM") - before, memory.resample_bytes(field, grid, "cpu"))
+"""
+
+
+def _peak(script: str, *args: str) -> tuple[int, int]:
+    """(measured peak, formula) of ``script`` in a fresh process. Large blocks are mapped and unmapped on
+    their own: freed heap pages the peak would reuse unseen (the field's construction leaves some) otherwise
+    make the measured figure depend on what ran before."""
     import subprocess
     import sys
 
-    # Large blocks mapped and unmapped on their own: freed heap pages the peak would reuse unseen (the
-    # field's construction leaves some) otherwise make the measured figure depend on what ran before.
     env = dict(os.environ, MALLOC_MMAP_THRESHOLD_="131072")
-    out = subprocess.run(
-        [sys.executable, "-c", PEAK_SCRIPT, "2000000"], capture_output=True, text=True, check=True, env=env
-    )
+    out = subprocess.run([sys.executable, "-c", script, *args], capture_output=True, text=True, check=True, env=env)
     measured, formula = (int(x) for x in out.stdout.split()[-2:])
+    return measured, formula
+
+
+def test_the_projection_memory_formula_bounds_the_measured_peak():
+    """The formula of :mod:`fieldscope.render.memory` against the peak RSS a projection of 2·10⁶ particles
+    adds in a fresh process: the formula is an upper bound, and not a loose one."""
+    measured, formula = _peak(PEAK_SCRIPT, "2000000")
+    assert 0.5 * formula < measured <= formula
+
+
+def test_the_resampling_memory_formula_bounds_the_measured_peak():
+    """The same for a resampled DVR (2·10⁵ particles to 192³ voxels): the voxel pyramid's copies dominate."""
+    measured, formula = _peak(RESAMPLE_PEAK_SCRIPT, "200000", "192")
     assert 0.5 * formula < measured <= formula

@@ -104,3 +104,22 @@ def test_a_thin_slab_resamples_with_its_mass(device):
     grid = resample(field, n, "exact", device)
     assert grid.dims[2] == 2
     assert grid.values.astype(np.float64).sum() * grid.spacing[0] ** 3 == pytest.approx(field.masses.sum(), rel=1e-5)
+
+
+def test_a_resampling_too_large_for_memory_is_refused_naming_the_bytes(monkeypatch, tmp_path, capsys):
+    """The voxel pyramid and its scatter copies are counted before anything is allocated: one line naming
+    the bytes, exit 2 from the CLI, and no output file."""
+    from fieldscope.errors import ResourceError
+    from fieldscope.render import film
+
+    rng = np.random.default_rng(0)
+    field = SphField(rng.random((1000, 3)), np.full(1000, 0.05), np.full(1000, 1e-3))
+    monkeypatch.setattr(film, "_available_bytes", lambda device: 64 << 20)
+    with pytest.raises(
+        ResourceError, match=r"resampling 1,000 particles to \d+x\d+x512 voxels needs [\d,]+ bytes = [\d.]+ GiB"
+    ):
+        resample(field, 512, device="cpu")
+    out = tmp_path / "grid.npy"
+    src = data_file("sph/pysph_dam_break_3d_00891.hdf5")
+    assert main(["resample", str(src), "--grid", "512", "-o", str(out)]) == 2
+    assert "needs" in capsys.readouterr().err and not out.exists()

@@ -12,8 +12,10 @@ Bytes per particle (float32 device arrays; measured peaks in ``benchmarks/bench_
 * Cell-table walk (stochastic and exact DVR, :mod:`fieldscope.sph.cellgrid`): one 32-byte record per particle
   and its place in the table (8), plus the table's build (cell ids, sort keys and the permutation: 32 more,
   while it is built): :data:`CELL_TABLE_BYTES` = 72.
-* Resampling: the grid (4 per voxel) and its accumulation (8 per voxel, float64), plus the grid renderer's
-  float32 copy.
+* Resampling (:mod:`fieldscope.resample.sph_grid`): the voxel pyramid (float32, its conserving margins
+  included), one copy per scatter group on the CPU as for projections, and the grid cut out of it (4 per
+  voxel); per particle its grid coordinates, support, weight and place on the space-filling curve
+  (:data:`RESAMPLE_PARTICLE_BYTES`).
 """
 
 from __future__ import annotations
@@ -26,19 +28,24 @@ PROJECTION_BYTES = 36
 IMAGE_SHARE = 0.25
 #: Bytes per particle of the cell tables the stochastic and exact DVR walk.
 CELL_TABLE_BYTES = 72
-#: Bytes per voxel of a resampled grid while it is built and drawn.
-RESAMPLE_VOXEL_BYTES = 16
+#: Bytes per particle of a resampling: grid coordinates (12), support (4), weight (4), Morton order (8).
+RESAMPLE_PARTICLE_BYTES = 28
+
+
+def scatter_copies(device: str) -> int:
+    """Copies of a scatter target alive at once: one per scatter group on the CPU
+    (:func:`fieldscope.device.scatter`), plus the sum; one on CUDA, plus its host copy."""
+    from .. import device as devices
+
+    return (devices.SCATTER_GROUPS * devices.cpu_workers() if device == "cpu" else 1) + 1
 
 
 def lattice_bytes(width: int, height: int, device: str) -> int:
-    """The projection pyramid's lattices (4/3 of the margined image, float32), one per scatter group on
-    the CPU (:func:`fieldscope.device.scatter`) and one on CUDA."""
-    from .. import device as devices
+    """The projection pyramid's lattices (4/3 of the margined image, float32), per :func:`scatter_copies`."""
     from ..sph.pyramid import MARGIN
 
     floats = (width + 2 * MARGIN) * (height + 2 * MARGIN) * 4 // 3
-    copies = devices.SCATTER_GROUPS * devices.cpu_workers() if device == "cpu" else 1
-    return 4 * floats * (copies + 1)
+    return 4 * floats * scatter_copies(device)
 
 
 def projection_bytes(field, width: int, height: int, device: str) -> int:
@@ -53,8 +60,16 @@ def cell_table_bytes(field) -> int:
     return CELL_TABLE_BYTES * len(field.positions)
 
 
-def resample_bytes(n: int, bounds) -> int:
-    """Bytes of a resampling to ``n`` voxels along the longest side of ``bounds``."""
-    extent = np.ptp(np.asarray(bounds, dtype=np.float64), axis=0)
-    dims = np.maximum(np.ceil(extent / (extent.max() / n)), 1)
-    return int(RESAMPLE_VOXEL_BYTES * np.prod(dims))
+def resample_bytes(field, n: int, device: str, bounds=None) -> int:
+    """Bytes an exact resampling of the SPH ``field`` to ``n`` voxels along the longest side of ``bounds``
+    (default the field's) allocates: the voxel pyramid the deposit builds
+    (:func:`fieldscope.resample.sph_grid.resample`), per :func:`scatter_copies`, the grid cut out of it, and
+    the particles' deposit inputs."""
+    from ..resample.sph_grid import COARSE, grid_geometry
+    from ..sph import pyramid
+
+    _, voxel, dims = grid_geometry(np.asarray(field.bounds if bounds is None else bounds), n)
+    levels = pyramid.levels_for(float(field.support.max(initial=0.0)) / voxel, COARSE)
+    floats = int(pyramid.starts(pyramid.dims(dims, levels, pyramid.margins(levels, conserving=True)))[-1])
+    voxels = int(np.prod(dims))
+    return 4 * floats * scatter_copies(device) + 4 * voxels + RESAMPLE_PARTICLE_BYTES * len(field.positions)

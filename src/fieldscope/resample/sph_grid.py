@@ -229,6 +229,11 @@ def resample(field, n: int, method: str = "exact", device: str = "auto", bounds=
         centres = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
         values = sample_points(("sph", field.kernel), field.device_arg(dev), centres, dev).reshape(dims)
     elif method == "exact":
+        from ..render.film import check_memory
+        from ..render.memory import resample_bytes
+
+        need = resample_bytes(field, n, dev, bounds)
+        check_memory(need, dev, f"resampling {len(field.positions):,} particles to {'x'.join(map(str, dims))} voxels")
         mass = _deposit(field, None, origin, voxel, dims, dev)  # per unit volume: density
         if field.name in ("density", "masses"):
             values = mass if field.name == "density" else mass * np.float32(voxel**3)

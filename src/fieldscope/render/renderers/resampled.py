@@ -45,10 +45,10 @@ def prepare(scene, field, options: ResampledOptions, target: Target) -> Plan:
     return plan
 
 
-def _grid_bytes(field, options: ResampledOptions) -> int:
+def _grid_bytes(field, options: ResampledOptions, device: str) -> int:
     from ..memory import resample_bytes
 
-    return resample_bytes(options.grid, field.bounds)
+    return resample_bytes(field, options.grid, device)
 
 
 RENDERER = register(
@@ -62,6 +62,6 @@ RENDERER = register(
         rank=12,
         marching=("dvr", "mip", "projection"),
         check=check,
-        memory=lambda scene, field, options, device: _grid_bytes(field, options),
+        memory=lambda scene, field, options, device: _grid_bytes(field, options, device),
     )
 )
