@@ -52,6 +52,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..arrays import column_range
 from ..errors import DataError, InvalidParameterError
 from ..fields.particle_checks import numeric_array
 
@@ -209,24 +210,25 @@ def kept(positions: np.ndarray, radii: np.ndarray, region: Region, box: np.ndarr
     sphere-box test, in float64, then runs on those alone (over 10⁷ rows the float64 test alone cost 1.8 s).
     """
     p = np.asarray(positions)
-    reach = np.asarray(radii, dtype=np.float64)
+    reach = np.asarray(radii)
     grow = float(reach.max()) if len(reach) else 0.0
     lo = np.asarray(region.lo) - grow
     width = np.subtract(region.hi, region.lo) + 2.0 * grow
-    scale = float(np.max(np.abs(p))) if len(p) else 1.0
+    p_lo, p_hi = column_range(p)
+    scale = float(max(np.abs(p_lo).max(initial=0.0), np.abs(p_hi).max(initial=0.0))) if len(p) else 1.0
     slack = 1e-5 * max(scale + float(np.max(np.abs(lo) + width)), 1e-300)
-    candidate = np.ones(len(p), dtype=bool)
+    # Axis by axis, each on the rows the axes before kept: a small region's later axes see few rows.
+    rows = np.arange(len(p))
     for axis in range(3):
         if box is not None and width[axis] + 2.0 * slack >= box[axis]:
             continue  # the grown region spans the periodic box along this axis: every row may meet it
-        x = p[:, axis]
-        inside = np.zeros(len(p), dtype=bool)
+        x = p[rows, axis]
+        inside = np.zeros(len(x), dtype=bool)
         for a, b in _intervals(lo[axis], width[axis], None if box is None else box[axis], slack):
             inside |= (x >= a) & (x <= b)
-        candidate &= inside
-    rows = np.flatnonzero(candidate)
+        rows = rows[inside]
     q = p[rows].astype(np.float64)
-    r = reach[rows]
+    r = np.asarray(reach[rows], dtype=np.float64)
     rlo, rhi = np.asarray(region.lo), np.asarray(region.hi)
     if box is not None:
         q = q + box * np.round((0.5 * (rlo + rhi) - q) / box)
@@ -410,12 +412,15 @@ def _scan(file: Path, group: str, region: Region, radius_of: RadiusOf, box, coun
                     raise DataError(f"{file}: cell metadata names rows up to {b}, but {group} has {coords.shape[0]}")
                 for u, v in _windows(a, b, coords):
                     p = numeric_array(counter.read(file, coords, slice(u, v)), str(file), coords.name, width=3)
-                    if box is not None and (np.any(p < 0) or np.any(p > box)):
-                        selection.outside = True
                     r = radius_of(read, u, v)
-                    if not (np.all(np.isfinite(p)) and np.all(np.isfinite(r))):  # as the whole-file read refuses
-                        what = "positions" if not np.all(np.isfinite(p)) else "smoothing lengths (or cell sizes)"
+                    # Column extremes are NaN or ±inf exactly when a value is: one pass a column, no (n, 3) masks.
+                    p_lo, p_hi = column_range(p)
+                    finite_p = bool(np.all(np.isfinite(p_lo)) and np.all(np.isfinite(p_hi)))
+                    if not (finite_p and np.isfinite(r.min(initial=0.0)) and np.isfinite(r.max(initial=0.0))):
+                        what = "positions" if not finite_p else "smoothing lengths (or cell sizes)"
                         raise DataError(f"{file}: {group} has {what} that are not finite (rows {u} to {v})")
+                    if box is not None and len(p) and (p_lo.min() < 0 or np.any(p_hi > box)):
+                        selection.outside = True
                     with np.errstate(over="ignore", invalid="ignore"):  # huge supports: every row a candidate
                         rows, moved = kept(p, r, region, box)
                     selection.add(u, rows, moved, r)
