@@ -37,7 +37,8 @@ Cases (``--only`` picks some):
 Measurement: each command is a fresh process (``subprocess.Popen``, reaped with ``os.wait4``): wall seconds by
 ``time.perf_counter`` around it (interpreter start and imports included), CPU seconds (user + system, all
 threads) and peak resident memory from that child's own rusage (``ru_maxrss``): on a machine shared with
-other work the wall time stretches, the CPU seconds far less. Every case runs ``--repeat`` times; the table
+other work the wall time stretches, the CPU seconds far less. Python's bytecode cache is on for every
+command (:func:`child_env`). Every case runs ``--repeat`` times; the table
 gives medians, the JSON every run (yt's first run of a file builds its particle index, written beside the
 file; swiftsimio compiles its numba kernels in every process, as it caches none). Files are read from the
 page cache (they were just written or read).
@@ -164,6 +165,14 @@ sys.exit(os.waitstatus_to_exitcode(status))
 """
 
 
+def child_env() -> dict:
+    """The commands' environment: this one, with Python's bytecode cache on for fieldscope's and the peers'
+    alike, as an installed package has it (pip compiles it at install). A shell that sets
+    ``PYTHONDONTWRITEBYTECODE`` (this sandbox's does) would make each process compile its modules' source
+    again, 0.1–0.3 s of a start-up."""
+    return {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+
+
 def measure(cmd: list[str], sidecar: Path | None = None) -> Run:
     """Run ``cmd`` as a fresh process: its wall time, its own peak RSS, and the last JSON line it printed."""
     if sidecar is not None:
@@ -172,7 +181,7 @@ def measure(cmd: list[str], sidecar: Path | None = None) -> Run:
         usage_file = Path(tmp) / "usage.json"
         t0 = time.perf_counter()
         launch = [sys.executable, "-S", "-c", LAUNCHER, str(usage_file), *cmd]
-        rc = subprocess.run(launch, stdout=out, stderr=err).returncode
+        rc = subprocess.run(launch, stdout=out, stderr=err, env=child_env()).returncode
         seconds = time.perf_counter() - t0
         maxrss, cpu = json.loads(usage_file.read_text()) if usage_file.exists() else (0, 0.0)
         out.seek(0)
