@@ -300,6 +300,12 @@ def _launch_range(
 SCATTER_GROUPS = 4
 
 
+def scatter_copies(device: str) -> int:
+    """Copies of a :func:`scatter` target alive at once: one per scatter group on the CPU, plus the sum; one
+    on CUDA, plus its host copy."""
+    return (SCATTER_GROUPS * cpu_workers() if device == "cpu" else 1) + 1
+
+
 def scatter(
     kernel: wp.Kernel,
     n: int,

@@ -164,6 +164,33 @@ print(status("VmHWM") - before, memory.resample_bytes(field, grid, "cpu"))
 """
 
 
+STOCHASTIC_PEAK_SCRIPT = """
+import re, sys, numpy as np
+import fieldscope as fs
+from fieldscope import device as devices
+from fieldscope.fields import SphField
+from fieldscope.render import memory
+from fieldscope.render.renderers.stochastic import table_axis
+devices.init()
+rng = np.random.default_rng(0)
+def uniform(n, h):
+    return SphField(rng.random((n, 3), dtype=np.float32), np.full(n, h, np.float32),
+                    np.full(n, 1.0 / n, np.float32), densities=np.ones(n, np.float32))
+def scene(w):
+    return fs.Scene(render=fs.RenderSettings(mode="dvr", width=w, height=w, renderer="stochastic", preset="fast"))
+fs.render(scene(32), field=uniform(2000, 0.1), device="cpu")  # kernels loaded
+field = uniform(int(sys.argv[1]), 0.02)
+def status(name):
+    with open("/proc/self/status") as f:
+        return int(re.search(name + r":\\s+(\\d+)", f.read()).group(1)) * 1024
+with open("/proc/self/clear_refs", "w") as f:
+    f.write("5")
+before = status("VmRSS")
+result = fs.render(scene(64), field=field, device="cpu")
+print(status("VmHWM") - before, memory.cell_table_bytes(field, table_axis(result.scene)))
+"""
+
+
 def _peak(script: str, *args: str) -> tuple[int, int]:
     """(measured peak, formula) of ``script`` in a fresh process. Large blocks are mapped and unmapped on
     their own: freed heap pages the peak would reuse unseen (the field's construction leaves some) otherwise
@@ -187,4 +214,11 @@ def test_the_projection_memory_formula_bounds_the_measured_peak():
 def test_the_resampling_memory_formula_bounds_the_measured_peak():
     """The same for a resampled DVR (2·10⁵ particles to 192³ voxels): the voxel pyramid's copies dominate."""
     measured, formula = _peak(RESAMPLE_PEAK_SCRIPT, "200000", "192")
+    assert 0.5 * formula < measured <= formula
+
+
+def test_the_cell_table_memory_formula_bounds_the_measured_peak():
+    """The same for the stochastic DVR's cell tables (10⁶ particles filling their table's cells, where the
+    per-cell arrays and the build's temporaries count most)."""
+    measured, formula = _peak(STOCHASTIC_PEAK_SCRIPT, "1000000")
     assert 0.5 * formula < measured <= formula

@@ -230,9 +230,8 @@ def resample(field, n: int, method: str = "exact", device: str = "auto", bounds=
         values = sample_points(("sph", field.kernel), field.device_arg(dev), centres, dev).reshape(dims)
     elif method == "exact":
         from ..render.film import check_memory
-        from ..render.memory import resample_bytes
 
-        need = resample_bytes(field, n, dev, bounds)
+        need = deposit_bytes(field, n, dev, bounds)
         check_memory(need, dev, f"resampling {len(field.positions):,} particles to {'x'.join(map(str, dims))} voxels")
         mass = _deposit(field, None, origin, voxel, dims, dev)  # per unit volume: density
         if field.name in ("density", "masses"):
@@ -244,6 +243,22 @@ def resample(field, n: int, method: str = "exact", device: str = "auto", bounds=
     else:
         raise InvalidParameterError(f"unknown resampling method '{method}' (use exact or point)")
     return resampled_grid(values, origin, voxel, field, method)
+
+
+#: Bytes per particle of a resampling: grid coordinates (12), support (4), weight (4), Morton order (8).
+PARTICLE_BYTES = 28
+
+
+def deposit_bytes(field, n: int, device: str, bounds=None) -> int:
+    """Bytes an exact resampling of the SPH ``field`` to ``n`` voxels along the longest side of ``bounds``
+    (default the field's) allocates: the voxel pyramid :func:`_deposit` builds (its conserving margins
+    included), one copy per :func:`fieldscope.device.scatter_copies`, the grid cut out of it (4 a voxel),
+    and the particles' deposit inputs (:data:`PARTICLE_BYTES`)."""
+    _, voxel, dims = grid_geometry(np.asarray(field.bounds if bounds is None else bounds), n)
+    levels = pyramid.levels_for(float(field.support.max(initial=0.0)) / voxel, COARSE)
+    floats = int(pyramid.starts(pyramid.dims(dims, levels, pyramid.margins(levels, conserving=True)))[-1])
+    voxels = int(np.prod(dims))
+    return 4 * floats * devices.scatter_copies(device) + 4 * voxels + PARTICLE_BYTES * len(field.positions)
 
 
 def check_spread(field, n: int, what: str = "particles") -> None:

@@ -157,6 +157,50 @@ class CellData:
     hi: wp.vec3
 
 
+def table_axes(axis: int) -> tuple[int, int, int]:
+    """The world axes of a cell table's axes: world axis ``axis`` varies fastest, so rows run along it."""
+    return (axis, (axis + 1) % 3, (axis + 2) % 3)
+
+
+def table_plan(positions: np.ndarray, support: np.ndarray, axis: int = 0) -> list:
+    """Each support level's table of :class:`CellTable` (rows along world axis ``axis``) before any particle
+    is placed: ``(level, particles, (cell edge, cell counts, float32 origin))``. A pass over the particles, a
+    level at a time; what the tables will hold, so their memory is known before they are built
+    (:func:`fieldscope.render.memory.cell_table_bytes`)."""
+    levels = level_of(support)
+    perm = table_axes(axis)
+    plan = []
+    for L in np.unique(levels):
+        mask = levels == L
+        plan.append(
+            (int(L), int(np.count_nonzero(mask)), _level_shape(_table_coords(positions, mask, perm), support[mask]))
+        )
+    return plan
+
+
+def _table_coords(positions: np.ndarray, which, perm) -> np.ndarray:
+    """The positions of the particles ``which`` (index or mask) in table axis order ``perm``, float32."""
+    first = positions[which, perm[0]]
+    p = np.empty((len(first), 3), np.float32)
+    p[:, 0] = first
+    for k in (1, 2):  # a column at a time: no (n, 3) temporaries
+        p[:, k] = positions[which, perm[k]]
+    return p
+
+
+def _level_shape(p: np.ndarray, support: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+    """Cell edge, cell counts and float32 origin of the table of one level's particles ``p`` (table
+    coordinates) with supports ``support``."""
+    p_lo, p_hi = column_range(p)
+    extent = np.maximum(p_hi - p_lo, 0.0).astype(np.float64)
+    cell = float(support.max())
+    n = np.maximum(np.ceil(extent / cell), 1).astype(np.int64) + 2 * PAD
+    while np.prod(n) > max(MIN_TABLE_CELLS, min(MAX_TABLE_CELLS, CELLS_PER_PARTICLE * len(p))):
+        cell *= 1.25
+        n = np.maximum(np.ceil(extent / cell), 1).astype(np.int64) + 2 * PAD
+    return cell, n, (p_lo - PAD * cell).astype(np.float32)
+
+
 class CellTable:
     """Dense per-level cell tables over the levels of :func:`level_of` (host side, built once per field).
 
@@ -174,16 +218,16 @@ class CellTable:
         The :class:`CellData` tables (host numpy arrays).
     """
 
-    def __init__(self, positions: np.ndarray, support: np.ndarray, axis: int = 0, seed: int = 0):
+    def __init__(self, positions: np.ndarray, support: np.ndarray, axis: int = 0, seed: int = 0, plan=None):
         rng = np.random.default_rng(seed)
         levels = level_of(support)
-        # Table coordinates: world axis ``axis`` varies fastest, so rows run along it.
-        self.perm = (axis, (axis + 1) % 3, (axis + 2) % 3)
+        self.perm = table_axes(axis)
         self.order = np.empty(len(positions), np.int32)  # particle counts stay below 2³¹ (MAX_ELEMENTS)
-        used = np.unique(levels)
         # Each level's table first (so the starts of all levels fill one array), then its particles: one
         # level's temporaries at a time.
-        plans = [self._level_shape(self._table_coords(positions, levels == L), support[levels == L]) for L in used]
+        plan = table_plan(positions, support, axis) if plan is None else plan
+        used = [level for level, _, _ in plan]
+        plans = [shape for _, _, shape in plan]
         self.starts = np.empty(sum(int(np.prod(n)) + 1 for _, n, _ in plans), np.int32)
         self.base = np.zeros(len(plans), np.int32)
         near, first = [], 0
@@ -192,7 +236,7 @@ class CellTable:
             if level + 1 < len(plans):
                 self.base[level + 1] = base + int(np.prod(n)) + 1
             idx = np.flatnonzero(levels == L)
-            p = self._table_coords(positions, idx)
+            p = _table_coords(positions, idx, self.perm)
             # The same float32 arithmetic as the kernels, so host and device agree on every particle's cell.
             inv = np.float32(1.0) / np.float32(cell)
             cid = np.zeros(len(idx), np.int64)
@@ -231,28 +275,6 @@ class CellTable:
         del flags
         self.near_rank = np.zeros(words, np.int32)
         np.cumsum(np.bitwise_count(self.near_bits[:-1]), out=self.near_rank[1:])
-
-    def _table_coords(self, positions: np.ndarray, which) -> np.ndarray:
-        """The positions of the particles ``which`` (index or mask) in table axis order, float32."""
-        first = positions[which, self.perm[0]]
-        p = np.empty((len(first), 3), np.float32)
-        p[:, 0] = first
-        for k in (1, 2):  # a column at a time: no (n, 3) temporaries
-            p[:, k] = positions[which, self.perm[k]]
-        return p
-
-    @staticmethod
-    def _level_shape(p: np.ndarray, support: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
-        """Cell edge, cell counts and float32 origin of the table of one level's particles ``p`` (table
-        coordinates) with supports ``support``."""
-        p_lo, p_hi = column_range(p)
-        extent = np.maximum(p_hi - p_lo, 0.0).astype(np.float64)
-        cell = float(support.max())
-        n = np.maximum(np.ceil(extent / cell), 1).astype(np.int64) + 2 * PAD
-        while np.prod(n) > max(MIN_TABLE_CELLS, min(MAX_TABLE_CELLS, CELLS_PER_PARTICLE * len(p))):
-            cell *= 1.25
-            n = np.maximum(np.ceil(extent / cell), 1).astype(np.int64) + 2 * PAD
-        return cell, n, (p_lo - PAD * cell).astype(np.float32)
 
     def near_on(self, device: str) -> list:
         """:attr:`near` per level on ``device`` (uploaded once)."""
@@ -312,10 +334,17 @@ def cell_table(field, axis: int = 0) -> tuple[CellTable, float]:
 
     def build():
         t0 = time.perf_counter()
-        table = CellTable(field.positions, field.support, axis=axis)
+        table = CellTable(field.positions, field.support, axis=axis, plan=cell_table_plan(field, axis))
         return table, time.perf_counter() - t0
 
     return field.prepared("cell table", ("cell table", axis), build)
+
+
+def cell_table_plan(field, axis: int = 0) -> list:
+    """:func:`table_plan` of an SPH field (kept on it: the memory check reads it before the table is built)."""
+    return field.prepared(
+        "cell table", ("cell table plan", axis), lambda: table_plan(field.positions, field.support, axis)
+    )
 
 
 def cell_data(field, device: str, multiphase: bool = False, shepard: bool = False, axis: int = 0) -> CellData:
@@ -340,18 +369,21 @@ def cell_data(field, device: str, multiphase: bool = False, shepard: bool = Fals
 
 
 def _near_cells(cells: np.ndarray, dims: np.ndarray) -> np.ndarray:
-    """Indices of the cells within one cell (27-neighbourhood) of the given ones, in a table of ``dims``."""
-    i = cells % dims[0]
-    j = (cells // dims[0]) % dims[1]
-    k = cells // (dims[0] * dims[1])
-    out = []
-    for dk in (-1, 0, 1):
-        for dj in (-1, 0, 1):
-            for di in (-1, 0, 1):
-                ii, jj, kk = i + di, j + dj, k + dk
-                ok = (ii >= 0) & (jj >= 0) & (kk >= 0) & (ii < dims[0]) & (jj < dims[1]) & (kk < dims[2])
-                out.append(((kk * dims[1] + jj) * dims[0] + ii)[ok])
-    return np.unique(np.concatenate(out))
+    """Indices of the cells within one cell (27-neighbourhood) of the given ones, in a table of ``dims``,
+    sorted: the occupied cells' mask grown by one cell along each axis in turn (a box neighbourhood is
+    separable), a byte a cell (a list of every neighbour of every occupied cell took 27 × 8 × 3 bytes each)."""
+    near = np.zeros(int(np.prod(dims)), dtype=bool)
+    near[cells] = True
+    near = near.reshape(int(dims[2]), int(dims[1]), int(dims[0]))  # cell (k·ny + j)·nx + i at [k, j, i]
+    for axis in range(3):
+        grown = near.copy()
+        lower = [slice(None)] * 3
+        upper = [slice(None)] * 3
+        lower[axis], upper[axis] = slice(None, -1), slice(1, None)
+        grown[tuple(upper)] |= near[tuple(lower)]
+        grown[tuple(lower)] |= near[tuple(upper)]
+        near = grown
+    return np.flatnonzero(near)
 
 
 @wp.func

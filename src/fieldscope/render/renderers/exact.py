@@ -52,7 +52,9 @@ def _memory(scene, field, device: str) -> int:
     if r.mode == "projection":
         weighted = 0 if field.name in ("density", "masses") else 4 * len(field.positions)  # m × the attribute
         return memory.projection_bytes(field, r.width, r.height, device) + weighted
-    return memory.cell_table_bytes(field)
+    from .stochastic import table_axis
+
+    return memory.cell_table_bytes(field, table_axis(scene))
 
 
 RENDERER = register(

@@ -69,8 +69,7 @@ def stochastic_plan(scene, field, target: Target, sampling: str, p_min: float, p
 
     r = scene.render
     dev = target.device
-    # Rows of cells along the view's main axis: a piece of a ray then spans a few long rows.
-    axis = int(np.argmax(np.abs(scene.camera.frame()[3])))
+    axis = table_axis(scene)
     table, table_seconds = cellgrid.cell_table(field, axis)
     cells = cellgrid.cell_data(field, dev, multiphase=bool(scene.phases), shepard=bool(r.normalise), axis=axis)
     transfers = scene.phases or [scene.transfer]
@@ -105,10 +104,16 @@ def prepare(scene, field, options: StochasticOptions, target: Target) -> Plan:
     return stochastic_plan(scene, field, target, options.sampling, options.p_min, options.p_max)
 
 
-def _cell_table_bytes(field) -> int:
+def table_axis(scene) -> int:
+    """The world axis the cell tables' rows run along: the view's main axis, so a piece of a ray spans a few
+    long rows."""
+    return int(np.argmax(np.abs(scene.camera.frame()[3])))
+
+
+def _cell_table_bytes(scene, field) -> int:
     from ..memory import cell_table_bytes
 
-    return cell_table_bytes(field)
+    return cell_table_bytes(field, table_axis(scene))
 
 
 RENDERER = register(
@@ -123,6 +128,6 @@ RENDERER = register(
         rank=11,
         marching=("dvr",),
         phases=True,
-        memory=lambda scene, field, options, device: _cell_table_bytes(field),
+        memory=lambda scene, field, options, device: _cell_table_bytes(scene, field),
     )
 )
