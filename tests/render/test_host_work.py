@@ -113,91 +113,41 @@ def test_a_render_too_large_for_memory_is_refused_naming_the_bytes(monkeypatch):
     assert set(field.preparation) == {"field statistics"}  # refused before the renderer prepared anything
 
 
-PEAK_SCRIPT = """
-import re, sys, numpy as np
-import fieldscope as fs
-from fieldscope import device as devices
-from fieldscope.datasets import sph_clumps
-from fieldscope.fields import SphField
-from fieldscope.render import memory
-devices.init()
-n = int(sys.argv[1])
-rng = np.random.default_rng(0)
-field = SphField(rng.random((n, 3), dtype=np.float32), np.full(n, 0.02, np.float32),
-                 np.full(n, 1.0 / n, np.float32), densities=np.ones(n, np.float32), box=1.0)
-settings = fs.RenderSettings(mode="projection", width=256, height=256)
-fs.render(fs.Scene(render=settings), field=sph_clumps(2000), device="cpu")  # kernels loaded
-def status(name):
-    with open("/proc/self/status") as f:
-        return int(re.search(name + r":\\s+(\\d+)", f.read()).group(1)) * 1024
-with open("/proc/self/clear_refs", "w") as f:
-    f.write("5")  # the peak (VmHWM) starts again from here
-before = status("VmRSS")
-fs.render(fs.Scene(render=settings), field=field, device="cpu")
-print(status("VmHWM") - before, memory.projection_bytes(field, 256, 256, "cpu"))
-"""
-
-
-RESAMPLE_PEAK_SCRIPT = """
-import re, sys, numpy as np
-import fieldscope as fs
-from fieldscope import device as devices
-from fieldscope.datasets import sph_clumps
-from fieldscope.fields import SphField
-from fieldscope.render import memory
-devices.init()
-n, grid = int(sys.argv[1]), int(sys.argv[2])
-rng = np.random.default_rng(0)
-field = SphField(rng.random((n, 3), dtype=np.float32), np.full(n, 0.02, np.float32),
-                 np.full(n, 1.0 / n, np.float32), densities=np.ones(n, np.float32))
-def settings(g):
-    return fs.RenderSettings(mode="dvr", width=64, height=64, renderer={"name": "resampled", "grid": g})
-fs.render(fs.Scene(render=settings(16)), field=sph_clumps(2000), device="cpu")  # kernels loaded
-def status(name):
-    with open("/proc/self/status") as f:
-        return int(re.search(name + r":\\s+(\\d+)", f.read()).group(1)) * 1024
-with open("/proc/self/clear_refs", "w") as f:
-    f.write("5")
-before = status("VmRSS")
-fs.render(fs.Scene(render=settings(grid)), field=field, device="cpu")
-print(status("VmHWM") - before, memory.resample_bytes(field, grid, "cpu"))
-"""
-
-
-STOCHASTIC_PEAK_SCRIPT = """
+#: What every peak measurement starts with: a fresh process, its kernels not yet loaded, and particles
+#: filling the unit box.
+PEAK_PRELUDE = """
 import re, sys, numpy as np
 import fieldscope as fs
 from fieldscope import device as devices
 from fieldscope.fields import SphField
 from fieldscope.render import memory
-from fieldscope.render.renderers.stochastic import table_axis
 devices.init()
 rng = np.random.default_rng(0)
-def uniform(n, h):
+def uniform(n, h, box=None):
     return SphField(rng.random((n, 3), dtype=np.float32), np.full(n, h, np.float32),
-                    np.full(n, 1.0 / n, np.float32), densities=np.ones(n, np.float32))
-def scene(w):
-    return fs.Scene(render=fs.RenderSettings(mode="dvr", width=w, height=w, renderer="stochastic", preset="fast"))
-fs.render(scene(32), field=uniform(2000, 0.1), device="cpu")  # kernels loaded
-field = uniform(int(sys.argv[1]), 0.02)
+                    np.full(n, 1.0 / n, np.float32), densities=np.ones(n, np.float32), box=box)
 def status(name):
     with open("/proc/self/status") as f:
         return int(re.search(name + r":\\s+(\\d+)", f.read()).group(1)) * 1024
-with open("/proc/self/clear_refs", "w") as f:
-    f.write("5")
-before = status("VmRSS")
-result = fs.render(scene(64), field=field, device="cpu")
-print(status("VmHWM") - before, memory.cell_table_bytes(field, table_axis(result.scene)))
 """
 
 
-def _peak(script: str, *args: str) -> tuple[int, int]:
-    """(measured peak, formula) of ``script`` in a fresh process. Large blocks are mapped and unmapped on
-    their own: freed heap pages the peak would reuse unseen (the field's construction leaves some) otherwise
-    make the measured figure depend on what ran before."""
+def _peak(setup: str, render: str, formula: str, *args: str) -> tuple[int, int]:
+    """(measured peak, formula) of ``render`` after ``setup`` (which loads the kernels) in a fresh process:
+    VmHWM is reset before the render, and ``formula`` is evaluated after it. Large blocks are mapped and
+    unmapped on their own: freed heap pages the peak would reuse unseen (the field's construction leaves
+    some) otherwise make the measured figure depend on what ran before."""
     import subprocess
     import sys
 
+    measure = f"""
+with open("/proc/self/clear_refs", "w") as f:
+    f.write("5")  # the peak (VmHWM) starts again from here
+before = status("VmRSS")
+{render}
+print(status("VmHWM") - before, {formula})
+"""
+    script = PEAK_PRELUDE + setup + measure
     env = dict(os.environ, MALLOC_MMAP_THRESHOLD_="131072")
     out = subprocess.run([sys.executable, "-c", script, *args], capture_output=True, text=True, check=True, env=env)
     measured, formula = (int(x) for x in out.stdout.split()[-2:])
@@ -207,18 +157,41 @@ def _peak(script: str, *args: str) -> tuple[int, int]:
 def test_the_projection_memory_formula_bounds_the_measured_peak():
     """The formula of :mod:`fieldscope.render.memory` against the peak RSS a projection of 2·10⁶ particles
     adds in a fresh process: the formula is an upper bound, and not a loose one."""
-    measured, formula = _peak(PEAK_SCRIPT, "2000000")
+    setup = """
+settings = fs.RenderSettings(mode="projection", width=256, height=256)
+fs.render(fs.Scene(render=settings), field=uniform(2000, 0.1, box=1.0), device="cpu")
+field = uniform(int(sys.argv[1]), 0.02, box=1.0)
+"""
+    render = 'fs.render(fs.Scene(render=settings), field=field, device="cpu")'
+    measured, formula = _peak(setup, render, 'memory.projection_bytes(field, 256, 256, "cpu")', "2000000")
     assert 0.5 * formula < measured <= formula
 
 
 def test_the_resampling_memory_formula_bounds_the_measured_peak():
     """The same for a resampled DVR (2·10⁵ particles to 192³ voxels): the voxel pyramid's copies dominate."""
-    measured, formula = _peak(RESAMPLE_PEAK_SCRIPT, "200000", "192")
+    setup = """
+def scene(g):
+    renderer = {"name": "resampled", "grid": g}
+    return fs.Scene(render=fs.RenderSettings(mode="dvr", width=64, height=64, renderer=renderer))
+fs.render(scene(16), field=uniform(2000, 0.1), device="cpu")
+field = uniform(int(sys.argv[1]), 0.02)
+"""
+    render = 'fs.render(scene(192), field=field, device="cpu")'
+    measured, formula = _peak(setup, render, 'memory.resample_bytes(field, 192, "cpu")', "200000")
     assert 0.5 * formula < measured <= formula
 
 
 def test_the_cell_table_memory_formula_bounds_the_measured_peak():
     """The same for the stochastic DVR's cell tables (10⁶ particles filling their table's cells, where the
     per-cell arrays and the build's temporaries count most)."""
-    measured, formula = _peak(STOCHASTIC_PEAK_SCRIPT, "1000000")
+    setup = """
+from fieldscope.render.renderers.stochastic import table_axis
+def scene(w):
+    return fs.Scene(render=fs.RenderSettings(mode="dvr", width=w, height=w, renderer="stochastic", preset="fast"))
+fs.render(scene(32), field=uniform(2000, 0.1), device="cpu")
+field = uniform(int(sys.argv[1]), 0.02)
+"""
+    render = 'result = fs.render(scene(64), field=field, device="cpu")'
+    formula = "memory.cell_table_bytes(field, table_axis(result.scene))"
+    measured, formula = _peak(setup, render, formula, "1000000")
     assert 0.5 * formula < measured <= formula
