@@ -111,6 +111,23 @@ def test_sph_column_density_of_boxes_adds_to_the_whole(device, view, axis, at, p
     np.testing.assert_allclose(parts[0] + parts[1], whole, rtol=0, atol=1e-5 * whole.max())
 
 
+def test_boxes_meeting_at_a_t_junction_add_to_the_whole(device):
+    """Four boxes, the planes across x = 0.557 staggered (a k-d tree's leaves): a pixel at a particle's rim,
+    whose centre ray misses the support, goes to the box holding the ray's closest approach, which the
+    particle's support may not reach; so that box scatters it too (the regression had 1.3 % lost)."""
+    f = datasets.load_demo("sph_clumps", n=4000)
+    field = SphField(f.positions, f.support, f.masses, kernel=f.kernel)
+    settings = fs.RenderSettings(mode="projection", width=40, height=40)
+    scene = fs.Scene(camera=fs.Camera(projection="ortho", azimuth=0, elevation=15), render=settings)
+    whole = fs.render(scene, field=field, device=device).raw
+    far = 100.0
+    boxes = []
+    for (x0, x1), y in (((-far, 0.557), 0.586), ((0.557, far), 0.448)):
+        boxes += [Clip((x0, -far, -far), (x1, y, far)), Clip((x0, y, -far), (x1, far, far))]
+    parts = [fs.render(scene, field=field, device=device, clip=c).raw for c in boxes]
+    np.testing.assert_allclose(sum(parts), whole, rtol=0, atol=1e-5 * whole.max())
+
+
 def test_clipped_projections_keep_the_mass_inside_the_box(device):
     """A lone particle cut in half by a depth plane puts half its mass in each box."""
     field = SphField(

@@ -231,6 +231,7 @@ def render(
     first_frame: int = 0,
     cancel=None,
     clip: Clip | None = None,
+    comm=None,
 ) -> RenderResult:
     """Render ``scene`` (its data loaded from ``scene.data`` unless ``field`` is given).
 
@@ -261,12 +262,20 @@ def render(
     clip
         Render only the part of each ray inside this box (:class:`~fieldscope.render.clip.Clip`), on the
         lattice of the whole: the images of adjacent boxes composite to the image of the whole.
+    comm
+        An ``mpi4py`` communicator of more than one rank: every rank calls ``render`` and draws one box of
+        the data, and rank 0 returns the composite (:func:`fieldscope.distributed.run.render`); the other
+        ranks return ``None``.
 
     Returns
     -------
     RenderResult
         The resolved scene, the linear image, the 8-bit picture and the timing.
     """
+    if comm is not None and comm.size > 1:
+        from ..distributed.run import render as render_ranks
+
+        return render_ranks(scene or Scene(), comm, field, device)
     if progress:
         with stages.reporting(stages.Bars()):
             return render(scene, field, device, False, tiled, first_frame, cancel, clip)

@@ -427,11 +427,14 @@ def _clipped_projection(field, regular, cut, size, width, height, clip, device, 
     c, h = regular.c.numpy().astype(np.float64), regular.h.numpy().astype(np.float64)
     axes = np.array([list(regular.right), list(regular.up), list(regular.forward)], np.float64)
     x = np.asarray(list(regular.corner), np.float64) + c @ axes
-    # Sphere against box, with a margin of 10⁻⁶ H either way (float32 positions): a particle whose
-    # support pokes out by less counts as inside, and its lost sliver is below float precision.
+    # Sphere against box, the sphere grown by a pixel: a pixel at a particle's rim whose centre ray misses
+    # the support goes to the box holding the ray's closest approach (inside_fraction), up to √½ pixel
+    # beyond the support, so that box must scatter the particle, and a box holding the support alone, not
+    # that point, must not count it whole. And a margin of 10⁻⁶ H either way (float32 positions).
+    reach = h * (1.0 + 1e-6) + regular.pixel
     gap = np.maximum(np.maximum(lo - x, x - hi), 0.0)
-    outside = np.einsum("ij,ij->i", gap, gap) >= (h * (1.0 + 1e-6)) ** 2
-    inside = np.all((x - h[:, None] * (1.0 + 1e-6) >= lo) & (x + h[:, None] * (1.0 + 1e-6) <= hi), axis=1)
+    outside = np.einsum("ij,ij->i", gap, gap) >= reach**2
+    inside = np.all((x - reach[:, None] >= lo) & (x + reach[:, None] <= hi), axis=1)
     parts = [(scatter_kernel(False), _subset(regular, inside, device))]
     partial = _subset(regular, ~inside & ~outside, device)
     partial.depth, partial.box_lo, partial.box_hi = depth, wp.vec3(*lo), wp.vec3(*hi)

@@ -1,0 +1,112 @@
+"""A render over the ranks of an MPI communicator: decompose, draw each box, composite on rank 0.
+
+Every rank resolves the same scene against the same field, builds the same k-d tree
+(:func:`~fieldscope.distributed.decompose.decompose`, from a fixed sample of the field's elements), and draws
+its leaf's box as the clip range on the whole data's sample lattice, with early ray termination off (a box
+cannot know that the boxes in front of it made a ray opaque). Rank 0 gathers the partial images and
+composites them in the tree's visibility order (:mod:`.composite`); the colour range of a projection or MIP
+is then taken from the composite, as a one-rank render takes it from its image. Progressive frames are
+composited one at a time and then averaged (the average of composites, not the composite of averages).
+
+For now each rank holds the whole field; reading 1/N of the file per rank, sending elements to their
+domain's owner and exchanging ghosts come next (issue 17).
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from ..render.clip import Clip
+from .composite import composite
+from .decompose import Node, decompose
+
+#: Elements the decomposition's medians are taken from (a fixed stride through the field's elements).
+SAMPLE = 1_000_000
+
+
+def field_points(field) -> np.ndarray | None:
+    """A fixed sample of the field's element positions, or ``None`` for a grid (split by its box alone)."""
+    positions = getattr(field, "positions", None)
+    if positions is None:
+        return None
+    stride = max(1, len(positions) // SAMPLE)
+    return np.asarray(positions[::stride], dtype=np.float64)
+
+
+def tree_of(field, ranks: int) -> Node:
+    """The k-d tree of ``ranks`` boxes over the field's bounds."""
+    points = field_points(field)
+    bounds = np.asarray(field.bounds, dtype=np.float64)
+    return decompose(np.zeros((0, 3)) if points is None else points, bounds, ranks)
+
+
+def leaf_clip(tree: Node, rank: int) -> Clip:
+    """The clip range of ``rank``'s leaf: its box, with the faces on the tree's outer boundary moved far out
+    (what a renderer draws may reach past the elements' bounds: the grid an SPH field is resampled to, a
+    slice's plane), on the lattice of the drawn field (every rank holds all of it)."""
+    leaf = tree.leaf(rank)
+    root_lo, root_hi = np.asarray(tree.lo), np.asarray(tree.hi)
+    far = 1e3 * float(np.max(root_hi - root_lo)) + 1e3 * float(np.max(np.abs([root_lo, root_hi])))
+    lo = np.where(np.asarray(leaf.lo) <= root_lo, root_lo - far, leaf.lo)
+    hi = np.where(np.asarray(leaf.hi) >= root_hi, root_hi + far, leaf.hi)
+    return Clip(tuple(lo), tuple(hi))
+
+
+def render(scene, comm, field=None, device: str = "auto"):
+    """Render ``scene`` over the ranks of ``comm`` (an ``mpi4py`` communicator); every rank must call it.
+
+    Returns the :class:`~fieldscope.render.renderer.RenderResult` of the whole image on rank 0 and ``None``
+    elsewhere. Its ``extra`` adds ``ranks`` and the seconds of each stage (``render``: the slowest rank's
+    frames, ``composite``: gathering and compositing on rank 0).
+    """
+    from ..render.renderer import _image_range, load_field
+    from ..render.renderer import render as render_one
+
+    if field is None:
+        field = load_field(scene.data)
+    tree = tree_of(field, comm.size)
+    clip = leaf_clip(tree, comm.rank)
+    r = scene.render
+    one = scene.model_copy(update=dict(render=r.model_copy(update=dict(frames=1, min_transmittance=0.0))))
+    total, parts, seconds, merge = None, None, 0.0, 0.0
+    for frame in range(r.frames):
+        part = render_one(one, field=field, device=device, first_frame=frame, clip=clip)
+        seconds += part.seconds
+        t0 = time.perf_counter()
+        images = comm.gather(part.raw, root=0)
+        if comm.rank == 0:
+            image = composite(r.mode, [images[k] for k in tree.visibility_order(part.scene.camera)])
+            total = image if total is None else total + image
+        merge += time.perf_counter() - t0
+        parts = part
+    slowest = comm.reduce(seconds, op=_max(), root=0)
+    if comm.rank != 0:
+        return None
+    raw = total / r.frames
+    resolved = parts.scene.model_copy(update=dict(render=r.model_copy(update=dict(min_transmittance=0.0))))
+    tf_in = scene.transfer
+    auto = (tf_in.vmin is None, tf_in.vmax is None)
+    if r.mode in ("mip", "projection") and (auto[0] or auto[1] or tf_in.scale is None):
+        tf = resolved.transfer.model_copy(update=dict(vmin=tf_in.vmin, vmax=tf_in.vmax, scale=tf_in.scale))
+        resolved = resolved.model_copy(update=dict(transfer=_image_range(tf, raw, *auto)))
+    extra = {**parts.extra, "ranks": comm.size, "stages": {"render": slowest, "composite": merge}}
+    return type(parts)(
+        scene=resolved,
+        raw=raw,
+        seconds=slowest + merge,
+        cpu_seconds=parts.cpu_seconds,
+        device=parts.device,
+        renderer=parts.renderer,
+        field_name=parts.field_name,
+        units=parts.units,
+        load_seconds=parts.load_seconds,
+        extra=extra,
+    )
+
+
+def _max():
+    from mpi4py import MPI
+
+    return MPI.MAX
