@@ -277,6 +277,9 @@ def main(argv=None) -> int:
         # every array, Warp's shutdown) would keep the user waiting another second for nothing.
         sys.stdout.flush()
         sys.stderr.flush()
+        from .distributed import finalize
+
+        finalize()
         os._exit(code)
     return code
 

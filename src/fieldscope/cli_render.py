@@ -426,18 +426,23 @@ def cmd_render(a, cancel=None, started: float | None = None) -> int:
     """Render the scene the arguments describe; ``cancel`` is asked between rounds of the work, and
     ``started`` (a :func:`time.perf_counter` value) is when the command began, for ``total_seconds``."""
     started = time.perf_counter() if started is None else started
+    from .distributed import world
     from .render.film import image_format
     from .render.renderer import render
 
     _check_outputs(a)
     scene = _scene_from_args(a)
+    comm = world()  # one of several MPI ranks: each draws its box, rank 0 writes the image
     timings = progress.Timings()
     with progress.reporting(timings):
-        result = render(scene, device=a.device, cancel=cancel)
+        result = render(scene, device=a.device, cancel=cancel, comm=comm)
+    if result is None:
+        return 0
     _write_outputs(a, result)
     embedded = image_format(a.output) == "PNG"
     if a.json:
-        facts = {**result.info(), "stages": timings.seconds, "total_seconds": time.perf_counter() - started}
+        stages = {**timings.seconds, **result.extra.get("stages", {})}  # the ranks' render and composite
+        facts = {**result.info(), "stages": stages, "total_seconds": time.perf_counter() - started}
         print(json.dumps({**facts, "output": str(a.output), "session_embedded": embedded}))
     else:
         r = result.scene.render

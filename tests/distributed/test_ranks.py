@@ -55,3 +55,41 @@ def test_n_ranks_draw_the_one_rank_image(tmp_path, one_rank, ranks):
         np.testing.assert_allclose(
             np.nan_to_num(got) / scale, np.nan_to_num(image) / scale, rtol=0, atol=TOLERANCE, err_msg=name
         )
+
+
+def _cli(ranks: int, *args: str) -> subprocess.CompletedProcess:
+    pytest.importorskip("mpi4py")
+    exe = Path(sys.executable).parent / "fieldscope"
+    cmd = [_mpirun(), "--allow-run-as-root", "--oversubscribe", "-n", str(ranks), str(exe), *args]
+    return subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=600)
+
+
+def test_mpirun_fieldscope_render_writes_one_image_from_rank_0(tmp_path):
+    """``mpirun -n 3 fieldscope render``: one PNG and one ``--json`` record (rank 0's), with the ranks and
+    their stages, of the image one process draws (to one level in 8 bits: the ranks do not stop rays early)."""
+    import json
+
+    from fieldscope.render.film import read_image
+
+    out = tmp_path / "three.png"
+    args = ["--demo", "shells", "--width", "32", "--height", "32", "--json"]
+    done = _cli(3, "render", *args, "-o", str(out))
+    assert done.returncode == 0, done.stderr[-2000:]
+    records = [json.loads(line) for line in done.stdout.splitlines() if line.startswith("{")]
+    assert len(records) == 1 and records[0]["ranks"] == 3
+    assert {"render", "composite"} <= set(records[0]["stages"])
+    one = tmp_path / "one.png"
+    from fieldscope.cli import main
+
+    assert main(["render", *args, "-o", str(one)]) == 0
+    diff = np.abs(np.asarray(read_image(out), int) - np.asarray(read_image(one), int))
+    assert diff.max() <= 1
+
+
+def test_bad_input_fails_on_every_rank_with_one_message_and_exit_2(tmp_path):
+    """A missing file: every rank stops with the same one-line message and exit status 2; none hangs."""
+    done = _cli(3, "render", str(tmp_path / "missing.hdf5"), "-o", str(tmp_path / "x.png"))
+    assert done.returncode == 2
+    errors = {line for line in done.stderr.splitlines() if line.startswith("fieldscope: error:")}
+    assert len(errors) == 1 and "missing.hdf5" in next(iter(errors))
+    assert not (tmp_path / "x.png").exists()

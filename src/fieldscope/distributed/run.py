@@ -64,15 +64,15 @@ def render(scene, comm, field=None, device: str = "auto"):
     from ..render.renderer import _image_range, load_field
     from ..render.renderer import render as render_one
 
-    if field is None:
-        field = load_field(scene.data)
-    tree = tree_of(field, comm.size)
-    clip = leaf_clip(tree, comm.rank)
     r = scene.render
     one = scene.model_copy(update=dict(render=r.model_copy(update=dict(frames=1, min_transmittance=0.0))))
+    if field is None:
+        field = collective(comm, lambda: load_field(scene.data))
+    tree = tree_of(field, comm.size)
+    clip = leaf_clip(tree, comm.rank)
     total, parts, seconds, merge = None, None, 0.0, 0.0
     for frame in range(r.frames):
-        part = render_one(one, field=field, device=device, first_frame=frame, clip=clip)
+        part = collective(comm, lambda f=frame: render_one(one, field=field, device=device, first_frame=f, clip=clip))
         seconds += part.seconds
         t0 = time.perf_counter()
         images = comm.gather(part.raw, root=0)
@@ -104,6 +104,25 @@ def render(scene, comm, field=None, device: str = "auto"):
         load_seconds=parts.load_seconds,
         extra=extra,
     )
+
+
+def collective(comm, work):
+    """``work()`` on every rank, then a check all of them join: when any rank failed, every rank raises,
+    with the first failing rank's message (a rank that went on would wait forever for the others)."""
+    error = None
+    try:
+        value = work()
+    except Exception as e:  # noqa: BLE001 - passed on to every rank below
+        error = e
+    messages = comm.allgather(None if error is None else (type(error).__name__, str(error)))
+    failed = [m for m in messages if m is not None]
+    if not failed:
+        return value
+    if error is not None:
+        raise error
+    from ..errors import FieldscopeError
+
+    raise FieldscopeError(failed[0][1])
 
 
 def _max():
