@@ -84,16 +84,38 @@ def cmd_resample(a) -> int:
     return 0
 
 
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a whole number of at least 1, got {text!r}")
+    return value
+
+
 def cmd_info(a) -> int:
     from .io import describe
 
     region = cli_render.region_from_args(a)
     d = describe(a.file) if region is None else describe(a.file, region=region)
+    if a.ranks is not None:
+        from . import io
+        from .distributed.run import split
+
+        field = io.load(a.file) if region is None else io.load(a.file, region=region)
+        d["ranks"] = split(field, a.ranks)
     if a.json:
         print(json.dumps(d))
     else:
         for k, v in d.items():
-            if isinstance(v, dict):
+            if k == "ranks":
+                print(f"split over {len(v)} ranks:")
+                for r in v:
+                    ghosts = f", {r['ghosts']:,} ghosts" if "ghosts" in r else ""
+                    box = " – ".join("(" + ", ".join(f"{x:.4g}" for x in r[c]) + ")" for c in ("lo", "hi"))
+                    print(f"  rank {r['rank']}: {r['elements']:,} elements{ghosts}, box {box}")
+            elif isinstance(v, dict):
                 print(f"{k}:")
                 for kk, vv in v.items():
                     print(f"  {kk}: {vv}")
@@ -208,6 +230,12 @@ def build_parser() -> argparse.ArgumentParser:
     i.add_argument("file", help="data file (or file.h5 to list its datasets)")
     cli_render.region_arguments(i)
     i.add_argument("--json", action="store_true", help="print one JSON object")
+    i.add_argument(
+        "--ranks",
+        type=_positive_int,
+        metavar="N",
+        help="how the data would be split over N MPI ranks: each rank's box, the elements it owns and its ghosts",
+    )
     rl = sub.add_parser(
         "renderers",
         help="list the renderers: the field kinds and modes each draws, its options",

@@ -42,6 +42,47 @@ def tree_of(field, ranks: int) -> Node:
     return decompose(np.zeros((0, 3)) if points is None else points, bounds, ranks)
 
 
+def split(field, ranks: int) -> list[dict]:
+    """How ``field`` would be split over ``ranks`` (``fieldscope info --ranks N``): per rank its box, the
+    elements whose centre it owns and, for particles, its ghosts (those outside whose support reaches in)."""
+    tree = tree_of(field, ranks)
+    positions = getattr(field, "positions", None)
+    support = getattr(field, "support", None)
+    out = []
+    for leaf in tree.leaves():
+        lo, hi = np.asarray(leaf.lo), np.asarray(leaf.hi)
+        entry = {"rank": leaf.rank, "lo": list(leaf.lo), "hi": list(leaf.hi)}
+        if positions is not None:
+            owned, reach = _owned(positions, lo, hi, tree), None
+            if support is not None:
+                gap = np.zeros(len(positions))
+                for k in range(3):  # a column at a time: the squared distance from each centre to the box
+                    x = positions[:, k]
+                    gap += np.maximum(np.maximum(lo[k] - x, x - hi[k]), 0.0) ** 2
+                reach = gap < np.asarray(support, dtype=np.float64) ** 2
+            entry["elements"] = int(np.count_nonzero(owned))
+            if reach is not None:
+                entry["ghosts"] = int(np.count_nonzero(reach & ~owned))
+        else:
+            shape = np.asarray(field.values.shape[:3])
+            lo_f, hi_f = np.asarray(field.bounds[0]), np.asarray(field.bounds[1])
+            frac = np.clip((np.minimum(hi, hi_f) - np.maximum(lo, lo_f)) / np.maximum(hi_f - lo_f, 1e-300), 0, 1)
+            entry["elements"] = int(round(float(np.prod(frac * shape))))
+        out.append(entry)
+    return out
+
+
+def _owned(positions: np.ndarray, lo: np.ndarray, hi: np.ndarray, tree: Node) -> np.ndarray:
+    """Which centres lie in the box [lo, hi) (the tree's upper faces closed, so every element has one
+    owner)."""
+    mask = np.ones(len(positions), dtype=bool)
+    for k in range(3):
+        x = positions[:, k]
+        upper = x <= hi[k] if hi[k] >= tree.hi[k] else x < hi[k]
+        mask &= (x >= lo[k]) & upper
+    return mask
+
+
 def leaf_clip(tree: Node, rank: int) -> Clip:
     """The clip range of ``rank``'s leaf: its box, with the faces on the tree's outer boundary moved far out
     (what a renderer draws may reach past the elements' bounds: the grid an SPH field is resampled to, a
