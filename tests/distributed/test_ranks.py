@@ -93,3 +93,17 @@ def test_bad_input_fails_on_every_rank_with_one_message_and_exit_2(tmp_path):
     errors = {line for line in done.stderr.splitlines() if line.startswith("fieldscope: error:")}
     assert len(errors) == 1 and "missing.hdf5" in next(iter(errors))
     assert not (tmp_path / "x.png").exists()
+
+
+def test_each_rank_reads_its_share_and_receives_its_domain_and_ghosts(tmp_path):
+    """A snapshot the test writes, read 1/N by each of 3 ranks and exchanged (``exchange_check``)."""
+    pytest.importorskip("mpi4py")
+    from ..io._snapshots import write_snapshot
+
+    path = tmp_path / "snap.hdf5"
+    write_snapshot(path, 20_000, seed=5)
+    cmd = [_mpirun(), "--allow-run-as-root", "--oversubscribe", "-n", "3", sys.executable, "-m"]
+    cmd += ["tests.distributed.exchange_check", str(path)]
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(ROOT), str(ROOT / "src")]))
+    done = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-3000:]

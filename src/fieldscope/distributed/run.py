@@ -95,15 +95,14 @@ def leaf_clip(tree: Node, rank: int) -> Clip:
     return Clip(tuple(lo), tuple(hi))
 
 
-def render(scene, comm, field=None, device: str = "auto"):
+def render(scene, comm, field, device: str, render_one, load_field, image_range):
     """Render ``scene`` over the ranks of ``comm`` (an ``mpi4py`` communicator); every rank must call it.
 
     Returns the :class:`~fieldscope.render.renderer.RenderResult` of the whole image on rank 0 and ``None``
     elsewhere. Its ``extra`` adds ``ranks`` and the seconds of each stage (``render``: the slowest rank's
-    frames, ``composite``: gathering and compositing on rank 0).
+    frames, ``composite``: gathering and compositing on rank 0). ``render_one``, ``load_field`` and
+    ``image_range`` are the one-rank pipeline's (:mod:`fieldscope.render.renderer`, which calls this).
     """
-    from ..render.renderer import _image_range, load_field
-    from ..render.renderer import render as render_one
 
     r = scene.render
     one = scene.model_copy(update=dict(render=r.model_copy(update=dict(frames=1, min_transmittance=0.0))))
@@ -131,7 +130,7 @@ def render(scene, comm, field=None, device: str = "auto"):
     auto = (tf_in.vmin is None, tf_in.vmax is None)
     if r.mode in ("mip", "projection") and (auto[0] or auto[1] or tf_in.scale is None):
         tf = resolved.transfer.model_copy(update=dict(vmin=tf_in.vmin, vmax=tf_in.vmax, scale=tf_in.scale))
-        resolved = resolved.model_copy(update=dict(transfer=_image_range(tf, raw, *auto)))
+        resolved = resolved.model_copy(update=dict(transfer=image_range(tf, raw, *auto)))
     extra = {**parts.extra, "ranks": comm.size, "stages": {"render": slowest, "composite": merge}}
     return type(parts)(
         scene=resolved,

@@ -199,19 +199,23 @@ def _recentred(coordinates: np.ndarray, centre, box: float) -> np.ndarray:
     return np.mod(np.asarray(coordinates, dtype=np.float64) - c + 0.5 * box, box)
 
 
-def _dataset(path: Path, group, name: str) -> np.ndarray:
-    """One dataset of ``group`` as an array (an empty one for HDF5's null dataspace)."""
+def _dataset(path: Path, group, name: str, rows: tuple[int, int, int] | None = None) -> np.ndarray:
+    """One dataset of ``group`` as an array (an empty one for HDF5's null dataspace); with ``rows`` (a, b, n)
+    only rows a to b, by a hyperslab read, of a dataset of n rows (one a particle)."""
     import h5py
 
     try:
-        value = group[name][()]
+        d = group[name]
+        per_row = rows is not None and d.shape is not None and len(d.shape) >= 1 and d.shape[0] == rows[2]
+        value = d[rows[0] : rows[1]] if per_row else d[()]
     except (OSError, KeyError) as e:
         raise DataError(f"{path}: {group.name}/{name} cannot be read (truncated or corrupt: {reason(e)})") from None
     return np.empty(0) if isinstance(value, h5py.Empty) else np.asarray(value)
 
 
-def _read_group(path: Path, h5, group: str) -> tuple[dict, dict]:
-    """Every dataset of ``group`` by lower-case name, and the names as the file spells them."""
+def _read_group(path: Path, h5, group: str, rows: tuple[int, int, int] | None = None) -> tuple[dict, dict]:
+    """Every dataset of ``group`` by lower-case name, and the names as the file spells them; with ``rows``
+    (a, b, n): rows a to b of the datasets with n rows (one a particle)."""
     import h5py
 
     g = h5[group]
@@ -228,7 +232,7 @@ def _read_group(path: Path, h5, group: str) -> tuple[dict, dict]:
     counted.extend(len(names))
     data = {}
     for key, name in names.items():
-        data[key] = _dataset(path, g, name)
+        data[key] = _dataset(path, g, name, rows)
         counted.update()
     return data, names
 
@@ -266,6 +270,7 @@ def read_gadget_hdf5(
     physical: bool = False,
     centre=None,
     region=None,
+    rows=None,
     **_,
 ) -> SphField | VoronoiField:
     """SWIFT, Gadget and Arepo HDF5 snapshots (``PartType<N>`` groups), single or multi-file: particles, or
@@ -275,7 +280,8 @@ def read_gadget_hdf5(
     positions into the box; ``physical`` converts a cosmological run's comoving, per-h lengths, masses and
     densities to physical units (× a/h, / h, × h²/a³). ``region`` (a :class:`~fieldscope.io.region.Region`
     or six numbers x0, y0, z0, x1, y1, z1 in the file's length units, as stored) reads only the particles
-    whose support meets that box (:mod:`fieldscope.io.region`).
+    whose support meets that box (:mod:`fieldscope.io.region`). ``rows`` (a, b) reads only the particles a to
+    b in the snapshot's order, by hyperslabs: a rank's share of a distributed read.
     """
     import h5py
 
@@ -300,7 +306,7 @@ def read_gadget_hdf5(
         box = _box_size(path, header)
         kernel, factor, convention = _kernel_convention(h5, kernel, swift)
         if region is None:
-            data, names = _group_columns(path, h5, header, group)
+            data, names = _group_columns(path, h5, header, group, rows)
             read_facts = {"bytes_read": int(sum(v.nbytes for v in data.values()))}  # every dataset, whole
         else:
             box3 = None if box is None else np.broadcast_to(box, (3,)).astype(np.float64)
@@ -430,16 +436,25 @@ def _total_count(path: Path, header, index: int, g) -> int:
     return int(low[index] + (high[index] if index < len(high) else 0) * 2**32) if index < len(low) else 0
 
 
-def _group_columns(path: Path, h5, header, group: str) -> tuple[dict, dict]:
+def _group_columns(path: Path, h5, header, group: str, rows: tuple[int, int] | None = None) -> tuple[dict, dict]:
     """The group's datasets (``data`` and their names in the file, by lower-case key), gathered from every
-    piece of a multi-file snapshot in the snapshot's order."""
+    piece of a multi-file snapshot in the snapshot's order; with ``rows`` (a, b) only the particles a to b of
+    that order (a rank's share, :mod:`fieldscope.distributed`)."""
     pieces = _snapshot_pieces(path, header)
     if pieces:
         data, names = {}, {}
+        start = 0
         for piece in pieces:
-            _append_piece(data, names, piece, group)
+            count = _piece_count(piece, group)
+            if rows is None:
+                _append_piece(data, names, piece, group)
+            elif rows[0] < start + count and start < rows[1]:
+                a, b = max(rows[0], start) - start, min(rows[1], start + count) - start
+                _append_piece(data, names, piece, group, (a, b, count))
+            start += count
     else:
-        data, names = _read_group(path, h5, group)
+        n = particle_rows(path, h5, group)
+        data, names = _read_group(path, h5, group, None if rows is None else (*_clamped(rows, n), n))
     if "coordinates" not in data:
         raise DataError(f"{path}: {group} has no Coordinates")
     return data, names
@@ -550,14 +565,38 @@ def _snapshot_pieces(path: Path, header) -> list[Path]:
     return pieces
 
 
-def _append_piece(data: dict, names: dict, path: Path, group: str) -> None:
+def particle_rows(path: Path, h5, group: str) -> int:
+    """Particles of ``group`` in one open file (its Coordinates' rows)."""
+    if group not in h5 or "Coordinates" not in h5[group]:
+        return 0
+    shape = h5[group]["Coordinates"].shape
+    if shape is None or len(shape) != 2:
+        raise DataError(f"{path}: {group}/Coordinates has shape {shape}, expected (N, 3)")
+    return int(shape[0])
+
+
+def _piece_count(path: Path, group: str) -> int:
+    import h5py
+
+    try:
+        with h5py.File(path, "r") as h5:
+            return particle_rows(path, h5, group)
+    except OSError as e:
+        raise DataError(f"{path}: snapshot piece cannot be read ({reason(e)})") from None
+
+
+def _clamped(rows: tuple[int, int], n: int) -> tuple[int, int]:
+    return max(0, min(rows[0], n)), max(0, min(rows[1], n))
+
+
+def _append_piece(data: dict, names: dict, path: Path, group: str, rows=None) -> None:
     import h5py
 
     try:
         with h5py.File(path, "r") as h5:
             if group not in h5:
                 return  # a piece may hold no particles of this type
-            piece, spelled = _read_group(path, h5, group)
+            piece, spelled = _read_group(path, h5, group, rows)
     except OSError as e:
         raise DataError(f"{path}: snapshot piece cannot be read ({reason(e)})") from None
     for key, values in piece.items():

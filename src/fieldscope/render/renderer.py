@@ -158,7 +158,7 @@ class RenderResult:
         return write_png(path, self.rgb8(), scene.to_json(indent=None), extra=meta)
 
 
-def _image_range(tf, image: np.ndarray, auto_lo: bool, auto_hi: bool):
+def image_range(tf, image: np.ndarray, auto_lo: bool, auto_hi: bool):
     """The transfer function with its unset ends moved to percentiles of a scalar image.
 
     MIP and projection values are maxima and line integrals, not field values: their colour scale must
@@ -275,7 +275,7 @@ def render(
     if comm is not None and comm.size > 1:
         from ..distributed.run import render as render_ranks
 
-        return render_ranks(scene or Scene(), comm, field, device)
+        return render_ranks(scene or Scene(), comm, field, device, render, load_field, image_range)
     if progress:
         with stages.reporting(stages.Bars()):
             return render(scene, field, device, False, tiled, first_frame, cancel, clip)
@@ -379,7 +379,7 @@ def _finish(scene, field, dev, name, load_seconds, auto_range, film, t0, c0) -> 
     raw = film.mean()  # synchronises with the device
     seconds, cpu = time.perf_counter() - t0, time.process_time() - c0
     if r.mode in ("mip", "projection") and (auto_range[0] or auto_range[1] or scene.transfer.scale is None):
-        scene = scene.model_copy(update=dict(transfer=_image_range(scene.transfer, raw, *auto_range)))
+        scene = scene.model_copy(update=dict(transfer=image_range(scene.transfer, raw, *auto_range)))
     return RenderResult(
         scene=scene,
         raw=raw,

@@ -1,0 +1,76 @@
+"""Sending particles to the ranks that need them: each to the owner of the box holding its centre, and as a
+ghost to every other rank whose box its support reaches (so each rank's field is complete inside its box).
+
+A rank starts from its share of the file (:func:`share`: about 1/N of the rows of every dataset, read by
+hyperslabs) and ends with the particles of its domain plus its ghosts; one ``Alltoallv`` per array moves
+them, so no rank ever holds the whole file.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .decompose import Node
+
+
+def owners(tree: Node, positions: np.ndarray) -> np.ndarray:
+    """The rank whose leaf holds each centre (a point on a split plane belongs to its upper side)."""
+    out = np.empty(len(positions), dtype=np.int32)
+
+    def walk(node: Node, index: np.ndarray) -> None:
+        if node.axis is None:
+            out[index] = node.rank
+            return
+        upper = positions[index, node.axis] >= node.at
+        walk(node.lower, index[~upper])
+        walk(node.upper, index[upper])
+
+    walk(tree, np.arange(len(positions)))
+    return out
+
+
+def destinations(tree: Node, positions: np.ndarray, support: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(index, rank)`` pairs: every particle once to its owner, and to each other rank whose box its
+    support sphere meets (a ghost there). Sorted by rank, then index."""
+    owner = owners(tree, positions)
+    index, rank = [np.arange(len(positions))], [owner]
+    h2 = np.asarray(support, dtype=np.float64) ** 2
+    for leaf in tree.leaves():
+        gap = np.zeros(len(positions))
+        for k in range(3):  # squared distance from each centre to the leaf's box, a column at a time
+            x = positions[:, k]
+            gap += np.maximum(np.maximum(leaf.lo[k] - x, x - leaf.hi[k]), 0.0) ** 2
+        ghost = np.flatnonzero((gap < h2) & (owner != leaf.rank))
+        index.append(ghost)
+        rank.append(np.full(len(ghost), leaf.rank, dtype=np.int32))
+    index, rank = np.concatenate(index), np.concatenate(rank)
+    order = np.lexsort((index, rank))
+    return index[order], rank[order]
+
+
+def exchange(comm, arrays: dict, index: np.ndarray, rank: np.ndarray) -> dict:
+    """Send row ``index[i]`` of every array to rank ``rank[i]`` (pairs sorted by rank) and return the rows
+    this rank receives, by name, in the senders' rank order."""
+    counts = np.bincount(rank, minlength=comm.size).astype(np.int64)
+    received = np.asarray(comm.alltoall(counts.tolist()), dtype=np.int64)
+    out = {}
+    for name, values in arrays.items():
+        values = np.asarray(values)
+        per_row = int(np.prod(values.shape[1:], dtype=np.int64))
+        send = np.ascontiguousarray(values[index])
+        recv = np.empty((int(received.sum()), *values.shape[1:]), dtype=values.dtype)
+        comm.Alltoallv(
+            [send.reshape(-1), (counts * per_row, _displacements(counts) * per_row)],
+            [recv.reshape(-1), (received * per_row, _displacements(received) * per_row)],
+        )
+        out[name] = recv
+    return out
+
+
+def _displacements(counts: np.ndarray) -> np.ndarray:
+    return np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64)
+
+
+def share(n: int, rank: int, size: int) -> tuple[int, int]:
+    """Rows [a, b) of ``n`` that ``rank`` of ``size`` reads: contiguous, within one row of n / size."""
+    return rank * n // size, (rank + 1) * n // size
