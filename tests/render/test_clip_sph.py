@@ -113,8 +113,8 @@ def test_sph_column_density_of_boxes_adds_to_the_whole(device, view, axis, at, p
 
 def test_boxes_meeting_at_a_t_junction_add_to_the_whole(device):
     """Four boxes, the planes across x = 0.557 staggered (a k-d tree's leaves): a pixel at a particle's rim,
-    whose centre ray misses the support, goes to the box holding the ray's closest approach, which the
-    particle's support may not reach; so that box scatters it too (the regression had 1.3 % lost)."""
+    whose centre ray misses the support, goes to one box, which must be one the support reaches (it went to
+    the box of the ray's closest approach, which may lie beyond the support: 1.3 % of a pixel was lost)."""
     f = datasets.load_demo("sph_clumps", n=4000)
     field = SphField(f.positions, f.support, f.masses, kernel=f.kernel)
     settings = fs.RenderSettings(mode="projection", width=40, height=40)

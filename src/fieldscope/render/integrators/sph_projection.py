@@ -52,6 +52,9 @@ from ...sph.pyramid import MARGIN
 from .common import ceil_int, floor_int, ray_box
 from .sph_projection_inputs import projection_inputs, silhouette_cover
 
+#: Where a rim pixel's ray is pulled in to (fraction of the support radius) to find the box it goes to.
+RIM = 0.999
+
 #: Corner values of one row of an exactly integrated particle, kept in registers (footprints ≤ 11 pixels).
 CORNERS = 12
 Corners = wp.types.vector(length=CORNERS, dtype=wp.float32)
@@ -166,9 +169,20 @@ def inside_fraction(
 
     The fractions of boxes that tile the support sum to 1 along every ray (G telescopes), so the images
     of adjacent clip boxes add up to the image of the whole. Where the ray misses the support (G(b, 1) = 0:
-    pixels at its rim, whose area meets it), the box holding the particle's closest approach takes all.
+    pixels at its rim, whose area meets it), one box takes all: the one holding the closest approach of the
+    ray pulled in to just inside the support, so it is always a box the support reaches (one that holds the
+    particle, or its ghost).
     """
-    zs = depth_span(p, (fu - float(MARGIN)) * spacing, -(fv - float(MARGIN)) * spacing, depth, h)
+    du = (fu - gu) / r
+    dv = (fv - gv) / r
+    q = wp.sqrt(du * du + dv * dv)
+    au = fu
+    av = fv
+    if q >= 1.0:
+        pull = RIM / q
+        au = gu + (fu - gu) * pull
+        av = gv + (fv - gv) * pull
+    zs = depth_span(p, (au - float(MARGIN)) * spacing, -(av - float(MARGIN)) * spacing, depth, h)
     return span_fraction(p.depth, zs, fu, fv, gu, gv, r)
 
 
@@ -427,11 +441,9 @@ def _clipped_projection(field, regular, cut, size, width, height, clip, device, 
     c, h = regular.c.numpy().astype(np.float64), regular.h.numpy().astype(np.float64)
     axes = np.array([list(regular.right), list(regular.up), list(regular.forward)], np.float64)
     x = np.asarray(list(regular.corner), np.float64) + c @ axes
-    # Sphere against box, the sphere grown by a pixel: a pixel at a particle's rim whose centre ray misses
-    # the support goes to the box holding the ray's closest approach (inside_fraction), up to √½ pixel
-    # beyond the support, so that box must scatter the particle, and a box holding the support alone, not
-    # that point, must not count it whole. And a margin of 10⁻⁶ H either way (float32 positions).
-    reach = h * (1.0 + 1e-6) + regular.pixel
+    # Sphere against box, with a margin of 10⁻⁶ H either way (float32 positions): a particle whose
+    # support pokes out by less counts as inside, and its lost sliver is below float precision.
+    reach = h * (1.0 + 1e-6)
     gap = np.maximum(np.maximum(lo - x, x - hi), 0.0)
     outside = np.einsum("ij,ij->i", gap, gap) >= reach**2
     inside = np.all((x - reach[:, None] >= lo) & (x + reach[:, None] <= hi), axis=1)
