@@ -95,6 +95,18 @@ def test_bad_input_fails_on_every_rank_with_one_message_and_exit_2(tmp_path):
     assert not (tmp_path / "x.png").exists()
 
 
+def _module(ranks: int, module: str, *args: str) -> None:
+    pytest.importorskip("mpi4py")
+    cmd = [_mpirun(), "--allow-run-as-root", "--oversubscribe", "-n", str(ranks), sys.executable, "-m", module]
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(ROOT), str(ROOT / "src")]))
+    done = subprocess.run([*cmd, *args], cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-3000:]
+
+
+def test_distributed_percentiles_are_numpys():
+    _module(3, "tests.distributed.statistics_check")
+
+
 def test_each_rank_reads_its_share_and_receives_its_domain_and_ghosts(tmp_path):
     """A snapshot the test writes, read 1/N by each of 3 ranks and exchanged (``exchange_check``)."""
     pytest.importorskip("mpi4py")
@@ -102,8 +114,4 @@ def test_each_rank_reads_its_share_and_receives_its_domain_and_ghosts(tmp_path):
 
     path = tmp_path / "snap.hdf5"
     write_snapshot(path, 20_000, seed=5)
-    cmd = [_mpirun(), "--allow-run-as-root", "--oversubscribe", "-n", "3", sys.executable, "-m"]
-    cmd += ["tests.distributed.exchange_check", str(path)]
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(ROOT), str(ROOT / "src")]))
-    done = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
-    assert done.returncode == 0, done.stderr[-3000:]
+    _module(3, "tests.distributed.exchange_check", str(path))
