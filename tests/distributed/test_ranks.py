@@ -12,6 +12,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import fieldscope as fs
+
 from . import cases
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -115,3 +117,32 @@ def test_each_rank_reads_its_share_and_receives_its_domain_and_ghosts(tmp_path):
     path = tmp_path / "snap.hdf5"
     write_snapshot(path, 20_000, seed=5)
     _module(3, "tests.distributed.exchange_check", str(path))
+
+
+@pytest.mark.parametrize("ranks", [2, 4])
+def test_a_snapshot_read_in_shares_draws_the_one_process_image(tmp_path, ranks):
+    """Each rank reads 1/N of the file, keeps its domain and ghosts, and takes the whole's bounds, view
+    bounds, median support and value percentiles: projection, exact DVR and MIP equal one process's images
+    of the whole file (a generated isolated snapshot; and a real SWIFT galaxy, which every rank reads
+    whole)."""
+    import h5py
+
+    from ..conftest import data_file
+    from ..io._snapshots import write_snapshot
+    from .shares_check import MODES, scene
+
+    generated = tmp_path / "isolated.hdf5"
+    write_snapshot(generated, 20_000, seed=6)
+    with h5py.File(generated, "r+") as f:
+        f["Header"].attrs["BoxSize"] = 0.0  # an isolated run: no periodic box
+    files = [data_file("sph/swift_MW_galaxy.hdf5"), generated]  # the galaxy has no densities: read whole
+    _module(ranks, "tests.distributed.shares_check", str(tmp_path), str(files[0]), f"shares:{files[1]}")
+    for path in files:
+        for mode in MODES:
+            image = fs.render(scene(path, mode), device="cpu").raw
+            got = np.load(tmp_path / f"{path.stem}-{mode}.npy")
+            scale = float(np.nanmax(np.abs(image)))
+            np.testing.assert_array_equal(np.isnan(got), np.isnan(image), err_msg=f"{path.stem} {mode}")
+            np.testing.assert_allclose(
+                np.nan_to_num(got) / scale, np.nan_to_num(image) / scale, rtol=0, atol=TOLERANCE, err_msg=mode
+            )

@@ -8,8 +8,9 @@ composites them in the tree's visibility order (:mod:`.composite`); the colour r
 is then taken from the composite, as a one-rank render takes it from its image. Progressive frames are
 composited one at a time and then averaged (the average of composites, not the composite of averages).
 
-For now each rank holds the whole field; reading 1/N of the file per rank, sending elements to their
-domain's owner and exchanging ghosts come next (issue 17).
+A snapshot that :func:`fieldscope.distributed.load.load` can read in shares, drawn by one of the
+:data:`SHARED_RENDERERS`, is: each rank then holds only its domain's particles and their ghosts. Other
+data (grids, Voronoi cells, periodic boxes, the demos, a field given) is held whole by every rank, for now.
 """
 
 from __future__ import annotations
@@ -21,6 +22,11 @@ import numpy as np
 from ..render.clip import Clip
 from .composite import composite
 from .decompose import Node, decompose
+
+#: Renderers that draw SPH particles themselves, so a rank's ghosts (the supports that meet its box) are all
+#: they need; a resampled grid's deposit and its interpolation reach further, and stochastic draws depend on
+#: which particles a rank holds, so those read the whole field on every rank for now.
+SHARED_RENDERERS = {"exact"}
 
 #: Elements the decomposition's medians are taken from (a fixed stride through the field's elements).
 SAMPLE = 1_000_000
@@ -106,9 +112,16 @@ def render(scene, comm, field, device: str, render_one, load_field, image_range)
 
     r = scene.render
     one = scene.model_copy(update=dict(render=r.model_copy(update=dict(frames=1, min_transmittance=0.0))))
-    if field is None:
-        field = collective(comm, lambda: load_field(scene.data))
-    tree = tree_of(field, comm.size)
+    from .load import load
+
+    drawn_by = r.renderer.name if r.renderer else _default_sph_renderer(r.mode)
+    shared = field is None and drawn_by in SHARED_RENDERERS
+    shares = collective(comm, lambda: load(comm, scene.data)) if shared else None
+    if shares is not None:  # this rank's domain and ghosts, with the whole's statistics
+        field, tree = shares
+    else:
+        field = collective(comm, lambda: load_field(scene.data)) if field is None else field
+        tree = tree_of(field, comm.size)
     clip = leaf_clip(tree, comm.rank)
     total, parts, seconds, merge = None, None, 0.0, 0.0
     for frame in range(r.frames):
@@ -144,6 +157,16 @@ def render(scene, comm, field, device: str, render_one, load_field, image_range)
         load_seconds=parts.load_seconds,
         extra=extra,
     )
+
+
+def _default_sph_renderer(mode: str) -> str | None:
+    from ..errors import InvalidParameterError
+    from ..render import renderers
+
+    try:
+        return renderers.default_for("sph", mode).name
+    except InvalidParameterError:
+        return None
 
 
 def collective(comm, work):

@@ -170,6 +170,9 @@ class SphField(Field):
     datasets : dict of str to str, optional
         The file's names of the arrays by role (``positions``, ``support``, ``masses``, ``densities``,
         ``ids``, ``phase``), for the messages of :mod:`fieldscope.fields.particle_checks`.
+    check_support : bool
+        Test the supports for placeholders (:func:`fieldscope.sph.smoothing.usable_support`); off for one
+        rank's share of a snapshot, whose neighbours are partly elsewhere.
 
     Raises
     ------
@@ -201,6 +204,7 @@ class SphField(Field):
         meta=None,
         ids=None,
         datasets=None,
+        check_support=True,
     ):
         positions, support, masses, densities, phase, ids = checked_particles(
             positions, support, masses, densities, phase, ids, source, part, datasets
@@ -209,7 +213,8 @@ class SphField(Field):
         meta = dict(meta or {})
         attributes = dict(attributes or {})
         file_support = support
-        support, note = usable_support(positions, support)
+        # A share of a snapshot read by one of several ranks is not judged alone (its neighbours are elsewhere).
+        support, note = usable_support(positions, support) if check_support else (np.asarray(support, np.float64), None)
         if note:
             meta["smoothing"] = note
             if file_support is not None:

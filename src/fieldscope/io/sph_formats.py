@@ -374,8 +374,22 @@ def read_gadget_hdf5(
         meta=meta,
         ids=data.get("particleids"),
         datasets=datasets,
+        check_support=rows is None,
     )
     return _framed(particles, framing)
+
+
+def snapshot_rows(path: Path, part: str | None = None) -> int:
+    """Particles of ``part`` (default gas, as the reader chooses) in a SWIFT/Gadget/Arepo HDF5 snapshot, over
+    all its pieces: what a distributed read splits into shares."""
+    import h5py
+
+    asked = part
+    part, index = part_index(part)
+    with h5py.File(path, "r") as h5:
+        _, _, group = _particle_group(path, h5, asked, part, index)
+        pieces = _snapshot_pieces(path, h5["Header"].attrs)
+        return sum(_piece_count(p, group) for p in pieces) if pieces else particle_rows(path, h5, group)
 
 
 def _framed(field, framing):

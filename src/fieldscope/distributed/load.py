@@ -1,0 +1,91 @@
+"""A snapshot read over the ranks: each reads about 1/N of the particles, they go to their domain's owner
+with ghosts (:mod:`.exchange`), and each rank's field gets the statistics of the whole (:mod:`.statistics`)
+so every rank resolves the scene a one-rank render would.
+
+Read this way: SWIFT, Gadget and Arepo HDF5 gas particles with smoothing lengths and densities, outside a
+periodic box, without phases or a region. Anything else is read whole by every rank (:func:`load` returns
+``None``), for now: periodic ghost images and summed densities need their own exchange.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .decompose import Node, decompose
+from .exchange import destinations, exchange, owners, share
+from .statistics import median, percentile
+
+#: Positions each rank contributes, at most, to the sample the tree's medians come from (over all ranks).
+SAMPLE = 1_000_000
+
+
+def load(comm, source) -> tuple[object, Node] | None:
+    """The rank's field (its domain's particles and their ghosts) and the tree, or ``None`` where ``source``
+    is not read in shares (every rank then reads it whole)."""
+    from mpi4py import MPI
+
+    from ..io import _particle_reader, sph_formats, split_dataset_path
+
+    if source.path is None or source.region is not None or set(source.options) - {"kernel", "physical"}:
+        return None
+    path, _ = split_dataset_path(source.path)
+    if not path.is_file() or _particle_reader(path) is not sph_formats.read_gadget_hdf5:  # the whole read says why
+        return None
+    n = sph_formats.snapshot_rows(path, source.part)
+    options = dict(source.options)
+    mine = sph_formats.read_gadget_hdf5(
+        path, part=source.part, field=source.field, rows=share(n, comm.rank, comm.size), **options
+    )
+    suitable = mine.kind == "sph" and mine.densities is not None and mine.phase is None
+    # Periodic when every rank's share lies in the box (a cut-out stored with a BoxSize is not).
+    if not comm.allreduce(bool(suitable), op=MPI.LAND) or comm.allreduce(bool(mine.periodic), op=MPI.LAND):
+        return None
+    lo, hi = np.empty(3), np.empty(3)
+    comm.Allreduce(np.ascontiguousarray(mine.bounds[0], np.float64), lo, op=MPI.MIN)
+    comm.Allreduce(np.ascontiguousarray(mine.bounds[1], np.float64), hi, op=MPI.MAX)
+    stride = max(1, n // SAMPLE)
+    tree = decompose(
+        np.concatenate(comm.allgather(np.asarray(mine.positions[::stride], np.float64))), [lo, hi], comm.size
+    )
+    index, rank = destinations(tree, mine.positions, mine.support)
+    arrays = {"positions": mine.positions, "support": mine.support, "masses": mine.masses, "densities": mine.densities}
+    arrays.update({f"attribute {k}": v for k, v in mine.attributes.items()})
+    if mine.ids is not None:
+        arrays["ids"] = mine.ids
+    got = exchange(comm, arrays, index, rank)
+    field = type(mine)(
+        got["positions"],
+        got["support"],
+        got["masses"],
+        attributes={k.removeprefix("attribute "): v for k, v in got.items() if k.startswith("attribute ")},
+        densities=got["densities"],
+        kernel=mine.kernel,
+        field=mine.name,
+        units=mine.field_units,
+        length_units=mine.length_units,
+        part=mine.part,
+        source=mine.source,
+        meta={**mine.meta, "bytes_read": comm.allreduce(mine.meta.get("bytes_read", 0))},
+        ids=got.get("ids"),
+        check_support=False,
+    )
+    _take_global_statistics(comm, field, tree, np.stack([lo, hi]))
+    return field, tree
+
+
+def _take_global_statistics(comm, field, tree: Node, bounds: np.ndarray) -> None:
+    """Give the rank's field the bounds, view bounds, median support and value percentiles of the whole
+    snapshot (from the particles each rank owns), so the scene resolves as a one-rank render's does."""
+    owned = owners(tree, field.positions) == comm.rank
+    field.bounds = bounds
+    support = median(comm, field.support[owned])
+    edges = np.array([percentile(comm, field.positions[owned, k], (1.0, 99.0)) for k in range(3)]).T
+    view = np.stack([edges[0] - support, edges[1] + support]).astype(np.float64)
+    field.prepared("field statistics", ("median support",), lambda: support)
+    field.prepared("field statistics", ("view bounds",), lambda: view)
+    values = np.asarray(field.sample_values(), dtype=np.float64)[owned]
+    cache = field.__dict__.setdefault("_percentiles", {})
+    for positive in (False, True):
+        v = values[values > 0] if positive else values
+        total = comm.allreduce(len(v))
+        cache[(field.name, (1.0, 99.0), positive)] = (1.0, 1.0) if total == 0 else percentile(comm, v, (1.0, 99.0))
