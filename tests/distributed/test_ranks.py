@@ -123,8 +123,8 @@ def test_each_rank_reads_its_share_and_receives_its_domain_and_ghosts(tmp_path):
 def test_a_snapshot_read_in_shares_draws_the_one_process_image(tmp_path, ranks):
     """Each rank reads 1/N of the file, keeps its domain and ghosts, and takes the whole's bounds, view
     bounds, median support and value percentiles: projection, exact DVR and MIP equal one process's images
-    of the whole file (a generated isolated snapshot; and a real SWIFT galaxy, which every rank reads
-    whole)."""
+    of the whole file (generated snapshots, isolated and in a periodic box; and a real SWIFT galaxy, which
+    every rank reads whole)."""
     import h5py
 
     from ..conftest import data_file
@@ -135,8 +135,11 @@ def test_a_snapshot_read_in_shares_draws_the_one_process_image(tmp_path, ranks):
     write_snapshot(generated, 20_000, seed=6)
     with h5py.File(generated, "r+") as f:
         f["Header"].attrs["BoxSize"] = 0.0  # an isolated run: no periodic box
-    files = [data_file("sph/swift_MW_galaxy.hdf5"), generated]  # the galaxy has no densities: read whole
-    _module(ranks, "tests.distributed.shares_check", str(tmp_path), str(files[0]), f"shares:{files[1]}")
+    periodic = tmp_path / "periodic.hdf5"
+    write_snapshot(periodic, 20_000, seed=7)  # the unit box, seen obliquely: ghosts across its faces
+    files = [data_file("sph/swift_MW_galaxy.hdf5"), generated, periodic]  # the galaxy has no densities
+    names = [str(files[0]), f"shares:{generated}", f"shares:{periodic}"]
+    _module(ranks, "tests.distributed.shares_check", str(tmp_path), *names)
     for path in files:
         for mode in MODES:
             image = fs.render(scene(path, mode), device="cpu").raw

@@ -29,17 +29,23 @@ def owners(tree: Node, positions: np.ndarray) -> np.ndarray:
     return out
 
 
-def destinations(tree: Node, positions: np.ndarray, support: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def destinations(tree: Node, positions: np.ndarray, support: np.ndarray, box=None) -> tuple[np.ndarray, np.ndarray]:
     """``(index, rank)`` pairs: every particle once to its owner, and to each other rank whose box its
-    support sphere meets (a ghost there). Sorted by rank, then index."""
+    support sphere meets (a ghost there); in a periodic ``box`` (its edge lengths), a sphere's periodic
+    images count too (the ghost keeps its place in the box: the rank's field makes the images). Sorted by
+    rank, then index."""
     owner = owners(tree, positions)
     index, rank = [np.arange(len(positions))], [owner]
     h2 = np.asarray(support, dtype=np.float64) ** 2
     for leaf in tree.leaves():
         gap = np.zeros(len(positions))
-        for k in range(3):  # squared distance from each centre to the leaf's box, a column at a time
+        for k in range(3):  # squared distance from each centre (or its nearest image) to the leaf's box
             x = positions[:, k]
-            gap += np.maximum(np.maximum(leaf.lo[k] - x, x - leaf.hi[k]), 0.0) ** 2
+            d = np.maximum(np.maximum(leaf.lo[k] - x, x - leaf.hi[k]), 0.0)
+            if box is not None:
+                for shift in (-box[k], box[k]):
+                    d = np.minimum(d, np.maximum(np.maximum(leaf.lo[k] - (x + shift), x + shift - leaf.hi[k]), 0.0))
+            gap += d**2
         ghost = np.flatnonzero((gap < h2) & (owner != leaf.rank))
         index.append(ghost)
         rank.append(np.full(len(ghost), leaf.rank, dtype=np.int32))

@@ -2,9 +2,11 @@
 with ghosts (:mod:`.exchange`), and each rank's field gets the statistics of the whole (:mod:`.statistics`)
 so every rank resolves the scene a one-rank render would.
 
-Read this way: SWIFT, Gadget and Arepo HDF5 gas particles with smoothing lengths and densities, outside a
-periodic box, without phases or a region. Anything else is read whole by every rank (:func:`load` returns
-``None``), for now: periodic ghost images and summed densities need their own exchange.
+Read this way: SWIFT, Gadget and Arepo HDF5 gas particles with smoothing lengths and densities, without
+phases or a region. In a periodic box a ghost is a particle whose support or one of its periodic images
+reaches the rank's box; it keeps its place in the box, and the rank's field (periodic too) makes the
+images. Anything else is read whole by every rank (:func:`load` returns ``None``), for now: summed
+densities need their own exchange.
 """
 
 from __future__ import annotations
@@ -37,9 +39,10 @@ def load(comm, source) -> tuple[object, Node] | None:
         path, part=source.part, field=source.field, rows=share(n, comm.rank, comm.size), **options
     )
     suitable = mine.kind == "sph" and mine.densities is not None and mine.phase is None
-    # Periodic when every rank's share lies in the box (a cut-out stored with a BoxSize is not).
-    if not comm.allreduce(bool(suitable), op=MPI.LAND) or comm.allreduce(bool(mine.periodic), op=MPI.LAND):
+    if not comm.allreduce(bool(suitable), op=MPI.LAND):
         return None
+    # Periodic when every rank's share lies in the box (a cut-out stored with a BoxSize is not).
+    box = mine.box if comm.allreduce(bool(mine.periodic), op=MPI.LAND) else None
     lo, hi = np.empty(3), np.empty(3)
     comm.Allreduce(np.ascontiguousarray(mine.bounds[0], np.float64), lo, op=MPI.MIN)
     comm.Allreduce(np.ascontiguousarray(mine.bounds[1], np.float64), hi, op=MPI.MAX)
@@ -47,7 +50,7 @@ def load(comm, source) -> tuple[object, Node] | None:
     tree = decompose(
         np.concatenate(comm.allgather(np.asarray(mine.positions[::stride], np.float64))), [lo, hi], comm.size
     )
-    index, rank = destinations(tree, mine.positions, mine.support)
+    index, rank = destinations(tree, mine.positions, mine.support, box)
     arrays = {"positions": mine.positions, "support": mine.support, "masses": mine.masses, "densities": mine.densities}
     arrays.update({f"attribute {k}": v for k, v in mine.attributes.items()})
     if mine.ids is not None:
@@ -63,6 +66,7 @@ def load(comm, source) -> tuple[object, Node] | None:
         field=mine.name,
         units=mine.field_units,
         length_units=mine.length_units,
+        box=box,
         part=mine.part,
         source=mine.source,
         meta={**mine.meta, "bytes_read": comm.allreduce(mine.meta.get("bytes_read", 0))},
