@@ -22,6 +22,7 @@ import numpy as np
 from ..render.clip import Clip
 from .composite import composite
 from .decompose import Node, decompose
+from .exchange import owners
 
 #: Renderers that draw SPH particles themselves, so a rank's ghosts (the supports that meet its box) are all
 #: they need; a resampled grid's deposit and its interpolation reach further, and stochastic draws depend on
@@ -50,43 +51,36 @@ def tree_of(field, ranks: int) -> Node:
 
 def split(field, ranks: int) -> list[dict]:
     """How ``field`` would be split over ``ranks`` (``fieldscope info --ranks N``): per rank its box, the
-    elements whose centre it owns and, for particles, its ghosts (those outside whose support reaches in)."""
+    elements whose centre it owns and, for particles, its ghosts (those outside whose support, or a periodic
+    image of it, reaches in: :func:`~fieldscope.distributed.exchange.destinations`)."""
+    from .exchange import destinations
+
     tree = tree_of(field, ranks)
     positions = getattr(field, "positions", None)
     support = getattr(field, "support", None)
+    counts = ghosts = None
+    if positions is not None:
+        if support is not None:
+            box = field.box if getattr(field, "periodic", False) else None
+            _, rank = destinations(tree, positions, support, box)
+            held = np.bincount(rank, minlength=ranks)
+        counts = np.bincount(owners(tree, positions), minlength=ranks)
+        ghosts = None if support is None else held - counts
     out = []
     for leaf in tree.leaves():
-        lo, hi = np.asarray(leaf.lo), np.asarray(leaf.hi)
         entry = {"rank": leaf.rank, "lo": list(leaf.lo), "hi": list(leaf.hi)}
-        if positions is not None:
-            owned, reach = _owned(positions, lo, hi, tree), None
-            if support is not None:
-                gap = np.zeros(len(positions))
-                for k in range(3):  # a column at a time: the squared distance from each centre to the box
-                    x = positions[:, k]
-                    gap += np.maximum(np.maximum(lo[k] - x, x - hi[k]), 0.0) ** 2
-                reach = gap < np.asarray(support, dtype=np.float64) ** 2
-            entry["elements"] = int(np.count_nonzero(owned))
-            if reach is not None:
-                entry["ghosts"] = int(np.count_nonzero(reach & ~owned))
+        if counts is not None:
+            entry["elements"] = int(counts[leaf.rank])
+            if ghosts is not None:
+                entry["ghosts"] = int(ghosts[leaf.rank])
         else:
             shape = np.asarray(field.values.shape[:3])
             lo_f, hi_f = np.asarray(field.bounds[0]), np.asarray(field.bounds[1])
+            lo, hi = np.asarray(leaf.lo), np.asarray(leaf.hi)
             frac = np.clip((np.minimum(hi, hi_f) - np.maximum(lo, lo_f)) / np.maximum(hi_f - lo_f, 1e-300), 0, 1)
             entry["elements"] = int(round(float(np.prod(frac * shape))))
         out.append(entry)
     return out
-
-
-def _owned(positions: np.ndarray, lo: np.ndarray, hi: np.ndarray, tree: Node) -> np.ndarray:
-    """Which centres lie in the box [lo, hi) (the tree's upper faces closed, so every element has one
-    owner)."""
-    mask = np.ones(len(positions), dtype=bool)
-    for k in range(3):
-        x = positions[:, k]
-        upper = x <= hi[k] if hi[k] >= tree.hi[k] else x < hi[k]
-        mask &= (x >= lo[k]) & upper
-    return mask
 
 
 def leaf_clip(tree: Node, rank: int) -> Clip:
