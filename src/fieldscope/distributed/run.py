@@ -110,12 +110,14 @@ def render(scene, comm, field, device: str, render_one, load_field, image_range)
 
     drawn_by = r.renderer.name if r.renderer else _default_sph_renderer(r.mode)
     shared = field is None and drawn_by in SHARED_RENDERERS
+    t_read = time.perf_counter()
     shares = collective(comm, lambda: load(comm, scene.data)) if shared else None
     if shares is not None:  # this rank's domain and ghosts, with the whole's statistics
         field, tree = shares
     else:
         field = collective(comm, lambda: load_field(scene.data)) if field is None else field
         tree = tree_of(field, comm.size)
+    read_seconds = time.perf_counter() - t_read
     clip = leaf_clip(tree, comm.rank)
     total, parts, seconds, merge = None, None, 0.0, 0.0
     for frame in range(r.frames):
@@ -129,6 +131,7 @@ def render(scene, comm, field, device: str, render_one, load_field, image_range)
         merge += time.perf_counter() - t0
         parts = part
     slowest = comm.reduce(seconds, op=_max(), root=0)
+    facts = comm.gather(_rank_facts(field, tree, comm.rank, read_seconds, seconds), root=0)
     if comm.rank != 0:
         return None
     raw = total / r.frames
@@ -138,7 +141,14 @@ def render(scene, comm, field, device: str, render_one, load_field, image_range)
     if r.mode in ("mip", "projection") and (auto[0] or auto[1] or tf_in.scale is None):
         tf = resolved.transfer.model_copy(update=dict(vmin=tf_in.vmin, vmax=tf_in.vmax, scale=tf_in.scale))
         resolved = resolved.model_copy(update=dict(transfer=image_range(tf, raw, *auto)))
-    extra = {**parts.extra, "ranks": comm.size, "stages": {"render": slowest, "composite": merge}}
+    reading = max(f["read_seconds"] for f in facts)
+    extra = {
+        **parts.extra,
+        "ranks": comm.size,
+        "read_in_shares": shares is not None,
+        "stages": {"read": reading, "render": slowest, "composite": merge},
+        "per_rank": facts,
+    }
     return type(parts)(
         scene=resolved,
         raw=raw,
@@ -151,6 +161,22 @@ def render(scene, comm, field, device: str, render_one, load_field, image_range)
         load_seconds=parts.load_seconds,
         extra=extra,
     )
+
+
+def _rank_facts(field, tree: Node, rank: int, read_seconds: float, render_seconds: float) -> dict:
+    """One rank's record for ``--json`` ``per_rank``: elements held (its own and ghosts), peak memory."""
+    import resource
+
+    held = len(getattr(field, "positions", ()))
+    own = int(np.count_nonzero(owners(tree, field.positions) == rank)) if held else 0
+    return {
+        "rank": rank,
+        "elements": own,
+        "ghosts": held - own,
+        "read_seconds": read_seconds,
+        "render_seconds": render_seconds,
+        "peak_rss": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024,
+    }
 
 
 def _default_sph_renderer(mode: str) -> str | None:
