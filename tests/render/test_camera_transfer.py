@@ -105,6 +105,10 @@ def test_bake_and_gaussians():
 def test_unknown_colormap_is_a_clear_error():
     with pytest.raises(InvalidParameterError, match="unknown colormap 'nope'"):
         fs.TransferFunction(colormap="nope")
+    for name in ("\r", "a\nb"):  # a session's hostile name stays a one-line message (found by the fuzzer)
+        with pytest.raises(InvalidParameterError) as e:
+            fs.TransferFunction(colormap=name)
+        assert "\n" not in str(e.value) and "\r" not in str(e.value)
 
 
 def test_a_nearly_constant_positive_field_is_drawn_from_zero():

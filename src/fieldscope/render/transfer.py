@@ -114,12 +114,12 @@ def colormap_table(name: str) -> np.ndarray:
             cmap = matplotlib.colormaps[name]
         except KeyError:
             raise InvalidParameterError(
-                f"unknown colormap '{name}' (try viridis, inferno, magma, plasma, gray, bone, coolwarm)"
+                f"unknown colormap {name!r} (try viridis, inferno, magma, plasma, gray, bone, coolwarm)"
             ) from None
         return cmap(np.arange(cmap.N))[:, :3]
 
     if not name or not all(c.isalnum() or c in "_-." for c in name):  # a key that is a safe file name
-        raise InvalidParameterError(f"unknown colormap '{name}'")
+        raise InvalidParameterError(f"unknown colormap {name!r}")  # repr: one line, whatever it holds
     return stored_array("colormaps", f"{name}-matplotlib-{version('matplotlib')}", np.float64, build)
 
 
