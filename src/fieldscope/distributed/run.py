@@ -15,6 +15,7 @@ data (grids, Voronoi cells, periodic boxes, the demos, a field given) is held wh
 
 from __future__ import annotations
 
+import dataclasses
 import time
 
 import numpy as np
@@ -149,18 +150,7 @@ def render(scene, comm, field, device: str, render_one, load_field, image_range)
         "stages": {"read": reading, "render": slowest, "composite": merge},
         "per_rank": facts,
     }
-    return type(parts)(
-        scene=resolved,
-        raw=raw,
-        seconds=slowest + merge,
-        cpu_seconds=parts.cpu_seconds,
-        device=parts.device,
-        renderer=parts.renderer,
-        field_name=parts.field_name,
-        units=parts.units,
-        load_seconds=parts.load_seconds,
-        extra=extra,
-    )
+    return dataclasses.replace(parts, scene=resolved, raw=raw, seconds=slowest + merge, extra=extra)
 
 
 def _rank_facts(field, tree: Node, rank: int, read_seconds: float, render_seconds: float) -> dict:
