@@ -71,3 +71,7 @@ def test_info_says_how_a_file_would_be_split(capsys):
     assert all(r["ghosts"] > 0 for r in ranks)
     assert main(["info", str(path), "--ranks", "3"]) == 0
     assert "split over 3 ranks" in capsys.readouterr().out
+    with pytest.raises(SystemExit) as e:  # a bad flag: one line naming it, exit 2
+        main(["info", str(path), "--ranks", "0"])
+    assert e.value.code == 2
+    assert "argument --ranks: expected a whole number of at least 1, got '0'" in capsys.readouterr().err

@@ -36,3 +36,10 @@ def finalize() -> None:
     mpi = sys.modules.get("mpi4py.MPI")
     if mpi is not None and mpi.Is_initialized() and not mpi.Is_finalized():
         mpi.Finalize()
+
+
+def mpi_max():
+    """``MPI.MAX`` (mpi4py imported only by the ranks of a job)."""
+    from mpi4py import MPI
+
+    return MPI.MAX

@@ -21,6 +21,7 @@ import time
 import numpy as np
 
 from ..render.clip import Clip
+from . import mpi_max
 from .composite import composite
 from .decompose import Node, decompose
 from .exchange import owners
@@ -131,7 +132,7 @@ def render(scene, comm, field, device: str, render_one, load_field, image_range)
             total = image if total is None else total + image
         merge += time.perf_counter() - t0
         parts = part
-    slowest = comm.reduce(seconds, op=_max(), root=0)
+    slowest = comm.reduce(seconds, op=mpi_max(), root=0)
     facts = comm.gather(_rank_facts(field, tree, comm.rank, read_seconds, seconds), root=0)
     if comm.rank != 0:
         return None
@@ -196,9 +197,3 @@ def collective(comm, work):
     from ..errors import FieldscopeError
 
     raise FieldscopeError(failed[0][1])
-
-
-def _max():
-    from mpi4py import MPI
-
-    return MPI.MAX

@@ -13,6 +13,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from . import mpi_max
+
 #: Values in the window from which they are gathered and sorted on every rank.
 GATHER = 4096
 
@@ -40,7 +42,7 @@ def kth(comm, values: np.ndarray, k: int) -> float:
         if at_or_below <= k:
             lo, below = pivot, at_or_below
         else:  # the answer lies below the pivot: the window ends at the largest value under it
-            hi = comm.allreduce(float(x[first - 1]) if first > 0 else -np.inf, op=_max())
+            hi = comm.allreduce(float(x[first - 1]) if first > 0 else -np.inf, op=mpi_max())
 
 
 def percentile(comm, values: np.ndarray, qs) -> tuple[float, ...]:
@@ -69,9 +71,3 @@ def median(comm, values: np.ndarray) -> float:
     n = comm.allreduce(len(x))
     middle = [kth(comm, x, n // 2)] if n % 2 else [kth(comm, x, n // 2 - 1), kth(comm, x, n // 2)]
     return float(np.mean(np.array(middle)))
-
-
-def _max():
-    from mpi4py import MPI
-
-    return MPI.MAX
