@@ -40,6 +40,10 @@ CASES = {
     "grid-projection": (lambda: datasets.load_demo("marschner_lobb", n=24), lambda: _scene("projection")),
     "sph-dvr": (lambda: datasets.load_demo("sph_clumps", n=3000), lambda: _scene("dvr", renderer="exact")),
     "sph-projection-periodic": (_periodic_sph, lambda: _scene("projection", projection="ortho", azimuth=33)),
+    "sph-projection-periodic-axis": (
+        _periodic_sph,
+        lambda: _scene("projection", projection="ortho", azimuth=0, elevation=0),
+    ),
     "voronoi-walk": (lambda: datasets.load_demo("voronoi_cloud", n=1500), lambda: _scene("dvr", "voronoi-walk")),
 }
 

@@ -151,27 +151,48 @@ def area_strip(p: ProjectionData, x: float, y_lo: float, y_hi: float) -> float:
 
 
 @wp.func
-def depth_span(p: ProjectionData, u: float, v: float, depth: float, h: float) -> wp.vec2:
-    """(ζ₀, ζ₁): where the ray through image-plane point (u, v) enters and leaves ``p``'s box, in units of
-    H from the depth of a particle at ``depth`` (ζ₁ ≤ ζ₀: the ray misses the box)."""
-    o = p.corner + u * p.right + v * p.up
-    t0, t1 = ray_box(o, p.forward, p.box_lo, p.box_hi)
+def depth_span(o: wp.vec3, forward: wp.vec3, lo: wp.vec3, hi: wp.vec3, depth: float, h: float) -> wp.vec2:
+    """(ζ₀, ζ₁): where the ray from ``o`` on the image plane along ``forward`` enters and leaves the box
+    [lo, hi], in units of H from the depth of a particle at ``depth`` (ζ₁ ≤ ζ₀: the ray misses the box)."""
+    t0, t1 = ray_box(o, forward, lo, hi)
     return wp.vec2((t0 - depth) / h, (t1 - depth) / h)
 
 
 @wp.func
+def lattice_origin(p: ProjectionData, spacing: float) -> wp.vec3:
+    """Where the ray through lattice point (0, 0) of spacing ``spacing`` starts: lattice point (fu, fv)'s
+    starts at this + fu ``spacing`` right − fv ``spacing`` up (the lattice's v index runs down)."""
+    return p.corner + (float(MARGIN) * spacing) * (p.up - p.right)
+
+
+@wp.func
 def inside_fraction(
-    p: ProjectionData, fu: float, fv: float, spacing: float, gu: float, gv: float, r: float, depth: float, h: float
+    depth: wp.array2d(dtype=wp.float32),
+    origin: wp.vec3,
+    step_u: wp.vec3,
+    step_v: wp.vec3,
+    forward: wp.vec3,
+    lo: wp.vec3,
+    hi: wp.vec3,
+    fu: float,
+    fv: float,
+    gu: float,
+    gv: float,
+    r: float,
+    z: float,
+    h: float,
 ) -> float:
-    """The fraction of a particle's line integral that the ray through lattice point (fu, fv) (lattice units
-    from the lattice origin; the particle at (gu, gv), support r lattice spacings) collects inside the box:
+    """The fraction of a particle's line integral that the ray through lattice point (fu, fv) (lattice units;
+    its ray starts at ``origin`` + fu ``step_u`` + fv ``step_v``; the particle at (gu, gv) and depth ``z``,
+    support r lattice spacings or ``h`` in the field's units) collects inside the box [lo, hi]:
     [G(b, ζ₁) − G(b, ζ₀)] / G(b, 1) (:func:`fieldscope.sph.kernels.depth_table`).
 
     The fractions of boxes that tile the support sum to 1 along every ray (G telescopes), so the images
     of adjacent clip boxes add up to the image of the whole. Where the ray misses the support (G(b, 1) = 0:
     pixels at its rim, whose area meets it), one box takes all: the one holding the closest approach of the
     ray pulled in to just inside the support, so it is always a box the support reaches (one that holds the
-    particle, or its ghost).
+    particle, or its ghost). The struct's fields come in as values: a ``ProjectionData`` argument is copied
+    at every call on the CPU (11× the cost of a deposit).
     """
     du = (fu - gu) / r
     dv = (fv - gv) / r
@@ -182,16 +203,15 @@ def inside_fraction(
         pull = RIM / q
         au = gu + (fu - gu) * pull
         av = gv + (fv - gv) * pull
-    zs = depth_span(p, (au - float(MARGIN)) * spacing, -(av - float(MARGIN)) * spacing, depth, h)
-    return span_fraction(p.depth, zs, fu, fv, gu, gv, r)
+    zs = depth_span(origin + au * step_u + av * step_v, forward, lo, hi, z, h)
+    return span_fraction(depth, zs, fu, fv, gu, gv, r)
 
 
 @wp.func
 def span_fraction(
     depth: wp.array2d(dtype=wp.float32), zs: wp.vec2, fu: float, fv: float, gu: float, gv: float, r: float
 ) -> float:
-    """:func:`inside_fraction` for a ray whose depth span (ζ₀, ζ₁) is known. Takes the depth table alone: a
-    ``ProjectionData`` argument is copied at every call on the CPU (11× the cost of a deposit)."""
+    """:func:`inside_fraction` for a ray whose depth span (ζ₀, ζ₁) is known."""
     du = (fu - gu) / r
     dv = (fv - gv) / r
     q = wp.sqrt(du * du + dv * dv)
@@ -242,6 +262,15 @@ def scatter_kernel(clip: bool) -> wp.Kernel:
         b0 = floor_int(gv - r, 0, ny)
         b1 = floor_int(gv + r, -1, ny - 1)
         mj = p.m[j]
+        if wp.static(clip):
+            # The box and the rays through this lattice's points, read out of the struct once.
+            depth = p.depth
+            origin = lattice_origin(p, spacing)
+            step_u = spacing * p.right
+            step_v = -spacing * p.up
+            forward = p.forward
+            lo = p.box_lo
+            hi = p.box_hi
         if k == 0 and r < p.coarse and a1 - a0 < CORNERS - 1:
             # Exact pixel integrals from the corner values of A, each looked up once: the previous row of
             # corners stays in registers. u, v in units of H from the particle, y pointing up.
@@ -262,7 +291,8 @@ def scatter_kernel(clip: bool) -> wp.Kernel:
                         amount = scale * frac
                         if wp.static(clip):
                             amount = amount * inside_fraction(
-                                p, float(a) + 0.5, float(b) + 0.5, spacing, gu, gv, r, cj[2], h
+                                depth, origin, step_u, step_v, forward, lo, hi, float(a) + 0.5, float(b) + 0.5,
+                                gu, gv, r, cj[2], h,
                             )
                         wp.atomic_add(out, base + b * nx + a, amount)
                     upper[i] = below_left
@@ -282,7 +312,8 @@ def scatter_kernel(clip: bool) -> wp.Kernel:
                         amount = scale * (right - left)
                         if wp.static(clip):
                             amount = amount * inside_fraction(
-                                p, float(a) + 0.5, float(b) + 0.5, spacing, gu, gv, r, cj[2], h
+                                depth, origin, step_u, step_v, forward, lo, hi, float(a) + 0.5, float(b) + 0.5,
+                                gu, gv, r, cj[2], h,
                             )
                         wp.atomic_add(out, base + b * nx + a, amount)
                     left = right
@@ -320,7 +351,8 @@ def scatter_kernel(clip: bool) -> wp.Kernel:
                         amount = wp.dot(wp.lerp(table[i], table[i + 1], x - float(i)), weights)
                         if wp.static(clip):
                             amount = amount * inside_fraction(
-                                p, float(a) + 0.5, float(b) + 0.5, spacing, gu, gv, r, cj[2], h
+                                depth, origin, step_u, step_v, forward, lo, hi, float(a) + 0.5, float(b) + 0.5,
+                                gu, gv, r, cj[2], h,
                             )
                         wp.atomic_add(out, row + a, amount)
                         a += 1
@@ -351,6 +383,13 @@ def clipped_kernel() -> wp.Kernel:
         b1 = floor_int(gv + r, -1, ny - 1)
         s = wp.clamp(int(wp.ceil(4.0 / r)), 1, 8)
         scale = p.m[j] / (h * h * float(s * s))
+        depth = p.depth
+        origin = lattice_origin(p, p.pixel)
+        step_u = p.pixel * p.right
+        step_v = -p.pixel * p.up
+        forward = p.forward
+        lo = p.box_lo
+        hi = p.box_hi
         for b in range(b0, b1 + 1):
             for a in range(a0, a1 + 1):
                 acc = float(0.0)
@@ -363,13 +402,9 @@ def clipped_kernel() -> wp.Kernel:
                         dv = (fv - gv) / r
                         q = wp.sqrt(du * du + dv * dv)
                         if q < 1.0:
-                            u = (fu - float(MARGIN)) * p.pixel
-                            v = -(fv - float(MARGIN)) * p.pixel
-                            zs = depth_span(p, u, v, cj[2], h)
+                            zs = depth_span(origin + fu * step_u + fv * step_v, forward, lo, hi, cj[2], h)
                             if zs[1] > zs[0]:
-                                acc = (
-                                    acc + table2(p.depth, 0.5 * zs[1] + 0.5, q) - table2(p.depth, 0.5 * zs[0] + 0.5, q)
-                                )
+                                acc = acc + table2(depth, 0.5 * zs[1] + 0.5, q) - table2(depth, 0.5 * zs[0] + 0.5, q)
                 if acc != 0.0:
                     wp.atomic_add(out, b * nx + a, scale * acc)
 
@@ -402,17 +437,18 @@ def project(
     composite adds each box's ``project(attribute=A)`` and ``project()`` and divides the sums.
     """
     inputs = projection_inputs(
-        ProjectionData, field, camera, width, height, device, attribute, COARSE[preset], axis_aligned=clip is None
+        ProjectionData, field, camera, width, height, device, attribute, COARSE[preset]
     )
     regular, cut, size = inputs.regular, inputs.cut, inputs.size
     what = f"the projection's lattices for {width}x{height} pixels"
     if clip is not None:
-        return _clipped_projection(field, regular, cut, size, width, height, clip, device, cancel, what)
-    out = devices.scatter(scatter_kernel(False), regular.h.shape[0], [regular], size, device, cancel, what)
-    if cut is not None and cut.h.shape[0]:
-        clipped = devices.scatter(clipped_kernel(), cut.h.shape[0], [cut], size, device, cancel, what)
-        out = wp.array(out.numpy() + clipped.numpy(), dtype=wp.float32, device=device)
-    image = _finest(out, regular.levels, width, height, device, cancel)
+        image = _clipped_projection(field, regular, cut, size, width, height, clip, device, cancel, what)
+    else:
+        out = devices.scatter(scatter_kernel(False), regular.h.shape[0], [regular], size, device, cancel, what)
+        if cut is not None and cut.h.shape[0]:
+            clipped = devices.scatter(clipped_kernel(), cut.h.shape[0], [cut], size, device, cancel, what)
+            out = wp.array(out.numpy() + clipped.numpy(), dtype=wp.float32, device=device)
+        image = _finest(out, regular.levels, width, height, device, cancel)
     if inputs.silhouette is not None:
         cover = silhouette_cover(inputs.silhouette, regular.pixel, width, height)
         if cover is not None:
@@ -432,7 +468,9 @@ def _finest(out: wp.array, levels: int, width: int, height: int, device: str, ca
 def _clipped_projection(field, regular, cut, size, width, height, clip, device, cancel, what) -> np.ndarray:
     """:func:`project` inside a clip box: the particles inside it scatter as without a clip, those outside
     drop out, those its faces cut scatter with each deposit scaled by its ray's fraction inside the box
-    (:func:`inside_fraction`); periodic images cut by the periodic box integrate inside both boxes."""
+    (:func:`inside_fraction`); periodic images cut by the periodic box (oblique views) integrate inside both
+    boxes. Along a box axis the periodic images are those of the whole (shifted across the view only): the
+    clip boxes that tile the depth share each one's column, wherever its support reaches."""
     from ...sph.kernels import depth_table
 
     lo, hi = np.asarray(clip.lo, np.float64), np.asarray(clip.hi, np.float64)

@@ -213,7 +213,7 @@ class ProjectionInputs:
 
 
 def projection_inputs(
-    struct, field, camera, width: int, height: int, device: str, attribute=None, coarse=4.0, axis_aligned=True
+    struct, field, camera, width: int, height: int, device: str, attribute=None, coarse=4.0
 ):
     """Device structs of an SPH field's particles projected on ``camera``'s (orthographic) image plane.
 
@@ -234,9 +234,6 @@ def projection_inputs(
     coarse
         The support, in lattice spacings, from which particles move up the pyramid (:mod:`.sph_projection`);
         ``None`` gives every particle the exact pixel integral on the image lattice (the reference).
-    axis_aligned
-        Use the cheaper split of periodic images for views along a box axis (off for clipped projections,
-        whose cut images need the whole box).
 
     Returns
     -------
@@ -247,7 +244,7 @@ def projection_inputs(
     eye, right, up, forward = camera.frame()
     x0, x1, y0, y1 = camera.extent(width, height)
     pixel = (x1 - x0) / width
-    axis = view_axis(forward) if (field.periodic and axis_aligned) else None
+    axis = view_axis(forward) if field.periodic else None
     regular_set, cut_set = particle_sets(field, device, axis)
     weights = weights_array(field, device, attribute)
     # The image's top-left corner on the eye plane (the extent is in world right/up coordinates).
