@@ -291,8 +291,20 @@ def scatter_kernel(clip: bool) -> wp.Kernel:
                         amount = scale * frac
                         if wp.static(clip):
                             amount = amount * inside_fraction(
-                                depth, origin, step_u, step_v, forward, lo, hi, float(a) + 0.5, float(b) + 0.5,
-                                gu, gv, r, cj[2], h,
+                                depth,
+                                origin,
+                                step_u,
+                                step_v,
+                                forward,
+                                lo,
+                                hi,
+                                float(a) + 0.5,
+                                float(b) + 0.5,
+                                gu,
+                                gv,
+                                r,
+                                cj[2],
+                                h,
                             )
                         wp.atomic_add(out, base + b * nx + a, amount)
                     upper[i] = below_left
@@ -312,8 +324,20 @@ def scatter_kernel(clip: bool) -> wp.Kernel:
                         amount = scale * (right - left)
                         if wp.static(clip):
                             amount = amount * inside_fraction(
-                                depth, origin, step_u, step_v, forward, lo, hi, float(a) + 0.5, float(b) + 0.5,
-                                gu, gv, r, cj[2], h,
+                                depth,
+                                origin,
+                                step_u,
+                                step_v,
+                                forward,
+                                lo,
+                                hi,
+                                float(a) + 0.5,
+                                float(b) + 0.5,
+                                gu,
+                                gv,
+                                r,
+                                cj[2],
+                                h,
                             )
                         wp.atomic_add(out, base + b * nx + a, amount)
                     left = right
@@ -351,8 +375,20 @@ def scatter_kernel(clip: bool) -> wp.Kernel:
                         amount = wp.dot(wp.lerp(table[i], table[i + 1], x - float(i)), weights)
                         if wp.static(clip):
                             amount = amount * inside_fraction(
-                                depth, origin, step_u, step_v, forward, lo, hi, float(a) + 0.5, float(b) + 0.5,
-                                gu, gv, r, cj[2], h,
+                                depth,
+                                origin,
+                                step_u,
+                                step_v,
+                                forward,
+                                lo,
+                                hi,
+                                float(a) + 0.5,
+                                float(b) + 0.5,
+                                gu,
+                                gv,
+                                r,
+                                cj[2],
+                                h,
                             )
                         wp.atomic_add(out, row + a, amount)
                         a += 1
@@ -436,9 +472,7 @@ def project(
     the clip's lattice box plays no part). An attribute's mass-weighted mean is a ratio: a distributed
     composite adds each box's ``project(attribute=A)`` and ``project()`` and divides the sums.
     """
-    inputs = projection_inputs(
-        ProjectionData, field, camera, width, height, device, attribute, COARSE[preset]
-    )
+    inputs = projection_inputs(ProjectionData, field, camera, width, height, device, attribute, COARSE[preset])
     regular, cut, size = inputs.regular, inputs.cut, inputs.size
     what = f"the projection's lattices for {width}x{height} pixels"
     if clip is not None:

@@ -212,9 +212,7 @@ class ProjectionInputs:
     silhouette: tuple[float, float, float, float] | None
 
 
-def projection_inputs(
-    struct, field, camera, width: int, height: int, device: str, attribute=None, coarse=4.0
-):
+def projection_inputs(struct, field, camera, width: int, height: int, device: str, attribute=None, coarse=4.0):
     """Device structs of an SPH field's particles projected on ``camera``'s (orthographic) image plane.
 
     Parameters
