@@ -13,6 +13,7 @@ import numpy as np
 
 import fieldscope as fs
 from fieldscope import datasets
+from fieldscope.datasets import sheet
 from fieldscope.fields import SphField
 
 SIZE = 40
@@ -23,9 +24,14 @@ def _periodic_sph():
     return SphField(f.positions, f.support, f.masses, box=1.0, kernel=f.kernel)
 
 
-def _scene(mode, renderer=None, **camera):
+#: Log-density colours for the sheet, fairly transparent: the back ranks show through the front ones.
+SHEET_TF = fs.TransferFunction(scale="log", vmin=0.1, vmax=100.0, unit_distance=100.0)
+
+
+def _scene(mode, renderer=None, transfer=None, **camera):
     settings = fs.RenderSettings(mode=mode, width=SIZE, height=SIZE, min_transmittance=0.0, renderer=renderer)
-    return fs.Scene(camera=fs.Camera(**{"azimuth": 25, "elevation": 15, **camera}), render=settings)
+    camera = fs.Camera(**{"azimuth": 25, "elevation": 15, **camera})
+    return fs.Scene(camera=camera, render=settings, transfer=transfer or fs.TransferFunction())
 
 
 #: name → (field, scene): every exact renderer and mode, a periodic box seen obliquely, an eye inside the data.
@@ -45,11 +51,19 @@ CASES = {
         lambda: _scene("projection", projection="ortho", azimuth=0, elevation=0),
     ),
     "voronoi-walk": (lambda: datasets.load_demo("voronoi_cloud", n=1500), lambda: _scene("dvr", "voronoi-walk")),
+    "psea-projection": (lambda: sheet(n=12), lambda: _scene("projection", "psea", projection="ortho")),
+    "psea-exact-dvr": (lambda: sheet(n=12), lambda: _scene("dvr", "psea-exact", transfer=SHEET_TF)),
+}
+
+#: Kaehler's k-buffer (``psea`` DVR): each rank's nearest events and log-depth slices are its own, so the
+#: composite only approximates the one-rank image; tests hold it to the one-rank error against ``psea-exact``.
+APPROXIMATE = {
+    "psea-dvr": (lambda: sheet(n=12), lambda: _scene("dvr", "psea", transfer=SHEET_TF)),
 }
 
 
 def render(name: str, comm=None) -> np.ndarray:
-    make_field, make_scene = CASES[name]
+    make_field, make_scene = {**CASES, **APPROXIMATE}[name]
     result = fs.render(make_scene(), field=make_field(), device="cpu", comm=comm)
     return None if result is None else result.raw
 

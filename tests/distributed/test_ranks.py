@@ -32,7 +32,7 @@ pytestmark = pytest.mark.skipif(
 
 @pytest.fixture(scope="module")
 def one_rank() -> dict:
-    return {name: cases.render(name) for name in cases.CASES}
+    return {name: cases.render(name) for name in {**cases.CASES, **cases.APPROXIMATE}}
 
 
 def _launch(ranks: int, out: Path, names: list[str]) -> None:
@@ -46,10 +46,22 @@ def _launch(ranks: int, out: Path, names: list[str]) -> None:
     assert done.returncode == 0, done.stderr[-2000:]
 
 
+def _rmse_8bit(a: np.ndarray, b: np.ndarray) -> float:
+    """RMSE of two premultiplied RGBA images in 8-bit levels (the project's image-error unit)."""
+    return float(np.sqrt(np.mean((255.0 * (a - b)) ** 2)))
+
+
 @pytest.mark.parametrize("ranks", [2, 3, 4])
 def test_n_ranks_draw_the_one_rank_image(tmp_path, one_rank, ranks):
-    _launch(ranks, tmp_path, list(cases.CASES))
-    for name, image in one_rank.items():
+    _launch(ranks, tmp_path, [*cases.CASES, *cases.APPROXIMATE])
+    # The k-buffer's composite: within the one-rank k-buffer's own error against the exact sheet image.
+    exact = one_rank["psea-exact-dvr"]
+    one = _rmse_8bit(one_rank["psea-dvr"], exact)
+    many = _rmse_8bit(np.load(tmp_path / "psea-dvr.npy"), exact)
+    print(f"psea k-buffer RMSE against psea-exact (8-bit levels): 1 rank {one:.3f}, {ranks} ranks {many:.3f}")
+    assert many <= max(1.25 * one, 0.5), (one, many)
+    for name in cases.CASES:
+        image = one_rank[name]
         got = np.load(tmp_path / f"{name}.npy")
         scale = float(np.nanmax(np.abs(image)))
         assert scale > 0, name
@@ -149,3 +161,24 @@ def test_a_snapshot_read_in_shares_draws_the_one_process_image(tmp_path, ranks):
             np.testing.assert_allclose(
                 np.nan_to_num(got) / scale, np.nan_to_num(image) / scale, rtol=0, atol=TOLERANCE, err_msg=mode
             )
+
+
+def test_without_ghosts_the_domains_seams_appear(tmp_path):
+    """The negative control: the same share-read render with and without ghosts. With them the composite is
+    the one-process image; without, the particles near the domains' faces lose the parts of their supports
+    in the neighbours' boxes, so the test above can fail. No rank reads more than 2/N of the file's bytes."""
+    from ..io._snapshots import write_snapshot
+    from .shares_check import MODES, scene
+
+    path = tmp_path / "periodic.hdf5"
+    write_snapshot(path, 20_000, seed=8)
+    _module(4, "tests.distributed.ghosts_check", str(tmp_path), str(path))
+    for mode in MODES:
+        image = np.nan_to_num(fs.render(scene(path, mode), device="cpu").raw)
+        scale = float(np.abs(image).max())
+        with_ghosts = np.nan_to_num(np.load(tmp_path / f"{mode}-ghosts.npy"))
+        alone = np.nan_to_num(np.load(tmp_path / f"{mode}-alone.npy"))
+        np.testing.assert_allclose(with_ghosts / scale, image / scale, rtol=0, atol=TOLERANCE, err_msg=mode)
+        seams = np.abs(alone - image).max() / scale
+        print(f"{mode}: largest seam without ghosts {seams:.3g} of the image's peak")
+        assert seams > 100 * TOLERANCE, mode

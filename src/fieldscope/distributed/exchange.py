@@ -13,6 +13,13 @@ import numpy as np
 from .decompose import Node
 
 
+#: How much further than its support (relative to it, and to the whole box's extent) a particle counts as
+#: reaching a box: renderers place their samples and particles in float32 (relative rounding ~6e-8), so a
+#: sample that the clip gives to a box may lie a rounding outside it, where a support that just misses the
+#: box in float64 still reaches it (without the margin: errors of 1e-5 in an exact DVR at a domain face).
+GHOST_MARGIN = 1e-5
+
+
 def owners(tree: Node, positions: np.ndarray) -> np.ndarray:
     """The rank whose leaf holds each centre (a point on a split plane belongs to its upper side)."""
     out = np.empty(len(positions), dtype=np.int32)
@@ -29,14 +36,22 @@ def owners(tree: Node, positions: np.ndarray) -> np.ndarray:
     return out
 
 
-def destinations(tree: Node, positions: np.ndarray, support: np.ndarray, box=None) -> tuple[np.ndarray, np.ndarray]:
+def destinations(
+    tree: Node, positions: np.ndarray, support: np.ndarray, box=None, reach: float = 0.0
+) -> tuple[np.ndarray, np.ndarray]:
     """``(index, rank)`` pairs: every particle once to its owner, and to each other rank whose box its
-    support sphere meets (a ghost there); in a periodic ``box`` (its edge lengths), a sphere's periodic
-    images count too (the ghost keeps its place in the box: the rank's field makes the images). Sorted by
-    rank, then index."""
+    support sphere, grown by ``reach`` (field units) and :data:`GHOST_MARGIN`, meets (a ghost there); in a
+    periodic ``box`` (its edge lengths), a sphere's periodic images count too (the ghost keeps its place in
+    the box: the rank's field makes the images). Sorted by rank, then index.
+
+    ``reach`` is how far outside its box a rank samples the field: a ray segment the box's face cuts keeps
+    the sample of the whole segment (:func:`fieldscope.render.integrators.common.segment`), up to one ray
+    step outside."""
     owner = owners(tree, positions)
     index, rank = [np.arange(len(positions))], [owner]
-    h2 = np.asarray(support, dtype=np.float64) ** 2
+    extent = float(np.max(np.asarray(tree.hi, np.float64) - np.asarray(tree.lo, np.float64)))
+    grown = np.asarray(support, dtype=np.float64) * (1.0 + GHOST_MARGIN) + (GHOST_MARGIN * extent + reach)
+    h2 = grown**2
     for leaf in tree.leaves():
         gap = np.zeros(len(positions))
         for k in range(3):  # squared distance from each centre (or its nearest image) to the leaf's box

@@ -21,9 +21,15 @@ from .statistics import median, percentile
 SAMPLE = 1_000_000
 
 
-def load(comm, source) -> tuple[object, Node] | None:
+def load(comm, source, ghosts: bool = True, step=None) -> tuple[object, Node] | None:
     """The rank's field (its domain's particles and their ghosts) and the tree, or ``None`` where ``source``
-    is not read in shares (every rank then reads it whole)."""
+    is not read in shares (every rank then reads it whole).
+
+    ``step`` (a function of the whole's median support, giving the ray step in field units; default: the
+    largest a preset resolves, :func:`ray_step`) sets how far past their supports ghosts are taken
+    (:func:`~fieldscope.distributed.exchange.destinations`). ``ghosts=False`` keeps only the particles a rank
+    owns: the negative control of the tests, whose images then show the domains' seams. The field's ``meta`` holds ``bytes_read`` (all ranks) and
+    ``rank_bytes_read`` (this rank's share of the file's datasets)."""
     from mpi4py import MPI
 
     from ..io import _particle_reader, sph_formats, split_dataset_path
@@ -50,7 +56,12 @@ def load(comm, source) -> tuple[object, Node] | None:
     tree = decompose(
         np.concatenate(comm.allgather(np.asarray(mine.positions[::stride], np.float64))), [lo, hi], comm.size
     )
-    index, rank = destinations(tree, mine.positions, mine.support, box)
+    if ghosts:
+        whole_median = median(comm, np.asarray(mine.support, np.float64))
+        reach = (step or ray_step)(whole_median)
+        index, rank = destinations(tree, mine.positions, mine.support, box, reach=reach)
+    else:
+        index, rank = np.arange(len(mine.positions)), owners(tree, mine.positions)
     arrays = {"positions": mine.positions, "support": mine.support, "masses": mine.masses, "densities": mine.densities}
     arrays.update({f"attribute {k}": v for k, v in mine.attributes.items()})
     if mine.ids is not None:
@@ -69,12 +80,28 @@ def load(comm, source) -> tuple[object, Node] | None:
         box=box,
         part=mine.part,
         source=mine.source,
-        meta={**mine.meta, "bytes_read": comm.allreduce(mine.meta.get("bytes_read", 0))},
+        meta={
+            **mine.meta,
+            "bytes_read": comm.allreduce(mine.meta.get("bytes_read", 0)),
+            "rank_bytes_read": mine.meta.get("bytes_read", 0),
+        },
         ids=got.get("ids"),
         check_support=False,
     )
     _take_global_statistics(comm, field, tree, np.stack([lo, hi]))
     return field, tree
+
+
+def ray_step(median_support: float, settings=None) -> float:
+    """The ray step (field units) a render with ``settings`` (:class:`~fieldscope.scene.RenderSettings`)
+    resolves for an SPH field of this median support: its own, or the field's default at the preset with
+    the longest step (the largest a preset can give: the renderer need not be resolved yet)."""
+    from ..fields.sph import STEP_PER_SUPPORT
+    from ..scene import PRESET_STEP
+
+    if settings is not None and settings.step is not None:
+        return float(settings.step)
+    return STEP_PER_SUPPORT * max(PRESET_STEP.values()) * median_support
 
 
 def _take_global_statistics(comm, field, tree: Node, bounds: np.ndarray) -> None:

@@ -16,6 +16,7 @@ data (grids, Voronoi cells, periodic boxes, the demos, a field given) is held wh
 from __future__ import annotations
 
 import dataclasses
+import functools
 import time
 
 import numpy as np
@@ -108,12 +109,13 @@ def render(scene, comm, field, device: str, render_one, load_field, image_range)
 
     r = scene.render
     one = scene.model_copy(update=dict(render=r.model_copy(update=dict(frames=1, min_transmittance=0.0))))
-    from .load import load
+    from .load import load, ray_step
 
     drawn_by = r.renderer.name if r.renderer else _default_sph_renderer(r.mode)
     shared = field is None and drawn_by in SHARED_RENDERERS
     t_read = time.perf_counter()
-    shares = collective(comm, lambda: load(comm, scene.data)) if shared else None
+    step = functools.partial(ray_step, settings=r)
+    shares = collective(comm, lambda: load(comm, scene.data, step=step)) if shared else None
     if shares is not None:  # this rank's domain and ghosts, with the whole's statistics
         field, tree = shares
     else:
@@ -155,15 +157,18 @@ def render(scene, comm, field, device: str, render_one, load_field, image_range)
 
 
 def _rank_facts(field, tree: Node, rank: int, read_seconds: float, render_seconds: float) -> dict:
-    """One rank's record for ``--json`` ``per_rank``: elements held (its own and ghosts), peak memory."""
+    """One rank's record for ``--json`` ``per_rank``: elements held (its own and ghosts), the bytes of the
+    file it read, seconds, peak memory."""
     import resource
 
     held = len(getattr(field, "positions", ()))
+    meta = getattr(field, "meta", None) or {}
     own = int(np.count_nonzero(owners(tree, field.positions) == rank)) if held else 0
     return {
         "rank": rank,
         "elements": own,
         "ghosts": held - own,
+        "bytes_read": int(meta.get("rank_bytes_read", meta.get("bytes_read", 0))),
         "read_seconds": read_seconds,
         "render_seconds": render_seconds,
         "peak_rss": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024,

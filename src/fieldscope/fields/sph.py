@@ -38,6 +38,9 @@ CHUNK = 1 << 20
 #: rank of the whole set's), not from a summation at every particle.
 DENSITY_SAMPLE = 100_000
 
+#: The default ray step in median supports (:meth:`SphField.default_step`).
+STEP_PER_SUPPORT = 0.25
+
 
 def _support_bounds(positions: np.ndarray, support: np.ndarray) -> np.ndarray:
     """``(2, 3)`` float64 corners of the box holding every particle's support (a piece at a time)."""
@@ -374,7 +377,7 @@ class SphField(Field):
     def default_step(self) -> float:
         """A quarter of the median support: finer structure (dense cores) is resolved by jittered frames
         or the ``exact`` preset, without paying the smallest particles' step everywhere."""
-        return 0.25 * self.median_support()
+        return STEP_PER_SUPPORT * self.median_support()
 
     # ------------------------------------------------------------------ device
     def sampler_key(self, request: DeviceRequest | None = None) -> tuple[str, str]:
