@@ -12,7 +12,6 @@ import numpy as np
 
 from .decompose import Node
 
-
 #: How much further than its support (relative to it, and to the whole box's extent) a particle counts as
 #: reaching a box: renderers place their samples and particles in float32 (relative rounding ~6e-8), so a
 #: sample that the clip gives to a box may lie a rounding outside it, where a support that just misses the

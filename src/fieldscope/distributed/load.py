@@ -28,8 +28,8 @@ def load(comm, source, ghosts: bool = True, step=None) -> tuple[object, Node] | 
     ``step`` (a function of the whole's median support, giving the ray step in field units; default: the
     largest a preset resolves, :func:`ray_step`) sets how far past their supports ghosts are taken
     (:func:`~fieldscope.distributed.exchange.destinations`). ``ghosts=False`` keeps only the particles a rank
-    owns: the negative control of the tests, whose images then show the domains' seams. The field's ``meta`` holds ``bytes_read`` (all ranks) and
-    ``rank_bytes_read`` (this rank's share of the file's datasets)."""
+    owns: the negative control of the tests, whose images then show the domains' seams. The field's
+    ``meta`` holds ``bytes_read`` (all ranks) and ``rank_bytes_read`` (this rank's share of the datasets)."""
     from mpi4py import MPI
 
     from ..io import _particle_reader, sph_formats, split_dataset_path
