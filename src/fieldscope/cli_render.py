@@ -176,6 +176,13 @@ def _rendering_arguments(how) -> None:
     )
     how.add_argument("--seed", type=int, help="random seed of the jitter and of the stochastic draws")
     how.add_argument("--device", default="auto", help="auto (default: cuda:0 if present), cpu, cuda:N")
+    how.add_argument(
+        "--memory-budget",
+        metavar="SIZE",
+        help="the most host memory this process may use, e.g. 2.5G or 800M (each rank's under mpirun: data "
+        "one rank cannot hold renders over more ranks); what does not fit is refused in one line before it "
+        "is read or allocated. Default: $FIELDSCOPE_MEMORY_BUDGET, else the memory available",
+    )
 
 
 def _camera_arguments(cam) -> None:
@@ -422,6 +429,16 @@ def save_npy(path: Path, array: np.ndarray) -> None:
         np.save(f, array)
 
 
+def _apply_memory_budget(a) -> None:
+    """``--memory-budget``: checked, then set for this process as :data:`~fieldscope.render.film.BUDGET_VARIABLE`
+    (which every memory check reads)."""
+    from .render.film import BUDGET_VARIABLE, parse_size
+
+    if getattr(a, "memory_budget", None) is not None:
+        parse_size(a.memory_budget)
+        os.environ[BUDGET_VARIABLE] = a.memory_budget
+
+
 def cmd_render(a, cancel=None, started: float | None = None) -> int:
     """Render the scene the arguments describe; ``cancel`` is asked between rounds of the work, and
     ``started`` (a :func:`time.perf_counter` value) is when the command began, for ``total_seconds``."""
@@ -431,6 +448,7 @@ def cmd_render(a, cancel=None, started: float | None = None) -> int:
     from .render.renderer import render
 
     _check_outputs(a)
+    _apply_memory_budget(a)
     scene = _scene_from_args(a)
     comm = world()  # one of several MPI ranks: each draws its box, rank 0 writes the image
     timings = progress.Timings()

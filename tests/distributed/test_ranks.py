@@ -182,3 +182,17 @@ def test_without_ghosts_the_domains_seams_appear(tmp_path):
         seams = np.abs(alone - image).max() / scale
         print(f"{mode}: largest seam without ghosts {seams:.3g} of the image's peak")
         assert seams > 100 * TOLERANCE, mode
+
+
+def test_a_budget_no_rank_can_meet_stops_every_rank_with_one_message(tmp_path):
+    """``--memory-budget`` under ``mpirun``: each rank's share of the file is refused before it is read; every
+    rank stops with the first one's message and exit status 2, none is left waiting."""
+    from ..io._snapshots import write_snapshot
+
+    path = tmp_path / "snap.hdf5"
+    write_snapshot(path, 20_000, seed=4)
+    done = _cli(3, "render", str(path), "--memory-budget", "1M", "-o", str(tmp_path / "x.png"), "--no-progress")
+    assert done.returncode == 2, done.stderr[-2000:]
+    errors = {line for line in done.stderr.splitlines() if line.startswith("fieldscope: error:")}
+    assert len(errors) == 1, errors
+    assert "FIELDSCOPE_MEMORY_BUDGET=1M" in next(iter(errors)) and not (tmp_path / "x.png").exists()

@@ -73,6 +73,8 @@ def exchange(comm, arrays: dict, index: np.ndarray, rank: np.ndarray) -> dict:
     this rank receives, by name, in the senders' rank order."""
     counts = np.bincount(rank, minlength=comm.size).astype(np.int64)
     received = np.asarray(comm.alltoall(counts.tolist()), dtype=np.int64)
+    row_bytes = sum(np.asarray(v).itemsize * int(np.prod(np.shape(v)[1:], dtype=np.int64)) for v in arrays.values())
+    _check_every_rank(comm, int(received.sum()) * row_bytes, f"rank {comm.rank}'s domain and ghosts")
     out = {}
     for name, values in arrays.items():
         values = np.asarray(values)
@@ -85,6 +87,22 @@ def exchange(comm, arrays: dict, index: np.ndarray, rank: np.ndarray) -> dict:
         )
         out[name] = recv
     return out
+
+
+def _check_every_rank(comm, need: int, what: str) -> None:
+    """:func:`~fieldscope.render.film.check_memory` on every rank, failing on all of them when one fails
+    (a rank that stopped alone would leave the others waiting in the exchange)."""
+    from ..errors import ResourceError
+    from ..render.film import check_memory
+
+    try:
+        check_memory(need, "cpu", what)
+        message = None
+    except ResourceError as e:
+        message = str(e)
+    failed = [m for m in comm.allgather(message) if m is not None]
+    if failed:
+        raise ResourceError(message or failed[0])
 
 
 def _displacements(counts: np.ndarray) -> np.ndarray:

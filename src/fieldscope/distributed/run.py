@@ -187,7 +187,8 @@ def _default_sph_renderer(mode: str) -> str | None:
 
 def collective(comm, work):
     """``work()`` on every rank, then a check all of them join: when any rank failed, every rank raises,
-    with the first failing rank's message (a rank that went on would wait forever for the others)."""
+    with the first failing rank's message (a rank that went on would wait forever for the others; and
+    ranks that failed alike, each with its own numbers, would print as many messages)."""
     error = None
     try:
         value = work()
@@ -197,8 +198,8 @@ def collective(comm, work):
     failed = [m for m in messages if m is not None]
     if not failed:
         return value
-    if error is not None:
+    if error is not None and str(error) == failed[0][1]:
         raise error
     from ..errors import FieldscopeError
 
-    raise FieldscopeError(failed[0][1])
+    raise FieldscopeError(failed[0][1]) from error

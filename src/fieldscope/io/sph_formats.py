@@ -228,6 +228,7 @@ def _read_group(path: Path, h5, group: str, rows: tuple[int, int, int] | None = 
                 names[name.lower()] = name
         except (OSError, KeyError) as e:
             raise DataError(f"{path}: {group}/{name} cannot be read (truncated or corrupt: {reason(e)})") from None
+    _check_read(path, g, names.values(), rows)
     counted = progress.current()  # the read's bar counts datasets
     counted.extend(len(names))
     data = {}
@@ -235,6 +236,26 @@ def _read_group(path: Path, h5, group: str, rows: tuple[int, int, int] | None = 
         data[key] = _dataset(path, g, name, rows)
         counted.update()
     return data, names
+
+
+def _check_read(path: Path, group, names, rows: tuple[int, int, int] | None) -> None:
+    """Refuse, before reading, datasets whose stored bytes would not fit in memory (or the memory budget,
+    :data:`fieldscope.render.film.BUDGET_VARIABLE`)."""
+    from ..render.film import check_memory
+
+    need = 0
+    for name in names:
+        try:
+            d = group[name]
+            shape, itemsize = d.shape or (), d.dtype.itemsize
+        except (OSError, KeyError, TypeError):
+            continue  # unreadable: the read names it
+        count = int(np.prod(shape, dtype=np.int64)) * itemsize
+        if rows is not None and len(shape) >= 1 and shape[0] == rows[2] and rows[2] > 0:
+            count = count * (rows[1] - rows[0]) // rows[2]
+        need += count
+    what = f"reading {path.name} {group.name}" + ("" if rows is None else f" rows {rows[0]:,} to {rows[1]:,}")
+    check_memory(need, "cpu", what)
 
 
 def _box_size(path: Path, header) -> np.ndarray | None:
