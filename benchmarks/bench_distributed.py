@@ -1,29 +1,37 @@
 """Data-parallel rendering over MPI (issue 17): the same command at 1, 2 and 4 ranks, oversubscribed on this
-machine's cores, with each rank's stages, peak memory and share of the particles.
+machine's cores, with each rank's stages, peak memory and share of the elements.
 
-Files are the end-to-end benchmark's generated Gadget HDF5 snapshots (:mod:`snapshots`: clustered gas in a
-periodic box, with densities), read in shares (:mod:`fieldscope.distributed.load`): each rank reads about
-1/N of the file and keeps its domain's particles and their ghosts. One rank is a plain process (no
-``mpirun``: at N = 1 nothing changes). The command is an exact SPH projection at ``--size``² pixels; each
-configuration runs ``--repeat`` times and the table gives medians, with the slowest rank's stage seconds,
-the largest peak RSS of a rank, the ghost fraction (ghosts over owned particles, over all ranks) and the
-compositing seconds per megapixel.
+Files are the end-to-end benchmark's generated snapshots (:mod:`snapshots`). ``--kind sph``: clustered gas in
+a periodic box as Gadget HDF5 with densities, read in shares (:mod:`fieldscope.distributed.load`: each rank
+reads about 1/N of the file and keeps its domain's particles and their ghosts), drawn as an exact SPH
+projection. ``--kind voronoi``: Arepo cells drawn by the exact cell walk (``voronoi-walk``); every rank
+still reads the whole file and builds the whole mesh (from an empty mesh cache each run, as the end-to-end
+benchmark's cold runs), so only the drawing is split. One rank is a plain process (no ``mpirun``: at
+N = 1 nothing changes). Each configuration runs ``--repeat`` times on a fresh process; the table gives
+medians: the wall time of the whole command, the slowest rank's stage seconds, the largest peak RSS of a
+rank (of the process at one rank) and its bytes per element held, the ghost fraction (ghosts over owned
+elements, over all ranks) and the compositing seconds per megapixel.
 
-    python benchmarks/bench_distributed.py [--n 1e6] [--ranks 1,2,4] [--size 1024] [--repeat 3]
+``--budget SIZE`` runs each configuration with ``--memory-budget SIZE`` (each rank's) and reports a refusal
+(exit 2, its one-line message) instead of failing: the data one rank cannot hold, rendered by several.
+
+    python benchmarks/bench_distributed.py [--kind sph] [--n 1e6] [--ranks 1,2,4] [--size 1024] [--repeat 3]
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import shutil
 import statistics
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
-from snapshots import DEFAULT_DIR, gadget_snapshot
+from snapshots import DEFAULT_DIR, arepo_cells, gadget_snapshot
 
 
 def mpirun() -> str:
@@ -31,70 +39,112 @@ def mpirun() -> str:
     return str(here) if here.exists() else (shutil.which("mpirun") or "mpirun")
 
 
-def run(ranks: int, file: Path, size: int, out: Path) -> dict:
+def command(kind: str, file: Path, size: int, out: Path, budget: str | None) -> list[str]:
     fs = str(Path(sys.executable).parent / "fieldscope")
-    args = ["render", str(file), "--mode", "projection", "--width", str(size), "--height", str(size), "--json"]
-    cmd = [fs, *args, "-o", str(out), "--no-progress"]
+    mode = ["--mode", "projection"] if kind == "sph" else ["--mode", "dvr", "--renderer", "voronoi-walk"]
+    cmd = [fs, "render", str(file), *mode, "--width", str(size), "--height", str(size), "--json"]
+    cmd += ["-o", str(out), "--no-progress"]
+    return cmd + (["--memory-budget", budget] if budget else [])
+
+
+def run(ranks: int, cmd: list[str], cache: Path) -> dict:
+    """One fresh run: wall seconds, the ``--json`` record (or the refusal) and the process's peak RSS."""
     if ranks > 1:
         cmd = [mpirun(), "--allow-run-as-root", "--oversubscribe", "-n", str(ranks), *cmd]
-    t0 = time.perf_counter()
-    done = subprocess.run(cmd, capture_output=True, text=True)
-    wall = time.perf_counter() - t0
-    if done.returncode != 0:
-        raise SystemExit(f"{ranks} ranks failed: {done.stderr.strip().splitlines()[-1:]}")
-    info = json.loads([line for line in done.stdout.splitlines() if line.startswith("{")][-1])
-    return {"wall": wall, **info}
+    shutil.rmtree(cache / "meshes", ignore_errors=True)  # every run builds its Voronoi mesh
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}  # as installed: .pyc kept
+    env["FIELDSCOPE_CACHE_DIR"] = str(cache)
+    with tempfile.TemporaryFile("w+") as out, tempfile.TemporaryFile("w+") as err:
+        t0 = time.perf_counter()
+        child = subprocess.Popen(cmd, stdout=out, stderr=err, env=env)
+        _, status, usage = os.wait4(child.pid, 0)
+        wall = time.perf_counter() - t0
+        out.seek(0), err.seek(0)
+        stdout, stderr = out.read(), err.read()
+    code = os.waitstatus_to_exitcode(status)
+    if code == 2:
+        lines = [x for x in stderr.splitlines() if x.startswith("fieldscope: error:")]
+        return {"wall": wall, "refused": lines[0] if lines else stderr.strip()[-300:]}
+    if code != 0:
+        raise SystemExit(f"{ranks} ranks failed: {stderr.strip().splitlines()[-1:]}")
+    info = json.loads([line for line in stdout.splitlines() if line.startswith("{")][-1])
+    return {"wall": wall, "peak_rss": usage.ru_maxrss * 1024, **info}
 
 
-def summary(ranks: int, runs: list[dict], size: int) -> dict:
+def summary(ranks: int, runs: list[dict], size: int, n: int) -> dict:
+    if any("refused" in r for r in runs):
+        return {"ranks": ranks, "wall": statistics.median(r["wall"] for r in runs), "refused": runs[0]["refused"]}
+
     def med(f):
         return statistics.median(f(r) for r in runs)
 
     row = {"ranks": ranks, "wall": med(lambda r: r["wall"]), "frames": med(lambda r: r["seconds"])}
-    if ranks > 1:
-        row.update(
-            read=med(lambda r: r["stages"]["read"]),
-            render=med(lambda r: r["stages"]["render"]),
-            composite=med(lambda r: r["stages"]["composite"]),
-            peak_mib=med(lambda r: max(p["peak_rss"] for p in r["per_rank"])) / 2**20,
-            ghosts=med(lambda r: sum(p["ghosts"] for p in r["per_rank"]) / sum(p["elements"] for p in r["per_rank"])),
-            shares=all(r["read_in_shares"] for r in runs),
-        )
-        row["composite_per_mpx"] = row["composite"] / (size * size / 1e6)
+    if ranks == 1:
+        row.update(peak_mib=med(lambda r: r["peak_rss"]) / 2**20, bytes_per=med(lambda r: r["peak_rss"] / n))
+        return row
+
+    def largest(r):
+        return max(r["per_rank"], key=lambda p: p["peak_rss"])
+
+    row.update(
+        {k: med(lambda r, k=k: r["stages"].get(k, 0.0)) for k in ("read", "redistribute", "render", "composite")},
+        peak_mib=med(lambda r: largest(r)["peak_rss"]) / 2**20,
+        bytes_per=med(lambda r: largest(r)["peak_rss"] / max(1, largest(r)["elements"] + largest(r)["ghosts"])),
+        ghosts=med(lambda r: sum(p["ghosts"] for p in r["per_rank"]) / sum(p["elements"] for p in r["per_rank"])),
+        shares=all(r["read_in_shares"] for r in runs),
+    )
+    row["composite_per_mpx"] = row["composite"] / (size * size / 1e6)
+    row["composite_share"] = row["composite"] / row["frames"]
     return row
+
+
+def table(rows: list[dict], title: str) -> str:
+    one = rows[0]["wall"] if rows and rows[0]["ranks"] == 1 and "refused" not in rows[0] else None
+    columns = ["ranks", "wall s (÷ 1 rank)", "read s", "redistribute s", "render s", "composite s (per Mpx, of frame)"]
+    columns += ["peak MiB a rank", "B / element a rank", "ghosts / owned", "read in shares"]
+    lines = [f"\n{title}\n", "| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
+    for r in rows:
+        ratio = f" ({one / r['wall']:.2f}×)" if one else ""
+        if "refused" in r:
+            lines.append(f"| {r['ranks']} | refused after {r['wall']:.1f} s: {r['refused']} |" + " |" * 8)
+        elif r["ranks"] == 1:
+            lines.append(
+                f"| 1 | {r['wall']:.2f}{ratio} | — | — | {r['frames']:.2f} | — | {r['peak_mib']:.0f} | "
+                f"{r['bytes_per']:.0f} | — | — |"
+            )
+        else:
+            lines.append(
+                f"| {r['ranks']} | {r['wall']:.2f}{ratio} | {r['read']:.2f} | {r['redistribute']:.2f} | "
+                f"{r['render']:.2f} | {r['composite']:.3f} ({r['composite_per_mpx']:.3f}, "
+                f"{100 * r['composite_share']:.1f} %) | {r['peak_mib']:.0f} | {r['bytes_per']:.0f} | "
+                f"{r['ghosts']:.2f} | {'yes' if r['shares'] else 'no'} |"
+            )
+    return "\n".join(lines)
 
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--n", type=float, default=1e6, help="particles (default 1e6)")
+    p.add_argument("--kind", choices=["sph", "voronoi"], default="sph")
+    p.add_argument("--n", type=float, default=1e6, help="particles or cells (default 1e6)")
     p.add_argument("--ranks", default="1,2,4", help="rank counts, comma-separated")
     p.add_argument("--size", type=int, default=1024, help="image side in pixels")
     p.add_argument("--repeat", type=int, default=3)
+    p.add_argument("--budget", help="each rank's --memory-budget (e.g. 2.5G)")
     p.add_argument("--data-dir", type=Path, default=DEFAULT_DIR)
     a = p.parse_args(argv)
-    file = gadget_snapshot(int(a.n), True, a.data_dir, log=lambda s: print(s, file=sys.stderr))
+    n = int(a.n)
+    log = lambda s: print(s, file=sys.stderr)  # noqa: E731
+    file = gadget_snapshot(n, True, a.data_dir, log=log) if a.kind == "sph" else arepo_cells(n, a.data_dir, log=log)
     rows = []
     for ranks in (int(x) for x in a.ranks.split(",")):
-        runs = [run(ranks, file, a.size, a.data_dir / f"distributed_{ranks}.png") for _ in range(a.repeat)]
-        rows.append(summary(ranks, runs, a.size))
-        print(f"{ranks} ranks: {rows[-1]}", file=sys.stderr)
-    one = rows[0]["wall"] if rows and rows[0]["ranks"] == 1 else None
-    head = f"{int(a.n):,} particles, exact projection {a.size}², medians of {a.repeat}"
-    print(f"\n{head} (this machine's cores oversubscribed)\n")
-    columns = ["ranks", "wall s (÷ 1 rank)", "frames s", "read s", "render s", "composite s (per Mpx)"]
-    columns += ["peak MiB a rank", "ghosts / owned", "read in shares"]
-    print("| " + " | ".join(columns) + " |")
-    print("|---|---|---|---|---|---|---|---|---|")
-    for r in rows:
-        ratio = f" ({one / r['wall']:.2f}×)" if one else ""
-        if r["ranks"] == 1:
-            print(f"| 1 | {r['wall']:.2f}{ratio} | {r['frames']:.2f} | — | — | — | — | — | — |")
-            continue
-        print(
-            f"| {r['ranks']} | {r['wall']:.2f}{ratio} | {r['frames']:.2f} | {r['read']:.2f} | {r['render']:.2f} | "
-            f"{r['composite']:.3f} ({r['composite_per_mpx']:.3f}) | {r['peak_mib']:.0f} | {r['ghosts']:.2f} | "
-            f"{'yes' if r['shares'] else 'no'} |"
-        )
+        cmd = command(a.kind, file, a.size, a.data_dir / f"distributed_{a.kind}_{ranks}.png", a.budget)
+        runs = [run(ranks, cmd, a.data_dir / "cache") for _ in range(a.repeat)]
+        rows.append(summary(ranks, runs, a.size, n))
+        log(f"{ranks} ranks: {rows[-1]}")
+    what = "particles, exact projection" if a.kind == "sph" else "Voronoi cells, exact cell walk (DVR)"
+    budget = f", memory budget {a.budget} a rank" if a.budget else ""
+    title = f"{n:,} {what} {a.size}², medians of {a.repeat}{budget} (this machine's cores oversubscribed)"
+    print(table(rows, title))
     return 0
 
 

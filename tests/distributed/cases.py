@@ -44,6 +44,10 @@ CASES = {
     ),
     "grid-mip": (lambda: datasets.load_demo("marschner_lobb", n=24), lambda: _scene("mip")),
     "grid-projection": (lambda: datasets.load_demo("marschner_lobb", n=24), lambda: _scene("projection")),
+    "grid-slice": (
+        lambda: datasets.load_demo("shells", n=32),
+        lambda: _scene("slice", projection="ortho", azimuth=0, elevation=0),
+    ),
     "sph-dvr": (lambda: datasets.load_demo("sph_clumps", n=3000), lambda: _scene("dvr", renderer="exact")),
     "sph-projection-periodic": (_periodic_sph, lambda: _scene("projection", projection="ortho", azimuth=33)),
     "sph-projection-periodic-axis": (

@@ -11,6 +11,8 @@ densities need their own exchange.
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 
 from .decompose import Node, decompose
@@ -29,7 +31,9 @@ def load(comm, source, ghosts: bool = True, step=None) -> tuple[object, Node] | 
     largest a preset resolves, :func:`ray_step`) sets how far past their supports ghosts are taken
     (:func:`~fieldscope.distributed.exchange.destinations`). ``ghosts=False`` keeps only the particles a rank
     owns: the negative control of the tests, whose images then show the domains' seams. The field's
-    ``meta`` holds ``bytes_read`` (all ranks) and ``rank_bytes_read`` (this rank's share of the datasets)."""
+    ``meta`` holds ``bytes_read`` (all ranks), ``rank_bytes_read`` (this rank's share of the datasets) and
+    ``rank_stages``, this rank's seconds reading its share and redistributing (the tree, the ghosts, the
+    exchange)."""
     from mpi4py import MPI
 
     from ..io import _particle_reader, sph_formats, split_dataset_path
@@ -39,11 +43,13 @@ def load(comm, source, ghosts: bool = True, step=None) -> tuple[object, Node] | 
     path, _ = split_dataset_path(source.path)
     if not path.is_file() or _particle_reader(path) is not sph_formats.read_gadget_hdf5:  # the whole read says why
         return None
+    t_read = time.perf_counter()
     n = sph_formats.snapshot_rows(path, source.part)
     options = dict(source.options)
     mine = sph_formats.read_gadget_hdf5(
         path, part=source.part, field=source.field, rows=share(n, comm.rank, comm.size), **options
     )
+    t_exchange = time.perf_counter()
     suitable = mine.kind == "sph" and mine.densities is not None and mine.phase is None
     if not comm.allreduce(bool(suitable), op=MPI.LAND):
         return None
@@ -84,6 +90,7 @@ def load(comm, source, ghosts: bool = True, step=None) -> tuple[object, Node] | 
             **mine.meta,
             "bytes_read": comm.allreduce(mine.meta.get("bytes_read", 0)),
             "rank_bytes_read": mine.meta.get("bytes_read", 0),
+            "rank_stages": {"read": t_exchange - t_read, "redistribute": time.perf_counter() - t_exchange},
         },
         ids=got.get("ids"),
         check_support=False,

@@ -86,15 +86,19 @@ def split(field, ranks: int) -> list[dict]:
     return out
 
 
-def leaf_clip(tree: Node, rank: int) -> Clip:
+def leaf_clip(tree: Node, rank: int, lattice: bool = False) -> Clip:
     """The clip range of ``rank``'s leaf: its box, with the faces on the tree's outer boundary moved far out
     (what a renderer draws may reach past the elements' bounds: the grid an SPH field is resampled to, a
-    slice's plane), on the lattice of the drawn field (every rank holds all of it)."""
+    slice's plane). The sample lattice is the drawn field's own, the whole's bounds on every rank; with
+    ``lattice`` it is anchored at the tree's box (a rank holding a grid's sub-block: its bounds are the
+    block's)."""
     leaf = tree.leaf(rank)
     root_lo, root_hi = np.asarray(tree.lo), np.asarray(tree.hi)
     far = 1e3 * float(np.max(root_hi - root_lo)) + 1e3 * float(np.max(np.abs([root_lo, root_hi])))
     lo = np.where(np.asarray(leaf.lo) <= root_lo, root_lo - far, leaf.lo)
     hi = np.where(np.asarray(leaf.hi) >= root_hi, root_hi + far, leaf.hi)
+    if lattice:
+        return Clip(tuple(lo), tuple(hi), tuple(root_lo), tuple(root_hi))
     return Clip(tuple(lo), tuple(hi))
 
 
@@ -122,7 +126,13 @@ def render(scene, comm, field, device: str, render_one, load_field, image_range)
         field = collective(comm, lambda: load_field(scene.data)) if field is None else field
         tree = tree_of(field, comm.size)
     read_seconds = time.perf_counter() - t_read
-    clip = leaf_clip(tree, comm.rank)
+    blocked = field.kind == "grid" and comm.size > 1
+    if blocked:  # the scene as the whole resolves it, then the voxels this rank's samples interpolate
+        from .blocks import block
+
+        one = one.resolved(field, image_range=True)
+        field = block(field, tree, comm.rank, one.render.step)
+    clip = leaf_clip(tree, comm.rank, lattice=blocked)
     total, parts, seconds, merge = None, None, 0.0, 0.0
     for frame in range(r.frames):
         part = collective(comm, lambda f=frame: render_one(one, field=field, device=device, first_frame=f, clip=clip))
@@ -135,7 +145,8 @@ def render(scene, comm, field, device: str, render_one, load_field, image_range)
         merge += time.perf_counter() - t0
         parts = part
     slowest = comm.reduce(seconds, op=mpi_max(), root=0)
-    facts = comm.gather(_rank_facts(field, tree, comm.rank, read_seconds, seconds), root=0)
+    prepare = parts.extra.get("prepare_seconds", 0.0)
+    facts = comm.gather(_rank_facts(field, tree, comm.rank, read_seconds, seconds, prepare), root=0)
     if comm.rank != 0:
         return None
     raw = total / r.frames
@@ -145,20 +156,25 @@ def render(scene, comm, field, device: str, render_one, load_field, image_range)
     if r.mode in ("mip", "projection") and (auto[0] or auto[1] or tf_in.scale is None):
         tf = resolved.transfer.model_copy(update=dict(vmin=tf_in.vmin, vmax=tf_in.vmax, scale=tf_in.scale))
         resolved = resolved.model_copy(update=dict(transfer=image_range(tf, raw, *auto)))
-    reading = max(f["read_seconds"] for f in facts)
+    if shares is not None:  # the slowest rank's read of its share and redistribution
+        loading = {k: max(f["stages"][k] for f in facts) for k in ("read", "redistribute")}
+    else:
+        loading = {"read": max(f["read_seconds"] for f in facts)}
+    stages = {**loading, "prepare": max(f["prepare_seconds"] for f in facts), "render": slowest, "composite": merge}
     extra = {
         **parts.extra,
         "ranks": comm.size,
         "read_in_shares": shares is not None,
-        "stages": {"read": reading, "render": slowest, "composite": merge},
+        "stages": stages,
         "per_rank": facts,
     }
     return dataclasses.replace(parts, scene=resolved, raw=raw, seconds=slowest + merge, extra=extra)
 
 
-def _rank_facts(field, tree: Node, rank: int, read_seconds: float, render_seconds: float) -> dict:
+def _rank_facts(field, tree: Node, rank: int, read_seconds: float, render_seconds: float, prepare: float) -> dict:
     """One rank's record for ``--json`` ``per_rank``: elements held (its own and ghosts), the bytes of the
-    file it read, seconds, peak memory."""
+    file it read, seconds (reading and redistributing, its frames and, of those, preparing the field),
+    peak memory."""
     import resource
 
     held = len(getattr(field, "positions", ()))
@@ -170,6 +186,8 @@ def _rank_facts(field, tree: Node, rank: int, read_seconds: float, render_second
         "ghosts": held - own,
         "bytes_read": int(meta.get("rank_bytes_read", meta.get("bytes_read", 0))),
         "read_seconds": read_seconds,
+        "stages": meta.get("rank_stages", {"read": read_seconds}),
+        "prepare_seconds": prepare,
         "render_seconds": render_seconds,
         "peak_rss": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024,
     }
