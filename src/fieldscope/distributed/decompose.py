@@ -63,13 +63,16 @@ class Node:
         split the side holding the eye first, or for an orthographic camera the side its rays cross first."""
         if self.axis is None:
             return [self.rank]
+        near, far = (self.lower, self.upper) if self.lower_first(camera) else (self.upper, self.lower)
+        return near.visibility_order(camera) + far.visibility_order(camera)
+
+    def lower_first(self, camera) -> bool:
+        """Whether this split's lower side is in front for ``camera``: the side holding the eye, or for an
+        orthographic camera the side its rays cross first."""
         eye, _, _, forward = camera.frame()
         if camera.projection == "ortho":
-            lower_first = forward[self.axis] >= 0.0
-        else:
-            lower_first = eye[self.axis] < self.at
-        near, far = (self.lower, self.upper) if lower_first else (self.upper, self.lower)
-        return near.visibility_order(camera) + far.visibility_order(camera)
+            return bool(forward[self.axis] >= 0.0)
+        return bool(eye[self.axis] < self.at)
 
 
 def decompose(points: np.ndarray, bounds, ranks: int, weights: np.ndarray | None = None) -> Node:

@@ -18,6 +18,9 @@ from .decompose import Node
 #: box in float64 still reaches it (without the margin: errors of 1e-5 in an exact DVR at a domain face).
 GHOST_MARGIN = 1e-5
 
+#: Particles tested at a time (bounds the float64 temporaries to a few tens of MB).
+CHUNK = 1 << 20
+
 
 def owners(tree: Node, positions: np.ndarray) -> np.ndarray:
     """The rank whose leaf holds each centre (a point on a split plane belongs to its upper side)."""
@@ -49,20 +52,23 @@ def destinations(
     owner = owners(tree, positions)
     index, rank = [np.arange(len(positions))], [owner]
     extent = float(np.max(np.asarray(tree.hi, np.float64) - np.asarray(tree.lo, np.float64)))
-    grown = np.asarray(support, dtype=np.float64) * (1.0 + GHOST_MARGIN) + (GHOST_MARGIN * extent + reach)
-    h2 = grown**2
-    for leaf in tree.leaves():
-        gap = np.zeros(len(positions))
-        for k in range(3):  # squared distance from each centre (or its nearest image) to the leaf's box
-            x = positions[:, k]
-            d = np.maximum(np.maximum(leaf.lo[k] - x, x - leaf.hi[k]), 0.0)
-            if box is not None:
-                for shift in (-box[k], box[k]):
-                    d = np.minimum(d, np.maximum(np.maximum(leaf.lo[k] - (x + shift), x + shift - leaf.hi[k]), 0.0))
-            gap += d**2
-        ghost = np.flatnonzero((gap < h2) & (owner != leaf.rank))
-        index.append(ghost)
-        rank.append(np.full(len(ghost), leaf.rank, dtype=np.int32))
+    for a in range(0, len(positions), CHUNK):  # bounds the float64 temporaries
+        x = np.asarray(positions[a : a + CHUNK], np.float64)
+        grown = np.asarray(support[a : a + CHUNK], np.float64) * (1.0 + GHOST_MARGIN) + (GHOST_MARGIN * extent + reach)
+        h2 = grown**2
+        for leaf in tree.leaves():
+            gap = np.zeros(len(x))
+            for k in range(3):  # squared distance from each centre (or its nearest image) to the leaf's box
+                xk = x[:, k]
+                d = np.maximum(np.maximum(leaf.lo[k] - xk, xk - leaf.hi[k]), 0.0)
+                if box is not None:
+                    for shift in (-box[k], box[k]):
+                        moved = xk + shift
+                        d = np.minimum(d, np.maximum(np.maximum(leaf.lo[k] - moved, moved - leaf.hi[k]), 0.0))
+                gap += d**2
+            ghost = a + np.flatnonzero((gap < h2) & (owner[a : a + CHUNK] != leaf.rank))
+            index.append(ghost)
+            rank.append(np.full(len(ghost), leaf.rank, dtype=np.int32))
     index, rank = np.concatenate(index), np.concatenate(rank)
     order = np.lexsort((index, rank))
     return index[order], rank[order]
@@ -70,14 +76,15 @@ def destinations(
 
 def exchange(comm, arrays: dict, index: np.ndarray, rank: np.ndarray) -> dict:
     """Send row ``index[i]`` of every array to rank ``rank[i]`` (pairs sorted by rank) and return the rows
-    this rank receives, by name, in the senders' rank order."""
+    this rank receives, by name, in the senders' rank order. The arrays are taken out of ``arrays`` as they
+    go, so a caller holding them nowhere else frees each one once it is sent."""
     counts = np.bincount(rank, minlength=comm.size).astype(np.int64)
     received = np.asarray(comm.alltoall(counts.tolist()), dtype=np.int64)
     row_bytes = sum(np.asarray(v).itemsize * int(np.prod(np.shape(v)[1:], dtype=np.int64)) for v in arrays.values())
     _check_every_rank(comm, int(received.sum()) * row_bytes, f"rank {comm.rank}'s domain and ghosts")
     out = {}
-    for name, values in arrays.items():
-        values = np.asarray(values)
+    for name in list(arrays):
+        values = np.asarray(arrays.pop(name))
         per_row = int(np.prod(values.shape[1:], dtype=np.int64))
         send = np.ascontiguousarray(values[index])
         recv = np.empty((int(received.sum()), *values.shape[1:]), dtype=values.dtype)

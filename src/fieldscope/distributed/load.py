@@ -72,28 +72,27 @@ def load(comm, source, ghosts: bool = True, step=None) -> tuple[object, Node] | 
     arrays.update({f"attribute {k}": v for k, v in mine.attributes.items()})
     if mine.ids is not None:
         arrays["ids"] = mine.ids
+    kind = type(mine)
+    described = dict(
+        kernel=mine.kernel, field=mine.name, units=mine.field_units, length_units=mine.length_units,
+        part=mine.part, source=mine.source,
+    )  # fmt: skip
+    read = mine.meta.get("bytes_read", 0)
+    meta = {**mine.meta, "bytes_read": comm.allreduce(read), "rank_bytes_read": read}
+    del mine  # the share's arrays now live in ``arrays`` alone: each is freed once the exchange sends it
     got = exchange(comm, arrays, index, rank)
-    field = type(mine)(
-        got["positions"],
-        got["support"],
-        got["masses"],
+    meta["rank_stages"] = {"read": t_exchange - t_read, "redistribute": time.perf_counter() - t_exchange}
+    field = kind(
+        got.pop("positions"),
+        got.pop("support"),
+        got.pop("masses"),
         attributes={k.removeprefix("attribute "): v for k, v in got.items() if k.startswith("attribute ")},
         densities=got["densities"],
-        kernel=mine.kernel,
-        field=mine.name,
-        units=mine.field_units,
-        length_units=mine.length_units,
         box=box,
-        part=mine.part,
-        source=mine.source,
-        meta={
-            **mine.meta,
-            "bytes_read": comm.allreduce(mine.meta.get("bytes_read", 0)),
-            "rank_bytes_read": mine.meta.get("bytes_read", 0),
-            "rank_stages": {"read": t_exchange - t_read, "redistribute": time.perf_counter() - t_exchange},
-        },
+        meta=meta,
         ids=got.get("ids"),
         check_support=False,
+        **described,
     )
     _take_global_statistics(comm, field, tree, np.stack([lo, hi]))
     return field, tree

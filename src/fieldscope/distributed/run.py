@@ -3,10 +3,11 @@
 Every rank resolves the same scene against the same field, builds the same k-d tree
 (:func:`~fieldscope.distributed.decompose.decompose`, from a fixed sample of the field's elements), and draws
 its leaf's box as the clip range on the whole data's sample lattice, with early ray termination off (a box
-cannot know that the boxes in front of it made a ray opaque). Rank 0 gathers the partial images and
-composites them in the tree's visibility order (:mod:`.composite`); the colour range of a projection or MIP
-is then taken from the composite, as a one-rank render takes it from its image. Progressive frames are
-composited one at a time and then averaged (the average of composites, not the composite of averages).
+cannot know that the boxes in front of it made a ray opaque). The partial images are composited up the
+tree in visibility order, rank 0 ending with the whole (:func:`.composite.tree_reduce`); the colour range
+of a projection or MIP is then taken from the composite, as a one-rank render takes it from its image.
+Progressive frames are composited one at a time and then averaged (the average of composites, not the
+composite of averages).
 
 A snapshot that :func:`fieldscope.distributed.load.load` can read in shares, drawn by one of the
 :data:`SHARED_RENDERERS`, is: each rank then holds only its domain's particles and their ghosts. Other
@@ -23,7 +24,7 @@ import numpy as np
 
 from ..render.clip import Clip
 from . import mpi_max
-from .composite import composite
+from .composite import tree_reduce
 from .decompose import Node, decompose
 from .exchange import owners
 
@@ -107,8 +108,8 @@ def render(scene, comm, field, device: str, render_one, load_field, image_range)
 
     Returns the :class:`~fieldscope.render.renderer.RenderResult` of the whole image on rank 0 and ``None``
     elsewhere. Its ``extra`` adds ``ranks`` and the seconds of each stage (``render``: the slowest rank's
-    frames, ``composite``: gathering and compositing on rank 0). ``render_one``, ``load_field`` and
-    ``image_range`` are the one-rank pipeline's (:mod:`fieldscope.render.renderer`, which calls this).
+    frames, ``composite``: from every rank's frame being done to rank 0 holding the whole). ``render_one``,
+    ``load_field`` and ``image_range`` are the one-rank pipeline's (:mod:`fieldscope.render.renderer` calls this).
     """
 
     r = scene.render
@@ -137,10 +138,10 @@ def render(scene, comm, field, device: str, render_one, load_field, image_range)
     for frame in range(r.frames):
         part = collective(comm, lambda f=frame: render_one(one, field=field, device=device, first_frame=f, clip=clip))
         seconds += part.seconds
+        comm.Barrier()  # compositing starts when the slowest rank's frame is done: its wait is not ours
         t0 = time.perf_counter()
-        images = comm.gather(part.raw, root=0)
+        image = tree_reduce(comm, tree, r.mode, part.raw, part.scene.camera)
         if comm.rank == 0:
-            image = composite(r.mode, [images[k] for k in tree.visibility_order(part.scene.camera)])
             total = image if total is None else total + image
         merge += time.perf_counter() - t0
         parts = part

@@ -447,6 +447,44 @@ def clipped_kernel() -> wp.Kernel:
     return clipped
 
 
+@kernel_factory(variants=lambda: [()])
+def clip_class_kernel() -> wp.Kernel:
+    """Kernel ``(offset, p, corner, lo, hi, slack, out)``: each particle's support against the clip box ``lo``–``hi``
+    (``corner``, the image plane's, and the box relative to the field's centre): 0 outside, 1 inside, 2 cut
+    by its faces. Both tests are widened by ``slack`` (float32 rounding), so a particle near
+    a face counts as cut: the cut path's fractions are then 0 or 1, right either way."""
+
+    @wp.kernel(module="unique", module_options=KERNEL_OPTIONS)
+    def clip_class(
+        offset: int,
+        p: ProjectionData,
+        corner: wp.vec3,
+        lo: wp.vec3,
+        hi: wp.vec3,
+        slack: float,
+        out: wp.array(dtype=wp.int8),
+    ):
+        j = wp.tid() + offset
+        c = p.c[j]
+        x = corner + c[0] * p.right + c[1] * p.up + c[2] * p.forward
+        reach = p.h[j] + slack
+        gap = float(0.0)
+        inside = int(1)
+        for a in range(3):
+            d = wp.max(wp.max(lo[a] - x[a], x[a] - hi[a]), 0.0)
+            gap += d * d
+            if x[a] - reach < lo[a] or x[a] + reach > hi[a]:
+                inside = 0
+        kind = wp.int8(2)
+        if inside == 1:
+            kind = wp.int8(1)
+        elif gap >= reach * reach:
+            kind = wp.int8(0)
+        out[j] = kind
+
+    return clip_class
+
+
 #: Support (lattice spacings) from which particles move up the pyramid, per render preset; ``exact`` gives
 #: every particle the exact pixel integral (slow: the reference the benchmark measures errors against).
 COARSE = {"exact": None, "quality": 4.0, "fast": 3.0}
@@ -510,17 +548,17 @@ def _clipped_projection(field, regular, cut, size, width, height, clip, device, 
     lo, hi = np.asarray(clip.lo, np.float64), np.asarray(clip.hi, np.float64)
     depth = wp.array(depth_table(field.kernel), dtype=wp.float32, device=device)
     total = np.zeros(size, np.float32)
-    c, h = regular.c.numpy().astype(np.float64), regular.h.numpy().astype(np.float64)
-    axes = np.array([list(regular.right), list(regular.up), list(regular.forward)], np.float64)
-    x = np.asarray(list(regular.corner), np.float64) + c @ axes
-    # Sphere against box, with a margin of 10⁻⁶ H either way (float32 positions): a particle whose
-    # support pokes out by less counts as inside, and its lost sliver is below float precision.
-    reach = h * (1.0 + 1e-6)
-    gap = np.maximum(np.maximum(lo - x, x - hi), 0.0)
-    outside = np.einsum("ij,ij->i", gap, gap) >= reach**2
-    inside = np.all((x - reach[:, None] >= lo) & (x + reach[:, None] <= hi), axis=1)
-    parts = [(scatter_kernel(False), _subset(regular, inside, device))]
-    partial = _subset(regular, ~inside & ~outside, device)
+    # In float32 relative to the field's centre (as the particles are kept), with a slack of 10⁻⁵ of the
+    # data's extent: far beyond the rounding of a position, so no cut particle counts as inside or outside.
+    origin = 0.5 * (field.bounds[0] + field.bounds[1])
+    slack = 1e-5 * float(np.max(np.abs(field.bounds - origin)))
+    corner = np.asarray(list(regular.corner), np.float64) - origin
+    kind = devices.empty(regular.h.shape[0], wp.int8, device, "the particles' clip classes")
+    box = [wp.vec3(*map(float, v)) for v in (corner, lo - origin, hi - origin)]
+    devices.launch(clip_class_kernel(), regular.h.shape[0], [regular, *box, slack, kind], device)
+    kind = kind.numpy()
+    parts = [(scatter_kernel(False), _subset(regular, kind == 1, device))]
+    partial = _subset(regular, kind == 2, device)
     partial.depth, partial.box_lo, partial.box_hi = depth, wp.vec3(*lo), wp.vec3(*hi)
     parts.append((scatter_kernel(True), partial))
     if cut is not None:
