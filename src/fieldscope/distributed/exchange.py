@@ -48,30 +48,44 @@ def destinations(
 
     ``reach`` is how far outside its box a rank samples the field: a ray segment the box's face cuts keeps
     the sample of the whole segment (:func:`fieldscope.render.integrators.common.segment`), up to one ray
-    step outside."""
-    owner = owners(tree, positions)
-    index, rank = [np.arange(len(positions))], [owner]
+    step outside. The spheres go down the tree, each into the children its sphere meets, so a particle costs
+    two box tests a level (most meet one side only), ~2 log₂ N in all, not N."""
     extent = float(np.max(np.asarray(tree.hi, np.float64) - np.asarray(tree.lo, np.float64)))
+    shifts = None if box is None else np.asarray(box, np.float64)
+    found: dict[int, list[np.ndarray]] = {leaf.rank: [] for leaf in tree.leaves()}
     for a in range(0, len(positions), CHUNK):  # bounds the float64 temporaries
         x = np.asarray(positions[a : a + CHUNK], np.float64)
         grown = np.asarray(support[a : a + CHUNK], np.float64) * (1.0 + GHOST_MARGIN) + (GHOST_MARGIN * extent + reach)
-        h2 = grown**2
-        for leaf in tree.leaves():
-            gap = np.zeros(len(x))
-            for k in range(3):  # squared distance from each centre (or its nearest image) to the leaf's box
-                xk = x[:, k]
-                d = np.maximum(np.maximum(leaf.lo[k] - xk, xk - leaf.hi[k]), 0.0)
-                if box is not None:
-                    for shift in (-box[k], box[k]):
-                        moved = xk + shift
-                        d = np.minimum(d, np.maximum(np.maximum(leaf.lo[k] - moved, moved - leaf.hi[k]), 0.0))
-                gap += d**2
-            ghost = a + np.flatnonzero((gap < h2) & (owner[a : a + CHUNK] != leaf.rank))
-            index.append(ghost)
-            rank.append(np.full(len(ghost), leaf.rank, dtype=np.int32))
-    index, rank = np.concatenate(index), np.concatenate(rank)
-    order = np.lexsort((index, rank))
-    return index[order], rank[order]
+        _descend(tree, x, grown**2, np.arange(len(x)), a, shifts, found)
+    index = [np.concatenate(found[r]) if found[r] else np.zeros(0, np.int64) for r in sorted(found)]
+    rank = np.repeat(np.array(sorted(found), dtype=np.int32), [len(i) for i in index])
+    return np.concatenate(index).astype(np.int64, copy=False), rank
+
+
+def _descend(node: Node, x, reach2, idx: np.ndarray, offset: int, box, found: dict) -> None:
+    """Add to ``found[rank]`` the points ``idx`` of ``x`` (rows ``offset + idx`` of the whole) whose
+    spheres (squared radii ``reach2``) meet the boxes of ``node``'s leaves."""
+    if node.axis is None:
+        found[node.rank].append(offset + idx)
+        return
+    for child in (node.lower, node.upper):
+        meets = _gap2(child, x[idx], box) < reach2[idx]
+        if meets.any():
+            _descend(child, x, reach2, idx[meets], offset, box, found)
+
+
+def _gap2(node: Node, x: np.ndarray, box: np.ndarray | None) -> np.ndarray:
+    """Squared distance from each point of ``x`` (or its nearest periodic image in ``box``) to ``node``'s box."""
+    gap = np.zeros(len(x))
+    for k in range(3):
+        xk = x[:, k]
+        d = np.maximum(np.maximum(node.lo[k] - xk, xk - node.hi[k]), 0.0)
+        if box is not None:
+            for shift in (-box[k], box[k]):
+                moved = xk + shift
+                d = np.minimum(d, np.maximum(np.maximum(node.lo[k] - moved, moved - node.hi[k]), 0.0))
+        gap += d * d
+    return gap
 
 
 def exchange(comm, arrays: dict, index: np.ndarray, rank: np.ndarray) -> dict:
