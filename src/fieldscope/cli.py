@@ -143,7 +143,14 @@ def cmd_compare(a) -> int:
 
 def cmd_explore(a) -> int:
     from .app.server import explore
+    from .distributed import world
 
+    comm = world()  # under mpirun: rank 0 serves the page, every rank draws its box of each frame
+    if comm is not None and comm.rank != 0:
+        from .distributed.service import serve
+
+        serve(comm)
+        return 0
     explore(
         a.file,
         demo=a.demo,
@@ -158,6 +165,7 @@ def cmd_explore(a) -> int:
         open_browser=not a.no_browser,
         token=not a.no_token,
         max_clients=a.max_clients,
+        comm=comm,
     )
     return 0
 

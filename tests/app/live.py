@@ -43,10 +43,11 @@ def free_port() -> int:
 
 
 @contextlib.contextmanager
-def explorer(args: list[str], timeout: float = 120.0):
-    """``fieldscope explore ARGS --port P --no-browser`` until the block ends; waits until the page answers."""
+def explorer(args: list[str], timeout: float = 120.0, launcher: list[str] = ()):
+    """``fieldscope explore ARGS --port P --no-browser`` until the block ends; waits until the page answers.
+    ``launcher`` goes before the command (``mpirun -n 3``: the explorer over MPI ranks)."""
     port = free_port()
-    cmd = [sys.executable, "-m", "fieldscope.cli", "explore", *args, "--port", str(port), "--no-browser"]
+    cmd = [*launcher, sys.executable, "-m", "fieldscope.cli", "explore", *args, "--port", str(port), "--no-browser"]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     output: list[str] = []
     try:

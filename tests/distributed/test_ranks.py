@@ -196,3 +196,49 @@ def test_a_budget_no_rank_can_meet_stops_every_rank_with_one_message(tmp_path):
     errors = {line for line in done.stderr.splitlines() if line.startswith("fieldscope: error:")}
     assert len(errors) == 1, errors
     assert "FIELDSCOPE_MEMORY_BUDGET=1M" in next(iter(errors)) and not (tmp_path / "x.png").exists()
+
+
+def test_mpirun_explore_serves_frames_every_rank_draws(tmp_path):
+    """``mpirun -n 3 fieldscope explore``: rank 0 serves the page, each frame is drawn by the three ranks and
+    composited; the converged frame is the image one process renders of the session it embeds. A change of
+    view while frames are coming cancels the one in progress on every rank, and the next view still
+    arrives (no rank is left waiting)."""
+    import asyncio
+    import io
+    import json
+
+    import websockets
+    from PIL import Image
+
+    from fieldscope.app.protocol import unpack_frame
+    from fieldscope.render.film import SCENE_KEY
+
+    from ..app.live import explorer
+
+    pytest.importorskip("mpi4py")
+    launcher = [_mpirun(), "--allow-run-as-root", "--oversubscribe", "-n", "3"]
+
+    async def client(url):
+        async with websockets.connect(url, max_size=None) as ws:
+            await ws.recv()  # the page's info
+            await ws.send(json.dumps({"type": "resize", "width": 48, "height": 40}))
+            turned = False
+            while True:
+                message = await ws.recv()
+                if isinstance(message, str):
+                    continue
+                header, image = unpack_frame(message)
+                if not turned:  # mid-way through the first view's frames: a new view
+                    await ws.send(json.dumps({"type": "camera", "camera": {"azimuth": 60.0}}))
+                    turned = True
+                elif header.get("converged") and header["version"] >= 1:
+                    return header, image
+
+    with explorer(["--demo", "shells", "--device", "cpu"], launcher=launcher) as server:
+        header, png = asyncio.run(asyncio.wait_for(client(server.ws_url), 300))
+    picture = Image.open(io.BytesIO(png))
+    scene = fs.Scene.model_validate_json(picture.text[SCENE_KEY])
+    assert scene.camera.azimuth == 60.0 and header["frames"] >= 1
+    one = fs.render(scene, device="cpu").rgb8()
+    got = np.asarray(picture.convert("RGB"), int)
+    assert got.shape == one.shape and np.abs(got - one).max() <= 2

@@ -153,6 +153,7 @@ def create_app(
     hosts: Collection[str] | None = LOOPBACK,
     port: int | None = None,
     max_clients: int = MAX_CLIENTS,
+    frames=None,
 ):
     """The FastAPI application serving ``scene`` (the starting view of every client).
 
@@ -169,6 +170,8 @@ def create_app(
         port served (``None``: any).
     max_clients
         Sockets served at once.
+    frames
+        What draws the viewers' frames (:class:`~fieldscope.app.viewer.Viewer`; default :func:`fieldscope.render`).
     """
     access = Access(token, hosts, port)
     root = Path(data_root).resolve()
@@ -208,7 +211,7 @@ def create_app(
         client = _Client(ws, root)
         clients.add(client)
         try:
-            await client.run(scene, device)
+            await client.run(scene, device, frames)
         finally:
             clients.discard(client)
 
@@ -250,10 +253,10 @@ class _Client:
             problem = problem.replace(f"{self.root}{os.sep}", "").replace(str(self.root), "the data root")
         return result, problem
 
-    async def run(self, scene: Scene, device: str) -> None:
+    async def run(self, scene: Scene, device: str, frames=None) -> None:
         """Serve the socket until the client leaves; its frame in progress stops, its threads end."""
         try:
-            self.viewer, problem = await self._on(self.control, Viewer, scene, self.root, device)
+            self.viewer, problem = await self._on(self.control, Viewer, scene, self.root, device, frames)
             if problem is not None:
                 await self.ws.send_text(_error(problem))
                 await self.ws.close()
@@ -412,13 +415,16 @@ def serve(
     device: str = "auto",
     token: str | None = None,
     max_clients: int = MAX_CLIENTS,
+    frames=None,
 ):
     """Run the explorer until interrupted (binds ``host``: loopback only unless told otherwise); requests
-    must name ``host`` (:func:`served_hosts`) and ``port``, and carry ``token`` unless it is ``None``."""
+    must name ``host`` (:func:`served_hosts`) and ``port``, and carry ``token`` unless it is ``None``;
+    ``frames`` draws the frames (:func:`create_app`)."""
     import uvicorn
 
+    hosts = served_hosts(host)
     app = create_app(
-        scene, data_root, device, token=token, hosts=served_hosts(host), port=port or None, max_clients=max_clients
+        scene, data_root, device, token=token, hosts=hosts, port=port or None, max_clients=max_clients, frames=frames
     )
     uvicorn.run(app, host=host, port=port, log_level="warning")
 
@@ -514,6 +520,7 @@ def explore(
     open_browser: bool = True,
     token: bool = True,
     max_clients: int = MAX_CLIENTS,
+    comm=None,
 ) -> None:
     """Serve the explorer for a file, a demo or a saved session until interrupted.
 
@@ -548,12 +555,30 @@ def explore(
         connect).
     max_clients : int
         Pages served at once.
+    comm : optional
+        An ``mpi4py`` communicator of several ranks, on rank 0 (the others run
+        :func:`fieldscope.distributed.service.serve`): every frame is drawn by all of them, each its box.
 
     Raises
     ------
     fieldscope.FieldscopeError
         The starting data or session cannot be read (the server does not start).
     """
+    frames = None
+    if comm is not None and comm.size > 1:
+        from ..distributed.service import Frames
+
+        frames = Frames(comm)
+    try:
+        _explore(path, demo, field, part, region, session, host, port, data_root, device, open_browser, token,
+                 max_clients, frames)  # fmt: skip
+    finally:
+        if frames is not None:  # the other ranks stop too, whatever stopped this one
+            frames.close()
+
+
+def _explore(path, demo, field, part, region, session, host, port, data_root, device, open_browser, token,
+             max_clients, frames) -> None:  # fmt: skip
     from ..render.renderer import load_field
 
     scene, root = starting_view(
@@ -562,10 +587,8 @@ def explore(
     load_field(scene.data)  # a bad file fails here, with its one-line message, before the server starts
     # One small frame builds what every view reuses (kernel modules, particle cell tables), so the first
     # frame a page asks for comes quickly.
-    warm = Viewer(
-        scene.model_copy(update=dict(render=scene.render.model_copy(update=dict(width=64, height=64)))), root, device
-    )
-    warm.next_frame()
+    small = scene.model_copy(update=dict(render=scene.render.model_copy(update=dict(width=64, height=64))))
+    Viewer(small, root, device, frames).next_frame()
     secret = secrets.token_urlsafe(24) if token else None
     shown = f"[{host}]" if ":" in host else host
     url = f"http://{shown}:{port}/" + (f"?token={secret}" if secret else "")
@@ -575,4 +598,4 @@ def explore(
         import webbrowser
 
         threading.Timer(1.0, webbrowser.open, args=(url,)).start()
-    serve(scene, root, host=host, port=port, device=device, token=secret, max_clients=max_clients)
+    serve(scene, root, host=host, port=port, device=device, token=secret, max_clients=max_clients, frames=frames)

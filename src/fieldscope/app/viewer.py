@@ -80,9 +80,13 @@ class Viewer:
         the scene's own file too.
     device
         Warp device for the renders.
+    frames
+        What draws a frame: :func:`fieldscope.render` (the default), or under MPI all the ranks together
+        (:meth:`fieldscope.distributed.service.Frames.render`).
     """
 
-    def __init__(self, scene: Scene, data_root: Path | str, device: str = "auto"):
+    def __init__(self, scene: Scene, data_root: Path | str, device: str = "auto", frames=None):
+        self.frames = render if frames is None else frames
         self.data_root = Path(data_root).resolve()
         self.scene = self._rooted(scene)
         _check_limits(self.scene)
@@ -415,7 +419,7 @@ class Viewer:
             field = self.field
         t0 = time.perf_counter()
         try:
-            result = render(sc, field=field, device=self.device, cancel=lambda: self.closed)
+            result = self.frames(sc, field=field, device=self.device, cancel=lambda: self.closed)
         except Cancelled:  # the client has gone
             return dict(version=version, frames=0, converged=False, cancelled=True, tier="interactive"), b""
         seconds = time.perf_counter() - t0
@@ -447,7 +451,7 @@ class Viewer:
         try:
             # A change of view stops the frame between rounds of its launch: the old view is not wanted.
             stale = lambda: self.closed or version != self.version  # noqa: E731
-            result = render(sc, field=field, device=self.device, first_frame=first, cancel=stale)
+            result = self.frames(sc, field=field, device=self.device, first_frame=first, cancel=stale)
         except Cancelled:
             return cancelled
         with self.lock:

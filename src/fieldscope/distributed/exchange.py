@@ -18,9 +18,6 @@ from .decompose import Node
 #: box in float64 still reaches it (without the margin: errors of 1e-5 in an exact DVR at a domain face).
 GHOST_MARGIN = 1e-5
 
-#: Particles tested at a time (bounds the float64 temporaries to a few tens of MB).
-CHUNK = 1 << 20
-
 
 def owners(tree: Node, positions: np.ndarray) -> np.ndarray:
     """The rank whose leaf holds each centre (a point on a split plane belongs to its upper side)."""
@@ -48,44 +45,15 @@ def destinations(
 
     ``reach`` is how far outside its box a rank samples the field: a ray segment the box's face cuts keeps
     the sample of the whole segment (:func:`fieldscope.render.integrators.common.segment`), up to one ray
-    step outside. The spheres go down the tree, each into the children its sphere meets, so a particle costs
-    two box tests a level (most meet one side only), ~2 log₂ N in all, not N."""
+    step outside. Each sphere goes down the tree into the children it meets (:mod:`.reach`, a kernel on all
+    cores): ~2 log₂ N box tests a particle, not N."""
+    from .reach import reached
+
     extent = float(np.max(np.asarray(tree.hi, np.float64) - np.asarray(tree.lo, np.float64)))
-    shifts = None if box is None else np.asarray(box, np.float64)
-    found: dict[int, list[np.ndarray]] = {leaf.rank: [] for leaf in tree.leaves()}
-    for a in range(0, len(positions), CHUNK):  # bounds the float64 temporaries
-        x = np.asarray(positions[a : a + CHUNK], np.float64)
-        grown = np.asarray(support[a : a + CHUNK], np.float64) * (1.0 + GHOST_MARGIN) + (GHOST_MARGIN * extent + reach)
-        _descend(tree, x, grown**2, np.arange(len(x)), a, shifts, found)
-    index = [np.concatenate(found[r]) if found[r] else np.zeros(0, np.int64) for r in sorted(found)]
-    rank = np.repeat(np.array(sorted(found), dtype=np.int32), [len(i) for i in index])
-    return np.concatenate(index).astype(np.int64, copy=False), rank
-
-
-def _descend(node: Node, x, reach2, idx: np.ndarray, offset: int, box, found: dict) -> None:
-    """Add to ``found[rank]`` the points ``idx`` of ``x`` (rows ``offset + idx`` of the whole) whose
-    spheres (squared radii ``reach2``) meet the boxes of ``node``'s leaves."""
-    if node.axis is None:
-        found[node.rank].append(offset + idx)
-        return
-    for child in (node.lower, node.upper):
-        meets = _gap2(child, x[idx], box) < reach2[idx]
-        if meets.any():
-            _descend(child, x, reach2, idx[meets], offset, box, found)
-
-
-def _gap2(node: Node, x: np.ndarray, box: np.ndarray | None) -> np.ndarray:
-    """Squared distance from each point of ``x`` (or its nearest periodic image in ``box``) to ``node``'s box."""
-    gap = np.zeros(len(x))
-    for k in range(3):
-        xk = x[:, k]
-        d = np.maximum(np.maximum(node.lo[k] - xk, xk - node.hi[k]), 0.0)
-        if box is not None:
-            for shift in (-box[k], box[k]):
-                moved = xk + shift
-                d = np.minimum(d, np.maximum(np.maximum(node.lo[k] - moved, moved - node.hi[k]), 0.0))
-        gap += d * d
-    return gap
+    counts, ranks = reached(tree, positions, support, 1.0 + GHOST_MARGIN, GHOST_MARGIN * extent + reach, box)
+    index = np.repeat(np.arange(len(positions), dtype=np.int64), counts)
+    order = np.argsort(ranks, kind="stable")  # rank-major; within a rank the particles stay in order
+    return index[order], ranks[order]
 
 
 def exchange(comm, arrays: dict, index: np.ndarray, rank: np.ndarray) -> dict:

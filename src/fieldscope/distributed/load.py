@@ -32,8 +32,8 @@ def load(comm, source, ghosts: bool = True, step=None) -> tuple[object, Node] | 
     (:func:`~fieldscope.distributed.exchange.destinations`). ``ghosts=False`` keeps only the particles a rank
     owns: the negative control of the tests, whose images then show the domains' seams. The field's
     ``meta`` holds ``bytes_read`` (all ranks), ``rank_bytes_read`` (this rank's share of the datasets) and
-    ``rank_stages``, this rank's seconds reading its share and redistributing (the tree, the ghosts, the
-    exchange)."""
+    ``rank_stages``, this rank's seconds reading its share (``read``), finding which ranks its particles go
+    to (``ghosts``) and the rest of the redistribution (the tree, the exchange)."""
     from mpi4py import MPI
 
     from ..io import _particle_reader, sph_formats, split_dataset_path
@@ -62,6 +62,7 @@ def load(comm, source, ghosts: bool = True, step=None) -> tuple[object, Node] | 
     tree = decompose(
         np.concatenate(comm.allgather(np.asarray(mine.positions[::stride], np.float64))), [lo, hi], comm.size
     )
+    t_ghosts = time.perf_counter()
     if ghosts:
         whole_median = median(comm, np.asarray(mine.support, np.float64))
         reach = (step or ray_step)(whole_median)
@@ -72,6 +73,7 @@ def load(comm, source, ghosts: bool = True, step=None) -> tuple[object, Node] | 
     arrays.update({f"attribute {k}": v for k, v in mine.attributes.items()})
     if mine.ids is not None:
         arrays["ids"] = mine.ids
+    t_send = time.perf_counter()
     kind = type(mine)
     described = dict(
         kernel=mine.kernel, field=mine.name, units=mine.field_units, length_units=mine.length_units,
@@ -81,7 +83,11 @@ def load(comm, source, ghosts: bool = True, step=None) -> tuple[object, Node] | 
     meta = {**mine.meta, "bytes_read": comm.allreduce(read), "rank_bytes_read": read}
     del mine  # the share's arrays now live in ``arrays`` alone: each is freed once the exchange sends it
     got = exchange(comm, arrays, index, rank)
-    meta["rank_stages"] = {"read": t_exchange - t_read, "redistribute": time.perf_counter() - t_exchange}
+    meta["rank_stages"] = {
+        "read": t_exchange - t_read,
+        "ghosts": t_send - t_ghosts,
+        "redistribute": (t_ghosts - t_exchange) + (time.perf_counter() - t_send),
+    }
     field = kind(
         got.pop("positions"),
         got.pop("support"),

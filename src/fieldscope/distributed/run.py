@@ -103,24 +103,23 @@ def leaf_clip(tree: Node, rank: int, lattice: bool = False) -> Clip:
     return Clip(tuple(lo), tuple(hi))
 
 
-def render(scene, comm, field, device: str, render_one, load_field, image_range):
+def render(scene, comm, field, device: str, render_one, load_field, image_range, first_frame: int = 0):
     """Render ``scene`` over the ranks of ``comm`` (an ``mpi4py`` communicator); every rank must call it.
 
     Returns the :class:`~fieldscope.render.renderer.RenderResult` of the whole image on rank 0 and ``None``
     elsewhere. Its ``extra`` adds ``ranks`` and the seconds of each stage (``render``: the slowest rank's
     frames, ``composite``: from every rank's frame being done to rank 0 holding the whole). ``render_one``,
-    ``load_field`` and ``image_range`` are the one-rank pipeline's (:mod:`fieldscope.render.renderer` calls this).
+    ``load_field`` and ``image_range`` are the one-rank pipeline's (:mod:`fieldscope.render.renderer` calls this);
+    ``first_frame`` the index of the first frame (a progressive viewer's). A ``render_one`` that is
+    cancelled on any rank stops every rank with :class:`~fieldscope.device.Cancelled`.
     """
 
     r = scene.render
     one = scene.model_copy(update=dict(render=r.model_copy(update=dict(frames=1, min_transmittance=0.0))))
-    from .load import load, ray_step
-
     drawn_by = r.renderer.name if r.renderer else _default_sph_renderer(r.mode)
     shared = field is None and drawn_by in SHARED_RENDERERS
     t_read = time.perf_counter()
-    step = functools.partial(ray_step, settings=r)
-    shares = collective(comm, lambda: load(comm, scene.data, step=step)) if shared else None
+    shares = collective(comm, lambda: _read_shares(comm, scene)) if shared else None
     if shares is not None:  # this rank's domain and ghosts, with the whole's statistics
         field, tree = shares
     else:
@@ -132,11 +131,14 @@ def render(scene, comm, field, device: str, render_one, load_field, image_range)
         from .blocks import block
 
         one = one.resolved(field, image_range=True)
-        field = block(field, tree, comm.rank, one.render.step)
+        whole, step = field, one.render.step
+        field = _kept(("block", id(whole), step, comm.rank, comm.size), lambda: block(whole, tree, comm.rank, step))
     clip = leaf_clip(tree, comm.rank, lattice=blocked)
     total, parts, seconds, merge = None, None, 0.0, 0.0
     for frame in range(r.frames):
-        part = collective(comm, lambda f=frame: render_one(one, field=field, device=device, first_frame=f, clip=clip))
+        part = collective(
+            comm, lambda f=first_frame + frame: render_one(one, field=field, device=device, first_frame=f, clip=clip)
+        )
         seconds += part.seconds
         comm.Barrier()  # compositing starts when the slowest rank's frame is done: its wait is not ours
         t0 = time.perf_counter()
@@ -158,7 +160,7 @@ def render(scene, comm, field, device: str, render_one, load_field, image_range)
         tf = resolved.transfer.model_copy(update=dict(vmin=tf_in.vmin, vmax=tf_in.vmax, scale=tf_in.scale))
         resolved = resolved.model_copy(update=dict(transfer=image_range(tf, raw, *auto)))
     if shares is not None:  # the slowest rank's read of its share and redistribution
-        loading = {k: max(f["stages"][k] for f in facts) for k in ("read", "redistribute")}
+        loading = {k: max(f["stages"][k] for f in facts) for k in ("read", "redistribute", "ghosts")}
     else:
         loading = {"read": max(f["read_seconds"] for f in facts)}
     stages = {**loading, "prepare": max(f["prepare_seconds"] for f in facts), "render": slowest, "composite": merge}
@@ -170,6 +172,32 @@ def render(scene, comm, field, device: str, render_one, load_field, image_range)
         "per_rank": facts,
     }
     return dataclasses.replace(parts, scene=resolved, raw=raw, seconds=slowest + merge, extra=extra)
+
+
+#: The last shares read and the last grid block cut, so the frames of one view (the explorer's) reuse them.
+_KEPT: dict = {}
+
+
+def _kept(key, make):
+    """``make()``, unless the last call with ``key`` made it (one entry per kind, the first item of the key)."""
+    kind = key[0]
+    if kind not in _KEPT or _KEPT[kind][0] != key:
+        _KEPT.pop(kind, None)  # the old one goes before the new one is made
+        _KEPT[kind] = (key, make())
+    return _KEPT[kind][1]
+
+
+def _read_shares(comm, scene):
+    """:func:`~fieldscope.distributed.load.load` of the scene's data, kept for the next frame of the same
+    data and step (a file rewritten since is read again)."""
+    from ..io import split_dataset_path
+    from .load import load, ray_step
+
+    source = scene.data
+    path = None if source.path is None else split_dataset_path(source.path)[0]
+    mtime = path.stat().st_mtime_ns if path is not None and path.is_file() else None
+    key = ("shares", source.model_dump_json(), mtime, scene.render.step, comm.size)
+    return _kept(key, lambda: load(comm, source, step=functools.partial(ray_step, settings=scene.render)))
 
 
 def _rank_facts(field, tree: Node, rank: int, read_seconds: float, render_seconds: float, prepare: float) -> dict:
@@ -217,6 +245,10 @@ def collective(comm, work):
     failed = [m for m in messages if m is not None]
     if not failed:
         return value
+    from ..device import Cancelled
+
+    if any(name == Cancelled.__name__ for name, _ in failed):  # a frame no longer wanted: stopped everywhere
+        raise Cancelled from error
     if error is not None and str(error) == failed[0][1]:
         raise error
     from ..errors import FieldscopeError

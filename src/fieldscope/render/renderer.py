@@ -7,6 +7,7 @@ render accumulate on the device; the result carries the linear image, the 8-bit 
 from __future__ import annotations
 
 import contextlib
+import functools
 import json
 import math
 import os
@@ -275,7 +276,8 @@ def render(
     if comm is not None and comm.size > 1:
         from ..distributed.run import render as render_ranks
 
-        return render_ranks(scene or Scene(), comm, field, device, render, load_field, image_range)
+        one = functools.partial(render, cancel=cancel)
+        return render_ranks(scene or Scene(), comm, field, device, one, load_field, image_range, first_frame)
     if progress:
         with stages.reporting(stages.Bars()):
             return render(scene, field, device, False, tiled, first_frame, cancel, clip)
