@@ -229,14 +229,9 @@ def test_a_changed_view_cancels_the_progressive_frame(tmp_path):
             viewer.update_camera({"azimuth": 5.0})
         return False
 
-    import fieldscope.app.viewer as module
-
-    real = module.render
-    module.render = lambda *a, **k: real(*a, **{**k, "cancel": lambda: change_after_first_round() or k["cancel"]()})
-    try:
-        header, image = viewer._progressive(viewer.version)
-    finally:
-        module.render = real
+    real = viewer.frames
+    viewer.frames = lambda *a, **k: real(*a, **{**k, "cancel": lambda: change_after_first_round() or k["cancel"]()})
+    header, image = viewer._progressive(viewer.version)
     from fieldscope.device import CANCEL_ROUNDS
 
     assert header.get("cancelled") and image == b"" and 2 <= len(calls) < CANCEL_ROUNDS

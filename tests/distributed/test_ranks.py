@@ -200,7 +200,8 @@ def test_a_budget_no_rank_can_meet_stops_every_rank_with_one_message(tmp_path):
 
 def test_mpirun_explore_serves_frames_every_rank_draws(tmp_path):
     """``mpirun -n 3 fieldscope explore``: rank 0 serves the page, each frame is drawn by the three ranks and
-    composited; the converged frame is the image one process renders of the session it embeds. A change of
+    composited; the converged frame (16 jittered frames averaged) is the image one process renders of the
+    session it embeds. A change of
     view while frames are coming cancels the one in progress on every rank, and the next view still
     arrives (no rank is left waiting)."""
     import asyncio
@@ -241,4 +242,12 @@ def test_mpirun_explore_serves_frames_every_rank_draws(tmp_path):
     assert scene.camera.azimuth == 60.0 and header["frames"] >= 1
     one = fs.render(scene, device="cpu").rgb8()
     got = np.asarray(picture.convert("RGB"), int)
-    assert got.shape == one.shape and np.abs(got - one).max() <= 2
+    assert got.shape == one.shape and np.abs(got - one).max() <= 1  # the ranks do not stop rays early
+
+
+def test_mpirun_explore_of_a_missing_file_stops_every_rank_with_exit_2(tmp_path):
+    """Rank 0 cannot start the server: it says why in one line, and the ranks waiting for frames stop."""
+    done = _cli(3, "explore", str(tmp_path / "missing.hdf5"), "--no-browser")
+    assert done.returncode == 2
+    errors = {line for line in done.stderr.splitlines() if line.startswith("fieldscope: error:")}
+    assert len(errors) == 1 and "missing.hdf5" in next(iter(errors))

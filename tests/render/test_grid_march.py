@@ -133,7 +133,7 @@ def test_too_large_grids_are_refused_before_allocation(monkeypatch):
     with pytest.raises(ResourceError, match="more than 2\\^31 voxels"):
         GridField(np.broadcast_to(np.uint8(0), (2048, 2048, 1024)))
     monkeypatch.setattr(film, "_available_bytes", lambda device: 100_000)  # a machine with 100 kB free
-    with pytest.raises(ResourceError, match="grid field 'value' needs .* GiB on cpu"):
+    with pytest.raises(ResourceError, match="grid field 'value' needs .* MiB on cpu, only 0.1 MiB free"):
         fs.render(fs.Scene(render=fs.RenderSettings(width=8, height=8)), field=GridField(np.ones((64, 64, 64))))
 
 

@@ -107,7 +107,7 @@ def test_a_render_too_large_for_memory_is_refused_naming_the_bytes(monkeypatch):
 
     monkeypatch.setattr(film, "_available_bytes", lambda device: 16 << 20)  # the field and the image fit
     field = _no_densities(20_000)
-    expected = r"renderer 'exact' on 20,000 sph elements at 1024x1024 needs [\d,]+ bytes = 0.\d GiB on cpu"
+    expected = r"renderer 'exact' on 20,000 sph elements at 1024x1024 needs [\d,]+ bytes = [\d.]+ MiB on cpu"
     with pytest.raises(ResourceError, match=expected):
         fs.render(_projection(1024), field=field, device="cpu")
     assert set(field.preparation) == {"field statistics"}  # refused before the renderer prepared anything

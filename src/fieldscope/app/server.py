@@ -587,8 +587,9 @@ def _explore(path, demo, field, part, region, session, host, port, data_root, de
     load_field(scene.data)  # a bad file fails here, with its one-line message, before the server starts
     # One small frame builds what every view reuses (kernel modules, particle cell tables), so the first
     # frame a page asks for comes quickly.
+    draw = None if frames is None else frames.render
     small = scene.model_copy(update=dict(render=scene.render.model_copy(update=dict(width=64, height=64))))
-    Viewer(small, root, device, frames).next_frame()
+    Viewer(small, root, device, draw).next_frame()
     secret = secrets.token_urlsafe(24) if token else None
     shown = f"[{host}]" if ":" in host else host
     url = f"http://{shown}:{port}/" + (f"?token={secret}" if secret else "")
@@ -598,4 +599,4 @@ def _explore(path, demo, field, part, region, session, host, port, data_root, de
         import webbrowser
 
         threading.Timer(1.0, webbrowser.open, args=(url,)).start()
-    serve(scene, root, host=host, port=port, device=device, token=secret, max_clients=max_clients, frames=frames)
+    serve(scene, root, host=host, port=port, device=device, token=secret, max_clients=max_clients, frames=draw)

@@ -477,8 +477,12 @@ class Viewer:
         return header, image
 
     def _full_size(self, scene: Scene) -> Scene:
-        settings = self.scene.render.model_copy(update=dict(width=self.width, height=self.height))
-        return scene.model_copy(update=dict(render=settings))
+        """The session of the full-size image: the view's settings at its size, with the frames the
+        converged image averages (a session that renders it again must average as many)."""
+        size = dict(width=self.width, height=self.height)
+        if not self._preview_then_exact():
+            size["frames"] = self.target_frames()
+        return scene.model_copy(update=dict(render=self.scene.render.model_copy(update=size)))
 
     def _header(self, version, result, frames, converged, w, h, seconds) -> dict:
         self._frame_id += 1

@@ -366,7 +366,7 @@ def _frames(scene: Scene, plan: Plan, target: Target, tiled: bool, first_frame: 
     # One frame is the render itself (the explorer draws one at a time): only several make a stage.
     with stages.stage("frames", total=r.frames) if r.frames > 1 else contextlib.nullcontext() as counted:
         for frame in range(r.frames):
-            mp = march_params(scene, first_frame + frame, jitter=first_frame > 0, clip=target.clip)
+            mp = march_params(scene, first_frame + frame, clip=target.clip)
             devices.launch(
                 plan.kernel, work_items(r.width, r.height), [*plan.inputs, mp, film.accum], dev, tiled, target.cancel
             )

@@ -183,9 +183,11 @@ def transfer_params(scene, device: str):
     return tf.params(device, step=r.step)
 
 
-def march_params(scene: Scene, frame: int, jitter: bool = False, clip: Clip | None = None):
+def march_params(scene: Scene, frame: int, clip: Clip | None = None):
     """The :class:`~fieldscope.render.integrators.common.MarchParams` of frame ``frame`` of ``scene``
-    (jittered from the second frame on, or when ``jitter``), with ``clip``'s boxes."""
+    (jittered from the second frame on: frame 0 samples pixel centres and segment midpoints, whether it is
+    one frame of many or a viewer's first progressive frame, so both average the same frames), with
+    ``clip``'s boxes."""
     import warp as wp
 
     from ..integrators.common import MarchParams
@@ -201,7 +203,7 @@ def march_params(scene: Scene, frame: int, jitter: bool = False, clip: Clip | No
     mp.step = float(r.step)
     mp.frame = frame
     mp.seed = int(r.seed)
-    mp.jitter = 1 if r.frames > 1 or jitter else 0
+    mp.jitter = 1 if frame > 0 else 0
     mp.min_transmittance = float(r.min_transmittance)
     mp.slice_axis = "xyz".index(r.slice_axis)
     mp.slice_position = float(r.slice_position or 0.0)
