@@ -3,10 +3,11 @@ with ghosts (:mod:`.exchange`), and each rank's field gets the statistics of the
 so every rank resolves the scene a one-rank render would.
 
 Read this way: SWIFT, Gadget and Arepo HDF5 gas particles with smoothing lengths and densities, without
-phases or a region. In a periodic box a ghost is a particle whose support or one of its periodic images
-reaches the rank's box; it keeps its place in the box, and the rank's field (periodic too) makes the
-images. Anything else is read whole by every rank (:func:`load` returns ``None``), for now: summed
-densities need their own exchange.
+phases or a region, whose smoothing lengths are real (the check one process makes, made over the ranks:
+placeholder supports are computed from the nearest neighbours of the whole, so such a file is read whole).
+In a periodic box a ghost is a particle whose support or one of its periodic images reaches the rank's box;
+it keeps its place in the box, and the rank's field (periodic too) makes the images. Anything else is read
+whole by every rank (:func:`load` returns ``None``), for now: summed densities need their own exchange.
 """
 
 from __future__ import annotations
@@ -62,6 +63,7 @@ def load(comm, source, ghosts: bool = True, step=None) -> tuple[object, Node] | 
     tree = decompose(
         np.concatenate(comm.allgather(np.asarray(mine.positions[::stride], np.float64))), [lo, hi], comm.size
     )
+    questions = _support_questions(comm, n, share(n, comm.rank, comm.size), mine.positions, mine.support)
     t_ghosts = time.perf_counter()
     if ghosts:
         whole_median = median(comm, np.asarray(mine.support, np.float64))
@@ -83,6 +85,8 @@ def load(comm, source, ghosts: bool = True, step=None) -> tuple[object, Node] | 
     meta = {**mine.meta, "bytes_read": comm.allreduce(read), "rank_bytes_read": read}
     del mine  # the share's arrays now live in ``arrays`` alone: each is freed once the exchange sends it
     got = exchange(comm, arrays, index, rank)
+    if not _supports_stand(comm, questions, got["positions"][owners(tree, got["positions"]) == comm.rank]):
+        return None  # placeholders: the neighbours' supports are computed from the whole, by every rank
     meta["rank_stages"] = {
         "read": t_exchange - t_read,
         "ghosts": t_send - t_ghosts,
@@ -102,6 +106,42 @@ def load(comm, source, ghosts: bool = True, step=None) -> tuple[object, Node] | 
     )
     _take_global_statistics(comm, field, tree, np.stack([lo, hi]))
     return field, tree
+
+
+def _support_questions(comm, n: int, rows, positions, support):
+    """The particles the smoothing-length check asks about (:func:`fieldscope.sph.smoothing.sample_rows`, as
+    one process would), gathered from the shares holding them: ``(queries, radii, corner)``, or ``None``
+    where the check does not apply (too few particles to judge)."""
+    from mpi4py import MPI
+
+    from ..arrays import column_range
+    from ..sph.smoothing import N_NGB, sample_rows
+
+    if n <= 2 * N_NGB:
+        return None
+    idx = sample_rows(n)
+    mine = idx[(idx >= rows[0]) & (idx < rows[1])] - rows[0]
+    parts = comm.allgather((np.asarray(positions[mine]), np.asarray(support[mine], np.float64)))
+    corner = np.empty(3)
+    comm.Allreduce(np.ascontiguousarray(column_range(positions)[0], np.float64), corner, op=MPI.MIN)
+    return np.concatenate([q for q, _ in parts]), np.concatenate([h for _, h in parts]), corner
+
+
+def _supports_stand(comm, questions, owned: np.ndarray) -> bool:
+    """Whether the file's supports pass :func:`~fieldscope.sph.smoothing.usable_support`'s test as one
+    process makes it: every rank counts its own particles within each sampled support, and the counts add
+    up to the whole's (each particle is owned once)."""
+    from mpi4py import MPI
+
+    from ..sph.smoothing import MIN_MEDIAN_NEIGHBOURS, neighbour_counts
+
+    if questions is None:
+        return True
+    queries, radii, corner = questions
+    counts = neighbour_counts(owned, queries, radii, MIN_MEDIAN_NEIGHBOURS, corner).astype(np.int64)
+    total = np.empty_like(counts)
+    comm.Allreduce(counts, total, op=MPI.SUM)
+    return float(np.median(np.minimum(total, MIN_MEDIAN_NEIGHBOURS))) >= MIN_MEDIAN_NEIGHBOURS
 
 
 def ray_step(median_support: float, settings=None) -> float:

@@ -50,29 +50,45 @@ def median_neighbours(positions: np.ndarray, support: np.ndarray, sample: int = 
     0.46 s and SciPy's import 0.4 s more.
     """
     cap = MIN_MEDIAN_NEIGHBOURS if cap is None else cap
+    idx = sample_rows(len(positions), sample)
+    h = np.asarray(support, dtype=np.float64)[idx]
+    lo, _ = column_range(positions)
+    return float(np.median(neighbour_counts(positions, positions[idx], h, cap, lo)))
+
+
+def sample_rows(n: int, sample: int = 2000) -> np.ndarray:
+    """The rows :func:`median_neighbours` asks about: ``sample`` evenly spaced over ``n``."""
+    return np.linspace(0, n - 1, min(sample, n)).astype(np.int64)
+
+
+def neighbour_counts(positions: np.ndarray, queries: np.ndarray, radii: np.ndarray, cap: int, lo) -> np.ndarray:
+    """How many of ``positions`` lie within ``radii[i]`` of ``queries[i]``, each count stopped at ``cap``.
+
+    Float32 positions are taken as they are; float64 ones relative to the corner ``lo`` (the lower corner
+    of all the positions asked about, so the ranks that each count a part of them round alike), in float32.
+    """
     from .. import device as devices
 
     devices.init()
-    n = len(positions)
-    idx = np.linspace(0, n - 1, min(sample, n)).astype(np.int64)
-    h = np.asarray(support, dtype=np.float64)[idx]
-    lo, hi = column_range(positions)
     if positions.dtype == np.float32:  # as they are (no copy): relative to a corner they would round the same
         corner = np.zeros(3, np.float32)
         points = wp.array(np.ascontiguousarray(positions), dtype=wp.vec3, device="cpu", copy=False)
     else:  # relative to the lower corner in float32; a rounding of 10⁻⁶ H cannot move a count's median
-        corner = lo
+        corner = np.asarray(lo, np.float64)
         points = wp.array(np.subtract(positions, corner, dtype=np.float32), dtype=wp.vec3, device="cpu")
+    h = np.asarray(radii, dtype=np.float64)
+    counts = wp.zeros(len(h), dtype=wp.int32, device="cpu")
+    if len(positions) == 0 or len(h) == 0:
+        return counts.numpy()
     cell = float(np.percentile(h, 90.0)) or 1.0
-    extent = hi - lo
-    dims = np.clip(np.ceil(extent / cell), 1, 64).astype(int)
+    p_lo, p_hi = column_range(positions)
+    dims = np.clip(np.ceil((p_hi - p_lo) / cell), 1, 64).astype(int)
     grid = wp.HashGrid(int(dims[0]), int(dims[1]), int(dims[2]), device="cpu")
     grid.build(points, cell)
-    queries = wp.array(np.asarray(positions[idx] - corner, dtype=np.float32), dtype=wp.vec3, device="cpu")
+    asked = wp.array(np.asarray(np.asarray(queries) - corner, dtype=np.float32), dtype=wp.vec3, device="cpu")
     radii = wp.array(h.astype(np.float32), dtype=wp.float32, device="cpu")
-    counts = wp.zeros(len(idx), dtype=wp.int32, device="cpu")
-    devices.launch(neighbour_count_kernel(), len(idx), [grid.id, points, queries, radii, int(cap), counts], "cpu")
-    return float(np.median(counts.numpy()))
+    devices.launch(neighbour_count_kernel(), len(h), [grid.id, points, asked, radii, int(cap), counts], "cpu")
+    return counts.numpy()
 
 
 @kernel_factory(variants=lambda: [()])
