@@ -87,36 +87,41 @@ def summary(ranks: int, runs: list[dict], size: int, n: int) -> dict:
         return max(r["per_rank"], key=lambda p: p["peak_rss"])
 
     row.update(
-        {k: med(lambda r, k=k: r["stages"].get(k, 0.0)) for k in ("read", "redistribute", "render", "composite")},
+        {
+            f"{k}_s": med(lambda r, k=k: r["stages"].get(k, 0.0))
+            for k in ("read", "ghosts", "redistribute", "prepare", "render", "composite")
+        },
         peak_mib=med(lambda r: largest(r)["peak_rss"]) / 2**20,
         bytes_per=med(lambda r: largest(r)["peak_rss"] / max(1, largest(r)["elements"] + largest(r)["ghosts"])),
         ghosts=med(lambda r: sum(p["ghosts"] for p in r["per_rank"]) / sum(p["elements"] for p in r["per_rank"])),
         shares=all(r["read_in_shares"] for r in runs),
     )
-    row["composite_per_mpx"] = row["composite"] / (size * size / 1e6)
-    row["composite_share"] = row["composite"] / row["frames"]
+    row["composite_per_mpx"] = row["composite_s"] / (size * size / 1e6)
+    row["composite_share"] = row["composite_s"] / row["frames"]
     return row
 
 
 def table(rows: list[dict], title: str) -> str:
     one = rows[0]["wall"] if rows and rows[0]["ranks"] == 1 and "refused" not in rows[0] else None
-    columns = ["ranks", "wall s (÷ 1 rank)", "read s", "redistribute s", "render s", "composite s (per Mpx, of frame)"]
+    columns = ["ranks", "wall s (÷ 1 rank)", "read s", "ghosts s", "redistribute s", "render s (prepare)"]
+    columns += ["composite s (per Mpx, of frame)"]
     columns += ["peak MiB a rank", "B / element a rank", "ghosts / owned", "read in shares"]
     lines = [f"\n{title}\n", "| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
     for r in rows:
         ratio = f" ({one / r['wall']:.2f}×)" if one else ""
         if "refused" in r:
-            lines.append(f"| {r['ranks']} | refused after {r['wall']:.1f} s: {r['refused']} |" + " |" * 8)
+            lines.append(f"| {r['ranks']} | refused after {r['wall']:.1f} s: {r['refused']} |" + " |" * 9)
         elif r["ranks"] == 1:
             lines.append(
-                f"| 1 | {r['wall']:.2f}{ratio} | — | — | {r['frames']:.2f} | — | {r['peak_mib']:.0f} | "
+                f"| 1 | {r['wall']:.2f}{ratio} | — | — | — | {r['frames']:.2f} | — | {r['peak_mib']:.0f} | "
                 f"{r['bytes_per']:.0f} | — | — |"
             )
         else:
             lines.append(
-                f"| {r['ranks']} | {r['wall']:.2f}{ratio} | {r['read']:.2f} | {r['redistribute']:.2f} | "
-                f"{r['render']:.2f} | {r['composite']:.3f} ({r['composite_per_mpx']:.3f}, "
-                f"{100 * r['composite_share']:.1f} %) | {r['peak_mib']:.0f} | {r['bytes_per']:.0f} | "
+                f"| {r['ranks']} | {r['wall']:.2f}{ratio} | {r['read_s']:.2f} | {r['ghosts_s']:.2f} | "
+                f"{r['redistribute_s']:.2f} | {r['render_s']:.2f} ({r['prepare_s']:.2f}) | {r['composite_s']:.3f} "
+                f"({r['composite_per_mpx']:.3f}, {100 * r['composite_share']:.1f} %) | {r['peak_mib']:.0f} | "
+                f"{r['bytes_per']:.0f} | "
                 f"{r['ghosts']:.2f} | {'yes' if r['shares'] else 'no'} |"
             )
     return "\n".join(lines)
