@@ -158,22 +158,37 @@ def depth_span(o: wp.vec3, forward: wp.vec3, lo: wp.vec3, hi: wp.vec3, depth: fl
     return wp.vec2((t0 - depth) / h, (t1 - depth) / h)
 
 
+@wp.struct
+class LatticeRays:
+    """The rays through one lattice's points and the box they are integrated inside: lattice point
+    (fu, fv)'s ray starts at ``origin + fu step_u + fv step_v`` and runs along ``forward``. Small, so a
+    function taking it copies a few vectors, not the ``ProjectionData`` struct (11× a deposit's cost)."""
+
+    origin: wp.vec3
+    step_u: wp.vec3
+    step_v: wp.vec3
+    forward: wp.vec3
+    lo: wp.vec3
+    hi: wp.vec3
+
+
 @wp.func
-def lattice_origin(p: ProjectionData, spacing: float) -> wp.vec3:
-    """Where the ray through lattice point (0, 0) of spacing ``spacing`` starts: lattice point (fu, fv)'s
-    starts at this + fu ``spacing`` right − fv ``spacing`` up (the lattice's v index runs down)."""
-    return p.corner + (float(MARGIN) * spacing) * (p.up - p.right)
+def lattice_rays(p: ProjectionData, spacing: float) -> LatticeRays:
+    """The :class:`LatticeRays` of ``p``'s lattice of spacing ``spacing`` (its v index runs down)."""
+    rays = LatticeRays()
+    rays.origin = p.corner + (float(MARGIN) * spacing) * (p.up - p.right)
+    rays.step_u = spacing * p.right
+    rays.step_v = -spacing * p.up
+    rays.forward = p.forward
+    rays.lo = p.box_lo
+    rays.hi = p.box_hi
+    return rays
 
 
 @wp.func
 def inside_fraction(
     depth: wp.array2d(dtype=wp.float32),
-    origin: wp.vec3,
-    step_u: wp.vec3,
-    step_v: wp.vec3,
-    forward: wp.vec3,
-    lo: wp.vec3,
-    hi: wp.vec3,
+    rays: LatticeRays,
     fu: float,
     fv: float,
     gu: float,
@@ -182,17 +197,16 @@ def inside_fraction(
     z: float,
     h: float,
 ) -> float:
-    """The fraction of a particle's line integral that the ray through lattice point (fu, fv) (lattice units;
-    its ray starts at ``origin`` + fu ``step_u`` + fv ``step_v``; the particle at (gu, gv) and depth ``z``,
-    support r lattice spacings or ``h`` in the field's units) collects inside the box [lo, hi]:
-    [G(b, ζ₁) − G(b, ζ₀)] / G(b, 1) (:func:`fieldscope.sph.kernels.depth_table`).
+    """The fraction of a particle's line integral that the ray through lattice point (fu, fv) (lattice units,
+    ``rays``; the particle at (gu, gv) and depth ``z``, support r lattice spacings or ``h`` in the field's
+    units) collects inside the rays' box: [G(b, ζ₁) − G(b, ζ₀)] / G(b, 1)
+    (:func:`fieldscope.sph.kernels.depth_table`).
 
     The fractions of boxes that tile the support sum to 1 along every ray (G telescopes), so the images
     of adjacent clip boxes add up to the image of the whole. Where the ray misses the support (G(b, 1) = 0:
     pixels at its rim, whose area meets it), one box takes all: the one holding the closest approach of the
     ray pulled in to just inside the support, so it is always a box the support reaches (one that holds the
-    particle, or its ghost). The struct's fields come in as values: a ``ProjectionData`` argument is copied
-    at every call on the CPU (11× the cost of a deposit).
+    particle, or its ghost).
     """
     du = (fu - gu) / r
     dv = (fv - gv) / r
@@ -203,7 +217,7 @@ def inside_fraction(
         pull = RIM / q
         au = gu + (fu - gu) * pull
         av = gv + (fv - gv) * pull
-    zs = depth_span(origin + au * step_u + av * step_v, forward, lo, hi, z, h)
+    zs = depth_span(rays.origin + au * rays.step_u + av * rays.step_v, rays.forward, rays.lo, rays.hi, z, h)
     return span_fraction(depth, zs, fu, fv, gu, gv, r)
 
 
@@ -265,12 +279,7 @@ def scatter_kernel(clip: bool) -> wp.Kernel:
         if wp.static(clip):
             # The box and the rays through this lattice's points, read out of the struct once.
             depth = p.depth
-            origin = lattice_origin(p, spacing)
-            step_u = spacing * p.right
-            step_v = -spacing * p.up
-            forward = p.forward
-            lo = p.box_lo
-            hi = p.box_hi
+            rays = lattice_rays(p, spacing)
         if k == 0 and r < p.coarse and a1 - a0 < CORNERS - 1:
             # Exact pixel integrals from the corner values of A, each looked up once: the previous row of
             # corners stays in registers. u, v in units of H from the particle, y pointing up.
@@ -291,20 +300,7 @@ def scatter_kernel(clip: bool) -> wp.Kernel:
                         amount = scale * frac
                         if wp.static(clip):
                             amount = amount * inside_fraction(
-                                depth,
-                                origin,
-                                step_u,
-                                step_v,
-                                forward,
-                                lo,
-                                hi,
-                                float(a) + 0.5,
-                                float(b) + 0.5,
-                                gu,
-                                gv,
-                                r,
-                                cj[2],
-                                h,
+                                depth, rays, float(a) + 0.5, float(b) + 0.5, gu, gv, r, cj[2], h
                             )
                         wp.atomic_add(out, base + b * nx + a, amount)
                     upper[i] = below_left
@@ -324,20 +320,7 @@ def scatter_kernel(clip: bool) -> wp.Kernel:
                         amount = scale * (right - left)
                         if wp.static(clip):
                             amount = amount * inside_fraction(
-                                depth,
-                                origin,
-                                step_u,
-                                step_v,
-                                forward,
-                                lo,
-                                hi,
-                                float(a) + 0.5,
-                                float(b) + 0.5,
-                                gu,
-                                gv,
-                                r,
-                                cj[2],
-                                h,
+                                depth, rays, float(a) + 0.5, float(b) + 0.5, gu, gv, r, cj[2], h
                             )
                         wp.atomic_add(out, base + b * nx + a, amount)
                     left = right
@@ -375,20 +358,7 @@ def scatter_kernel(clip: bool) -> wp.Kernel:
                         amount = wp.dot(wp.lerp(table[i], table[i + 1], x - float(i)), weights)
                         if wp.static(clip):
                             amount = amount * inside_fraction(
-                                depth,
-                                origin,
-                                step_u,
-                                step_v,
-                                forward,
-                                lo,
-                                hi,
-                                float(a) + 0.5,
-                                float(b) + 0.5,
-                                gu,
-                                gv,
-                                r,
-                                cj[2],
-                                h,
+                                depth, rays, float(a) + 0.5, float(b) + 0.5, gu, gv, r, cj[2], h
                             )
                         wp.atomic_add(out, row + a, amount)
                         a += 1
@@ -420,12 +390,7 @@ def clipped_kernel() -> wp.Kernel:
         s = wp.clamp(int(wp.ceil(4.0 / r)), 1, 8)
         scale = p.m[j] / (h * h * float(s * s))
         depth = p.depth
-        origin = lattice_origin(p, p.pixel)
-        step_u = p.pixel * p.right
-        step_v = -p.pixel * p.up
-        forward = p.forward
-        lo = p.box_lo
-        hi = p.box_hi
+        rays = lattice_rays(p, p.pixel)
         for b in range(b0, b1 + 1):
             for a in range(a0, a1 + 1):
                 acc = float(0.0)
@@ -438,7 +403,8 @@ def clipped_kernel() -> wp.Kernel:
                         dv = (fv - gv) / r
                         q = wp.sqrt(du * du + dv * dv)
                         if q < 1.0:
-                            zs = depth_span(origin + fu * step_u + fv * step_v, forward, lo, hi, cj[2], h)
+                            o = rays.origin + fu * rays.step_u + fv * rays.step_v
+                            zs = depth_span(o, rays.forward, rays.lo, rays.hi, cj[2], h)
                             if zs[1] > zs[0]:
                                 acc = acc + table2(depth, 0.5 * zs[1] + 0.5, q) - table2(depth, 0.5 * zs[0] + 0.5, q)
                 if acc != 0.0:
