@@ -49,9 +49,9 @@ def commands(size: int) -> dict[str, list[str]]:
     }  # fmt: skip
 
 
-def render(args: list[str], out: Path, ranks: int) -> dict:
+def render(args: list[str], out: Path, ranks: int, device: str) -> dict:
     exe = str(Path(sys.executable).parent / "fieldscope")
-    cmd = [exe, "render", *args, "-o", str(out), "--json", "--no-progress"]
+    cmd = [exe, "render", *args, "-o", str(out), "--json", "--no-progress", "--device", device]
     if ranks > 1:
         mpirun = str(Path(sys.executable).parent / "mpirun")
         cmd = [mpirun, "--allow-run-as-root", "--oversubscribe", "-n", str(ranks), *cmd]
@@ -64,13 +64,14 @@ def main(argv=None) -> int:
     p.add_argument("--ranks", type=int, default=4)
     p.add_argument("--size", type=int, default=384)
     p.add_argument("--out", type=Path, default=ROOT / "docs" / "gallery" / "distributed.png")
+    p.add_argument("--device", default="auto", help="each rank's device (auto, cpu, cuda:N)")
     a = p.parse_args(argv)
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         for k, (title, args) in enumerate(commands(a.size).items()):
             one, many = Path(tmp) / f"{k}-1.png", Path(tmp) / f"{k}-n.png"
-            render(args, one, 1)
-            facts = render(args, many, a.ranks)
+            render(args, one, 1, a.device)
+            facts = render(args, many, a.ranks, a.device)
             x, y = (np.asarray(Image.open(f).convert("RGB"), np.int16) for f in (one, many))
             diff = np.abs(x - y).max(axis=2)
             print(f"{title}: largest difference {diff.max()} levels, {np.mean(diff > 0):.2%} of pixels differ; "
