@@ -253,3 +253,28 @@ def test_mpirun_explore_of_a_missing_file_stops_every_rank_with_exit_2(tmp_path)
     assert done.returncode == 2
     errors = {line for line in done.stderr.splitlines() if line.startswith("fieldscope: error:")}
     assert len(errors) == 1 and "missing.hdf5" in next(iter(errors))
+
+
+@pytest.mark.parametrize("ranks", [2, 4])
+def test_arepo_cells_read_in_shares_draw_the_one_process_image(tmp_path, ranks):
+    """Real Arepo files, a periodic and a reflective box, each rank reading 1/N and keeping its domain's
+    cells and those that reach it: every owned cell has the whole mesh's neighbours, and the cell walk (DVR,
+    projection, MIP) and the linear reconstruction equal one process's images of the whole. A cutout (the
+    Auriga zoom) is read whole by every rank, and equal too."""
+    from ..conftest import data_file
+    from .cells_check import MODES, scene
+
+    names = ("arepo_sfbox_L8n32_z15.hdf5", "arepo_noh3d_snap_004.hdf5", "arepo_auriga_cosmo.hdf5")
+    files = [data_file(f"voronoi/{name}") for name in names]
+    # The Noh box's cells are large beside the box (radii to 0.93 of 6): a rank may need all of them.
+    asked = [f"shares:{files[0]}", str(files[1]), f"whole:{files[2]}"]  # the cutout: read whole by every rank
+    _module(ranks, "tests.distributed.cells_check", str(tmp_path), *asked)
+    for path in files:
+        for mode in MODES:
+            image = fs.render(scene(path, mode), device="cpu").raw
+            got = np.load(tmp_path / f"{path.stem}-{mode}.npy")
+            scale = float(np.nanmax(np.abs(image)))
+            np.testing.assert_array_equal(np.isnan(got), np.isnan(image), err_msg=f"{path.stem} {mode}")
+            np.testing.assert_allclose(
+                np.nan_to_num(got) / scale, np.nan_to_num(image) / scale, rtol=0, atol=TOLERANCE, err_msg=mode
+            )

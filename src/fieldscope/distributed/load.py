@@ -23,18 +23,31 @@ from .statistics import median, percentile
 #: Positions each rank contributes, at most, to the sample the tree's medians come from (over all ranks).
 SAMPLE = 1_000_000
 
+#: The renderers a rank's domain and ghosts suffice for, by field kind: they draw the particles or cells
+#: themselves. A resampled grid's deposit reaches further, stochastic draws depend on which particles a
+#: rank holds, and the SPH proxy of cells needs their neighbours' supports: those read the whole.
+SHARED_RENDERERS = {"sph": {"exact"}, "voronoi": {"voronoi-walk", "voronoi-nearest", "voronoi-linear"}}
 
-def load(comm, source, ghosts: bool = True, step=None) -> tuple[object, Node] | None:
+#: How far a ghost cell reaches, in its reaches of the mesh's own image band (IMAGE_MARGIN cell radii,
+#: :data:`fieldscope.fields.voronoi.IMAGE_MARGIN`): two, so every cell that meets a box is there with its
+#: neighbours, whose gradients the linear reconstruction takes.
+CELL_REACH = 2.0
+
+
+def load(
+    comm, source, ghosts: bool = True, step=None, renderer: str | None = None, mode: str = "dvr"
+) -> tuple[object, Node] | None:
     """The rank's field (its domain's particles and their ghosts) and the tree, or ``None`` where ``source``
     is not read in shares (every rank then reads it whole).
 
-    ``step`` (a function of the whole's median support, giving the ray step in field units; default: the
+    ``step`` (a function of the whole's default ray step, giving the ray step in field units; default: the
     largest a preset resolves, :func:`ray_step`) sets how far past their supports ghosts are taken
     (:func:`~fieldscope.distributed.exchange.destinations`). ``ghosts=False`` keeps only the particles a rank
     owns: the negative control of the tests, whose images then show the domains' seams. The field's
     ``meta`` holds ``bytes_read`` (all ranks), ``rank_bytes_read`` (this rank's share of the datasets) and
     ``rank_stages``, this rank's seconds reading its share (``read``), finding which ranks its particles go
-    to (``ghosts``) and the rest of the redistribution (the tree, the exchange)."""
+    to (``ghosts``) and the rest of the redistribution (the tree, the exchange). ``renderer`` (default: the
+    kind's for ``mode``) must be one of :data:`SHARED_RENDERERS`."""
     from mpi4py import MPI
 
     from ..io import _particle_reader, sph_formats, split_dataset_path
@@ -51,9 +64,13 @@ def load(comm, source, ghosts: bool = True, step=None) -> tuple[object, Node] | 
         path, part=source.part, field=source.field, rows=share(n, comm.rank, comm.size), **options
     )
     t_exchange = time.perf_counter()
-    suitable = mine.kind == "sph" and mine.densities is not None and mine.phase is None
+    suitable = _draws_shares(mine, renderer, mode) and (
+        mine.kind == "voronoi" or (mine.densities is not None and mine.phase is None)
+    )
     if not comm.allreduce(bool(suitable), op=MPI.LAND):
         return None
+    if mine.kind == "voronoi":
+        return _cells(comm, mine, n, step, ghosts, t_read, t_exchange)
     # Periodic when every rank's share lies in the box (a cut-out stored with a BoxSize is not).
     box = mine.box if comm.allreduce(bool(mine.periodic), op=MPI.LAND) else None
     lo, hi = np.empty(3), np.empty(3)
@@ -66,8 +83,10 @@ def load(comm, source, ghosts: bool = True, step=None) -> tuple[object, Node] | 
     questions = _support_questions(comm, n, share(n, comm.rank, comm.size), mine.positions, mine.support)
     t_ghosts = time.perf_counter()
     if ghosts:
+        from ..fields.sph import STEP_PER_SUPPORT
+
         whole_median = median(comm, np.asarray(mine.support, np.float64))
-        reach = (step or ray_step)(whole_median)
+        reach = (step or ray_step)(STEP_PER_SUPPORT * whole_median)  # SphField.default_step of the whole
         index, rank = destinations(tree, mine.positions, mine.support, box, reach=reach)
     else:
         index, rank = np.arange(len(mine.positions)), owners(tree, mine.positions)
@@ -108,6 +127,130 @@ def load(comm, source, ghosts: bool = True, step=None) -> tuple[object, Node] | 
     return field, tree
 
 
+def _draws_shares(field, renderer: str | None, mode: str) -> bool:
+    """Whether ``renderer`` (or the default for the field's kind and ``mode``) is one of
+    :data:`SHARED_RENDERERS` for this field's kind."""
+    from ..errors import InvalidParameterError
+    from ..render import renderers
+
+    if renderer is None:
+        try:
+            renderer = renderers.default_for(field.kind, mode).name
+        except InvalidParameterError:
+            return False  # the whole read says why
+    return renderer in SHARED_RENDERERS.get(field.kind, ())
+
+
+def _cells(comm, mine, n: int, step, ghosts: bool, t_read: float, t_exchange: float):
+    """:func:`load` for Voronoi cells in a periodic or reflective box: each rank's domain and the cells its
+    mesh needs there, in the whole's box, with the whole's statistics; each rank builds the mesh of its cells.
+    ``None`` for a cutout (read whole).
+
+    Which cells: as the one-process mesh takes a cell to reach :data:`~fieldscope.fields.voronoi.IMAGE_MARGIN`
+    radii (r = (3V / 4π)^⅓) from its generator, first every cell within :data:`CELL_REACH` such reaches of the
+    box (the cells inside it, with their neighbours' neighbours); then, for each owned cell whose own reach
+    leaves the box, every generator within twice its reach (its neighbours' generators lie on the spheres
+    through its cell's corners): a small cell beside a large one outside is sent by the second."""
+    from ..fields.voronoi import IMAGE_MARGIN, VoronoiField
+
+    radius = (3.0 * mine.volumes / (4.0 * np.pi)) ** (1.0 / 3.0)
+    boundary = mine.boundary
+    if boundary != "reflective":  # periodic when the cells of all the shares fill the box
+        filled = comm.allreduce(float(mine.volumes.sum()))
+        fills = mine.box is not None and abs(filled / np.prod(mine.box) - 1.0) < 1e-3
+        boundary = "periodic" if fills else "cutout"
+    if boundary == "cutout":
+        # A cutout's edge cells reach to its walls, far past what their volumes say: which generators a
+        # box needs is not known before the mesh, so every rank reads the cells whole.
+        return None
+    domain = np.stack([np.zeros(3), np.asarray(mine.box, np.float64) * np.ones(3)])
+    stride = max(1, n // SAMPLE)
+    tree = decompose(np.concatenate(comm.allgather(mine.positions[::stride])), domain, comm.size)
+    t_ghosts = time.perf_counter()
+    box = domain[1] if boundary == "periodic" else None
+    a, _ = share(n, comm.rank, comm.size)
+    if ghosts:
+        whole_spacing = median(comm, mine.volumes) ** (1.0 / 3.0)
+        reach = (step or ray_step)(0.25 * whole_spacing)  # VoronoiField.default_step of the whole
+        index, rank = destinations(tree, mine.positions, CELL_REACH * IMAGE_MARGIN * radius, box, reach=reach)
+    else:
+        index, rank = np.arange(len(mine.positions)), owners(tree, mine.positions)
+    t_send = time.perf_counter()
+    arrays = {"positions": mine.positions, "volumes": mine.volumes, "row": a + np.arange(len(mine.positions))}
+    arrays.update({f"attribute {k}": v for k, v in mine.attributes.items()})
+    described = dict(field=mine.name, units=mine.field_units, box=mine.box, source=mine.source)
+    read = mine.meta.get("bytes_read", 0)
+    meta = {**mine.meta, "bytes_read": comm.allreduce(read), "rank_bytes_read": read}
+    del mine, radius
+    got = exchange(comm, arrays, index, rank)
+    if ghosts:
+        got = _with_neighbours(comm, tree, got, box, IMAGE_MARGIN)
+    meta["rank_stages"] = {
+        "read": t_exchange - t_read,
+        "ghosts": t_send - t_ghosts,
+        "redistribute": (t_ghosts - t_exchange) + (time.perf_counter() - t_send),
+    }
+    attributes = {k.removeprefix("attribute "): v for k, v in got.items() if k.startswith("attribute ")}
+    field = VoronoiField(
+        got["positions"], got["volumes"], attributes, boundary=boundary, meta=meta, domain=domain, **described
+    )
+    _take_cell_statistics(comm, field, tree)
+    return field, tree
+
+
+def _with_neighbours(comm, tree: Node, got: dict, box, margin: float) -> dict:
+    """``got`` (a rank's cells, with their file ``row``) and the generators of the other ranks within twice
+    the reach (``margin`` radii) of each of its owned cells whose reach leaves its box, each cell once."""
+    from scipy.spatial import cKDTree
+
+    x = got["positions"]
+    reach = 2.0 * margin * (3.0 * got["volumes"] / (4.0 * np.pi)) ** (1.0 / 3.0)
+    owned = owners(tree, x) == comm.rank
+    leaf = tree.leaf(comm.rank)
+    inside = np.all((x - reach[:, None] >= leaf.lo) & (x + reach[:, None] <= leaf.hi), axis=1)
+    asking = owned & ~inside
+    spheres = comm.allgather((x[asking], reach[asking]))
+    mine = np.flatnonzero(owned)
+    # Each rank answers from the cells it owns (each cell is owned once): a sphere query, periodic in a box.
+    points = x[mine] if box is None else np.mod(x[mine], box)
+    search = cKDTree(points, boxsize=None if box is None else box)
+    index, rank = [], []
+    for q, (centres, radii) in enumerate(spheres):
+        if q == comm.rank or not len(centres):
+            continue
+        hits = search.query_ball_point(centres if box is None else np.mod(centres, box), radii, return_sorted=False)
+        found = np.unique(np.concatenate([np.asarray(h, np.int64) for h in hits])) if len(hits) else []
+        index.append(mine[np.asarray(found, np.int64)])
+        rank.append(np.full(len(found), q, np.int32))
+    index = np.concatenate(index) if index else np.zeros(0, np.int64)
+    rank = np.concatenate(rank) if rank else np.zeros(0, np.int32)
+    more = exchange(comm, {k: v for k, v in got.items()}, index, rank)
+    both = {k: np.concatenate([got[k], more[k]]) for k in got}
+    _, first = np.unique(both["row"], return_index=True)
+    keep = np.sort(first)  # each cell once, in the order received
+    return {k: v[keep] for k, v in both.items()}
+
+
+def _take_cell_statistics(comm, field, tree: Node) -> None:
+    """Give the rank's cells the whole's median spacing and value percentiles (from the cells each rank
+    owns), so every rank resolves the scene as one process does (the bounds, which an automatic camera
+    frames, are the box)."""
+    owned = owners(tree, field.positions) == comm.rank
+    spacing = median(comm, field.volumes[owned]) ** (1.0 / 3.0)
+    field.prepared("field statistics", ("median spacing",), lambda: spacing)
+    _take_percentiles(comm, field, np.asarray(field.sample_values(), dtype=np.float64)[owned])
+
+
+def _take_percentiles(comm, field, values: np.ndarray) -> None:
+    """The 1st and 99th percentiles of the whole's values (all, and the positive ones), as
+    :meth:`fieldscope.fields.base.Field.percentiles` keeps them, from each rank's own ``values``."""
+    cache = field.__dict__.setdefault("_percentiles", {})
+    for positive in (False, True):
+        v = values[values > 0] if positive else values
+        total = comm.allreduce(len(v))
+        cache[(field.name, (1.0, 99.0), positive)] = (1.0, 1.0) if total == 0 else percentile(comm, v, (1.0, 99.0))
+
+
 def _support_questions(comm, n: int, rows, positions, support):
     """The particles the smoothing-length check asks about (:func:`fieldscope.sph.smoothing.sample_rows`, as
     one process would), gathered from the shares holding them: ``(queries, radii, corner)``, or ``None``
@@ -144,16 +287,15 @@ def _supports_stand(comm, questions, owned: np.ndarray) -> bool:
     return float(np.median(np.minimum(total, MIN_MEDIAN_NEIGHBOURS))) >= MIN_MEDIAN_NEIGHBOURS
 
 
-def ray_step(median_support: float, settings=None) -> float:
+def ray_step(default: float, settings=None) -> float:
     """The ray step (field units) a render with ``settings`` (:class:`~fieldscope.scene.RenderSettings`)
-    resolves for an SPH field of this median support: its own, or the field's default at the preset with
-    the longest step (the largest a preset can give: the renderer need not be resolved yet)."""
-    from ..fields.sph import STEP_PER_SUPPORT
+    resolves for a field whose quality-preset default step is ``default``: its own, or the default at the
+    preset with the longest step (the largest a preset can give: the renderer need not be resolved yet)."""
     from ..scene import PRESET_STEP
 
     if settings is not None and settings.step is not None:
         return float(settings.step)
-    return STEP_PER_SUPPORT * max(PRESET_STEP.values()) * median_support
+    return max(PRESET_STEP.values()) * default
 
 
 def _take_global_statistics(comm, field, tree: Node, bounds: np.ndarray) -> None:
@@ -166,9 +308,4 @@ def _take_global_statistics(comm, field, tree: Node, bounds: np.ndarray) -> None
     view = np.stack([edges[0] - support, edges[1] + support]).astype(np.float64)
     field.prepared("field statistics", ("median support",), lambda: support)
     field.prepared("field statistics", ("view bounds",), lambda: view)
-    values = np.asarray(field.sample_values(), dtype=np.float64)[owned]
-    cache = field.__dict__.setdefault("_percentiles", {})
-    for positive in (False, True):
-        v = values[values > 0] if positive else values
-        total = comm.allreduce(len(v))
-        cache[(field.name, (1.0, 99.0), positive)] = (1.0, 1.0) if total == 0 else percentile(comm, v, (1.0, 99.0))
+    _take_percentiles(comm, field, np.asarray(field.sample_values(), dtype=np.float64)[owned])

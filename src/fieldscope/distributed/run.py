@@ -9,9 +9,10 @@ of a projection or MIP is then taken from the composite, as a one-rank render ta
 Progressive frames are composited one at a time and then averaged (the average of composites, not the
 composite of averages).
 
-A snapshot that :func:`fieldscope.distributed.load.load` can read in shares, drawn by one of the
-:data:`SHARED_RENDERERS`, is: each rank then holds only its domain's particles and their ghosts. Other
-data (grids, Voronoi cells, periodic boxes, the demos, a field given) is held whole by every rank, for now.
+A snapshot that :func:`fieldscope.distributed.load.load` can read in shares (SPH particles and Voronoi
+cells, drawn by one of its ``SHARED_RENDERERS``) is: each rank then holds only its domain's elements and
+their ghosts. A grid is cut to each rank's sub-block (:mod:`.blocks`). Other data (summed densities, the
+demos, a field given) is held whole by every rank, for now.
 """
 
 from __future__ import annotations
@@ -27,11 +28,6 @@ from . import mpi_max
 from .composite import tree_reduce
 from .decompose import Node, decompose
 from .exchange import owners
-
-#: Renderers that draw SPH particles themselves, so a rank's ghosts (the supports that meet its box) are all
-#: they need; a resampled grid's deposit and its interpolation reach further, and stochastic draws depend on
-#: which particles a rank holds, so those read the whole field on every rank for now.
-SHARED_RENDERERS = {"exact"}
 
 #: Elements the decomposition's medians are taken from (a fixed stride through the field's elements).
 SAMPLE = 1_000_000
@@ -116,8 +112,7 @@ def render(scene, comm, field, device: str, render_one, load_field, image_range,
 
     r = scene.render
     one = scene.model_copy(update=dict(render=r.model_copy(update=dict(frames=1, min_transmittance=0.0))))
-    drawn_by = r.renderer.name if r.renderer else _default_sph_renderer(r.mode)
-    shared = field is None and drawn_by in SHARED_RENDERERS
+    shared = field is None
     t_read = time.perf_counter()
     shares = collective(comm, lambda: _read_shares(comm, scene)) if shared else None
     if shares is not None:  # this rank's domain and ghosts, with the whole's statistics
@@ -196,8 +191,10 @@ def _read_shares(comm, scene):
     source = scene.data
     path = None if source.path is None else split_dataset_path(source.path)[0]
     mtime = path.stat().st_mtime_ns if path is not None and path.is_file() else None
-    key = ("shares", source.model_dump_json(), mtime, scene.render.step, comm.size)
-    return _kept(key, lambda: load(comm, source, step=functools.partial(ray_step, settings=scene.render)))
+    r = scene.render
+    draw = dict(renderer=r.renderer.name if r.renderer else None, mode=r.mode)
+    key = ("shares", source.model_dump_json(), mtime, r.step, tuple(draw.values()), comm.size)
+    return _kept(key, lambda: load(comm, source, step=functools.partial(ray_step, settings=r), **draw))
 
 
 def _rank_facts(field, tree: Node, rank: int, read_seconds: float, render_seconds: float, prepare: float) -> dict:
@@ -220,16 +217,6 @@ def _rank_facts(field, tree: Node, rank: int, read_seconds: float, render_second
         "render_seconds": render_seconds,
         "peak_rss": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024,
     }
-
-
-def _default_sph_renderer(mode: str) -> str | None:
-    from ..errors import InvalidParameterError
-    from ..render import renderers
-
-    try:
-        return renderers.default_for("sph", mode).name
-    except InvalidParameterError:
-        return None
 
 
 def collective(comm, work):

@@ -158,6 +158,9 @@ class VoronoiMesh:
         ``periodic``, ``reflective`` or ``cutout`` (see the module docstring).
     centres
         ``(n, 3)`` cell centres of mass the linear reconstruction expands about (default: the generators).
+    domain
+        ``(lo, hi)``, the box the cells fill, where it is not the generators' own (:func:`cell_domain`): one
+        MPI rank's generators are part of a whole whose walls are the whole's.
 
     Attributes
     ----------
@@ -166,7 +169,9 @@ class VoronoiMesh:
         :mod:`fieldscope.fields.delaunay`).
     """
 
-    def __init__(self, points: np.ndarray, volumes: np.ndarray, box=None, boundary: str = "cutout", centres=None):
+    def __init__(
+        self, points: np.ndarray, volumes: np.ndarray, box=None, boundary: str = "cutout", centres=None, domain=None
+    ):
         points = np.asarray(points, dtype=np.float64)
         n = len(points)
         if n < 5:
@@ -174,7 +179,7 @@ class VoronoiMesh:
         if not np.all(np.isfinite(points)):
             raise DataError("Voronoi generators have non-finite coordinates")
         radius = (3.0 * np.asarray(volumes, dtype=np.float64) / (4.0 * np.pi)) ** (1.0 / 3.0)
-        lo, hi = cell_domain(points, volumes, box, boundary)
+        lo, hi = cell_domain(points, volumes, box, boundary) if domain is None else map(np.asarray, domain)
         ext, owner = points, np.arange(n)
         ext_c = points if centres is None else np.asarray(centres, dtype=np.float64)
         for a in range(3):  # images face by face: edges and corners come from images of images
@@ -317,6 +322,9 @@ class VoronoiField(Field):
         The file the cells came from, for messages.
     meta : dict, optional
         What the reader knows besides (shown by :meth:`describe`).
+    domain : array_like, optional
+        ``(2, 3)`` corners of the box the cells fill, where it is not the generators' own: one MPI rank's
+        cells and ghosts, part of a whole whose walls are the whole's (:mod:`fieldscope.distributed.load`).
 
     Raises
     ------
@@ -339,6 +347,7 @@ class VoronoiField(Field):
         boundary: str | None = None,
         source: str | None = None,
         meta: dict | None = None,
+        domain=None,
     ):
         self.positions = np.asarray(positions, dtype=np.float64)
         self.volumes = np.asarray(volumes, dtype=np.float64)
@@ -355,6 +364,7 @@ class VoronoiField(Field):
             fills = self.box is not None and abs(self.volumes.sum() / np.prod(self.box) - 1.0) < 1e-3
             boundary = "periodic" if fills else "cutout"
         self.boundary = boundary
+        self.domain = None if domain is None else np.asarray(domain, dtype=np.float64).reshape(2, 3)
         self.source = source
         self.meta = dict(meta or {})
         self.select(field)
@@ -367,15 +377,19 @@ class VoronoiField(Field):
         def build():
             centres = self.attributes.get("centerofmass")
             with progress.stage("mesh"):
-                return VoronoiMesh(self.positions, self.volumes, self.box, self.boundary, centres)
+                return VoronoiMesh(self.positions, self.volumes, self.box, self.boundary, centres, self.domain)
 
         return self.prepared("mesh", "mesh", build)
 
     @property
     def bounds(self) -> np.ndarray:
-        """The box the cells fill (:func:`cell_domain`: known without building the mesh)."""
+        """The box the cells fill (:func:`cell_domain`: known without building the mesh; or the ``domain``
+        given, one MPI rank's part of a whole)."""
         if "_bounds" not in self.__dict__:
-            self._bounds = np.stack(cell_domain(self.positions, self.volumes, self.box, self.boundary))
+            domain = self.domain
+            if domain is None:
+                domain = np.stack(cell_domain(self.positions, self.volumes, self.box, self.boundary))
+            self._bounds = domain
         return self._bounds
 
     def field_names(self) -> list[str]:
