@@ -4,11 +4,11 @@ machine's cores, with each rank's stages, peak memory and share of the elements.
 Files are the end-to-end benchmark's generated snapshots (:mod:`snapshots`). ``--kind sph``: clustered gas in
 a periodic box as Gadget HDF5 with densities, read in shares (:mod:`fieldscope.distributed.load`: each rank
 reads about 1/N of the file and keeps its domain's particles and their ghosts), drawn as an exact SPH
-projection. ``--kind voronoi``: Arepo cells drawn by the exact cell walk (``voronoi-walk``); every rank
-still reads the whole file and builds the whole mesh (from an empty mesh cache each run, as the end-to-end
-benchmark's cold runs), so only the drawing is split. One rank is a plain process (no ``mpirun``: at
-N = 1 nothing changes). Each configuration runs ``--repeat`` times on a fresh process; the table gives
-medians: the wall time of the whole command, the slowest rank's stage seconds, the largest peak RSS of a
+projection. ``--kind voronoi``: Arepo cells in a periodic box drawn by the exact cell walk
+(``voronoi-walk``), read in shares too: each rank builds the mesh of its cells and those its box needs
+(from an empty mesh cache each run, as the end-to-end benchmark's cold runs). One rank is a plain process
+(no ``mpirun``: at N = 1 nothing changes). Each configuration runs ``--repeat`` times on a fresh process;
+the table gives medians: the wall time of the whole command, the slowest rank's stage seconds, the largest peak RSS of a
 rank (of the process at one rank) and its bytes per element held, the ghost fraction (ghosts over owned
 elements, over all ranks) and the compositing seconds per megapixel.
 

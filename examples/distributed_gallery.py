@@ -5,7 +5,8 @@
 Each row runs the same ``fieldscope render`` command twice, as a plain process and under
 ``mpirun -n RANKS`` (each rank draws one box of the k-d tree; rank 0 composites), and shows the two
 images and their difference, amplified. Rows: the Visible Male CT head (a grid: each rank keeps its
-sub-block); an Arepo periodic box's Voronoi cells (every rank holds the mesh, each walks its box); and,
+sub-block); an Arepo periodic box's Voronoi cells (read in shares: each rank builds the mesh of its cells
+and those its box needs); and,
 as no real SPH file in ../shared/data has both real smoothing lengths and densities in HDF5, the
 end-to-end benchmark's generated 10⁶-particle Gadget snapshot, read in shares (each rank reads 1/N of
 the file and keeps its domain's particles and their ghosts).

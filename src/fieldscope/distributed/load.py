@@ -6,8 +6,10 @@ Read this way: SWIFT, Gadget and Arepo HDF5 gas particles with smoothing lengths
 phases or a region, whose smoothing lengths are real (the check one process makes, made over the ranks:
 placeholder supports are computed from the nearest neighbours of the whole, so such a file is read whole).
 In a periodic box a ghost is a particle whose support or one of its periodic images reaches the rank's box;
-it keeps its place in the box, and the rank's field (periodic too) makes the images. Anything else is read
-whole by every rank (:func:`load` returns ``None``), for now: summed densities need their own exchange.
+it keeps its place in the box, and the rank's field (periodic too) makes the images. Arepo's Voronoi cells
+in a periodic or reflective box are read this way too (:func:`_cells`). Anything else is read whole by
+every rank (:func:`load` returns ``None``), for now: summed densities need their own exchange, and a
+cutout's edge cells reach its walls.
 """
 
 from __future__ import annotations
