@@ -86,6 +86,10 @@ class ProjectionData:
     forward: wp.vec3
     box_lo: wp.vec3
     box_hi: wp.vec3
+    # A clipped projection's classes (clip_class_kernel): with want ≠ 0 only the particles of that class
+    # scatter, so the clip's parts share the particle arrays instead of copying their subsets.
+    kind: wp.array(dtype=wp.int8)
+    want: int
 
 
 @wp.func
@@ -259,6 +263,9 @@ def scatter_kernel(clip: bool) -> wp.Kernel:
     @wp.kernel(module="unique", module_options=KERNEL_OPTIONS)
     def scatter(offset: int, p: ProjectionData, out: wp.array(dtype=wp.float32)):
         j = wp.tid() + offset
+        if p.want != 0:
+            if int(p.kind[j]) != p.want:
+                return
         h = p.h[j]
         cj = p.c[j]
         k = level_of(p.levels, p.pixel, p.coarse, h)
@@ -413,6 +420,10 @@ def clipped_kernel() -> wp.Kernel:
     return clipped
 
 
+#: The clip classes of :func:`clip_class_kernel`.
+CLIP_OUTSIDE, CLIP_INSIDE, CLIP_CUT = 0, 1, 2
+
+
 @kernel_factory(variants=lambda: [()])
 def clip_class_kernel() -> wp.Kernel:
     """Kernel ``(offset, p, corner, lo, hi, slack, out)``: each particle's support against the clip box ``lo``–``hi``
@@ -522,9 +533,8 @@ def _clipped_projection(field, regular, cut, size, width, height, clip, device, 
     kind = devices.empty(regular.h.shape[0], wp.int8, device, "the particles' clip classes")
     box = [wp.vec3(*map(float, v)) for v in (corner, lo - origin, hi - origin)]
     devices.launch(clip_class_kernel(), regular.h.shape[0], [regular, *box, slack, kind], device)
-    kind = kind.numpy()
-    parts = [(scatter_kernel(False), _subset(regular, kind == 1, device))]
-    partial = _subset(regular, kind == 2, device)
+    parts = [(scatter_kernel(False), _only(regular, kind, CLIP_INSIDE))]
+    partial = _only(regular, kind, CLIP_CUT)
     partial.depth, partial.box_lo, partial.box_hi = depth, wp.vec3(*lo), wp.vec3(*hi)
     parts.append((scatter_kernel(True), partial))
     if cut is not None:
@@ -538,12 +548,10 @@ def _clipped_projection(field, regular, cut, size, width, height, clip, device, 
     return _finest(out, regular.levels, width, height, device, cancel)
 
 
-def _subset(p: ProjectionData, keep: np.ndarray, device: str) -> ProjectionData:
-    """A copy of ``p`` holding only the particles ``keep`` (the shared tables are shared, not copied)."""
+def _only(p: ProjectionData, kind: wp.array, want: int) -> ProjectionData:
+    """``p`` scattering only its particles of clip class ``want`` (the arrays are shared, not copied)."""
     q = ProjectionData()
     for name in ProjectionData.vars:
         setattr(q, name, getattr(p, name))
-    q.c = wp.array(p.c.numpy()[keep], dtype=wp.vec3, device=device)
-    q.h = wp.array(p.h.numpy()[keep], dtype=wp.float32, device=device)
-    q.m = wp.array(p.m.numpy()[keep], dtype=wp.float32, device=device)
+    q.kind, q.want = kind, want
     return q
