@@ -51,7 +51,9 @@ def destinations(
 
     extent = float(np.max(np.asarray(tree.hi, np.float64) - np.asarray(tree.lo, np.float64)))
     counts, ranks = reached(tree, positions, support, 1.0 + GHOST_MARGIN, GHOST_MARGIN * extent + reach, box)
-    index = np.repeat(np.arange(len(positions), dtype=np.int64), counts)
+    # 32-bit rows (a share holds fewer than 2³¹ particles): the pairs cost 8 bytes each, not 12.
+    index = np.repeat(np.arange(len(positions), dtype=np.int32), counts)
+    del counts
     order = np.argsort(ranks, kind="stable")  # rank-major; within a rank the particles stay in order
     return index[order], ranks[order]
 

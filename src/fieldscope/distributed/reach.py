@@ -114,9 +114,12 @@ def reached(tree, positions, support, scale: float, pad: float, box=None) -> tup
     n = len(positions)
     device = "cpu"  # the particles are host arrays, read from the file: all cores, no upload
     flat = _flat(tree)
+    # The CPU device reads float32 arrays where they are (no copy); others are converted once.
+    x = np.ascontiguousarray(positions, np.float32)
+    h = np.ascontiguousarray(support, np.float32)
     args = [
-        wp.array(np.ascontiguousarray(positions, np.float32), dtype=wp.vec3, device=device),
-        wp.array(np.ascontiguousarray(support, np.float32), dtype=wp.float32, device=device),
+        wp.array(x, dtype=wp.vec3, device=device, copy=False),
+        wp.array(h, dtype=wp.float32, device=device, copy=False),
         float(scale),
         float(pad),
         wp.array(flat["lo"], dtype=wp.vec3d, device=device),
@@ -134,5 +137,6 @@ def reached(tree, positions, support, scale: float, pad: float, box=None) -> tup
     start = np.zeros(n, np.int64)
     np.cumsum(counts[:-1], out=start[1:])
     ranks = wp.empty(int(counts.sum()), dtype=wp.int32, device=device)
-    devices.launch(reach_kernel(True), n, [*args, wp.array(start, dtype=wp.int64, device=device), count, ranks], device)
-    return counts, ranks.numpy()
+    starts = wp.array(start, dtype=wp.int64, device=device, copy=False)
+    devices.launch(reach_kernel(True), n, [*args, starts, count, ranks], device)
+    return counts.copy(), ranks.numpy().copy()
