@@ -46,6 +46,24 @@ def _launch(ranks: int, out: Path, names: list[str]) -> None:
     assert done.returncode == 0, done.stderr[-2000:]
 
 
+def _same_image(got: np.ndarray, image: np.ndarray, what: str) -> None:
+    """``got`` (N ranks) is ``image`` (one process) to :data:`TOLERANCE` of its peak, NaN where it is NaN."""
+    scale = float(np.nanmax(np.abs(image)))
+    assert scale > 0, what
+    np.testing.assert_array_equal(np.isnan(got), np.isnan(image), err_msg=what)
+    np.testing.assert_allclose(
+        np.nan_to_num(got) / scale, np.nan_to_num(image) / scale, rtol=0, atol=TOLERANCE, err_msg=what
+    )
+
+
+def _saved_images_are_one_process_images(out: Path, files, modes, scene) -> None:
+    """Each ``OUT/<stem>-<mode>.npy`` a check script saved under ``mpirun`` is one process's render."""
+    for path in files:
+        for mode in modes:
+            image = fs.render(scene(path, mode), device="cpu").raw
+            _same_image(np.load(out / f"{path.stem}-{mode}.npy"), image, f"{path.stem} {mode}")
+
+
 def _rmse_8bit(a: np.ndarray, b: np.ndarray) -> float:
     """RMSE of two premultiplied RGBA images in 8-bit levels (the project's image-error unit)."""
     return float(np.sqrt(np.mean((255.0 * (a - b)) ** 2)))
@@ -61,14 +79,7 @@ def test_n_ranks_draw_the_one_rank_image(tmp_path, one_rank, ranks):
     print(f"psea k-buffer RMSE against psea-exact (8-bit levels): 1 rank {one:.3f}, {ranks} ranks {many:.3f}")
     assert many <= max(1.25 * one, 0.5), (one, many)
     for name in cases.CASES:
-        image = one_rank[name]
-        got = np.load(tmp_path / f"{name}.npy")
-        scale = float(np.nanmax(np.abs(image)))
-        assert scale > 0, name
-        np.testing.assert_array_equal(np.isnan(got), np.isnan(image), err_msg=name)
-        np.testing.assert_allclose(
-            np.nan_to_num(got) / scale, np.nan_to_num(image) / scale, rtol=0, atol=TOLERANCE, err_msg=name
-        )
+        _same_image(np.load(tmp_path / f"{name}.npy"), one_rank[name], name)
 
 
 def _cli(ranks: int, *args: str) -> subprocess.CompletedProcess:
@@ -154,15 +165,7 @@ def test_a_snapshot_read_in_shares_draws_the_one_process_image(tmp_path, ranks):
     files = [data_file("sph/swift_MW_galaxy.hdf5"), data_file("sph/swift_cosmo_zoom_small.hdf5"), generated, periodic]
     names = [str(files[0]), str(files[1]), f"shares:{generated}", f"shares:{periodic}"]
     _module(ranks, "tests.distributed.shares_check", str(tmp_path), *names)
-    for path in files:
-        for mode in MODES:
-            image = fs.render(scene(path, mode), device="cpu").raw
-            got = np.load(tmp_path / f"{path.stem}-{mode}.npy")
-            scale = float(np.nanmax(np.abs(image)))
-            np.testing.assert_array_equal(np.isnan(got), np.isnan(image), err_msg=f"{path.stem} {mode}")
-            np.testing.assert_allclose(
-                np.nan_to_num(got) / scale, np.nan_to_num(image) / scale, rtol=0, atol=TOLERANCE, err_msg=mode
-            )
+    _saved_images_are_one_process_images(tmp_path, files, MODES, scene)
 
 
 def test_without_ghosts_the_domains_seams_appear(tmp_path):
@@ -269,12 +272,4 @@ def test_arepo_cells_read_in_shares_draw_the_one_process_image(tmp_path, ranks):
     # The Noh box's cells are large beside the box (radii to 0.93 of 6): a rank may need all of them.
     asked = [f"shares:{files[0]}", str(files[1]), f"whole:{files[2]}"]  # the cutout: read whole by every rank
     _module(ranks, "tests.distributed.cells_check", str(tmp_path), *asked)
-    for path in files:
-        for mode in MODES:
-            image = fs.render(scene(path, mode), device="cpu").raw
-            got = np.load(tmp_path / f"{path.stem}-{mode}.npy")
-            scale = float(np.nanmax(np.abs(image)))
-            np.testing.assert_array_equal(np.isnan(got), np.isnan(image), err_msg=f"{path.stem} {mode}")
-            np.testing.assert_allclose(
-                np.nan_to_num(got) / scale, np.nan_to_num(image) / scale, rtol=0, atol=TOLERANCE, err_msg=mode
-            )
+    _saved_images_are_one_process_images(tmp_path, files, MODES, scene)
