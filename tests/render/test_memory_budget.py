@@ -65,3 +65,14 @@ def test_the_command_line_refuses_a_read_past_the_budget(tmp_path, capsys, monke
 def test_no_budget_is_left_behind(monkeypatch):
     """The command line's budget is the process's: the test above does not leak it into the next one."""
     assert film.memory_budget() is None
+
+
+def test_a_bad_budget_in_the_environment_names_the_variable(monkeypatch, capsys, tmp_path):
+    from fieldscope.cli import main
+
+    monkeypatch.setenv(film.BUDGET_VARIABLE, "bogus")
+    out = tmp_path / "x.png"
+    assert main(["render", "--demo", "shells", "--width", "8", "--height", "8", "-o", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "FIELDSCOPE_MEMORY_BUDGET: memory size 'bogus'" in err[0]
+    assert not out.exists()

@@ -59,7 +59,12 @@ def parse_size(text: str) -> int:
 def memory_budget() -> int | None:
     """The host memory budget in bytes (:data:`BUDGET_VARIABLE`), or ``None`` where none is set."""
     text = os.environ.get(BUDGET_VARIABLE, "").strip()
-    return parse_size(text) if text else None
+    if not text:
+        return None
+    try:
+        return parse_size(text)
+    except InvalidParameterError as e:
+        raise InvalidParameterError(f"{BUDGET_VARIABLE}: {e}") from None
 
 
 def check_memory(need: int, device: str, what: str) -> None:
