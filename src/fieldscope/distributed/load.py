@@ -61,10 +61,8 @@ def load(
         return None
     t_read = time.perf_counter()
     n = sph_formats.snapshot_rows(path, source.part)
-    options = dict(source.options)
-    mine = sph_formats.read_gadget_hdf5(
-        path, part=source.part, field=source.field, rows=share(n, comm.rank, comm.size), **options
-    )
+    rows = share(n, comm.rank, comm.size)
+    mine = sph_formats.read_gadget_hdf5(path, part=source.part, field=source.field, rows=rows, **source.options)
     t_exchange = time.perf_counter()
     suitable = _draws_shares(mine, renderer, mode) and (
         mine.kind == "voronoi" or (mine.densities is not None and mine.phase is None)
@@ -72,7 +70,9 @@ def load(
     if not comm.allreduce(bool(suitable), op=MPI.LAND):
         return None
     if mine.kind == "voronoi":
-        return _cells(comm, mine, n, step, ghosts, t_read, t_exchange)
+        return _cells(comm, mine, n, rows, step, ghosts, t_read, t_exchange)
+    if not _supports_stand(comm, n, rows, mine.positions, mine.support):
+        return None  # placeholders: the neighbours' supports are computed from the whole, by every rank
     # Periodic when every rank's share lies in the box (a cut-out stored with a BoxSize is not).
     box = mine.box if comm.allreduce(bool(mine.periodic), op=MPI.LAND) else None
     lo, hi = np.empty(3), np.empty(3)
@@ -82,18 +82,17 @@ def load(
     tree = decompose(
         np.concatenate(comm.allgather(np.asarray(mine.positions[::stride], np.float64))), [lo, hi], comm.size
     )
-    questions = _support_questions(comm, n, share(n, comm.rank, comm.size), mine.positions, mine.support)
     t_ghosts = time.perf_counter()
+    whole_median = median(comm, np.asarray(mine.support, np.float64))  # of the shares: the whole's
     if ghosts:
         from ..fields.sph import STEP_PER_SUPPORT
 
-        whole_median = median(comm, np.asarray(mine.support, np.float64))
         reach = (step or ray_step)(STEP_PER_SUPPORT * whole_median)  # SphField.default_step of the whole
         index, rank = destinations(tree, mine.positions, mine.support, box, reach=reach)
     else:
         index, rank = np.arange(len(mine.positions)), owners(tree, mine.positions)
-    arrays = {"positions": mine.positions, "support": mine.support, "masses": mine.masses, "densities": mine.densities}
-    arrays.update({f"attribute {k}": v for k, v in mine.attributes.items()})
+    arrays = _packed(mine, {"positions": mine.positions, "support": mine.support, "masses": mine.masses})
+    arrays["densities"] = mine.densities
     if mine.ids is not None:
         arrays["ids"] = mine.ids
     t_send = time.perf_counter()
@@ -102,22 +101,15 @@ def load(
         kernel=mine.kernel, field=mine.name, units=mine.field_units, length_units=mine.length_units,
         part=mine.part, source=mine.source,
     )  # fmt: skip
-    read = mine.meta.get("bytes_read", 0)
-    meta = {**mine.meta, "bytes_read": comm.allreduce(read), "rank_bytes_read": read}
+    meta = _share_meta(comm, mine)
     del mine  # the share's arrays now live in ``arrays`` alone: each is freed once the exchange sends it
     got = exchange(comm, arrays, index, rank)
-    if not _supports_stand(comm, questions, got["positions"][owners(tree, got["positions"]) == comm.rank]):
-        return None  # placeholders: the neighbours' supports are computed from the whole, by every rank
-    meta["rank_stages"] = {
-        "read": t_exchange - t_read,
-        "ghosts": t_send - t_ghosts,
-        "redistribute": (t_ghosts - t_exchange) + (time.perf_counter() - t_send),
-    }
+    meta["rank_stages"] = _stages(t_read, t_exchange, t_ghosts, t_send)
     field = kind(
         got.pop("positions"),
         got.pop("support"),
         got.pop("masses"),
-        attributes={k.removeprefix("attribute "): v for k, v in got.items() if k.startswith("attribute ")},
+        attributes=_unpacked(got),
         densities=got["densities"],
         box=box,
         meta=meta,
@@ -125,8 +117,33 @@ def load(
         check_support=False,
         **described,
     )
-    _take_global_statistics(comm, field, tree, np.stack([lo, hi]))
+    _take_global_statistics(comm, field, tree, np.stack([lo, hi]), whole_median)
     return field, tree
+
+
+def _packed(field, arrays: dict) -> dict:
+    """``arrays`` and the field's attributes, under names the exchange keeps apart (:func:`_unpacked`)."""
+    return {**arrays, **{f"attribute {k}": v for k, v in field.attributes.items()}}
+
+
+def _unpacked(got: dict) -> dict:
+    """The attributes :func:`_packed` sent, by their own names."""
+    return {k.removeprefix("attribute "): v for k, v in got.items() if k.startswith("attribute ")}
+
+
+def _share_meta(comm, field) -> dict:
+    """A share's ``meta`` with the bytes all ranks read and this rank's own."""
+    read = field.meta.get("bytes_read", 0)
+    return {**field.meta, "bytes_read": comm.allreduce(read), "rank_bytes_read": read}
+
+
+def _stages(t_read: float, t_exchange: float, t_ghosts: float, t_send: float) -> dict:
+    """A rank's seconds reading its share, finding its particles' ranks, and the rest of the redistribution."""
+    return {
+        "read": t_exchange - t_read,
+        "ghosts": t_send - t_ghosts,
+        "redistribute": (t_ghosts - t_exchange) + (time.perf_counter() - t_send),
+    }
 
 
 def _draws_shares(field, renderer: str | None, mode: str) -> bool:
@@ -143,7 +160,7 @@ def _draws_shares(field, renderer: str | None, mode: str) -> bool:
     return renderer in SHARED_RENDERERS.get(field.kind, ())
 
 
-def _cells(comm, mine, n: int, step, ghosts: bool, t_read: float, t_exchange: float):
+def _cells(comm, mine, n: int, rows, step, ghosts: bool, t_read: float, t_exchange: float):
     """:func:`load` for Voronoi cells in a periodic or reflective box: each rank's domain and the cells its
     mesh needs there, in the whole's box, with the whole's statistics; each rank builds the mesh of its cells.
     ``None`` for a cutout (read whole).
@@ -170,33 +187,26 @@ def _cells(comm, mine, n: int, step, ghosts: bool, t_read: float, t_exchange: fl
     tree = decompose(np.concatenate(comm.allgather(mine.positions[::stride])), domain, comm.size)
     t_ghosts = time.perf_counter()
     box = domain[1] if boundary == "periodic" else None
-    a, _ = share(n, comm.rank, comm.size)
+    whole_spacing = median(comm, mine.volumes) ** (1.0 / 3.0)  # of the shares: the whole's
     if ghosts:
-        whole_spacing = median(comm, mine.volumes) ** (1.0 / 3.0)
         reach = (step or ray_step)(0.25 * whole_spacing)  # VoronoiField.default_step of the whole
         index, rank = destinations(tree, mine.positions, CELL_REACH * IMAGE_MARGIN * radius, box, reach=reach)
     else:
         index, rank = np.arange(len(mine.positions)), owners(tree, mine.positions)
     t_send = time.perf_counter()
-    arrays = {"positions": mine.positions, "volumes": mine.volumes, "row": a + np.arange(len(mine.positions))}
-    arrays.update({f"attribute {k}": v for k, v in mine.attributes.items()})
+    row = rows[0] + np.arange(len(mine.positions))
+    arrays = _packed(mine, {"positions": mine.positions, "volumes": mine.volumes, "row": row})
     described = dict(field=mine.name, units=mine.field_units, box=mine.box, source=mine.source)
-    read = mine.meta.get("bytes_read", 0)
-    meta = {**mine.meta, "bytes_read": comm.allreduce(read), "rank_bytes_read": read}
+    meta = _share_meta(comm, mine)
     del mine, radius
     got = exchange(comm, arrays, index, rank)
     if ghosts:
         got = _with_neighbours(comm, tree, got, box, IMAGE_MARGIN)
-    meta["rank_stages"] = {
-        "read": t_exchange - t_read,
-        "ghosts": t_send - t_ghosts,
-        "redistribute": (t_ghosts - t_exchange) + (time.perf_counter() - t_send),
-    }
-    attributes = {k.removeprefix("attribute "): v for k, v in got.items() if k.startswith("attribute ")}
+    meta["rank_stages"] = _stages(t_read, t_exchange, t_ghosts, t_send)
     field = VoronoiField(
-        got["positions"], got["volumes"], attributes, boundary=boundary, meta=meta, domain=domain, **described
+        got["positions"], got["volumes"], _unpacked(got), boundary=boundary, meta=meta, domain=domain, **described
     )
-    _take_cell_statistics(comm, field, tree)
+    _take_cell_statistics(comm, field, tree, whole_spacing)
     return field, tree
 
 
@@ -233,12 +243,11 @@ def _with_neighbours(comm, tree: Node, got: dict, box, margin: float) -> dict:
     return {k: v[keep] for k, v in both.items()}
 
 
-def _take_cell_statistics(comm, field, tree: Node) -> None:
-    """Give the rank's cells the whole's median spacing and value percentiles (from the cells each rank
+def _take_cell_statistics(comm, field, tree: Node, spacing: float) -> None:
+    """Give the rank's cells the whole's median ``spacing`` and value percentiles (from the cells each rank
     owns), so every rank resolves the scene as one process does (the bounds, which an automatic camera
     frames, are the box)."""
     owned = owners(tree, field.positions) == comm.rank
-    spacing = median(comm, field.volumes[owned]) ** (1.0 / 3.0)
     field.prepared("field statistics", ("median spacing",), lambda: spacing)
     _take_percentiles(comm, field, np.asarray(field.sample_values(), dtype=np.float64)[owned])
 
@@ -253,37 +262,25 @@ def _take_percentiles(comm, field, values: np.ndarray) -> None:
         cache[(field.name, (1.0, 99.0), positive)] = (1.0, 1.0) if total == 0 else percentile(comm, v, (1.0, 99.0))
 
 
-def _support_questions(comm, n: int, rows, positions, support):
-    """The particles the smoothing-length check asks about (:func:`fieldscope.sph.smoothing.sample_rows`, as
-    one process would), gathered from the shares holding them: ``(queries, radii, corner)``, or ``None``
-    where the check does not apply (too few particles to judge)."""
+def _supports_stand(comm, n: int, rows, positions, support) -> bool:
+    """Whether the file's supports pass :func:`~fieldscope.sph.smoothing.usable_support`'s test as one
+    process makes it: the same sampled particles (:func:`fieldscope.sph.smoothing.sample_rows`), gathered
+    from the shares holding them (``rows``: this rank's), each rank counting its share's particles within
+    each sampled support; the shares partition the file, so the counts add up to the whole's."""
     from mpi4py import MPI
 
     from ..arrays import column_range
-    from ..sph.smoothing import N_NGB, sample_rows
+    from ..sph.smoothing import MIN_MEDIAN_NEIGHBOURS, N_NGB, neighbour_counts, sample_rows
 
-    if n <= 2 * N_NGB:
-        return None
+    if n <= 2 * N_NGB:  # too few particles to judge: the given supports stand
+        return True
     idx = sample_rows(n)
     mine = idx[(idx >= rows[0]) & (idx < rows[1])] - rows[0]
     parts = comm.allgather((np.asarray(positions[mine]), np.asarray(support[mine], np.float64)))
+    queries, radii = np.concatenate([q for q, _ in parts]), np.concatenate([h for _, h in parts])
     corner = np.empty(3)
     comm.Allreduce(np.ascontiguousarray(column_range(positions)[0], np.float64), corner, op=MPI.MIN)
-    return np.concatenate([q for q, _ in parts]), np.concatenate([h for _, h in parts]), corner
-
-
-def _supports_stand(comm, questions, owned: np.ndarray) -> bool:
-    """Whether the file's supports pass :func:`~fieldscope.sph.smoothing.usable_support`'s test as one
-    process makes it: every rank counts its own particles within each sampled support, and the counts add
-    up to the whole's (each particle is owned once)."""
-    from mpi4py import MPI
-
-    from ..sph.smoothing import MIN_MEDIAN_NEIGHBOURS, neighbour_counts
-
-    if questions is None:
-        return True
-    queries, radii, corner = questions
-    counts = neighbour_counts(owned, queries, radii, MIN_MEDIAN_NEIGHBOURS, corner).astype(np.int64)
+    counts = neighbour_counts(positions, queries, radii, MIN_MEDIAN_NEIGHBOURS, corner).astype(np.int64)
     total = np.empty_like(counts)
     comm.Allreduce(counts, total, op=MPI.SUM)
     return float(np.median(np.minimum(total, MIN_MEDIAN_NEIGHBOURS))) >= MIN_MEDIAN_NEIGHBOURS
@@ -300,12 +297,11 @@ def ray_step(default: float, settings=None) -> float:
     return max(PRESET_STEP.values()) * default
 
 
-def _take_global_statistics(comm, field, tree: Node, bounds: np.ndarray) -> None:
-    """Give the rank's field the bounds, view bounds, median support and value percentiles of the whole
+def _take_global_statistics(comm, field, tree: Node, bounds: np.ndarray, support: float) -> None:
+    """Give the rank's field the bounds, view bounds, median ``support`` and value percentiles of the whole
     snapshot (from the particles each rank owns), so the scene resolves as a one-rank render's does."""
     owned = owners(tree, field.positions) == comm.rank
     field.bounds = bounds
-    support = median(comm, field.support[owned])
     edges = np.array([percentile(comm, field.positions[owned, k], (1.0, 99.0)) for k in range(3)]).T
     view = np.stack([edges[0] - support, edges[1] + support]).astype(np.float64)
     field.prepared("field statistics", ("median support",), lambda: support)

@@ -121,7 +121,7 @@ def render(scene, comm, field, device: str, render_one, load_field, image_range,
         field = collective(comm, lambda: load_field(scene.data)) if field is None else field
         tree = tree_of(field, comm.size)
     read_seconds = time.perf_counter() - t_read
-    blocked = field.kind == "grid" and comm.size > 1
+    blocked = field.kind == "grid"
     if blocked:  # the scene as the whole resolves it, then the voxels this rank's samples interpolate
         from .blocks import block
 
@@ -184,16 +184,14 @@ def _kept(key, make):
 
 def _read_shares(comm, scene):
     """:func:`~fieldscope.distributed.load.load` of the scene's data, kept for the next frame of the same
-    data and step (a file rewritten since is read again)."""
-    from ..io import split_dataset_path
+    data (:func:`~fieldscope.render.renderer.source_key`), renderer and step."""
+    from ..render.renderer import source_key
     from .load import load, ray_step
 
     source = scene.data
-    path = None if source.path is None else split_dataset_path(source.path)[0]
-    mtime = path.stat().st_mtime_ns if path is not None and path.is_file() else None
     r = scene.render
     draw = dict(renderer=r.renderer.name if r.renderer else None, mode=r.mode)
-    key = ("shares", source.model_dump_json(), mtime, r.step, tuple(draw.values()), comm.size)
+    key = ("shares", source_key(source), r.step, tuple(draw.values()), comm.size)
     return _kept(key, lambda: load(comm, source, step=functools.partial(ray_step, settings=r), **draw))
 
 

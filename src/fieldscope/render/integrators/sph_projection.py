@@ -421,7 +421,9 @@ def clipped_kernel() -> wp.Kernel:
 
 
 #: The clip classes of :func:`clip_class_kernel`.
-CLIP_OUTSIDE, CLIP_INSIDE, CLIP_CUT = 0, 1, 2
+CLIP_OUTSIDE = wp.constant(0)
+CLIP_INSIDE = wp.constant(1)
+CLIP_CUT = wp.constant(2)
 
 
 @kernel_factory(variants=lambda: [()])
@@ -452,12 +454,12 @@ def clip_class_kernel() -> wp.Kernel:
             gap += d * d
             if x[a] - reach < lo[a] or x[a] + reach > hi[a]:
                 inside = 0
-        kind = wp.int8(2)
+        kind = CLIP_CUT
         if inside == 1:
-            kind = wp.int8(1)
+            kind = CLIP_INSIDE
         elif gap >= reach * reach:
-            kind = wp.int8(0)
-        out[j] = kind
+            kind = CLIP_OUTSIDE
+        out[j] = wp.int8(kind)
 
     return clip_class
 
