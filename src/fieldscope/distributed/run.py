@@ -184,8 +184,8 @@ def _kept(key, make):
 
 def _read_shares(comm, scene):
     """:func:`~fieldscope.distributed.load.load` of the scene's data, kept for the next frame of the same
-    data (:func:`~fieldscope.render.renderer.source_key`), renderer and step."""
-    from ..render.renderer import source_key
+    data (:func:`fieldscope.io.source_key`), renderer and step."""
+    from ..io import source_key
     from .load import load, ray_step
 
     source = scene.data

@@ -8,6 +8,7 @@
 from __future__ import annotations
 
 import functools
+import json
 from pathlib import Path
 
 from .. import progress
@@ -49,6 +50,16 @@ def _naming_the_file(function):
             raise type(e)(f"{file}: {e}") from None
 
     return wrapper
+
+
+def source_key(source) -> str:
+    """What names the field a :class:`~fieldscope.scene.DataSource` loads: the demo and its options, or the
+    file with its modification time (a file rewritten since is read again), field, part, options and region."""
+    if source.path is None:
+        return json.dumps(["demo", source.demo, source.field, source.options], sort_keys=True)
+    file, _ = split_dataset_path(source.path)
+    mtime = file.stat().st_mtime_ns if file.exists() else None
+    return json.dumps([source.path, mtime, source.field, source.part, source.options, source.region], sort_keys=True)
 
 
 @_naming_the_file

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import contextlib
 import functools
-import json
 import math
 import os
 import time
@@ -41,25 +40,13 @@ _FIELD_CACHE: dict[str, object] = {}
 _FIELD_CACHE_SIZE = 4
 
 
-def source_key(source: DataSource) -> str:
-    """What names the field ``source`` loads: the demo and its options, or the file with its modification
-    time (a file rewritten since is read again), field, part, options and region."""
-    from .. import io
-
-    if source.path is None:
-        return json.dumps(["demo", source.demo, source.field, source.options], sort_keys=True)
-    file, _ = io.split_dataset_path(source.path)
-    mtime = file.stat().st_mtime_ns if file.exists() else None
-    return json.dumps([source.path, mtime, source.field, source.part, source.options, source.region], sort_keys=True)
-
-
 def load_field(source: DataSource):
-    """Load (and cache, keyed by :func:`source_key`) the field a scene names."""
+    """Load (and cache, keyed by :func:`fieldscope.io.source_key`) the field a scene names."""
     from .. import io  # the demos' module only for a demo: 0.1 s of every file's render
 
     if source.path is None and source.region is not None:
         raise InvalidParameterError("a region applies to snapshot files, not to the built-in demos")
-    key = source_key(source)
+    key = io.source_key(source)
     if key not in _FIELD_CACHE:
         if source.path is None:
             from .. import datasets
