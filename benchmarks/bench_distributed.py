@@ -10,7 +10,10 @@ projection. ``--kind voronoi``: Arepo cells in a periodic box drawn by the exact
 (no ``mpirun``: at N = 1 nothing changes). Each configuration runs ``--repeat`` times on a fresh process;
 the table gives medians: the wall time of the whole command, the slowest rank's stage seconds, the largest peak RSS of a
 rank (of the process at one rank) and its bytes per element held, the ghost fraction (ghosts over owned
-elements, over all ranks) and the compositing seconds per megapixel.
+elements, over all ranks) and the compositing seconds per megapixel. Memory is also given above the floor of
+a process at that rank count (the same command on a snapshot of :data:`FLOOR_ELEMENTS`: Python, NumPy, Warp,
+h5py, mpi4py and Open MPI, the kernels and the image), as a share of one rank's above its own floor, beside
+the issue's target 1/N · (1 + ghosts / owned).
 
 ``--budget SIZE`` runs each configuration with ``--memory-budget SIZE`` (each rank's) and reports a refusal
 (exit 2, its one-line message) instead of failing: the data one rank cannot hold, rendered by several.
@@ -32,6 +35,9 @@ import time
 from pathlib import Path
 
 from snapshots import DEFAULT_DIR, arepo_cells, gadget_snapshot
+
+#: Elements of the snapshot whose run measures the process floor at each rank count.
+FLOOR_ELEMENTS = 10_000
 
 
 def mpirun() -> str:
@@ -83,9 +89,6 @@ def summary(ranks: int, runs: list[dict], size: int, n: int) -> dict:
         row.update(peak_mib=med(lambda r: r["peak_rss"]) / 2**20, bytes_per=med(lambda r: r["peak_rss"] / n))
         return row
 
-    def largest(r):
-        return max(r["per_rank"], key=lambda p: p["peak_rss"])
-
     row.update(
         {
             f"{k}_s": med(lambda r, k=k: r["stages"].get(k, 0.0))
@@ -101,27 +104,54 @@ def summary(ranks: int, runs: list[dict], size: int, n: int) -> dict:
     return row
 
 
+def largest(r: dict) -> dict:
+    """The rank of a run that peaked highest."""
+    return max(r["per_rank"], key=lambda p: p["peak_rss"])
+
+
+def floor_mib(ranks: int, cmd: list[str], cache: Path) -> float:
+    """The peak RSS (MiB) of the largest rank of ``cmd`` on the floor snapshot: what a process holds at this
+    rank count before the data."""
+    r = run(ranks, cmd, cache)
+    return (r["peak_rss"] if ranks == 1 else largest(r)["peak_rss"]) / 2**20
+
+
+def with_floor(rows: list[dict], floors: dict[int, float]) -> None:
+    """Each row's peak above its floor and its share of one rank's above one rank's floor."""
+    one = next((r for r in rows if r["ranks"] == 1 and "peak_mib" in r), None)
+    for r in rows:
+        if "peak_mib" not in r:
+            continue
+        r["floor_mib"] = floors[r["ranks"]]
+        r["above_mib"] = r["peak_mib"] - r["floor_mib"]
+        if one is not None and r["ranks"] > 1:
+            r["share"] = r["above_mib"] / one["above_mib"]
+            r["target"] = (1.0 + r["ghosts"]) / r["ranks"]
+
+
 def table(rows: list[dict], title: str) -> str:
     one = rows[0]["wall"] if rows and rows[0]["ranks"] == 1 and "refused" not in rows[0] else None
     columns = ["ranks", "wall s (÷ 1 rank)", "read s", "ghosts s", "redistribute s", "render s (prepare)"]
     columns += ["composite s (per Mpx, of frame)"]
-    columns += ["peak MiB a rank", "B / element a rank", "ghosts / owned", "read in shares"]
+    columns += ["peak MiB a rank (floor)", "above the floor ÷ 1 rank's (target)"]
+    columns += ["B / element a rank", "ghosts / owned", "read in shares"]
     lines = [f"\n{title}\n", "| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
     for r in rows:
         ratio = f" ({one / r['wall']:.2f}×)" if one else ""
         if "refused" in r:
-            lines.append(f"| {r['ranks']} | refused after {r['wall']:.1f} s: {r['refused']} |" + " |" * 9)
+            lines.append(f"| {r['ranks']} | refused after {r['wall']:.1f} s: {r['refused']} |" + " |" * 10)
         elif r["ranks"] == 1:
             lines.append(
-                f"| 1 | {r['wall']:.2f}{ratio} | — | — | — | {r['frames']:.2f} | — | {r['peak_mib']:.0f} | "
-                f"{r['bytes_per']:.0f} | — | — |"
+                f"| 1 | {r['wall']:.2f}{ratio} | — | — | — | {r['frames']:.2f} | — | {r['peak_mib']:.0f} "
+                f"({r['floor_mib']:.0f}) | — | {r['bytes_per']:.0f} | — | — |"
             )
         else:
+            share = f"{r['share']:.2f} ({r['target']:.2f})" if "share" in r else "—"
             lines.append(
                 f"| {r['ranks']} | {r['wall']:.2f}{ratio} | {r['read_s']:.2f} | {r['ghosts_s']:.2f} | "
                 f"{r['redistribute_s']:.2f} | {r['render_s']:.2f} ({r['prepare_s']:.2f}) | {r['composite_s']:.3f} "
-                f"({r['composite_per_mpx']:.3f}, {100 * r['composite_share']:.1f} %) | {r['peak_mib']:.0f} | "
-                f"{r['bytes_per']:.0f} | "
+                f"({r['composite_per_mpx']:.3f}, {100 * r['composite_share']:.1f} %) | {r['peak_mib']:.0f} "
+                f"({r['floor_mib']:.0f}) | {share} | {r['bytes_per']:.0f} | "
                 f"{r['ghosts']:.2f} | {'yes' if r['shares'] else 'no'} |"
             )
     return "\n".join(lines)
@@ -139,13 +169,18 @@ def main(argv=None) -> int:
     a = p.parse_args(argv)
     n = int(a.n)
     log = lambda s: print(s, file=sys.stderr)  # noqa: E731
-    file = gadget_snapshot(n, True, a.data_dir, log=log) if a.kind == "sph" else arepo_cells(n, a.data_dir, log=log)
-    rows = []
+    snapshot = gadget_snapshot if a.kind == "sph" else arepo_cells
+    args = (True,) if a.kind == "sph" else ()
+    file, floor_file = (snapshot(m, *args, a.data_dir, log=log) for m in (n, FLOOR_ELEMENTS))
+    rows, floors = [], {}
     for ranks in (int(x) for x in a.ranks.split(",")):
-        cmd = command(a.kind, file, a.size, a.data_dir / f"distributed_{a.kind}_{ranks}.png", a.budget)
+        out = a.data_dir / f"distributed_{a.kind}_{ranks}.png"
+        floors[ranks] = floor_mib(ranks, command(a.kind, floor_file, a.size, out, None), a.data_dir / "cache")
+        cmd = command(a.kind, file, a.size, out, a.budget)
         runs = [run(ranks, cmd, a.data_dir / "cache") for _ in range(a.repeat)]
         rows.append(summary(ranks, runs, a.size, n))
         log(f"{ranks} ranks: {rows[-1]}")
+    with_floor(rows, floors)
     what = "particles, exact projection" if a.kind == "sph" else "Voronoi cells, exact cell walk (DVR)"
     budget = f", memory budget {a.budget} a rank" if a.budget else ""
     title = f"{n:,} {what} {a.size}², medians of {a.repeat}{budget} (this machine's cores oversubscribed)"

@@ -170,8 +170,8 @@ def agreement(device: str, sizes: Sizes) -> list[dict]:
 
 # ---------------------------------------------------------------------------------------------- edges
 def edges(device: str, sizes: Sizes) -> list[dict]:
-    from fieldscope.render.film import _available_bytes
     from fieldscope.render.integrators import psea_plan
+    from fieldscope.render.memory import available_bytes
 
     rows = []
     sheet = datasets.sheet(n=16)
@@ -199,7 +199,7 @@ def edges(device: str, sizes: Sizes) -> list[dict]:
 
     # One slice fewer than the limit: Warp can index it; drawn where the device has the memory.
     need = 2048 * 2048 * (8 * 1 + psea_plan.SLICE_BYTES * 511)
-    free = _available_bytes(device)
+    free = available_bytes(device)
     name = "psea 2048² × 511 slices, k=1"
     if sizes is TINY or need > 0.8 * free:
         rows.append({"case": name, "ok": True, "result": f"skipped: needs {need / 2**30:.1f} GiB"})

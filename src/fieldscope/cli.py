@@ -307,6 +307,10 @@ def main(argv=None) -> int:
     # (the console script), from here when a caller passes its arguments.
     started = time.perf_counter() - (cli_render.process_age() if argv is None else 0.0)
     args = build_parser().parse_args(argv)
+    if argv is None:  # this process is the command: what it frees goes back to the system
+        from .render.memory import return_freed_memory
+
+        return_freed_memory()
     code = _run(args, started)
     if argv is None and args.command != "explore":
         # This process is the command and its outputs are written: tearing the interpreter down (freeing

@@ -430,9 +430,9 @@ def save_npy(path: Path, array: np.ndarray) -> None:
 
 
 def _apply_memory_budget(a) -> None:
-    """``--memory-budget``: checked, then set for this process as :data:`~fieldscope.render.film.BUDGET_VARIABLE`
+    """``--memory-budget``: checked, then set for this process as :data:`~fieldscope.render.memory.BUDGET_VARIABLE`
     (which every memory check reads)."""
-    from .render.film import BUDGET_VARIABLE, parse_size
+    from .render.memory import BUDGET_VARIABLE, parse_size
 
     if getattr(a, "memory_budget", None) is not None:
         parse_size(a.memory_budget)

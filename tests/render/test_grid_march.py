@@ -128,11 +128,11 @@ def test_progressive_frames_are_deterministic_and_converge(device):
 
 def test_too_large_grids_are_refused_before_allocation(monkeypatch):
     from fieldscope.errors import ResourceError
-    from fieldscope.render import film
+    from fieldscope.render import memory
 
     with pytest.raises(ResourceError, match="more than 2\\^31 voxels"):
         GridField(np.broadcast_to(np.uint8(0), (2048, 2048, 1024)))
-    monkeypatch.setattr(film, "_available_bytes", lambda device: 100_000)  # a machine with 100 kB free
+    monkeypatch.setattr(memory, "available_bytes", lambda device: 100_000)  # a machine with 100 kB free
     with pytest.raises(ResourceError, match="grid field 'value' needs .* MiB on cpu, only 0.1 MiB free"):
         fs.render(fs.Scene(render=fs.RenderSettings(width=8, height=8)), field=GridField(np.ones((64, 64, 64))))
 

@@ -103,9 +103,9 @@ def test_a_repeated_render_allocates_nothing_per_particle_on_the_host(settings):
 def test_a_render_too_large_for_memory_is_refused_naming_the_bytes(monkeypatch):
     """The renderer's memory formula is checked before anything is prepared: one line naming the bytes."""
     from fieldscope.errors import ResourceError
-    from fieldscope.render import film
+    from fieldscope.render import memory
 
-    monkeypatch.setattr(film, "_available_bytes", lambda device: 16 << 20)  # the field and the image fit
+    monkeypatch.setattr(memory, "available_bytes", lambda device: 16 << 20)  # the field and the image fit
     field = _no_densities(20_000)
     expected = r"renderer 'exact' on 20,000 sph elements at 1024x1024 needs [\d,]+ bytes = [\d.]+ MiB on cpu"
     with pytest.raises(ResourceError, match=expected):
@@ -121,6 +121,7 @@ import fieldscope as fs
 from fieldscope import device as devices
 from fieldscope.fields import SphField
 from fieldscope.render import memory
+from fieldscope.resample import sph_grid
 devices.init()
 rng = np.random.default_rng(0)
 def uniform(n, h, box=None):
@@ -177,7 +178,7 @@ fs.render(scene(16), field=uniform(2000, 0.1), device="cpu")
 field = uniform(int(sys.argv[1]), 0.02)
 """
     render = 'fs.render(scene(192), field=field, device="cpu")'
-    measured, formula = _peak(setup, render, 'memory.resample_bytes(field, 192, "cpu")', "200000")
+    measured, formula = _peak(setup, render, 'sph_grid.deposit_bytes(field, 192, "cpu")', "200000")
     assert 0.5 * formula < measured <= formula
 
 

@@ -7,7 +7,7 @@ from __future__ import annotations
 import pytest
 
 from fieldscope.errors import InvalidParameterError, ResourceError
-from fieldscope.render import film
+from fieldscope.render import memory
 
 
 @pytest.mark.parametrize(
@@ -15,30 +15,30 @@ from fieldscope.render import film
     [("4096", 4096), ("800M", 800 << 20), ("2.5G", int(2.5 * 2**30)), ("3 GiB", 3 << 30), ("1t", 1 << 40)],
 )
 def test_sizes_parse_in_binary_units(text, size):
-    assert film.parse_size(text) == size
+    assert memory.parse_size(text) == size
 
 
 @pytest.mark.parametrize("text", ["", "-1G", "0", "2X", "lots", "1G\n2G"])
 def test_a_bad_size_is_one_line(text):
     with pytest.raises(InvalidParameterError) as e:
-        film.parse_size(text)
+        memory.parse_size(text)
     assert "\n" not in str(e.value) and "2.5G" in str(e.value)
 
 
 def test_the_budget_counts_what_the_process_holds(monkeypatch):
-    monkeypatch.setattr(film, "_free_host_bytes", lambda: 64 << 30)
-    monkeypatch.setattr(film, "_resident_bytes", lambda: 700 << 20)
-    monkeypatch.delenv(film.BUDGET_VARIABLE, raising=False)
-    assert film._available_bytes("cpu") == 64 << 30
-    monkeypatch.setenv(film.BUDGET_VARIABLE, "1G")
-    assert film._available_bytes("cpu") == (1 << 30) - (700 << 20)
-    film.check_memory(300 << 20, "cpu", "a small upload")
+    monkeypatch.setattr(memory, "_free_host_bytes", lambda: 64 << 30)
+    monkeypatch.setattr(memory, "_resident_bytes", lambda: 700 << 20)
+    monkeypatch.delenv(memory.BUDGET_VARIABLE, raising=False)
+    assert memory.available_bytes("cpu") == 64 << 30
+    monkeypatch.setenv(memory.BUDGET_VARIABLE, "1G")
+    assert memory.available_bytes("cpu") == (1 << 30) - (700 << 20)
+    memory.check_memory(300 << 20, "cpu", "a small upload")
     with pytest.raises(ResourceError) as e:
-        film.check_memory(400 << 20, "cpu", "the projection's particles")
+        memory.check_memory(400 << 20, "cpu", "the projection's particles")
     message = str(e.value)
     assert "\n" not in message and "FIELDSCOPE_MEMORY_BUDGET=1G" in message and "mpirun" in message
-    monkeypatch.setattr(film, "_resident_bytes", lambda: 2 << 30)  # already over: nothing more fits
-    assert film._available_bytes("cpu") == 0
+    monkeypatch.setattr(memory, "_resident_bytes", lambda: 2 << 30)  # already over: nothing more fits
+    assert memory.available_bytes("cpu") == 0
 
 
 def test_the_command_line_refuses_a_read_past_the_budget(tmp_path, capsys, monkeypatch):
@@ -48,8 +48,8 @@ def test_the_command_line_refuses_a_read_past_the_budget(tmp_path, capsys, monke
 
     from ..io._snapshots import write_snapshot
 
-    monkeypatch.setattr(film, "_resident_bytes", lambda: 0)
-    monkeypatch.setenv(film.BUDGET_VARIABLE, "")  # none; and what the command sets is undone afterwards
+    monkeypatch.setattr(memory, "_resident_bytes", lambda: 0)
+    monkeypatch.setenv(memory.BUDGET_VARIABLE, "")  # none; and what the command sets is undone afterwards
     path = tmp_path / "snap.hdf5"
     write_snapshot(path, 20_000, seed=3)
     out = tmp_path / "x.png"
@@ -64,13 +64,13 @@ def test_the_command_line_refuses_a_read_past_the_budget(tmp_path, capsys, monke
 
 def test_no_budget_is_left_behind(monkeypatch):
     """The command line's budget is the process's: the test above does not leak it into the next one."""
-    assert film.memory_budget() is None
+    assert memory.memory_budget() is None
 
 
 def test_a_bad_budget_in_the_environment_names_the_variable(monkeypatch, capsys, tmp_path):
     from fieldscope.cli import main
 
-    monkeypatch.setenv(film.BUDGET_VARIABLE, "bogus")
+    monkeypatch.setenv(memory.BUDGET_VARIABLE, "bogus")
     out = tmp_path / "x.png"
     assert main(["render", "--demo", "shells", "--width", "8", "--height", "8", "-o", str(out)]) == 2
     err = capsys.readouterr().err.strip().splitlines()

@@ -110,11 +110,11 @@ def test_a_resampling_too_large_for_memory_is_refused_naming_the_bytes(monkeypat
     """The voxel pyramid and its scatter copies are counted before anything is allocated: one line naming
     the bytes, exit 2 from the CLI, and no output file."""
     from fieldscope.errors import ResourceError
-    from fieldscope.render import film
+    from fieldscope.render import memory
 
     rng = np.random.default_rng(0)
     field = SphField(rng.random((1000, 3)), np.full(1000, 0.05), np.full(1000, 1e-3))
-    monkeypatch.setattr(film, "_available_bytes", lambda device: 64 << 20)
+    monkeypatch.setattr(memory, "available_bytes", lambda device: 64 << 20)
     with pytest.raises(
         ResourceError, match=r"resampling 1,000 particles to \d+x\d+x512 voxels needs [\d,]+ bytes = [\d.]+ GiB"
     ):

@@ -81,10 +81,10 @@ def exchange(comm, arrays: dict, index: np.ndarray, rank: np.ndarray) -> dict:
 
 
 def _check_every_rank(comm, need: int, what: str) -> None:
-    """:func:`~fieldscope.render.film.check_memory` on every rank, failing on all of them when one fails
+    """:func:`~fieldscope.render.memory.check_memory` on every rank, failing on all of them when one fails
     (a rank that stopped alone would leave the others waiting in the exchange)."""
     from ..errors import ResourceError
-    from ..render.film import check_memory
+    from ..render.memory import check_memory
 
     try:
         check_memory(need, "cpu", what)

@@ -109,7 +109,9 @@ def render(scene, comm, field, device: str, render_one, load_field, image_range,
     ``first_frame`` the index of the first frame (a progressive viewer's). A ``render_one`` that is
     cancelled on any rank stops every rank with :class:`~fieldscope.device.Cancelled`.
     """
+    from ..render.memory import return_freed_memory
 
+    return_freed_memory()  # a rank's peak is what it holds, not its read's and exchange's freed buffers
     r = scene.render
     one = scene.model_copy(update=dict(render=r.model_copy(update=dict(frames=1, min_transmittance=0.0))))
     shared = field is None

@@ -240,8 +240,8 @@ def _read_group(path: Path, h5, group: str, rows: tuple[int, int, int] | None = 
 
 def _check_read(path: Path, group, names, rows: tuple[int, int, int] | None) -> None:
     """Refuse, before reading, datasets whose stored bytes would not fit in memory (or the memory budget,
-    :data:`fieldscope.render.film.BUDGET_VARIABLE`)."""
-    from ..render.film import check_memory
+    :data:`fieldscope.render.memory.BUDGET_VARIABLE`)."""
+    from ..render.memory import check_memory
 
     need = 0
     for name in names:

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import io
 import json
-import os
 from pathlib import Path
 
 import numpy as np
@@ -18,6 +17,7 @@ import warp as wp
 from PIL import Image, PngImagePlugin
 
 from ..errors import DataError, InvalidParameterError, ResourceError
+from .memory import check_memory
 
 SCENE_KEY = "fieldscope:scene"
 
@@ -36,84 +36,6 @@ def check_size(width: int, height: int, channels: int, device: str) -> None:
             f"({MAX_PIXELS:,} pixels at most)"
         )
     check_memory(need, device, f"image {width}x{height}")
-
-
-#: The environment setting that caps a process's host memory (``--memory-budget`` sets it): bytes, or a
-#: number with a K, M, G or T suffix (binary: 2.5G is 2.5 × 2³⁰ bytes). Under MPI it is each rank's budget:
-#: data one rank cannot hold then renders over enough ranks (:mod:`fieldscope.distributed`).
-BUDGET_VARIABLE = "FIELDSCOPE_MEMORY_BUDGET"
-
-_UNITS = {"": 1, "B": 1, "K": 1 << 10, "M": 1 << 20, "G": 1 << 30, "T": 1 << 40}
-
-
-def parse_size(text: str) -> int:
-    """Bytes from ``2.5G``, ``800M``, ``4096`` or ``3 GiB`` (binary units); a one-line error otherwise."""
-    import re
-
-    m = re.fullmatch(r"\s*([0-9]*\.?[0-9]+(?:[eE][+-]?[0-9]+)?)\s*([KMGT]?)(?:I?B)?\s*", str(text).upper())
-    if m is None or float(m.group(1)) <= 0:
-        raise InvalidParameterError(f"memory size {str(text)!r} is not a positive size such as 2.5G, 800M or 4096")
-    return int(float(m.group(1)) * _UNITS[m.group(2)])
-
-
-def memory_budget() -> int | None:
-    """The host memory budget in bytes (:data:`BUDGET_VARIABLE`), or ``None`` where none is set."""
-    text = os.environ.get(BUDGET_VARIABLE, "").strip()
-    if not text:
-        return None
-    try:
-        return parse_size(text)
-    except InvalidParameterError as e:
-        raise InvalidParameterError(f"{BUDGET_VARIABLE}: {e}") from None
-
-
-def check_memory(need: int, device: str, what: str) -> None:
-    """Refuse an allocation of ``need`` bytes that would not fit on ``device`` (on the host: in the memory
-    available and in what the memory budget leaves beside what this process already holds)."""
-    limit = _available_bytes(device)
-    if need > limit:
-        budget = memory_budget() if device == "cpu" else None
-        if budget is not None and limit < _free_host_bytes():
-            where = f"left of the memory budget {BUDGET_VARIABLE}={os.environ[BUDGET_VARIABLE]}"
-            hint = " (more MPI ranks split the data: mpirun -n N fieldscope ...)"
-        else:
-            where, hint = "free", ""
-        raise ResourceError(
-            f"{what} needs {need:,} bytes = {_size(need)} on {device}, only {_size(limit)} {where}{hint}"
-        )
-
-
-def _size(n: int) -> str:
-    """Bytes as a person reads them: GiB from 1 GiB, MiB below."""
-    return f"{n / 2**30:.1f} GiB" if n >= 1 << 30 else f"{n / 2**20:.1f} MiB"
-
-
-def _free_host_bytes() -> int:
-    try:
-        with open("/proc/meminfo") as f:
-            for line in f:
-                if line.startswith("MemAvailable:"):
-                    return int(line.split()[1]) * 1024
-    except OSError:  # pragma: no cover - non-Linux
-        pass
-    return 8 << 30
-
-
-def _resident_bytes() -> int:
-    """This process's resident memory now (bytes)."""
-    try:
-        with open("/proc/self/statm") as f:
-            return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
-    except (OSError, ValueError):  # pragma: no cover - non-Linux
-        return 0
-
-
-def _available_bytes(device: str) -> int:
-    if device == "cpu":
-        free = _free_host_bytes()
-        budget = memory_budget()
-        return free if budget is None else max(0, min(free, budget - _resident_bytes()))
-    return int(wp.get_device(device).free_memory)
 
 
 class Film:

@@ -24,8 +24,9 @@ from ..fields import convert
 from ..scene import DataSource, Scene
 from . import renderers
 from .clip import Clip
-from .film import Film, check_memory, check_size, rgba_to_rgb8, write_png
+from .film import Film, check_size, rgba_to_rgb8, write_png
 from .integrators.common import work_items
+from .memory import check_memory
 from .renderers import Plan, Renderer, Target
 from .renderers.base import march_params
 

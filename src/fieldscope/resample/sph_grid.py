@@ -229,7 +229,7 @@ def resample(field, n: int, method: str = "exact", device: str = "auto", bounds=
         centres = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
         values = sample_points(("sph", field.kernel), field.device_arg(dev), centres, dev).reshape(dims)
     elif method == "exact":
-        from ..render.film import check_memory
+        from ..render.memory import check_memory
 
         need = deposit_bytes(field, n, dev, bounds)
         check_memory(need, dev, f"resampling {len(field.positions):,} particles to {'x'.join(map(str, dims))} voxels")

@@ -23,7 +23,7 @@ import numpy as np
 import warp as wp
 
 from ... import device as devices
-from ..film import _available_bytes, check_memory
+from ..memory import available_bytes, check_memory
 from .common import work_items
 from .psea import (
     BLOCK,
@@ -266,7 +266,7 @@ def _kbuffer_arrays(dev: str, k: int, slices: int, width: int, height: int):
     devices.check_elements(pixels * k, what, f"{width}x{height} pixels x {k} events")
     devices.check_elements(pixels * slices, what, f"{width}x{height} pixels x {slices} slices")
     need = pixels * (8 * k + SLICE_BYTES * slices)
-    free = _available_bytes(dev)
+    free = available_bytes(dev)
     check_memory(need - devices.BUFFERS.make_room(need, dev, free), dev, what)
     # Running densities add and cancel the slices' sums: those are kept in double precision.
     return (

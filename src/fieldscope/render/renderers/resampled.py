@@ -46,9 +46,9 @@ def prepare(scene, field, options: ResampledOptions, target: Target) -> Plan:
 
 
 def _grid_bytes(field, options: ResampledOptions, device: str) -> int:
-    from ..memory import resample_bytes
+    from ...resample.sph_grid import deposit_bytes
 
-    return resample_bytes(field, options.grid, device)
+    return deposit_bytes(field, options.grid, device)
 
 
 RENDERER = register(
