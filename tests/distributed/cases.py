@@ -15,6 +15,7 @@ import fieldscope as fs
 from fieldscope import datasets
 from fieldscope.datasets import sheet
 from fieldscope.fields import SphField
+from fieldscope.render.renderers.stochastic import StochasticOptions
 
 SIZE = 40
 
@@ -23,6 +24,9 @@ def _periodic_sph():
     f = datasets.load_demo("sph_clumps", n=4000)
     return SphField(f.positions, f.support, f.masses, box=1.0, kernel=f.kernel)
 
+
+#: The stochastic estimator with importance and view-dependent sampling (p_t from the transmittance in front).
+STOCHASTIC = StochasticOptions(sampling="importance", p_min=0.02, p_max=0.5)
 
 #: Log-density colours for the sheet, fairly transparent: the back ranks show through the front ones.
 SHEET_TF = fs.TransferFunction(scale="log", vmin=0.1, vmax=100.0, unit_distance=100.0)
@@ -34,7 +38,8 @@ def _scene(mode, renderer=None, transfer=None, **camera):
     return fs.Scene(camera=camera, render=settings, transfer=transfer or fs.TransferFunction())
 
 
-#: name → (field, scene): every exact renderer and mode, a periodic box seen obliquely, an eye inside the data.
+#: name → (field, scene): every exact renderer and mode, a periodic box seen obliquely, an eye inside the data,
+#: and the stochastic renderer at a fixed seed (its ranks draw their boxes in turn, each ray's state carried).
 CASES = {
     "grid-dvr": (lambda: datasets.load_demo("shells", n=32), lambda: _scene("dvr")),
     "grid-dvr-ortho": (lambda: datasets.load_demo("shells", n=32), lambda: _scene("dvr", projection="ortho")),
@@ -55,6 +60,11 @@ CASES = {
         lambda: _scene("projection", projection="ortho", azimuth=0, elevation=0),
     ),
     "voronoi-walk": (lambda: datasets.load_demo("voronoi_cloud", n=1500), lambda: _scene("dvr", "voronoi-walk")),
+    "stochastic-dvr": (lambda: datasets.bubble(n=3000), lambda: _scene("dvr", STOCHASTIC)),
+    "stochastic-dvr-inside": (
+        lambda: datasets.bubble(n=3000),
+        lambda: _scene("dvr", STOCHASTIC, projection="perspective", distance=0.45),
+    ),
     "psea-projection": (lambda: sheet(n=12), lambda: _scene("projection", "psea", projection="ortho")),
     "psea-exact-dvr": (lambda: sheet(n=12), lambda: _scene("dvr", "psea-exact", transfer=SHEET_TF)),
 }

@@ -11,8 +11,9 @@ import pytest
 
 import fieldscope as fs
 from fieldscope import datasets
+from fieldscope.errors import InvalidParameterError
 from fieldscope.fields import SphField
-from fieldscope.render.clip import Clip
+from fieldscope.render.clip import Carry, Clip
 from fieldscope.render.integrators.sph_projection import project
 from fieldscope.render.renderers.stochastic import StochasticOptions
 
@@ -206,3 +207,80 @@ def test_stochastic_boxes_composite_to_the_whole_in_distribution(device):
     assert chi2 < 1.5 and abs(z) < 4.0, (chi2, z)
     wrong_chi2, wrong_z, _ = agreement(high + low)
     assert wrong_chi2 > 3.0 or abs(wrong_z) > 6.0, (wrong_chi2, wrong_z)
+
+
+def in_turn(scene, field, device, boxes, **kw) -> np.ndarray:
+    """The boxes drawn one after another, front to back, each from the rays' state the last one left
+    (:class:`~fieldscope.render.clip.Carry`): the last box's raw image."""
+    carry = Carry.fresh(scene.render.width * scene.render.height)
+    for clip in boxes:
+        part = fs.render(scene, field=field, device=device, clip=clip, carry=carry, **kw)
+    return part.raw
+
+
+def front_to_back(scene, field, device, axis, at):
+    low, high = halves(field, axis, at)
+    forward = fs.render(scene.model_copy(update=dict(render=scene.render.model_copy(update=dict(width=2, height=2)))),
+                        field=field, device=device).scene.camera.frame()[3]  # fmt: skip
+    return [low, high] if forward[axis] > 0 else [high, low]
+
+
+IMPORTANCE = StochasticOptions(sampling="importance", p_min=0.02, p_max=0.5)
+
+
+@pytest.mark.parametrize(("view", "axis", "at"), VIEWS)
+def test_stochastic_boxes_drawn_in_turn_are_the_whole_image(device, view, axis, at):
+    """With each ray's state carried from box to box, the view probability p_t = 1 − (1 − T)² sees the
+    transmittance in front of the box and the draws are keyed on the whole ray's chunks: two boxes drawn
+    in turn give the one-box image at the same seed and frame, not only one of the same distribution."""
+    field = datasets.bubble(n=6000)
+    scene = dvr_scene(*view, renderer=IMPORTANCE, step=0.03)
+    for frame in (0, 3):  # the first (centred) and a jittered frame
+        whole = fs.render(scene, field=field, device=device, first_frame=frame).raw
+        joined = in_turn(scene, field, device, front_to_back(scene, field, device, axis, at), first_frame=frame)
+        assert whole.std() > 0.02
+        np.testing.assert_allclose(joined, whole, rtol=0, atol=1e-5 * whole.max())
+
+
+def test_stochastic_boxes_thinner_than_a_chunk_in_perspective_are_the_whole_image(device):
+    """Three boxes, the middle one thinner than a chunk of samples (chunks then start in one box and end in
+    the next but one), seen in perspective from inside the data, with phases: the image of the whole."""
+    field = datasets.bubble(n=6000)
+    scene = fs.Scene(
+        camera=fs.Camera(projection="perspective", azimuth=20, elevation=10, distance=0.45),
+        render=fs.RenderSettings(width=20, height=18, min_transmittance=0.0, step=0.01, renderer=IMPORTANCE),
+    )
+    lo, hi = (np.array(b, dtype=np.float64) for b in field.bounds)
+    cuts = lo[2] + np.array([0.0, 0.47, 0.52, 1.0]) * (hi[2] - lo[2])  # 0.05 of the extent: ~4 steps
+    boxes = []
+    for a, b in zip(cuts[:-1], cuts[1:], strict=True):
+        box_lo, box_hi = lo.copy(), hi.copy()
+        box_lo[2], box_hi[2] = a, b
+        boxes.append(Clip(tuple(box_lo), tuple(box_hi)))
+    whole = fs.render(scene, field=field, device=device)
+    eye = whole.scene.camera.frame()[0]
+    assert lo[2] < eye[2] < hi[2]  # the eye is inside: front to back is not one way for every ray...
+    # ...but the k-d order is (the eye's side first at each split): slabs by their distance from the eye.
+    order = sorted(boxes, key=lambda c: max(c.lo[2] - eye[2], eye[2] - c.hi[2], 0.0))
+    joined = in_turn(scene, field, device, order)
+    assert whole.scene.phases
+    np.testing.assert_allclose(joined, whole.raw, rtol=0, atol=1e-5 * whole.raw.max())
+
+
+def test_stochastic_boxes_composited_apart_are_not_the_whole_image(device):
+    """The control: drawn at once and composited, each box's p_t starts from T = 1 and the draws differ."""
+    field = datasets.bubble(n=6000)
+    scene = dvr_scene(30.0, 20.0, renderer=IMPORTANCE, step=0.03)
+    whole = fs.render(scene, field=field, device=device).raw
+    front, back = (
+        fs.render(scene, field=field, device=device, clip=c).raw for c in front_to_back(scene, field, device, 2, 0.41)
+    )
+    assert np.abs(over(front, back) - whole).max() > 100 * 1e-5 * whole.max()
+
+
+def test_only_a_renderer_that_carries_takes_a_carry(device):
+    field = datasets.bubble(n=500)
+    scene = dvr_scene(0.0, 0.0, renderer="exact")
+    low, _ = halves(field, 2, 0.5)
+    with pytest.raises(InvalidParameterError, match="does not carry rays"):
+        fs.render(scene, field=field, device=device, clip=low, carry=Carry.fresh(24 * 20))

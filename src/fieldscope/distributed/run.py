@@ -9,6 +9,12 @@ of a projection or MIP is then taken from the composite, as a one-rank render ta
 Progressive frames are composited one at a time and then averaged (the average of composites, not the
 composite of averages).
 
+A renderer whose samples depend on what lies in front of them (the stochastic estimator: p_t = 1 − (1 − T)²
+of the transmittance from the eye) :attr:`~fieldscope.render.renderers.base.Renderer.carries` the rays'
+state instead: the ranks draw their boxes in turn, front to back, each starting from the state the box in
+front left every ray in (:class:`~fieldscope.render.clip.Carry`), so the image is the one-rank image at the
+same seed, at the price of the ranks drawing one after another (each still draws only its box).
+
 A snapshot that :func:`fieldscope.distributed.load.load` can read in shares (SPH particles and Voronoi
 cells, drawn by one of its ``SHARED_RENDERERS``) is: each rank then holds only its domain's elements and
 their ghosts. A grid is cut to each rank's sub-block (:mod:`.blocks`). Other data (summed densities, the
@@ -23,7 +29,7 @@ import time
 
 import numpy as np
 
-from ..render.clip import Clip
+from ..render.clip import Carry, Clip
 from . import mpi_max
 from .composite import tree_reduce
 from .decompose import Node, decompose
@@ -31,6 +37,9 @@ from .exchange import owners
 
 #: Elements the decomposition's medians are taken from (a fixed stride through the field's elements).
 SAMPLE = 1_000_000
+
+#: The tag of the messages that hand the rays' state from one rank's box to the next.
+CARRY_TAG = 17
 
 
 def field_points(field) -> np.ndarray | None:
@@ -132,14 +141,25 @@ def render(scene, comm, field, device: str, render_one, load_field, image_range,
         field = _kept(("block", id(whole), step, comm.rank, comm.size), lambda: block(whole, tree, comm.rank, step))
     clip = leaf_clip(tree, comm.rank, lattice=blocked)
     total, parts, seconds, merge = None, None, 0.0, 0.0
+    in_turn = _carries(one, field)
+    order = tree.visibility_order(one.resolved(field).camera) if in_turn else None
     for frame in range(r.frames):
-        part = collective(
-            comm, lambda f=first_frame + frame: render_one(one, field=field, device=device, first_frame=f, clip=clip)
-        )
-        seconds += part.seconds
-        comm.Barrier()  # compositing starts when the slowest rank's frame is done: its wait is not ours
-        t0 = time.perf_counter()
-        image = tree_reduce(comm, tree, r.mode, part.raw, part.scene.camera)
+
+        def draw(f=first_frame + frame, carry=None):
+            return render_one(one, field=field, device=device, first_frame=f, clip=clip, carry=carry)
+
+        if in_turn:  # box after box: the frame's time is the whole turn's, waits included
+            t0 = time.perf_counter()
+            part = collective(comm, lambda: _in_turn(comm, order, one.render, draw))
+            seconds += time.perf_counter() - t0
+            t0 = time.perf_counter()
+            image = _last_to_first(comm, order, part.raw)
+        else:
+            part = collective(comm, draw)
+            seconds += part.seconds
+            comm.Barrier()  # compositing starts when the slowest rank's frame is done: its wait is not ours
+            t0 = time.perf_counter()
+            image = tree_reduce(comm, tree, r.mode, part.raw, part.scene.camera)
         if comm.rank == 0:
             total = image if total is None else total + image
         merge += time.perf_counter() - t0
@@ -169,6 +189,63 @@ def render(scene, comm, field, device: str, render_one, load_field, image_range,
         "per_rank": facts,
     }
     return dataclasses.replace(parts, scene=resolved, raw=raw, seconds=slowest + merge, extra=extra)
+
+
+def _carries(scene, field) -> bool:
+    """Whether the scene's renderer (or the default for the field and mode) carries rays from box to box
+    (:attr:`~fieldscope.render.renderers.base.Renderer.carries`)."""
+    from ..errors import InvalidParameterError
+    from ..render import renderers
+
+    named = scene.render.renderer.name if scene.render.renderer else None
+    try:
+        renderer = renderers.get(named) if named else renderers.default_for(field.kind, scene.render.mode)
+    except InvalidParameterError:
+        return False  # the render itself says why
+    return renderer.carries
+
+
+def _in_turn(comm, order: list[int], settings, draw):
+    """This rank's box of one frame drawn in its turn: after the rank in front of it (``order``: ranks front
+    to back) hands it the rays' state (:class:`~fieldscope.render.clip.Carry`), and before the rank behind.
+    Returns ``draw(carry)``'s result, whose image on the last rank is the whole image, or ``None`` where a
+    rank in front failed: it hands on no state, so the ranks behind draw nothing and
+    :func:`collective` stops every rank with its message."""
+    at = order.index(comm.rank)
+    carry = Carry.fresh(settings.width * settings.height)
+    ready = True
+    if at > 0:
+        ready = comm.recv(source=order[at - 1], tag=CARRY_TAG)
+        if ready:
+            comm.Recv(carry.state, source=order[at - 1], tag=CARRY_TAG)
+    part, error = None, None
+    if ready:
+        try:
+            part = draw(carry=carry)
+        except Exception as e:  # noqa: BLE001 - handed on as "no state", raised below
+            error = e
+    if at + 1 < len(order):
+        comm.send(ready and error is None, dest=order[at + 1], tag=CARRY_TAG)
+        if ready and error is None:
+            comm.Send(carry.state, dest=order[at + 1], tag=CARRY_TAG)
+    if error is not None:
+        raise error
+    return part
+
+
+def _last_to_first(comm, order: list[int], raw: np.ndarray) -> np.ndarray | None:
+    """The last rank's image (the whole, drawn in turn) on rank 0; ``None`` on the others."""
+    last = order[-1]
+    if last == 0:
+        return raw if comm.rank == 0 else None
+    if comm.rank == last:
+        comm.send(raw.shape, dest=0, tag=CARRY_TAG)
+        comm.Send(np.ascontiguousarray(raw, np.float32), dest=0, tag=CARRY_TAG)
+    elif comm.rank == 0:
+        image = np.empty(comm.recv(source=last, tag=CARRY_TAG), np.float32)
+        comm.Recv(image, source=last, tag=CARRY_TAG)
+        return image
+    return None
 
 
 #: The last shares read and the last grid block cut, so the frames of one view (the explorer's) reuse them.

@@ -16,6 +16,7 @@ from dataclasses import field as dc_field
 from pathlib import Path
 
 import numpy as np
+import warp as wp
 
 from .. import device as devices
 from .. import progress as stages
@@ -23,7 +24,7 @@ from ..errors import InvalidParameterError
 from ..fields import convert
 from ..scene import DataSource, Scene
 from . import renderers
-from .clip import Clip
+from .clip import Carry, Clip
 from .film import Film, check_size, rgba_to_rgb8, write_png
 from .integrators.common import work_items
 from .memory import check_memory
@@ -228,6 +229,7 @@ def render(
     cancel=None,
     clip: Clip | None = None,
     comm=None,
+    carry: Carry | None = None,
 ) -> RenderResult:
     """Render ``scene`` (its data loaded from ``scene.data`` unless ``field`` is given).
 
@@ -262,6 +264,11 @@ def render(
         An ``mpi4py`` communicator of more than one rank: every rank calls ``render`` and draws one box of
         the data, and rank 0 returns the composite (:func:`fieldscope.distributed.run.render`); the other
         ranks return ``None``.
+    carry
+        The state each ray brings into ``clip``'s box from the boxes in front of it
+        (:class:`~fieldscope.render.clip.Carry`), replaced by the state it leaves the box in; only for a
+        renderer that :attr:`~fieldscope.render.renderers.base.Renderer.carries` (the ranks of a stochastic
+        render draw their boxes so, one after another).
 
     Returns
     -------
@@ -275,7 +282,7 @@ def render(
         return render_ranks(scene or Scene(), comm, field, device, one, load_field, image_range, first_frame)
     if progress:
         with stages.reporting(stages.Bars()):
-            return render(scene, field, device, False, tiled, first_frame, cancel, clip)
+            return render(scene, field, device, False, tiled, first_frame, cancel, clip, carry=carry)
     scene = Scene.checked(scene or Scene())  # whatever changed it since it was built meets the same rules
     dev = devices.resolve(device)
     devices.set_render_device(dev)  # what the field computes for itself runs there too
@@ -291,6 +298,8 @@ def render(
     read = {k: meta[k] for k in ("bytes_read", "region") if k in meta}  # what reading the file cost
     check_memory(field.device_bytes(), dev, f"{field.kind} field '{field.name}'")
     renderer = named or default_renderer(field, r.mode)
+    if carry is not None and not (renderer.carries and clip is not None):
+        raise InvalidParameterError(f"renderer '{renderer.name}' does not carry rays from one clip box to the next")
     field = _drawn_field(field, renderer, r.mode)
     before = dict(field.preparation)
     auto_range = (scene.transfer.vmin is None, scene.transfer.vmax is None)
@@ -303,7 +312,7 @@ def render(
         check_memory(need, dev, f"renderer '{renderer.name}' on {_elements(field)} at {r.width}x{r.height}")
     check_steps(scene, field, renderer)
     film = Film(r.width, r.height, 4 if r.mode == "dvr" else 1, dev)
-    target = Target(dev, film, clip, cancel)
+    target = Target(dev, film, clip, cancel, carry)
     plan = renderer.prepare(scene, field, options, target)
     t0, c0 = _frames(scene, plan, target, tiled, first_frame)
     result = _finish(scene, plan.field or field, dev, renderer.name, load_seconds, auto_range, film, t0, c0)
@@ -353,8 +362,11 @@ def _frames(scene: Scene, plan: Plan, target: Target, tiled: bool, first_frame: 
         plan.draw(film)
         return t0, c0
     warm = [*plan.inputs, march_params(scene, 0, clip=target.clip), film.accum]
+    kept = [wp.clone(a) for a in plan.kept]
     devices.launch(plan.kernel, 1, warm, dev)  # compile + warm up
     film.accum.zero_()
+    for a, before in zip(plan.kept, kept, strict=True):
+        wp.copy(a, before)
     for counter in plan.counters:
         counter.zero_()
     t0, c0 = time.perf_counter(), time.process_time()

@@ -47,10 +47,17 @@ box, as without a clip, and only those meeting the clip range are walked, each s
 inside (with the exact α = 1 − e^{−σ·length}) but sampled where the whole ray samples it, so the images
 of adjacent boxes composite front to back to the whole's. With p ≡ 1 a sample sums the same particles in
 the same order (rows in table order) whatever its chunk, so the composite equals the whole to float
-rounding; sampled images agree in distribution (p_t restarts at T = 1 in each box).
+rounding; sampled images composited so agree in distribution only (p_t restarts at T = 1 in each box).
+Given the rays' state where they enter the box (a :class:`~fieldscope.render.clip.Carry`: colour,
+transmittance, the last estimate, and T at the start of the chunk the box in front was drawing), the walk
+goes on from it instead, on the whole ray's chunks (a chunk the box cuts is drawn whole, its samples
+composited by the box they lie in), and leaves the state the ray goes on with: boxes drawn so in turn,
+front to back, give the one-box image itself (the MPI ranks' stochastic render,
+:mod:`fieldscope.distributed.run`).
 
-Random numbers are a counter-based hash of (seed, frame, pixel, draw index along the ray), identical on
-every device, independent across frames (progressive refinement averages frames). With p ≡ 1
+Random numbers are a counter-based hash of (seed, frame, pixel, the chunk's first sample, level, piece of
+the chunk), identical on every device and whichever box draws the chunk, independent across frames
+(progressive refinement averages frames). With p ≡ 1
 (``sampling="none"``) every particle is drawn with weight 1: the exact image (the ``exact`` renderer's,
 which the tests check against a plain numpy renderer; it replaced a hash-grid walk that measured slower,
 benchmarks/bench_sph_exact.py). The field estimate is unbiased (the normalised ratio and hole filling are
@@ -66,10 +73,11 @@ import warp as wp
 
 from ...device import KERNEL_OPTIONS, kernel_factory
 from ...fields import SAMPLERS
-from ...sph.cellgrid import CellData, cell_box, cell_index, near_slot
+from ...sph.cellgrid import MAX_LEVELS, CellData, cell_box, cell_index, near_slot
 from ...sph.importance import MAX_PHASES
 from ...sph.kernels import DEVICE_KERNELS
 from ..camera import CameraParams
+from ..clip import CARRY_CHUNK, CARRY_LAST, CARRY_LIGHT, CARRY_ROWS
 from ..transfer import PhaseTransfers, phase_emission
 from .common import MarchParams, Ray, block_pixel, ray_prologue, segment, segment_t
 
@@ -307,6 +315,8 @@ def stochastic_dvr_kernel(key: tuple) -> wp.Kernel:
         typical: wp.array(dtype=wp.vec2),
         sp: StochasticParams,
         evals: wp.array(dtype=wp.int32),
+        carry: wp.array(dtype=wp.vec4),
+        carried: int,
         mp: MarchParams,
         accum: wp.array(dtype=wp.vec4),
     ):
@@ -320,14 +330,34 @@ def stochastic_dvr_kernel(key: tuple) -> wp.Kernel:
         trans = float(1.0)
         count = int(0)
         key = stream_key(mp.seed, mp.frame, pid)
-        draw = wp.uint32(0)
         multi = c.phases > 1
         last = wp.vec4(0.0)
         seen = bool(False)
+        t_chunk = float(1.0)  # the transmittance p_t takes for the chunk being drawn: T at its start
+        k_chunk = int(-1)  # the first sample of the chunk t_chunk is of (carried: the box in front's last)
+        k = r.first
+        whole = r.end  # where the chunks end: the clip's end, or (carried) the whole ray's
+        if carried != 0:
+            # The state of the ray where it enters the clip box, from the boxes in front (CARRY_* rows),
+            # and chunks on the whole ray's lattice, drawn whole where the box cuts them (the samples on
+            # either side of the cut are composited by the box they lie in).
+            light = carry[CARRY_ROWS * pid + CARRY_LIGHT]
+            colour = wp.vec3(light[0], light[1], light[2])
+            trans = light[3]
+            last = carry[CARRY_ROWS * pid + CARRY_LAST]
+            state = carry[CARRY_ROWS * pid + CARRY_CHUNK]
+            t_chunk = state[0]
+            seen = state[1] != 0.0
+            k_chunk = int(state[2])
+            k = r.first - r.first % CHUNK
+            if r.tb > r.ta:
+                whole = int(wp.ceil((r.t1 - r.t0) / r.dt))
         if r.end > r.first:
-            k = r.first
             while k < r.end:
-                kend = wp.min(k + CHUNK, r.end)
+                kend = wp.min(k + CHUNK, whole)
+                if k != k_chunk:  # a chunk this box starts (else the box in front started it, at t_chunk)
+                    t_chunk = trans
+                    k_chunk = k
                 # The chunk's pieces cover its samples, sa = the first's ray parameter to sb = the last's.
                 sa = segment_t(r, k)
                 sb = segment_t(r, kend - 1)
@@ -337,6 +367,10 @@ def stochastic_dvr_kernel(key: tuple) -> wp.Kernel:
                 p_chunk = float(1.0)  # the lowest p of its pieces
                 for level in range(c.levels):
                     piece = sa
+                    # Each piece's start is keyed on the chunk, the level and the piece, as the whole ray
+                    # draws them: the same draws whichever box draws the chunk.
+                    chunk_key = hash_mix(key, wp.uint32(k * MAX_LEVELS + level))
+                    draw = wp.uint32(0)
                     while piece <= sb:
                         piece_end = piece + PIECE * c.cell[level]
                         # The piece's importance is the largest of the cells it crosses (one lookup per
@@ -351,12 +385,12 @@ def stochastic_dvr_kernel(key: tuple) -> wp.Kernel:
                                     slot = near_slot(c.near_bits, c.near_rank, ci)
                                     if slot >= 0:
                                         imp = wp.max(imp, importance[slot])
-                        p = sampling_probability(sp, trans, imp)
+                        p = sampling_probability(sp, t_chunk, imp)
                         if p < 1.0:
                             subsampled = True
                         p_chunk = wp.min(p_chunk, p)
                         draw = draw + wp.uint32(1)
-                        u = piece_start(key, draw)
+                        u = piece_start(chunk_key, draw)
                         acc, norm, n_eval = draw_piece(
                             c, level, r, u, p, sp.rounding, piece, piece_end, sa, sb, k, kend, acc, norm,
                         )  # fmt: skip
@@ -381,9 +415,9 @@ def stochastic_dvr_kernel(key: tuple) -> wp.Kernel:
                                 seen = True
                                 kk = reached
                             kk += 1
-                # Composite the chunk front to back.
-                kk = k
-                while kk < kend:
+                # Composite the chunk's samples in the box front to back.
+                kk = wp.max(k, r.first)
+                while kk < wp.min(kend, r.end):
                     t, seg, exact = segment(r, kk)
                     nk = norm[kk - k]
                     vals = wp.vec4(
@@ -455,6 +489,13 @@ def stochastic_dvr_kernel(key: tuple) -> wp.Kernel:
                 k = kend
                 if trans < mp.min_transmittance:
                     k = r.end
+        if carried != 0:  # what the ray takes on into the boxes behind
+            carry[CARRY_ROWS * pid + CARRY_LIGHT] = wp.vec4(colour[0], colour[1], colour[2], trans)
+            carry[CARRY_ROWS * pid + CARRY_LAST] = last
+            flag = float(0.0)
+            if seen:
+                flag = 1.0
+            carry[CARRY_ROWS * pid + CARRY_CHUNK] = wp.vec4(t_chunk, flag, float(k_chunk), 0.0)
         accum[pid] = accum[pid] + wp.vec4(colour[0], colour[1], colour[2], 1.0 - trans)
         evals[pid] = evals[pid] + count
 

@@ -20,7 +20,7 @@ if TYPE_CHECKING:
     import warp as wp
 
     from ...scene import Scene
-    from ..clip import Clip
+    from ..clip import Carry, Clip
     from ..film import Film
 
 
@@ -51,12 +51,15 @@ class RendererOptions(Model):
 
 @dataclass
 class Target:
-    """Where and how a render draws: the device, the film, and the caller's clip range and cancel check."""
+    """Where and how a render draws: the device, the film, and the caller's clip range, cancel check and the
+    rays' state carried into the clip box (:class:`~fieldscope.render.clip.Carry`, for a renderer that
+    :attr:`~Renderer.carries`)."""
 
     device: str
     film: Film
     clip: Clip | None = None
     cancel: Callable[[], bool] | None = None
+    carry: Carry | None = None
 
 
 @dataclass
@@ -71,6 +74,9 @@ class Plan:
         film's accumulator); the pipeline compiles and warms it up first.
     counters
         Arrays the kernel adds into (kernel evaluation counts), cleared after the warm-up.
+    kept
+        Arrays the kernel updates that the frames start from (a carried ray state): restored after the
+        warm-up.
     draw
         Instead of a kernel: a callable that writes one finished frame into the film (renderers with host
         steps between launches: particle projections, phase-space sheets). It runs inside the timing.
@@ -85,6 +91,7 @@ class Plan:
     kernel: wp.Kernel | None = None
     inputs: list = field(default_factory=list)
     counters: list = field(default_factory=list)
+    kept: list = field(default_factory=list)
     draw: Callable[[Film], None] | None = None
     finish: Callable[[], dict] | None = None
     extra: dict = field(default_factory=dict)
@@ -129,6 +136,10 @@ class Renderer:
     memory
         ``memory(scene, field, options, device)``: the bytes the render allocates beyond the field's arrays
         (:mod:`fieldscope.render.memory`), refused before anything is prepared when the device lacks them.
+    carries
+        Whether it takes a :class:`~fieldscope.render.clip.Carry` (the state each ray brings into the clip
+        box) and leaves in it the state the ray goes on with: boxes drawn one after another front to back
+        then give the one-box image where a ray's samples depend on what lies in front of them.
     """
 
     name: str
@@ -145,6 +156,7 @@ class Renderer:
     adapt: Callable[[Any], Any] | None = None
     check: Callable[[Scene, Any, RendererOptions], None] | None = None
     memory: Callable[[Scene, Any, RendererOptions, str], int] | None = None
+    carries: bool = False
 
     def draws(self, kind: str, mode: str) -> bool:
         """Whether it draws ``mode`` images of ``kind`` fields natively."""

@@ -91,11 +91,23 @@ def stochastic_plan(scene, field, target: Target, sampling: str, p_min: float, p
     sp.rounding = 0
     evals = wp.zeros(r.width * r.height, dtype=wp.int32, device=dev)
     cam = scene.camera.params(r.width, r.height)
+    carry = target.carry
+    if carry is None:
+        rays = wp.zeros(1, dtype=wp.vec4, device=dev)  # never read
+    else:
+        rays = wp.array(carry.state.reshape(-1, 4), dtype=wp.vec4, device=dev)
+
+    def finish():
+        if carry is not None:  # the state the rays leave the box in, for the box behind
+            carry.state[...] = rays.numpy().reshape(carry.state.shape)
+        return {"kernel_evaluations": int(evals.numpy().sum(dtype=np.int64))}
+
     return Plan(
         kernel=stochastic_dvr_kernel(field.sampler_key()),
-        inputs=[cam, cells, phase_params(transfers, dev, r.step), imp, typical, sp, evals],
+        inputs=[cam, cells, phase_params(transfers, dev, r.step), imp, typical, sp, evals, rays, int(bool(carry))],
         counters=[evals],
-        finish=lambda: {"kernel_evaluations": int(evals.numpy().sum(dtype=np.int64))},
+        kept=[rays] if carry is not None else [],
+        finish=finish,
         extra={"cell_table_seconds": table_seconds, "importance_seconds": imp_seconds},
     )
 
@@ -129,5 +141,6 @@ RENDERER = register(
         marching=("dvr",),
         phases=True,
         memory=lambda scene, field, options, device: _cell_table_bytes(scene, field),
+        carries=True,
     )
 )
