@@ -15,6 +15,9 @@ a process at that rank count (the same command on a snapshot of :data:`FLOOR_ELE
 h5py, mpi4py and Open MPI, the kernels and the image), as a share of one rank's above its own floor, beside
 the issue's target 1/N · (1 + ghosts / owned).
 
+``--no-densities`` reads the SPH snapshot written without densities: one process sums them over the whole
+file, each rank over its domain and ghosts (the ghosts' sums come back from their owners).
+
 ``--budget SIZE`` runs each configuration with ``--memory-budget SIZE`` (each rank's) and reports a refusal
 (exit 2, its one-line message) instead of failing: the data one rank cannot hold, rendered by several.
 
@@ -165,12 +168,15 @@ def main(argv=None) -> int:
     p.add_argument("--size", type=int, default=1024, help="image side in pixels")
     p.add_argument("--repeat", type=int, default=3)
     p.add_argument("--budget", help="each rank's --memory-budget (e.g. 2.5G)")
+    p.add_argument(
+        "--no-densities", action="store_true", help="SPH: the snapshot without densities (each rank sums its own)"
+    )
     p.add_argument("--data-dir", type=Path, default=DEFAULT_DIR)
     a = p.parse_args(argv)
     n = int(a.n)
     log = lambda s: print(s, file=sys.stderr)  # noqa: E731
     snapshot = gadget_snapshot if a.kind == "sph" else arepo_cells
-    args = (True,) if a.kind == "sph" else ()
+    args = (not a.no_densities,) if a.kind == "sph" else ()
     file, floor_file = (snapshot(m, *args, a.data_dir, log=log) for m in (n, FLOOR_ELEMENTS))
     rows, floors = [], {}
     for ranks in (int(x) for x in a.ranks.split(",")):
@@ -182,6 +188,7 @@ def main(argv=None) -> int:
         log(f"{ranks} ranks: {rows[-1]}")
     with_floor(rows, floors)
     what = "particles, exact projection" if a.kind == "sph" else "Voronoi cells, exact cell walk (DVR)"
+    what += ", densities summed" if a.no_densities else ""
     budget = f", memory budget {a.budget} a rank" if a.budget else ""
     title = f"{n:,} {what} {a.size}², medians of {a.repeat}{budget} (this machine's cores oversubscribed)"
     print(table(rows, title))

@@ -1,7 +1,7 @@
 """Under ``mpirun``: a snapshot read in shares (each rank its domain and ghosts, the whole's statistics)
 renders as one process renders the whole file. ``python -m tests.distributed.shares_check OUT FILE...``:
 rank 0 saves ``OUT/<file stem>-<mode>.npy`` for each file and mode; for a file named ``shares:FILE`` every
-rank checks it held only a share (the others are ones every rank reads whole: no densities, a periodic box)."""
+rank checks it held only a share (the others are ones every rank reads whole: placeholder supports)."""
 
 from __future__ import annotations
 

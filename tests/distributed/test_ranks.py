@@ -146,8 +146,8 @@ def test_each_rank_reads_its_share_and_receives_its_domain_and_ghosts(tmp_path):
 def test_a_snapshot_read_in_shares_draws_the_one_process_image(tmp_path, ranks):
     """Each rank reads 1/N of the file, keeps its domain and ghosts, and takes the whole's bounds, view
     bounds, median support and value percentiles: projection, exact DVR and MIP equal one process's images
-    of the whole file (generated snapshots, isolated and in a periodic box; and two real SWIFT files, which
-    every rank reads whole)."""
+    of the whole file (generated snapshots, isolated, in a periodic box and without densities, summed by
+    the ranks; and two real SWIFT files, which every rank reads whole)."""
     import h5py
 
     from ..conftest import data_file
@@ -160,10 +160,15 @@ def test_a_snapshot_read_in_shares_draws_the_one_process_image(tmp_path, ranks):
         f["Header"].attrs["BoxSize"] = 0.0  # an isolated run: no periodic box
     periodic = tmp_path / "periodic.hdf5"
     write_snapshot(periodic, 20_000, seed=7)  # the unit box, seen obliquely: ghosts across its faces
-    # Read whole by every rank: the galaxy has no densities, the zoom's supports are placeholders (a
-    # subsampled snapshot: one process replaces them from the nearest neighbours, and so do the ranks).
-    files = [data_file("sph/swift_MW_galaxy.hdf5"), data_file("sph/swift_cosmo_zoom_small.hdf5"), generated, periodic]
-    names = [str(files[0]), str(files[1]), f"shares:{generated}", f"shares:{periodic}"]
+    summed = tmp_path / "summed.hdf5"  # no densities: each rank sums its own, and its ghosts' come back
+    write_snapshot(summed, 20_000, seed=9)
+    with h5py.File(summed, "r+") as f:
+        del f["PartType0/Density"]
+    # Read whole by every rank: the real SWIFT files' supports are placeholders (one process replaces them
+    # from the nearest neighbours of the whole, and so does every rank); the galaxy has no densities.
+    galaxy, zoom = data_file("sph/swift_MW_galaxy.hdf5"), data_file("sph/swift_cosmo_zoom_small.hdf5")
+    files = [galaxy, zoom, generated, periodic, summed]
+    names = [str(galaxy), str(zoom), f"shares:{generated}", f"shares:{periodic}", f"shares:{summed}"]
     _module(ranks, "tests.distributed.shares_check", str(tmp_path), *names)
     _saved_images_are_one_process_images(tmp_path, files, MODES, scene)
 

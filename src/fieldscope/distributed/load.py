@@ -2,14 +2,14 @@
 with ghosts (:mod:`.exchange`), and each rank's field gets the statistics of the whole (:mod:`.statistics`)
 so every rank resolves the scene a one-rank render would.
 
-Read this way: SWIFT, Gadget and Arepo HDF5 gas particles with smoothing lengths and densities, without
-phases or a region, whose smoothing lengths are real (the check one process makes, made over the ranks:
-placeholder supports are computed from the nearest neighbours of the whole, so such a file is read whole).
+Read this way: SWIFT, Gadget and Arepo HDF5 gas particles with smoothing lengths, without phases or a
+region, whose smoothing lengths are real (the check one process makes, made over the ranks: placeholder
+supports are computed from the nearest neighbours of the whole, so such a file is read whole); densities
+the file lacks are summed by each rank over what it holds (:func:`_summed_densities`).
 In a periodic box a ghost is a particle whose support or one of its periodic images reaches the rank's box;
 it keeps its place in the box, and the rank's field (periodic too) makes the images. Arepo's Voronoi cells
 in a periodic or reflective box are read this way too (:func:`_cells`). Anything else is read whole by
-every rank (:func:`load` returns ``None``), for now: summed densities need their own exchange, and a
-cutout's edge cells reach its walls.
+every rank (:func:`load` returns ``None``), for now: a cutout's edge cells reach its walls.
 """
 
 from __future__ import annotations
@@ -64,9 +64,7 @@ def load(
     rows = share(n, comm.rank, comm.size)
     mine = sph_formats.read_gadget_hdf5(path, part=source.part, field=source.field, rows=rows, **source.options)
     t_exchange = time.perf_counter()
-    suitable = _draws_shares(mine, renderer, mode) and (
-        mine.kind == "voronoi" or (mine.densities is not None and mine.phase is None)
-    )
+    suitable = _draws_shares(mine, renderer, mode) and (mine.kind == "voronoi" or mine.phase is None)
     if not comm.allreduce(bool(suitable), op=MPI.LAND):
         return None
     if mine.kind == "voronoi":
@@ -92,7 +90,11 @@ def load(
     else:
         index, rank = np.arange(len(mine.positions)), owners(tree, mine.positions)
     arrays = _packed(mine, {"positions": mine.positions, "support": mine.support, "masses": mine.masses})
-    arrays["densities"] = mine.densities
+    summed = mine.densities is None  # the file has none: each rank sums its own (:func:`_summed_densities`)
+    if summed:
+        arrays["row"] = rows[0] + np.arange(len(mine.positions), dtype=np.int64)
+    else:
+        arrays["densities"] = mine.densities
     if mine.ids is not None:
         arrays["ids"] = mine.ids
     t_send = time.perf_counter()
@@ -104,7 +106,10 @@ def load(
     meta = _share_meta(comm, mine)
     del mine  # the share's arrays now live in ``arrays`` alone: each is freed once the exchange sends it
     got = exchange(comm, arrays, index, rank)
+    if summed:
+        got["densities"] = _summed_densities(comm, tree, got, box, described["kernel"], reach if ghosts else None)
     meta["rank_stages"] = _stages(t_read, t_exchange, t_ghosts, t_send)
+    row = got.pop("row", None)
     field = kind(
         got.pop("positions"),
         got.pop("support"),
@@ -117,8 +122,46 @@ def load(
         check_support=False,
         **described,
     )
-    _take_global_statistics(comm, field, tree, np.stack([lo, hi]), whole_median)
+    sampled = _density_sample(n, row) if summed and field.name == "density" else None
+    _take_global_statistics(comm, field, tree, np.stack([lo, hi]), whole_median, sampled)
     return field, tree
+
+
+def _summed_densities(comm, tree: Node, got: dict, box, kernel: str, reach: float | None) -> np.ndarray:
+    """SPH summation densities ρ_i = Σ_j m_j W(|x_i − x_j|, H_j) of a rank's particles (``got``, with their
+    file ``row``), as one process sums them over the whole file: at the particles the rank owns, its own sum
+    (every particle whose support reaches an owned one is held: a ghost is any particle whose support meets
+    the box); at its ghosts, their owners' sums, sent back along the routes the particles took (a second
+    exchange, matched by file row). ``reach`` is the ghosts' (:func:`destinations`), ``None`` where the rank
+    holds none (the negative control): its own sums then stand everywhere."""
+    from .. import device as devices
+    from ..fields.sph import SphField
+
+    held = SphField(got["positions"], got["support"], got["masses"], box=box, kernel=kernel, check_support=False)
+    rho = np.asarray(held.summed_densities(devices.render_device()), dtype=np.float32)
+    del held
+    if reach is None:
+        return rho
+    mine = np.flatnonzero(owners(tree, got["positions"]) == comm.rank)
+    index, rank = destinations(tree, got["positions"][mine], got["support"][mine], box, reach=reach)
+    away = rank != comm.rank
+    back = exchange(comm, {"row": got["row"][mine], "rho": rho[mine]}, index[away], rank[away])
+    order = np.argsort(got["row"])
+    at = order[np.searchsorted(got["row"], back["row"], sorter=order)]
+    rho[at] = back["rho"]
+    if len(at) != len(got["row"]) - len(mine):  # every ghost's density comes from its owner, once
+        raise AssertionError(f"rank {comm.rank}: {len(at)} ghost densities for {len(got['row']) - len(mine)} ghosts")
+    return rho
+
+
+def _density_sample(n: int, row: np.ndarray) -> np.ndarray:
+    """Which of a rank's particles (file ``row``) are in the sample a one-process field of ``n`` summed
+    densities takes its colour range from (:meth:`~fieldscope.fields.sph.SphField.sample_index`)."""
+    from ..fields.sph import DENSITY_SAMPLE
+
+    if n <= DENSITY_SAMPLE:
+        return np.ones(len(row), bool)
+    return np.isin(row, np.random.default_rng(0).choice(n, DENSITY_SAMPLE, replace=False))
 
 
 def _packed(field, arrays: dict) -> dict:
@@ -297,13 +340,15 @@ def ray_step(default: float, settings=None) -> float:
     return max(PRESET_STEP.values()) * default
 
 
-def _take_global_statistics(comm, field, tree: Node, bounds: np.ndarray, support: float) -> None:
+def _take_global_statistics(comm, field, tree: Node, bounds: np.ndarray, support: float, sampled=None) -> None:
     """Give the rank's field the bounds, view bounds, median ``support`` and value percentiles of the whole
-    snapshot (from the particles each rank owns), so the scene resolves as a one-rank render's does."""
+    snapshot (from the particles each rank owns; of those, only the ``sampled`` ones for the values, where
+    one process takes them from a sample), so the scene resolves as a one-rank render's does."""
     owned = owners(tree, field.positions) == comm.rank
     field.bounds = bounds
     edges = np.array([percentile(comm, field.positions[owned, k], (1.0, 99.0)) for k in range(3)]).T
     view = np.stack([edges[0] - support, edges[1] + support]).astype(np.float64)
     field.prepared("field statistics", ("median support",), lambda: support)
     field.prepared("field statistics", ("view bounds",), lambda: view)
-    _take_percentiles(comm, field, np.asarray(field.sample_values(), dtype=np.float64)[owned])
+    valued = owned if sampled is None else owned & sampled
+    _take_percentiles(comm, field, np.asarray(field.sample_values(), dtype=np.float64)[valued])

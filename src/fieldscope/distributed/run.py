@@ -17,8 +17,8 @@ same seed, at the price of the ranks drawing one after another (each still draws
 
 A snapshot that :func:`fieldscope.distributed.load.load` can read in shares (SPH particles and Voronoi
 cells, drawn by one of its ``SHARED_RENDERERS``) is: each rank then holds only its domain's elements and
-their ghosts. A grid is cut to each rank's sub-block (:mod:`.blocks`). Other data (summed densities, the
-demos, a field given) is held whole by every rank, for now.
+their ghosts. A grid is cut to each rank's sub-block (:mod:`.blocks`). Other data (placeholder supports,
+Voronoi cutouts, sheets, the demos, a field given) is held whole by every rank, for now.
 """
 
 from __future__ import annotations
