@@ -18,10 +18,26 @@ from fieldscope.io.sph_formats import snapshot_rows
 MODES = {"projection": None, "dvr": "exact", "mip": None}
 
 
+#: An attribute drawn too, for files without densities (its weights m / ρ need every held particle's ρ).
+ATTRIBUTE = "internal_energy"
+
+
 def scene(path: Path, mode: str) -> fs.Scene:
+    """``mode`` (one of :data:`MODES`, or ``dvr-<field>``) of the file's density or that field."""
+    mode, _, field = mode.partition("-")
     camera = fs.Camera(azimuth=25, elevation=15, projection="ortho" if mode == "projection" else None)
     settings = fs.RenderSettings(mode=mode, width=40, height=40, min_transmittance=0.0, renderer=MODES[mode])
-    return fs.Scene(data=fs.DataSource(path=str(path)), camera=camera, render=settings)
+    return fs.Scene(data=fs.DataSource(path=str(path), field=field or None), camera=camera, render=settings)
+
+
+def modes(path: Path) -> list[str]:
+    """The modes drawn of ``path``: :data:`MODES`, and the DVR of :data:`ATTRIBUTE` where the file has no
+    densities."""
+    import h5py
+
+    with h5py.File(path, "r") as f:
+        summed = "Density" not in f["PartType0"] and "Densities" not in f["PartType0"]
+    return [*MODES, *([f"dvr-{ATTRIBUTE}"] if summed else [])]
 
 
 def main(out: Path, files: list[str]) -> None:
@@ -33,7 +49,7 @@ def main(out: Path, files: list[str]) -> None:
         if shares is not None:
             n, held = snapshot_rows(path), len(shares[0].positions)
             assert held < n and comm.allreduce(held) > n, (held, n)  # a share, and ghosts
-        for mode in MODES:
+        for mode in modes(path):
             result = fs.render(scene(path, mode), device="cpu", comm=comm)
             if comm.rank == 0:
                 np.save(out / f"{path.stem}-{mode}.npy", result.raw)

@@ -152,7 +152,7 @@ def test_a_snapshot_read_in_shares_draws_the_one_process_image(tmp_path, ranks):
 
     from ..conftest import data_file
     from ..io._snapshots import write_snapshot
-    from .shares_check import MODES, scene
+    from .shares_check import ATTRIBUTE, MODES, scene
 
     generated = tmp_path / "isolated.hdf5"
     write_snapshot(generated, 20_000, seed=6)
@@ -171,6 +171,26 @@ def test_a_snapshot_read_in_shares_draws_the_one_process_image(tmp_path, ranks):
     names = [str(galaxy), str(zoom), f"shares:{generated}", f"shares:{periodic}", f"shares:{summed}"]
     _module(ranks, "tests.distributed.shares_check", str(tmp_path), *names)
     _saved_images_are_one_process_images(tmp_path, files, MODES, scene)
+    _saved_images_are_one_process_images(tmp_path, [summed], [f"dvr-{ATTRIBUTE}"], scene)
+
+
+@pytest.mark.parametrize("ranks", [2, 4])
+def test_a_sheet_read_in_blocks_draws_the_one_process_image(tmp_path, ranks):
+    """Dark matter drawn as a phase-space sheet is read 1/N per rank and held by its Lagrangian blocks (each
+    rank those its box meets, with the whole's bounds, block boxes and density sample): the exact DVR and
+    the column density equal one process's images of the real Arepo z = 0 box and of a generated 40³
+    Zel'dovich sheet, whose 5³ blocks are small enough that no rank holds them all."""
+    from fieldscope import datasets
+
+    from ..conftest import data_file
+    from ..io._snapshots import write_dark_matter
+    from .sheets_check import CASES, scene
+
+    generated = tmp_path / "zeldovich.hdf5"
+    write_dark_matter(generated, datasets.sheet(n=40, growth=0.6))
+    arepo = data_file("darkmatter/arepo_dm_L50n32_snap_007.hdf5")
+    _module(ranks, "tests.distributed.sheets_check", str(tmp_path), str(arepo), f"fewer:{generated}")
+    _saved_images_are_one_process_images(tmp_path, [arepo, generated], CASES, scene)
 
 
 def test_without_ghosts_the_domains_seams_appear(tmp_path):

@@ -92,3 +92,21 @@ def _write_cells(f, pos: np.ndarray, bounds: bool) -> None:
         np.maximum.at(hi, c, pos)
         g.create_dataset("MinPositions/PartType0", data=lo)
         g.create_dataset("MaxPositions/PartType0", data=hi)
+
+
+def write_dark_matter(path, sheet, seed: int = 0, chunk: int = 4096) -> None:
+    """Write the particles of ``sheet`` (a :class:`~fieldscope.fields.sheet.SheetField`) as a Gadget HDF5
+    dark-matter snapshot in their periodic box: shuffled, with the IDs (1-based) that place them on their
+    Lagrangian grid and one mass in the header's mass table."""
+    order = np.random.default_rng(seed).permutation(len(sheet.positions))
+    n = len(order)
+    with h5py.File(path, "w") as f:
+        header = f.create_group("Header")
+        header.attrs["BoxSize"] = float(sheet.box)
+        header.attrs["NumPart_ThisFile"] = np.array([0, n, 0, 0, 0, 0])
+        header.attrs["NumPart_Total"] = np.array([0, n, 0, 0, 0, 0])
+        header.attrs["MassTable"] = np.array([0.0, sheet.particle_mass, 0, 0, 0, 0])
+        header.attrs["NumFilesPerSnapshot"] = 1
+        g = f.create_group("PartType1")
+        g.create_dataset("Coordinates", data=sheet.positions[order], chunks=(min(chunk, n), 3))
+        g.create_dataset("ParticleIDs", data=(order + 1).astype(np.uint64), chunks=(min(chunk, n),))

@@ -168,3 +168,45 @@ def test_the_cuda_work_layout_clips_alike(device):
     inputs = [0, cam, field().device_arg(device), work, tg]
     wp.launch(psea.sheet_raster_kernel("column"), dim=units * work.split, inputs=inputs, device=device)
     np.testing.assert_allclose(tg.column.numpy().reshape(HEIGHT, WIDTH), clipped, rtol=1e-5, atol=1e-6 * clipped.max())
+
+
+def _meeting(whole, clip) -> np.ndarray:
+    """The blocks of ``whole`` with an image (periodic shift, clipped to the box) meeting ``clip``'s box."""
+    lo, hi, nb = psea_plan.block_bounds(whole, "cpu")
+    box, meets = whole.box, np.zeros(nb**3, bool)
+    for shift in np.array(np.meshgrid(*[[-box, 0.0, box]] * 3)).T.reshape(-1, 3):
+        a, b = np.clip(lo + shift, 0.0, box), np.clip(hi + shift, 0.0, box)
+        inside = np.all((lo + shift < box) & (hi + shift > 0.0), axis=1)
+        meets |= inside & np.all((a < np.array(clip.hi) + 1e-3) & (b > np.array(clip.lo) - 1e-3), axis=1)
+    return np.flatnonzero(meets)
+
+
+@pytest.mark.parametrize(("renderer", "mode"), [("psea-exact", "dvr"), ("psea", "projection"), ("psea", "dvr")])
+def test_a_sheet_held_in_blocks_draws_what_the_whole_draws(device, renderer, mode):
+    """A sheet holding only some Lagrangian blocks (an MPI rank's, with the whole's block boxes and sample)
+    draws a clip box its blocks cover as the whole sheet does, to the bit; holding all, the whole image."""
+    whole = sheet(n=32)  # 4³ blocks
+    camera = fs.Camera(azimuth=25, elevation=15)
+    scene = fs.Scene(camera=camera, transfer=LOG_TF, render=fs.RenderSettings(
+        width=WIDTH, height=HEIGHT, mode=mode, min_transmittance=0.0, renderer=renderer))  # fmt: skip
+    every = whole.keeping(np.arange(4**3))
+    assert np.array_equal(fs.render(scene, field=every, device=device).raw,
+                          fs.render(scene, field=whole, device=device).raw)  # fmt: skip
+    clip = Clip((0.0,) * 3, (100.0, 30.0, 100.0))
+    kept = _meeting(whole, clip)
+    assert 0 < len(kept) < 4**3
+    part = whole.keeping(kept)
+    assert len(part.positions) == len(kept) * 9**3 and np.array_equal(part.sample_values(), whole.sample_values())
+    np.testing.assert_array_equal(
+        fs.render(scene, field=part, device=device, clip=clip).raw,
+        fs.render(scene, field=whole, device=device, clip=clip).raw,
+    )
+
+
+def test_a_sheet_held_in_blocks_refuses_the_cubes_it_does_not_hold():
+    from fieldscope.errors import DataError
+
+    part = sheet(n=16).keeping([0])
+    assert part.cube_vertices([0]).shape == (1, 6, 4, 3)
+    with pytest.raises(DataError, match="does not hold"):
+        part.cube_vertices([15])  # a cube of block 1 along z

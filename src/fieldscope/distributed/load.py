@@ -4,11 +4,14 @@ so every rank resolves the scene a one-rank render would.
 
 Read this way: SWIFT, Gadget and Arepo HDF5 gas particles with smoothing lengths, without phases or a
 region, whose smoothing lengths are real (the check one process makes, made over the ranks: placeholder
-supports are computed from the nearest neighbours of the whole, so such a file is read whole); densities
-the file lacks are summed by each rank over what it holds (:func:`_summed_densities`).
+supports are computed from the nearest neighbours of the whole, so such a file is read whole). Densities
+the file lacks are, as for one process, the summation Σ m W itself where the density is drawn (each rank
+sums over what it holds, every particle whose support reaches its box), and summed at each held particle
+for the weights of an attribute (:func:`_summed_densities`).
 In a periodic box a ghost is a particle whose support or one of its periodic images reaches the rank's box;
 it keeps its place in the box, and the rank's field (periodic too) makes the images. Arepo's Voronoi cells
-in a periodic or reflective box are read this way too (:func:`_cells`). Anything else is read whole by
+in a periodic or reflective box are read this way too (:func:`_cells`), and dark matter drawn as a
+phase-space sheet by its Lagrangian blocks (:mod:`.sheets`). Anything else is read whole by
 every rank (:func:`load` returns ``None``), for now: a cutout's edge cells reach its walls.
 """
 
@@ -20,6 +23,7 @@ import numpy as np
 
 from .decompose import Node, decompose
 from .exchange import destinations, exchange, owners, share
+from .sheets import SHEET_RENDERERS, sheet_shares
 from .statistics import median, percentile
 
 #: Positions each rank contributes, at most, to the sample the tree's medians come from (over all ranks).
@@ -54,22 +58,29 @@ def load(
 
     from ..io import _particle_reader, sph_formats, split_dataset_path
 
-    if source.path is None or source.region is not None or set(source.options) - {"kernel", "physical"}:
+    if source.path is None or source.region is not None or set(source.options) - {"kernel", "physical", "lagrangian"}:
         return None
     path, _ = split_dataset_path(source.path)
     if not path.is_file() or _particle_reader(path) is not sph_formats.read_gadget_hdf5:  # the whole read says why
         return None
+    sheet = renderer in SHEET_RENDERERS
+    if sheet and source.field not in (None, "density"):
+        return None  # the stream count's sample is a column pass over the whole sheet
+    part = source.part or ("dm" if sheet else None)  # a sheet renderer's part (Renderer.part)
     t_read = time.perf_counter()
-    n = sph_formats.snapshot_rows(path, source.part)
+    n = sph_formats.snapshot_rows(path, part)
     rows = share(n, comm.rank, comm.size)
-    mine = sph_formats.read_gadget_hdf5(path, part=source.part, field=source.field, rows=rows, **source.options)
+    field = None if sheet else source.field
+    mine = sph_formats.read_gadget_hdf5(path, part=part, field=field, rows=rows, **source.options)
     t_exchange = time.perf_counter()
+    if sheet:
+        return sheet_shares(comm, mine, n, t_read, t_exchange)
     suitable = _draws_shares(mine, renderer, mode) and (mine.kind == "voronoi" or mine.phase is None)
     if not comm.allreduce(bool(suitable), op=MPI.LAND):
         return None
     if mine.kind == "voronoi":
         return _cells(comm, mine, n, rows, step, ghosts, t_read, t_exchange)
-    if not _supports_stand(comm, n, rows, mine.positions, mine.support):
+    if mine.support is None or not _supports_stand(comm, n, rows, mine.positions, mine.support):
         return None  # placeholders: the neighbours' supports are computed from the whole, by every rank
     # Periodic when every rank's share lies in the box (a cut-out stored with a BoxSize is not).
     box = mine.box if comm.allreduce(bool(mine.periodic), op=MPI.LAND) else None
@@ -106,7 +117,7 @@ def load(
     meta = _share_meta(comm, mine)
     del mine  # the share's arrays now live in ``arrays`` alone: each is freed once the exchange sends it
     got = exchange(comm, arrays, index, rank)
-    if summed:
+    if summed and described["field"] != "density":  # an attribute's weights m / ρ need every held particle's ρ
         got["densities"] = _summed_densities(comm, tree, got, box, described["kernel"], reach if ghosts else None)
     meta["rank_stages"] = _stages(t_read, t_exchange, t_ghosts, t_send)
     row = got.pop("row", None)
@@ -115,15 +126,20 @@ def load(
         got.pop("support"),
         got.pop("masses"),
         attributes=_unpacked(got),
-        densities=got["densities"],
+        densities=got.get("densities"),
         box=box,
         meta=meta,
         ids=got.get("ids"),
         check_support=False,
         **described,
     )
-    sampled = _density_sample(n, row) if summed and field.name == "density" else None
-    _take_global_statistics(comm, field, tree, np.stack([lo, hi]), whole_median, sampled)
+    values = None
+    if summed and field.name == "density":  # the summation at the owned particles of the whole's sample
+        from .. import device as devices
+
+        chosen = (owners(tree, field.positions) == comm.rank) & _density_sample(n, row)
+        values = field.summed_densities_at(field.positions[chosen], devices.render_device())
+    _take_global_statistics(comm, field, tree, np.stack([lo, hi]), whole_median, values)
     return field, tree
 
 
@@ -340,15 +356,16 @@ def ray_step(default: float, settings=None) -> float:
     return max(PRESET_STEP.values()) * default
 
 
-def _take_global_statistics(comm, field, tree: Node, bounds: np.ndarray, support: float, sampled=None) -> None:
+def _take_global_statistics(comm, field, tree: Node, bounds: np.ndarray, support: float, values=None) -> None:
     """Give the rank's field the bounds, view bounds, median ``support`` and value percentiles of the whole
-    snapshot (from the particles each rank owns; of those, only the ``sampled`` ones for the values, where
-    one process takes them from a sample), so the scene resolves as a one-rank render's does."""
+    snapshot (from the particles each rank owns, or its ``values`` of a sample of them where one process
+    takes its values from a sample), so the scene resolves as a one-rank render's does."""
     owned = owners(tree, field.positions) == comm.rank
     field.bounds = bounds
     edges = np.array([percentile(comm, field.positions[owned, k], (1.0, 99.0)) for k in range(3)]).T
     view = np.stack([edges[0] - support, edges[1] + support]).astype(np.float64)
     field.prepared("field statistics", ("median support",), lambda: support)
     field.prepared("field statistics", ("view bounds",), lambda: view)
-    valued = owned if sampled is None else owned & sampled
-    _take_percentiles(comm, field, np.asarray(field.sample_values(), dtype=np.float64)[valued])
+    if values is None:
+        values = np.asarray(field.sample_values(), dtype=np.float64)[owned]
+    _take_percentiles(comm, field, values)

@@ -17,8 +17,10 @@ same seed, at the price of the ranks drawing one after another (each still draws
 
 A snapshot that :func:`fieldscope.distributed.load.load` can read in shares (SPH particles and Voronoi
 cells, drawn by one of its ``SHARED_RENDERERS``) is: each rank then holds only its domain's elements and
-their ghosts. A grid is cut to each rank's sub-block (:mod:`.blocks`). Other data (placeholder supports,
-Voronoi cutouts, sheets, the demos, a field given) is held whole by every rank, for now.
+their ghosts, and a sheet of dark matter by its Lagrangian blocks (:mod:`.sheets`). A grid is cut to each
+rank's sub-block (:mod:`.blocks`), a sheet held whole (given, or read whole) to the Lagrangian blocks its
+box meets. Other data (placeholder supports, Voronoi cutouts, the demos, a field given) is held whole by
+every rank, for now.
 """
 
 from __future__ import annotations
@@ -139,6 +141,12 @@ def render(scene, comm, field, device: str, render_one, load_field, image_range,
         one = one.resolved(field, image_range=True)
         whole, step = field, one.render.step
         field = _kept(("block", id(whole), step, comm.rank, comm.size), lambda: block(whole, tree, comm.rank, step))
+    if field.kind == "sheet" and field.blocks is None:  # held whole: the rank keeps the blocks its box meets
+        from .sheets import blocks_meeting
+
+        sheet = field
+        key = ("sheet blocks", id(sheet), comm.rank, comm.size)
+        field = _kept(key, lambda: sheet.keeping(blocks_meeting(sheet, tree, comm.rank)))
     clip = leaf_clip(tree, comm.rank, lattice=blocked)
     total, parts, seconds, merge = None, None, 0.0, 0.0
     in_turn = _carries(one, field)

@@ -9,13 +9,59 @@ device struct is :class:`~fieldscope.fields.tetra.SheetData`, drawn by
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 import warp as wp
 
 from .. import device as devices
 from ..errors import DataError
 from .base import DeviceRequest, Field
-from .tetra import CORNERS, MAX_CONTRAST, SPLIT, SheetData
+from .tetra import BLOCK, BLOCK_SIDE, CORNERS, MAX_CONTRAST, SPLIT, SheetData
+
+
+@dataclass
+class HeldBlocks:
+    """The Lagrangian blocks of a sheet that one holder (an MPI rank) keeps, and what it knows of the whole.
+
+    Attributes
+    ----------
+    n : int
+        Particles per side of the whole lattice.
+    index : numpy.ndarray
+        The held blocks (flat, x slowest, on the grid of :attr:`per_side`³ blocks), in the order of their
+        particles.
+    per_side : int
+        Blocks per side of the whole lattice (cubes per side over :data:`~fieldscope.fields.tetra.BLOCK`,
+        rounded up).
+    bounds : numpy.ndarray
+        ``(2, 3)`` bounds of the whole sheet's particles (field length units).
+    block_lo, block_hi : numpy.ndarray
+        ``(per_side³, 3)`` bounding boxes of every block of the whole sheet, each in the periodic frame of
+        its first particle (what :func:`fieldscope.render.integrators.psea_plan.block_bounds` computes).
+    sample : numpy.ndarray
+        The whole sheet's :meth:`SheetField.sample_values` (its density sample).
+    """
+
+    n: int
+    index: np.ndarray
+    per_side: int
+    bounds: np.ndarray
+    block_lo: np.ndarray
+    block_hi: np.ndarray
+    sample: np.ndarray
+
+    @property
+    def slots(self) -> np.ndarray:
+        """Each block's place among the held ones, −1 where not held."""
+        out = np.full(self.per_side**3, -1, np.int64)
+        out[self.index] = np.arange(len(self.index))
+        return out
+
+    @property
+    def held(self) -> np.ndarray:
+        """Whether each block of the whole is held."""
+        return self.slots >= 0
 
 
 class SheetField(Field):
@@ -41,6 +87,10 @@ class SheetField(Field):
         The file the particles came from, for messages.
     meta : dict, optional
         What the reader knows besides (shown by :meth:`describe`).
+    blocks : HeldBlocks, optional
+        Hold only some Lagrangian blocks of the lattice (an MPI rank's, :mod:`fieldscope.distributed.load`):
+        ``positions`` are then their particles, :data:`~fieldscope.fields.tetra.BLOCK_SIDE`³ a block, and
+        the whole sheet's lattice, bounds, block bounds and value sample come with them.
 
     Raises
     ------
@@ -51,10 +101,11 @@ class SheetField(Field):
     kind = "sheet"
 
     def __init__(self, positions, particle_mass: float, box: float | None = None, units: dict | None = None,
-                 source: str | None = None, meta: dict | None = None):  # fmt: skip
+                 source: str | None = None, meta: dict | None = None, blocks: HeldBlocks | None = None):  # fmt: skip
         positions = np.asarray(positions, dtype=np.float64)
-        n = round(len(positions) ** (1.0 / 3.0))
-        if n < 2 or n**3 != len(positions) or positions.ndim != 2 or positions.shape[1] != 3:
+        n = round(len(positions) ** (1.0 / 3.0)) if blocks is None else blocks.n
+        count = n**3 if blocks is None else len(blocks.index) * BLOCK_SIDE**3
+        if n < 2 or count != len(positions) or positions.ndim != 2 or positions.shape[1] != 3:
             raise DataError(f"a phase-space sheet needs n³ particles on a Lagrangian grid (got {len(positions)})")
         if not np.all(np.isfinite(positions)):
             raise DataError("dark-matter positions are not all finite")
@@ -68,12 +119,15 @@ class SheetField(Field):
         self.source, self.meta = source, dict(meta or {})
         cubes = n if self.box is not None else n - 1
         self.tet_count = 6 * cubes**3
-        spacing = (self.box / n) if self.box is not None else float(np.ptp(positions, axis=0).max()) / (n - 1)
-        self.mean_density = self.particle_mass / spacing**3
+        self.blocks = blocks
         if self.box is not None:
             self.bounds = np.array([[0.0] * 3, [self.box] * 3])
+        elif blocks is not None:
+            self.bounds = np.asarray(blocks.bounds, dtype=np.float64)
         else:
             self.bounds = np.stack([positions.min(axis=0), positions.max(axis=0)])
+        spacing = (self.box / n) if self.box is not None else float(np.ptp(self.bounds, axis=0).max()) / (n - 1)
+        self.mean_density = self.particle_mass / spacing**3
         self._device: dict = {}
 
     def select(self, field: str | None):
@@ -107,15 +161,46 @@ class SheetField(Field):
         """Density: the densities of up to 2¹⁶ tetrahedra drawn with probability ∝ volume (the values a ray
         meets; by count, the tiny tetrahedra of collapsed haloes would dominate). Streams: the mean stream
         count along 64² lines of sight through the sheet."""
+        if self.blocks is not None:
+            return self.blocks.sample  # the whole sheet's, drawn by the ranks together
         if self.name == "streams":
             return self._stream_samples()
+        return self.density_sample(self.cube_vertices)
+
+    def density_sample(self, cube_vertices) -> np.ndarray:
+        """:meth:`sample_values` of the density, the corners of the sampled cubes from ``cube_vertices`` (a
+        function like :meth:`cube_vertices`: the ranks holding a sheet in blocks answer it together)."""
         rng = np.random.default_rng(0)
         cubes = self.tet_count // 6
         pick = np.sort(rng.choice(cubes, size=min(cubes, 1 << 14), replace=False))
-        vertices = self.cube_vertices(pick).reshape(-1, 4, 3)
+        vertices = cube_vertices(pick).reshape(-1, 4, 3)
         volume, rho = self._volumes_and_densities(vertices)
         draw = rng.choice(len(rho), size=min(len(rho), 1 << 16), p=volume / volume.sum())
         return rho[draw]
+
+    def keeping(self, index) -> SheetField:
+        """This sheet holding only the Lagrangian blocks ``index`` (flat, x slowest): their particles, with the
+        whole's lattice, bounds, block bounds and value sample (of the field selected now), so that it draws
+        every part of an image those blocks cover as the whole does."""
+        from ..render.integrators.psea_plan import block_bounds
+
+        index = np.asarray(index, dtype=np.int64)
+        lo, hi, per_side = block_bounds(self, "cpu")
+        blocks = HeldBlocks(self.n, index, per_side, self.bounds.copy(), lo, hi, np.asarray(self.sample_values()))
+        particles = self._block_particles(index)
+        kept = SheetField(particles, self.particle_mass, self.box, self.field_units, self.source, self.meta, blocks)
+        return kept.select(self.name)
+
+    def _block_particles(self, index: np.ndarray) -> np.ndarray:
+        """The particles of blocks ``index``, :data:`~fieldscope.fields.tetra.BLOCK_SIDE`³ a block (x slowest),
+        wrapped on a periodic lattice and clamped at an open one's last layer (which no cube reaches past)."""
+        n, nb = self.n, -(-(self.n if self.box is not None else self.n - 1) // BLOCK)
+        b = np.stack(np.unravel_index(index, (nb,) * 3), axis=1) * BLOCK
+        a = np.arange(BLOCK_SIDE)
+        ijk = [b[:, axis, None] + a[None, :] for axis in range(3)]
+        ijk = [np.mod(x, n) if self.box is not None else np.minimum(x, n - 1) for x in ijk]
+        flat = (ijk[0][:, :, None, None] * n + ijk[1][:, None, :, None]) * n + ijk[2][:, None, None, :]
+        return self.positions[flat.reshape(-1)]
 
     def _stream_samples(self) -> np.ndarray:
         # The renderer's own column pass counts the streams; imported here, since the renderer imports the
@@ -168,8 +253,18 @@ class SheetField(Field):
         n = self.n
         m = n if self.box is not None else n - 1
         i, j, k = np.unravel_index(np.asarray(cubes), (m, m, m))
-        grid = self.positions.reshape(n, n, n, 3)
-        corners = np.stack([grid[(i + o[0]) % n, (j + o[1]) % n, (k + o[2]) % n] for o in CORNERS], axis=1)
+        if self.blocks is None:
+            grid = self.positions.reshape(n, n, n, 3)
+            corners = np.stack([grid[(i + o[0]) % n, (j + o[1]) % n, (k + o[2]) % n] for o in CORNERS], axis=1)
+        else:  # in the held block of each cube, whose last layer is the next block's first
+            b = np.stack([i, j, k], axis=1) // BLOCK
+            nb = self.blocks.per_side
+            slot = self.blocks.slots[(b[:, 0] * nb + b[:, 1]) * nb + b[:, 2]]
+            if np.any(slot < 0):
+                raise DataError("a sheet held in blocks was asked for a cube of a block it does not hold")
+            at = np.stack([i, j, k], axis=1) - b * BLOCK
+            held = self.positions.reshape(-1, BLOCK_SIDE, BLOCK_SIDE, BLOCK_SIDE, 3)
+            corners = np.stack([held[slot, at[:, 0] + o[0], at[:, 1] + o[1], at[:, 2] + o[2]] for o in CORNERS], axis=1)
         if self.box is not None:
             d = corners - corners[:, :1]
             corners = corners[:, :1] + d - self.box * np.round(d / self.box)
@@ -208,6 +303,10 @@ class SheetField(Field):
             s.max_density = float(MAX_CONTRAST * self.mean_density)
             s.lo = wp.vec3(*map(float, self.bounds[0]))
             s.hi = wp.vec3(*map(float, self.bounds[1]))
+            s.blocked = int(self.blocks is not None)
+            slots = np.zeros(1, np.int32) if self.blocks is None else self.blocks.slots.astype(np.int32)
+            s.slots = wp.array(slots, dtype=int, device=device)
+            s.nb = 0 if self.blocks is None else self.blocks.per_side
             self._device[device] = s
         return self._device[device]
 

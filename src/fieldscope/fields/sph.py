@@ -43,10 +43,11 @@ STEP_PER_SUPPORT = 0.25
 
 
 def _support_bounds(positions: np.ndarray, support: np.ndarray) -> np.ndarray:
-    """``(2, 3)`` float64 corners of the box holding every particle's support (a piece at a time)."""
+    """``(2, 3)`` float64 corners of the box holding every particle's support (a piece at a time; the
+    positions' box where there are no supports)."""
     lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
     for a in range(0, len(positions), CHUNK):
-        h = support[a : a + CHUNK]
+        h = 0.0 if support is None else support[a : a + CHUNK]
         for k in range(3):  # a column at a time, through one temporary: 3× faster than (n, 3) arrays
             x = positions[a : a + CHUNK, k]
             t = x - h
@@ -175,7 +176,9 @@ class SphField(Field):
         ``ids``, ``phase``), for the messages of :mod:`fieldscope.fields.particle_checks`.
     check_support : bool
         Test the supports for placeholders (:func:`fieldscope.sph.smoothing.usable_support`); off for one
-        rank's share of a snapshot, whose neighbours are partly elsewhere.
+        rank's share of a snapshot, whose neighbours are partly elsewhere: a share of particles without
+        supports then has none (``support`` stays ``None``; its bounds are its positions'), as the dark
+        matter a phase-space sheet is made of (:mod:`fieldscope.distributed.sheets`).
 
     Raises
     ------
@@ -217,7 +220,10 @@ class SphField(Field):
         attributes = dict(attributes or {})
         file_support = support
         # A share of a snapshot read by one of several ranks is not judged alone (its neighbours are elsewhere).
-        support, note = usable_support(positions, support) if check_support else (np.asarray(support, np.float64), None)
+        if check_support:
+            support, note = usable_support(positions, support)
+        else:
+            support, note = (None if support is None else np.asarray(support, np.float64)), None
         if note:
             meta["smoothing"] = note
             if file_support is not None:
@@ -332,12 +338,15 @@ class SphField(Field):
         if isinstance(index, slice) or "_summed" in self.__dict__:
             return self.summed_densities(device)[index]
 
-        def build():
-            from .points import sample_points
-
-            return sample_points(("sph", self.kernel), self._mass_struct(device), self.positions[index], device)
-
+        build = functools.partial(self.summed_densities_at, self.positions[index], device)
         return self.prepared("density sample", ("density sample", device), build)
+
+    def summed_densities_at(self, points: np.ndarray, device: str) -> np.ndarray:
+        """The SPH summation ``Σ_j m_j W(|x − x_j|, H_j)`` at ``points`` ((N, 3), field length units) as
+        float64, in mass / length³ of the file's units."""
+        from .points import sample_points
+
+        return sample_points(("sph", self.kernel), self._mass_struct(device), points, device)
 
     def particle_field(self, device: str) -> np.ndarray:
         """The selected field's value at every particle, as stored (a density the file lacks: the summation)."""

@@ -30,6 +30,11 @@ SPLIT = ((0, 1, 3, 4), (1, 3, 4, 7), (1, 4, 5, 7), (1, 2, 5, 7), (1, 2, 3, 7), (
 CORNERS = ((0, 0, 0), (1, 0, 0), (1, 1, 0), (0, 1, 0), (0, 0, 1), (1, 0, 1), (1, 1, 1), (0, 1, 1))
 #: Densities are clamped at this multiple of the mean (caustics, where a tetrahedron's volume vanishes).
 MAX_CONTRAST = 1.0e6
+#: Lagrangian cubes per side of a block: the unit of culling and level of detail of the renderer, and of
+#: what a sheet held in blocks keeps (each block's (BLOCK + 1)³ particles, its cubes' corners).
+BLOCK = 8
+#: Particles per side of a held block.
+BLOCK_SIDE = BLOCK + 1
 
 
 @wp.func
@@ -53,7 +58,9 @@ def split_corner(t: int, v: int) -> int:
 
 @wp.struct
 class SheetData:
-    """Device-side sheet: particle positions in Lagrangian order (x slowest) and the lattice it came from."""
+    """Device-side sheet: particle positions in Lagrangian order (x slowest) and the lattice it came from;
+    or, for a sheet held in blocks, each held block's :data:`BLOCK_SIDE`³ particles (x slowest) one block
+    after another, and each block's place among them (``slots``, −1 where not held)."""
 
     positions: wp.array(dtype=wp.vec3)
     n: int  # particles per side
@@ -64,6 +71,9 @@ class SheetData:
     max_density: float
     lo: wp.vec3
     hi: wp.vec3
+    blocked: int
+    slots: wp.array(dtype=int)  # per block, x slowest (one element, unread, for a whole lattice)
+    nb: int  # blocks per side
 
 
 @wp.func
@@ -105,9 +115,20 @@ def sheet_cubes(s: SheetData) -> int:
 
 
 @wp.func
+def cube_particle(s: SheetData, cube: wp.vec3i, off: wp.vec3i) -> int:
+    """Index in ``s.positions`` of the particle ``off`` (each 0 … stride) from corner 0 of ``cube``: on the
+    whole lattice, or in the held block holding ``cube`` (whose last layer is the next block's first)."""
+    if s.blocked == 0:
+        return sheet_particle(s, cube[0] + off[0], cube[1] + off[1], cube[2] + off[2])
+    b = wp.vec3i(cube[0] // BLOCK, cube[1] // BLOCK, cube[2] // BLOCK)
+    slot = s.slots[(b[0] * s.nb + b[1]) * s.nb + b[2]]
+    at = cube - b * BLOCK + off
+    return ((slot * BLOCK_SIDE + at[0]) * BLOCK_SIDE + at[1]) * BLOCK_SIDE + at[2]
+
+
+@wp.func
 def sheet_corner(s: SheetData, cube: wp.vec3i, stride: int, c: int) -> int:
-    off = corner_offset(c) * stride
-    return sheet_particle(s, cube[0] + off[0], cube[1] + off[1], cube[2] + off[2])
+    return cube_particle(s, cube, corner_offset(c) * stride)
 
 
 @wp.func
@@ -117,7 +138,7 @@ def cube_tet(s: SheetData, cube: wp.vec3i, stride: int, t: int, frame: wp.vec3):
 
     ``stride`` > 1 is the level of detail of Kaehler 2018: the cube spans stride³ Lagrangian cells.
     """
-    origin = periodic_near(s, s.positions[sheet_particle(s, cube[0], cube[1], cube[2])], frame)
+    origin = periodic_near(s, s.positions[cube_particle(s, cube, wp.vec3i(0))], frame)
     a = periodic_near(s, s.positions[sheet_corner(s, cube, stride, split_corner(t, 0))], origin)
     b = periodic_near(s, s.positions[sheet_corner(s, cube, stride, split_corner(t, 1))], origin)
     c = periodic_near(s, s.positions[sheet_corner(s, cube, stride, split_corner(t, 2))], origin)

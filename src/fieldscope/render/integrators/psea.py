@@ -32,7 +32,16 @@ atomics are real.
 import warp as wp
 
 from ...device import KERNEL_OPTIONS, kernel_factory, product
-from ...fields.tetra import SheetData, cube_tet, periodic_near, sheet_corner, sheet_cubes, sheet_particle, tet_density
+from ...fields.tetra import (
+    BLOCK,
+    SheetData,
+    cube_particle,
+    cube_tet,
+    periodic_near,
+    sheet_corner,
+    sheet_cubes,
+    tet_density,
+)
 from ..camera import CameraParams, generate_ray, image_plane, to_pixel
 from ..transfer import TransferParams, segment_emission
 from .common import MarchParams, block_pixel, ceil_int, floor_int, ray_box
@@ -41,8 +50,6 @@ from .common import MarchParams, block_pixel, ceil_int, floor_int, ray_box
 RAY_NUDGE = 0.000731
 #: Image tiles are TILE × TILE pixels.
 TILE = 64
-#: Lagrangian cubes per block side (Kaehler 2018 culls 8³-cell blocks against each tile).
-BLOCK = 8
 #: An empty k-buffer slot (larger than every event key).
 EMPTY = wp.constant(wp.int64(0x7FFFFFFFFFFFFFFF))
 ACTIONS = ("column", "kbuffer", "count", "fill")
@@ -235,7 +242,7 @@ def sheet_raster_kernel(action: str) -> wp.Kernel:
             ci = wp.min(BLOCK, m - c0[0]) // stride
             cj = wp.min(BLOCK, m - c0[1]) // stride
             ck = wp.min(BLOCK, m - c0[2]) // stride
-            frame = s.positions[sheet_particle(s, c0[0], c0[1], c0[2])]
+            frame = s.positions[cube_particle(s, c0, wp.vec3i(0))]
             mass = s.mass * float(stride * stride * stride)
             for t in range(lane, 6 * ci * cj * ck, w.split):
                 local = t // 6
@@ -478,22 +485,28 @@ def exact_resolve_kernel() -> wp.Kernel:
 @kernel_factory(variants=lambda: [()])
 def block_bounds_kernel() -> wp.Kernel:
     """Kernel ``(offset, sheet, blocks, lo, hi)``: the bounding box of every block's tetrahedra, each block
-    in the frame of its first particle (so a block crossing a periodic box face stays in one piece)."""
+    in the frame of its first particle (so a block crossing a periodic box face stays in one piece); an empty
+    box (lo > hi) for a block a sheet held in blocks does not hold."""
 
     @wp.kernel(module="unique", module_options=KERNEL_OPTIONS)
     def block_bounds(offset: int, s: SheetData, nb: int, lo: wp.array(dtype=wp.vec3), hi: wp.array(dtype=wp.vec3)):
         block = wp.tid() + offset
+        if s.blocked != 0:
+            if s.slots[block] < 0:
+                lo[block] = wp.vec3(1.0e30)
+                hi[block] = wp.vec3(-1.0e30)
+                return
         m = sheet_cubes(s)
         c0 = wp.vec3i(block // (nb * nb) * BLOCK, (block // nb) % nb * BLOCK, block % nb * BLOCK)
         ci = wp.min(BLOCK, m - c0[0])
         cj = wp.min(BLOCK, m - c0[1])
         ck = wp.min(BLOCK, m - c0[2])
-        frame = s.positions[sheet_particle(s, c0[0], c0[1], c0[2])]
+        frame = s.positions[cube_particle(s, c0, wp.vec3i(0))]
         b_lo = wp.vec3(1.0e30)
         b_hi = wp.vec3(-1.0e30)
         for local in range(ci * cj * ck):
             cube = c0 + wp.vec3i(local // (cj * ck), (local // ck) % cj, local % ck)
-            origin = periodic_near(s, s.positions[sheet_particle(s, cube[0], cube[1], cube[2])], frame)
+            origin = periodic_near(s, s.positions[cube_particle(s, cube, wp.vec3i(0))], frame)
             for c in range(8):
                 p = periodic_near(s, s.positions[sheet_corner(s, cube, 1, c)], origin)
                 b_lo = wp.min(b_lo, p)

@@ -23,10 +23,10 @@ import numpy as np
 import warp as wp
 
 from ... import device as devices
+from ...fields.tetra import BLOCK
 from ..memory import available_bytes, check_memory
 from .common import work_items
 from .psea import (
-    BLOCK,
     EMPTY,
     TILE,
     EventTargets,
@@ -50,8 +50,12 @@ EXACT_BAND_BYTES = 1 << 30
 CLIP_MARGIN = 1e-5
 
 
-def block_bounds(field, dev: str) -> tuple[np.ndarray, np.ndarray, int]:
-    """Bounding boxes ``(lo, hi)`` of the field's blocks (each in its own periodic frame) and blocks per side."""
+def block_bounds(field, dev: str, held: bool = False) -> tuple[np.ndarray, np.ndarray, int]:
+    """Bounding boxes ``(lo, hi)`` of the field's blocks (each in its own periodic frame) and blocks per side;
+    of every block of the whole sheet for a sheet held in blocks (:class:`~fieldscope.fields.sheet.HeldBlocks`),
+    unless ``held``: then those of the blocks it holds, computed from them (empty boxes, lo > hi, elsewhere)."""
+    if field.blocks is not None and not held:
+        return field.blocks.block_lo, field.blocks.block_hi, field.blocks.per_side
     cache = field.__dict__.setdefault("_block_bounds", {})
     if dev not in cache:
         m = field.n if field.box is not None else field.n - 1
@@ -173,6 +177,8 @@ def plan(field, cam, width: int, height: int, dev: str, cull: bool = True, lod: 
     visible = on_screen if cull else np.ones(len(rect), dtype=bool)
     if clip is not None and cull:
         visible = visible & _meets(i_lo, i_hi, clip, field)
+    if field.blocks is not None:  # drawn: the blocks held (those meeting the clip box are)
+        visible = visible & field.blocks.held[inst_block]
     tiles_x, tiles_y = -(-width // TILE), -(-height // TILE)
 
     stride = np.ones(nb**3, dtype=np.int32)
