@@ -34,6 +34,9 @@ SAMPLE = 1_000_000
 #: rank holds, and the SPH proxy of cells needs their neighbours' supports: those read the whole.
 SHARED_RENDERERS = {"sph": {"exact"}, "voronoi": {"voronoi-walk", "voronoi-nearest", "voronoi-linear"}}
 
+#: Modes whose colour range the composite image sets (:func:`fieldscope.distributed.run.render`).
+IMAGE_RANGED = ("projection", "mip")
+
 #: How far a ghost cell reaches, in its reaches of the mesh's own image band (IMAGE_MARGIN cell radii,
 #: :data:`fieldscope.fields.voronoi.IMAGE_MARGIN`): two, so every cell that meets a box is there with its
 #: neighbours, whose gradients the linear reconstruction takes.
@@ -134,13 +137,21 @@ def load(
         **described,
     )
     values = None
-    if summed and field.name == "density":  # the summation at the owned particles of the whole's sample
-        from .. import device as devices
-
-        chosen = (owners(tree, field.positions) == comm.rank) & _density_sample(n, row)
-        values = field.summed_densities_at(field.positions[chosen], devices.render_device())
+    if summed and field.name == "density":
+        # The summation at the owned particles of the whole's sample, where the colour range comes from it
+        # (a projection's and a MIP's come from the composite image: as one process, none is summed).
+        values = np.zeros(0) if mode in IMAGE_RANGED else _sampled_sums(comm, field, tree, n, row)
     _take_global_statistics(comm, field, tree, np.stack([lo, hi]), whole_median, values)
     return field, tree
+
+
+def _sampled_sums(comm, field, tree: Node, n: int, row: np.ndarray) -> np.ndarray:
+    """The summation densities at the particles this rank owns of the sample one process takes its colour
+    range from (:func:`_density_sample`; file ``row`` of each held particle)."""
+    from .. import device as devices
+
+    chosen = (owners(tree, field.positions) == comm.rank) & _density_sample(n, row)
+    return field.summed_densities_at(field.positions[chosen], devices.render_device())
 
 
 def _summed_densities(comm, tree: Node, got: dict, box, kernel: str, reach: float | None) -> np.ndarray:
