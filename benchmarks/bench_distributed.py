@@ -15,6 +15,9 @@ a process at that rank count (the same command on a snapshot of :data:`FLOOR_ELE
 h5py, mpi4py and Open MPI, the kernels and the image), as a share of one rank's above its own floor, beside
 the issue's target 1/N · (1 + ghosts / owned).
 
+``--kind sheet``: dark matter of an ``--n``³ Zel'dovich sheet drawn as a phase-space sheet (``psea``
+column density), read by its Lagrangian blocks (:mod:`fieldscope.distributed.sheets`).
+
 ``--no-densities`` reads the SPH snapshot written without densities: one process sums them over the whole
 file, each rank over its domain and ghosts (the ghosts' sums come back from their owners).
 
@@ -37,7 +40,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from snapshots import DEFAULT_DIR, arepo_cells, gadget_snapshot
+from snapshots import DEFAULT_DIR, arepo_cells, dark_matter, gadget_snapshot
 
 #: Elements of the snapshot whose run measures the process floor at each rank count.
 FLOOR_ELEMENTS = 10_000
@@ -50,7 +53,11 @@ def mpirun() -> str:
 
 def command(kind: str, file: Path, size: int, out: Path, budget: str | None) -> list[str]:
     fs = str(Path(sys.executable).parent / "fieldscope")
-    mode = ["--mode", "projection"] if kind == "sph" else ["--mode", "dvr", "--renderer", "voronoi-walk"]
+    mode = {
+        "sph": ["--mode", "projection"],
+        "voronoi": ["--mode", "dvr", "--renderer", "voronoi-walk"],
+        "sheet": ["--mode", "projection", "--renderer", "psea"],
+    }[kind]
     cmd = [fs, "render", str(file), *mode, "--width", str(size), "--height", str(size), "--json"]
     cmd += ["-o", str(out), "--no-progress"]
     return cmd + (["--memory-budget", budget] if budget else [])
@@ -162,8 +169,8 @@ def table(rows: list[dict], title: str) -> str:
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--kind", choices=["sph", "voronoi"], default="sph")
-    p.add_argument("--n", type=float, default=1e6, help="particles or cells (default 1e6)")
+    p.add_argument("--kind", choices=["sph", "voronoi", "sheet"], default="sph")
+    p.add_argument("--n", type=float, default=1e6, help="particles or cells, or a sheet's side (default 1e6)")
     p.add_argument("--ranks", default="1,2,4", help="rank counts, comma-separated")
     p.add_argument("--size", type=int, default=1024, help="image side in pixels")
     p.add_argument("--repeat", type=int, default=3)
@@ -175,22 +182,28 @@ def main(argv=None) -> int:
     a = p.parse_args(argv)
     n = int(a.n)
     log = lambda s: print(s, file=sys.stderr)  # noqa: E731
-    snapshot = gadget_snapshot if a.kind == "sph" else arepo_cells
+    snapshot = {"sph": gadget_snapshot, "voronoi": arepo_cells, "sheet": dark_matter}[a.kind]
     args = (not a.no_densities,) if a.kind == "sph" else ()
-    file, floor_file = (snapshot(m, *args, a.data_dir, log=log) for m in (n, FLOOR_ELEMENTS))
+    floor = round(FLOOR_ELEMENTS ** (1 / 3)) if a.kind == "sheet" else FLOOR_ELEMENTS
+    file, floor_file = (snapshot(m, *args, a.data_dir, log=log) for m in (n, floor))
     rows, floors = [], {}
+    elements = n**3 if a.kind == "sheet" else n
     for ranks in (int(x) for x in a.ranks.split(",")):
         out = a.data_dir / f"distributed_{a.kind}_{ranks}.png"
         floors[ranks] = floor_mib(ranks, command(a.kind, floor_file, a.size, out, None), a.data_dir / "cache")
         cmd = command(a.kind, file, a.size, out, a.budget)
         runs = [run(ranks, cmd, a.data_dir / "cache") for _ in range(a.repeat)]
-        rows.append(summary(ranks, runs, a.size, n))
+        rows.append(summary(ranks, runs, a.size, elements))
         log(f"{ranks} ranks: {rows[-1]}")
     with_floor(rows, floors)
-    what = "particles, exact projection" if a.kind == "sph" else "Voronoi cells, exact cell walk (DVR)"
+    what = {
+        "sph": "particles, exact projection",
+        "voronoi": "Voronoi cells, exact cell walk (DVR)",
+        "sheet": "particles of a dark-matter sheet, column density of its tetrahedra (psea)",
+    }[a.kind]
     what += ", densities summed" if a.no_densities else ""
     budget = f", memory budget {a.budget} a rank" if a.budget else ""
-    title = f"{n:,} {what} {a.size}², medians of {a.repeat}{budget} (this machine's cores oversubscribed)"
+    title = f"{elements:,} {what} {a.size}², medians of {a.repeat}{budget} (this machine's cores oversubscribed)"
     print(table(rows, title))
     return 0
 

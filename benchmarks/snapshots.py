@@ -91,8 +91,9 @@ def smoothing_lengths(positions: np.ndarray, seed: int = 0, block: int = 1 << 18
     return np.maximum(h, h[h > 0].min())
 
 
-def _header(h5, n: int) -> None:
-    counts = np.array([n, 0, 0, 0, 0, 0], dtype=np.uint64)
+def _header(h5, n: int, part: int = 0) -> None:
+    counts = np.zeros(6, dtype=np.uint64)
+    counts[part] = n
     attrs = h5.create_group("Header").attrs
     attrs["NumPart_ThisFile"] = counts.astype(np.int32 if n < 2**31 else np.int64)
     attrs["NumPart_Total"] = (counts & 0xFFFFFFFF).astype(np.uint32)
@@ -108,15 +109,15 @@ def _header(h5, n: int) -> None:
     attrs["Flag_DoublePrecision"] = 0
 
 
-def _write(path: Path, columns: dict) -> None:
-    """One ``PartType0`` snapshot holding ``columns`` (name → array), chunked, written atomically."""
+def _write(path: Path, columns: dict, part: int = 0) -> None:
+    """One ``PartType<part>`` snapshot holding ``columns`` (name → array), chunked, written atomically."""
     import h5py
 
     n = len(columns["Coordinates"])
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     with h5py.File(tmp, "w") as h5:
-        _header(h5, n)
-        gas = h5.create_group("PartType0")
+        _header(h5, n, part)
+        gas = h5.create_group(f"PartType{part}")
         for name, values in columns.items():
             chunks = (min(n, CHUNK), *values.shape[1:]) if n else None
             gas.create_dataset(name, data=values, chunks=chunks)
@@ -204,4 +205,32 @@ def arepo_cells(n: int, data_dir: Path = DEFAULT_DIR, seed: int = 0, log=print) 
     }
     _write(path, columns)
     log(f"generated {n:,} Voronoi cells in {time.perf_counter() - t0:.1f} s")
+    return path
+
+
+def sheet_path(data_dir: Path, side: int) -> Path:
+    """Where the dark-matter file of ``side``³ particles is cached."""
+    return Path(data_dir) / f"sheet_{VERSION}_n{side}.hdf5"
+
+
+def dark_matter(side: int, data_dir: Path = DEFAULT_DIR, seed: int = 0, log=print) -> Path:
+    """The Gadget HDF5 dark matter of a ``side``³ Zel'dovich sheet (:func:`fieldscope.datasets.sheet`, past
+    shell crossing) in the periodic box, in space-filling-curve order, IDs placing each particle on its
+    Lagrangian grid, unless cached."""
+    from fieldscope.datasets import sheet
+
+    path = sheet_path(data_dir, side)
+    if path.exists():
+        return path
+    Path(data_dir).mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    positions = sheet(n=side, box=BOX, seed=seed).positions
+    order = morton_order(positions, BOX)
+    columns = {
+        "Coordinates": positions[order].astype(np.float32),
+        "Masses": np.full(len(order), 1.0 / len(order), np.float32),
+        "ParticleIDs": (order + 1).astype(np.uint32),
+    }
+    _write(path, columns, part=1)
+    log(f"generated a {side}³ dark-matter sheet in {time.perf_counter() - t0:.1f} s")
     return path
