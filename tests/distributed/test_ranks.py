@@ -1,4 +1,4 @@
-"""image(N ranks) = image(1 rank): each case of :mod:`.cases` drawn under ``mpirun`` with 2, 3 and 4 ranks
+"""image(N ranks) = image(1 rank): each case of :mod:`.cases` drawn under ``mpirun`` with 2, 3, 4 and 7 ranks
 (oversubscribed on this 2-core machine) against the same scene drawn in this process on one."""
 
 from __future__ import annotations
@@ -69,7 +69,7 @@ def _rmse_8bit(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.sqrt(np.mean((255.0 * (a - b)) ** 2)))
 
 
-@pytest.mark.parametrize("ranks", [2, 3, 4])
+@pytest.mark.parametrize("ranks", [2, 3, 4, 7])
 def test_n_ranks_draw_the_one_rank_image(tmp_path, one_rank, ranks):
     _launch(ranks, tmp_path, [*cases.CASES, *cases.APPROXIMATE])
     # The k-buffer's composite: within the one-rank k-buffer's own error against the exact sheet image.
