@@ -2,7 +2,7 @@
 
 Each rank reads about 1/N of the dark-matter particles by hyperslabs. Every particle goes, by its ID's place
 on the Lagrangian lattice, to the rank that assembles each block it is a corner of (block b to rank b mod N;
-a block's :data:`~fieldscope.fields.tetra.BLOCK_SIDE`³ particles include the next block's first layer),
+a block's BLOCK_SIDE³ particles, :data:`~fieldscope.fields.tetra.BLOCK_SIDE`, include the next block's first layer),
 which computes the block's bounding box; every rank then has every block's box. Each block then goes to
 every rank whose box its box meets (periodic images included), so a rank holds every tetrahedron whose
 bounds touch its box, a block at a time, and draws its box as one process draws it: its
@@ -160,7 +160,7 @@ def _lattice_index(comm, mine, n: int, side: int) -> np.ndarray | None:
 
 
 def _corners(place: np.ndarray, side: int, per_side: int, periodic: bool):
-    """Every (particle, block, place in the block) where a particle is one of a block's ``BLOCK_SIDE``³
+    """Every (particle, block, place in the block) where a particle is one of a block's BLOCK_SIDE³
     particles (as :meth:`~fieldscope.fields.sheet.SheetField.keeping` lays them out: block b's a-th layer is
     lattice layer b·BLOCK + a, wrapped on a periodic lattice, clamped at an open one's last): ``(entry
     particle, flat block, flat place)``, each from the product of the three axes' (block, layer) pairs."""

@@ -29,7 +29,7 @@ class HeldBlocks:
     n : int
         Particles per side of the whole lattice.
     index : numpy.ndarray
-        The held blocks (flat, x slowest, on the grid of :attr:`per_side`³ blocks), in the order of their
+        The held blocks (flat, x slowest, on the grid of per_side³ blocks), in the order of their
         particles.
     per_side : int
         Blocks per side of the whole lattice (cubes per side over :data:`~fieldscope.fields.tetra.BLOCK`,
@@ -89,7 +89,7 @@ class SheetField(Field):
         What the reader knows besides (shown by :meth:`describe`).
     blocks : HeldBlocks, optional
         Hold only some Lagrangian blocks of the lattice (an MPI rank's, :mod:`fieldscope.distributed.load`):
-        ``positions`` are then their particles, :data:`~fieldscope.fields.tetra.BLOCK_SIDE`³ a block, and
+        ``positions`` are then their particles, BLOCK_SIDE³ a block (:data:`~fieldscope.fields.tetra.BLOCK_SIDE`), and
         the whole sheet's lattice, bounds, block bounds and value sample come with them.
 
     Raises
@@ -192,8 +192,8 @@ class SheetField(Field):
         return kept.select(self.name)
 
     def _block_particles(self, index: np.ndarray) -> np.ndarray:
-        """The particles of blocks ``index``, :data:`~fieldscope.fields.tetra.BLOCK_SIDE`³ a block (x slowest),
-        wrapped on a periodic lattice and clamped at an open one's last layer (which no cube reaches past)."""
+        """The particles of blocks ``index``, BLOCK_SIDE³ a block (x slowest), wrapped on a periodic lattice
+        and clamped at an open one's last layer (which no cube reaches past)."""
         n, nb = self.n, -(-(self.n if self.box is not None else self.n - 1) // BLOCK)
         b = np.stack(np.unravel_index(index, (nb,) * 3), axis=1) * BLOCK
         a = np.arange(BLOCK_SIDE)

@@ -59,7 +59,7 @@ def split_corner(t: int, v: int) -> int:
 @wp.struct
 class SheetData:
     """Device-side sheet: particle positions in Lagrangian order (x slowest) and the lattice it came from;
-    or, for a sheet held in blocks, each held block's :data:`BLOCK_SIDE`³ particles (x slowest) one block
+    or, for a sheet held in blocks, each held block's BLOCK_SIDE³ particles (x slowest) one block
     after another, and each block's place among them (``slots``, −1 where not held)."""
 
     positions: wp.array(dtype=wp.vec3)
