@@ -18,14 +18,14 @@ from pathlib import Path
 
 import numpy as np
 
-from . import cli_render, cli_renderers, progress
+from . import cli_compress, cli_render, cli_renderers, progress
 from .errors import FieldscopeError, InvalidParameterError
 
 
 def cmd_resample(a) -> int:
     from .io import load
     from .render.film import atomic_write
-    from .resample.sph_grid import resample
+    from .resample import grid_of
 
     out = Path(a.output)
     if out.suffix.lower() != ".npy":
@@ -40,21 +40,10 @@ def cmd_resample(a) -> int:
         extra["region"] = region
     field = load(a.file, field=a.field, **extra)
     method = a.method or "exact"
-    if method.startswith("voronoi-"):  # Arepo gas as its cells
-        from .fields.convert import convert
-        from .resample.voronoi_grid import resample as resample_cells
-
-        cells = convert(field, ("voronoi",))
-        grid = resample_cells(cells, a.grid, method.removeprefix("voronoi-"), a.device, bounds=field.framing)
-    elif field.kind == "voronoi":
-        from .resample.voronoi_grid import resample as resample_cells
-
-        cell_method = "mean" if method == "exact" else "nearest"
-        grid = resample_cells(field, a.grid, cell_method, a.device, bounds=field.framing)
-    elif field.kind != "sph":
-        raise InvalidParameterError(f"{a.file}: resampling needs particles or cells; this is a {field.kind} field")
-    else:  # a region's grid covers the region, from every particle reaching into it
-        grid = resample(field, a.grid, method, a.device, bounds=field.framing)
+    try:
+        grid = grid_of(field, a.grid, method, a.device)
+    except InvalidParameterError as e:
+        raise InvalidParameterError(f"{a.file}: {e}") from None
     out.parent.mkdir(parents=True, exist_ok=True)
     sidecar = {
         "spacing": [float(x) for x in grid.spacing],
@@ -177,6 +166,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
     cli_render.add_parser(sub)
+    cli_compress.add_parsers(sub)
     rs = sub.add_parser(
         "resample",
         help="resample SPH particles or Voronoi cells onto a regular grid (.npy + JSON sidecar)",
@@ -332,6 +322,8 @@ def _run(args, started: float) -> int:
         "resample": cmd_resample,
         "explore": cmd_explore,
         "renderers": cli_renderers.cmd_renderers,
+        "compress": cli_compress.cmd_compress,
+        "decompress": cli_compress.cmd_decompress,
     }[args.command]
     try:
         if args.command == "explore":  # the server handles its own signals

@@ -272,6 +272,28 @@ def test_nifti_headers_that_crashed_nibabel_are_one_line_errors(tmp_path, field,
     assert "v.nii" in str(err.value) and "\n" not in str(err.value)
 
 
+@pytest.mark.parametrize(
+    "dims", [[3, 49, -32768, -5336, 1, 1, 1, 1], [3, 30000, 30000, 9, 1, 1, 1, 1]], ids=["negative", "huge"]
+)
+def test_a_gzipped_nifti_announcing_more_than_it_can_hold_is_refused_before_reading(tmp_path, dims):
+    """The fuzzer's find: a .nii.gz of a few hundred bytes whose header announced 8.5 GB made nibabel
+    allocate it all (20 s). Negative dimensions are refused; so is more than DEFLATE can expand the file to."""
+    import gzip
+    import time
+
+    import nibabel
+
+    image = nibabel.Nifti1Image(np.arange(1000, dtype=np.uint8).reshape(10, 10, 10), np.eye(4))
+    nibabel.save(image, str(tmp_path / "v.nii"))
+    raw = bytearray((tmp_path / "v.nii").read_bytes())
+    raw[40:56] = struct.pack("<8h", *dims)
+    (tmp_path / "v.nii.gz").write_bytes(gzip.compress(bytes(raw), mtime=0))
+    t0 = time.perf_counter()
+    with pytest.raises(DataError, match="not all positive|more than its .*-byte gzip can hold") as err:
+        fs.load(tmp_path / "v.nii.gz")
+    assert "\n" not in str(err.value) and time.perf_counter() - t0 < 2.0
+
+
 def test_an_hdf5_spacing_of_four_values_is_named_on_one_line(tmp_path):
     """The fuzzer's find: the message showed the attribute's array repr, which spans lines."""
     with h5py.File(tmp_path / "v.h5", "w") as h5:

@@ -2,7 +2,8 @@
 
 ``load(path)`` returns a :class:`~fieldscope.fields.Field`; ``describe(path)`` returns what
 ``fieldscope info`` prints. Grid formats live in :mod:`.grid_formats`, SPH particle formats in
-:mod:`.sph_formats` (HDF5: SWIFT, Gadget, Arepo, PySPH) and :mod:`.binary_formats` (Gadget-2, TIPSY).
+:mod:`.sph_formats` (HDF5: SWIFT, Gadget, Arepo, PySPH) and :mod:`.binary_formats` (Gadget-2, TIPSY);
+compressed fields (``fieldscope compress``) in :mod:`fieldscope.neural.container`.
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ from pathlib import Path
 
 from .. import progress
 from ..errors import DataError, FieldscopeError, InvalidParameterError
+from ..neural import container
 from . import binary_formats, grid_formats, sph_formats
 
 __all__ = ["load", "describe", "split_dataset_path"]
@@ -110,6 +112,8 @@ def load(path: str | Path, field: str | None = None, **options):
     """
     file, dataset = split_dataset_path(path)
     _check_exists(file)
+    if dataset is None and container.is_compressed_file(file):
+        return container.read(file, field=field, **options)
     reader = _particle_reader(file) if dataset is None else None
     if options.get("region") is not None and reader is not sph_formats.read_gadget_hdf5:
         raise InvalidParameterError(
@@ -184,6 +188,8 @@ def describe(path: str | Path, region=None) -> dict:
     """
     file, dataset = split_dataset_path(path)
     _check_exists(file)
+    if dataset is None and region is None and container.is_compressed_file(file):
+        return container.describe(file)
     reader = _particle_reader(file) if dataset is None else None
     options = {} if region is None else {"region": region}
     if reader is sph_formats.read_gadget_hdf5:

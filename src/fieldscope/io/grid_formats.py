@@ -327,12 +327,27 @@ def _read_nrrd_slices(path: Path, header: dict, sizes: list[int], files: list[Pa
 
 
 # --------------------------------------------------------------------------- NIfTI
+#: The most a DEFLATE stream expands (1032:1, its best case: runs of one byte): a gzipped image announcing
+#: more voxels than its file can hold is refused before they are allocated.
+DEFLATE_MAX_RATIO = 1032
+
+
 def _check_nifti_size(path: Path, img, shape: tuple) -> None:
-    """An uncompressed image must hold the voxels its header announces (checked before reading them)."""
+    """An image must hold the voxels its header announces (checked before reading them): an uncompressed
+    file its bytes, a gzipped one at most :data:`DEFLATE_MAX_RATIO` times its size."""
+    if any(int(s) <= 0 for s in shape):
+        raise DataError(f"{path}: the header's image dimensions {tuple(int(s) for s in shape)} are not all positive")
     needed = int(np.prod(shape, dtype=object)) * img.get_data_dtype().itemsize
     if needed > MAX_VOXEL_BYTES:
         raise ResourceError(f"{path}: the header's {shape} image needs {needed} bytes, over {MAX_VOXEL_BYTES}")
-    if not path.name.lower().endswith(".gz"):
+    if path.name.lower().endswith(".gz"):
+        most = DEFLATE_MAX_RATIO * path.stat().st_size
+        if needed > most:
+            raise DataError(
+                f"{path}: the header's {shape} image needs {needed} bytes, more than its "
+                f"{path.stat().st_size}-byte gzip can hold ({most})"
+            )
+    else:
         offset = float(img.header["vox_offset"])
         found = path.stat().st_size - offset
         if not np.isfinite(offset) or offset < 0 or needed > found:

@@ -133,7 +133,9 @@ function populate() {
   const { info, scene } = state;
   const f = info.field;
   $("source").textContent = `${info.source} · ${f.kind}${f.count ? ` · ${f.count.toLocaleString()} particles` : ""}` +
-    `${f.dims ? ` · ${f.dims.join("×")}` : ""}`;
+    `${f.dims ? ` · ${f.dims.join("×")}` : ""}` +
+    // A compressed field (fieldscope compress): its codec and ratio against float32.
+    `${f.codec ? ` · ${f.codec}, ratio ${f.ratio_float32.toFixed(1)}` : ""}`;
   options($("field"), info.fields, info.selected);
   $("part-row").hidden = info.parts.length === 0;
   if (info.parts.length) options($("part"), info.parts, scene.data.part || info.field.part || info.parts[0]);
