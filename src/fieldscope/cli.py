@@ -114,8 +114,22 @@ def cmd_info(a) -> int:
 
 
 def cmd_compare(a) -> int:
-    from .metrics import compare
+    from .metrics import compare, compare_volumes, is_volume_file
 
+    volumes = [is_volume_file(x) for x in (a.a, a.b)]
+    if any(volumes):
+        if not all(volumes):
+            raise InvalidParameterError(f"{a.a}, {a.b}: compare takes two images or two volumes, not one of each")
+        if a.error_map:
+            raise InvalidParameterError("--error-map applies to images; two volumes are compared by their numbers")
+        m = compare_volumes(a.a, a.b, device=a.device)
+        if a.json:
+            print(json.dumps(m))
+        else:
+            print(f"volume PSNR: {m['volume_psnr']:.2f} dB (on the reference's range)")
+            print(f"max error: {m['max_error']:.6g}, RMSE: {m['rmse']:.6g}")
+            print(f"DVR image PSNR: {m['image_psnr']:.2f} dB, SSIM: {m['image_ssim']:.5f}")
+        return 0
     m = compare(a.a, a.b, error_image=a.error_map)
     if a.json:
         print(json.dumps(m))
@@ -243,14 +257,17 @@ def build_parser() -> argparse.ArgumentParser:
     rl.add_argument("--json", action="store_true", help="print one JSON list")
     c = sub.add_parser(
         "compare",
-        help="RMSE, PSNR and SSIM between two images",
-        description="Compare image A against reference B (PNG, or .npy from --save-raw): "
-        "RMSE on the 0-255 scale and linear, PSNR, SSIM.",
+        help="RMSE, PSNR and SSIM between two images, or two volumes",
+        description="Compare image A against reference B (PNG, or .npy from --save-raw): RMSE on the 0-255 "
+        "scale and linear, PSNR, SSIM. Two volumes (any grid files: .raw, .npy with its sidecar, NRRD, NIfTI, "
+        "HDF5, compressed fields) give the volume PSNR on B's range, the largest and RMS error, and the PSNR "
+        "and SSIM of A's DVR image against B's at B's default camera and transfer function.",
     )
-    c.add_argument("a", help="image to assess")
-    c.add_argument("b", help="reference image")
+    c.add_argument("a", help="image or volume to assess")
+    c.add_argument("b", help="reference image or volume")
     c.add_argument("--json", action="store_true", help="print one JSON object")
-    c.add_argument("--error-map", metavar="OUT.png", help="write |A-B| as a colour image")
+    c.add_argument("--error-map", metavar="OUT.png", help="write |A-B| as a colour image (images)")
+    c.add_argument("--device", default="auto", help="auto, cpu, cuda:N (the volumes' DVR images)")
     return p
 
 

@@ -75,3 +75,23 @@ def test_compress_and_decompress_name_the_output_they_need(tmp_path, capsys):
     assert _run(capsys, "compress", tooth, "--ratio", "10", "-o", str(tmp_path / "c.h5"))[0] == 0
     code, _, err = _run(capsys, "decompress", str(tmp_path / "c.h5"), "-o", str(tmp_path / "c.raw"))
     assert code == 2 and "must be a .npy file" in err
+
+
+def test_compare_takes_two_volumes(tmp_path, capsys):
+    """``fieldscope compare`` of a compressed field against its original: the numbers compress measured."""
+    tooth = str(data_file("grid/tooth_103x94x161_uint8.raw"))
+    out = tmp_path / "c.h5"
+    code, stdout, _ = _run(capsys, "compress", tooth, "--error-bound", "3", "-o", str(out), "--json", "--device", "cpu")
+    stored = json.loads(stdout)["quality"]
+    code, stdout, err = _run(capsys, "compare", str(out), tooth, "--json", "--device", "cpu")
+    assert code == 0, err
+    m = json.loads(stdout)
+    assert m["kind"] == "volumes" and m["shape"] == [103, 94, 161]
+    for key in ("volume_psnr", "max_error", "rmse", "image_psnr", "image_ssim"):
+        assert m[key] == pytest.approx(stored[key], rel=1e-9), key
+    code, _, err = _run(capsys, "compare", str(out), str(data_file("grid/vis_male_128x256x256_uint8.raw")))
+    assert code == 2 and "volumes differ in shape" in err
+    png = tmp_path / "x.png"
+    assert _run(capsys, "render", "--demo", "shells", "--width", "16", "--height", "16", "-o", str(png))[0] == 0
+    code, _, err = _run(capsys, "compare", str(out), str(png))
+    assert code == 2 and "two images or two volumes" in err

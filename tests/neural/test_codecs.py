@@ -9,6 +9,7 @@ import pytest
 
 from fieldscope import datasets
 from fieldscope.errors import InvalidParameterError
+from fieldscope.metrics import volume_psnr
 from fieldscope.neural import codecs
 
 from ..conftest import data_file
@@ -52,7 +53,7 @@ def test_an_error_bound_is_honoured_on_a_float32_field(name):
 def test_a_psnr_target_is_reached(name, target):
     values = _smooth()
     decoded = _decoded(name, codecs.encode(name, values, psnr=target), values.shape)
-    assert codecs.volume_psnr(values, decoded) >= target - 0.05
+    assert volume_psnr(decoded, values) >= target - 0.05
 
 
 @pytest.mark.parametrize("name", ["sz3", "zfp"])
@@ -67,12 +68,11 @@ def test_a_ratio_target_is_met_at_the_best_quality_the_search_finds(name, ratio)
         assert 4.0 * values.size / len(finer.payload) < ratio
 
 
-def test_volume_psnr_is_on_the_data_range():
-    a = np.zeros((4, 4, 4))
-    a[0, 0, 0] = 10.0
-    b = a + 0.1
-    assert codecs.volume_psnr(a, b) == pytest.approx(20 * np.log10(10.0 / 0.1))
-    assert codecs.volume_psnr(a, a) == np.inf
+def test_volume_psnr_is_on_the_reference_range():
+    reference = np.zeros((4, 4, 4))
+    reference[0, 0, 0] = 10.0
+    assert volume_psnr(reference + 0.1, reference) == pytest.approx(20 * np.log10(10.0 / 0.1))
+    assert volume_psnr(reference, reference) == np.inf
 
 
 @pytest.mark.parametrize(

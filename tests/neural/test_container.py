@@ -11,9 +11,9 @@ import pytest
 import fieldscope as fs
 from fieldscope.errors import DataError
 from fieldscope.fields import GridField
+from fieldscope.metrics import volume_psnr, volume_quality
 from fieldscope.neural import container
-from fieldscope.neural.codecs import volume_psnr
-from fieldscope.neural.compress import compress, quality, source_grid
+from fieldscope.neural.compress import compress, source_grid
 
 from ..conftest import data_file
 
@@ -34,7 +34,7 @@ def test_a_compressed_field_reads_back_as_its_decoded_grid(tmp_path, tooth, code
     np.testing.assert_allclose(grid.origin, tooth.origin)
     assert (grid.name, grid.units, h["dtype"]) == (tooth.name, tooth.units, "uint8")
     # The stored quality is the quality measured again now, from the file.
-    again = quality(tooth, grid.values, device="cpu")
+    again = volume_quality(tooth, grid.values, device="cpu")
     for key in ("volume_psnr", "max_error", "rmse", "image_psnr", "image_ssim"):
         assert h["quality"][key] == pytest.approx(again[key], rel=1e-9), key
     assert h["quality"]["image_ssim"] > 0.99
@@ -84,4 +84,4 @@ def test_a_float32_field_keeps_its_psnr(tmp_path):
 
     grid = datasets.load_demo("marschner_lobb", n=40)
     h = compress(grid, tmp_path / "ml.h5", "zfp", psnr=55.0, device="cpu")
-    assert volume_psnr(grid.values, fs.load(tmp_path / "ml.h5").values) == pytest.approx(h["quality"]["volume_psnr"])
+    assert volume_psnr(fs.load(tmp_path / "ml.h5").values, grid.values) == pytest.approx(h["quality"]["volume_psnr"])

@@ -23,6 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import InvalidParameterError
+from ..metrics import volume_psnr
 
 #: Bisection steps of a searched target (each a compression): the bound to 2⁻²⁴ of its bracket.
 SEARCH_STEPS = 24
@@ -48,14 +49,6 @@ def _need(module: str, name: str):
 
 def _floats(values: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(values, dtype=np.float64 if values.dtype == np.float64 else np.float32)
-
-
-def volume_psnr(original: np.ndarray, decoded: np.ndarray) -> float:
-    """PSNR (dB) of ``decoded`` against ``original`` on the original's value range (float64 sums)."""
-    a, b = np.asarray(original, np.float64), np.asarray(decoded, np.float64)
-    span = float(a.max() - a.min()) or 1.0
-    e = math.sqrt(float(np.mean((a - b) ** 2)))
-    return math.inf if e == 0 else 20.0 * math.log10(span / e)
 
 
 class SZ3:
@@ -145,7 +138,7 @@ def encode(name: str, values: np.ndarray, error_bound=None, psnr=None, ratio=Non
             return c.encode_psnr(values, psnr)
 
         def reaches(e: Encoded) -> bool:
-            return volume_psnr(values, c.decode(e.payload, e.params, values.shape)) >= psnr
+            return volume_psnr(c.decode(e.payload, e.params, values.shape), values) >= psnr
 
         return _search(c, values, span, reaches, coarser_is_good=False)
     if not ratio > 1:

@@ -1,18 +1,13 @@
 """``fieldscope compress``: a grid, or any field through its exact resampling, into a compressed-field file
-(:mod:`.container`), with its quality measured against the original: the volume PSNR on the data's range,
-the largest error, and the DVR image's PSNR and SSIM at the default camera and transfer function."""
+(:mod:`.container`), with its quality measured against the original
+(:func:`fieldscope.metrics.volume_quality`)."""
 
 from __future__ import annotations
 
 import time
 from pathlib import Path
 
-import numpy as np
-
 from ..errors import InvalidParameterError
-
-#: Side (pixels) of the DVR images the quality report compares.
-IMAGE_SIZE = 256
 
 
 def source_grid(path, field: str | None = None, grid: int | None = None, method: str | None = None,
@@ -35,37 +30,11 @@ def source_grid(path, field: str | None = None, grid: int | None = None, method:
         raise InvalidParameterError(f"{path}: {e}") from None
 
 
-def quality(grid, decoded: np.ndarray, device: str = "auto", image_size: int = IMAGE_SIZE) -> dict:
-    """How far ``decoded`` (the values of ``grid`` after a round trip) is from ``grid``: the volume PSNR (dB,
-    on the value range), the largest and the RMS error (in the values' units), and the PSNR and SSIM of its
-    DVR image against the original's, both drawn with the scene the original resolves (default camera and
-    transfer function, ``image_size`` pixels a side)."""
-    import fieldscope as fs
-
-    from ..fields import GridField
-    from ..metrics import psnr, ssim
-    from .codecs import volume_psnr
-
-    original = np.asarray(grid.values, np.float64)
-    error = np.abs(np.asarray(decoded, np.float64) - original)
-    scene = fs.Scene(render=fs.RenderSettings(mode="dvr", width=image_size, height=image_size))
-    reference = fs.render(scene, field=grid, device=device)
-    copy = GridField(decoded, grid.spacing, grid.origin, grid.name, grid.units, grid.length_units, grid.source)
-    image = fs.render(reference.scene, field=copy, device=device)
-    return {
-        "volume_psnr": volume_psnr(original, decoded),
-        "max_error": float(error.max()),
-        "rmse": float(np.sqrt(np.mean(error**2))),
-        "image_psnr": psnr(image.rgb8(), reference.rgb8()),
-        "image_ssim": ssim(image.rgb8(), reference.rgb8()),
-        "image_size": image_size,
-    }
-
-
 def compress(grid, out, codec: str, error_bound=None, psnr=None, ratio=None, device: str = "auto") -> dict:
     """Compress ``grid`` with ``codec`` to one target and write the compressed-field file ``out``; returns
     its header (:func:`.container.header`) with the seconds taken (``compress_seconds``, and
     ``decompress_seconds`` of the round trip that measured the quality)."""
+    from ..metrics import volume_quality
     from . import container
     from .codecs import codec as codec_named
     from .codecs import encode
@@ -78,7 +47,7 @@ def compress(grid, out, codec: str, error_bound=None, psnr=None, ratio=None, dev
     t1 = time.perf_counter()
     decoded = codec_named(codec).decode(encoded.payload, encoded.params, grid.dims)
     t2 = time.perf_counter()
-    measured = quality(grid, decoded, device)
+    measured = volume_quality(grid, decoded, device)
     measured.update(compress_seconds=t1 - t0, decompress_seconds=t2 - t1)
     container.write(out, grid, codec, encoded.payload, encoded.params, measured, int(grid.values.nbytes))
     return container.header(out)
