@@ -33,7 +33,7 @@ BOUNDS = [1e-1, 3e-2, 1e-2, 3e-3, 1e-3, 1e-4]
 RATES = [0.25, 0.5, 1.0, 2.0, 4.0, 8.0]
 
 
-def volumes(names: list[str], device: str) -> dict:
+def volumes(names: list[str], device: str, data: Path = DATA) -> dict:
     """The benchmark's grids by name (the resampled ones cached as .npy with their sidecars)."""
     import fieldscope as fs
     from fieldscope.fields import GridField
@@ -41,9 +41,9 @@ def volumes(names: list[str], device: str) -> dict:
 
     out = {}
     files = {
-        "vis_male": DATA / "grid/vis_male_128x256x256_uint8.raw",
-        "tooth": DATA / "grid/tooth_103x94x161_uint8.raw",
-        "colin27": DATA / "grid/colin27_t1_ch2.nii.gz",
+        "vis_male": data / "grid/vis_male_128x256x256_uint8.raw",
+        "tooth": data / "grid/tooth_103x94x161_uint8.raw",
+        "colin27": data / "grid/colin27_t1_ch2.nii.gz",
     }
     for name in names:
         if name in files:
@@ -51,9 +51,9 @@ def volumes(names: list[str], device: str) -> dict:
             continue
         CACHE.mkdir(parents=True, exist_ok=True)
         source, method = {
-            "zoom": (DATA / "sph/swift_cosmo_zoom_small.hdf5", "exact"),
-            "zoom_log10": (DATA / "sph/swift_cosmo_zoom_small.hdf5", "exact"),
-            "noh": (DATA / "voronoi/arepo_noh3d_snap_004.hdf5", "exact"),
+            "zoom": (data / "sph/swift_cosmo_zoom_small.hdf5", "exact"),
+            "zoom_log10": (data / "sph/swift_cosmo_zoom_small.hdf5", "exact"),
+            "noh": (data / "voronoi/arepo_noh3d_snap_004.hdf5", "exact"),
         }[name]
         cached = CACHE / f"{name.removesuffix('_log10')}_256.npy"
         if not cached.exists():
@@ -152,9 +152,10 @@ def main(argv=None) -> int:
     p.add_argument("--volumes", default="vis_male,tooth,colin27,zoom,zoom_log10,noh")
     p.add_argument("--device", default="auto")
     p.add_argument("--plot", type=Path)
+    p.add_argument("--data", type=Path, default=DATA, help="the shared data folder (default ../shared/data)")
     a = p.parse_args(argv)
     results = {}
-    for name, grid in volumes(a.volumes.split(","), a.device).items():
+    for name, grid in volumes(a.volumes.split(","), a.device, a.data).items():
         results[name] = points(grid, a.runs, a.device)
         print(table(name, grid, results[name]), flush=True)
     if a.plot:
