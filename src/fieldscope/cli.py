@@ -46,11 +46,7 @@ def cmd_resample(a) -> int:
         raise InvalidParameterError(f"{a.file}: {e}") from None
     out.parent.mkdir(parents=True, exist_ok=True)
     sidecar = {
-        "spacing": [float(x) for x in grid.spacing],
-        "origin": [float(x) for x in grid.origin],
-        "field": grid.name,
-        "units": grid.units,
-        "length_units": grid.length_units,
+        **grid.sidecar(),
         "method": method,
         "source": str(a.file),
         **({"region": region} if region is not None else {}),

@@ -334,6 +334,17 @@ class GridField(Field):
         d.update(self.meta)
         return d
 
+    def sidecar(self) -> dict:
+        """The JSON sidecar that reads this grid back from a ``.npy`` (:mod:`fieldscope.io.grid_formats`):
+        spacing, origin, field, units and length units."""
+        return {
+            "spacing": [float(x) for x in self.spacing],
+            "origin": [float(x) for x in self.origin],
+            "field": self.name,
+            "units": self.units,
+            "length_units": self.length_units,
+        }
+
     # ------------------------------------------------------------------ macrocells
     def macrocells(self) -> tuple[np.ndarray, np.ndarray]:
         """The macrocells of empty-space skipping (Levoy 1990), computed once.

@@ -57,22 +57,20 @@ class SZ3:
     name = "sz3"
 
     def encode_bound(self, values: np.ndarray, bound: float) -> Encoded:
-        pysz = _need("pysz", "sz3")
-        x = _floats(values)
-        config = pysz.szConfig()
-        config.errorBoundMode = pysz.szErrorBoundMode.ABS
-        config.absErrorBound = float(bound)
-        payload, _ = pysz.sz.compress(x, config)
-        return Encoded(payload.tobytes(), {"error_bound": float(bound), "dtype": str(x.dtype)})
+        return self._encode(values, "ABS", "absErrorBound", "error_bound", bound)
 
     def encode_psnr(self, values: np.ndarray, psnr: float) -> Encoded:
+        return self._encode(values, "PSNR", "psnrErrorBound", "psnr_target", psnr)
+
+    def _encode(self, values: np.ndarray, mode: str, setting: str, param: str, value: float) -> Encoded:
+        """SZ3 in error-bound ``mode`` with its ``setting`` at ``value`` (kept in the params as ``param``)."""
         pysz = _need("pysz", "sz3")
         x = _floats(values)
         config = pysz.szConfig()
-        config.errorBoundMode = pysz.szErrorBoundMode.PSNR
-        config.psnrErrorBound = float(psnr)
+        config.errorBoundMode = getattr(pysz.szErrorBoundMode, mode)
+        setattr(config, setting, float(value))
         payload, _ = pysz.sz.compress(x, config)
-        return Encoded(payload.tobytes(), {"psnr_target": float(psnr), "dtype": str(x.dtype)})
+        return Encoded(payload.tobytes(), {param: float(value), "dtype": str(x.dtype)})
 
     def decode(self, payload: bytes, params: dict, shape) -> np.ndarray:
         pysz = _need("pysz", "sz3")

@@ -67,14 +67,6 @@ def decompress(path, out) -> Path:
         raise InvalidParameterError(f"-o {out}: the output must be a .npy file")
     grid = read(Path(path))
     atomic_write(out, lambda tmp: save_npy(tmp, grid.values))
-    sidecar = {
-        "spacing": [float(x) for x in grid.spacing],
-        "origin": [float(x) for x in grid.origin],
-        "field": grid.name,
-        "units": grid.units,
-        "length_units": grid.length_units,
-        "codec": grid.meta["codec"],
-        "source": str(path),
-    }
+    sidecar = {**grid.sidecar(), "codec": grid.meta["codec"], "source": str(path)}
     atomic_write(out.with_suffix(".json"), lambda tmp: Path(tmp).write_text(json.dumps(sidecar, indent=1)))
     return out
