@@ -73,8 +73,8 @@ def volumes(names: list[str], device: str, data: Path = DATA) -> dict:
 
 def points(grid, runs: int, device: str) -> list[dict]:
     """Every codec setting on ``grid``: one row each."""
-    from fieldscope.metrics import volume_quality
     from fieldscope.neural import codecs
+    from fieldscope.neural.quality import volume_quality
 
     span = float(np.ptp(grid.values)) or 1.0
     settings = [("sz3", "error_bound", b * span) for b in BOUNDS]

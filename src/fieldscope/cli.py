@@ -110,7 +110,8 @@ def cmd_info(a) -> int:
 
 
 def cmd_compare(a) -> int:
-    from .metrics import compare, compare_volumes, is_volume_file
+    from .metrics import compare
+    from .neural.quality import compare_volumes, is_volume_file
 
     volumes = [is_volume_file(x) for x in (a.a, a.b)]
     if any(volumes):

@@ -11,9 +11,10 @@ import pytest
 import fieldscope as fs
 from fieldscope.errors import DataError
 from fieldscope.fields import GridField
-from fieldscope.metrics import volume_psnr, volume_quality
+from fieldscope.metrics import volume_psnr
 from fieldscope.neural import container
 from fieldscope.neural.compress import compress, source_grid
+from fieldscope.neural.quality import volume_quality
 
 from ..conftest import data_file
 

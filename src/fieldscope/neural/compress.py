@@ -1,6 +1,6 @@
 """``fieldscope compress``: a grid, or any field through its exact resampling, into a compressed-field file
 (:mod:`.container`), with its quality measured against the original
-(:func:`fieldscope.metrics.volume_quality`)."""
+(:func:`.quality.volume_quality`)."""
 
 from __future__ import annotations
 
@@ -34,10 +34,10 @@ def compress(grid, out, codec: str, error_bound=None, psnr=None, ratio=None, dev
     """Compress ``grid`` with ``codec`` to one target and write the compressed-field file ``out``; returns
     its header (:func:`.container.header`) with the seconds taken (``compress_seconds``, and
     ``decompress_seconds`` of the round trip that measured the quality)."""
-    from ..metrics import volume_quality
     from . import container
     from .codecs import codec as codec_named
     from .codecs import encode
+    from .quality import volume_quality
 
     out = Path(out)
     if out.suffix.lower() not in (".h5", ".hdf5"):
