@@ -75,6 +75,11 @@ class Node:
         return bool(eye[self.axis] < self.at)
 
 
+#: Element positions the tree's medians are taken from, at most (a fixed stride through the elements; over all
+#: ranks for a read in shares).
+SAMPLE = 1_000_000
+
+
 def decompose(points: np.ndarray, bounds, ranks: int, weights: np.ndarray | None = None) -> Node:
     """The k-d tree of ``ranks`` leaves over ``bounds`` that splits ``points`` (``(n, 3)``; a sample of the
     elements will do) by weighted median.

@@ -17,17 +17,15 @@ every rank (:func:`load` returns ``None``), for now: a cutout's edge cells reach
 
 from __future__ import annotations
 
+import functools
 import time
 
 import numpy as np
 
-from .decompose import Node, decompose
+from .decompose import SAMPLE, Node, decompose
 from .exchange import destinations, exchange, owners, share
 from .sheets import SHEET_RENDERERS, sheet_shares
 from .statistics import median, percentile
-
-#: Positions each rank contributes, at most, to the sample the tree's medians come from (over all ranks).
-SAMPLE = 1_000_000
 
 #: The renderers a rank's domain and ghosts suffice for, by field kind: they draw the particles or cells
 #: themselves. A resampled grid's deposit reaches further, stochastic draws depend on which particles a
@@ -77,7 +75,7 @@ def load(
     mine = sph_formats.read_gadget_hdf5(path, part=part, field=field, rows=rows, **source.options)
     t_exchange = time.perf_counter()
     if sheet:
-        return sheet_shares(comm, mine, n, t_read, t_exchange)
+        return sheet_shares(comm, mine, n, _share_meta(comm, mine), functools.partial(_stages, t_read, t_exchange))
     suitable = _draws_shares(mine, renderer, mode) and (mine.kind == "voronoi" or mine.phase is None)
     if not comm.allreduce(bool(suitable), op=MPI.LAND):
         return None
@@ -184,11 +182,11 @@ def _summed_densities(comm, tree: Node, got: dict, box, kernel: str, reach: floa
 def _density_sample(n: int, row: np.ndarray) -> np.ndarray:
     """Which of a rank's particles (file ``row``) are in the sample a one-process field of ``n`` summed
     densities takes its colour range from (:meth:`~fieldscope.fields.sph.SphField.sample_index`)."""
-    from ..fields.sph import DENSITY_SAMPLE
+    from ..fields.sph import DENSITY_SAMPLE, density_sample_rows
 
     if n <= DENSITY_SAMPLE:
         return np.ones(len(row), bool)
-    return np.isin(row, np.random.default_rng(0).choice(n, DENSITY_SAMPLE, replace=False))
+    return np.isin(row, density_sample_rows(n))
 
 
 def _packed(field, arrays: dict) -> dict:

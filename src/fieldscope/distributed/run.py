@@ -34,11 +34,8 @@ import numpy as np
 from ..render.clip import Carry, Clip
 from . import mpi_max
 from .composite import tree_reduce
-from .decompose import Node, decompose
+from .decompose import SAMPLE, Node, decompose
 from .exchange import owners
-
-#: Elements the decomposition's medians are taken from (a fixed stride through the field's elements).
-SAMPLE = 1_000_000
 
 #: The tag of the messages that hand the rays' state from one rank's box to the next.
 CARRY_TAG = 17

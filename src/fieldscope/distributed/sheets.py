@@ -24,20 +24,18 @@ import numpy as np
 
 from ..fields.tetra import BLOCK, BLOCK_SIDE
 from ..render.integrators.psea_plan import CLIP_MARGIN
-from .decompose import decompose
+from .decompose import SAMPLE, decompose
 from .exchange import exchange
 
 #: The renderers a rank's blocks suffice for.
 SHEET_RENDERERS = {"psea", "psea-exact"}
 
-#: Positions each rank contributes, at most, to the sample the tree's medians come from.
-SAMPLE = 1_000_000
 
-
-def sheet_shares(comm, mine, n: int, t_read: float, t_exchange: float):
+def sheet_shares(comm, mine, n: int, meta: dict, stages):
     """The rank's sheet (its blocks) and the tree from ``mine``, this rank's share of the ``n`` dark-matter
     particles (an :class:`~fieldscope.fields.sph.SphField` with IDs), or ``None`` where the file is not a
-    sheet read so (every rank then reads it whole)."""
+    sheet read so (every rank then reads it whole). ``meta`` is the share's (the bytes read); ``stages(t_ghosts,
+    t_send)`` this rank's stage seconds."""
     from mpi4py import MPI
 
     from ..fields.sheet import HeldBlocks, SheetField
@@ -77,8 +75,7 @@ def sheet_shares(comm, mine, n: int, t_read: float, t_exchange: float):
     del got, slot
     bounds = _bounds(comm, positions, box)
     units = {"length": mine.length_units, "density": mine.field_units.get("density", "")}
-    meta = {"part": mine.part, "bytes_read": comm.allreduce(mine.meta.get("bytes_read", 0))}
-    meta["rank_bytes_read"] = mine.meta.get("bytes_read", 0)
+    meta = {"part": mine.part, **{k: meta[k] for k in ("bytes_read", "rank_bytes_read")}}  # a sheet's, as one process's
     empty = np.zeros((per_side**3, 3))
     blocks = HeldBlocks(side, owned, per_side, bounds, empty, empty, np.zeros(0))
     assembled = SheetField(particles, first, box, units, mine.source, meta, blocks)
@@ -93,11 +90,7 @@ def sheet_shares(comm, mine, n: int, t_read: float, t_exchange: float):
     t_send = time.perf_counter()
     held = exchange(comm, {"block": owned, "particles": particles.reshape(len(owned), -1, 3)}, index, rank)
     del assembled, particles
-    meta["rank_stages"] = {
-        "read": t_exchange - t_read,
-        "ghosts": t_send - t_ghosts,
-        "redistribute": (t_ghosts - t_exchange) + (time.perf_counter() - t_send),
-    }
+    meta["rank_stages"] = stages(t_ghosts, t_send)
     blocks = HeldBlocks(side, held["block"], per_side, bounds, lo, hi, sample)
     field = SheetField(held["particles"].reshape(-1, 3), first, box, units, mine.source, meta, blocks)
     return field, tree

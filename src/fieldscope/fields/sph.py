@@ -57,6 +57,12 @@ def _support_bounds(positions: np.ndarray, support: np.ndarray) -> np.ndarray:
     return np.stack([lo, hi])
 
 
+def density_sample_rows(n: int) -> np.ndarray:
+    """The particles (rows, sorted) of ``n`` whose summed densities stand for all in the colour range:
+    :data:`DENSITY_SAMPLE` of them, drawn without replacement by a fixed seed."""
+    return np.sort(np.random.default_rng(0).choice(n, DENSITY_SAMPLE, replace=False))
+
+
 @wp.struct
 class SphData:
     """Device-side particles, sorted by support level (:mod:`fieldscope.sph.cellgrid`)."""
@@ -329,7 +335,7 @@ class SphField(Field):
         if self.particle_values() is not None or n <= DENSITY_SAMPLE:
             return slice(None)
         if "_sample_index" not in self.__dict__:
-            self._sample_index = np.sort(np.random.default_rng(0).choice(n, DENSITY_SAMPLE, replace=False))
+            self._sample_index = density_sample_rows(n)
         return self._sample_index
 
     def sampled_densities(self, device: str) -> np.ndarray:

@@ -112,9 +112,9 @@ def load(path: str | Path, field: str | None = None, **options):
     """
     file, dataset = split_dataset_path(path)
     _check_exists(file)
-    if dataset is None and container.is_compressed_file(file):
-        return container.read(file, field=field, **options)
     reader = _particle_reader(file) if dataset is None else None
+    if reader is container.read:
+        return container.read(file, field=field, **options)
     if options.get("region") is not None and reader is not sph_formats.read_gadget_hdf5:
         raise InvalidParameterError(
             f"{file}: region reads apply to SWIFT, Gadget and Arepo HDF5 snapshots; read this file whole"
@@ -140,12 +140,15 @@ SUPPORTED = "SWIFT/Gadget/Arepo HDF5, PySPH HDF5, TIPSY, Gadget-2 binary; " + gr
 
 
 def _particle_reader(file: Path):
-    """The SPH reader for ``file``, or None when it is not a particle file."""
+    """The SPH reader for ``file`` (or a compressed field's, :func:`fieldscope.neural.container.read`), or
+    None when it is not a particle file."""
     if grid_formats.is_hdf5(file):
         import h5py
 
         try:
             with h5py.File(file, "r") as h5:
+                if container.is_compressed(h5):
+                    return container.read
                 if sph_formats.is_gadget_hdf5(h5):
                     return sph_formats.read_gadget_hdf5
                 if sph_formats.is_pysph(h5):
@@ -188,9 +191,9 @@ def describe(path: str | Path, region=None) -> dict:
     """
     file, dataset = split_dataset_path(path)
     _check_exists(file)
-    if dataset is None and region is None and container.is_compressed_file(file):
-        return container.describe(file)
     reader = _particle_reader(file) if dataset is None else None
+    if reader is container.read and region is None:
+        return container.describe(file)
     options = {} if region is None else {"region": region}
     if reader is sph_formats.read_gadget_hdf5:
         return {"file": str(file), **sph_formats.describe_gadget_hdf5(file), **load(path, **options).describe()}

@@ -43,21 +43,6 @@ def is_compressed(h5) -> bool:
     return h5.attrs.get("fieldscope_format") in (FORMAT, FORMAT.encode())
 
 
-def is_compressed_file(path: Path) -> bool:
-    """Whether ``path`` is an HDF5 file holding a compressed field."""
-    import h5py
-
-    from ..io.grid_formats import is_hdf5
-
-    if not is_hdf5(path):
-        return False
-    try:
-        with h5py.File(path, "r") as h5:
-            return is_compressed(h5)
-    except OSError:
-        return False  # the readers say why
-
-
 def write(path: Path, grid, codec: str, payload: bytes, params: dict, quality: dict, original_bytes: int) -> Path:
     """Write ``grid``'s compressed form (``payload`` of ``codec`` with its ``params``) to ``path``
     atomically; ``quality`` as measured; returns the path."""
