@@ -393,21 +393,34 @@ class GridField(Field):
         """The device struct (values uploaded once); with ``request.transfer``, the bricks that transfer
         function makes transparent are flagged empty (empty-space skipping)."""
         transfer = (request or DeviceRequest()).transfer
-        g = GridData()
-        g.values = self.device_values(device)
-        nx, ny, nz = (int(x) + 2 for x in self.dims)
-        g.stride_y = nz
-        g.stride_x = ny * nz
-        g.origin = wp.vec3(*self.origin)
-        g.spacing = wp.vec3(*self.spacing)
-        g.inv_spacing = wp.vec3(*(1.0 / self.spacing))
-        g.dims = wp.vec3i(*(int(x) for x in self.dims))
-        g.lo = wp.vec3(*self.bounds[0])
-        g.hi = wp.vec3(*self.bounds[1])
-        g.brick = BRICK
         lo, hi = self.macrocells()
-        flags = np.zeros(lo.shape, dtype=np.uint8)
-        if transfer is not None:
-            flags = transfer.is_transparent(lo, hi).astype(np.uint8)
-        g.empty = wp.array(flags, dtype=wp.uint8, device=device)
-        return g
+        return grid_struct(self.device_values(device), self.dims, self.spacing, self.origin, lo, hi, transfer, device)
+
+
+def grid_struct(
+    values: wp.array, dims, spacing, origin, lo: np.ndarray, hi: np.ndarray, transfer, device: str
+) -> GridData:
+    """A :class:`GridData` over ``values`` (padded, flat) for a grid of ``dims`` voxels, with the bricks
+    whose macrocell range [``lo``, ``hi``] ``transfer`` makes transparent flagged empty (none without one).
+    A field that is not held as voxels (the neural field) passes a placeholder for ``values`` and uses the
+    rest: the geometry and the flags."""
+    dims = np.asarray(dims, np.int64)
+    spacing = np.asarray(spacing, np.float64)
+    origin = np.asarray(origin, np.float64)
+    g = GridData()
+    g.values = values
+    nx, ny, nz = (int(x) + 2 for x in dims)
+    g.stride_y = nz
+    g.stride_x = ny * nz
+    g.origin = wp.vec3(*origin)
+    g.spacing = wp.vec3(*spacing)
+    g.inv_spacing = wp.vec3(*(1.0 / spacing))
+    g.dims = wp.vec3i(*(int(x) for x in dims))
+    g.lo = wp.vec3(*origin)
+    g.hi = wp.vec3(*(origin + dims * spacing))
+    g.brick = BRICK
+    flags = np.zeros(lo.shape, dtype=np.uint8)
+    if transfer is not None:
+        flags = transfer.is_transparent(lo, hi).astype(np.uint8)
+    g.empty = wp.array(flags, dtype=wp.uint8, device=device)
+    return g

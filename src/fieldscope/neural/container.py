@@ -22,7 +22,13 @@ Layout (format ``fieldscope-compressed``, version 1)::
                        float32, ⌈dims / brick⌉: each brick's min and max of the values a sample inside it
                        can interpolate (the brick and a one-voxel apron), widened by max_error; attribute
                        brick (voxels a side)
-    /payload           uint8: the codec's bytes (sz3, zfp); a neural field's weights live in /network
+    /payload           uint8: the codec's bytes; for ``neural``, the network's parameters in its weight form
+                       (:mod:`.weights`: the tables, then the MLP's weights and biases, in
+                       :class:`~.hashgrid.Layout` order), its sizes and the int8 tables' scales in codec_params
+
+A ``neural`` field's macrocells hold the network's values (the hull of the grid's and the network's at the
+voxel centres, widened by the largest error there); it is read as a
+:class:`~fieldscope.fields.NeuralField`, evaluated where it is sampled.
 """
 
 from __future__ import annotations
@@ -43,15 +49,20 @@ def is_compressed(h5) -> bool:
     return h5.attrs.get("fieldscope_format") in (FORMAT, FORMAT.encode())
 
 
-def write(path: Path, grid, codec: str, payload: bytes, params: dict, quality: dict, original_bytes: int) -> Path:
+def write(path: Path, grid, codec: str, payload: bytes, params: dict, quality: dict, original_bytes: int,
+          macrocells=None) -> Path:  # fmt: skip
     """Write ``grid``'s compressed form (``payload`` of ``codec`` with its ``params``) to ``path``
-    atomically; ``quality`` as measured; returns the path."""
+    atomically; ``quality`` as measured; the ``macrocells`` (lo, hi) the decoded field keeps within (by
+    default the grid's widened by the largest error); returns the path."""
     import h5py
 
     from ..render.film import atomic_write
 
-    lo, hi = grid.macrocells()
-    widen = float(quality.get("max_error", 0.0))
+    if macrocells is None:
+        widen = float(quality.get("max_error", 0.0))
+        lo, hi = grid.macrocells()[0] - widen, grid.macrocells()[1] + widen
+    else:
+        lo, hi = macrocells
     voxels = int(np.prod(grid.dims))
 
     def write_to(tmp: Path) -> None:
@@ -77,8 +88,8 @@ def write(path: Path, grid, codec: str, payload: bytes, params: dict, quality: d
             a["quality"] = json.dumps(quality)
             m = h5.create_group("macrocells")
             m.attrs["brick"] = 8
-            m.create_dataset("lo", data=(lo - widen).astype(np.float32))
-            m.create_dataset("hi", data=(hi + widen).astype(np.float32))
+            m.create_dataset("lo", data=np.asarray(lo, np.float32))
+            m.create_dataset("hi", data=np.asarray(hi, np.float32))
             h5.create_dataset("payload", data=np.frombuffer(payload, dtype=np.uint8))
 
     return atomic_write(path, write_to)
@@ -105,8 +116,9 @@ def header(path: Path) -> dict:
 
 
 def read(path: Path, field: str | None = None, **options):
-    """The grid of a compressed field (sz3 and zfp: decoded on load), a :class:`~fieldscope.fields.GridField`
-    whose ``meta`` names the codec, the ratio and the quality measured when it was compressed."""
+    """The field of a compressed file: sz3 and zfp decoded on load into a :class:`~fieldscope.fields.GridField`,
+    a neural field as a :class:`~fieldscope.fields.NeuralField` (the network, evaluated where sampled); its
+    ``meta`` names the codec, the ratio and the quality measured when it was compressed."""
     import h5py
 
     from ..errors import FieldNotFoundError, InvalidParameterError
@@ -120,13 +132,35 @@ def read(path: Path, field: str | None = None, **options):
         raise FieldNotFoundError(f"{path}: no field '{field}' (fields: {h['field']})")
     with h5py.File(path, "r") as h5:
         payload = h5["payload"][()].tobytes()
+        cells = (h5["macrocells/lo"][()], h5["macrocells/hi"][()]) if h["codec"] == "neural" else None
+    meta = {k: h[k] for k in ("codec", "codec_params", "ratio_float32", "ratio_stored", "quality", "dtype")}
+    meta["compressed"] = True
+    if h["codec"] == "neural":
+        return _neural(path, h, payload, cells, meta)
     try:
         values = codec(h["codec"]).decode(payload, h["codec_params"], h["dims"])
     except (ValueError, RuntimeError) as e:
         raise DataError(f"{path}: the {h['codec']} payload does not decode ({e})") from None
-    meta = {k: h[k] for k in ("codec", "codec_params", "ratio_float32", "ratio_stored", "quality", "dtype")}
-    meta["compressed"] = True
     return GridField(values, h["spacing"], h["origin"], h["field"], h["units"], h["length_units"], str(path), meta)
+
+
+def _neural(path: Path, h: dict, payload: bytes, cells, meta: dict):
+    """The :class:`~fieldscope.fields.NeuralField` of a ``neural`` file."""
+    from ..fields import NeuralField
+    from .network_codec import layout_of
+    from .weights import dequantise
+
+    p = h["codec_params"]
+    try:
+        layout = layout_of(p)
+        params = dequantise(payload, layout, p["weights"], p)
+    except (DataError, KeyError, ValueError) as e:
+        raise DataError(f"{path}: the neural payload does not decode ({e})") from None
+    expect = tuple(-(-int(d) // 8) for d in h["dims"])
+    if cells[0].shape != expect or cells[1].shape != expect:
+        raise DataError(f"{path}: macrocells of shape {cells[0].shape} for a grid of {h['dims']} (expected {expect})")
+    return NeuralField(params, layout, h["dims"], h["spacing"], h["origin"], h["value_range"], cells, h["field"],
+                       h["units"], h["length_units"], str(path), meta)  # fmt: skip
 
 
 def describe(path: Path) -> dict:
@@ -135,7 +169,7 @@ def describe(path: Path) -> dict:
     h = header(path)
     return {
         "file": str(path),
-        "kind": "grid",
+        "kind": "neural" if h["codec"] == "neural" else "grid",
         "compressed": True,
         "codec": h["codec"],
         "codec_params": h["codec_params"],

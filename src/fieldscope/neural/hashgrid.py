@@ -9,10 +9,11 @@ h(c) = (c_x · 1 ⊕ c_y · 2654435761 ⊕ c_z · 805459861) mod T (their Eq. 4)
 interpolated trilinearly and the levels' concatenated: :data:`INPUTS` = LEVELS · FEATURES numbers.
 
 **Network.** Two hidden layers of :data:`WIDTH` ReLU units and one linear output, the normalised value
-v ∈ [0, 1] of the field (the grid's range mapped to it). Every loop has a constant trip count small enough
-for Warp to unroll (≤ its ``max_unroll`` of 16), so neither pass accumulates into vector components inside
-a dynamic loop (a pattern whose gradients have been seen to go wrong; the tests compare every parameter's
-gradient with finite differences).
+v ∈ [0, 1] of the field (the grid's range mapped to it). :func:`evaluate`, what the ray marcher calls, has
+only constant trip counts, which Warp unrolls (≤ its ``max_unroll`` of 16), so it accumulates into no
+vector component inside a dynamic loop (a pattern whose gradients have been seen to go wrong); the training
+kernel (:func:`squared_error_kernel`) passes activations through scratch rows instead. The tests compare
+both with a float64 NumPy network, and every parameter's gradient with finite differences.
 
 **Parameters** live in one float32 array, :class:`Layout` giving each part's offset: the tables (level,
 entry, feature), then per layer its weights (row-major, output × input) and biases.
@@ -25,7 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 import warp as wp
 
-from ..device import KERNEL_OPTIONS, kernel_factory
+from ..device import KERNEL_OPTIONS, kernel_factory, launch
 
 #: Resolution levels of the encoding.
 LEVELS = 8
@@ -142,31 +143,37 @@ def corner_slot(net: Network, level: int, res: int, cx: int, cy: int, cz: int) -
 
 
 @wp.func
+def level_features(net: Network, x: wp.vec3, level: int) -> wp.vec2:
+    """Level ``level``'s features at ``x`` ∈ [0, 1]³ (clamped): the trilinear mix of its cell's corners'."""
+    res = net.resolution[level]
+    p = wp.vec3(wp.clamp(x[0], 0.0, 1.0), wp.clamp(x[1], 0.0, 1.0), wp.clamp(x[2], 0.0, 1.0)) * float(res)
+    i = wp.min(int(wp.floor(p[0])), res - 1)
+    j = wp.min(int(wp.floor(p[1])), res - 1)
+    k = wp.min(int(wp.floor(p[2])), res - 1)
+    fx = p[0] - float(i)
+    fy = p[1] - float(j)
+    fz = p[2] - float(k)
+    f0 = float(0.0)
+    f1 = float(0.0)
+    for c in range(8):
+        dx = c & 1
+        dy = (c >> 1) & 1
+        dz = (c >> 2) & 1
+        w = wp.where(dx == 1, fx, 1.0 - fx) * wp.where(dy == 1, fy, 1.0 - fy) * wp.where(dz == 1, fz, 1.0 - fz)
+        at = corner_slot(net, level, res, i + dx, j + dy, k + dz)
+        f0 = f0 + w * net.params[at]
+        f1 = f1 + w * net.params[at + 1]
+    return wp.vec2(f0, f1)
+
+
+@wp.func
 def encode(net: Network, x: wp.vec3) -> Features:
-    """The hash encoding of ``x`` ∈ [0, 1]³ (clamped): each level's trilinear mix of its cell's corner
-    features, the levels concatenated."""
+    """The hash encoding of ``x`` ∈ [0, 1]³: the levels' features, concatenated."""
     out = Features()
     for level in range(LEVELS):
-        res = net.resolution[level]
-        p = wp.vec3(wp.clamp(x[0], 0.0, 1.0), wp.clamp(x[1], 0.0, 1.0), wp.clamp(x[2], 0.0, 1.0)) * float(res)
-        i = wp.min(int(wp.floor(p[0])), res - 1)
-        j = wp.min(int(wp.floor(p[1])), res - 1)
-        k = wp.min(int(wp.floor(p[2])), res - 1)
-        fx = p[0] - float(i)
-        fy = p[1] - float(j)
-        fz = p[2] - float(k)
-        f0 = float(0.0)
-        f1 = float(0.0)
-        for c in range(8):
-            dx = c & 1
-            dy = (c >> 1) & 1
-            dz = (c >> 2) & 1
-            w = wp.where(dx == 1, fx, 1.0 - fx) * wp.where(dy == 1, fy, 1.0 - fy) * wp.where(dz == 1, fz, 1.0 - fz)
-            at = corner_slot(net, level, res, i + dx, j + dy, k + dz)
-            f0 = f0 + w * net.params[at]
-            f1 = f1 + w * net.params[at + 1]
-        out[level * FEATURES] = f0
-        out[level * FEATURES + 1] = f1
+        f = level_features(net, x, level)
+        out[level * FEATURES] = f[0]
+        out[level * FEATURES + 1] = f[1]
     return out
 
 
@@ -194,11 +201,11 @@ def evaluate(net: Network, x: wp.vec3) -> float:
 
 @kernel_factory(variants=lambda: [()])
 def evaluate_kernel() -> wp.Kernel:
-    """Kernel ``(net, points, out)``: the network's value at each point."""
+    """Kernel ``(offset, net, points, out)``: the network's value at each point."""
 
     @wp.kernel(module="unique", module_options=KERNEL_OPTIONS)
-    def evaluate_points(net: Network, points: wp.array(dtype=wp.vec3), out: wp.array(dtype=wp.float32)):
-        i = wp.tid()
+    def evaluate_points(offset: int, net: Network, points: wp.array(dtype=wp.vec3), out: wp.array(dtype=wp.float32)):
+        i = wp.tid() + offset
         out[i] = evaluate(net, points[i])
 
     return evaluate_points
@@ -206,8 +213,17 @@ def evaluate_kernel() -> wp.Kernel:
 
 @kernel_factory(variants=lambda: [()])
 def squared_error_kernel() -> wp.Kernel:
-    """Kernel ``(net, points, targets, scale, loss)``: loss += scale · (network(x_i) − target_i)² (scale
-    1 / batch: the mean squared error), with its adjoint (what training differentiates)."""
+    """Kernel ``(net, points, targets, scale, features, hidden1, hidden2, loss)``: loss += scale ·
+    (network(x_i) − target_i)² (scale 1 / batch: the mean squared error), with its adjoint (what training
+    differentiates).
+
+    The same network as :func:`evaluate`, written for the adjoint: the levels and the units are dynamic
+    loops, and what one iteration hands the next (the encoding, each layer's activations) goes through
+    the scratch rows ``features``, ``hidden1`` and ``hidden2`` (batch × width, ``requires_grad``), written
+    once each. Warp's adjoint replays a dynamic loop's iterations in reverse, exact when no value is carried
+    from one iteration to the next; fully unrolled, the adjoint runs 1.7× slower (its code outgrows the
+    instruction cache).
+    """
 
     @wp.kernel(module="unique", module_options={**KERNEL_OPTIONS, "enable_backward": True})
     def squared_error(
@@ -215,20 +231,50 @@ def squared_error_kernel() -> wp.Kernel:
         points: wp.array(dtype=wp.vec3),
         targets: wp.array(dtype=wp.float32),
         scale: float,
+        features: wp.array2d(dtype=wp.float32),
+        hidden1: wp.array2d(dtype=wp.float32),
+        hidden2: wp.array2d(dtype=wp.float32),
         loss: wp.array(dtype=wp.float32),
     ):
         i = wp.tid()
-        d = evaluate(net, points[i]) - targets[i]
+        x = points[i]
+        # Trip counts from the arrays' shapes keep these loops dynamic (Warp unrolls constant ones).
+        for level in range(net.resolution.shape[0]):
+            f = level_features(net, x, level)
+            features[i, level * FEATURES] = f[0]
+            features[i, level * FEATURES + 1] = f[1]
+        for j in range(hidden1.shape[1]):
+            s = net.params[net.b1 + j]
+            for k in range(INPUTS):
+                s = s + net.params[net.w1 + j * INPUTS + k] * features[i, k]
+            hidden1[i, j] = wp.max(s, 0.0)
+        for j in range(hidden2.shape[1]):
+            s = net.params[net.b2 + j]
+            for k in range(WIDTH):
+                s = s + net.params[net.w2 + j * WIDTH + k] * hidden1[i, k]
+            hidden2[i, j] = wp.max(s, 0.0)
+        out = net.params[net.b3]
+        for k in range(WIDTH):
+            out = out + net.params[net.w3 + k] * hidden2[i, k]
+        d = out - targets[i]
         wp.atomic_add(loss, 0, scale * d * d)
 
     return squared_error
+
+
+def scratch(batch: int, device: str) -> list[wp.array]:
+    """The scratch rows :func:`squared_error_kernel` passes activations through, for ``batch`` points."""
+    return [
+        wp.zeros((batch, width), dtype=wp.float32, device=device, requires_grad=True)
+        for width in (INPUTS, WIDTH, WIDTH)
+    ]
 
 
 def values_at(params: wp.array, layout: Layout, points: np.ndarray, device: str) -> np.ndarray:
     """The network's values at ``points`` ((N, 3) in [0, 1]³), float32."""
     pts = wp.array(np.ascontiguousarray(points, np.float32), dtype=wp.vec3, device=device)
     out = wp.zeros(len(points), dtype=wp.float32, device=device)
-    wp.launch(evaluate_kernel(), len(points), [network(params, layout, device), pts, out], device=device)
+    launch(evaluate_kernel(), len(points), [network(params, layout, device), pts, out], device)
     return out.numpy()
 
 
@@ -242,7 +288,8 @@ def loss_and_gradient(params: np.ndarray, layout: Layout, points: np.ndarray, ta
     tape = wp.Tape()
     with tape:
         net = network(p, layout, device)
-        wp.launch(squared_error_kernel(), len(points), [net, pts, tgt, 1.0 / len(points), loss], device=device)
+        inputs = [net, pts, tgt, 1.0 / len(points), *scratch(len(points), device), loss]
+        wp.launch(squared_error_kernel(), len(points), inputs, device=device)
     tape.backward(loss)
     return float(loss.numpy()[0]), p.grad.numpy().copy()
 

@@ -13,10 +13,11 @@ from ..metrics import psnr, ssim, volume_psnr
 IMAGE_SIZE = 256
 
 
-def volume_quality(reference, values, device: str = "auto", image_size: int = IMAGE_SIZE) -> dict:
+def volume_quality(reference, values, device: str = "auto", image_size: int = IMAGE_SIZE, drawn_field=None) -> dict:
     """How far ``values`` (a volume of the same dimensions) is from the grid ``reference``: the volume PSNR
     (dB, on the reference's range), the largest and the RMS error (in its units), and the PSNR and SSIM of
-    the DVR image of ``values`` against the reference's, both drawn with the scene the reference resolves
+    the DVR image of ``values`` (or of ``drawn_field``, the field a reader renders where it is not a grid of
+    ``values``: a neural field) against the reference's, both drawn with the scene the reference resolves
     (default camera and transfer function, ``image_size`` pixels a side)."""
     from ..errors import InvalidParameterError
     from ..fields import GridField
@@ -31,7 +32,7 @@ def volume_quality(reference, values, device: str = "auto", image_size: int = IM
     scene = Scene(render=RenderSettings(mode="dvr", width=image_size, height=image_size))
     drawn = render(scene, field=reference, device=device)
     r = reference
-    copy = GridField(values, r.spacing, r.origin, r.name, r.units, r.length_units, r.source)
+    copy = drawn_field or GridField(values, r.spacing, r.origin, r.name, r.units, r.length_units, r.source)
     image = render(drawn.scene, field=copy, device=device)
     return {
         "volume_psnr": volume_psnr(values, original),

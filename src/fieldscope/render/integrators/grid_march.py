@@ -14,6 +14,10 @@ starting at the first of them; bricks are judged at the segments' own samples, s
 Trilinear samples inside one cell of the stencil come from the cell's exact cubic along the ray
 (:func:`~fieldscope.fields.grid.ray_cubic`), rebuilt only when the ray leaves the cell (Amanatides & Woo
 1987 for the cell exits).
+
+A neural field (:mod:`fieldscope.fields.neural`) is walked the same way, over the geometry and stored
+macrocells of the grid it stands for, and its network is evaluated at every sample (the ``network``
+variant): there is no grid of values.
 """
 
 # No "from __future__ import annotations": Warp evaluates kernel annotations, closures included.
@@ -32,22 +36,37 @@ from ...fields.grid import (
     to_voxel,
     trilinear_cell,
 )
+from ...fields.neural import NeuralData, network_at_voxel
 from ..camera import CameraParams
 from ..transfer import TransferParams, segment_emission
 from .common import MarchParams, block_pixel, box_exit, ray_prologue, segment
 
 
-@kernel_factory(variants=product(("nearest", "trilinear"), (False, True)))
+@wp.func
+def geometry(g: GridData) -> GridData:
+    return g
+
+
+@wp.func
+def geometry(d: NeuralData) -> GridData:  # noqa: F811 (a Warp overload: the neural field's grid)
+    return d.grid
+
+
+@kernel_factory(variants=product(("nearest", "trilinear", "network"), (False, True)))
 def grid_dvr_kernel(interpolation: str, skip_empty: bool) -> wp.Kernel:
-    """Kernel ``(offset, cam, grid, tf, march, accum)`` adding one DVR frame into ``accum``."""
+    """Kernel ``(offset, cam, grid, tf, march, accum)`` adding one DVR frame into ``accum``; ``grid`` is a
+    :class:`~fieldscope.fields.grid.GridData` (``nearest``, ``trilinear``) or, for ``network``, a
+    :class:`~fieldscope.fields.neural.NeuralData`."""
     trilinear = interpolation == "trilinear"
+    neural = interpolation == "network"
+    data_type = NeuralData if neural else GridData
     skip = 1 if skip_empty else 0
 
     @wp.kernel(module="unique", module_options=KERNEL_OPTIONS)
     def grid_dvr(
         offset: int,
         cam: CameraParams,
-        g: GridData,
+        data: data_type,
         tf: TransferParams,
         mp: MarchParams,
         accum: wp.array(dtype=wp.vec4),
@@ -55,6 +74,7 @@ def grid_dvr_kernel(interpolation: str, skip_empty: bool) -> wp.Kernel:
         pid = block_pixel(cam, wp.tid() + offset)
         if pid < 0:
             return
+        g = geometry(data)
         r = ray_prologue(cam, mp, pid, g.lo, g.hi)
         colour = wp.vec3(0.0)
         trans = float(1.0)
@@ -91,7 +111,9 @@ def grid_dvr_kernel(interpolation: str, skip_empty: bool) -> wp.Kernel:
                 while k < k_end:
                     t, seg, exact = segment(r, k)
                     v = float(0.0)
-                    if wp.static(trilinear):
+                    if wp.static(neural):
+                        v = network_at_voxel(data, ov + dv * t)
+                    elif wp.static(trilinear):
                         # Inside a cell the interpolant along the ray is a cubic in t (ray_cubic):
                         # rebuild it only when the ray leaves the cell.
                         tau = t - t_ref

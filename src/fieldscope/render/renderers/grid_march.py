@@ -28,17 +28,19 @@ def prepare(scene, field, options, target: Target) -> Plan:
     data = field.device_arg(target.device, DeviceRequest(transfer=scene.transfer if skip else None))
     tf = scene.transfer.params(target.device, step=r.step)
     cam = scene.camera.params(r.width, r.height)
-    return Plan(kernel=grid_dvr_kernel(r.interpolation, skip), inputs=[cam, data, tf])
+    variant = "network" if field.kind == "neural" else r.interpolation
+    return Plan(kernel=grid_dvr_kernel(variant, skip), inputs=[cam, data, tf])
 
 
 RENDERER = register(
     Renderer(
         name="grid_march",
-        kinds=("grid",),
+        kinds=("grid", "neural"),
         modes=("dvr",),
         options=GridMarchOptions,
         prepare=prepare,
-        summary="regular grids: trilinear (or nearest) ray marching with empty-space skipping",
+        summary="regular grids: trilinear (or nearest) ray marching with empty-space skipping; neural fields: "
+        "the network at every sample",
         rank=5,
         marching=("dvr",),
     )
