@@ -63,12 +63,18 @@ def is_volume_file(path: str | Path) -> bool:
 
 def compare_volumes(a, b, device: str = "auto") -> dict:
     """:func:`volume_quality` of the grid file ``a`` against the grid file ``b`` (any grid fieldscope reads,
-    compressed fields included), with ``kind: "volumes"`` and the compared ``shape``."""
+    compressed fields included: a neural ``a`` is drawn from its network and compared at its voxel centres,
+    as ``fieldscope compress`` measured it), with ``kind: "volumes"`` and the compared ``shape``."""
     from ..errors import InvalidParameterError
     from ..io import load
 
     fa, fb = load(a), load(b)
-    for f, name in ((fa, a), (fb, b)):
-        if f.kind != "grid":
+    for f, name, kinds in ((fa, a, ("grid", "neural")), (fb, b, ("grid",))):
+        if f.kind not in kinds:
             raise InvalidParameterError(f"{name}: compare takes two images or two grids; this holds {f.kind} data")
-    return {"kind": "volumes", "shape": [int(x) for x in fb.dims], **volume_quality(fb, fa.values, device)}
+    if fa.kind == "neural":
+        values, drawn = fa.decoded(device).values, fa
+    else:
+        values, drawn = fa.values, None
+    quality = volume_quality(fb, values, device, drawn_field=drawn)
+    return {"kind": "volumes", "shape": [int(x) for x in fb.dims], **quality}
