@@ -57,6 +57,16 @@ def tiny(kind: str):
         q = np.stack(np.meshgrid(q, q, q, indexing="ij"), axis=-1).reshape(-1, 3)
         x = q + 0.3 / (2 * np.pi) * np.sin(2 * np.pi * q[:, [1, 2, 0]])
         return SheetField(np.mod(x, 1.0), particle_mass=1.0 / 8**3, box=1.0)
+    if kind == "neural":
+        # An untrained network whose tables vary (no brick is skipped: the macrocells span every value).
+        from fieldscope.fields import NeuralField
+        from fieldscope.neural.hashgrid import Layout
+
+        layout = Layout(table=64, coarsest=2, finest=8)
+        params = layout.initial(7)
+        params[: layout.tables] = np.random.default_rng(7).uniform(-0.5, 0.5, layout.tables)
+        wide = (np.full((1, 1, 1), -1e9, np.float32), np.full((1, 1, 1), 1e9, np.float32))
+        return NeuralField(params, layout, (8, 8, 8), (0.125,) * 3, (0.0,) * 3, (0.0, 1.0), wide)
     raise AssertionError(f"no tiny {kind} field: add one for the new kind")
 
 

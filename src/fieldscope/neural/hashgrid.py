@@ -9,14 +9,15 @@ h(c) = (c_x · 1 ⊕ c_y · 2654435761 ⊕ c_z · 805459861) mod T (their Eq. 4)
 interpolated trilinearly and the levels' concatenated: :data:`INPUTS` = LEVELS · FEATURES numbers.
 
 **Network.** Two hidden layers of :data:`WIDTH` ReLU units and one linear output, the normalised value
-v ∈ [0, 1] of the field (the grid's range mapped to it). :func:`evaluate`, what the ray marcher calls, has
-only constant trip counts, which Warp unrolls (≤ its ``max_unroll`` of 16), so it accumulates into no
-vector component inside a dynamic loop (a pattern whose gradients have been seen to go wrong); the training
-kernel (:func:`squared_error_kernel`) passes activations through scratch rows instead. The tests compare
-both with a float64 NumPy network, and every parameter's gradient with finite differences.
+v ∈ [0, 1] of the field (the grid's range mapped to it), in whole Warp vectors and a matrix. One
+:func:`evaluate` serves the ray marcher and, through its adjoint, training. Its one loop has a constant
+trip count, which Warp unrolls, and it accumulates whole vectors, never a vector's components inside a
+dynamic loop (a pattern whose gradients have been seen to go wrong). The tests compare it with a float64
+NumPy network, and every parameter's gradient with finite differences.
 
 **Parameters** live in one float32 array, :class:`Layout` giving each part's offset: the tables (level,
-entry, feature), then per layer its weights (row-major, output × input) and biases.
+entry, feature), the first layer's weights by columns, the second's by rows, the biases, the output
+weights and bias.
 """
 
 # No "from __future__ import annotations": Warp evaluates kernel annotations.
@@ -41,8 +42,8 @@ WIDTH = 16
 PRIME_Y = wp.constant(wp.uint32(2654435761))
 PRIME_Z = wp.constant(wp.uint32(805459861))
 
-Features = wp.types.vector(length=INPUTS, dtype=wp.float32)
 Hidden = wp.types.vector(length=WIDTH, dtype=wp.float32)
+Square = wp.types.matrix(shape=(WIDTH, WIDTH), dtype=wp.float32)
 
 
 @dataclass(frozen=True)
@@ -60,19 +61,21 @@ class Layout:
 
     @property
     def w1(self) -> int:
+        """The first layer, by columns: input k's weights to the WIDTH units at w1 + k · WIDTH."""
         return self.tables
 
     @property
-    def b1(self) -> int:
-        return self.w1 + WIDTH * INPUTS
+    def w2(self) -> int:
+        """The second layer, row-major (unit × input)."""
+        return self.w1 + INPUTS * WIDTH
 
     @property
-    def w2(self) -> int:
-        return self.b1 + WIDTH
+    def b1(self) -> int:
+        return self.w2 + WIDTH * WIDTH
 
     @property
     def b2(self) -> int:
-        return self.w2 + WIDTH * WIDTH
+        return self.b1 + WIDTH
 
     @property
     def w3(self) -> int:
@@ -105,26 +108,41 @@ class Layout:
 
 @wp.struct
 class Network:
-    """The device view of a network: its parameters, their :class:`Layout` and the levels' resolutions."""
+    """The device view of a network: its parameters (``params``: the tables are read from it), the levels'
+    resolutions, and the MLP's weights as Warp vectors and a matrix over the same memory (``columns``: the
+    first layer's, one an input; ``square``: the second layer; ``vectors``: the biases b1, b2 and the
+    output weights; b3 at ``params[b3]``). Vector and matrix arithmetic runs 3× faster on the CPU than
+    the same sums over scalars, and its adjoints are Warp's own."""
 
     params: wp.array(dtype=wp.float32)
     resolution: wp.array(dtype=wp.int32)
     table: int
-    w1: int
-    b1: int
-    w2: int
-    b2: int
-    w3: int
     b3: int
+    columns: wp.array(dtype=Hidden)
+    square: wp.array(dtype=Square)
+    vectors: wp.array(dtype=Hidden)
+
+
+def _view(a: wp.array, at: int, count: int, dtype) -> wp.array:
+    """``count`` elements of ``dtype`` over ``a``'s floats from ``at`` on (no copy), its gradient over
+    ``a.grad``'s where ``a`` has one: what the kernels read or add to there is ``a``'s."""
+    size = wp.types.type_size_in_bytes(dtype)
+    grad = None if a.grad is None else _view(a.grad, at, count, dtype)
+    return wp.array(ptr=a.ptr + 4 * at, dtype=dtype, shape=(count,), capacity=count * size, device=a.device,
+                    copy=False, grad=grad, requires_grad=grad is not None)  # fmt: skip
 
 
 def network(params: wp.array, layout: Layout, device: str) -> Network:
-    """The :class:`Network` struct over ``params`` (a float32 array of ``layout.size``)."""
+    """The :class:`Network` struct over ``params`` (a float32 array of ``layout.size``; its gradient, if it
+    has one, receives the training kernel's adjoints)."""
     n = Network()
     n.params = params
     n.resolution = wp.array(layout.resolutions(), dtype=wp.int32, device=device)
     n.table = layout.table
-    n.w1, n.b1, n.w2, n.b2, n.w3, n.b3 = layout.w1, layout.b1, layout.w2, layout.b2, layout.w3, layout.b3
+    n.b3 = layout.b3
+    n.columns = _view(params, layout.w1, INPUTS, Hidden)
+    n.square = _view(params, layout.w2, 1, Square)
+    n.vectors = _view(params, layout.b1, 3, Hidden)
     return n
 
 
@@ -167,36 +185,17 @@ def level_features(net: Network, x: wp.vec3, level: int) -> wp.vec2:
 
 
 @wp.func
-def encode(net: Network, x: wp.vec3) -> Features:
-    """The hash encoding of ``x`` ∈ [0, 1]³: the levels' features, concatenated."""
-    out = Features()
+def evaluate(net: Network, x: wp.vec3) -> float:
+    """The network's value at ``x`` ∈ [0, 1]³ (the normalised field). The first layer adds each level's
+    features times their weight columns as they come, so the encoding is never assembled."""
+    pre = net.vectors[0]
     for level in range(LEVELS):
         f = level_features(net, x, level)
-        out[level * FEATURES] = f[0]
-        out[level * FEATURES + 1] = f[1]
-    return out
-
-
-@wp.func
-def evaluate(net: Network, x: wp.vec3) -> float:
-    """The network's value at ``x`` ∈ [0, 1]³ (the normalised field)."""
-    e = encode(net, x)
-    h1 = Hidden()
-    for j in range(WIDTH):
-        s = net.params[net.b1 + j]
-        for k in range(INPUTS):
-            s = s + net.params[net.w1 + j * INPUTS + k] * e[k]
-        h1[j] = wp.max(s, 0.0)
-    h2 = Hidden()
-    for j in range(WIDTH):
-        s = net.params[net.b2 + j]
-        for k in range(WIDTH):
-            s = s + net.params[net.w2 + j * WIDTH + k] * h1[k]
-        h2[j] = wp.max(s, 0.0)
-    out = net.params[net.b3]
-    for k in range(WIDTH):
-        out = out + net.params[net.w3 + k] * h2[k]
-    return out
+        pre = pre + net.columns[level * FEATURES] * f[0] + net.columns[level * FEATURES + 1] * f[1]
+    zero = Hidden()
+    h1 = wp.max(pre, zero)
+    h2 = wp.max(net.square[0] * h1 + net.vectors[1], zero)
+    return wp.dot(net.vectors[2], h2) + net.params[net.b3]
 
 
 @kernel_factory(variants=lambda: [()])
@@ -213,61 +212,23 @@ def evaluate_kernel() -> wp.Kernel:
 
 @kernel_factory(variants=lambda: [()])
 def squared_error_kernel() -> wp.Kernel:
-    """Kernel ``(net, points, targets, scale, features, hidden1, hidden2, loss)``: loss += scale ·
-    (network(x_i) − target_i)² (scale 1 / batch: the mean squared error), with its adjoint (what training
-    differentiates).
-
-    The same network as :func:`evaluate`, written for the adjoint: the levels and the units are dynamic
-    loops, and what one iteration hands the next (the encoding, each layer's activations) goes through
-    the scratch rows ``features``, ``hidden1`` and ``hidden2`` (batch × width, ``requires_grad``), written
-    once each. Warp's adjoint replays a dynamic loop's iterations in reverse, exact when no value is carried
-    from one iteration to the next; fully unrolled, the adjoint runs 1.7× slower (its code outgrows the
-    instruction cache).
-    """
+    """Kernel ``(offset, net, points, targets, scale, loss)``: loss += scale · (network(x_i) − target_i)²
+    (scale 1 / batch: the mean squared error), with its adjoint (what training differentiates)."""
 
     @wp.kernel(module="unique", module_options={**KERNEL_OPTIONS, "enable_backward": True})
     def squared_error(
+        offset: int,
         net: Network,
         points: wp.array(dtype=wp.vec3),
         targets: wp.array(dtype=wp.float32),
         scale: float,
-        features: wp.array2d(dtype=wp.float32),
-        hidden1: wp.array2d(dtype=wp.float32),
-        hidden2: wp.array2d(dtype=wp.float32),
         loss: wp.array(dtype=wp.float32),
     ):
-        i = wp.tid()
-        x = points[i]
-        # Trip counts from the arrays' shapes keep these loops dynamic (Warp unrolls constant ones).
-        for level in range(net.resolution.shape[0]):
-            f = level_features(net, x, level)
-            features[i, level * FEATURES] = f[0]
-            features[i, level * FEATURES + 1] = f[1]
-        for j in range(hidden1.shape[1]):
-            s = net.params[net.b1 + j]
-            for k in range(INPUTS):
-                s = s + net.params[net.w1 + j * INPUTS + k] * features[i, k]
-            hidden1[i, j] = wp.max(s, 0.0)
-        for j in range(hidden2.shape[1]):
-            s = net.params[net.b2 + j]
-            for k in range(WIDTH):
-                s = s + net.params[net.w2 + j * WIDTH + k] * hidden1[i, k]
-            hidden2[i, j] = wp.max(s, 0.0)
-        out = net.params[net.b3]
-        for k in range(WIDTH):
-            out = out + net.params[net.w3 + k] * hidden2[i, k]
-        d = out - targets[i]
+        i = wp.tid() + offset
+        d = evaluate(net, points[i]) - targets[i]
         wp.atomic_add(loss, 0, scale * d * d)
 
     return squared_error
-
-
-def scratch(batch: int, device: str) -> list[wp.array]:
-    """The scratch rows :func:`squared_error_kernel` passes activations through, for ``batch`` points."""
-    return [
-        wp.zeros((batch, width), dtype=wp.float32, device=device, requires_grad=True)
-        for width in (INPUTS, WIDTH, WIDTH)
-    ]
 
 
 def values_at(params: wp.array, layout: Layout, points: np.ndarray, device: str) -> np.ndarray:
@@ -288,7 +249,7 @@ def loss_and_gradient(params: np.ndarray, layout: Layout, points: np.ndarray, ta
     tape = wp.Tape()
     with tape:
         net = network(p, layout, device)
-        inputs = [net, pts, tgt, 1.0 / len(points), *scratch(len(points), device), loss]
+        inputs = [0, net, pts, tgt, 1.0 / len(points), loss]
         wp.launch(squared_error_kernel(), len(points), inputs, device=device)
     tape.backward(loss)
     return float(loss.numpy()[0]), p.grad.numpy().copy()
@@ -320,8 +281,8 @@ def reference_values(params: np.ndarray, layout: Layout, points: np.ndarray) -> 
             f += w[:, None] * np.stack([p[at], p[at + 1]], axis=1)
         features.append(f)
     e = np.concatenate(features, axis=1)
-    w1 = p[layout.w1 : layout.b1].reshape(WIDTH, INPUTS)
-    w2 = p[layout.w2 : layout.b2].reshape(WIDTH, WIDTH)
-    h1 = np.maximum(e @ w1.T + p[layout.b1 : layout.w2], 0.0)
+    w1 = p[layout.w1 : layout.w2].reshape(INPUTS, WIDTH)  # by columns
+    w2 = p[layout.w2 : layout.b1].reshape(WIDTH, WIDTH)
+    h1 = np.maximum(e @ w1 + p[layout.b1 : layout.b2], 0.0)
     h2 = np.maximum(h1 @ w2.T + p[layout.b2 : layout.w3], 0.0)
     return h2 @ p[layout.w3 : layout.b3] + p[layout.b3]

@@ -24,7 +24,7 @@ import warp.optim
 
 from .. import progress
 from ..device import _executor, cpu_workers, tiles
-from .hashgrid import Layout, network, scratch, squared_error_kernel
+from .hashgrid import Layout, network, squared_error_kernel
 
 #: ``draw(rng, n) -> (points (n, 3) float32 in [0, 1]³, targets (n,) float32 in [0, 1])``.
 Draw = Callable[[np.random.Generator, int], tuple[np.ndarray, np.ndarray]]
@@ -61,14 +61,13 @@ def pool_draw(points: np.ndarray, values: np.ndarray, lo: float, span: float) ->
 
 @dataclass
 class _Tile:
-    """One tile of each batch: its rows, its copy of the parameters and its scratch."""
+    """One tile of each batch: its rows, its copy of the parameters (and their network) and its loss."""
 
     start: int
     count: int
     params: wp.array
     net: object
     loss: wp.array
-    rows: list
 
 
 def fit(draw: Draw, layout: Layout, steps: int = 2000, batch: int = 1 << 14, lr: float = 1e-2, seed: int = 0,
@@ -104,15 +103,12 @@ def fit(draw: Draw, layout: Layout, steps: int = 2000, batch: int = 1 << 14, lr:
     for o, c in tiles(batch, workers, per_worker=1):
         copy = wp.clone(params, requires_grad=True)
         loss = wp.zeros(1, dtype=wp.float32, device=device, requires_grad=True)
-        parts.append(_Tile(o, c, copy, network(copy, layout, device), loss, scratch(c, device)))
+        parts.append(_Tile(o, c, copy, network(copy, layout, device), loss))
 
     def run(t: _Tile) -> None:
-        inputs = [t.net, points[t.start : t.start + t.count], targets[t.start : t.start + t.count],
-                  1.0 / batch, *t.rows, t.loss]  # fmt: skip
+        inputs = [t.start, t.net, points, targets, 1.0 / batch, t.loss]
         t.loss.zero_()
         t.params.grad.zero_()
-        for r in t.rows:
-            r.grad.zero_()
         wp.launch(kernel, t.count, inputs, device=device)
         tape = wp.Tape()
         tape.record_launch(kernel, t.count, 0, inputs, [], device)
