@@ -273,19 +273,22 @@ def test_a_page_without_the_token_is_refused_and_the_token_reaches_every_request
         context.close()
 
 
-def test_a_compressed_field_opens_and_shows_its_codec_and_ratio(browser, tmp_path):
+@pytest.mark.parametrize("codec", ["sz3", "neural"])
+def test_a_compressed_field_opens_and_shows_its_codec_and_ratio(browser, tmp_path, codec):
+    """SZ3 decoded on load, and a neural field drawn from its network."""
     from fieldscope import datasets
     from fieldscope.neural.compress import compress
 
     path = tmp_path / "shells.h5"
-    header = compress(datasets.load_demo("shells", n=32), path, "sz3", ratio=20.0, device="cpu")
+    quick = {"steps": 60, "batch": 2048} if codec == "neural" else {}
+    header = compress(datasets.load_demo("shells", n=32), path, codec, ratio=20.0, device="cpu", **quick)
     url, srv, thread = live_server(Scene(data=DataSource(path=str(path))), tmp_path)
     page = browser.new_context(viewport={"width": 1000, "height": 720}).new_page()
     try:
         page.goto(url)
         converged(page)
         source = page.text_content("#source")
-        assert f"sz3, ratio {header['ratio_float32']:.1f}" in source, source
+        assert f"{codec}, ratio {header['ratio_float32']:.1f}" in source, source
         assert pixels(page).max() > 40  # drawn
     finally:
         page.context.close()
