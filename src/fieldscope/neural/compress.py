@@ -94,10 +94,13 @@ def _draw(grid, source, train_on: str, samples: int, seed: int, device: str):
     from ..fields import DeviceRequest
     from ..fields.points import sample_points
 
+    from .. import progress
+
     request = DeviceRequest(linear=True)
     x = np.random.default_rng(seed + 1).random((min(POOL, samples), 3)).astype(np.float32)
     world = grid.bounds[0] + x * (grid.bounds[1] - grid.bounds[0])
-    values = sample_points(source.sampler_key(request), source.device_arg(device, request), world, device)
+    with progress.stage("samples", what=f"{len(x)} exact samples of the {source.kind} field"):
+        values = sample_points(source.sampler_key(request), source.device_arg(device, request), world, device)
     return pool_draw(x, values, lo, span)
 
 
