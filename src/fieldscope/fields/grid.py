@@ -215,7 +215,27 @@ def _block_reduce(a: np.ndarray, b: int, op) -> np.ndarray:
     return op.reduce(op.reduce(op.reduce(a.reshape(nx, b, ny, b, nz, b), axis=5), axis=3), axis=1)
 
 
-class GridField(Field):
+class Voxels:
+    """What a field standing for a regular grid answers from the grid's geometry alone (``dims``,
+    ``spacing``, ``origin``, ``length_units``): its scene's defaults and its description. Mixed into
+    :class:`GridField` and :class:`~fieldscope.fields.NeuralField`, so the two draw with one scene."""
+
+    def default_unit_distance(self) -> float:
+        return float(4.0 * self.spacing.mean())
+
+    def default_step(self) -> float:
+        return float(0.5 * self.spacing.min())
+
+    def voxel_description(self) -> dict:
+        return {
+            "dims": [int(x) for x in self.dims],
+            "spacing": [float(x) for x in self.spacing],
+            "origin": [float(x) for x in self.origin],
+            "length_units": self.length_units,
+        }
+
+
+class GridField(Voxels, Field):
     """A scalar field on a regular grid of cell-centred voxels.
 
     Voxel (i, j, k) is centred at ``origin + (i + ½, j + ½, k + ½) · spacing``; the bounds are
@@ -316,21 +336,9 @@ class GridField(Field):
     def value_range(self) -> tuple[float, float]:
         return float(self.values.min()), float(self.values.max())
 
-    def default_unit_distance(self) -> float:
-        return float(4.0 * self.spacing.mean())
-
-    def default_step(self) -> float:
-        return float(0.5 * self.spacing.min())
-
     def describe(self) -> dict:
         d = super().describe()
-        d.update(
-            dims=[int(x) for x in self.dims],
-            dtype=str(self.values.dtype),
-            spacing=[float(x) for x in self.spacing],
-            origin=[float(x) for x in self.origin],
-            length_units=self.length_units,
-        )
+        d.update(self.voxel_description(), dtype=str(self.values.dtype))
         d.update(self.meta)
         return d
 

@@ -18,7 +18,7 @@ import warp as wp
 from ..device import launch, resolve
 from ..neural.hashgrid import Layout, Network, evaluate, evaluate_kernel, network
 from .base import DeviceRequest, Field, register_samplers
-from .grid import GridData, GridField, grid_struct, to_voxel
+from .grid import GridData, GridField, Voxels, grid_struct, to_voxel
 
 #: Most voxel centres :meth:`NeuralField.sample_values` evaluates for the value distribution.
 SAMPLE_POINTS = 1 << 20
@@ -56,7 +56,7 @@ def network_bounds(d: NeuralData):
 register_samplers("neural", {"network": (NeuralData, sample_network, network_bounds)})
 
 
-class NeuralField(Field):
+class NeuralField(Voxels, Field):
     """A scalar field held as a network trained on a grid (or on a field's samples over a grid's box).
 
     Parameters
@@ -136,21 +136,9 @@ class NeuralField(Field):
     def value_range(self) -> tuple[float, float]:
         return self.range
 
-    def default_unit_distance(self) -> float:
-        return float(4.0 * self.spacing.mean())
-
-    def default_step(self) -> float:
-        return float(0.5 * self.spacing.min())
-
     def describe(self) -> dict:
         d = super().describe()
-        d.update(
-            dims=[int(x) for x in self.dims],
-            spacing=[float(x) for x in self.spacing],
-            origin=[float(x) for x in self.origin],
-            length_units=self.length_units,
-            parameters=int(self.layout.size),
-        )
+        d.update(self.voxel_description(), parameters=int(self.layout.size))
         d.update(self.meta)
         return d
 

@@ -91,10 +91,9 @@ def _draw(grid, source, train_on: str, samples: int, seed: int, device: str):
         raise InvalidParameterError(f"--train-on must be grid or points (got {train_on})")
     if source is None or source.kind not in ("sph", "voronoi"):
         raise InvalidParameterError("--train-on points needs particles or cells (a grid trains on its voxels)")
+    from .. import progress
     from ..fields import DeviceRequest
     from ..fields.points import sample_points
-
-    from .. import progress
 
     request = DeviceRequest(linear=True)
     x = np.random.default_rng(seed + 1).random((min(POOL, samples), 3)).astype(np.float32)
