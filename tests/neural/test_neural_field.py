@@ -148,7 +148,8 @@ def test_the_tiles_of_a_step_sum_to_the_one_launch_step(monkeypatch):
 
 
 def test_compress_neural_from_the_cli_on_real_files(tmp_path, capsys):
-    """The tooth CT, and the SWIFT zoom's gas trained on its exact kernel sums at points (not the grid)."""
+    """The tooth CT; the SWIFT zoom's gas trained on its exact kernel sums at points (not the grid); the
+    Arepo Noh cells through their resampling."""
     tooth = str(data_file("grid/tooth_103x94x161_uint8.raw"))
     out = tmp_path / "tooth.h5"
     args = ["--codec", "neural", "--ratio", "200", "--steps", "60", "--batch", "2048", "--device", "cpu"]
@@ -178,6 +179,15 @@ def test_compress_neural_from_the_cli_on_real_files(tmp_path, capsys):
     assert code == 0, err
     record = json.loads(stdout)
     assert record["codec_params"]["train_on"] == "points" and np.isfinite(record["quality"]["volume_psnr"])
+
+    noh = str(data_file("voronoi/arepo_noh3d_snap_004.hdf5"))
+    out = tmp_path / "noh.h5"
+    code, stdout, err = _run(capsys, "compress", noh, "--grid", "48", "-o", str(out), "--json", *args[:2],
+                             "--ratio", "20", "--steps", "40", "--batch", "1024")  # fmt: skip
+    assert code == 0, err
+    assert json.loads(stdout)["dims"] == [48, 48, 48]
+    code, _, err = _run(capsys, "render", str(out), "--width", "24", "--height", "24", "-o", str(tmp_path / "n.png"))
+    assert code == 0, err
 
 
 @pytest.mark.parametrize(
