@@ -33,12 +33,12 @@ def add_parsers(sub) -> None:
     c.add_argument("--part", help="particle type: gas (default), dm, stars")
     c.add_argument("--device", default="auto", help="auto, cpu, cuda:N (resampling, training, the quality images)")
     n = c.add_argument_group("neural codec")
-    n.add_argument("--weights", choices=["fp16", "int8"], default="fp16",
-                   help="stored weights: fp16, or int8 hash tables (twice the entries at one ratio)")  # fmt: skip
+    n.add_argument("--weights", choices=["fp16", "int8"],
+                   help="stored weights: int8 tables (default: twice fp16's entries at one ratio) or fp16")  # fmt: skip
     n.add_argument("--steps", type=int, help="training steps (default 1500)")
     n.add_argument("--batch", type=int, help="points a training step (default 16384)")
-    n.add_argument("--seed", type=int, default=0, help="seed of the initial weights and the points (default 0)")
-    n.add_argument("--train-on", choices=["grid", "points"], default="grid",
+    n.add_argument("--seed", type=int, help="seed of the initial weights and the points (default 0)")
+    n.add_argument("--train-on", choices=["grid", "points"],
                    help="grid: the resampled grid's interpolant (default); points: exact samples of the "
                    "particles or cells over the grid's box")  # fmt: skip
     c.add_argument("--json", action="store_true", help="print one JSON object")
@@ -60,11 +60,11 @@ def cmd_compress(a) -> int:
 
     options = {"part": a.part} if a.part else {}
     neural = {"weights": a.weights, "steps": a.steps, "batch": a.batch, "seed": a.seed, "train_on": a.train_on}
-    if a.codec != "neural":
-        given = [f"--{k.replace('_', '-')}" for k, v in neural.items() if v not in (None, "fp16", 0, "grid")]
-        if given:
-            raise InvalidParameterError(f"{', '.join(given)}: options of --codec neural")
-        neural = {}
+    neural = {k: v for k, v in neural.items() if v is not None}
+    if neural and a.codec != "neural":
+        raise InvalidParameterError(
+            f"{', '.join('--' + k.replace('_', '-') for k in neural)}: options of --codec neural"
+        )
     grid, field = sources(a.file, field=a.field, grid=a.grid, method=a.method, device=a.device, **options)
     h = compress(grid, a.output, a.codec, error_bound=a.error_bound, psnr=a.psnr, ratio=a.ratio, device=a.device,
                  source=field, **neural)  # fmt: skip

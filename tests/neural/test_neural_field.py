@@ -43,7 +43,7 @@ def ml_file(tmp_path_factory):
     """A 32³ Marschner–Lobb as a neural field at ratio 20 (fp16), and its grid."""
     grid = datasets.load_demo("marschner_lobb", n=32)
     out = tmp_path_factory.mktemp("neural") / "ml.h5"
-    compress(grid, out, "neural", ratio=20, device="cpu", **QUICK)
+    compress(grid, out, "neural", ratio=20, device="cpu", weights="fp16", **QUICK)
     return out, grid
 
 

@@ -104,7 +104,7 @@ def _draw(grid, source, train_on: str, samples: int, seed: int, device: str):
 
 
 def _compress_neural(grid, out: Path, error_bound, psnr, ratio, device: str, source, train_on: str = "grid",
-                     weights: str = "fp16", steps: int | None = None, batch: int | None = None,
+                     weights: str | None = None, steps: int | None = None, batch: int | None = None,
                      seed: int = 0) -> dict:  # fmt: skip
     from ..device import resolve
     from ..fields import NeuralField
@@ -117,6 +117,7 @@ def _compress_neural(grid, out: Path, error_bound, psnr, ratio, device: str, sou
             "reaches is measured and stored"
         )
     device = resolve(device)
+    weights = weights or network_codec.WEIGHTS
     steps = network_codec.STEPS if steps is None else steps
     batch = network_codec.BATCH if batch is None else batch
     t0 = time.perf_counter()

@@ -20,13 +20,16 @@ from .weights import FORMATS, dequantise, payload_bytes, quantise, table_bytes
 COARSEST = 16
 #: Fewest table entries a level.
 MIN_TABLE = 64
+#: The weights' default form: int8 tables hold twice fp16's entries at one ratio, which measured 2.6 to
+#: 6.5 dB better at ratio 300 on every benchmark volume (``benchmarks/bench_compress.py``).
+WEIGHTS = "int8"
 #: Training defaults: Adam steps, points a step, learning rate (decayed tenfold over the second half).
 STEPS = 1500
 BATCH = 1 << 14
 LR = 1e-2
 
 
-def layout_for(dims, ratio: float, weights: str = "fp16") -> Layout:
+def layout_for(dims, ratio: float, weights: str = WEIGHTS) -> Layout:
     """The network whose ``weights``-form payload is at most 4 · voxels / ``ratio`` bytes (the most table
     entries that fit) for a grid of ``dims``."""
     if not ratio > 1:
@@ -71,7 +74,7 @@ def layout_of(params: dict) -> Layout:
     return Layout(int(params["table"]), int(params["coarsest"]), int(params["finest"]))
 
 
-def encode(draw, dims, ratio: float, weights: str = "fp16", steps: int = STEPS, batch: int = BATCH,
+def encode(draw, dims, ratio: float, weights: str = WEIGHTS, steps: int = STEPS, batch: int = BATCH,
            seed: int = 0, device: str = "cpu") -> tuple[bytes, dict, np.ndarray, Layout]:  # fmt: skip
     """Train a network of ``ratio``'s size on ``draw`` (:mod:`.train`) and store it: the payload, the codec
     parameters, the parameters as stored (quantised and back, what a reader evaluates) and the layout."""
