@@ -20,7 +20,7 @@ from .weights import FORMATS, dequantise, payload_bytes, quantise, table_bytes
 COARSEST = 16
 #: Fewest table entries a level.
 MIN_TABLE = 64
-#: The weights' default form: int8 tables hold twice fp16's entries at one ratio, which measured 2.6 to
+#: The weights' default form: int8 tables hold twice fp16's entries at one ratio, which measured 0.15 to
 #: 6.5 dB better at ratio 300 on every benchmark volume (``benchmarks/bench_compress.py``).
 WEIGHTS = "int8"
 #: Training defaults: Adam steps, points a step, learning rate (decayed tenfold over the second half).
