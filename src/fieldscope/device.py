@@ -161,6 +161,13 @@ def _executor() -> ThreadPoolExecutor:
     return _pool
 
 
+def concurrently(fn: Callable, items: Iterable) -> None:
+    """``fn(item)`` for every item, on the CPU worker threads at once (Warp's CPU launches release the GIL);
+    returns when all are done, raising the first error."""
+    for f in [_executor().submit(fn, item) for item in items]:
+        f.result()
+
+
 def tiles(n: int, workers: int, per_worker: int = 16) -> list[tuple[int, int]]:
     """Split ``range(n)`` into contiguous ``(offset, count)`` tiles.
 
@@ -287,12 +294,12 @@ def _launch_range(
     # Compile/load before fanning out, so the threads never race to build the module.
     wp.load_module(kernel.module, device=device)
 
-    def run(o: int, c: int) -> None:
+    def run(tile: tuple[int, int]) -> None:
+        o, c = tile
         if stop is None or not stop():
             wp.launch(kernel, dim=c, inputs=[offset + o, *inputs], device=device)
 
-    for f in [_executor().submit(run, o, c) for o, c in tiles(n, cpu_workers())]:
-        f.result()
+    concurrently(run, tiles(n, cpu_workers()))
 
 
 #: Groups of tiles per worker in a CPU scatter, each with its own copy of the output: more balance the load
@@ -344,8 +351,7 @@ def scatter(
             wp.launch(kernel, dim=c, inputs=[o, *inputs, private[g]], device=device)
 
     check_elements(n, f"a launch of {kernel.key}")
-    for f in [_executor().submit(run, g) for g in range(groups)]:
-        f.result()
+    concurrently(run, range(groups))
     if stop is not None and stop.stopped:
         raise Cancelled
     kept = [buf for buf in private if buf is not None]

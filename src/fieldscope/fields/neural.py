@@ -123,15 +123,16 @@ class NeuralField(Voxels, Field):
         return GridField(values.reshape(tuple(self.dims)), self.spacing, self.origin, self.name, self.units,
                          self.length_units, self.source, self.meta)  # fmt: skip
 
+    def _sample_stride(self) -> int:
+        return max(1, int(np.prod(self.dims)) // SAMPLE_POINTS)
+
     def sample_values(self) -> np.ndarray:
         if self._sample is None:
-            stride = max(1, int(np.prod(self.dims)) // SAMPLE_POINTS)
-            self._sample = self.values_at(self.voxel_centres(stride)).astype(np.float64)
+            self._sample = self.values_at(self.voxel_centres(self._sample_stride())).astype(np.float64)
         return self._sample
 
     def sample_positions(self) -> np.ndarray:
-        stride = max(1, int(np.prod(self.dims)) // SAMPLE_POINTS)
-        return self.origin + self.voxel_centres(stride) * self.dims * self.spacing
+        return self.origin + self.voxel_centres(self._sample_stride()) * self.dims * self.spacing
 
     def value_range(self) -> tuple[float, float]:
         return self.range

@@ -60,9 +60,9 @@ def write(path: Path, grid, codec: str, payload: bytes, params: dict, quality: d
 
     if macrocells is None:
         widen = float(quality.get("max_error", 0.0))
-        lo, hi = grid.macrocells()[0] - widen, grid.macrocells()[1] + widen
-    else:
-        lo, hi = macrocells
+        glo, ghi = grid.macrocells()
+        macrocells = (glo - widen, ghi + widen)
+    lo, hi = macrocells
     voxels = int(np.prod(grid.dims))
 
     def write_to(tmp: Path) -> None:

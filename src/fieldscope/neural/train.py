@@ -23,7 +23,7 @@ import warp as wp
 import warp.optim
 
 from .. import progress
-from ..device import _executor, cpu_workers, tiles
+from ..device import concurrently, cpu_workers, tiles
 from .hashgrid import Layout, network, squared_error_kernel
 
 #: ``draw(rng, n) -> (points (n, 3) float32 in [0, 1]³, targets (n,) float32 in [0, 1])``.
@@ -124,8 +124,7 @@ def fit(draw: Draw, layout: Layout, steps: int = 2000, batch: int = 1 << 14, lr:
             if len(parts) == 1:
                 run(parts[0])
             else:
-                for f in [_executor().submit(run, t) for t in parts]:
-                    f.result()
+                concurrently(run, parts)
             grad = parts[0].params.grad
             if len(parts) > 1:  # CPU tiles: summed in order, so a seed repeats the sum
                 grad = wp.array(np.sum([t.params.grad.numpy() for t in parts], axis=0), device=device)

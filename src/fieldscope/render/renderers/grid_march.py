@@ -25,10 +25,11 @@ def prepare(scene, field, options, target: Target) -> Plan:
 
     r = scene.render
     skip = options.skip_empty
-    data = field.device_arg(target.device, DeviceRequest(transfer=scene.transfer if skip else None))
+    request = DeviceRequest(interpolation=r.interpolation, transfer=scene.transfer if skip else None)
+    data = field.device_arg(target.device, request)
     tf = scene.transfer.params(target.device, step=r.step)
     cam = scene.camera.params(r.width, r.height)
-    variant = "network" if field.kind == "neural" else r.interpolation
+    _, variant = field.sampler_key(request)  # the grid's interpolation, or the neural field's network
     return Plan(kernel=grid_dvr_kernel(variant, skip), inputs=[cam, data, tf])
 
 
