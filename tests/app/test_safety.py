@@ -107,6 +107,31 @@ def test_errors_name_files_relative_to_the_root(root):
         assert error.startswith("sub/bad.npy: not a readable .npy file") and str(root) not in error
 
 
+def test_a_forged_compressed_field_gets_a_one_line_error_and_the_socket_keeps_serving(root):
+    """Files that claim to be a compressed field but are not one whole: refused by name, relative to the root."""
+    import h5py
+
+    with h5py.File(root / "sub" / "forged.h5", "w") as h5:
+        h5.attrs.update(fieldscope_format="fieldscope-compressed", format_version=1, codec="neural",
+                        codec_params="{}", quality="{}", field="value", dims=[8, 8, 8])  # fmt: skip
+        h5["payload"] = np.zeros(16, np.uint8)
+        h5["macrocells/lo"] = h5["macrocells/hi"] = np.zeros((1, 1, 1), np.float32)
+    with h5py.File(root / "sub" / "forged.h5", "r+") as h5:
+        h5.attrs.update(spacing=[1.0] * 3, origin=[0.0] * 3, units="", length_units="", source="", dtype="float32",
+                        value_range=[0.0, 1.0], original_bytes=2048, payload_bytes=16, ratio_float32=128.0,
+                        ratio_stored=128.0)  # fmt: skip
+    with h5py.File(root / "sub" / "bare.h5", "w") as h5:
+        h5.attrs.update(fieldscope_format="fieldscope-compressed", codec="neural")
+    with make_client(SCENE, root).websocket_connect("/ws") as ws:
+        next_frame(ws)
+        for name, message in (("forged", "the neural payload does not decode"), ("bare", "a compressed field without")):
+            send(ws, {"type": "open", "path": f"sub/{name}.h5"})
+            error = next_error(ws)
+            assert error.startswith(f"sub/{name}.h5: {message}") and str(root) not in error, error
+            assert len(error.splitlines()) == 1
+            still_serving(ws)
+
+
 def test_an_absolute_path_under_the_root_opens(root):
     with make_client(SCENE, root).websocket_connect("/ws") as ws:
         send(ws, {"type": "open", "path": str(root / "sub" / "cube.npy")})

@@ -95,8 +95,20 @@ def write(path: Path, grid, codec: str, payload: bytes, params: dict, quality: d
     return atomic_write(path, write_to)
 
 
+#: The root attributes every reader of the file relies on (:func:`write` writes them all).
+ATTRIBUTES = ("codec", "codec_params", "dims", "dtype", "spacing", "origin", "field", "units", "length_units",
+              "source", "value_range", "original_bytes", "payload_bytes", "ratio_float32", "ratio_stored",
+              "quality")  # fmt: skip
+
+
 def header(path: Path) -> dict:
-    """The root attributes of a compressed field, decoded (JSON parsed, arrays as lists)."""
+    """The root attributes of a compressed field, decoded (JSON parsed, arrays as lists).
+
+    Raises
+    ------
+    fieldscope.errors.DataError
+        An attribute of :data:`ATTRIBUTES` is missing or its JSON does not parse, or the format is newer.
+    """
     import h5py
 
     with h5py.File(path, "r") as h5:
@@ -104,7 +116,10 @@ def header(path: Path) -> dict:
         for k, v in h5.attrs.items():
             v = v.decode() if isinstance(v, bytes) else v
             if k in ("codec_params", "quality"):
-                v = json.loads(v)
+                try:
+                    v = json.loads(v)
+                except (TypeError, ValueError):
+                    raise DataError(f"{path}: the compressed field's {k} is not JSON") from None
             elif isinstance(v, np.ndarray):
                 v = v.tolist()
             elif isinstance(v, np.generic):
@@ -112,6 +127,9 @@ def header(path: Path) -> dict:
             out[k] = v
     if out.get("format_version", 0) > VERSION:
         raise DataError(f"{path}: compressed-field format {out['format_version']} is newer than this fieldscope reads")
+    missing = [k for k in ATTRIBUTES if k not in out]
+    if missing:
+        raise DataError(f"{path}: a compressed field without its {', '.join(missing)} (damaged or not written whole)")
     return out
 
 
@@ -131,8 +149,11 @@ def read(path: Path, field: str | None = None, **options):
     if field not in (None, h["field"]):
         raise FieldNotFoundError(f"{path}: no field '{field}' (fields: {h['field']})")
     with h5py.File(path, "r") as h5:
-        payload = h5["payload"][()].tobytes()
-        cells = (h5["macrocells/lo"][()], h5["macrocells/hi"][()]) if h["codec"] == "neural" else None
+        try:
+            payload = h5["payload"][()].tobytes()
+            cells = (h5["macrocells/lo"][()], h5["macrocells/hi"][()]) if h["codec"] == "neural" else None
+        except KeyError as e:
+            raise DataError(f"{path}: a compressed field without its {e.args[0]} dataset") from None
     meta = {k: h[k] for k in ("codec", "codec_params", "ratio_float32", "ratio_stored", "quality", "dtype")}
     meta["compressed"] = True
     if h["codec"] == "neural":
