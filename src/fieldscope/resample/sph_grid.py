@@ -8,8 +8,9 @@
   below a voxel too.
 * larger particles: the cell-centre value plus (Δ²/24)∇²W, the cell average to O((Δ/H)⁴), divided by the
   particle's sum over all its cells, so Σ_v f_j(v) = 1 again; particles over 2 × COARSE voxels are sampled
-  so on the level of a pyramid (:mod:`fieldscope.sph.pyramid`) where they span COARSE to 2 × COARSE cells,
-  and the levels are refined into the grid by Catmull–Rom interpolation, which preserves lattice sums.
+  as quadratic B-spline coefficients on the level of a pyramid (:mod:`fieldscope.sph.pyramid`) where they
+  span COARSE to 2 × COARSE cells, and the levels are refined into the grid by B-spline subdivision, whose
+  weights are positive and preserve lattice sums: no voxel of positive data goes below zero.
 
 When the grid holds every support (the default bounds), the lattices' margins are wide enough for
 everything interpolation puts past the edge, and the edge voxels take it back: total mass is conserved to
@@ -150,8 +151,12 @@ def deposit_kernel() -> wp.Kernel:
                                     wp.atomic_add(out, base + (k * ny + jj) * nx + i, mj * frac)
                 below = above
         else:
-            # Voxel-centre samples with the Laplacian term, normalised by their sum over the whole support.
-            blur = 1.0 / (24.0 * g.h[j] * g.h[j])  # the level-0 voxel is what the samples average over
+            # Level 0: voxel-centre samples with the Laplacian term, the voxel averages to O((Δ/H)⁴); coarser
+            # levels: the B-spline coefficients max(σw − (Δ²/8)∇²σw, 0) (:mod:`~fieldscope.sph.pyramid`).
+            # Either is normalised by its sum over the whole support.
+            blur = 1.0 / (24.0 * g.h[j] * g.h[j])
+            if level > 0:
+                blur = -inv * inv / 8.0
             tab = g.kernel
             last = float(tab.shape[1] - 1)
             total = float(0.0)
@@ -166,7 +171,7 @@ def deposit_kernel() -> wp.Kernel:
                         i_end = int(c[0] + reach - 0.5)
                         while i <= i_end:
                             dx = (float(i) + 0.5 - c[0]) * inv
-                            total += smoothed(tab, last, dx * dx + dy * dy + dz * dz, blur)
+                            total += wp.max(smoothed(tab, last, dx * dx + dy * dy + dz * dz, blur), 0.0)
                             i += 1
             if total > 0.0:
                 scale = mj / total
@@ -182,9 +187,8 @@ def deposit_kernel() -> wp.Kernel:
                             row = base + (k * ny + jj) * nx
                             while i <= i_end:
                                 dx = (float(i) + 0.5 - c[0]) * inv
-                                wp.atomic_add(
-                                    out, row + i, scale * smoothed(tab, last, dx * dx + dy * dy + dz * dz, blur)
-                                )
+                                value = wp.max(smoothed(tab, last, dx * dx + dy * dy + dz * dz, blur), 0.0)
+                                wp.atomic_add(out, row + i, scale * value)
                                 i += 1
 
     return deposit
@@ -324,8 +328,8 @@ def _deposit(field, weights, origin, voxel, dims, dev) -> np.ndarray:
     lo, hi = origin, origin + voxel * np.asarray(dims)
     holds_all = np.all(field.bounds[0] >= lo - 1e-9 * voxel) and np.all(field.bounds[1] <= hi + 1e-9 * voxel)
     if holds_all:
-        # Every support is inside the grid, so the margin holds only the interpolation's ringing past
-        # the edge: the edge cells take it back and the grid keeps the total to rounding.
+        # Every support is inside the grid, so the margin holds only what the coarse levels' splines reach
+        # past the edge: the edge cells take it back and the grid keeps the total to rounding.
         for axis, n in zip((2, 1, 0), dims, strict=True):
             view = np.moveaxis(finest, axis, 0)
             view[m] += view[:m].sum(axis=0)

@@ -162,6 +162,20 @@ def column_table(kernel: str, n: int = 2048) -> np.ndarray:
     return np.stack([g, lap]).astype(np.float32)
 
 
+def _lattice_profiles(kernel: str, lo: float, hi: float, nr: int, nd: int):
+    """For each support r = lo + i (hi − lo) / (nr − 1) (lattice spacings): r and the projected kernel's σF
+    and ∇²σF (:func:`column_table`) at the unit lattice's points around centre offsets δx, δy =
+    a / (2 (nd − 1)) ∈ [0, ½], shape (nd, nd, points, points) each."""
+    tab = column_table(kernel).astype(np.float64)
+    t = np.linspace(0.0, 1.0, tab.shape[1])
+    d = np.linspace(0.0, 0.5, nd)
+    i = np.arange(-int(np.ceil(hi)) - 1, int(np.ceil(hi)) + 2)
+    for r in np.linspace(lo, hi, nr):
+        x2 = ((i[None, :] - d[:, None]) / r) ** 2
+        q2 = np.minimum(x2[:, None, :, None] + x2[None, :, None, :], 1.0)
+        yield r, np.interp(q2, t, tab[0]), np.interp(q2, t, tab[1])
+
+
 @stored
 def lattice_sum_table(kernel: str, lo: float, hi: float, nr: int = 65, nd: int = 9) -> np.ndarray:
     """Riemann sums of the projected kernel on a unit lattice, shape (2, nr, nd, nd) float32.
@@ -171,16 +185,25 @@ def lattice_sum_table(kernel: str, lo: float, hi: float, nr: int = 65, nd: int =
     1-periodic); entry [1] the same sum of the Laplacian (:func:`column_table`). A particle sampled at
     cell centres, divided by its sum, deposits its mass exactly (the sum differs from 1 by ~1e-3 at r = 3).
     """
-    tab = column_table(kernel).astype(np.float64)
-    t = np.linspace(0.0, 1.0, tab.shape[1])
-    d = np.linspace(0.0, 0.5, nd)
-    i = np.arange(-int(np.ceil(hi)) - 1, int(np.ceil(hi)) + 2)
     out = np.zeros((2, nr, nd, nd))
-    for a, r in enumerate(np.linspace(lo, hi, nr)):
-        x2 = ((i[None, :] - d[:, None]) / r) ** 2
-        q2 = np.minimum(x2[:, None, :, None] + x2[None, :, None, :], 1.0)
-        for k in range(2):
-            out[k, a] = np.interp(q2, t, tab[k]).sum(axis=(2, 3)) / r**2
+    for a, (r, f, lap) in enumerate(_lattice_profiles(kernel, lo, hi, nr, nd)):
+        out[0, a] = f.sum(axis=(2, 3)) / r**2
+        out[1, a] = lap.sum(axis=(2, 3)) / r**2
+    return out.astype(np.float32)
+
+
+@stored
+def spline_sum_table(kernel: str, lo: float, hi: float, nr: int = 65, nd: int = 9) -> np.ndarray:
+    """Sums of a particle's B-spline coefficients on a unit lattice, shape (1, nr, nd, nd) float32.
+
+    Entry [0, i, a, b] is Σ_lattice max(σF − ∇²σF / (8 r²), 0) / r² at the supports and offsets of
+    :func:`lattice_sum_table`: the coefficients a particle of support r spacings deposits on a coarse
+    level of a pyramid (:mod:`fieldscope.sph.pyramid`), whose quadratic B-spline then reproduces σF to
+    O(r⁻⁴). Dividing by the sum makes the spline hold the particle's mass exactly.
+    """
+    out = np.zeros((1, nr, nd, nd))
+    for a, (r, f, lap) in enumerate(_lattice_profiles(kernel, lo, hi, nr, nd)):
+        out[0, a] = np.maximum(f - lap / (8.0 * r * r), 0.0).sum(axis=(2, 3)) / r**2
     return out.astype(np.float32)
 
 

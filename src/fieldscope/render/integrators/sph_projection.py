@@ -4,24 +4,28 @@ A particle of mass m and support H at image-plane position c adds m σF(b/H)/H²
 distance b from c (F the kernel's line integral, :func:`fieldscope.sph.kernels.line_integral`). Sampling that
 at pixel centres is wrong for particles near or below the pixel size (yt#4993, py-sphviewer#16); what each
 pixel should hold is the particle's **average over the pixel**. With ``c`` the preset's threshold
-(:data:`COARSE`: 4 for ``quality``, 3 for ``fast``), particles are scattered by size:
+(:data:`THRESHOLDS`: 4 for ``quality``, 3 for ``fast``) and L the pyramid's (below), particles are
+scattered by size:
 
 * H < c pixels: the exact pixel integral, the four-corner difference of the projected kernel's cumulative area
   table (:func:`~fieldscope.sph.kernels.area_table`). The fractions telescope, so the particle's mass in view
   is conserved to float rounding, down to particles far below a pixel.
-* c ≤ H < 2c pixels: the value at the pixel centre plus (Δ²/24)∇²F, the pixel average to O((Δ/H)⁴).
-* H ≥ 2c pixels: the same samples on the coarser lattice of a pyramid where the particle spans c to 2c
-  spacings, and the lattices are added finest-ward by Catmull–Rom interpolation
-  (:mod:`fieldscope.sph.pyramid`). A particle then costs ~π(1.5 c)² samples however large it is: what makes a
-  1e6-particle projection with supports spanning decades cheap. The error is that of interpolating F from c to
-  2c samples per H: a few per cent at the peak of an isolated particle at c = 3–4, ~1e-3 (L1) on a clustered
-  set where many particles overlap.
+* c ≤ H < 2L pixels: the value at the pixel centre plus (Δ²/24)∇²F, the pixel average to O((Δ/H)⁴).
+* H ≥ 2L pixels: quadratic B-spline coefficients max(σF − (Δ_k²/8)∇²σF, 0) on the coarser lattice of a
+  pyramid where the particle spans L to 2L spacings Δ_k; the lattices are added finest-ward by B-spline
+  subdivision and averaged over the pixels (:mod:`fieldscope.sph.pyramid`). A particle then costs ~π(1.5 L)²
+  deposits however large it is: what makes a 1e6-particle projection with supports spanning decades cheap.
+  The error is that of the spline at L to 2L coefficients per H, ~3 r⁻³ (L1) for a lone particle at r
+  spacings; where many particles overlap it averages out. L is chosen per view between the preset's
+  bounds (4–8 for ``quality``, 3–6 for ``fast``): the finest that :data:`.sph_projection_inputs.DEPOSIT_BUDGET`
+  deposits per pixel afford (:func:`~.sph_projection_inputs.lift_for`), so a sparse view's lone particles
+  are sampled finely and a dense view stays as fast as at the lower bound.
 
-Point samples are divided by their lattice sum (:func:`~fieldscope.sph.kernels.lattice_sum_table`), and
-Catmull–Rom refinement preserves lattice sums (its weights are a partition of unity at both half-phases), so
-every path conserves each particle's mass. The interpolation can ring slightly below zero just outside an
-isolated particle's support. The ``exact`` preset puts every particle on the image lattice with exact pixel
-integrals: slow, the reference the benchmark measures errors against.
+Deposits are divided by their lattice sums (:func:`~fieldscope.sph.kernels.lattice_sum_table`,
+:func:`~fieldscope.sph.kernels.spline_sum_table`), and subdivision and pixel averaging preserve lattice
+sums, so every path conserves each particle's mass. Every deposit and every refinement weight is
+non-negative, so no pixel of a positive field goes below zero. The ``exact`` preset puts every particle on
+the image lattice with exact pixel integrals: slow, the reference the benchmark measures errors against.
 
 Every lattice carries a margin of :data:`~fieldscope.sph.pyramid.MARGIN` points beyond the image, so
 interpolation at the image edge sees the particles just outside it. Periodic boxes: particles whose support a
@@ -71,13 +75,15 @@ class ProjectionData:
     column: wp.array(dtype=wp.vec2)  # (σF(√t), its Laplacian), t = b² = i / (n − 1)
     area: wp.array2d(dtype=wp.float32)  # cumulative area table A[y, x] over [-1, 1]²
     depth: wp.array2d(dtype=wp.float32)  # partial line integrals G[b, ζ]
-    sums: wp.array4d(dtype=wp.float32)  # lattice sums of σF and ∇²σF over r ∈ [coarse, 2 coarse]
+    sums: wp.array4d(dtype=wp.float32)  # lattice sums of σF and ∇²σF over r ∈ [coarse, 2 lift]
+    spline_sums: wp.array4d(dtype=wp.float32)  # sums of the B-spline coefficients over r ∈ [lift, 2 lift]
     level_start: wp.array(dtype=wp.int32)  # flat offset of each lattice
     level_nx: wp.array(dtype=wp.int32)
     level_ny: wp.array(dtype=wp.int32)
     levels: int
     pixel: float  # pixel size (square pixels)
-    coarse: float  # H / spacing below which a pixel integral is exact, and from which a particle moves up
+    coarse: float  # H / pixel below which a pixel integral is exact
+    lift: float  # H / spacing from which a particle moves up the pyramid
     # Partial line integrals: the image plane's top-left corner in the world, its axes, and the box each
     # ray is integrated inside (periodic images: the periodic box; a clip range: the clip box).
     corner: wp.vec3
@@ -108,14 +114,17 @@ def table2(t: wp.array2d(dtype=wp.float32), x: float, y: float) -> float:
 
 
 @wp.func
-def lattice_sum(sums: wp.array4d(dtype=wp.float32), coarse: float, k: int, r: float, dx: float, dy: float) -> float:
-    """Trilinear lookup of lattice sum ``k`` at support ``r`` (lattice spacings) and offsets dx, dy ∈ [0, 1).
+def lattice_sum(
+    sums: wp.array4d(dtype=wp.float32), lo: float, hi: float, k: int, r: float, dx: float, dy: float
+) -> float:
+    """Trilinear lookup of lattice sum ``k`` at support ``r`` (lattice spacings; the table spans ``lo`` to
+    ``hi``) and offsets dx, dy ∈ [0, 1).
 
     The device functions a particle calls take the arrays they read, not the ``ProjectionData``: a struct
     argument is copied at every call on the CPU."""
     nr = sums.shape[1]
     nd = sums.shape[2]
-    fr = wp.clamp((r - coarse) / coarse, 0.0, 1.0) * float(nr - 1)
+    fr = wp.clamp((r - lo) / (hi - lo), 0.0, 1.0) * float(nr - 1)
     fx = wp.min(dx, 1.0 - dx) * 2.0 * float(nd - 1)
     fy = wp.min(dy, 1.0 - dy) * 2.0 * float(nd - 1)
     i = wp.min(int(fr), nr - 2)
@@ -138,11 +147,12 @@ def lattice_sum(sums: wp.array4d(dtype=wp.float32), coarse: float, k: int, r: fl
 
 
 @wp.func
-def level_of(levels: int, pixel: float, coarse: float, h: float) -> int:
-    """The pyramid level a particle of support ``h`` scatters into."""
+def level_of(levels: int, pixel: float, lift: float, h: float) -> int:
+    """The pyramid level a particle of support ``h`` scatters into: where it spans ``lift`` to 2 ``lift``
+    spacings (level 0 for anything smaller)."""
     k = int(0)
     spacing = pixel
-    while k + 1 < levels and h >= coarse * 2.0 * spacing:
+    while k + 1 < levels and h >= lift * 2.0 * spacing:
         k += 1
         spacing = spacing * 2.0
     return k
@@ -268,7 +278,7 @@ def scatter_kernel(clip: bool) -> wp.Kernel:
                 return
         h = p.h[j]
         cj = p.c[j]
-        k = level_of(p.levels, p.pixel, p.coarse, h)
+        k = level_of(p.levels, p.pixel, p.lift, h)
         spacing = p.pixel * float(1 << k)
         nx = p.level_nx[k]
         ny = p.level_ny[k]
@@ -303,7 +313,8 @@ def scatter_kernel(clip: bool) -> wp.Kernel:
                     i = a - a0
                     below = table2(p.area, 0.5 * (float(a + 1) - gu) * inv + 0.5, 0.5 * y + 0.5)
                     frac = (upper[i + 1] - upper[i]) - (below - below_left)
-                    if frac != 0.0:
+                    # Rounding can leave a pixel the support only grazes a fraction just below zero.
+                    if frac > 0.0:
                         amount = scale * frac
                         if wp.static(clip):
                             amount = amount * inside_fraction(
@@ -323,7 +334,7 @@ def scatter_kernel(clip: bool) -> wp.Kernel:
                 left = area_strip(p, (float(a0) - gu) * inv, y_lo, y_hi)
                 for a in range(a0, a1 + 1):
                     right = area_strip(p, (float(a + 1) - gu) * inv, y_lo, y_hi)
-                    if right != left:
+                    if right > left:
                         amount = scale * (right - left)
                         if wp.static(clip):
                             amount = amount * inside_fraction(
@@ -332,20 +343,26 @@ def scatter_kernel(clip: bool) -> wp.Kernel:
                         wp.atomic_add(out, base + b * nx + a, amount)
                     left = right
         else:
-            # Values at cell centres (level 0: the midpoint rule; coarser: the lattice's point samples),
-            # row by row over the cells inside the support only.
+            # Deposits at cell centres, row by row over the cells inside the support only: on level 0 the
+            # pixel averages σF + (Δ²/24)∇²σF (the midpoint rule with its Laplacian term, to O((Δ/H)⁴)),
+            # on coarser levels the B-spline coefficients max(σF − (Δ²/8)∇²σF, 0) (:mod:`~fieldscope.sph.pyramid`).
             inv = 1.0 / r
             table = p.column
             last = float(table.shape[0] - 1)
             top = table.shape[0] - 2
-            # The Laplacian term turns centre samples into fine-pixel averages to O((Δ/H)⁴).
-            blur = p.pixel * p.pixel / (24.0 * h * h)
-            # Dividing by the samples' lattice sum makes them deposit exactly the particle's mass.
+            # Dividing by the deposits' lattice sum makes them hold exactly the particle's mass.
             dx = gu - 0.5 - wp.floor(gu - 0.5)
             dy = gv - 0.5 - wp.floor(gv - 0.5)
-            total = lattice_sum(p.sums, p.coarse, 0, r, dx, dy) + blur * lattice_sum(p.sums, p.coarse, 1, r, dx, dy)
+            hi = 2.0 * p.lift
+            if k == 0:
+                blur = p.pixel * p.pixel / (24.0 * h * h)
+                total = lattice_sum(p.sums, p.coarse, hi, 0, r, dx, dy)
+                total += blur * lattice_sum(p.sums, p.coarse, hi, 1, r, dx, dy)
+            else:
+                blur = -inv * inv / 8.0
+                total = lattice_sum(p.spline_sums, p.lift, hi, 0, r, dx, dy)
             scale = mj / (h * h * total)
-            weights = wp.vec2(scale, scale * blur)  # a deposit: (σF, ∇²σF) · weights
+            weights = wp.vec2(scale, scale * blur)  # a deposit: (σF, ∇²σF) · weights, never below zero
             step = wp.sqrt(last) * inv  # table rows per lattice spacing, in √(q²)
             for b in range(b0, b1 + 1):
                 dv = (float(b) + 0.5 - gv) * inv
@@ -362,7 +379,7 @@ def scatter_kernel(clip: bool) -> wp.Kernel:
                         # σF and its Laplacian by linear interpolation in q² (no square root), one row pair.
                         x = wp.min(du * du + rows_v, last)
                         i = wp.min(int(x), top)
-                        amount = wp.dot(wp.lerp(table[i], table[i + 1], x - float(i)), weights)
+                        amount = wp.max(wp.dot(wp.lerp(table[i], table[i + 1], x - float(i)), weights), 0.0)
                         if wp.static(clip):
                             amount = amount * inside_fraction(
                                 depth, rays, float(a) + 0.5, float(b) + 0.5, gu, gv, r, cj[2], h
@@ -464,9 +481,11 @@ def clip_class_kernel() -> wp.Kernel:
     return clip_class
 
 
-#: Support (lattice spacings) from which particles move up the pyramid, per render preset; ``exact`` gives
-#: every particle the exact pixel integral (slow: the reference the benchmark measures errors against).
-COARSE = {"exact": None, "quality": 4.0, "fast": 3.0}
+#: Per render preset, the support (pixels) below which a particle gets its exact pixel integral, and the
+#: range of supports (lattice spacings) from which particles move up the pyramid
+#: (:func:`~.sph_projection_inputs.lift_for` picks one per view); ``exact`` gives every particle the exact
+#: pixel integral (slow: the reference the benchmark measures errors against).
+THRESHOLDS = {"exact": None, "quality": (4.0, 4.0, 8.0), "fast": (3.0, 3.0, 6.0)}
 
 
 def project(
@@ -489,7 +508,7 @@ def project(
     the clip's lattice box plays no part). An attribute's mass-weighted mean is a ratio: a distributed
     composite adds each box's ``project(attribute=A)`` and ``project()`` and divides the sums.
     """
-    inputs = projection_inputs(ProjectionData, field, camera, width, height, device, attribute, COARSE[preset])
+    inputs = projection_inputs(ProjectionData, field, camera, width, height, device, attribute, THRESHOLDS[preset])
     regular, cut, size = inputs.regular, inputs.cut, inputs.size
     what = f"the projection's lattices for {width}x{height} pixels"
     if clip is not None:

@@ -27,7 +27,7 @@ from ... import device as devices
 from ...device import KERNEL_OPTIONS, kernel_factory
 from ...errors import InvalidParameterError
 from ...sph import pyramid
-from ...sph.kernels import area_table, column_table, depth_table, lattice_sum_table
+from ...sph.kernels import area_table, column_table, depth_table, lattice_sum_table, spline_sum_table
 
 #: Cosine from which a view direction counts as along a box axis (its silhouette is then a rectangle).
 AXIS_ALIGNED = 1.0 - 1e-9
@@ -179,8 +179,17 @@ def image_plane_kernel(gather: bool) -> wp.Kernel:
     return image_plane
 
 
-def _tables(kernel: str, coarse: float | None, periodic: bool, device: str) -> dict:
-    """The kernel's line-integral, area, depth and lattice-sum tables on ``device``."""
+def _tables(kernel: str, thresholds: tuple[float, float] | None, periodic: bool, device: str) -> dict:
+    """The kernel's line-integral, area, depth, lattice-sum and coefficient-sum tables on ``device``."""
+    if thresholds is None:  # every particle's exact pixel integral: no samples, no coefficients
+        sums = splines = np.ones((2, 2, 2, 2), np.float32)
+    else:
+        coarse, lift = thresholds
+        # One row per 1/64 of ``coarse`` either way: the sums' interpolation in r stays as fine as it was
+        # over the classic [coarse, 2 coarse].
+        rows = lambda lo, hi: 1 + int(np.ceil(64 * (hi - lo) / coarse))  # noqa: E731
+        sums = lattice_sum_table(kernel, coarse, 2.0 * lift, nr=rows(coarse, 2.0 * lift))
+        splines = spline_sum_table(kernel, lift, 2.0 * lift, nr=rows(lift, 2.0 * lift))
     return dict(
         column=wp.array(np.ascontiguousarray(column_table(kernel).T), dtype=wp.vec2, device=device),
         area=wp.array(area_table(kernel), dtype=wp.float32, device=device),
@@ -188,12 +197,42 @@ def _tables(kernel: str, coarse: float | None, periodic: bool, device: str) -> d
         depth=wp.array(
             depth_table(kernel) if periodic else np.zeros((2, 2), np.float32), dtype=wp.float32, device=device
         ),
-        sums=wp.array(
-            lattice_sum_table(kernel, coarse, 2.0 * coarse) if coarse else np.ones((2, 2, 2, 2), np.float32),
-            dtype=wp.float32,
-            device=device,
-        ),
+        sums=wp.array(sums, dtype=wp.float32, device=device),
+        spline_sums=wp.array(splines, dtype=wp.float32, device=device),
     )
+
+
+#: Deposits per pixel that a projection may spend to sample its large particles more finely
+#: (:func:`lift_for`): a sparse view (a few thousand particles) affords the finest sampling in a few
+#: milliseconds, a dense one (10⁶ overlapping particles) keeps the coarsest, whose errors average out.
+DEPOSIT_BUDGET = 32.0
+
+
+def deposits(r: np.ndarray, coarse: float, lift: float) -> float:
+    """About how many deposits particles of supports ``r`` (pixels) make: (2r + 1)² pixel integrals below
+    ``coarse``, πr² samples up to 2 ``lift`` and π r_k² on the pyramid level k where r_k = r / 2^k spans
+    ``lift`` to 2 ``lift`` spacings."""
+    r = np.asarray(r, np.float64)
+    cost = np.where(r < coarse, (2.0 * r + 1.0) ** 2, np.pi * r * r)
+    big = r >= 2.0 * lift
+    cost[big] = np.pi * (r[big] / 2.0 ** np.floor(np.log2(r[big] / lift))) ** 2
+    return float(cost.sum())
+
+
+def lift_for(r: np.ndarray, coarse: float, lowest: float, highest: float, pixels: int) -> float:
+    """The support (lattice spacings) from which particles move up the pyramid: the highest of ``highest``,
+    ``highest`` − 1, … ``lowest`` whose deposits (:func:`deposits`) fit :data:`DEPOSIT_BUDGET` per pixel
+    or cost no more than ``lowest``'s.
+
+    A particle sampled on a coarse level at r spacings per support is drawn to ~3 r⁻³ (L1; 3 % at r = 4,
+    0.2 % at 8): where particles overlap, such errors average out, but a lone large particle keeps its
+    own. Sampling finer costs r² per particle, which a sparse view affords and a dense one does not.
+    """
+    budget = max(DEPOSIT_BUDGET * pixels, deposits(r, coarse, lowest))
+    lift = highest
+    while lift > lowest and deposits(r, coarse, lift) > budget:
+        lift -= 1.0
+    return max(lift, lowest)
 
 
 @dataclass
@@ -212,7 +251,9 @@ class ProjectionInputs:
     silhouette: tuple[float, float, float, float] | None
 
 
-def projection_inputs(struct, field, camera, width: int, height: int, device: str, attribute=None, coarse=4.0):
+def projection_inputs(
+    struct, field, camera, width: int, height: int, device: str, attribute=None, thresholds=(4.0, 4.0, 8.0)
+):
     """Device structs of an SPH field's particles projected on ``camera``'s (orthographic) image plane.
 
     Parameters
@@ -229,9 +270,11 @@ def projection_inputs(struct, field, camera, width: int, height: int, device: st
     attribute
         What is projected: ``None`` the masses (column density), else the name of a field whose mass-weighted
         column (m × value) is projected.
-    coarse
-        The support, in lattice spacings, from which particles move up the pyramid (:mod:`.sph_projection`);
-        ``None`` gives every particle the exact pixel integral on the image lattice (the reference).
+    thresholds
+        ``(coarse, lowest, highest)``: the support in pixels below which a particle gets its exact pixel
+        integral, and the range of supports in lattice spacings from which particles move up the pyramid
+        (:mod:`.sph_projection`; :func:`lift_for` picks one); ``None`` gives every particle the exact pixel
+        integral on the image lattice (the reference).
 
     Returns
     -------
@@ -249,10 +292,13 @@ def projection_inputs(struct, field, camera, width: int, height: int, device: st
     corner = x0 * right + y1 * up + np.dot(eye, forward) * forward
 
     largest = max(regular_set.largest, 0.0 if cut_set is None else cut_set.largest)
-    levels = 1 if coarse is None else pyramid.levels_for(largest / pixel, coarse)
+    if thresholds is not None:
+        coarse, lowest, highest = thresholds
+        thresholds = (coarse, lift_for(field.support / pixel, coarse, lowest, highest, width * height))
+    levels = 1 if thresholds is None else pyramid.levels_for(largest / pixel, thresholds[1])
     level_dims = pyramid.dims((width, height), levels)
     start = pyramid.starts(level_dims)
-    shared = _tables(field.kernel, coarse, field.periodic, device)
+    shared = _tables(field.kernel, thresholds, field.periodic, device)
     shared.update(
         level_start=wp.array(start[:-1].astype(np.int32), dtype=wp.int32, device=device),
         level_nx=wp.array(np.array([d[0] for d in level_dims], np.int32), dtype=wp.int32, device=device),
@@ -273,7 +319,7 @@ def projection_inputs(struct, field, camera, width: int, height: int, device: st
             setattr(p, k, v)
         p.levels = levels
         p.pixel = pixel
-        p.coarse = 1.0e30 if coarse is None else coarse
+        p.coarse, p.lift = (1.0e30, 1.0e30) if thresholds is None else thresholds
         p.corner, p.right, p.up, p.forward = (wp.vec3(*map(float, v)) for v in (corner, right, up, forward))
         p.box_lo, p.box_hi = wp.vec3(*map(float, lo)), wp.vec3(*map(float, hi))
         return p
