@@ -364,6 +364,7 @@ def scatter_kernel(clip: bool) -> wp.Kernel:
             scale = mj / (h * h * total)
             weights = wp.vec2(scale, scale * blur)  # a deposit: (σF, ∇²σF) · weights, never below zero
             step = wp.sqrt(last) * inv  # table rows per lattice spacing, in √(q²)
+            deposited = float(0.0)
             for b in range(b0, b1 + 1):
                 dv = (float(b) + 0.5 - gv) * inv
                 half = 1.0 - dv * dv
@@ -385,7 +386,14 @@ def scatter_kernel(clip: bool) -> wp.Kernel:
                                 depth, rays, float(a) + 0.5, float(b) + 0.5, gu, gv, r, cj[2], h
                             )
                         wp.atomic_add(out, row + a, amount)
+                        deposited += amount
                         a += 1
+            if wp.static(not clip):
+                # The lattice sum is tabulated to ~1e-5: a particle the lattice holds whole puts what its
+                # deposits missed (or overshot) of its mass on its own cell, so it holds its mass to rounding.
+                if gu - r >= 0.0 and gu + r < float(nx) and gv - r >= 0.0 and gv + r < float(ny):
+                    cell = base + floor_int(gv, 0, ny - 1) * nx + floor_int(gu, 0, nx - 1)
+                    wp.atomic_add(out, cell, mj / (spacing * spacing) - deposited)
 
     return scatter
 
