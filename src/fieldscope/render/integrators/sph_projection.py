@@ -381,19 +381,23 @@ def scatter_kernel(clip: bool) -> wp.Kernel:
                         x = wp.min(du * du + rows_v, last)
                         i = wp.min(int(x), top)
                         amount = wp.max(wp.dot(wp.lerp(table[i], table[i + 1], x - float(i)), weights), 0.0)
+                        deposited += amount
                         if wp.static(clip):
                             amount = amount * inside_fraction(
                                 depth, rays, float(a) + 0.5, float(b) + 0.5, gu, gv, r, cj[2], h
                             )
                         wp.atomic_add(out, row + a, amount)
-                        deposited += amount
                         a += 1
-            if wp.static(not clip):
-                # The lattice sum is tabulated to ~1e-5: a particle the lattice holds whole puts what its
-                # deposits missed (or overshot) of its mass on its own cell, so it holds its mass to rounding.
-                if gu - r >= 0.0 and gu + r < float(nx) and gv - r >= 0.0 and gv + r < float(ny):
-                    cell = base + floor_int(gv, 0, ny - 1) * nx + floor_int(gu, 0, nx - 1)
-                    wp.atomic_add(out, cell, mj / (spacing * spacing) - deposited)
+            # The lattice sum is tabulated to ~1e-5: a particle the lattice holds whole puts what its deposits
+            # missed (or overshot) of its mass on its own cell, so it holds its mass to rounding (a clipped
+            # one, the share of that its cell's ray has inside the box).
+            if gu - r >= 0.0 and gu + r < float(nx) and gv - r >= 0.0 and gv + r < float(ny):
+                a = floor_int(gu, 0, nx - 1)
+                b = floor_int(gv, 0, ny - 1)
+                rest = mj / (spacing * spacing) - deposited
+                if wp.static(clip):
+                    rest = rest * inside_fraction(depth, rays, float(a) + 0.5, float(b) + 0.5, gu, gv, r, cj[2], h)
+                wp.atomic_add(out, base + b * nx + a, rest)
 
     return scatter
 
