@@ -185,6 +185,9 @@ class SphField(Field):
         rank's share of a snapshot, whose neighbours are partly elsewhere: a share of particles without
         supports then has none (``support`` stays ``None``; its bounds are its positions'), as the dark
         matter a phase-space sheet is made of (:mod:`fieldscope.distributed.sheets`).
+    derived : dict of str to str, optional
+        How the reader computed the fields the file does not store, by field name (e.g. Phantom's
+        ``{"density": "ρ = m (hfact/h)³ (Phantom)"}``), for :meth:`describe` and ``fieldscope info``.
 
     Raises
     ------
@@ -217,6 +220,7 @@ class SphField(Field):
         ids=None,
         datasets=None,
         check_support=True,
+        derived=None,
     ):
         positions, support, masses, densities, phase, ids = checked_particles(
             positions, support, masses, densities, phase, ids, source, part, datasets
@@ -248,6 +252,7 @@ class SphField(Field):
         self.source = source
         self.meta = meta
         self.ids = ids
+        self.derived = {canonical(k): v for k, v in (derived or {}).items()}
         self.bounds = _support_bounds(positions, support)
         self.select(field)
 
@@ -560,6 +565,7 @@ class SphField(Field):
             fields[name] = {
                 "units": self.field_units.get(name, ""),
                 "range": None if v is None else [float(np.min(v)), float(np.max(v))],
+                **({"derived": self.derived[name]} if name in self.derived else {}),
                 **({"derived": "SPH summation"} if v is None else {}),
             }
         return {

@@ -108,6 +108,18 @@ SUPPORT = {
 }
 
 
+#: Phantom's support radius in units of its smoothing length h, by kernel (``radkern`` of Phantom's
+#: ``kernel_*.f90``): the dump stores h, and the kernel reaches H = radkern h.
+PHANTOM_RADKERN = {
+    "cubic": 2.0,
+    "quartic": 2.5,
+    "quintic": 3.0,
+    "wendland_c2": 2.0,
+    "wendland_c4": 2.0,
+    "wendland_c6": 2.0,
+}
+
+
 def check_kernel(name: str) -> str:
     if name not in KERNELS:
         raise InvalidParameterError(f"unknown SPH kernel '{name}' (available: {', '.join(KERNELS)})")
@@ -117,6 +129,11 @@ def check_kernel(name: str) -> str:
 def swift_support(kernel: str) -> float:
     """SWIFT's H / h for ``kernel``."""
     return KERNELS[check_kernel(kernel)][2]
+
+
+def phantom_support(kernel: str) -> float:
+    """Phantom's H / h for ``kernel`` (:data:`PHANTOM_RADKERN`)."""
+    return PHANTOM_RADKERN[check_kernel(kernel)]
 
 
 def w(kernel: str, q) -> np.ndarray:
