@@ -2,7 +2,8 @@
 
 ``load(path)`` returns a :class:`~fieldscope.fields.Field`; ``describe(path)`` returns what
 ``fieldscope info`` prints. Grid formats live in :mod:`.grid_formats`, SPH particle formats in
-:mod:`.sph_formats` (HDF5: SWIFT, Gadget, Arepo, PySPH) and :mod:`.binary_formats` (Gadget-2, TIPSY);
+:mod:`.sph_formats` (HDF5: SWIFT, Gadget, Arepo, PySPH), :mod:`.binary_formats` (Gadget-2, TIPSY) and
+:mod:`.phantom_format` (Phantom native dumps);
 compressed fields (``fieldscope compress``) in :mod:`fieldscope.neural.container`.
 """
 
@@ -15,7 +16,7 @@ from pathlib import Path
 from .. import progress
 from ..errors import DataError, FieldscopeError, InvalidParameterError
 from ..neural import container
-from . import binary_formats, grid_formats, sph_formats
+from . import binary_formats, grid_formats, phantom_format, sph_formats
 
 __all__ = ["load", "describe", "split_dataset_path"]
 
@@ -74,7 +75,8 @@ def load(path: str | Path, field: str | None = None, **options):
     path : str or pathlib.Path
         A data file: ``.raw`` (Open SciVis naming, ``name_XxYxZ_dtype.raw``), ``.npy``, ``.nrrd``/``.nhdr``,
         ``.nii``/``.nii.gz``, ``file.h5:/dataset`` (a 3-D HDF5 dataset), or a particle file: SWIFT, Gadget or
-        Arepo HDF5 (single or multi-file), PySPH HDF5, Gadget-2 binary (formats 1 and 2), TIPSY.
+        Arepo HDF5 (single or multi-file), PySPH HDF5, Gadget-2 binary (formats 1 and 2), TIPSY, Phantom
+        native binary dump.
     field : str, optional
         Field (dataset) name, for files holding several, matched case-insensitively, with the common aliases
         (``density``, ``masses``, ``temperature``, ``smoothing_length``); ``None`` = the file's only field,
@@ -83,8 +85,9 @@ def load(path: str | Path, field: str | None = None, **options):
         Reader options. Raw files without a conforming name: ``dims`` (x, y, z voxel counts), ``dtype``
         (numpy name) and ``spacing`` (voxel size along x, y, z, in the file's length units; also for the
         other grid formats). Particle files: ``part`` (``gas``, ``dm``, ``stars``; for PySPH an array name
-        or ``all``), ``kernel`` (:data:`fieldscope.sph.kernels.KERNELS`), ``physical`` (SWIFT/Gadget/Arepo
-        HDF5: comoving, per-h lengths, masses and densities to physical units: × a/h, / h, × h²/a³),
+        or ``all``; for Phantom also ``dust``, ``boundary``, ``bulge``, ``sinks`` and ``all``), ``kernel``
+        (:data:`fieldscope.sph.kernels.KERNELS`), ``physical`` (SWIFT/Gadget/Arepo HDF5: comoving, per-h
+        lengths, masses and densities to physical units: × a/h, / h, × h²/a³),
         ``centre`` (a point in the file's length units to re-centre a periodic box on) and ``lagrangian``
         (the ID → grid map of dark matter drawn as a phase-space sheet: ``"ijk"``,
         id − base = (i N + j) N + k, x slowest, the default; ``"kji"``, x fastest). SWIFT/Gadget/Arepo
@@ -136,7 +139,7 @@ def load(path: str | Path, field: str | None = None, **options):
     return reader(file, dataset=dataset, field=field, **options)
 
 
-SUPPORTED = "SWIFT/Gadget/Arepo HDF5, PySPH HDF5, TIPSY, Gadget-2 binary; " + grid_formats.SUPPORTED
+SUPPORTED = "SWIFT/Gadget/Arepo HDF5, PySPH HDF5, TIPSY, Gadget-2 binary, Phantom; " + grid_formats.SUPPORTED
 
 
 def _particle_reader(file: Path):
@@ -158,6 +161,8 @@ def _particle_reader(file: Path):
         return None
     if grid_formats.reader_for(file) is not None:
         return None
+    if phantom_format.is_phantom(file):  # first: its file id is unambiguous, the others' sniffs less so
+        return phantom_format.read_phantom
     if binary_formats.gadget_binary_format(file):
         return binary_formats.read_gadget_binary
     if binary_formats.tipsy_header(file):
