@@ -195,7 +195,7 @@ def build_parser() -> argparse.ArgumentParser:
         "voronoi-nearest or voronoi-linear at voxel centres, voronoi-mean (mass-conserving voxel means)",
     )
     rs.add_argument("--field", help="field to resample (default density)")
-    rs.add_argument("--part", help="particle type: gas (default), dm, stars")
+    rs.add_argument("--part", help="particle type: gas (default), dm, stars; Phantom also dust, sinks, all")
     rs.add_argument("--kernel", help="SPH kernel (default: the file's code's)")
     cli_render.region_arguments(rs)
     rs.add_argument("--device", default="auto", help="auto, cpu, cuda:N")

@@ -125,7 +125,7 @@ def _data_arguments(src) -> None:
     src.add_argument(
         "--part",
         help="particle type: gas (default; dm in files without gas and for --renderer psea), dm, stars; PySPH: an "
-        "array name or all",
+        "array name or all; Phantom also dust, boundary, bulge, sinks or all",
     )
 
 

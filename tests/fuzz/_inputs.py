@@ -209,6 +209,32 @@ def tipsy_bytes(endian: str, t: float, counts: tuple[int, int, int], ndim: int, 
     return struct.pack(endian + "diiiiii", t, total, ndim, nsph, ndark, nstar, 0) + body
 
 
+# ------------------------------------------------------------------------------------------- Phantom
+#: Arrays of the real Phantom dump's block 1 and their dtypes (x, y, z, v in the default real*8; h and the
+#: rest in real*4; iorig int*8).
+PHANTOM_ARRAYS = {**dict.fromkeys(("x", "y", "z", "vx", "vy", "vz"), "<f8"), "iorig": "<i8"}
+PHANTOM_ARRAYS |= dict.fromkeys(("h", "alpha", "divv", "curlvx", "curlvy", "curlvz", "dt"), "<f4")
+
+
+@functools.cache
+def phantom_records(keep: int = ROWS) -> tuple[bytes, ...]:
+    """The records of a small Phantom dump made of the real one's first ``keep`` particles, some of them
+    turned to dust (an ``itype`` array), with two sinks: every part of the format the reader parses."""
+    from ..io import _phantom as ph
+
+    raw = data_file("sph/phantom_hydro32_00020").read_bytes()
+    arrays = {tag: ph.array_after_tag(raw, tag, dtype)[:keep] for tag, dtype in PHANTOM_ARRAYS.items()}
+    arrays["itype"] = np.where(np.arange(keep) % 4 == 0, 7, 1).astype(np.int8)
+    sinks = {tag: np.array(v) for tag, v in (("x", [0.2, 0.8]), ("y", [0.5, 0.5]), ("z", [0.5, 0.5]),
+                                             ("m", [0.1, 0.2]), ("h", [0.05, 0.02]))}  # fmt: skip
+    dump = ph.dump_bytes(arrays, sinks, massoftype=(2**-15,) * 8, header={0: {"ndustlarge": [1]}})
+    return tuple(ph.records(dump))
+
+
+def phantom_bytes(records: list[bytes]) -> bytes:
+    return b"".join(_fortran(r) for r in records)
+
+
 # ------------------------------------------------------------------------------------------- grids
 @functools.cache
 def tooth_block(n: int = 8) -> np.ndarray:

@@ -254,6 +254,46 @@ def test_fuzz_tipsy(sample, data, tmp_path_factory):
         fx.assert_reads_or_refuses(path)
 
 
+# ------------------------------------------------------------------------------------------- Phantom
+@given(data=st.data())
+def test_fuzz_phantom(data, tmp_path_factory):
+    """Phantom dumps: counts, tags, header values and array values broken, records dropped or resized, length
+    markers corrupted, the file truncated."""
+    records = list(fx.phantom_records())
+    for _ in range(data.draw(st.integers(1, 3), label="breakages")):
+        i = data.draw(st.integers(0, len(records) - 1), label="record")
+        op = data.draw(st.sampled_from(["count", "value", "tag", "drop", "resize"]))
+        payload = bytearray(records[i])
+        if op == "count" and len(payload) in (4, 8, 40):  # a count, or a block header's length and counts
+            at = data.draw(st.integers(0, len(payload) // 4 - 1)) * 4
+            payload[at : at + 4] = struct.pack("<i", data.draw(st.one_of(small_ints, ints)))
+        elif op == "value" and len(payload) >= 8:
+            width = data.draw(st.sampled_from([4, 8]))
+            values = np.frombuffer(bytes(payload[: len(payload) // width * width]), f"<f{width}").copy()
+            with np.errstate(over="ignore"):
+                values[data.draw(st.integers(0, values.size - 1))] = data.draw(st.sampled_from(BAD_NUMBERS))
+            payload[: values.nbytes] = values.tobytes()
+        elif op == "tag" and len(payload) == 16:
+            payload[:] = data.draw(short_text).encode().ljust(16)[:16]
+        elif op == "drop":
+            del records[i]
+            continue
+        elif op == "resize":
+            payload = (payload * 2)[: data.draw(st.integers(0, 2 * len(payload)))]
+        records[i] = bytes(payload)
+    raw = bytearray(fx.phantom_bytes(records))
+    if data.draw(st.integers(0, 3), label="corrupt a marker?") == 0:
+        at = data.draw(st.integers(0, len(raw) - 4))
+        raw[at : at + 4] = struct.pack("<i", data.draw(st.one_of(small_ints, ints)))
+    if data.draw(st.integers(0, 3), label="truncate?") == 0:
+        raw = raw[: data.draw(st.integers(0, len(raw)))]
+    part = data.draw(st.sampled_from([None, "gas", "dust", "sinks", "all"]))
+    with fx.case_dir(tmp_path_factory) as tmp:
+        path = tmp / "dump_00000"
+        path.write_bytes(bytes(raw))
+        fx.assert_reads_or_refuses(path, **({"part": part} if part else {}))
+
+
 # ------------------------------------------------------------------------------------------- raw + sidecar
 SIDECAR_KEYS = ["name", "type", "size", "spacing", "origin", "units", "category", "endianness", "field"]
 plausible = {

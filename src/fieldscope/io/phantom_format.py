@@ -405,8 +405,6 @@ def read_phantom(
     kernel = check_kernel(kernel or "cubic")
     units, cgs = _units(dump)
     n = dump.lengths[0]
-    stored = sum(count * dtype.itemsize for pieces in dump.arrays[0].values() for _, dtype, count in pieces)
-    check_memory(stored + 64 * n, "cpu", f"reading {path.name}")  # the arrays, and what is derived from them
     nparttot = dump.value("nparttot")
     if nparttot is not None and nparttot != n:
         raise DataError(f"{path}: header nparttot is {nparttot}, block 1 holds {n} particles (corrupt)")
@@ -414,6 +412,10 @@ def read_phantom(
     nptmass = int(dump.value("nptmass", nsinks))
     if nptmass != nsinks:
         raise DataError(f"{path}: header nptmass is {nptmass}, block 2 holds {nsinks} sinks (corrupt)")
+    # h first: the arrays of block 1 bear out its length (the file holds their bytes), a bare count does not
+    h_all = _required(dump, "h") if n else np.zeros(0, np.float32)
+    stored = sum(count * dtype.itemsize for pieces in dump.arrays[0].values() for _, dtype, count in pieces)
+    check_memory(stored + 64 * n, "cpu", f"reading {path.name}")  # the arrays, and what is derived from them
     itype = np.abs(dump.array(0, "itype").astype(np.int64)) if "itype" in dump.arrays[0] else np.ones(n, np.int64)
     names = _type_names(dump)
     counts = _counts(itype, names, nsinks)
@@ -431,7 +433,6 @@ def read_phantom(
         return _sinks(dump, field, kernel, units, meta)
     wanted = {t for t, name in names.items() if name == part} if part != "all" else None
     selected = np.ones(n, bool) if wanted is None else np.isin(itype, list(wanted))
-    h_all = _required(dump, "h")
     dead = h_all <= 0  # NaN is neither dead nor alive: the checks of the supports refuse it
     if not np.any(selected):
         have = ", ".join(f"{k} {v}" for k, v in counts.items() if v)
@@ -449,6 +450,8 @@ def read_phantom(
 
 
 def _required(dump: Dump, tag: str, rows=slice(None), block: int = 0) -> np.ndarray:
+    """The array ``tag`` of block 1 (``block`` 0) or the sinks' (1); a DataError listing the arrays there when
+    the dump has none by that tag."""
     if tag not in dump.arrays[block]:
         what = "block 1 (SPH particles)" if block == 0 else "block 2 (sinks)"
         have = ", ".join(dump.arrays[block]) or "none"
@@ -510,6 +513,7 @@ def _particles(dump: Dump, part: str, rows, itype, h, field, kernel, units, meta
 
 
 def _type_labels(dump: Dump) -> dict[int, str]:
+    """The name of each Phantom particle type as a phase (the dust species numbered)."""
     labels = {1: "gas", 3: "boundary", 4: "star", 5: "dark matter", 6: "bulge"}
     idust = int(dump.value("idust", 7))
     for k in range(int(dump.value("ndustlarge", 0))):
