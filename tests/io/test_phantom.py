@@ -51,6 +51,9 @@ def test_real_dump_known_answers():
     np.testing.assert_array_equal(gas.support, 2.0 * h)
     np.testing.assert_array_equal(gas.densities, (1 / n) * (1.2 / h) ** 3)
     assert gas.meta["support_convention"] == "Phantom: H = 2 h (cubic)"
+    quintic = fs.load(path, kernel="quintic")  # Phantom's M6 reaches 3h (its radkern), the density is the same
+    np.testing.assert_array_equal(quintic.support, 3.0 * h)
+    np.testing.assert_array_equal(quintic.densities, gas.densities)
     # Mean over particles (mass-weighted, one mass) of this turbulent box at t = 0.05: 2.19987, with the
     # densest particle at 12.93; the volume average is M / V = 1 = rhozero (the projection test below).
     # Both are sums of the file's values, so the tolerance is float64 rounding's.
