@@ -26,12 +26,14 @@ def project(field, device, size=64, height=1.0, preset="quality"):
 @pytest.mark.parametrize("kernel", list(K.KERNELS))
 @pytest.mark.parametrize("h", [0.3, 0.1, 0.05, 0.011, 0.002])
 def test_one_particle_projects_to_its_mass(device, kernel, h, preset):
-    """Every path conserves mass: exact pixel integrals telescope, point samples are divided by their
-    lattice sum, and the pyramid's refinement preserves lattice sums."""
+    """Every path conserves mass, to 1e-6: exact pixel integrals telescope, a sampled particle puts what
+    its tabulated lattice sum missed on its own cell, and the pyramid's subdivision preserves lattice sums.
+    No pixel goes below zero."""
     r = project(one_particle(h, kernel), device, preset=preset)
     assert r.renderer == "exact"
     x0, x1, y0, y1 = r.info()["extent"]
-    assert np.nansum(r.raw) * (x1 - x0) * (y1 - y0) / r.raw.size == pytest.approx(2.0, rel=1e-4)
+    assert np.sum(r.raw, dtype=np.float64) * (x1 - x0) * (y1 - y0) / r.raw.size == pytest.approx(2.0, rel=1e-6)
+    assert r.raw.min() >= 0.0
 
 
 _B = np.linspace(0.0, 1.0, 20001)
@@ -47,10 +49,12 @@ def exact_pixel_mean(h, offset, pixel, mass=2.0, n=400, kernel="cubic"):
     return mass * np.interp(b, _B, _F[kernel], right=0.0).mean() / h**2
 
 
-@pytest.mark.parametrize(("preset", "tolerance"), [("exact", 3e-3), ("quality", 3e-2)])
+@pytest.mark.parametrize(("preset", "tolerance"), [("exact", 3e-3), ("quality", 6e-3), ("fast", 6e-3)])
 def test_column_through_the_centre_is_analytic(device, preset, tolerance):
-    """The exact preset integrates the pixel; the pyramid (19 pixels = 4.8 spacings of its third level)
-    interpolates the peak to a few per cent for a lone particle."""
+    """The exact preset integrates the pixel; a lone particle of 19 pixels is sparse enough that the
+    pyramid samples it at the preset's finest (8 or 6 spacings per H: 9.6 of its second level for
+    ``quality``, 9.6 of its first for ``fast``), which draws the peak to 0.4 % (Catmull–Rom at 4.8 spacings
+    was a few per cent off)."""
     pixel = 1.0 / 64
     centre = 0.5 + 0.5 * pixel  # the centre of pixel (32, 31)
     h = 0.3
@@ -217,3 +221,31 @@ def test_axis_views_of_a_periodic_box_match_the_general_path(device, monkeypatch
     general = project(field, cam, 128, 128, device)
     assert np.abs(fast - general).sum() / general.sum() < 2e-3
     assert fast.sum() == pytest.approx(general.sum(), rel=1e-4)
+
+
+@pytest.mark.parametrize(("preset", "bound"), [("quality", 2e-3), ("fast", 5e-3)])
+def test_a_lone_large_particle_is_drawn_positive_and_close_to_exact(device, preset, bound):
+    """Catmull–Rom refinement rang to −1 % of the peak outside a lone particle and drew it to 3–8 % (L1);
+    B-spline subdivision has positive weights, and a sparse view samples it at 8 (``quality``) or 6.7
+    (``fast``) coefficients per H: 0.1 % and 0.4 %."""
+    field = one_particle(0.21, at=(0.513, 0.4871, 0.5))
+    ref = project(field, device, size=128, preset="exact").raw.astype(np.float64)
+    img = project(field, device, size=128, preset=preset).raw.astype(np.float64)
+    assert img.min() >= 0.0
+    assert np.abs(img - ref).sum() / ref.sum() < bound
+
+
+def test_the_pyramid_samples_sparse_views_finely_and_dense_ones_cheaply():
+    """:func:`lift_for` takes the finest sampling the deposit budget affords, and never costs more than
+    the coarsest would."""
+    from fieldscope.render.integrators.sph_projection_inputs import DEPOSIT_BUDGET, deposits, lift_for
+
+    pixels = 256 * 256
+    sparse = np.full(100, 40.0)  # a hundred particles of 40 pixels
+    assert lift_for(sparse, 4.0, 4.0, 8.0, pixels) == 8.0
+    dense = np.random.default_rng(1).uniform(16.0, 64.0, 200_000)
+    assert deposits(dense, 4.0, 4.0) > DEPOSIT_BUDGET * pixels
+    assert lift_for(dense, 4.0, 4.0, 8.0, pixels) == 4.0
+    for r in (sparse, dense, np.geomspace(0.5, 200.0, 5000)):
+        lift = lift_for(r, 4.0, 4.0, 8.0, pixels)
+        assert deposits(r, 4.0, lift) <= max(DEPOSIT_BUDGET * pixels, deposits(r, 4.0, 4.0))

@@ -64,9 +64,10 @@ def test_resample_cli_round_trip(tmp_path, capsys):
 
 
 def test_large_particles_resample_to_their_voxel_averages(device):
-    """A lone particle of 16 voxels is sampled two levels up the pyramid (4 cells per H) and refined by
-    Catmull–Rom: its mass is exact, its profile within the interpolation error of 4 samples per H of the
-    3-D kernel (13 % at the peak, 5 % in L1; overlapping particles average it down)."""
+    """A lone particle of 16 voxels is deposited two levels up the pyramid (4 cells per H) as B-spline
+    coefficients: its mass is exact, no voxel is negative (Catmull–Rom took 35 % of them below zero), its
+    profile within the error of 4 coefficients per H of the 3-D kernel (13 % at the peak, 5 % in L1;
+    overlapping particles average it down)."""
     from fieldscope.sph import kernels as K
 
     f = SphField(np.array([[0.5, 0.5, 0.5]]), np.array([0.4]), np.array([3.0]), kernel="wendland_c2")
@@ -75,6 +76,7 @@ def test_large_particles_resample_to_their_voxel_averages(device):
     q = np.sqrt((x - 0.5) ** 2 + (y - 0.5) ** 2 + (z - 0.5) ** 2) / 0.4
     exact = 3.0 * K.w("wendland_c2", q) / 0.4**3
     assert grid.values.astype(np.float64).sum() * grid.spacing[0] ** 3 == pytest.approx(3.0, rel=1e-6)
+    assert grid.values.min() >= 0.0
     assert np.abs(grid.values - exact).max() < 0.15 * exact.max()
     assert np.abs(grid.values - exact).sum() < 0.06 * exact.sum()
 
