@@ -1,6 +1,6 @@
 """Render the README gallery from the real files in ../shared/data.
 
-    python examples/gallery.py [--size 512] [--out docs/gallery] [--device auto]
+    python examples/gallery.py [--size 512] [--out docs/gallery] [--device auto] [--only NAME,...]
 
 Each image embeds its scene: ``fieldscope render --session docs/gallery/NAME.png -o copy.png`` redraws it.
 """
@@ -45,6 +45,11 @@ def scenes(size: int) -> dict[str, fs.Scene]:
             camera=fs.Camera(zoom=1.1),
             render=fs.RenderSettings(mode="projection", **square),
         ),
+        "phantom_projection": fs.Scene(
+            data=fs.DataSource(path=str(SPH / "phantom_hydro32_00020")),
+            transfer=fs.TransferFunction(colormap="magma", scale="log"),
+            render=fs.RenderSettings(mode="projection", **square),
+        ),
         "dam_break_dvr": fs.Scene(
             data=fs.DataSource(path=str(SPH / "pysph_dam_break_3d_00891.hdf5"), field="velocities"),
             transfer=fs.TransferFunction(colormap="viridis", opacity=[(0, 0), (0.1, 0.3), (1, 1)]),
@@ -79,9 +84,12 @@ def main(argv=None) -> list[Path]:
     ap.add_argument("--size", type=int, default=512)
     ap.add_argument("--out", type=Path, default=ROOT / "docs" / "gallery")
     ap.add_argument("--device", default="auto")
+    ap.add_argument("--only", help="comma-separated names of the images to render (default: all)")
     a = ap.parse_args(argv)
     written = []
     for name, scene in scenes(a.size).items():
+        if a.only and name not in a.only.split(","):
+            continue
         result = fs.render(scene, device=a.device)
         written.append(result.save(a.out / f"{name}.png", relative_data=True))
         print(f"{name}: {result.seconds:.2f} s on {result.device}")
