@@ -156,8 +156,8 @@ def _rendering_arguments(how) -> None:
         "--preset",
         choices=["exact", "quality", "fast"],
         help="accuracy preset (default quality): the ray step of DVR and MIP; for SPH projections how large "
-        "particles are drawn (exact: every particle's exact pixel integral, slow; quality/fast: an image "
-        "pyramid, ~5e-4 / ~1e-3 L1 from exact on dense data); for --renderer stochastic the sampling "
+        "particles are drawn (exact: every particle's exact pixel integral, slow; quality/fast: a positive, "
+        "mass-conserving B-spline image pyramid, ~2e-4 / ~1e-3 L1 from exact); for --renderer stochastic the sampling "
         "probabilities (exact: all particles; quality: pmin 0.0005, pmax 1; fast: pmin 0.0005, pmax 0.06)",
     )
     how.add_argument("--interpolation", choices=["nearest", "trilinear"], help="grid sampling (default trilinear)")

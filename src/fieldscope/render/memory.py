@@ -47,12 +47,12 @@ CELL_BUILD_CELL_BYTES = 30
 
 def lattice_bytes(width: int, height: int, device: str) -> int:
     """The projection pyramid's lattices (4/3 of the margined image, float32), per
-    :func:`fieldscope.device.scatter_copies`."""
+    :func:`fieldscope.device.scatter_copies`, and the two scratch images its refinement alternates between."""
     from ..device import scatter_copies
     from ..sph.pyramid import MARGIN
 
-    floats = (width + 2 * MARGIN) * (height + 2 * MARGIN) * 4 // 3
-    return 4 * floats * scatter_copies(device)
+    image = (width + 2 * MARGIN) * (height + 2 * MARGIN)
+    return 4 * (image * 4 // 3) * scatter_copies(device) + 2 * 4 * image
 
 
 def projection_bytes(field, width: int, height: int, device: str) -> int:

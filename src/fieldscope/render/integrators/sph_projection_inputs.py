@@ -77,6 +77,9 @@ class ParticleSet:
     h: wp.array
     source: wp.array | None
     largest: float
+    #: (supports, counts): a histogram of the supports (:data:`SIZE_BINS` a factor of two), what
+    #: :func:`lift_for` prices a view's deposits by without a pass over the particles.
+    sizes: tuple[np.ndarray, np.ndarray]
 
     @property
     def count(self) -> int:
@@ -106,7 +109,25 @@ def _upload(field, device: str, parts) -> ParticleSet:
         start += size
     src = None if src_all is None else devices.upload(src_all, wp.int32, device)
     largest = float(h.max(initial=0.0))
-    return ParticleSet(devices.upload(x, wp.vec3, device), devices.upload(h, wp.float32, device), src, largest)
+    sizes = _size_histogram(h)
+    return ParticleSet(devices.upload(x, wp.vec3, device), devices.upload(h, wp.float32, device), src, largest, sizes)
+
+
+#: Bins a factor of two of the supports' histogram (:attr:`ParticleSet.sizes`): 1 % apart.
+SIZE_BINS = 64
+
+
+def _size_histogram(h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The supports ``h`` (> 0) as (bin centres, counts), :data:`SIZE_BINS` bins a factor of two, a piece
+    at a time (no float64 copy of the particles)."""
+    if not len(h):
+        return np.ones(1), np.zeros(1)
+    lo, hi = np.log2(float(h.min())), np.log2(float(h.max()))
+    edges = np.linspace(lo, hi + 1e-6, max(1, int(np.ceil((hi + 1e-6 - lo) * SIZE_BINS))) + 1)
+    counts = np.zeros(len(edges) - 1)
+    for a in range(0, len(h), CHUNK):
+        counts += np.histogram(np.log2(h[a : a + CHUNK]), bins=edges)[0]
+    return 2.0 ** (0.5 * (edges[:-1] + edges[1:])), counts
 
 
 def _origin(field) -> np.ndarray:
@@ -208,19 +229,20 @@ def _tables(kernel: str, thresholds: tuple[float, float] | None, periodic: bool,
 DEPOSIT_BUDGET = 32.0
 
 
-def deposits(r: np.ndarray, coarse: float, lift: float) -> float:
-    """About how many deposits particles of supports ``r`` (pixels) make: (2r + 1)² pixel integrals below
-    ``coarse``, πr² samples up to 2 ``lift`` and π r_k² on the pyramid level k where r_k = r / 2^k spans
-    ``lift`` to 2 ``lift`` spacings."""
+def deposits(r: np.ndarray, coarse: float, lift: float, counts: np.ndarray | None = None) -> float:
+    """About how many deposits particles of supports ``r`` (pixels; ``counts`` of each, default one) make:
+    (2r + 1)² pixel integrals below ``coarse``, πr² samples up to 2 ``lift`` and π r_k² on the pyramid
+    level k where r_k = r / 2^k spans ``lift`` to 2 ``lift`` spacings."""
     r = np.asarray(r, np.float64)
     cost = np.where(r < coarse, (2.0 * r + 1.0) ** 2, np.pi * r * r)
     big = r >= 2.0 * lift
     cost[big] = np.pi * (r[big] / 2.0 ** np.floor(np.log2(r[big] / lift))) ** 2
-    return float(cost.sum())
+    return float(cost.sum() if counts is None else cost @ counts)
 
 
-def lift_for(r: np.ndarray, coarse: float, lowest: float, highest: float, pixels: int) -> float:
-    """The support (lattice spacings) from which particles move up the pyramid: the highest of ``highest``,
+def lift_for(r: np.ndarray, coarse: float, lowest: float, highest: float, pixels: int, counts=None) -> float:
+    """The support (lattice spacings) from which particles of supports ``r`` (pixels; ``counts`` of each,
+    default one) move up the pyramid on an image of ``pixels``: the highest of ``highest``,
     ``highest`` − 1, … ``lowest`` whose deposits (:func:`deposits`) fit :data:`DEPOSIT_BUDGET` per pixel
     or cost no more than ``lowest``'s.
 
@@ -228,9 +250,9 @@ def lift_for(r: np.ndarray, coarse: float, lowest: float, highest: float, pixels
     0.2 % at 8): where particles overlap, such errors average out, but a lone large particle keeps its
     own. Sampling finer costs r² per particle, which a sparse view affords and a dense one does not.
     """
-    budget = max(DEPOSIT_BUDGET * pixels, deposits(r, coarse, lowest))
+    budget = max(DEPOSIT_BUDGET * pixels, deposits(r, coarse, lowest, counts))
     lift = highest
-    while lift > lowest and deposits(r, coarse, lift) > budget:
+    while lift > lowest and deposits(r, coarse, lift, counts) > budget:
         lift -= 1.0
     return max(lift, lowest)
 
@@ -294,7 +316,8 @@ def projection_inputs(
     largest = max(regular_set.largest, 0.0 if cut_set is None else cut_set.largest)
     if thresholds is not None:
         coarse, lowest, highest = thresholds
-        thresholds = (coarse, lift_for(field.support / pixel, coarse, lowest, highest, width * height))
+        supports, counts = regular_set.sizes
+        thresholds = (coarse, lift_for(supports / pixel, coarse, lowest, highest, width * height, counts))
     levels = 1 if thresholds is None else pyramid.levels_for(largest / pixel, thresholds[1])
     level_dims = pyramid.dims((width, height), levels)
     start = pyramid.starts(level_dims)
