@@ -238,7 +238,7 @@ def yt_grid(field, tf, size, height):
     import bench_grid
 
     bench_grid.SUB_SAMPLES = 5
-    _, _, img = bench_grid.time_yt(field, tf, size, height, 0)
+    _, _, img = bench_grid.time_yt(field, tf, size, height, 1)
     return np.clip(np.rint(img[..., :3] * 255), 0, 255).astype(np.uint8)
 
 
