@@ -22,9 +22,6 @@ import bench_fidelity  # noqa: E402
 
 SPH_SIZE = 64
 IMAGE_SIZE = 96
-# fast exceeds half of swiftsimio fast's L1 on the smooth shock tube, where swiftsimio is itself accurate
-# (measured at 64²: fast 0.00228, swiftsimio 0.00109): pinned at 1.5× the measured error instead.
-FAST_L1 = {"changa_shocktube.tipsy": 0.0035}
 SHEET_RMSE = {"arepo_dm_L50n32_snap_004.hdf5": 1.6, "arepo_dm_L50n32_snap_007.hdf5": 2.9}  # measured 1.03, 1.93
 VORONOI_RMSE = {  # (nearest dvr, linear dvr, nearest projection, linear projection), measured × 1.5
     "arepo_auriga_cosmo.hdf5": (0.22, 13.3, 0.78, 18.4),
@@ -45,8 +42,7 @@ def test_sph_projection_presets_within_half_of_swiftsimio(name):
     rows = bench_fidelity.sph_rows(data_file(f"sph/{name}"), SPH_SIZE, peers=("swiftsimio",), kernels=("wendland_c2",))
     for r in rows:
         swift = r["peers"]["swiftsimio fast"]
-        bound = FAST_L1[name] if "fast" in r["renderer"] and name in FAST_L1 else 0.5 * swift
-        assert r["error"] <= bound, (r["renderer"], r["error"], swift)
+        assert r["error"] <= 0.5 * swift, (r["renderer"], r["error"], swift)
         assert r["min"] >= 0.0, (r["renderer"], r["min"])
 
 

@@ -240,12 +240,11 @@ def test_the_pyramid_samples_sparse_views_finely_and_dense_ones_cheaply():
     the coarsest would."""
     from fieldscope.render.integrators.sph_projection_inputs import DEPOSIT_BUDGET, deposits, lift_for
 
-    pixels = 256 * 256
-    sparse = np.full(100, 40.0)  # a hundred particles of 40 pixels
-    assert lift_for(sparse, 4.0, 4.0, 8.0, pixels) == 8.0
-    dense = np.random.default_rng(1).uniform(16.0, 64.0, 200_000)
-    assert deposits(dense, 4.0, 4.0) > DEPOSIT_BUDGET * pixels
-    assert lift_for(dense, 4.0, 4.0, 8.0, pixels) == 4.0
+    sparse = np.full(1000, 40.0)  # a thousand particles of 40 pixels
+    assert lift_for(sparse, 4.0, 4.0, 8.0) == 8.0
+    dense = np.random.default_rng(1).uniform(16.0, 64.0, 500_000)
+    assert deposits(dense, 4.0, 4.0) > DEPOSIT_BUDGET
+    assert lift_for(dense, 4.0, 4.0, 8.0) == 4.0
     for r in (sparse, dense, np.geomspace(0.5, 200.0, 5000)):
-        lift = lift_for(r, 4.0, 4.0, 8.0, pixels)
-        assert deposits(r, 4.0, lift) <= max(DEPOSIT_BUDGET * pixels, deposits(r, 4.0, 4.0))
+        lift = lift_for(r, 4.0, 4.0, 8.0)
+        assert deposits(r, 4.0, lift) <= max(DEPOSIT_BUDGET, deposits(r, 4.0, 4.0))

@@ -18,8 +18,8 @@ scattered by size:
   The error is that of the spline at L to 2L coefficients per H, ~3 r⁻³ (L1) for a lone particle at r
   spacings; where many particles overlap it averages out. L is chosen per view between the preset's
   bounds (4–8 for ``quality``, 3–6 for ``fast``): the finest that :data:`.sph_projection_inputs.DEPOSIT_BUDGET`
-  deposits per pixel afford (:func:`~.sph_projection_inputs.lift_for`), so a sparse view's lone particles
-  are sampled finely and a dense view stays as fast as at the lower bound.
+  deposits afford (:func:`~.sph_projection_inputs.lift_for`), so a sparse view's lone particles are
+  sampled finely and a dense view stays as fast as at the lower bound.
 
 Deposits are divided by their lattice sums (:func:`~fieldscope.sph.kernels.lattice_sum_table`,
 :func:`~fieldscope.sph.kernels.spline_sum_table`), and subdivision and pixel averaging preserve lattice

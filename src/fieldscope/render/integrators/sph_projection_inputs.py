@@ -223,10 +223,11 @@ def _tables(kernel: str, thresholds: tuple[float, float] | None, periodic: bool,
     )
 
 
-#: Deposits per pixel that a projection may spend to sample its large particles more finely
-#: (:func:`lift_for`): a sparse view (a few thousand particles) affords the finest sampling in a few
-#: milliseconds, a dense one (10⁶ overlapping particles) keeps the coarsest, whose errors average out.
-DEPOSIT_BUDGET = 32.0
+#: Deposits a projection may spend to sample its large particles more finely (:func:`lift_for`): 2²⁴,
+#: about 0.1 s on two CPU cores. A sparse view (thousands of particles, or a small image) affords the
+#: finest sampling within it; a dense one (10⁶ overlapping particles) keeps the coarsest, whose errors
+#: average out.
+DEPOSIT_BUDGET = float(2**24)
 
 
 def deposits(r: np.ndarray, coarse: float, lift: float, counts: np.ndarray | None = None) -> float:
@@ -240,17 +241,16 @@ def deposits(r: np.ndarray, coarse: float, lift: float, counts: np.ndarray | Non
     return float(cost.sum() if counts is None else cost @ counts)
 
 
-def lift_for(r: np.ndarray, coarse: float, lowest: float, highest: float, pixels: int, counts=None) -> float:
+def lift_for(r: np.ndarray, coarse: float, lowest: float, highest: float, counts=None) -> float:
     """The support (lattice spacings) from which particles of supports ``r`` (pixels; ``counts`` of each,
-    default one) move up the pyramid on an image of ``pixels``: the highest of ``highest``,
-    ``highest`` − 1, … ``lowest`` whose deposits (:func:`deposits`) fit :data:`DEPOSIT_BUDGET` per pixel
-    or cost no more than ``lowest``'s.
+    default one) move up the pyramid: the highest of ``highest``, ``highest`` − 1, … ``lowest`` whose
+    deposits (:func:`deposits`) fit :data:`DEPOSIT_BUDGET` or cost no more than ``lowest``'s.
 
     A particle sampled on a coarse level at r spacings per support is drawn to ~3 r⁻³ (L1; 3 % at r = 4,
     0.2 % at 8): where particles overlap, such errors average out, but a lone large particle keeps its
     own. Sampling finer costs r² per particle, which a sparse view affords and a dense one does not.
     """
-    budget = max(DEPOSIT_BUDGET * pixels, deposits(r, coarse, lowest, counts))
+    budget = max(DEPOSIT_BUDGET, deposits(r, coarse, lowest, counts))
     lift = highest
     while lift > lowest and deposits(r, coarse, lift, counts) > budget:
         lift -= 1.0
@@ -317,7 +317,7 @@ def projection_inputs(
     if thresholds is not None:
         coarse, lowest, highest = thresholds
         supports, counts = regular_set.sizes
-        thresholds = (coarse, lift_for(supports / pixel, coarse, lowest, highest, width * height, counts))
+        thresholds = (coarse, lift_for(supports / pixel, coarse, lowest, highest, counts))
     levels = 1 if thresholds is None else pyramid.levels_for(largest / pixel, thresholds[1])
     level_dims = pyramid.dims((width, height), levels)
     start = pyramid.starts(level_dims)
