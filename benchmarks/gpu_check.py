@@ -9,8 +9,9 @@ Three parts, each printed as a table:
     compared with single-threaded ones, so the script runs (and cannot rot) on a machine without a GPU.
 ``edges``
     what only a big GPU reaches: a psea slice buffer of 2048² × 512 slices (2³¹ cells, which Warp cannot
-    index) refused in one line before anything is allocated, one slice fewer drawn where memory allows, an
-    allocation larger than the device refused as one line, and how soon a cancelled frame stops.
+    index) refused in one line before anything is allocated, the most slices Warp can index at 2048² (340:
+    the slices' P and marks take three words a pair) drawn where memory allows, an allocation larger than
+    the device refused as one line, and how soon a cancelled frame stops.
 ``timings``
     1024² (``--tiny``: 64²) frames of each renderer: the best wall time of ``--runs`` and, on CUDA, the GPU
     time of every kernel of the last run (``wp.timing_begin`` with CUDA activity timing).
@@ -197,16 +198,16 @@ def edges(device: str, sizes: Sizes) -> list[dict]:
     refused("k-buffer 2048² × 512 events", lambda: psea_plan._kbuffer_arrays(device, 512, 8, 2048, 2048), "elements")
     refused("an allocation larger than the device", lambda: _too_large(device), "out of memory")
 
-    # One slice fewer than the limit: Warp can index it; drawn where the device has the memory.
-    need = 2048 * 2048 * (8 * 1 + psea_plan.SLICE_BYTES * 511)
+    # The most slices Warp can index at 2048² (one pair more is refused); drawn where the device has the memory.
+    need = psea_plan.kbuffer_bytes(2048, 2048, 1, 340)
     free = available_bytes(device)
-    name = "psea 2048² × 511 slices, k=1"
+    name = "psea 2048² × 340 slices, k=1"
     if sizes is TINY or need > 0.8 * free:
         rows.append({"case": name, "ok": True, "result": f"skipped: needs {need / 2**30:.1f} GiB"})
     else:
         t = time.perf_counter()
         try:
-            r = psea_frame(2048, 511, k=1)
+            r = psea_frame(2048, 340, k=1)
             seconds = time.perf_counter() - t
             ok = bool(np.isfinite(r.raw).all() and r.raw[..., 3].max() > 0)
             rows.append({"case": name, "ok": ok, "result": f"drawn in {seconds:.2f} s", "seconds": seconds})

@@ -11,7 +11,7 @@ import warp as wp
 import fieldscope as fs
 from fieldscope.datasets import sheet as zeldovich
 from fieldscope.fields.sheet import SheetField
-from fieldscope.render.integrators import psea
+from fieldscope.render.integrators import psea, psea_plan
 
 from ..conftest import data_file
 
@@ -99,26 +99,123 @@ def test_kbuffer_keeps_exactly_the_k_nearest_events_under_contention(device):
 
 
 def test_log_slices_round_trip_and_have_a_constant_thickness_ratio(device):
+    """A pixel's slices span its ray's part [z_in, z_out] in the data, logarithmic from a virtual eye
+    SLICE_ORIGIN × (z_out − z_in) before z_in: each is thicker than the one before by one constant ratio."""
+
     @wp.kernel
     def slices(tg: psea.EventTargets, edges: wp.array(dtype=wp.float64), back: wp.array(dtype=int)):
         s = wp.tid()
-        z = psea.slice_edge(tg, s)
+        z = psea.slice_depth(tg, 0, float(s))
         edges[s] = z
-        mid = wp.float64(0.5) * (z + psea.slice_edge(tg, s + 1))  # inside slice s
-        back[s] = psea.slice_of(tg, float(mid))
+        mid = wp.float64(0.5) * (z + psea.slice_depth(tg, 0, float(s + 1)))  # inside slice s
+        back[s] = psea.slice_index(tg, psea.slice_coord(tg, 0, float(mid)))
 
-    from fieldscope.render.integrators.psea_plan import _targets
-
-    tg = _targets(device, False)
-    tg.slices, tg.z_near, tg.log_ratio = 40, 3.0, float(np.log(250.0 / 3.0))
+    tg = psea_plan._targets(device, False)
+    z_in, z_out = 3.0, 250.0
+    tg.slices = 40
+    tg.ranges = wp.array([wp.vec2(z_in, 1.0 / (psea.SLICE_ORIGIN * (z_out - z_in)))], dtype=wp.vec2, device=device)
     edges = wp.zeros(41, dtype=wp.float64, device=device)
     back = wp.zeros(41, dtype=int, device=device)
     wp.launch(slices, dim=41, inputs=[tg, edges, back], device=device)
     z = edges.numpy()
-    assert z[0] == pytest.approx(3.0) and z[40] == pytest.approx(250.0, rel=1e-6)
+    assert z[0] == pytest.approx(z_in) and z[40] == pytest.approx(z_out, rel=1e-6)
     np.testing.assert_array_equal(back.numpy()[:40], np.arange(40))
     thickness = np.diff(z)
-    np.testing.assert_allclose(thickness[1:] / thickness[:-1], (250.0 / 3.0) ** (1 / 40), rtol=1e-5)
+    np.testing.assert_allclose(thickness[1:] / thickness[:-1], (1 + 1 / psea.SLICE_ORIGIN) ** (1 / 40), rtol=1e-5)
+    assert thickness[-1] > 5 * thickness[0]  # finest where the ray enters the data
+
+
+def test_slice_marks_keep_each_slices_nearest_and_farthest_cell_under_contention(device):
+    """Many threads mark cells of few slices at once; two slices share each word (real contention on CUDA)."""
+    slices, pixels, per_slice = 5, 2, 300
+
+    @wp.kernel
+    def mark(tg: psea.EventTargets, near: wp.array(dtype=int), far: wp.array(dtype=int)):
+        i = wp.tid()
+        cell = i % (pixels * slices)
+        psea.mark(tg, cell // slices, cell % slices, near[i], far[i])
+
+    rng = np.random.default_rng(5)
+    near = rng.integers(3, 250, pixels * slices * per_slice)
+    far = np.minimum(near + rng.integers(0, 40, near.size), psea.CELLS - 1)
+    tg = psea_plan._targets(device, False)
+    tg.slices = slices
+    tg.p_sum = wp.zeros(pixels * 3 * 3, dtype=wp.float32, device=device)  # three slice pairs a pixel
+    tg.marks = tg.p_sum.view(wp.uint32)
+    wp.launch(mark, dim=near.size, inputs=[tg, wp.array(near, dtype=int, device=device),
+              wp.array(far, dtype=int, device=device)], device=device)  # fmt: skip
+
+    @wp.kernel
+    def read(tg: psea.EventTargets, out: wp.array(dtype=wp.vec2i)):
+        i = wp.tid()
+        out[i] = psea.marked(tg, i // (slices + 1), i % (slices + 1))
+
+    out = wp.zeros(pixels * (slices + 1), dtype=wp.vec2i, device=device)
+    wp.launch(read, dim=out.shape[0], inputs=[tg, out], device=device)
+    got = out.numpy().reshape(pixels, slices + 1, 2)
+    for cell in range(pixels * slices):
+        mine = slice(cell, None, pixels * slices)
+        assert tuple(got[cell // slices, cell % slices]) == (near[mine].min(), far[mine].max())
+    assert np.all(got[:, slices, 0] > got[:, slices, 1])  # the sixth slice of the pair: never marked
+    np.testing.assert_array_equal(tg.p_sum.numpy().reshape(pixels, 3, 3)[:, :, :2], 0.0)  # P left alone
+
+
+def pancake(n: int = 32, amp: float = 1.3) -> SheetField:
+    """A Zel'dovich pancake past shell crossing (x_z = q_z − A sin(2π (q_z − ½)) / 2π, A > 1): a three-stream
+    layer about z = ½, bounded by two caustics thinner than a depth slice, with one stream in front and behind."""
+    q = (np.arange(n) + 0.5) / n
+    q = np.stack(np.meshgrid(q, q, q, indexing="ij"), axis=-1).reshape(-1, 3)
+    x = q.copy()
+    x[:, 2] -= amp / (2 * np.pi) * np.sin(2 * np.pi * (q[:, 2] - 0.5))
+    return SheetField(np.mod(x, 1.0), particle_mass=1.0 / n**3, box=1.0)
+
+
+def test_caustics_behind_the_kbuffer_are_drawn_at_their_depth_and_width(device):
+    """Seen through the pancake, most of a ray's ~90 events lie behind the k = 16 nearest: the caustics are
+    drawn from the depth slices. The slices draw each slice's events between its nearest and farthest
+    event's depth: RMSE 0.68 (0–255) against psea-exact; spread over their slices (Kaehler's plain slices,
+    before issue 19) the caustics measured 1.83."""
+    field = pancake()
+    cam = fs.Camera(projection="ortho", azimuth=20, elevation=10)
+    exact = fs.render(scene(64, camera=cam, renderer="psea-exact"), field=field, device=device)
+    assert exact.extra["events"] > 4 * 16 * 64 * 64
+    settings = scene(64, camera=cam, tf=exact.scene.transfer, renderer={"name": "psea"})
+    image = fs.render(settings, field=field, device=device)
+    assert image.extra["k"] == 16 and fs.compare(image.rgb8(), exact.rgb8())["rmse_255"] < 0.85
+    # The optical depth stays exact: under absorption only (extinction linear in ρ, to the caustics'
+    # clamped density) no k or slice count changes the image.
+    tf = ABSORPTION.model_copy(update=dict(vmax=2.0e6, unit_distance=1.0e-6))
+    exact = fs.render(scene(64, camera=cam, tf=tf, renderer="psea-exact"), field=field, device=device).raw
+    assert 0.3 < exact[..., 3].max() < 0.99
+    for k, slices in ((1, 1), (16, 218), (4, 5)):
+        image = fs.render(scene(64, camera=cam, tf=tf, renderer={"name": "psea", "k": k, "voxel_slices": slices}),
+                          field=field, device=device)  # fmt: skip
+        np.testing.assert_allclose(image.raw, exact, atol=1e-5)  # measured ≤ 1.3e-6
+
+
+def test_the_default_slices_are_within_their_error_bound_on_the_64_sheet(device):
+    """The Zel'dovich demo at 64³ particles, 128² pixels, the default k = 16 and 218 slices against
+    psea-exact: RMSE 0.27 with the default transfer function, 0.98 with the gallery's opaque one (before
+    issue 19, at 256 plain slices: 0.73 and 2.25)."""
+    field = zeldovich(n=64)
+    opaque = fs.TransferFunction(scale="log", opacity=[(0, 0), (0.5, 0.05), (1, 1)], unit_distance=field.box / 100)
+    for tf, bound in ((None, 0.35), (opaque, 1.25)):
+        exact = fs.render(fs.Scene(transfer=tf or fs.TransferFunction(), render=fs.RenderSettings(
+            width=128, height=128, renderer="psea-exact")), field=field, device=device)  # fmt: skip
+        settings = fs.Scene(transfer=exact.scene.transfer, render=fs.RenderSettings(width=128, height=128))
+        image = fs.render(settings, field=field, device=device)
+        assert image.renderer == "psea" and image.extra["voxel_slices"] == 218
+        assert fs.compare(image.rgb8(), exact.rgb8())["rmse_255"] < bound
+
+
+def test_the_kbuffer_memory_estimate_is_its_buffers_and_fits_800_mib_at_512():
+    from fieldscope.render.renderers.psea import PseaOptions
+
+    default = PseaOptions()
+    assert psea_plan.kbuffer_bytes(512, 512, default.k, default.voxel_slices) <= 800 * 2**20
+    for k, slices in ((16, 218), (3, 7)):
+        arrays = psea_plan._kbuffer_arrays("cpu", k, slices, 24, 16)
+        assert sum(a.capacity for a in arrays) == psea_plan.kbuffer_bytes(24, 16, k, slices)
 
 
 @pytest.mark.parametrize("mode", ["dvr", "projection"])
@@ -201,8 +298,6 @@ def test_bad_psea_settings_are_one_line_errors(tmp_path, capsys):
 def test_the_cuda_work_layout_draws_the_same_image(device):
     """CUDA spreads each (tile, block) pair over CUDA_SPLIT threads; run that layout on one CPU thread (no
     races) and compare with the per-tile layout."""
-    from fieldscope.render.integrators import psea_plan
-
     field = zeldovich(n=16)
     result = fs.render(scene(96, mode="projection", renderer="psea", lod=False), field=field, device=device)
     cam = result.scene.camera.params(96, 96)
@@ -275,18 +370,20 @@ def test_an_eye_inside_the_zeldovich_sheet_draws_what_is_in_front_of_it(device):
 
 
 def test_a_slice_buffer_warp_cannot_index_is_refused_before_allocating(tmp_path, capsys):
-    """2048² pixels × 512 slices = 2³¹ slice cells: fits an 80 GB GPU, but Warp refuses a dimension ≥ 2³¹."""
+    """2048² pixels × 512 slices = 2³¹ slice cells: fits an 80 GB GPU, but Warp refuses a dimension ≥ 2³¹. The
+    largest array is the slices' P and marks, three words a pair of slices: 340 slices is the most at 2048²."""
     from fieldscope import device as devices
     from fieldscope.errors import ResourceError
-    from fieldscope.render.integrators import psea_plan
 
     kept = devices.BUFFERS.cached_bytes()
-    with pytest.raises(ResourceError) as e:  # not Warp's ValueError: refused before any allocation
-        psea_plan._kbuffer_arrays("cpu", 16, 512, 2048, 2048)
-    message = str(e.value)
-    assert "512 depth slices needs 2,147,483,648 elements (2048x2048 pixels x 512 slices)" in message
-    assert "\n" not in message and devices.BUFFERS.cached_bytes() == kept
-    devices.check_elements(2048 * 2048 * 511, "511 slices")  # one slice fewer Warp can index
+    for slices, needs in ((512, "2,147,483,648 elements (2048x2048 pixels x 512 slices)"),
+                          (341, "2,151,677,952 elements (2048x2048 pixels x 171 slice pairs x 3 words)")):  # fmt: skip
+        with pytest.raises(ResourceError) as e:  # not Warp's ValueError: refused before any allocation
+            psea_plan._kbuffer_arrays("cpu", 16, slices, 2048, 2048)
+        message = str(e.value)
+        assert f"{slices} depth slices needs {needs}" in message
+        assert "\n" not in message and devices.BUFFERS.cached_bytes() == kept
+    devices.check_elements(2048 * 2048 * 170 * 3, "340 slices")  # one slice pair fewer Warp can index
 
     from fieldscope.cli import main
 
@@ -307,7 +404,7 @@ def test_kbuffers_kept_per_thread_are_bounded_and_released_when_the_thread_ends(
 
     field = zeldovich(n=16)
     settings = scene(64, renderer="psea", k=4, voxel_slices=16)
-    one = 64 * 64 * (8 * 4 + 12 * 16)
+    one = psea_plan.kbuffer_bytes(64, 64, 4, 16)
     devices.release_thread_buffers()
     gc.collect()  # earlier tests' ended threads
     before = devices.BUFFERS.cached_bytes()
@@ -353,7 +450,7 @@ def test_an_explorer_clients_render_thread_leaving_releases_its_kbuffer():
 
     render = ThreadPoolExecutor(1, thread_name_prefix="client-render")
     kept = render.submit(frame)
-    assert kept.result() == 64 * 64 * (8 * 4 + 12 * 16)
+    assert kept.result() == psea_plan.kbuffer_bytes(64, 64, 4, 16)
     before = devices.BUFFERS.cached_bytes()
     render.shutdown(wait=True)
     for _ in range(50):

@@ -10,17 +10,36 @@ one of four actions:
     the exact column density Σ ρ × chord (PSI-style additive projection);
 ``kbuffer``
     Kaehler's single pass: each event goes into the pixel's k-buffer of the k nearest events by 64-bit
-    atomic minimum (depth bits high, ±ρ bits low); an event pushed out of it goes to a viewport-aligned grid
-    of logarithmic depth slices, as D_s += v and P_s += v (z_{s+1} − z), so the grid carries its exact
-    share of the optical depth; :func:`kbuffer_resolve_kernel` composites the k events, then the slices;
+    atomic minimum (depth bits high, ±ρ bits low); an event pushed out of it goes to the pixel's depth
+    slices (:func:`evict`), which keep its exact share of the optical depth; :func:`kbuffer_resolve_kernel`
+    composites the k events, then the slices;
 ``count`` and ``fill``
     the exact reference (``psea-exact``): count every pixel's events, then write them all into per-pixel
     lists, which :func:`exact_resolve_kernel` sorts and composites exactly.
 
+The depth slices (Kaehler's viewport-aligned voxelization grid with logarithmic depth spacing) are laid
+out per pixel over the ray's span [z_in, z_out] through the data's bounding box, logarithmic in the distance
+from a virtual eye :data:`SLICE_ORIGIN` × (z_out − z_in) in front of z_in (:func:`slice_coord`): finest
+where the ray enters the data, whose structure hides the rest. Each slice s = [z_s, z_{s+1}] keeps
+
+* D_s = Σ v of its events (double: running densities add and cancel these), the step in running density
+  across the slice;
+* P_s = Σ v (z_{s+1} − z), the integral over the slice of the density its events add: with D_s the grid
+  carries the exact optical depth of every evicted event, for any k and slice count;
+* the depth cells (1/255 of the slice) of its nearest and farthest event, 8 bits each (two slices' P and
+  marks share 12 bytes: an event's slice is then read and written in at most two cache lines, D's and
+  these).
+
+Before its first event and after its last the slice's density is exactly the running density (before and
+after D_s): only the span between them is drawn at the mean density P_s leaves for it. A slice holding one
+or two events is then drawn exactly (to a cell), and a caustic thinner than its slice at its depth and width
+instead of spread over the slice — the error of the plain slices (Kaehler 2018) where caustics crowd.
+
 A tetrahedron is clipped by its four face planes, in a periodic box by the box (the plan draws the
 periodic images of blocks that cross its faces) and, with a clip range (:mod:`fieldscope.render.clip`), by
 the clip box: its events then lie inside the box, so the partial images of adjacent boxes composite to the
-whole (their column densities add; the exact reference's intervals split where the boxes meet).
+whole (their column densities add; the exact reference's intervals split where the boxes meet). The depth
+slices span the whole data's box, so adjacent clip boxes share their layout.
 
 On the CPU each work unit is one whole tile, so no two threads touch a pixel and Warp's CPU atomics (plain
 read–modify–writes) are safe; on CUDA the units are (tile, block) pairs spread over many threads and the
@@ -28,6 +47,8 @@ atomics are real.
 """
 
 # No "from __future__ import annotations": Warp evaluates kernel annotations, closures included.
+
+import math
 
 import warp as wp
 
@@ -53,6 +74,15 @@ TILE = 64
 #: An empty k-buffer slot (larger than every event key).
 EMPTY = wp.constant(wp.int64(0x7FFFFFFFFFFFFFFF))
 ACTIONS = ("column", "kbuffer", "count", "fill")
+#: The depth slices are logarithmic in the distance from a virtual eye this fraction of the ray's span
+#: through the data in front of where it enters (1/ε → the even spacing; → 0, the spacing of a log grid
+#: from the entry). Measured on the Arepo z = 0 box (benchmarks/bench_psea.py): 0.1–0.3 draw best, with
+#: the default transfer function and the opaque one alike; even spacing has 1.4× the error.
+SLICE_ORIGIN = 0.2
+#: ln(1 + 1 / SLICE_ORIGIN): the log-coordinate of the ray's exit.
+SLICE_LOG = wp.constant(math.log1p(1.0 / SLICE_ORIGIN))
+#: Depth cells per slice of the nearest and farthest event marks (8 bits each).
+CELLS = wp.constant(255)
 
 
 @wp.struct
@@ -83,13 +113,15 @@ class EventTargets:
     column: wp.array(dtype=wp.float32)
     slots: wp.array(dtype=wp.int64)  # k per pixel, sorted, EMPTY-filled
     k: int
-    # Per pixel and slice: Σ v of the evicted events (double: running densities add and cancel these) and
-    # Σ v (z_{s+1} − z).
+    # Per pixel and slice: Σ v of the evicted events (double: running densities add and cancel these); and
+    # per pair of slices, three words (p_index, mark_index): their Σ v (z_{s+1} − z) and their nearest and
+    # farthest events' depth cells (marks: the same memory as p_sum).
     d_sum: wp.array(dtype=wp.float64)
     p_sum: wp.array(dtype=wp.float32)
+    marks: wp.array(dtype=wp.uint32)
     slices: int
-    z_near: float
-    log_ratio: float  # ln(z_far / z_near)
+    # Per pixel: the slices' layout, (z_in, 1 / (SLICE_ORIGIN (z_out − z_in))) (slice_range_kernel).
+    ranges: wp.array(dtype=wp.vec2)
     count: wp.array(dtype=wp.int32)  # events per pixel (count) or the next free list entry (fill)
     events: wp.array(dtype=wp.int64)
     streams: int  # 1: every tetrahedron counts 1 (stream count) instead of ρ
@@ -194,26 +226,112 @@ def kbuffer_insert(slots: wp.array(dtype=wp.int64), base: int, k: int, key: wp.i
 
 
 @wp.func
-def slice_of(tg: EventTargets, z: float) -> int:
-    """Log-depth slice of depth ``z``: ⌊N ln(z / z_n) / ln(z_f / z_n)⌋, clamped to [0, N − 1]."""
-    return floor_int(float(tg.slices) * wp.log(wp.max(z, tg.z_near) / tg.z_near) / tg.log_ratio, 0, tg.slices - 1)
+def slice_coord(tg: EventTargets, pid: int, z: float) -> float:
+    """Continuous slice coordinate u ∈ [0, N] of depth ``z`` on pixel ``pid``'s ray: slice ⌊u⌋, at fraction
+    u − ⌊u⌋ through it. u = N ln(1 + (z − z_in) / L) / ln(1 + 1 / SLICE_ORIGIN), L = SLICE_ORIGIN (z_out −
+    z_in): logarithmic depth slices (Kaehler 2018) seen from a virtual eye L in front of the ray's entry."""
+    r = tg.ranges[pid]
+    return float(tg.slices) * wp.log(1.0 + wp.max(z - r[0], 0.0) * r[1]) / SLICE_LOG
 
 
 @wp.func
-def slice_edge(tg: EventTargets, s: int) -> wp.float64:
-    """Near depth of slice ``s``: z_n (z_f / z_n)^(s / N)."""
-    return wp.float64(tg.z_near) * wp.exp(wp.float64(tg.log_ratio) * wp.float64(s) / wp.float64(tg.slices))
+def slice_depth(tg: EventTargets, pid: int, u: float) -> wp.float64:
+    """Depth at slice coordinate ``u`` (the inverse of :func:`slice_coord`); slice s spans
+    [slice_depth(s), slice_depth(s + 1)]."""
+    r = tg.ranges[pid]
+    x = wp.exp(wp.float64(SLICE_LOG) * wp.float64(u) / wp.float64(tg.slices)) - wp.float64(1.0)
+    return wp.float64(r[0]) + x / wp.float64(r[1])
+
+
+@wp.func
+def slice_index(tg: EventTargets, u: float) -> int:
+    return floor_int(u, 0, tg.slices - 1)
+
+
+@wp.func
+def depth_cell(u: float, s: int) -> int:
+    """Which of slice ``s``'s CELLS depth cells coordinate ``u`` falls in (clamped to the slice)."""
+    return floor_int((u - float(s)) * float(CELLS), 0, CELLS - 1)
+
+
+@wp.func
+def p_index(tg: EventTargets, pid: int, s: int) -> int:
+    """Where slice ``s``'s P is in ``p_sum``: pairs of slices hold (P_s, P_{s+1}, their marks)."""
+    return (pid * ((tg.slices + 1) // 2) + s // 2) * 3 + s % 2
+
+
+@wp.func
+def mark_index(tg: EventTargets, pid: int, s: int) -> int:
+    return (pid * ((tg.slices + 1) // 2) + s // 2) * 3 + 2
+
+
+@wp.func
+def mark(tg: EventTargets, pid: int, s: int, near: int, far: int):
+    """Widen slice ``s``'s marks to cover depth cells ``near``…``far``.
+
+    A slice's 16 bits of the word it shares with its neighbour hold CELLS − nearest (high byte) and
+    farthest + 1 (low byte): both only grow, and zero memory is "no event". Two fields of a shared word
+    take a compare-and-swap loop (never contended on the CPU, whose work units are whole tiles).
+    """
+    i = mark_index(tg, pid, s)
+    shift = wp.uint32(16 * (s % 2))
+    old = tg.marks[i]
+    done = bool(False)
+    while not done:
+        lane = (old >> shift) & wp.uint32(0xFFFF)
+        hi = wp.max(int(lane >> wp.uint32(8)), CELLS - near)
+        lo = wp.max(int(lane & wp.uint32(0xFF)), far + 1)
+        new = (old & ~(wp.uint32(0xFFFF) << shift)) | (wp.uint32(hi * 256 + lo) << shift)
+        if new == old:
+            done = True
+        else:
+            seen = wp.atomic_cas(tg.marks, i, old, new)
+            if seen == old:
+                done = True
+            else:
+                old = seen
+
+
+@wp.func
+def marked(tg: EventTargets, pid: int, s: int) -> wp.vec2i:
+    """Slice ``s``'s nearest and farthest marked depth cells (nearest > farthest: none)."""
+    lane = (tg.marks[mark_index(tg, pid, s)] >> wp.uint32(16 * (s % 2))) & wp.uint32(0xFFFF)
+    return wp.vec2i(CELLS - int(lane >> wp.uint32(8)), int(lane & wp.uint32(0xFF)) - 1)
+
+
+@wp.func
+def add_event(tg: EventTargets, pid: int, z: float, u: float, v: float):
+    """Add one event at depth ``z`` (slice coordinate ``u``) to its depth slice: D_s += v, P_s += v (z_{s+1} −
+    z) (its exact share of the optical depth), and mark its depth cell."""
+    s = slice_index(tg, u)
+    wp.atomic_add(tg.d_sum, pid * tg.slices + s, wp.float64(v))
+    moment = wp.float64(v) * (slice_depth(tg, pid, float(s + 1)) - wp.float64(z))
+    wp.atomic_add(tg.p_sum, p_index(tg, pid, s), float(moment))
+    c = depth_cell(u, s)
+    mark(tg, pid, s, c, c)
 
 
 @wp.func
 def evict(tg: EventTargets, pid: int, key: wp.int64):
-    """Add an event pushed out of the k-buffer to its depth slice (its exact share of the optical depth)."""
+    """Add an event pushed out of the k-buffer to the pixel's depth slices."""
     z = key_depth(key)
-    v = wp.float64(key_value(key))
-    s = slice_of(tg, z)
-    cell = pid * tg.slices + s
-    wp.atomic_add(tg.d_sum, cell, v)
-    wp.atomic_add(tg.p_sum, cell, float(v * (slice_edge(tg, s + 1) - wp.float64(z))))
+    add_event(tg, pid, z, slice_coord(tg, pid, z), key_value(key))
+
+
+@wp.func
+def evict_chord(tg: EventTargets, pid: int, z0: float, z1: float, v: float):
+    """Add a whole chord [z0, z1] of density ``v`` behind the k-buffer to the depth slices. In one slice its
+    events add nothing to D_s and v (z1 − z0) to P_s: no double-precision add, and the cancelling pair of
+    float additions is not rounded twice."""
+    u0 = slice_coord(tg, pid, z0)
+    u1 = slice_coord(tg, pid, z1)
+    s = slice_index(tg, u0)
+    if s == slice_index(tg, u1):
+        wp.atomic_add(tg.p_sum, p_index(tg, pid, s), v * (z1 - z0))
+        mark(tg, pid, s, depth_cell(u0, s), depth_cell(u1, s))
+    else:
+        add_event(tg, pid, z0, u0, v)
+        add_event(tg, pid, z1, u1, -v)
 
 
 @kernel_factory(variants=product(ACTIONS))
@@ -326,12 +444,17 @@ def sheet_raster_kernel(action: str) -> wp.Kernel:
                             if wp.static(act == 0):
                                 wp.atomic_add(tg.column, pid, v * (t_out - t_in))
                             elif wp.static(act == 1):
-                                out = kbuffer_insert(tg.slots, pid * tg.k, tg.k, event_key(t_in, v))
-                                if out != EMPTY:
-                                    evict(tg, pid, out)
-                                out = kbuffer_insert(tg.slots, pid * tg.k, tg.k, event_key(t_out, -v))
-                                if out != EMPTY:
-                                    evict(tg, pid, out)
+                                key = event_key(t_in, v)
+                                if tg.slots[pid * tg.k + tg.k - 1] <= key:
+                                    # Behind the k nearest (slots only decrease): so is the exit, later still.
+                                    evict_chord(tg, pid, t_in, t_out, v)
+                                else:
+                                    out = kbuffer_insert(tg.slots, pid * tg.k, tg.k, key)
+                                    if out != EMPTY:
+                                        evict(tg, pid, out)
+                                    out = kbuffer_insert(tg.slots, pid * tg.k, tg.k, event_key(t_out, -v))
+                                    if out != EMPTY:
+                                        evict(tg, pid, out)
                             elif wp.static(act == 2):
                                 wp.atomic_add(tg.count, pid, 2)
                             else:
@@ -374,6 +497,30 @@ def composite_events(tf: TransferParams, events: wp.array(dtype=wp.int64), base:
 
 
 @kernel_factory(variants=lambda: [()])
+def slice_range_kernel() -> wp.Kernel:
+    """Kernel ``(offset, cam, lo, hi, z_near, z_far, targets)``: each pixel's slice layout from its ray's
+    span through the box ``lo``–``hi`` (the data's bounds, which hold every tetrahedron) within the view's
+    depth range [z_near, z_far]."""
+
+    @wp.kernel(module="unique", module_options=KERNEL_OPTIONS)
+    def slice_range(offset: int, cam: CameraParams, lo: wp.vec3, hi: wp.vec3, z_near: float, z_far: float,
+                    tg: EventTargets):  # fmt: skip
+        pid = wp.tid() + offset
+        # The ray the rasteriser samples (its depths are distances along it, from the eye or image plane).
+        x = float(pid % cam.width) + 0.5 + RAY_NUDGE
+        o, d = generate_ray(cam, x, float(pid // cam.width) + 0.5 + 0.5 * RAY_NUDGE)
+        t0, t1 = ray_box(o, d, lo, hi)
+        z0 = wp.max(t0, z_near)
+        z1 = wp.min(t1 * (1.0 + 1.0e-5), z_far)  # the depths' float32 rounding stays inside
+        if z1 <= z0:  # a ray missing the data: no events, any layout
+            z0 = z_near
+            z1 = z_far
+        tg.ranges[pid] = wp.vec2(z0, 1.0 / (SLICE_ORIGIN * (z1 - z0)))
+
+    return slice_range
+
+
+@kernel_factory(variants=lambda: [()])
 def kbuffer_resolve_kernel() -> wp.Kernel:
     """Kernel ``(offset, cam, targets, tf, march, accum)``: composite each pixel's k events, then its slices."""
 
@@ -395,30 +542,38 @@ def kbuffer_resolve_kernel() -> wp.Kernel:
             n = n + 1
         colour, trans, rho, z_prev = composite_events(tf, tg.slots, base, n, mp.min_transmittance)
         if n == tg.k:  # fewer than k events: none was evicted
-            # The k-buffer is full: the rest of the ray is in the slices, from the one holding the k-th event.
-            # Slices no evicted event reached keep the running density: they join one interval, drawn
-            # exactly at once when the next busy slice (or the far plane) is reached.
-            zp = wp.float64(z_prev)  # start of the interval of constant density
-            first = slice_of(tg, z_prev)
-            s = first
+            # The k-buffer is full: the rest of the ray is in the slices, from the one holding the k-th event
+            # (every evicted event lies behind it). The running density holds from zp up to the next slice's
+            # nearest event: the slices no event reached, and the part of a slice before its nearest event,
+            # join one interval, drawn exactly at once.
+            zp = wp.float64(z_prev)
+            s = slice_index(tg, slice_coord(tg, pid, z_prev))
             while s < tg.slices and trans >= mp.min_transmittance:
-                cell = pid * tg.slices + s
-                d = tg.d_sum[cell]
-                moment = wp.float64(tg.p_sum[cell])
+                d = tg.d_sum[pid * tg.slices + s]
+                moment = wp.float64(tg.p_sum[p_index(tg, pid, s)])
                 if d != wp.float64(0.0) or moment != wp.float64(0.0):
-                    z_lo = zp
-                    if s > first:
-                        z_lo = slice_edge(tg, s)
-                    colour, trans = composite(tf, float(rho), float(z_lo - zp), colour, trans)
-                    z_hi = slice_edge(tg, s + 1)
-                    dz = z_hi - z_lo
+                    z_s = slice_depth(tg, pid, float(s))
+                    z_hi = slice_depth(tg, pid, float(s + 1))
+                    z_lo = wp.max(z_s, zp)  # P_s integrates from here (zp: the k-th event, in the first slice)
+                    # The span from the nearest event's cell to the farthest's: before it the density is the
+                    # running one, after it the running one + D_s, so the rest of P_s lies within.
+                    c = marked(tg, pid, s)
+                    a = wp.max(slice_depth(tg, pid, float(s) + float(c[0]) / float(CELLS)), z_lo)
+                    b = wp.min(slice_depth(tg, pid, float(s) + float(c[1] + 1) / float(CELLS)), z_hi)
+                    if b <= a:  # a span lost to rounding: the slice at its mean density
+                        a = z_lo
+                        b = z_hi
+                    colour, trans = composite(tf, float(rho), float(a - zp), colour, trans)
+                    dz = b - a
                     if dz > wp.float64(0.0):
-                        colour, trans = composite(tf, float((rho * dz + moment) / dz), float(dz), colour, trans)
+                        excess = moment - d * (z_hi - b)
+                        colour, trans = composite(tf, float(rho + excess / dz), float(dz), colour, trans)
                     rho = rho + d
-                    zp = z_hi
+                    zp = b
                 s = s + 1
             if s == tg.slices:
-                colour, trans = composite(tf, float(rho), float(slice_edge(tg, tg.slices) - zp), colour, trans)
+                z_end = slice_depth(tg, pid, float(tg.slices))
+                colour, trans = composite(tf, float(rho), float(z_end - zp), colour, trans)
         accum[pid] = accum[pid] + wp.vec4(colour[0], colour[1], colour[2], 1.0 - trans)
 
     return kbuffer_resolve

@@ -6,17 +6,17 @@ box. Each block instance is projected to the image: those off screen are culled,
 every 32 × 32 tile their projected box touches (Kaehler 2018's per-tile frustum culling). A block whose
 projected cubes are smaller than a pixel is drawn from a coarser Lagrangian grid (stride 2, 4 or 8, each
 tetrahedron carrying stride³ × m / 6: the mass is conserved). The depth range of the visible instances
-sets the near and far planes of the logarithmic depth slices.
+bounds each pixel's depth slices, laid out over its ray's span through the data's box
+(:func:`.psea.slice_range_kernel`).
 
 With a clip range (:class:`~fieldscope.render.clip.Clip`) the instances whose bounds miss the clip box are
-culled too, and the kernels clip every chord to the box. The depth slices still span every visible
-instance, clipped or not: adjacent boxes then share one slice layout, as their images must to composite.
+culled too, and the kernels clip every chord to the box. The depth slices still span the whole data, clipped
+or not: adjacent boxes then share one slice layout.
 """
 
 from __future__ import annotations
 
 import functools
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -35,14 +35,18 @@ from .psea import (
     exact_resolve_kernel,
     kbuffer_resolve_kernel,
     sheet_raster_kernel,
+    slice_range_kernel,
 )
 
 #: A block is drawn at stride s when its cubes at that stride still span at most this many pixels.
 LOD_PIXELS = 1.0
 #: CUDA threads per (tile, block) pair (a block holds 3072 tetrahedra).
 CUDA_SPLIT = 32
-#: Bytes per pixel and depth slice (a double sum and a float moment).
-SLICE_BYTES = 12
+#: Bytes per pixel and depth slice: a double sum D, a float moment P and two 8-bit depth marks (two slices
+#: keep their P and marks in three 32-bit words).
+SLICE_BYTES = 14
+#: Bytes per pixel of its slices' layout (two floats).
+RANGE_BYTES = 8
 #: Bytes of per-pixel event lists the exact reference holds at once (it renders bands of tile rows).
 EXACT_BAND_BYTES = 1 << 30
 #: Block bounds are widened by this fraction of the data's extent before culling them against a clip box:
@@ -113,6 +117,8 @@ class Plan:
     tiles_y: int
     z_near: float
     z_far: float
+    lo: np.ndarray  # the data's box (holds every tetrahedron): the depth slices span the rays' part in it
+    hi: np.ndarray
     clip_lo: np.ndarray | None = None  # the clip box (None: whole rays)
     clip_hi: np.ndarray | None = None
 
@@ -226,6 +232,8 @@ def plan(field, cam, width: int, height: int, dev: str, cull: bool = True, lod: 
         tiles_y=tiles_y,
         z_near=z_near,
         z_far=z_far,
+        lo=np.asarray(field.bounds[0], dtype=np.float64),
+        hi=np.asarray(field.bounds[1], dtype=np.float64),
         clip_lo=None if clip is None else np.array(clip.lo),
         clip_hi=None if clip is None else np.array(clip.hi),
     )
@@ -243,9 +251,11 @@ def _targets(dev: str, streams: bool) -> EventTargets:
     tg.slots = wp.empty(0, dtype=wp.int64, device=dev)
     tg.d_sum = wp.empty(0, dtype=wp.float64, device=dev)
     tg.p_sum = wp.empty(0, dtype=wp.float32, device=dev)
+    tg.marks = wp.empty(0, dtype=wp.uint32, device=dev)
+    tg.ranges = wp.empty(0, dtype=wp.vec2, device=dev)
     tg.count = wp.empty(0, dtype=wp.int32, device=dev)
     tg.events = wp.empty(0, dtype=wp.int64, device=dev)
-    tg.k, tg.slices, tg.z_near, tg.log_ratio = 1, 1, 1.0, 1.0
+    tg.k, tg.slices = 1, 1
     tg.streams = int(streams)
     return tg
 
@@ -264,6 +274,12 @@ def column(field, cam, p: Plan, dev: str, streams: bool = False, cancel=None) ->
     return tg.column
 
 
+def kbuffer_bytes(width: int, height: int, k: int, slices: int) -> int:
+    """Bytes of the k-buffer (8 per event), the depth slices (:data:`SLICE_BYTES` each, their marks two
+    slices a 32-bit word) and their layout (:data:`RANGE_BYTES`) of a ``width`` × ``height`` frame."""
+    return width * height * (8 * k + 8 * slices + 12 * (-(-slices // 2)) + RANGE_BYTES)
+
+
 def _kbuffer_arrays(dev: str, k: int, slices: int, width: int, height: int):
     """Fresh k-buffer and slice arrays, refused in one line when Warp could not index them or memory is short
     (idle buffers other threads keep count as available: they are dropped to make room)."""
@@ -271,37 +287,41 @@ def _kbuffer_arrays(dev: str, k: int, slices: int, width: int, height: int):
     what = f"a {k}-event k-buffer with {slices} depth slices"
     devices.check_elements(pixels * k, what, f"{width}x{height} pixels x {k} events")
     devices.check_elements(pixels * slices, what, f"{width}x{height} pixels x {slices} slices")
-    need = pixels * (8 * k + SLICE_BYTES * slices)
+    pairs = -(-slices // 2)
+    devices.check_elements(pixels * pairs * 3, what, f"{width}x{height} pixels x {pairs} slice pairs x 3 words")
+    need = kbuffer_bytes(width, height, k, slices)
     free = available_bytes(dev)
     check_memory(need - devices.BUFFERS.make_room(need, dev, free), dev, what)
     # Running densities add and cancel the slices' sums: those are kept in double precision.
     return (
         devices.empty(pixels * k, wp.int64, dev, what),
         devices.empty(pixels * slices, wp.float64, dev, what),
-        devices.empty(pixels * slices, wp.float32, dev, what),
+        devices.empty(pixels * pairs * 3, wp.float32, dev, what),  # P and marks (psea.p_index, mark_index)
+        devices.empty(pixels, wp.vec2, dev, what),
     )
 
 
 def kbuffer(
     field, cam, p: Plan, dev: str, tf, mp, accum: wp.array, k: int, slices: int, streams: bool = False, cancel=None
 ):
-    """Kaehler's k-buffer + log-depth voxel image of one frame, added into ``accum`` (premultiplied RGBA).
+    """Kaehler's k-buffer + depth slices of one frame, added into ``accum`` (premultiplied RGBA).
 
     The arrays are kept for this thread's next frame of the same size (:data:`fieldscope.device.BUFFERS`):
     a viewer's frames reuse hundreds of MiB whose fresh pages would cost more to fault in than to clear.
     """
     width, height = cam.width, cam.height
-    nbytes = width * height * (8 * k + SLICE_BYTES * slices)
+    nbytes = kbuffer_bytes(width, height, k, slices)
     key = (width, height, int(k), int(slices))
     make = functools.partial(_kbuffer_arrays, dev, k, slices, width, height)
-    with devices.BUFFERS.borrow("psea k-buffer", key, nbytes, dev, make) as (slots, d_sum, p_sum):
+    with devices.BUFFERS.borrow("psea k-buffer", key, nbytes, dev, make) as (slots, d_sum, p_sum, ranges):
         tg = _targets(dev, streams)
         tg.k, tg.slices = int(k), int(slices)
-        tg.slots, tg.d_sum, tg.p_sum = slots, d_sum, p_sum
+        tg.slots, tg.d_sum, tg.p_sum, tg.marks, tg.ranges = slots, d_sum, p_sum, p_sum.view(wp.uint32), ranges
         tg.slots.fill_(EMPTY)
         tg.d_sum.zero_()
-        tg.p_sum.zero_()
-        tg.z_near, tg.log_ratio = p.z_near, math.log(p.z_far / p.z_near)
+        tg.p_sum.zero_()  # and the marks: none
+        inputs = [cam, wp.vec3(*p.lo), wp.vec3(*p.hi), p.z_near, p.z_far, tg]
+        devices.launch(slice_range_kernel(), width * height, inputs, dev, cancel=cancel)
         _raster("kbuffer", cam, field, p, tg, dev, cancel=cancel)
         inputs = [cam, tg, tf, mp, accum]
         devices.launch(kbuffer_resolve_kernel(), work_items(width, height), inputs, dev, cancel=cancel)
