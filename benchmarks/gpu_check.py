@@ -190,7 +190,8 @@ def edges(device: str, sizes: Sizes) -> list[dict]:
             rows.append({"case": name, "ok": False, "result": _one_line(e)})
 
     def psea_frame(width: int, slices: int, k: int = 16):
-        sc = fs.Scene(render=fs.RenderSettings(width=width, height=width, renderer="psea", k=k, voxel_slices=slices))
+        psea = {"name": "psea", "k": k, "voxel_slices": slices}  # not flat: those equal to old defaults are dropped
+        sc = fs.Scene(render=fs.RenderSettings(width=width, height=width, renderer=psea))
         return fs.render(sc, field=sheet, device=device)
 
     refused("psea 2048² × 512 slices", lambda: psea_frame(2048, 512), "2,147,483,648 elements")

@@ -75,9 +75,9 @@ TILE = 64
 EMPTY = wp.constant(wp.int64(0x7FFFFFFFFFFFFFFF))
 ACTIONS = ("column", "kbuffer", "count", "fill")
 #: The depth slices are logarithmic in the distance from a virtual eye this fraction of the ray's span
-#: through the data in front of where it enters (1/ε → the even spacing; → 0, the spacing of a log grid
-#: from the entry). Measured on the Arepo z = 0 box (benchmarks/bench_psea.py): 0.1–0.3 draw best, with
-#: the default transfer function and the opaque one alike; even spacing has 1.4× the error.
+#: through the data in front of where it enters (→ ∞: even spacing; → 0: ever finer at the entry). Measured
+#: on the Arepo z = 0 box and the Zel'dovich sheets (benchmarks/bench_psea.py --options): 0.1–0.3 draw best,
+#: with the default transfer function and the opaque one alike; even spacing has 1.5× the error, 1 has 1.2×.
 SLICE_ORIGIN = 0.2
 #: ln(1 + 1 / SLICE_ORIGIN): the log-coordinate of the ray's exit.
 SLICE_LOG = wp.constant(math.log1p(1.0 / SLICE_ORIGIN))
