@@ -548,18 +548,27 @@ def kbuffer_resolve_kernel() -> wp.Kernel:
             # join one interval, drawn exactly at once.
             zp = wp.float64(z_prev)
             s = slice_index(tg, slice_coord(tg, pid, z_prev))
+            # Slice s starts at z_s = z_in − L + g_s with g_s = L e^{c s}, c = SLICE_LOG / N (slice_depth): each
+            # slice's g is the one before's times e^c, so the walk takes no exponential per slice.
+            step = SLICE_LOG / float(tg.slices)
+            grow = wp.exp(wp.float64(step))
+            origin = wp.float64(tg.ranges[pid][0]) - wp.float64(1.0) / wp.float64(tg.ranges[pid][1])
+            g = slice_depth(tg, pid, float(s)) - origin
             while s < tg.slices and trans >= mp.min_transmittance:
                 d = tg.d_sum[pid * tg.slices + s]
                 moment = wp.float64(tg.p_sum[p_index(tg, pid, s)])
                 if d != wp.float64(0.0) or moment != wp.float64(0.0):
-                    z_s = slice_depth(tg, pid, float(s))
-                    z_hi = slice_depth(tg, pid, float(s + 1))
+                    z_s = origin + g
+                    z_hi = origin + g * grow
                     z_lo = wp.max(z_s, zp)  # P_s integrates from here (zp: the k-th event, in the first slice)
                     # The span from the nearest event's cell to the farthest's: before it the density is the
-                    # running one, after it the running one + D_s, so the rest of P_s lies within.
+                    # running one, after it the running one + D_s, so the rest of P_s lies within. Cell j
+                    # starts at z_s + g_s (e^{c j / CELLS} − 1) (float32: ~1e-5 of a slice).
                     c = marked(tg, pid, s)
-                    a = wp.max(slice_depth(tg, pid, float(s) + float(c[0]) / float(CELLS)), z_lo)
-                    b = wp.min(slice_depth(tg, pid, float(s) + float(c[1] + 1) / float(CELLS)), z_hi)
+                    near = wp.float64(wp.exp(step * float(c[0]) / float(CELLS)) - 1.0)
+                    far = wp.float64(wp.exp(step * float(c[1] + 1) / float(CELLS)) - 1.0)
+                    a = wp.max(z_s + g * near, z_lo)
+                    b = wp.min(z_s + g * far, z_hi)
                     if b <= a:  # a span lost to rounding: the slice at its mean density
                         a = z_lo
                         b = z_hi
@@ -570,10 +579,10 @@ def kbuffer_resolve_kernel() -> wp.Kernel:
                         colour, trans = composite(tf, float(rho + excess / dz), float(dz), colour, trans)
                     rho = rho + d
                     zp = b
+                g = g * grow
                 s = s + 1
             if s == tg.slices:
-                z_end = slice_depth(tg, pid, float(tg.slices))
-                colour, trans = composite(tf, float(rho), float(z_end - zp), colour, trans)
+                colour, trans = composite(tf, float(rho), float(origin + g - zp), colour, trans)
         accum[pid] = accum[pid] + wp.vec4(colour[0], colour[1], colour[2], 1.0 - trans)
 
     return kbuffer_resolve
