@@ -279,9 +279,9 @@ def mark(tg: EventTargets, pid: int, s: int, near: int, far: int):
     done = bool(False)
     while not done:
         lane = (old >> shift) & wp.uint32(0xFFFF)
-        hi = wp.max(int(lane >> wp.uint32(8)), CELLS - near)
-        lo = wp.max(int(lane & wp.uint32(0xFF)), far + 1)
-        new = (old & ~(wp.uint32(0xFFFF) << shift)) | (wp.uint32(hi * 256 + lo) << shift)
+        high = wp.max(int(lane >> wp.uint32(8)), CELLS - near)
+        low = wp.max(int(lane & wp.uint32(0xFF)), far + 1)
+        new = (old & ~(wp.uint32(0xFFFF) << shift)) | (wp.uint32(high * 256 + low) << shift)
         if new == old:
             done = True
         else:
