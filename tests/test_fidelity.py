@@ -22,7 +22,7 @@ import bench_fidelity  # noqa: E402
 
 SPH_SIZE = 64
 IMAGE_SIZE = 96
-SHEET_RMSE = {"arepo_dm_L50n32_snap_004.hdf5": 1.6, "arepo_dm_L50n32_snap_007.hdf5": 2.9}  # measured 1.03, 1.93
+SHEET_RMSE = {"arepo_dm_L50n32_snap_004.hdf5": 0.32, "arepo_dm_L50n32_snap_007.hdf5": 0.8}  # measured 0.21, 0.53
 VORONOI_RMSE = {  # (nearest dvr, linear dvr, nearest projection, linear projection), measured × 1.5
     "arepo_auriga_cosmo.hdf5": (0.22, 13.3, 0.78, 18.4),
     "arepo_noh3d_snap_004.hdf5": (0.22, 1.33, 0.56, 8.5),
