@@ -283,13 +283,48 @@ def table(rows) -> None:
         print("  ".join(f"{c:>{w}}" if i > 3 else f"{c:<{w}}" for i, (c, (_, w)) in pairs))
 
 
+def short(v) -> str:
+    """A README figure: two significant digits below 0.01, three above."""
+    return "—" if v is None or v != v else f"{v:.2g}" if v < 0.01 else f"{v:.3g}"
+
+
 def markdown(rows) -> None:
-    print("| " + " | ".join(h for h, _ in COLUMNS) + " |")
-    print("|" + "---|" * 4 + "---:|" * (len(COLUMNS) - 4))
+    """The README's fidelity tables: SPH files with their peers, Voronoi files by reconstruction, then the
+    sheets and grids."""
+    by = {}
     for r in rows:
-        c = cells(r)
-        c[0] = f"`{c[0]}`"
-        print("| " + " | ".join(c) + " |")
+        by.setdefault((r["file"], r["kind"]), {})[r["renderer"]] = r
+    sph = [k for k in by if k[1] == "sph"]
+    if sph:
+        heads = ["SPH file", "`quality` / `fast` (Wendland C2)", "swiftsimio `fast`", "`quality` / `fast` (cubic)"]
+        heads += ["sarracen", "sarracen `exact`", "yt", "smallest pixel"]
+        print("| " + " | ".join(heads) + " |\n|" + "---|" * len(heads))
+        for k in sph:
+            d = by[k]
+            qw, fw = d["projection quality (wendland_c2)"], d["projection fast (wendland_c2)"]
+            qc, fc = d.get("projection quality (cubic)"), d.get("projection fast (cubic)")
+            swift = qw["peers"]["swiftsimio fast"]
+            ratio = f" ({max(qw['error'], fw['error']) / swift:.2f}×)" if swift == swift else ""
+            cubic = f"{short(qc['error'])} / {short(fc['error'])}" if qc else "—"
+            peers = [short(qc["peers"][p]) if qc else "—" for p in ("sarracen", "sarracen exact", "yt")]
+            smallest = min(r["min"] for r in d.values())
+            print(
+                f"| `{k[0]}` | {short(qw['error'])} / {short(fw['error'])} | {short(swift)}{ratio} | {cubic} | ", end=""
+            )
+            print(" | ".join(peers) + f" | {smallest:.3g} |")
+    voronoi = [k for k in by if k[1] == "voronoi"]
+    if voronoi:
+        names = [f"{n} {m}" for m in ("dvr", "projection") for n in VORONOI_RENDERERS]
+        print("\n| Voronoi file | " + " | ".join(names) + " |\n|---" + "|---" * len(names) + "|")
+        for k in voronoi:
+            print(f"| `{k[0]}` | " + " | ".join(short(by[k][n]["error"]) if n in by[k] else "—" for n in names) + " |")
+    others = [k for k in by if k[1] in ("sheet", "grid")]
+    if others:
+        print("\n| file | renderer at its defaults | reference | RMSE (0–255) | yt |\n|---|---|---|---|---|")
+        for k in others:
+            for name, r in by[k].items():
+                reference = r["metric"].replace("RMSE 0-255 vs ", "")
+                print(f"| `{k[0]}` | {name} | {reference} | {short(r['error'])} | {short(r['peers'].get('yt'))} |")
 
 
 SECTIONS = {
