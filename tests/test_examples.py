@@ -39,7 +39,7 @@ def test_gallery(tmp_path):
     data_file("sph/pysph_dam_break_3d_00891.hdf5")
     data_file("voronoi/arepo_sfbox_L8n32_z15.hdf5")
     written = load_example("gallery").main(["--size", "48", "--out", str(tmp_path)])
-    assert len(written) == 9
+    assert len(written) == 10
     for path in written:
         image = np.asarray(Image.open(path))
         assert image.shape[:2] == (48, 48) and image.max() > 60, path  # not blank

@@ -520,7 +520,9 @@ def project(
     the clip's lattice box plays no part). An attribute's mass-weighted mean is a ratio: a distributed
     composite adds each box's ``project(attribute=A)`` and ``project()`` and divides the sums.
     """
-    inputs = projection_inputs(ProjectionData, field, camera, width, height, device, attribute, THRESHOLDS[preset])
+    inputs = projection_inputs(
+        ProjectionData, field, camera, width, height, device, attribute, THRESHOLDS[preset], clip
+    )
     regular, cut, size = inputs.regular, inputs.cut, inputs.size
     what = f"the projection's lattices for {width}x{height} pixels"
     if clip is not None:

@@ -117,17 +117,40 @@ def _upload(field, device: str, parts) -> ParticleSet:
 SIZE_BINS = 64
 
 
-def _size_histogram(h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The supports ``h`` (> 0) as (bin centres, counts), :data:`SIZE_BINS` bins a factor of two, a piece
-    at a time (no float64 copy of the particles)."""
+def _size_histogram(h: np.ndarray, keep=None) -> tuple[np.ndarray, np.ndarray]:
+    """The supports ``h`` (> 0; with ``keep``, a function of a row slice, only the rows it selects) as
+    (bin centres, counts) on a fixed grid of :data:`SIZE_BINS` bins a factor of two, a piece at a time (no
+    float64 copy of the particles). The grid is the same for every set, so sets holding the same
+    particles price alike."""
     if not len(h):
         return np.ones(1), np.zeros(1)
-    lo, hi = np.log2(float(h.min())), np.log2(float(h.max()))
-    edges = np.linspace(lo, hi + 1e-6, max(1, int(np.ceil((hi + 1e-6 - lo) * SIZE_BINS))) + 1)
-    counts = np.zeros(len(edges) - 1)
+    first = int(np.floor(np.log2(float(h.min())) * SIZE_BINS))
+    counts = np.zeros(int(np.floor(np.log2(float(h.max())) * SIZE_BINS)) - first + 1)
     for a in range(0, len(h), CHUNK):
-        counts += np.histogram(np.log2(h[a : a + CHUNK]), bins=edges)[0]
-    return 2.0 ** (0.5 * (edges[:-1] + edges[1:])), counts
+        rows = slice(a, min(a + CHUNK, len(h)))
+        part = h[rows] if keep is None else h[rows][keep(rows)]
+        # In place, in float32: a few bytes a particle of this piece, nothing of the whole.
+        index = np.log2(part, dtype=np.float32)
+        index *= SIZE_BINS
+        np.floor(index, out=index)
+        index -= first
+        np.clip(index, 0, len(counts) - 1, out=index)
+        counts += np.bincount(index.astype(np.int32), minlength=len(counts))
+    held = np.flatnonzero(counts)
+    return 2.0 ** ((held + first + 0.5) / SIZE_BINS), counts[held]
+
+
+def clipped_sizes(s: ParticleSet, origin: np.ndarray, lo, hi) -> tuple[np.ndarray, np.ndarray]:
+    """:attr:`ParticleSet.sizes` of the particles of ``s`` whose support meets the box [lo, hi] (field
+    units): what a clipped projection deposits, the same whichever file or rank holds them."""
+    x, h = s.x.numpy(), s.h.numpy()
+    lo, hi = np.asarray(lo, np.float64) - origin, np.asarray(hi, np.float64) - origin
+
+    def meets(rows):
+        gap = np.maximum(np.maximum(lo - x[rows], x[rows] - hi), 0.0)
+        return np.einsum("ij,ij->i", gap, gap) < h[rows].astype(np.float64) ** 2
+
+    return _size_histogram(h, meets)
 
 
 def _origin(field) -> np.ndarray:
@@ -274,7 +297,15 @@ class ProjectionInputs:
 
 
 def projection_inputs(
-    struct, field, camera, width: int, height: int, device: str, attribute=None, thresholds=(4.0, 4.0, 8.0)
+    struct,
+    field,
+    camera,
+    width: int,
+    height: int,
+    device: str,
+    attribute=None,
+    thresholds=(4.0, 4.0, 8.0),
+    clip=None,
 ):
     """Device structs of an SPH field's particles projected on ``camera``'s (orthographic) image plane.
 
@@ -297,6 +328,9 @@ def projection_inputs(
         integral, and the range of supports in lattice spacings from which particles move up the pyramid
         (:mod:`.sph_projection`; :func:`lift_for` picks one); ``None`` gives every particle the exact pixel
         integral on the image lattice (the reference).
+    clip
+        The :class:`~fieldscope.render.clip.Clip` of a clipped projection: its box picks the particles the
+        pyramid's sampling is priced by (:func:`lift_for`).
 
     Returns
     -------
@@ -316,7 +350,10 @@ def projection_inputs(
     largest = max(regular_set.largest, 0.0 if cut_set is None else cut_set.largest)
     if thresholds is not None:
         coarse, lowest, highest = thresholds
-        supports, counts = regular_set.sizes
+        # A clipped projection prices only what meets its box, so the parts of a distributed render, or a
+        # region read and the whole file, sample alike.
+        sizes = regular_set.sizes if clip is None else clipped_sizes(regular_set, _origin(field), clip.lo, clip.hi)
+        supports, counts = sizes
         thresholds = (coarse, lift_for(supports / pixel, coarse, lowest, highest, counts))
     levels = 1 if thresholds is None else pyramid.levels_for(largest / pixel, thresholds[1])
     level_dims = pyramid.dims((width, height), levels)
