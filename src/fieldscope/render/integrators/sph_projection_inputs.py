@@ -153,6 +153,17 @@ def clipped_sizes(s: ParticleSet, origin: np.ndarray, lo, hi) -> tuple[np.ndarra
     return _size_histogram(h, meets)
 
 
+def _clip_sizes(field, particles: ParticleSet, device: str, axis, clip) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`clipped_sizes` of a clip box, kept on the field (the last box only): a rank or an explorer
+    redraws the same box frame after frame, and the sizes need a pass over the particles."""
+    box = (tuple(map(float, clip.lo)), tuple(map(float, clip.hi)))
+    key = ("projection clip sizes", device, "all" if not field.periodic else axis, box)
+    field.forget(lambda k: k[0] == "projection clip sizes" and k != key)
+    return field.prepared(
+        "projection clip sizes", key, lambda: clipped_sizes(particles, _origin(field), clip.lo, clip.hi)
+    )
+
+
 def _origin(field) -> np.ndarray:
     return 0.5 * (field.bounds[0] + field.bounds[1])
 
@@ -352,7 +363,7 @@ def projection_inputs(
         coarse, lowest, highest = thresholds
         # A clipped projection prices only what meets its box, so the parts of a distributed render, or a
         # region read and the whole file, sample alike.
-        sizes = regular_set.sizes if clip is None else clipped_sizes(regular_set, _origin(field), clip.lo, clip.hi)
+        sizes = regular_set.sizes if clip is None else _clip_sizes(field, regular_set, device, axis, clip)
         supports, counts = sizes
         thresholds = (coarse, lift_for(supports / pixel, coarse, lowest, highest, counts))
     levels = 1 if thresholds is None else pyramid.levels_for(largest / pixel, thresholds[1])
