@@ -3,7 +3,7 @@
 For the Zel'dovich demo at 64³ and 128³ particles (1.6 M and 12.6 M tetrahedra) and the Arepo 32³ dark-matter
 box at z = 0 (``../shared/data/darkmatter``): ``--size``² DVR frames with the default camera and transfer
 function by ``psea-exact`` (every event of every pixel sorted) and by ``psea`` with k = 4, 8, 16, 32 at the
-default 218 depth slices and with N = 64, 128, 256, 512 slices at k = 16; seconds per frame (medians of
+default 254 depth slices and with N = 64, 128, 256, 512 slices at k = 16; seconds per frame (medians of
 ``--runs``), RMSE (0–255) against psea-exact, and the buffers each holds (k-buffer + slices and their
 layout; the exact reference's event lists, by bands of tile rows). Then the speed-up of per-tile block
 culling (culling off: every block visits every tile) and of the level of detail (at the default view and

@@ -15,8 +15,9 @@ plain slices and marks reproduce the kernels' RMSE to 0.01). Designs:
   and farthest event, drawn between them (``marks``, 8-bit cells as the kernels keep them); or the first
   and second moments of its excess density, drawn as one box of that centroid and width (``moments``).
 
-Memory at 512² and k = 16 caps the slices: 12 bytes each for D and P, 14 with marks, 20 with moments (256,
-218 and 153 slices fill 800 MiB).
+Memory at 512² and k = 16 caps the slices: 12 bytes each for D and P and 20 with moments, a double D each
+(256 and 153 slices fill 800 MiB); 12 with marks, a pair of slices sharing a double D (254 slices; 14 bytes
+and 218 slices with a double D each).
 """
 
 from __future__ import annotations
@@ -35,12 +36,13 @@ DESIGNS = [
     ("plain, ray span, origin 0.2, N=256", 16, 256, "span", 0.2, "mean"),
     ("plain, from the k-th event, origin 0.2, N=256 (a pre-pass)", 16, 256, "kth", 0.2, "mean"),
     ("moments box, ray span, origin 0.2, N=153", 16, 153, "span", 0.2, "moments"),
-    ("marks, view range, log from the eye, N=218", 16, 218, "view", None, "marks"),
-    ("marks, ray span, even, N=218", 16, 218, "span", 1e9, "marks"),
-    ("marks, ray span, origin 1, N=218", 16, 218, "span", 1.0, "marks"),
-    ("marks, ray span, origin 0.2, N=218 (the default)", 16, 218, "span", 0.2, "marks"),
-    ("marks, ray span, origin 0.05, N=218", 16, 218, "span", 0.05, "marks"),
-    ("marks, from the k-th event, origin 0.2, N=218 (a pre-pass)", 16, 218, "kth", 0.2, "marks"),
+    ("marks, view range, log from the eye, N=254", 16, 254, "view", None, "marks"),
+    ("marks, ray span, even, N=254", 16, 254, "span", 1e9, "marks"),
+    ("marks, ray span, origin 1, N=254", 16, 254, "span", 1.0, "marks"),
+    ("marks, ray span, origin 0.2, N=218 (a double D per slice)", 16, 218, "span", 0.2, "marks"),
+    ("marks, ray span, origin 0.2, N=254 (the default)", 16, 254, "span", 0.2, "marks"),
+    ("marks, ray span, origin 0.05, N=254", 16, 254, "span", 0.05, "marks"),
+    ("marks, from the k-th event, origin 0.2, N=254 (a pre-pass)", 16, 254, "kth", 0.2, "marks"),
 ]
 
 

@@ -548,7 +548,7 @@ def test_renderers_lists_every_renderer_with_its_kinds_modes_and_options(capsys)
     code, out, _ = run(capsys, "renderers", "--json")
     rows = {row["name"]: row for row in json.loads(out)}
     assert rows["psea"]["kinds"] == ["sheet"] and rows["psea"]["converts"] == ["sph"]
-    assert rows["psea"]["options"] == {"k": 16, "voxel_slices": 218, "lod": True, "cull": True}
+    assert rows["psea"]["options"] == {"k": 16, "voxel_slices": 254, "lod": True, "cull": True}
     assert rows["voronoi-nearest"]["modes"] == ["dvr", "mip", "projection", "slice"]
 
 
@@ -557,7 +557,7 @@ def test_renderer_flags_come_from_the_registry_and_pick_their_renderer(tmp_path,
     common = ["render", "--demo", "sheet", "--width", "24", "--height", "24", "-o", str(out)]
     code, _, _ = run(capsys, *common, "--k", "4", "--lod", "off")  # psea's options: psea draws it
     assert code == 0 and Scene.load(out).render.renderer.model_dump() == {
-        "name": "psea", "k": 4, "voxel_slices": 218, "lod": False, "cull": True,
+        "name": "psea", "k": 4, "voxel_slices": 254, "lod": False, "cull": True,
     }  # fmt: skip
     code, _, _ = run(capsys, "render", "--session", str(out), "--voxel-slices", "64", "-o", str(out))
     assert code == 0 and (Scene.load(out).render.renderer.k, Scene.load(out).render.renderer.voxel_slices) == (4, 64)

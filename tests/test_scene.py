@@ -114,7 +114,7 @@ def test_a_relative_data_path_is_found_beside_the_session_or_else_in_the_working
 
 def test_renderer_options_are_the_renderers_own_tagged_by_name():
     r = fs.RenderSettings(renderer={"name": "psea", "k": 8})
-    assert (r.renderer.name, r.renderer.k, r.renderer.voxel_slices) == ("psea", 8, 218)
+    assert (r.renderer.name, r.renderer.k, r.renderer.voxel_slices) == ("psea", 8, 254)
     assert fs.RenderSettings(renderer="stochastic").renderer.sampling == "importance"  # a name alone
     assert fs.RenderSettings.model_validate_json(r.model_dump_json()) == r
     with pytest.raises(InvalidParameterError, match="unknown renderer 'nope'"):

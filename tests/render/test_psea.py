@@ -140,7 +140,7 @@ def test_slice_marks_keep_each_slices_nearest_and_farthest_cell_under_contention
     far = np.minimum(near + rng.integers(0, 40, near.size), psea.CELLS - 1)
     tg = psea_plan._targets(device, False)
     tg.slices = slices
-    tg.p_sum = wp.zeros(pixels * 3 * 3, dtype=wp.float32, device=device)  # three slice pairs a pixel
+    tg.p_sum = wp.zeros(pixels * 3 * 4, dtype=wp.float32, device=device)  # three slice pairs a pixel
     tg.marks = tg.p_sum.view(wp.uint32)
     wp.launch(mark, dim=near.size, inputs=[tg, wp.array(near, dtype=int, device=device),
               wp.array(far, dtype=int, device=device)], device=device)  # fmt: skip
@@ -157,7 +157,7 @@ def test_slice_marks_keep_each_slices_nearest_and_farthest_cell_under_contention
         mine = slice(cell, None, pixels * slices)
         assert tuple(got[cell // slices, cell % slices]) == (near[mine].min(), far[mine].max())
     assert np.all(got[:, slices, 0] > got[:, slices, 1])  # the sixth slice of the pair: never marked
-    np.testing.assert_array_equal(tg.p_sum.numpy().reshape(pixels, 3, 3)[:, :, :2], 0.0)  # P left alone
+    np.testing.assert_array_equal(tg.p_sum.numpy().reshape(pixels, 3, 4)[:, :, :3], 0.0)  # D and P left alone
 
 
 def pancake(n: int = 32, amp: float = 1.3) -> SheetField:
@@ -187,7 +187,7 @@ def test_caustics_behind_the_kbuffer_are_drawn_at_their_depth_and_width(device):
     tf = ABSORPTION.model_copy(update=dict(vmax=2.0e6, unit_distance=1.0e-6))
     exact = fs.render(scene(64, camera=cam, tf=tf, renderer="psea-exact"), field=field, device=device).raw
     assert 0.3 < exact[..., 3].max() < 0.99
-    for k, slices in ((1, 1), (16, 218), (4, 5)):
+    for k, slices in ((1, 1), (16, 254), (4, 5)):
         image = fs.render(scene(64, camera=cam, tf=tf, renderer={"name": "psea", "k": k, "voxel_slices": slices}),
                           field=field, device=device)  # fmt: skip
         np.testing.assert_allclose(image.raw, exact, atol=1e-5)  # measured ≤ 1.3e-6
@@ -204,7 +204,7 @@ def test_the_default_slices_are_within_their_error_bound_on_the_64_sheet(device)
             width=128, height=128, renderer="psea-exact")), field=field, device=device)  # fmt: skip
         settings = fs.Scene(transfer=exact.scene.transfer, render=fs.RenderSettings(width=128, height=128))
         image = fs.render(settings, field=field, device=device)
-        assert image.renderer == "psea" and image.extra["voxel_slices"] == 218
+        assert image.renderer == "psea" and image.extra["voxel_slices"] == 254
         assert fs.compare(image.rgb8(), exact.rgb8())["rmse_255"] < bound
 
 
@@ -213,7 +213,7 @@ def test_the_kbuffer_memory_estimate_is_its_buffers_and_fits_800_mib_at_512():
 
     default = PseaOptions()
     assert psea_plan.kbuffer_bytes(512, 512, default.k, default.voxel_slices) <= 800 * 2**20
-    for k, slices in ((16, 218), (3, 7)):
+    for k, slices in ((16, 254), (3, 7)):
         arrays = psea_plan._kbuffer_arrays("cpu", k, slices, 24, 16)
         assert sum(a.capacity for a in arrays) == psea_plan.kbuffer_bytes(24, 16, k, slices)
 
@@ -371,19 +371,19 @@ def test_an_eye_inside_the_zeldovich_sheet_draws_what_is_in_front_of_it(device):
 
 def test_a_slice_buffer_warp_cannot_index_is_refused_before_allocating(tmp_path, capsys):
     """2048² pixels × 512 slices = 2³¹ slice cells: fits an 80 GB GPU, but Warp refuses a dimension ≥ 2³¹. The
-    largest array is the slices' P and marks, three words a pair of slices: 340 slices is the most at 2048²."""
+    largest array is the slices' D, P and marks, four words a pair of slices: 254 slices is the most at 2048²."""
     from fieldscope import device as devices
     from fieldscope.errors import ResourceError
 
     kept = devices.BUFFERS.cached_bytes()
     for slices, needs in ((512, "2,147,483,648 elements (2048x2048 pixels x 512 slices)"),
-                          (341, "2,151,677,952 elements (2048x2048 pixels x 171 slice pairs x 3 words)")):  # fmt: skip
+                          (255, "2,147,483,648 elements (2048x2048 pixels x 128 slice pairs x 4 words)")):  # fmt: skip
         with pytest.raises(ResourceError) as e:  # not Warp's ValueError: refused before any allocation
             psea_plan._kbuffer_arrays("cpu", 16, slices, 2048, 2048)
         message = str(e.value)
         assert f"{slices} depth slices needs {needs}" in message
         assert "\n" not in message and devices.BUFFERS.cached_bytes() == kept
-    devices.check_elements(2048 * 2048 * 170 * 3, "340 slices")  # one slice pair fewer Warp can index
+    devices.check_elements(2048 * 2048 * 127 * 4, "254 slices")  # one slice pair fewer Warp can index
 
     from fieldscope.cli import main
 

@@ -22,13 +22,16 @@ out per pixel over the ray's span [z_in, z_out] through the data's bounding box,
 from a virtual eye :data:`SLICE_ORIGIN` × (z_out − z_in) in front of z_in (:func:`slice_coord`): finest
 where the ray enters the data, whose structure hides the rest. Each slice s = [z_s, z_{s+1}] keeps
 
-* D_s = Σ v of its events (double: running densities add and cancel these), the step in running density
-  across the slice;
+* D_s = Σ v of its events, the step in running density across the slice. Running densities add and
+  cancel these, so each pair of slices keeps its sum D_s + D_{s+1} in double precision, exact along the ray,
+  and only the split between the two in single (a rounding that cannot travel past the pair; none at all
+  when one of the two holds no event);
 * P_s = Σ v (z_{s+1} − z), the integral over the slice of the density its events add: with D_s the grid
   carries the exact optical depth of every evicted event, for any k and slice count;
-* the depth cells (1/255 of the slice) of its nearest and farthest event, 8 bits each (two slices' P and
-  marks share 12 bytes: an event's slice is then read and written in at most two cache lines, D's and
-  these).
+* the depth cells (1/255 of the slice) of its nearest and farthest event, 8 bits each.
+
+A pair of slices is 24 bytes: the double D of the pair, then four words (the first slice's D, both P, both
+slices' marks), so an event's slice is read and written in at most two cache lines.
 
 Before its first event and after its last the slice's density is exactly the running density (before and
 after D_s): only the span between them is drawn at the mean density P_s leaves for it. A slice holding one
@@ -113,9 +116,9 @@ class EventTargets:
     column: wp.array(dtype=wp.float32)
     slots: wp.array(dtype=wp.int64)  # k per pixel, sorted, EMPTY-filled
     k: int
-    # Per pixel and slice: Σ v of the evicted events (double: running densities add and cancel these); and
-    # per pair of slices, three words (p_index, mark_index): their Σ v (z_{s+1} − z) and their nearest and
-    # farthest events' depth cells (marks: the same memory as p_sum).
+    # Per pixel and pair of slices (s, s + 1): D_s + D_{s+1}, the Σ v of their evicted events (double:
+    # running densities add and cancel these); and four words (pair_word): D_s, P_s, P_{s+1} (Σ v (z_{s+1} −
+    # z) each) and both slices' nearest and farthest events' depth cells (marks: the same memory as p_sum).
     d_sum: wp.array(dtype=wp.float64)
     p_sum: wp.array(dtype=wp.float32)
     marks: wp.array(dtype=wp.uint32)
@@ -255,14 +258,20 @@ def depth_cell(u: float, s: int) -> int:
 
 
 @wp.func
+def pair_word(tg: EventTargets, pid: int, s: int, word: int) -> int:
+    """Where word ``word`` of slice ``s``'s pair is in ``p_sum``: 0 the first slice's D, 1 + s % 2 slice
+    ``s``'s P, 3 both slices' marks."""
+    return (pid * ((tg.slices + 1) // 2) + s // 2) * 4 + word
+
+
+@wp.func
 def p_index(tg: EventTargets, pid: int, s: int) -> int:
-    """Where slice ``s``'s P is in ``p_sum``: pairs of slices hold (P_s, P_{s+1}, their marks)."""
-    return (pid * ((tg.slices + 1) // 2) + s // 2) * 3 + s % 2
+    return pair_word(tg, pid, s, 1 + s % 2)
 
 
 @wp.func
 def mark_index(tg: EventTargets, pid: int, s: int) -> int:
-    return (pid * ((tg.slices + 1) // 2) + s // 2) * 3 + 2
+    return pair_word(tg, pid, s, 3)
 
 
 @wp.func
@@ -300,11 +309,30 @@ def marked(tg: EventTargets, pid: int, s: int) -> wp.vec2i:
 
 
 @wp.func
+def slice_step(tg: EventTargets, pid: int, s: int) -> wp.float64:
+    """D_s, the step in running density across slice ``s``: the pair's double sum, split by the first
+    slice's single-precision D only when both slices hold events (both splits read the same words, so the
+    pair's two steps add to its sum)."""
+    pair = tg.d_sum[pid * ((tg.slices + 1) // 2) + s // 2]
+    lanes = tg.marks[mark_index(tg, pid, s)]
+    first = wp.float64(0.0)
+    if (lanes & wp.uint32(0xFF0000)) == wp.uint32(0):  # the second slice's farthest mark: no event
+        first = pair
+    elif (lanes & wp.uint32(0xFF)) != wp.uint32(0):
+        first = wp.float64(tg.p_sum[pair_word(tg, pid, s, 0)])
+    if s % 2 == 0:
+        return first
+    return pair - first
+
+
+@wp.func
 def add_event(tg: EventTargets, pid: int, z: float, u: float, v: float):
     """Add one event at depth ``z`` (slice coordinate ``u``) to its depth slice: D_s += v, P_s += v (z_{s+1} −
     z) (its exact share of the optical depth), and mark its depth cell."""
     s = slice_index(tg, u)
-    wp.atomic_add(tg.d_sum, pid * tg.slices + s, wp.float64(v))
+    wp.atomic_add(tg.d_sum, pid * ((tg.slices + 1) // 2) + s // 2, wp.float64(v))
+    if s % 2 == 0:
+        wp.atomic_add(tg.p_sum, pair_word(tg, pid, s, 0), v)
     moment = wp.float64(v) * (slice_depth(tg, pid, float(s + 1)) - wp.float64(z))
     wp.atomic_add(tg.p_sum, p_index(tg, pid, s), float(moment))
     c = depth_cell(u, s)
@@ -555,7 +583,7 @@ def kbuffer_resolve_kernel() -> wp.Kernel:
             origin = wp.float64(tg.ranges[pid][0]) - wp.float64(1.0) / wp.float64(tg.ranges[pid][1])
             g = slice_depth(tg, pid, float(s)) - origin
             while s < tg.slices and trans >= mp.min_transmittance:
-                d = tg.d_sum[pid * tg.slices + s]
+                d = slice_step(tg, pid, s)
                 moment = wp.float64(tg.p_sum[p_index(tg, pid, s)])
                 if d != wp.float64(0.0) or moment != wp.float64(0.0):
                     z_s = origin + g

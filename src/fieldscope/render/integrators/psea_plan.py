@@ -42,9 +42,9 @@ from .psea import (
 LOD_PIXELS = 1.0
 #: CUDA threads per (tile, block) pair (a block holds 3072 tetrahedra).
 CUDA_SPLIT = 32
-#: Bytes per pixel and depth slice: a double sum D, a float moment P and two 8-bit depth marks (two slices
-#: keep their P and marks in three 32-bit words).
-SLICE_BYTES = 14
+#: Bytes per pixel and pair of depth slices: their double sum D, the first one's float D, two float moments
+#: P and two pairs of 8-bit depth marks (psea.pair_word).
+PAIR_BYTES = 24
 #: Bytes per pixel of its slices' layout (two floats).
 RANGE_BYTES = 8
 #: Bytes of per-pixel event lists the exact reference holds at once (it renders bands of tile rows).
@@ -275,9 +275,9 @@ def column(field, cam, p: Plan, dev: str, streams: bool = False, cancel=None) ->
 
 
 def kbuffer_bytes(width: int, height: int, k: int, slices: int) -> int:
-    """Bytes of the k-buffer (8 per event), the depth slices (:data:`SLICE_BYTES` each, their marks two
-    slices a 32-bit word) and their layout (:data:`RANGE_BYTES`) of a ``width`` × ``height`` frame."""
-    return width * height * (8 * k + 8 * slices + 12 * (-(-slices // 2)) + RANGE_BYTES)
+    """Bytes of the k-buffer (8 per event), the depth slices (:data:`PAIR_BYTES` a pair) and their layout
+    (:data:`RANGE_BYTES`) of a ``width`` × ``height`` frame."""
+    return width * height * (8 * k + PAIR_BYTES * (-(-slices // 2)) + RANGE_BYTES)
 
 
 def _kbuffer_arrays(dev: str, k: int, slices: int, width: int, height: int):
@@ -288,15 +288,15 @@ def _kbuffer_arrays(dev: str, k: int, slices: int, width: int, height: int):
     devices.check_elements(pixels * k, what, f"{width}x{height} pixels x {k} events")
     devices.check_elements(pixels * slices, what, f"{width}x{height} pixels x {slices} slices")
     pairs = -(-slices // 2)
-    devices.check_elements(pixels * pairs * 3, what, f"{width}x{height} pixels x {pairs} slice pairs x 3 words")
+    devices.check_elements(pixels * pairs * 4, what, f"{width}x{height} pixels x {pairs} slice pairs x 4 words")
     need = kbuffer_bytes(width, height, k, slices)
     free = available_bytes(dev)
     check_memory(need - devices.BUFFERS.make_room(need, dev, free), dev, what)
-    # Running densities add and cancel the slices' sums: those are kept in double precision.
+    # Running densities add and cancel the slices' sums: each pair's is kept in double precision.
     return (
         devices.empty(pixels * k, wp.int64, dev, what),
-        devices.empty(pixels * slices, wp.float64, dev, what),
-        devices.empty(pixels * pairs * 3, wp.float32, dev, what),  # P and marks (psea.p_index, mark_index)
+        devices.empty(pixels * pairs, wp.float64, dev, what),
+        devices.empty(pixels * pairs * 4, wp.float32, dev, what),  # D, P and marks (psea.pair_word)
         devices.empty(pixels, wp.vec2, dev, what),
     )
 

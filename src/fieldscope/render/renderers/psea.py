@@ -19,13 +19,13 @@ CULL = Field(True, description="pair each 64² tile only with the Lagrangian blo
 class PseaOptions(RendererOptions):
     name: Literal["psea"] = "psea"
     k: int = Field(16, ge=1, le=1024, description="events kept per pixel in the k-buffer")
-    # 218 slices fill the 800 MiB a 512² frame at k = 16 was given (psea_plan.kbuffer_bytes): the error falls
+    # 254 slices fill the 800 MiB a 512² frame at k = 16 was given (psea_plan.kbuffer_bytes): the error falls
     # about as 1 / slices (benchmarks/bench_psea.py).
     voxel_slices: int = Field(
-        218,
+        254,
         ge=1,
         le=4096,
-        description="logarithmic depth slices carrying the events beyond the k-buffer (memory 14 bytes per "
+        description="logarithmic depth slices carrying the events beyond the k-buffer (memory 12 bytes per "
         "pixel and slice)",
     )
     lod: bool = Field(
