@@ -582,7 +582,13 @@ def kbuffer_resolve_kernel() -> wp.Kernel:
             grow = wp.exp(wp.float64(step))
             origin = wp.float64(tg.ranges[pid][0]) - wp.float64(1.0) / wp.float64(tg.ranges[pid][1])
             g = slice_depth(tg, pid, float(s)) - origin
+            grow2 = grow * grow
             while s < tg.slices and trans >= mp.min_transmittance:
+                if s % 2 == 0 and s + 1 < tg.slices and tg.marks[mark_index(tg, pid, s)] == wp.uint32(0):
+                    # Neither slice of the pair holds an event (every event marks its slice): one load for both.
+                    g = g * grow2
+                    s = s + 2
+                    continue
                 d = slice_step(tg, pid, s)
                 moment = wp.float64(tg.p_sum[p_index(tg, pid, s)])
                 if d != wp.float64(0.0) or moment != wp.float64(0.0):
