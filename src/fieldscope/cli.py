@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import cli_compress, cli_render, cli_renderers, progress
+from . import cli_compress, cli_movie, cli_render, cli_renderers, progress
 from .errors import FieldscopeError, InvalidParameterError
 
 
@@ -177,6 +177,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
     cli_render.add_parser(sub)
+    cli_movie.add_parser(sub)
     cli_compress.add_parsers(sub)
     rs = sub.add_parser(
         "resample",
@@ -336,6 +337,7 @@ def _run(args, started: float) -> int:
         "resample": cmd_resample,
         "explore": cmd_explore,
         "renderers": cli_renderers.cmd_renderers,
+        "movie": cli_movie.cmd_movie,
         "compress": cli_compress.cmd_compress,
         "decompress": cli_compress.cmd_decompress,
     }[args.command]

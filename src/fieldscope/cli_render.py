@@ -33,7 +33,7 @@ Unset options take sensible defaults: the camera frames the data, the transfer-f
 """
 
 
-def _numbers(text: str, n: int, what: str) -> list[float]:
+def numbers(text: str, n: int, what: str) -> list[float]:
     try:
         values = [float(x) for x in text.split(",")]
     except ValueError:
@@ -82,7 +82,7 @@ def region_from_args(a, recentres: bool = False) -> list[float] | None:
     if a.radius is not None:
         if a.centre is None:
             raise InvalidParameterError("--radius needs --centre X,Y,Z (the cube of half-side R around it)")
-        return Region.around(_numbers(a.centre, 3, "--centre"), a.radius).numbers
+        return Region.around(numbers(a.centre, 3, "--centre"), a.radius).numbers
     if a.centre is not None and not recentres:
         raise InvalidParameterError("--centre needs --radius R (the cube of half-side R around the centre)")
     return None if a.region is None else Region.parse(a.region, "--region").numbers
@@ -97,11 +97,17 @@ def add_parser(sub) -> None:
         formatter_class=argparse.RawDescriptionHelpFormatter,
         description="Render a field (a file, a built-in demo, or a saved session) to a PNG.",
     )
+    scene_arguments(p)
+    _output_arguments(p.add_argument_group("output"))
+
+
+def scene_arguments(p) -> None:
+    """The arguments that describe a scene (data, rendering, camera, transfer function): ``render``'s and
+    ``movie``'s (:func:`scene_from_args`)."""
     _data_arguments(p.add_argument_group("data"))
     _rendering_arguments(p.add_argument_group("rendering"))
     _camera_arguments(p.add_argument_group("camera"))
     _transfer_arguments(p.add_argument_group("transfer function"))
-    _output_arguments(p.add_argument_group("output"))
 
 
 def _data_arguments(src) -> None:
@@ -189,8 +195,27 @@ def _camera_arguments(cam) -> None:
     cam.add_argument("--width", type=int, help="image width in pixels (default 512)")
     cam.add_argument("--height", type=int, help="image height in pixels (default 512)")
     cam.add_argument(
-        "--camera", choices=["perspective", "ortho"], help="projection (default: perspective for dvr, ortho otherwise)"
+        "--camera",
+        choices=["perspective", "ortho", "fisheye", "equirect", "stereo"],
+        help="projection (default: perspective for dvr, ortho otherwise): fisheye is equidistant (a dome master "
+        "at --fov 180), equirect a 2:1 360° panorama from the eye (default: the data's centre), stereo a "
+        "side-by-side perspective pair (see --stereo)",
     )
+    cam.add_argument(
+        "--eye", metavar="X,Y,Z", help="eye position in the file's length units, inside the data or out (default: "
+        "on the orbit about the target; fisheye and equirect: at the target)"
+    )  # fmt: skip
+    cam.add_argument("--target", metavar="X,Y,Z", help="the point looked at (default: the data's centre)")
+    cam.add_argument(
+        "--stereo",
+        choices=["side-by-side", "top-bottom"],
+        help="a stereo pair in one image, the left eye left or on top (perspective: parallel eyes meeting at the "
+        "target's depth; equirect: omni-directional stereo, usually top-bottom)",
+    )
+    cam.add_argument(
+        "--eye-separation", type=float, metavar="L", help="stereo eye distance in length units (default: 1/30 of "
+        "the distance to the target)"
+    )  # fmt: skip
     cam.add_argument("--camera-azimuth", type=float, metavar="DEG", help="orbit azimuth; 0 looks along -z")
     cam.add_argument("--camera-elevation", type=float, metavar="DEG", help="orbit elevation; 90 looks down -y")
     cam.add_argument(
@@ -199,7 +224,10 @@ def _camera_arguments(cam) -> None:
         help="world axis shown up in the image (default +y; +z or -z for most CT volumes)",
     )
     cam.add_argument("--zoom", type=float, help="magnification of the auto-framed view (default 1)")
-    cam.add_argument("--fov", type=float, metavar="DEG", help="vertical field of view (default 30)")
+    cam.add_argument(
+        "--fov", type=float, metavar="DEG", help="field of view: vertical for perspective (default 30), across the "
+        "circle for fisheye (default 180, up to 360)"
+    )  # fmt: skip
 
 
 def _transfer_arguments(tf) -> None:
@@ -255,7 +283,7 @@ def _given(**values) -> dict:
     return {k: v for k, v in values.items() if v is not None}
 
 
-def _scene_from_args(a):
+def scene_from_args(a):
     """The scene the arguments describe, over the ``--session``'s (one-line errors)."""
     from .scene import Scene
 
@@ -300,7 +328,7 @@ def _data_from_args(a, scene):
     if region is not None:
         upd["region"] = region
     elif a.centre is not None:
-        options["centre"] = _numbers(a.centre, 3, "--centre")
+        options["centre"] = numbers(a.centre, 3, "--centre")
     if options != scene.data.options:
         upd["options"] = options
     return DataSource(**{**scene.data.model_dump(), **upd})
@@ -324,7 +352,7 @@ def _render_from_args(a, scene) -> dict:
     if a.normalise or a.no_normalise:
         r["normalise"] = bool(a.normalise)
     if a.background:
-        r["background"] = tuple(_numbers(a.background, 3, "--background"))
+        r["background"] = tuple(numbers(a.background, 3, "--background"))
     if a.preset is not None or a.mode is not None:
         r.setdefault("step", None)
     r["renderer"] = cli_renderers.renderer_spec(a, scene.render.renderer, a.preset is not None)
@@ -332,17 +360,26 @@ def _render_from_args(a, scene) -> dict:
 
 
 def _camera_from_args(a, new_data: bool, new_mode: bool, render: dict) -> dict:
+    projection, stereo = a.camera, a.stereo
+    if projection == "stereo":
+        projection, stereo = "perspective", stereo or "side-by-side"
     c = _given(
-        projection=a.camera, azimuth=a.camera_azimuth, elevation=a.camera_elevation, zoom=a.zoom, fov=a.fov, up=a.up
-    )
+        projection=projection, azimuth=a.camera_azimuth, elevation=a.camera_elevation, zoom=a.zoom, fov=a.fov,
+        up=a.up, stereo=stereo, eye_separation=a.eye_separation,
+        eye=tuple(numbers(a.eye, 3, "--eye")) if a.eye else None,
+        target=tuple(numbers(a.target, 3, "--target")) if a.target else None,
+    )  # fmt: skip
     if new_mode:  # the new mode's own view and colour range
         c.setdefault("projection", None)
         if a.mode == "slice":
             c.setdefault("azimuth", None)
             c.setdefault("elevation", None)
-    if new_data or {"zoom", "fov", "projection", "up"} & c.keys() or {"width", "height"} & render.keys():
+    reframed = {"zoom", "fov", "projection", "up", "eye", "target"}
+    if new_data or reframed & c.keys() or {"width", "height"} & render.keys():
         c.update(distance=None, ortho_height=None)
-    if new_data:
+    if "projection" in c and "fov" not in c:
+        c["fov"] = None  # the new projection's own default
+    if new_data and "target" not in c:
         c["target"] = None
     return c
 
@@ -449,7 +486,7 @@ def cmd_render(a, cancel=None, started: float | None = None) -> int:
 
     _check_outputs(a)
     _apply_memory_budget(a)
-    scene = _scene_from_args(a)
+    scene = scene_from_args(a)
     comm = world()  # one of several MPI ranks: each draws its box, rank 0 writes the image
     timings = progress.Timings()
     with progress.reporting(timings):

@@ -19,6 +19,7 @@ from .errors import DataError, InvalidParameterError
 from .models import Model, one_line
 from .render import renderers
 from .render.camera import Camera
+from .render.camera_path import CameraPath
 from .render.transfer import TransferFunction, phase_transfers
 
 SCHEMA_VERSION = 1
@@ -206,6 +207,9 @@ class Scene(Model):
     phases
         One transfer function per phase for multi-phase SPH DVR (in the order of the field's phase ids);
         empty: filled in from the data when it has several phases.
+    path
+        A camera path for movies (:mod:`fieldscope.render.camera_path`: keyframes, orbit, flythrough or
+        zoom); ``None``: none saved.
     """
 
     version: int = Field(SCHEMA_VERSION, ge=1)
@@ -216,6 +220,7 @@ class Scene(Model):
     #: One transfer function per phase (in the order of the field's phase ids) for multi-phase SPH DVR;
     #: empty = filled in from the data when it has several phases (``render.multiphase``).
     phases: list[TransferFunction] = Field(default_factory=list)
+    path: CameraPath | None = None
 
     # ------------------------------------------------------------------ (de)serialisation
     def to_json(self, indent: int | None = 2) -> str:

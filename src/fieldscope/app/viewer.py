@@ -131,7 +131,8 @@ class Viewer:
         elif kind == "MouseMove" and self._drag is not None:
             x0, y0, cam0, pan = self._drag
             if pan:
-                self.update_camera(dict(target=_panned(cam0, x - x0, y - y0, self.width / self.height)))
+                scale = 0.5 * float(np.linalg.norm(np.ptp(self.field.view_bounds(), axis=0)))
+                self.update_camera(dict(target=_panned(cam0, x - x0, y - y0, self.width / self.height, scale)))
             else:
                 az = (cam0.azimuth or 0.0) - (x - x0) * ORBIT_DEGREES
                 el = min(89.0, max(-89.0, (cam0.elevation or 0.0) + (y - y0) * ORBIT_DEGREES))
@@ -156,7 +157,7 @@ class Viewer:
             # Zoom moves a framed camera in (or narrows an orthographic view) by the zoom ratio.
             ratio = base.zoom / camera.zoom
             moved = {}
-            if base.distance is not None and base.projection == "perspective":
+            if base.distance and base.projection == "perspective":
                 moved["distance"] = base.distance * ratio
             if base.ortho_height is not None:
                 moved["ortho_height"] = base.ortho_height * ratio
@@ -208,11 +209,15 @@ class Viewer:
         values = self.field.sample_values()
         if points is None or len(points) != len(values):
             return np.ones(len(values), dtype=bool)
-        cam = self._resolved().camera
+        cam = self._resolved().camera.model_copy(update=dict(stereo=None, stereo_eye=None))  # a pair: its centre
         eye, right, up, forward = cam.frame()
         pw = cam.params(self.width, self.height)
         d = points - eye
         depth, u, v = d @ forward, d @ right, d @ up
+        if cam.projection == "equirect":
+            return np.ones(len(values), dtype=bool)
+        if cam.projection == "fisheye":
+            return np.arctan2(np.hypot(u, v), depth) <= pw.half_h
         if cam.projection == "perspective":
             ahead = depth > 0
             depth = np.where(ahead, depth, 1.0)
@@ -401,6 +406,11 @@ class Viewer:
         return None if tier is None else tier(version)
 
     def _base_scene(self, width: int, height: int) -> Scene:
+        stereo = self.scene.camera.stereo
+        if stereo == "side-by-side" and width > 1:  # each eye half the image
+            width -= width % 2
+        elif stereo == "top-bottom" and height > 1:
+            height -= height % 2
         render_settings = self.scene.render.model_copy(update=dict(width=width, height=height, frames=1))
         return self.scene.model_copy(update=dict(render=render_settings))
 
@@ -575,14 +585,16 @@ def _check_limits(scene: Scene) -> None:
         raise InvalidParameterError(f"render.frames: {scene.render.frames} exceeds {MAX_FRAMES}")
 
 
-def _panned(cam, dx: float, dy: float, aspect: float) -> tuple[float, float, float]:
+def _panned(cam, dx: float, dy: float, aspect: float, scale: float) -> tuple[float, float, float]:
     """The target of ``cam`` moved so that the point under the pointer follows a drag of (``dx``, ``dy``)
-    view widths and heights."""
+    view widths and heights (a view from the target itself: ``scale`` field units per view height)."""
     _, right, up, _ = cam.frame()
-    if cam.projection == "perspective":
-        height = 2.0 * cam.distance * math.tan(math.radians(cam.fov) / 2)
-    else:
+    if cam.projection == "ortho":
         height = cam.ortho_height
+    elif cam.projection == "perspective" and cam.distance > 0:
+        height = 2.0 * cam.distance * math.tan(math.radians(cam.fov) / 2)
+    else:  # an eye at the target (fisheye, equirect): a drag across the view moves it a bounding radius
+        height = scale
     shift = -dx * height * aspect * right + dy * height * up
     return tuple(float(t) for t in np.asarray(cam.target) + shift)
 

@@ -7,6 +7,7 @@ render accumulate on the device; the result carries the linear image, the 8-bit 
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import functools
 import math
 import os
@@ -207,6 +208,8 @@ def longest_chord(camera, bounds, aspect: float, samples: int = 9) -> float:
     image's rays: in direction d a box of sides L holds at most min_a L_a / |d_a| of a line."""
     _, right, up, forward = camera.frame()
     extent = np.asarray(bounds[1], dtype=np.float64) - np.asarray(bounds[0], dtype=np.float64)
+    if camera.projection in ("fisheye", "equirect"):  # rays in every direction: the box's diagonal bounds them
+        return float(np.linalg.norm(extent))
     if camera.projection == "ortho":
         directions = forward[None, :]
     else:
@@ -275,6 +278,12 @@ def render(
     RenderResult
         The resolved scene, the linear image, the 8-bit picture and the timing.
     """
+    if scene is not None and scene.camera.is_stereo:
+        one_eye = functools.partial(
+            render, field=field, device=device, progress=progress, tiled=tiled, first_frame=first_frame,
+            cancel=cancel, clip=clip, comm=comm, carry=carry,
+        )  # fmt: skip
+        return _stereo(scene, one_eye)
     if comm is not None and comm.size > 1:
         from ..distributed.run import render as render_ranks
 
@@ -326,6 +335,32 @@ def render(
     result.extra["prepare_seconds"] = sum(prepared.values())
     result.extra.update(read)
     return result
+
+
+def _stereo(scene: Scene, one_eye) -> RenderResult | None:
+    """A stereo pair in one image: each eye drawn on its half (:meth:`~fieldscope.render.camera.Camera.eyes`),
+    the right eye with the left's resolved scene, so both share one framing and one colour range."""
+    r = scene.render
+    left_eye, _, w, h = scene.camera.eyes(r.width, r.height)
+    half = r.model_copy(update=dict(width=w, height=h))
+    left = one_eye(scene.model_copy(update=dict(camera=left_eye, render=half)))
+    if left is None:  # a rank other than 0 of an MPI render
+        one_eye(scene.model_copy(update=dict(camera=left_eye.model_copy(update=dict(stereo_eye="right")), render=half)))
+        return None
+    right_cam = left.scene.camera.model_copy(update=dict(stereo_eye="right"))
+    right = one_eye(left.scene.model_copy(update=dict(camera=right_cam)))
+    axis = 1 if scene.camera.stereo == "side-by-side" else 0
+    camera = left.scene.camera.model_copy(update=dict(stereo_eye=None))
+    whole = left.scene.render.model_copy(update=dict(width=r.width, height=r.height))
+    pair = left.scene.model_copy(update=dict(camera=camera, render=whole))
+    return dataclasses.replace(
+        left,
+        scene=pair,
+        raw=np.concatenate([left.raw, right.raw], axis=axis),
+        seconds=left.seconds + right.seconds,
+        cpu_seconds=left.cpu_seconds + right.cpu_seconds,
+        load_seconds=left.load_seconds + right.load_seconds,
+    )
 
 
 def _elements(field) -> str:

@@ -175,6 +175,7 @@ function showCamera(cam, force = false) {
   set("cam-zoom", cam.zoom);
   if (cam.target) ["cam-tx", "cam-ty", "cam-tz"].forEach((id, i) => set(id, cam.target[i]));
   if (cam.projection) $("cam-projection").value = cam.projection;
+  $("cam-stereo").value = cam.stereo || "";
   if (state.scene) state.scene.camera = cam;
 }
 
@@ -336,7 +337,10 @@ camInput("cam-zoom", "zoom");
 for (const id of ["cam-tx", "cam-ty", "cam-tz"]) {
   $(id).onchange = () => send({ type: "camera", camera: { target: ["cam-tx", "cam-ty", "cam-tz"].map((k) => Number($(k).value)) } });
 }
-$("cam-projection").onchange = (e) => send({ type: "camera", camera: { projection: e.target.value, distance: null, ortho_height: null } });
+// A new projection takes its own defaults (a fisheye's 180° fov and the eye at the data's centre).
+$("cam-projection").onchange = (e) =>
+  send({ type: "camera", camera: { projection: e.target.value, fov: null, eye: null, distance: null, ortho_height: null } });
+$("cam-stereo").onchange = (e) => send({ type: "camera", camera: { stereo: e.target.value || null, eye_separation: null } });
 $("reset-camera").onclick = () =>
   send({ type: "camera", camera: { azimuth: null, elevation: null, zoom: 1, target: null, distance: null, ortho_height: null } });
 

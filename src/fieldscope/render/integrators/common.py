@@ -181,6 +181,8 @@ def ray_prologue(cam: CameraParams, mp: MarchParams, pid: int, lo: wp.vec3, hi: 
     r = Ray()
     o, d, js = pixel_ray(cam, mp, pid)
     span = ray_span(o, d, lo, hi, mp)
+    if d[0] == 0.0 and d[1] == 0.0 and d[2] == 0.0:  # no ray: a pixel outside a fisheye's circle
+        span = wp.vec4(0.0)
     r.o = o
     r.d = d
     r.js = js

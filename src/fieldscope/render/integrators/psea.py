@@ -66,7 +66,7 @@ from ...fields.tetra import (
     sheet_cubes,
     tet_density,
 )
-from ..camera import CameraParams, generate_ray, image_plane, to_pixel
+from ..camera import EQUIRECT, FISHEYE, CameraParams, generate_ray, image_plane, to_pixel
 from ..transfer import TransferParams, segment_emission
 from .common import MarchParams, block_pixel, ceil_int, floor_int, ray_box
 
@@ -362,6 +362,216 @@ def evict_chord(tg: EventTargets, pid: int, z0: float, z1: float, v: float):
         add_event(tg, pid, z1, u1, -v)
 
 
+@wp.func
+def record(tg: EventTargets, act: int, pid: int, t_in: float, t_out: float, v: float):
+    """Hand pixel ``pid``'s chord [t_in, t_out] of density ``v`` to action ``act`` (:data:`ACTIONS`; a
+    constant in each kernel, so the other branches compile away)."""
+    if act == 0:
+        wp.atomic_add(tg.column, pid, v * (t_out - t_in))
+    elif act == 1:
+        key = event_key(t_in, v)
+        if tg.slots[pid * tg.k + tg.k - 1] <= key:
+            # Behind the k nearest (slots only decrease): so is the exit, later still.
+            evict_chord(tg, pid, t_in, t_out, v)
+        else:
+            out = kbuffer_insert(tg.slots, pid * tg.k, tg.k, key)
+            if out != EMPTY:
+                evict(tg, pid, out)
+            out = kbuffer_insert(tg.slots, pid * tg.k, tg.k, event_key(t_out, -v))
+            if out != EMPTY:
+                evict(tg, pid, out)
+    elif act == 2:
+        wp.atomic_add(tg.count, pid, 2)
+    else:
+        e = wp.atomic_add(tg.count, pid, 2)
+        tg.events[e] = event_key(t_in, v)
+        tg.events[e + 1] = event_key(t_out, -v)
+
+
+@wp.func
+def cut_by_boxes(o: wp.vec3, d: wp.vec3, s: SheetData, w: WorkList, in_box: bool, in_clip: bool, t_in: float,
+                 t_out: float):  # fmt: skip
+    """Clip a chord of ray o + t d by the periodic box (unless the tetrahedron is ``in_box``) and the clip box
+    (unless ``in_clip``): the clip box's faces cut chords where the adjacent box's cut the same ray, so a sum
+    of the boxes' chords, or their events composited, is the whole."""
+    if not in_box:
+        b_in, b_out = ray_box(o, d, s.lo, s.hi)
+        t_in = wp.max(t_in, b_in)
+        t_out = wp.min(t_out, b_out)
+    if not in_clip:
+        b_in, b_out = ray_box(o, d, w.clip_lo, w.clip_hi)
+        t_in = wp.max(t_in, b_in)
+        t_out = wp.min(t_out, b_out)
+    return t_in, t_out
+
+
+@wp.func
+def world_plane(a: wp.vec3, b: wp.vec3, c: wp.vec3, e: wp.vec3) -> wp.vec4:
+    """Face (a, b, c) of a tetrahedron whose fourth vertex is ``e``: its outward normal n and n·a."""
+    n = wp.cross(b - a, c - a)
+    if wp.dot(n, e - a) > 0.0:
+        n = -n
+    return wp.vec4(n[0], n[1], n[2], wp.dot(n, a))
+
+
+@wp.func
+def cut_by_plane(f: wp.vec4, o: wp.vec3, d: wp.vec3, t_in: float, t_out: float):
+    """Clip [t_in, t_out] of ray o + t d to the inside of plane ``f`` (:func:`world_plane`)."""
+    n = wp.vec3(f[0], f[1], f[2])
+    den = wp.dot(n, d)
+    num = f[3] - wp.dot(n, o)
+    if den < 0.0:
+        t_in = wp.max(t_in, num / den)
+    elif den > 0.0:
+        t_out = wp.min(t_out, num / den)
+    elif num < 0.0:
+        t_out = -1.0e30  # parallel and outside
+    return t_in, t_out
+
+
+@wp.func
+def wrap_angle(x: float) -> float:
+    """``x`` (radians) wrapped into [−π, π)."""
+    return x - 2.0 * wp.pi * wp.floor((x + wp.pi) / (2.0 * wp.pi))
+
+
+@wp.func
+def sector_point(cx: float, cy: float, r: float, phi: float, rect: wp.vec4) -> wp.vec4:
+    """Widen pixel rectangle ``rect`` (x_min, x_max, y_min, y_max) by the fisheye image point at radius ``r``
+    pixels and angle ``phi`` from the image's right, counter-clockwise."""
+    x = cx + r * wp.cos(phi)
+    y = cy - r * wp.sin(phi)
+    return wp.vec4(wp.min(rect[0], x), wp.max(rect[1], x), wp.min(rect[2], y), wp.max(rect[3], y))
+
+
+@wp.func
+def sphere_pixels(cam: CameraParams, centre: wp.vec3, radius: float) -> wp.vec4:
+    """Pixel rectangle (x_min, x_max, y_min, y_max; x_min > x_max: none) that holds every ray of a perspective,
+    fisheye or equirect camera meeting the ball (``centre``, ``radius``): the ball is the cap of directions
+    within α = asin(radius / distance) of its centre's, bounded in latitude and longitude (equirect), or in
+    the polar angle and azimuth about the view (fisheye, perspective), whose sector's bounding box is taken
+    exactly. A ball holding the eye (or an ODS eye's circle) spans the whole image; so does a cap across the
+    equirect seam."""
+    full = wp.vec4(-1.0e9, 1.0e9, -1.0e9, 1.0e9)
+    q = centre - cam.eye
+    dist = wp.length(q)
+    reach = radius * 1.0001 + wp.abs(cam.ods)  # the ODS origins lie within |ods| of the eye
+    if dist <= reach:
+        return full
+    alpha = wp.asin(reach / dist)
+    z = wp.dot(q, cam.forward)
+    u = wp.dot(q, cam.right)
+    v = wp.dot(q, cam.up)
+    W = float(cam.width)
+    H = float(cam.height)
+    if cam.kind == EQUIRECT:
+        lat = wp.asin(wp.clamp(v / dist, -1.0, 1.0))
+        y0 = (0.5 - (lat + alpha) / wp.pi) * H
+        y1 = (0.5 - (lat - alpha) / wp.pi) * H
+        if lat + alpha >= 0.5 * wp.pi or lat - alpha <= -0.5 * wp.pi:  # a pole inside: every longitude
+            return wp.vec4(-1.0e9, 1.0e9, y0, y1)
+        spread = wp.asin(wp.min(wp.sin(alpha) / wp.cos(lat), 1.0))
+        lon = wp.atan2(u, z)
+        if lon - spread < -wp.pi or lon + spread > wp.pi:  # across the seam behind the eye
+            return wp.vec4(-1.0e9, 1.0e9, y0, y1)
+        return wp.vec4((lon - spread) / wp.pi * 0.5 * W + 0.5 * W, (lon + spread) / wp.pi * 0.5 * W + 0.5 * W, y0, y1)
+    # Fisheye (and perspective, for balls reaching behind its eye's plane): the cap's polar angles about the
+    # view, [θ − α, θ + α], at image radii r(θ) = θ R / (fov / 2), or tan θ in pixels per unit image plane.
+    theta = wp.atan2(wp.sqrt(u * u + v * v), z)
+    top = cam.half_h
+    per_unit = 0.5 * wp.min(W, H) / cam.half_h
+    cx = 0.5 * W
+    if cam.kind != FISHEYE:
+        top = 0.5 * wp.pi
+        per_unit = 0.5 * H / cam.half_h
+        cx = cx - cam.shift * per_unit
+    cy = 0.5 * H
+    if theta - alpha >= top:  # wholly outside the field of view (or behind the perspective eye)
+        return wp.vec4(1.0, 0.0, 1.0, 0.0)
+    r1 = wp.min(theta + alpha, top)
+    r0 = theta - alpha
+    if cam.kind == FISHEYE:
+        r1 = r1 * per_unit
+        r0 = r0 * per_unit
+    elif r1 >= top:
+        r1 = 1.0e9  # reaching the eye's plane: unbounded on the image
+        r0 = wp.tan(wp.max(r0, 0.0)) * per_unit
+    else:
+        r1 = wp.tan(r1) * per_unit
+        r0 = wp.tan(wp.max(r0, 0.0)) * per_unit
+    if theta - alpha <= 0.0 or theta + alpha >= wp.pi:  # the view's axis (ahead or behind) inside: a disc
+        return wp.vec4(cx - r1, cx + r1, cy - r1, cy + r1)
+    phi = wp.atan2(v, u)
+    spread = wp.asin(wp.min(wp.sin(alpha) / wp.sin(theta), 1.0))
+    rect = wp.vec4(1.0e30, -1.0e30, 1.0e30, -1.0e30)
+    rect = sector_point(cx, cy, r0, phi - spread, rect)
+    rect = sector_point(cx, cy, r0, phi + spread, rect)
+    rect = sector_point(cx, cy, r1, phi - spread, rect)
+    rect = sector_point(cx, cy, r1, phi + spread, rect)
+    for quarter in range(4):  # the sector's outer arc bulges past its corners where it crosses an axis
+        axis = float(quarter) * 0.5 * wp.pi
+        if wp.abs(wrap_angle(axis - phi)) <= spread:
+            rect = sector_point(cx, cy, r1, axis, rect)
+    return rect
+
+
+@wp.func
+def sphere_tet(cam: CameraParams, s: SheetData, w: WorkList, tg: EventTargets, act: int, a: wp.vec3, b: wp.vec3,
+               c: wp.vec3, d: wp.vec3, v: float, tx0: int, tx1: int, ty0: int, ty1: int):  # fmt: skip
+    """One tetrahedron's chords through tile [tx0, tx1] × [ty0, ty1] of a fisheye or equirect view, or of a
+    perspective one it reaches behind the eye of: its pixels are bounded by its bounding ball's
+    (:func:`sphere_pixels`; projections that bend lines have no scan-line edges), and each pixel's ray, from
+    :func:`generate_ray`, is cut by its four faces in world space."""
+    centre = (a + b + c + d) * 0.25
+    radius = wp.max(wp.max(wp.length(a - centre), wp.length(b - centre)), wp.max(wp.length(c - centre),
+                    wp.length(d - centre)))  # fmt: skip
+    rect = sphere_pixels(cam, centre, radius)
+    x0 = floor_int(rect[0] - 0.5, tx0, tx1 + 1)
+    x1 = ceil_int(rect[1] - 0.5, tx0 - 1, tx1)
+    y0 = floor_int(rect[2] - 0.5, ty0, ty1 + 1)
+    y1 = ceil_int(rect[3] - 0.5, ty0 - 1, ty1)
+    if x0 > x1 or y0 > y1:
+        return
+    g0 = world_plane(a, b, c, d)
+    g1 = world_plane(a, b, d, c)
+    g2 = world_plane(a, c, d, b)
+    g3 = world_plane(b, c, d, a)
+    t_lo = wp.min(wp.min(a, b), wp.min(c, d))
+    t_hi = wp.max(wp.max(a, b), wp.max(c, d))
+    in_box = s.periodic == 0 or (wp.min(t_lo - s.lo) >= 0.0 and wp.max(t_hi - s.hi) <= 0.0)
+    in_clip = True
+    if w.clip != 0:
+        if wp.max(t_lo - w.clip_hi) >= 0.0 or wp.max(w.clip_lo - t_hi) >= 0.0:
+            return
+        in_clip = wp.min(t_lo - w.clip_lo) >= 0.0 and wp.max(t_hi - w.clip_hi) <= 0.0
+    for py in range(y0, y1 + 1):
+        yc = float(py) + 0.5 + 0.5 * RAY_NUDGE
+        for px in range(x0, x1 + 1):
+            o, dd = generate_ray(cam, float(px) + 0.5 + RAY_NUDGE, yc)
+            if wp.length_sq(dd) > 0.0:
+                t_in, t_out = cut_by_plane(g0, o, dd, 0.0, 1.0e30)
+                t_in, t_out = cut_by_plane(g1, o, dd, t_in, t_out)
+                t_in, t_out = cut_by_plane(g2, o, dd, t_in, t_out)
+                t_in, t_out = cut_by_plane(g3, o, dd, t_in, t_out)
+                if t_out > t_in:
+                    t_in, t_out = cut_by_boxes(o, dd, s, w, in_box, in_clip, t_in, t_out)
+                if t_out > t_in:
+                    record(tg, act, py * cam.width + px, t_in, t_out, v)
+
+
+@kernel_factory(variants=lambda: [()])
+def ball_pixels_kernel() -> wp.Kernel:
+    """Kernel ``(cam, centres, radii, rects)``: :func:`sphere_pixels` of each ball (the blocks' culling)."""
+
+    @wp.kernel(module="unique", module_options=KERNEL_OPTIONS)
+    def ball_pixels(cam: CameraParams, centres: wp.array(dtype=wp.vec3), radii: wp.array(dtype=float),
+                    rects: wp.array(dtype=wp.vec4)):  # fmt: skip
+        i = wp.tid()
+        rects[i] = sphere_pixels(cam, centres[i], radii[i])
+
+    return ball_pixels
+
+
 @kernel_factory(variants=product(ACTIONS))
 def sheet_raster_kernel(action: str) -> wp.Kernel:
     """Kernel ``(offset, cam, sheet, work, targets)``: every event of the work list's tetrahedra to ``action``."""
@@ -398,18 +608,32 @@ def sheet_raster_kernel(action: str) -> wp.Kernel:
                 b = b + shift
                 c = c + shift
                 d = d + shift
+                if cam.kind >= FISHEYE:
+                    v = float(1.0)
+                    if tg.streams == 0:
+                        v = tet_density(s, mass, a, b, c, d)
+                    sphere_tet(cam, s, w, tg, wp.static(act), a, b, c, d, v, tx0, tx1, ty0, ty1)
+                    continue
                 pa = to_pixel(cam, a)
                 pb = to_pixel(cam, b)
                 pc = to_pixel(cam, c)
                 pd = to_pixel(cam, d)
                 behind = cam.ortho == 0 and wp.min(wp.min(pa[2], pb[2]), wp.min(pc[2], pd[2])) <= 0.0
+                if behind:
+                    # Reaching behind the eye's plane: its projection is unbounded, its rays are not.
+                    if wp.max(wp.max(pa[2], pb[2]), wp.max(pc[2], pd[2])) > 0.0:
+                        v = float(1.0)
+                        if tg.streams == 0:
+                            v = tet_density(s, mass, a, b, c, d)
+                        sphere_tet(cam, s, w, tg, wp.static(act), a, b, c, d, v, tx0, tx1, ty0, ty1)
+                    continue
                 # A vertex just in front of a perspective eye projects far outside the image: the bounds are
                 # clamped to the tile as floats, so no device converts an out-of-range float to int.
                 x0 = floor_int(wp.min(wp.min(pa[0], pb[0]), wp.min(pc[0], pd[0])) - 0.5, tx0, tx1 + 1)
                 x1 = ceil_int(wp.max(wp.max(pa[0], pb[0]), wp.max(pc[0], pd[0])) - 0.5, tx0 - 1, tx1)
                 y0 = floor_int(wp.min(wp.min(pa[1], pb[1]), wp.min(pc[1], pd[1])) - 0.5, ty0, ty1 + 1)
                 y1 = ceil_int(wp.max(wp.max(pa[1], pb[1]), wp.max(pc[1], pd[1])) - 0.5, ty0 - 1, ty1)
-                if behind or x0 > x1 or y0 > y1:  # not in this tile (or reaching behind the eye: not drawn)
+                if x0 > x1 or y0 > y1:  # not in this tile
                     continue
                 v = float(1.0)
                 if tg.streams == 0:
@@ -455,40 +679,11 @@ def sheet_raster_kernel(action: str) -> wp.Kernel:
                                 scale = wp.length(cam.forward + cam.right * pu + cam.up * pv)
                             t_in = t_in * scale
                             t_out = t_out * scale
-                            if not in_box:
+                            if not (in_box and in_clip):
                                 o, dd = generate_ray(cam, float(px) + 0.5 + RAY_NUDGE, yc)
-                                b_in, b_out = ray_box(o, dd, s.lo, s.hi)
-                                t_in = wp.max(t_in, b_in)
-                                t_out = wp.min(t_out, b_out)
-                            if not in_clip:
-                                # The clip box's faces cut chords where the adjacent box's cut the same
-                                # ray: a sum of the boxes' chords, or their events composited, is the whole.
-                                o, dd = generate_ray(cam, float(px) + 0.5 + RAY_NUDGE, yc)
-                                b_in, b_out = ray_box(o, dd, w.clip_lo, w.clip_hi)
-                                t_in = wp.max(t_in, b_in)
-                                t_out = wp.min(t_out, b_out)
+                                t_in, t_out = cut_by_boxes(o, dd, s, w, in_box, in_clip, t_in, t_out)
                         if t_out > t_in:
-                            pid = py * cam.width + px
-                            if wp.static(act == 0):
-                                wp.atomic_add(tg.column, pid, v * (t_out - t_in))
-                            elif wp.static(act == 1):
-                                key = event_key(t_in, v)
-                                if tg.slots[pid * tg.k + tg.k - 1] <= key:
-                                    # Behind the k nearest (slots only decrease): so is the exit, later still.
-                                    evict_chord(tg, pid, t_in, t_out, v)
-                                else:
-                                    out = kbuffer_insert(tg.slots, pid * tg.k, tg.k, key)
-                                    if out != EMPTY:
-                                        evict(tg, pid, out)
-                                    out = kbuffer_insert(tg.slots, pid * tg.k, tg.k, event_key(t_out, -v))
-                                    if out != EMPTY:
-                                        evict(tg, pid, out)
-                            elif wp.static(act == 2):
-                                wp.atomic_add(tg.count, pid, 2)
-                            else:
-                                e = wp.atomic_add(tg.count, pid, 2)
-                                tg.events[e] = event_key(t_in, v)
-                                tg.events[e + 1] = event_key(t_out, -v)
+                            record(tg, wp.static(act), py * cam.width + px, t_in, t_out, v)
 
     return sheet_raster
 

@@ -24,6 +24,7 @@ import warp as wp
 
 from ... import device as devices
 from ...fields.tetra import BLOCK
+from ..camera import FISHEYE
 from ..memory import available_bytes, check_memory
 from .common import work_items
 from .psea import (
@@ -31,6 +32,7 @@ from .psea import (
     TILE,
     EventTargets,
     WorkList,
+    ball_pixels_kernel,
     block_bounds_kernel,
     exact_resolve_kernel,
     kbuffer_resolve_kernel,
@@ -77,13 +79,19 @@ def _project(cam, width: int, height: int, lo: np.ndarray, hi: np.ndarray):
     eye, right, up, fwd = (np.array(v, dtype=np.float64) for v in (cam.eye, cam.right, cam.up, cam.forward))
     bits = np.array([[(c >> a) & 1 for a in range(3)] for c in range(8)], dtype=bool)
     corners = np.where(bits[None], hi[:, None], lo[:, None]) - eye  # (boxes, 8, 3)
+    if cam.kind >= FISHEYE:  # the boxes' bounding balls, bounded as the rasteriser bounds its tetrahedra
+        rect = _ball_rects(cam, 0.5 * (lo + hi), 0.5 * np.linalg.norm(hi - lo, axis=1))
+        rect = np.stack([np.floor(rect[:, 0] - 0.5), np.ceil(rect[:, 1] - 0.5), np.floor(rect[:, 2] - 0.5),
+                         np.ceil(rect[:, 3] - 0.5)], axis=1)  # fmt: skip
+        near = np.linalg.norm(np.clip(eye, lo, hi) - eye, axis=1)
+        return rect, near, np.linalg.norm(corners, axis=2).max(axis=1), near == 0
     z, u, v = corners @ fwd, corners @ right, corners @ up
     ortho = cam.ortho != 0
     behind = np.zeros(len(lo), dtype=bool) if ortho else z.min(axis=1) <= 1e-6 * max(1.0, float(np.abs(z).max()))
     if not ortho:
         zz = np.where(z > 0, z, 1.0)
         u, v = u / zz, v / zz
-    x = (u / cam.half_w + 1.0) * 0.5 * width
+    x = ((u - cam.shift) / cam.half_w + 1.0) * 0.5 * width  # (a stereo eye's frustum is shifted)
     y = (1.0 - v / cam.half_h) * 0.5 * height
     rect = np.stack(
         [
@@ -101,6 +109,18 @@ def _project(cam, width: int, height: int, lo: np.ndarray, hi: np.ndarray):
         near = np.linalg.norm(np.clip(eye, lo, hi) - eye, axis=1)
         far = np.linalg.norm(corners, axis=2).max(axis=1)
     return rect, near, far, behind
+
+
+def _ball_rects(cam, centres: np.ndarray, radii: np.ndarray) -> np.ndarray:
+    """:func:`~.psea.sphere_pixels` of each ball, on the CPU (a few thousand blocks)."""
+    if len(centres) == 0:
+        return np.zeros((0, 4))
+    rects = wp.empty(len(centres), dtype=wp.vec4, device="cpu")
+    inputs = [cam, wp.array(centres.astype(np.float32), dtype=wp.vec3, device="cpu"),
+              wp.array(radii.astype(np.float32), dtype=float, device="cpu"), rects]  # fmt: skip
+    wp.launch(ball_pixels_kernel(), len(centres), inputs, device="cpu")
+    out = rects.numpy().astype(np.float64)
+    return np.clip(out, -1e9, 1e9)
 
 
 @dataclass
@@ -188,7 +208,7 @@ def plan(field, cam, width: int, height: int, dev: str, cull: bool = True, lod: 
     tiles_x, tiles_y = -(-width // TILE), -(-height // TILE)
 
     stride = np.ones(nb**3, dtype=np.int32)
-    if lod:
+    if lod and cam.kind < FISHEYE:  # (a fisheye's or panorama's pixels are angles: drawn at full detail)
         b_rect, _, _, behind = _project(cam, width, height, lo, hi)
         cube_px = np.maximum(b_rect[:, 1] - b_rect[:, 0], b_rect[:, 3] - b_rect[:, 2]) / BLOCK
         full = np.all(np.stack(np.unravel_index(blocks, (nb,) * 3), axis=1) * BLOCK + BLOCK <= m, axis=1)

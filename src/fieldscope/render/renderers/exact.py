@@ -9,6 +9,7 @@ from typing import Literal
 import numpy as np
 import warp as wp
 
+from ...errors import InvalidParameterError
 from .base import Plan, Renderer, RendererOptions, Target, register
 from .stochastic import stochastic_plan
 
@@ -19,6 +20,8 @@ class ExactOptions(RendererOptions):
 
 def prepare(scene, field, options, target: Target) -> Plan:
     r = scene.render
+    if r.mode == "projection" and scene.camera.projection != "ortho":
+        return _ray_columns(scene, field, target)
     if r.mode == "projection":
         return Plan(draw=lambda film: _project(scene, field, target, film))
     # The cell-table walk at p = 1 (every particle, weight 1), one transfer function or one per phase. It
@@ -26,6 +29,21 @@ def prepare(scene, field, options, target: Target) -> Plan:
     # on supports spanning 3.5 decades, though there the hash grid held 58 MiB against the dense cell tables'
     # 370 MiB (10^6 particles; benchmarks/bench_sph_exact.py, CPU).
     return stochastic_plan(scene, field, target, "none", 1.0, 1.0)
+
+
+def _ray_columns(scene, field, target: Target) -> Plan:
+    """The column along each ray of a perspective, fisheye or equirect view: the line integral of the SPH
+    density (the midpoint rule on the ray step, :mod:`..integrators.projection`). A pixel's value is the mean
+    over its solid angle, which ``render.frames`` jittered rays per pixel estimate (one: its centre ray)."""
+    from .projection import ProjectionOptions
+    from .projection import prepare as columns
+
+    if field.name not in ("density", "masses"):
+        raise InvalidParameterError(
+            f"the mass-weighted projection of '{field.name}' needs an orthographic camera (--camera ortho); "
+            "a perspective, fisheye or 360° view projects the density"
+        )
+    return columns(scene, field, ProjectionOptions(), target)
 
 
 def _project(scene, field, target: Target, film) -> None:
