@@ -32,7 +32,7 @@ def add_parser(sub) -> None:
         description="Render a movie along a camera path: an orbit, a flythrough, a zoom or the keyframes of a "
         "session, over one field or a time series of snapshots ('snap_*.hdf5', ordered by header time).",
     )
-    cli_render.scene_arguments(p)
+    cli_render.scene_arguments(p, progressive="--samples")
     m = p.add_argument_group("movie")
     m.add_argument(
         "--path",

@@ -101,11 +101,11 @@ def add_parser(sub) -> None:
     _output_arguments(p.add_argument_group("output"))
 
 
-def scene_arguments(p) -> None:
+def scene_arguments(p, progressive: str = "--frames") -> None:
     """The arguments that describe a scene (data, rendering, camera, transfer function): ``render``'s and
-    ``movie``'s (:func:`scene_from_args`)."""
+    ``movie``'s (:func:`scene_from_args`), whose ``progressive`` flag sets the frames each image averages."""
     _data_arguments(p.add_argument_group("data"))
-    _rendering_arguments(p.add_argument_group("rendering"))
+    _rendering_arguments(p.add_argument_group("rendering"), progressive)
     _camera_arguments(p.add_argument_group("camera"))
     _transfer_arguments(p.add_argument_group("transfer function"))
 
@@ -135,7 +135,7 @@ def _data_arguments(src) -> None:
     )
 
 
-def _rendering_arguments(how) -> None:
+def _rendering_arguments(how, progressive: str) -> None:
     how.add_argument(
         "--mode",
         choices=["dvr", "mip", "projection", "slice"],
@@ -176,8 +176,9 @@ def _rendering_arguments(how) -> None:
     how.add_argument("--slice-axis", choices=["x", "y", "z"], help="slice normal (mode slice, default z)")
     how.add_argument("--slice-position", type=float, help="slice plane coordinate (default: the centre)")
     how.add_argument(
-        "--frames",
+        progressive,
         type=int,
+        dest="progressive_frames",
         help="progressive frames averaged (jittered, with independent stochastic draws; default 1)",
     )
     how.add_argument("--seed", type=int, help="random seed of the jitter and of the stochastic draws")
@@ -342,7 +343,7 @@ def _render_from_args(a, scene) -> dict:
         step=a.step,
         slice_axis=a.slice_axis,
         slice_position=a.slice_position,
-        frames=a.frames,
+        frames=a.progressive_frames,
         seed=a.seed,
         width=a.width,
         height=a.height,

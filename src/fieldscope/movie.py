@@ -122,7 +122,7 @@ def plan_frames(scene: Scene, path, field, snapshots=None, per_snapshot: int = 1
         label = ""
         if snapshots:
             file, _, label = snapshots[i // per_snapshot]
-            update["data"] = scene.data.model_copy(update=dict(path=str(Path(file).resolve())))
+            update["data"] = scene.data.model_copy(update=dict(path=os.path.abspath(file)))
         elif "time" in scalars:
             label = f"t = {scalars['time']:.4g}"
         frames.append(Frame(i, scene.model_copy(update=update), label))
@@ -191,21 +191,26 @@ def _worker_frame(job: tuple) -> int:
 
 
 def encode(frames_dir: Path, count: int, output: Path, fps: float) -> None:
-    """Encode the ``count`` PNG frames as H.264 (yuv420p, for every player) at ``fps``, atomically."""
+    """Encode the ``count`` PNG frames as H.264 (yuv420p, for every player) at ``fps``; the movie appears
+    under its name only once whole (ffmpeg is told the format by a temporary ``.mp4`` name beside it)."""
     import imageio.v2 as imageio
 
-    from .render.film import atomic_write
-
-    def write(tmp: Path) -> None:
+    tmp = output.with_name(f".{output.stem}.partial.mp4")
+    try:
         writer = imageio.get_writer(tmp, format="FFMPEG", mode="I", fps=fps, codec="libx264",
                                     pixelformat="yuv420p", macro_block_size=2, ffmpeg_log_level="error")  # fmt: skip
         try:
             for i in range(count):
-                writer.append_data(np.asarray(Image.open(frame_path(frames_dir, i)).convert("RGB")))
+                with Image.open(frame_path(frames_dir, i)) as im:
+                    writer.append_data(np.asarray(im.convert("RGB")))
         finally:
             writer.close()
-
-    atomic_write(output, write)
+        tmp.replace(output)
+    except BaseException as e:
+        tmp.unlink(missing_ok=True)
+        if isinstance(e, OSError):
+            raise DataError(f"{output}: cannot write ({e.strerror or e})") from None
+        raise
 
 
 def check_movie(scene: Scene, output: Path) -> None:

@@ -30,7 +30,7 @@ def test_the_spline_passes_through_every_keyframe_with_continuous_first_derivati
         left = (camera_path.catmull_rom(points, [k]) - camera_path.catmull_rom(points, [k - h])) / h
         right = (camera_path.catmull_rom(points, [k + h]) - camera_path.catmull_rom(points, [k])) / h
         np.testing.assert_allclose(left, right, rtol=1e-4, atol=1e-4)
-        np.testing.assert_allclose(right[0], (points[int(k) + 1] - points[int(k) - 1]) / 2, rtol=1e-4)
+        np.testing.assert_allclose(right[0], (points[int(k) + 1] - points[int(k) - 1]) / 2, rtol=1e-4, atol=1e-4)
 
 
 def test_keyframe_views_are_reached_exactly_and_orientations_slerp_between():

@@ -106,7 +106,7 @@ def test_the_equirect_image_spans_every_longitude_and_both_poles():
     # Every ray of a row has the row's latitude; the rows' solid angles add to the sphere's.
     d, _, _ = rays(cam, w, h, pixel_grid(w, h))
     lat = np.arcsin(np.clip(d @ up, -1, 1)).reshape(h, w)
-    np.testing.assert_allclose(lat.std(axis=1), 0.0, atol=1e-6)
+    np.testing.assert_allclose(lat.std(axis=1), 0.0, atol=1e-5)  # (float32: arcsin loses digits at the poles)
     solid = (2 * np.pi / w) * (np.pi / h) * np.cos(lat).sum()
     assert solid == pytest.approx(4 * np.pi, rel=1e-4)
 
@@ -322,11 +322,19 @@ def test_every_renderer_draws_a_360_view_from_inside_a_uniform_box(renderer, mod
     expected = RHO0 * length if mode == "projection" else 1 - np.exp(-RHO0 * length / (10.0 * 0.5))
     got = image.raw if mode == "projection" else image.raw[..., 3]
     error = np.abs(got - expected) / expected
-    assert np.median(error) < MEDIAN_BOUND.get(renderer, 1e-3), (np.median(error), error.max())
+    median, worst = BOUNDS_BY_RENDERER.get(renderer, (1e-3, 1e-2))
+    assert np.median(error) < median and error.max() < worst, (np.median(error), error.max())
 
 
 #: Absorption only, extinction linear in ρ: σ(ρ) = ρ / (vmax × unit_distance).
 ABSORBING = fs.TransferFunction(colors=[(0, 1, 1, 1), (1, 1, 1, 1)], opacity=[(0, 0), (1, 1)], scale="linear",
                                 vmin=0.0, vmax=10.0, unit_distance=0.5)  # fmt: skip
-#: Renderers whose uniform box is not exactly uniform (SPH sums, resampling) or noisy (stochastic sampling).
-MEDIAN_BOUND = {}
+#: (median, largest) relative errors of the renderers whose box is not exactly uniform: an SPH lattice's sums
+#: wiggle by ~1e-3 and fall near the faces, which the rays that leave the box soon see most of; Voronoi cells
+#: drawn as SPH particles (yt's supports) are further from uniform.
+BOUNDS_BY_RENDERER = {
+    "exact": (3e-3, 0.15),
+    "stochastic": (3e-3, 0.15),
+    "resampled": (3e-3, 0.15),
+    "sph-proxy": (4e-2, 0.35),
+}

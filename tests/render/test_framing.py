@@ -107,7 +107,7 @@ def test_a_saved_session_keeps_its_resolved_camera():
     redraws that view, and a resolved scene's camera survives the JSON round trip."""
     field = periodic_box()
     old = fs.Camera(projection="ortho", azimuth=0.0, elevation=0.0, target=(50.0, 50.0, 50.0), distance=200.0,
-                    ortho_height=187.0)  # fmt: skip
+                    ortho_height=187.0, fov=30.0)  # fmt: skip
     scene = fs.Scene(camera=old, render=fs.RenderSettings(mode="projection", width=32, height=32))
     assert scene.resolved(field).camera == old
     now = resolved(field)

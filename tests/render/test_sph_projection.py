@@ -104,12 +104,25 @@ def test_mass_weighted_projection_of_an_attribute(device):
     np.testing.assert_allclose(r.raw[finite], 7.5, rtol=1e-5)  # a constant attribute projects to itself
 
 
-def test_projection_needs_an_orthographic_camera(device):
+def test_views_that_are_not_orthographic_project_along_each_ray(device):
+    """A perspective, fisheye or 360° view takes the column along each ray (the line integral of the SPH
+    density): seen from afar through a narrow field of view, a large particle's column image is its
+    orthographic pixel-averaged one (to the pixels' averaging, ~(pixel / H)²)."""
+    field = one_particle(0.3)
+    ortho = project(field, device, size=32, height=0.8, preset="exact").raw
+    far = 200.0
+    fov = float(np.degrees(2 * np.arctan(0.4 / far)))
+    cam = fs.Camera(projection="perspective", target=(0.5, 0.5, 0.5), distance=far, fov=fov, azimuth=0, elevation=0)
+    settings = fs.RenderSettings(mode="projection", width=32, height=32, step=0.002)
+    image = fs.render(fs.Scene(camera=cam, render=settings), field=field, device=device)
+    centre = ortho > 0.05 * ortho.max()
+    np.testing.assert_allclose(image.raw[centre], ortho[centre], rtol=2e-2)
     from fieldscope.errors import InvalidParameterError
 
-    scene = fs.Scene(camera=fs.Camera(projection="perspective"), render=fs.RenderSettings(mode="projection"))
-    with pytest.raises(InvalidParameterError, match="orthographic camera"):
-        fs.render(scene, field=one_particle(0.1), device=device)
+    weighted = SphField(np.array([(0.5, 0.5, 0.5)]), np.array([0.3]), np.array([2.0]), densities=np.array([1.0]),
+                        attributes={"temperature": np.array([5.0])}, field="temperature")  # fmt: skip
+    with pytest.raises(InvalidParameterError, match="needs an orthographic camera"):
+        fs.render(fs.Scene(camera=cam, render=settings), field=weighted, device=device)
 
 
 def _chords(camera, size, lo, hi):
