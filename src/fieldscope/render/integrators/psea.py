@@ -125,6 +125,10 @@ class EventTargets:
     slices: int
     # Per pixel: the slices' layout, (z_in, 1 / (SLICE_ORIGIN (z_out − z_in))) (slice_range_kernel).
     ranges: wp.array(dtype=wp.vec2)
+    # Fisheye and equirect views: each pixel's sampled ray (origin, direction), made once a frame
+    # (ray_table_kernel) instead of by trigonometry at every (tetrahedron, pixel) test; empty otherwise.
+    ray_o: wp.array(dtype=wp.vec3)
+    ray_d: wp.array(dtype=wp.vec3)
     count: wp.array(dtype=wp.int32)  # events per pixel (count) or the next free list entry (fill)
     events: wp.array(dtype=wp.int64)
     streams: int  # 1: every tetrahedron counts 1 (stream count) instead of ρ
@@ -544,10 +548,17 @@ def sphere_tet(cam: CameraParams, s: SheetData, w: WorkList, tg: EventTargets, a
         if wp.max(t_lo - w.clip_hi) >= 0.0 or wp.max(w.clip_lo - t_hi) >= 0.0:
             return
         in_clip = wp.min(t_lo - w.clip_lo) >= 0.0 and wp.max(t_hi - w.clip_hi) <= 0.0
+    table = cam.kind >= FISHEYE
     for py in range(y0, y1 + 1):
         yc = float(py) + 0.5 + 0.5 * RAY_NUDGE
         for px in range(x0, x1 + 1):
-            o, dd = generate_ray(cam, float(px) + 0.5 + RAY_NUDGE, yc)
+            o = wp.vec3(0.0)
+            dd = wp.vec3(0.0)
+            if table:
+                o = tg.ray_o[py * cam.width + px]
+                dd = tg.ray_d[py * cam.width + px]
+            else:
+                o, dd = generate_ray(cam, float(px) + 0.5 + RAY_NUDGE, yc)
             if wp.length_sq(dd) > 0.0:
                 t_in, t_out = cut_by_plane(g0, o, dd, 0.0, 1.0e30)
                 t_in, t_out = cut_by_plane(g1, o, dd, t_in, t_out)
@@ -557,6 +568,23 @@ def sphere_tet(cam: CameraParams, s: SheetData, w: WorkList, tg: EventTargets, a
                     t_in, t_out = cut_by_boxes(o, dd, s, w, in_box, in_clip, t_in, t_out)
                 if t_out > t_in:
                     record(tg, act, py * cam.width + px, t_in, t_out, v)
+
+
+@kernel_factory(variants=lambda: [()])
+def ray_table_kernel() -> wp.Kernel:
+    """Kernel ``(offset, cam, origins, directions)``: each pixel's sampled ray (the rasteriser's nudged one)."""
+
+    @wp.kernel(module="unique", module_options=KERNEL_OPTIONS)
+    def ray_table(
+        offset: int, cam: CameraParams, origins: wp.array(dtype=wp.vec3), directions: wp.array(dtype=wp.vec3)
+    ):
+        pid = wp.tid() + offset
+        x = float(pid % cam.width) + 0.5 + RAY_NUDGE
+        o, d = generate_ray(cam, x, float(pid // cam.width) + 0.5 + 0.5 * RAY_NUDGE)
+        origins[pid] = o
+        directions[pid] = d
+
+    return ray_table
 
 
 @kernel_factory(variants=lambda: [()])

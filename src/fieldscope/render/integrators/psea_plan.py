@@ -36,6 +36,7 @@ from .psea import (
     block_bounds_kernel,
     exact_resolve_kernel,
     kbuffer_resolve_kernel,
+    ray_table_kernel,
     sheet_raster_kernel,
     slice_range_kernel,
 )
@@ -265,8 +266,16 @@ def _meets(lo: np.ndarray, hi: np.ndarray, clip, field) -> np.ndarray:
     return np.all((lo < np.array(clip.hi) + margin) & (hi > np.array(clip.lo) - margin), axis=1)
 
 
-def _targets(dev: str, streams: bool) -> EventTargets:
+def _targets(dev: str, streams: bool, cam=None) -> EventTargets:
+    """Empty targets; for a fisheye or equirect ``cam``, with its pixels' ray table (24 bytes a pixel)."""
     tg = EventTargets()
+    tg.ray_o = wp.empty(0, dtype=wp.vec3, device=dev)
+    tg.ray_d = wp.empty(0, dtype=wp.vec3, device=dev)
+    if cam is not None and cam.kind >= FISHEYE:
+        n = cam.width * cam.height
+        tg.ray_o = devices.empty(n, wp.vec3, dev, "the view's ray table")
+        tg.ray_d = devices.empty(n, wp.vec3, dev, "the view's ray table")
+        devices.launch(ray_table_kernel(), n, [cam, tg.ray_o, tg.ray_d], dev)
     tg.column = wp.empty(0, dtype=wp.float32, device=dev)
     tg.slots = wp.empty(0, dtype=wp.int64, device=dev)
     tg.d_sum = wp.empty(0, dtype=wp.float64, device=dev)
@@ -288,7 +297,7 @@ def _raster(action: str, cam, field, p: Plan, tg: EventTargets, dev: str, rows=N
 
 def column(field, cam, p: Plan, dev: str, streams: bool = False, cancel=None) -> wp.array:
     """Exact column Σ v × chord per pixel (v = ρ, or 1 for the stream count), as ``width × height`` floats."""
-    tg = _targets(dev, streams)
+    tg = _targets(dev, streams, cam)
     tg.column = devices.zeros(cam.width * cam.height, wp.float32, dev, "the sheet's column image")
     _raster("column", cam, field, p, tg, dev, cancel=cancel)
     return tg.column
@@ -334,7 +343,7 @@ def kbuffer(
     key = (width, height, int(k), int(slices))
     make = functools.partial(_kbuffer_arrays, dev, k, slices, width, height)
     with devices.BUFFERS.borrow("psea k-buffer", key, nbytes, dev, make) as (slots, d_sum, p_sum, ranges):
-        tg = _targets(dev, streams)
+        tg = _targets(dev, streams, cam)
         tg.k, tg.slices = int(k), int(slices)
         tg.slots, tg.d_sum, tg.p_sum, tg.marks, tg.ranges = slots, d_sum, p_sum, p_sum.view(wp.uint32), ranges
         tg.slots.fill_(EMPTY)
@@ -356,7 +365,7 @@ def exact(
     refused in one line when Warp could not index it (2³¹ events) or memory is short.
     """
     width, height = cam.width, cam.height
-    tg = _targets(dev, streams)
+    tg = _targets(dev, streams, cam)
     tg.count = devices.zeros(width * height, wp.int32, dev, "the exact sheet reference's event counts")
     _raster("count", cam, field, p, tg, dev, cancel=cancel)
     counts_dev = tg.count
