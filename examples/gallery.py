@@ -15,6 +15,7 @@ import fieldscope as fs
 ROOT = Path(__file__).resolve().parents[1]
 GRID = ROOT.parent / "shared" / "data" / "grid"
 SPH = ROOT.parent / "shared" / "data" / "sph"
+DM = ROOT.parent / "shared" / "data" / "darkmatter" / "arepo_dm_L50n32_snap_007.hdf5"
 
 
 def scenes(size: int) -> dict[str, fs.Scene]:
@@ -72,6 +73,19 @@ def scenes(size: int) -> dict[str, fs.Scene]:
             transfer=fs.TransferFunction(colormap="inferno"),
             camera=fs.Camera(azimuth=30, elevation=20),
             render=fs.RenderSettings(mode="projection", renderer="exact", **square),  # the cells as SPH particles
+        ),
+        # From inside the box: the whole sky of the cosmic web (2:1), and a 180° dome looking along -z.
+        "dm_sky_equirect": fs.Scene(
+            data=fs.DataSource(path=str(DM), part="dm"),
+            transfer=fs.TransferFunction(colormap="inferno", scale="log"),
+            camera=fs.Camera(projection="equirect"),
+            render=fs.RenderSettings(mode="projection", renderer="psea", width=size, height=size // 2),
+        ),
+        "dm_dome_fisheye": fs.Scene(
+            data=fs.DataSource(path=str(DM), part="dm"),
+            transfer=fs.TransferFunction(scale="log", opacity=[(0, 0), (0.5, 0.05), (1, 1)]),
+            camera=fs.Camera(projection="fisheye", fov=180),
+            render=fs.RenderSettings(renderer="psea", **square),
         ),
         "demo_shells": fs.Scene(
             camera=fs.Camera(azimuth=20, elevation=20, zoom=1.5), render=fs.RenderSettings(frames=4, **square)

@@ -38,11 +38,13 @@ def test_gallery(tmp_path):
     data_file("sph/gadget2_cosmo_z00.dat")
     data_file("sph/pysph_dam_break_3d_00891.hdf5")
     data_file("voronoi/arepo_sfbox_L8n32_z15.hdf5")
+    data_file("darkmatter/arepo_dm_L50n32_snap_007.hdf5")
     written = load_example("gallery").main(["--size", "48", "--out", str(tmp_path)])
-    assert len(written) == 10
+    assert len(written) == 12
     for path in written:
         image = np.asarray(Image.open(path))
-        assert image.shape[:2] == (48, 48) and image.max() > 60, path  # not blank
+        shape = (24, 48) if "equirect" in path.name else (48, 48)  # a 360° panorama is 2:1
+        assert image.shape[:2] == shape and image.max() > 60, path  # not blank
     # The gallery's sessions point at the data relatively, and redraw their images exactly.
     import fieldscope as fs
 
