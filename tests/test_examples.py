@@ -108,3 +108,18 @@ def test_every_example_takes_a_device(name, capsys):
     with pytest.raises(SystemExit) as done:
         load_example(name).main(["--help"])
     assert done.value.code == 0 and "--device" in capsys.readouterr().out
+
+
+def test_movies(tmp_path):
+    """The README's orbit and time-series movies, small: MP4s with their frames and animated previews."""
+    import imageio.v2 as imageio
+
+    data_file("darkmatter/arepo_dm_L50n32_snap_004.hdf5")
+    data_file("darkmatter/arepo_dm_L50n32_snap_007.hdf5")
+    previews = load_example("movies").main(["--size", "32", "--frames", "4", "--out", str(tmp_path)])
+    assert [p.name for p in previews] == ["dm_orbit.webp", "dm_series.webp"]
+    for preview, frames in zip(previews, (4, 2), strict=True):  # the series: 2 snapshots x 1 frame each
+        reader = imageio.get_reader(preview.with_suffix(".mp4"), format="FFMPEG")
+        assert sum(1 for _ in reader) == frames  # (list() would size itself by its infinite len())
+        reader.close()
+        assert Image.open(preview).n_frames == frames

@@ -134,3 +134,24 @@ def test_bad_movies_are_refused_in_one_line(tmp_path, capsys):
         assert not (tmp_path / "m.mp4").exists()
     assert main(["movie", str(tmp_path / "none_*.hdf5"), "-o", str(tmp_path / "m.mp4")]) == 2
     assert "a time series needs two or more" in capsys.readouterr().err
+
+
+def test_a_movie_frame_is_the_render_of_its_session(tmp_path):
+    """Each frame embeds its resolved scene, which redraws it exactly (the range and framing fixed for the
+    movie are those a render of the drawn field takes: dark matter as a sheet here)."""
+    import fieldscope as fs
+
+    data = data_file("darkmatter/arepo_dm_L50n32_snap_007.hdf5")
+    folder = tmp_path / "frames"
+    args = ["movie", str(data), "--part", "dm", "--renderer", "psea", "--log", "--path", "orbit", "--frames", "2",
+            *SMALL, "--frames-dir", str(folder), "-o", str(tmp_path / "m.mp4")]  # fmt: skip
+    assert main(args) == 0
+    for png in sorted(folder.glob("frame_*.png")):
+        again = fs.render(fs.Scene.load(png), device="cpu").rgb8()
+        np.testing.assert_array_equal(again, np.asarray(Image.open(png).convert("RGB")))
+    source = fs.DataSource(path=str(data), part="dm")
+    settings = fs.RenderSettings(renderer="psea", width=48, height=32)
+    single = fs.render(fs.Scene(data=source, transfer=fs.TransferFunction(scale="log"), render=settings), device="cpu")
+    first = fs.Scene.load(folder / "frame_000000.png")
+    assert (first.transfer.vmin, first.transfer.vmax) == (single.scene.transfer.vmin, single.scene.transfer.vmax)
+    assert first.camera.distance == pytest.approx(single.scene.camera.distance)

@@ -268,7 +268,7 @@ def make_movie(
     MovieResult or None
         The movie's facts (``None`` on MPI ranks other than 0).
     """
-    from .render.renderer import load_field
+    from .render.renderer import drawn_field, load_field
 
     t0 = time.perf_counter()
     output = Path(output).expanduser()
@@ -282,7 +282,7 @@ def make_movie(
     order = snapshot_order(snapshots) if snapshots else None
     if order:  # the range (and framing) of the last snapshot
         scene = scene.model_copy(update=dict(data=scene.data.model_copy(update=dict(path=str(order[-1][0])))))
-    ref = field if field is not None else load_field(scene.data)
+    ref = drawn_field(scene, field if field is not None else load_field(scene.data))
     scene = fixed_range(scene, ref, device)
     frames = plan_frames(scene, path, ref, order, per_snapshot)
     keep = frames_dir is not None

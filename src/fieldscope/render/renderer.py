@@ -381,6 +381,14 @@ def default_renderer(field, mode: str) -> Renderer:
     return renderers.default_for(field.kind, mode)
 
 
+def drawn_field(scene: Scene, field):
+    """``field`` as the scene's renderer (or the default one for its kind and mode) draws it: converted
+    (dark matter → a sheet, SPH gas → cells, ...) and adapted, so framing and ranges match a render's."""
+    r = scene.render
+    renderer = renderers.get(r.renderer.name) if r.renderer else default_renderer(field, r.mode)
+    return _drawn_field(field, renderer, r.mode)
+
+
 def _drawn_field(field, renderer: Renderer, mode: str):
     """``field`` as the kind ``renderer`` draws (converted, then adapted), or a one-line refusal."""
     if not renderer.accepts(field.kind, mode):
