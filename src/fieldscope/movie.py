@@ -192,11 +192,12 @@ def _worker_frame(job: tuple) -> int:
 
 def encode(frames_dir: Path, count: int, output: Path, fps: float) -> None:
     """Encode the ``count`` PNG frames as H.264 (yuv420p, for every player) at ``fps``; the movie appears
-    under its name only once whole (ffmpeg is told the format by a temporary ``.mp4`` name beside it)."""
+    under its name only once whole (ffmpeg is told the format by the temporary name's ``.mp4``)."""
     import imageio.v2 as imageio
 
-    tmp = output.with_name(f".{output.stem}.partial.mp4")
-    try:
+    from .render.film import atomic_write
+
+    def write(tmp: Path) -> None:
         writer = imageio.get_writer(tmp, format="FFMPEG", mode="I", fps=fps, codec="libx264",
                                     pixelformat="yuv420p", macro_block_size=2, ffmpeg_log_level="error")  # fmt: skip
         try:
@@ -205,12 +206,8 @@ def encode(frames_dir: Path, count: int, output: Path, fps: float) -> None:
                     writer.append_data(np.asarray(im.convert("RGB")))
         finally:
             writer.close()
-        tmp.replace(output)
-    except BaseException as e:
-        tmp.unlink(missing_ok=True)
-        if isinstance(e, OSError):
-            raise DataError(f"{output}: cannot write ({e.strerror or e})") from None
-        raise
+
+    atomic_write(output, write, suffix=".part.mp4")
 
 
 def check_movie(scene: Scene, output: Path) -> None:

@@ -102,15 +102,15 @@ def image_format(path: str | Path) -> str:
     return IMAGE_FORMATS[suffix]
 
 
-def atomic_write(path: str | Path, write) -> Path:
-    """Call ``write(tmp)`` on a temporary file beside ``path``, then move it to ``path``.
+def atomic_write(path: str | Path, write, suffix: str = ".part") -> Path:
+    """Call ``write(tmp)`` on a temporary file beside ``path`` (its name + ``suffix``), then move it to ``path``.
 
     A half-written file never appears under the final name, and the temporary one is removed whatever
     stops the write (an error, a full disk, Ctrl-C); the system's refusals (no such folder, no permission,
     no space) come back as one :class:`DataError` line.
     """
     path = Path(path)
-    tmp = path.with_name(path.name + ".part")
+    tmp = path.with_name(path.name + suffix)
     try:
         write(tmp)
         tmp.replace(path)

@@ -154,6 +154,13 @@ def clip_face(cam: CameraParams, f: wp.vec4, u: float, v: float, t_in: float, t_
     if cam.ortho == 0:
         den = f[0] + f[1] * u + f[2] * v
         num = f[3]
+    return half_space(den, num, t_in, t_out)
+
+
+@wp.func
+def half_space(den: float, num: float, t_in: float, t_out: float):
+    """[t_in, t_out] cut to the ray's part inside a face's half-space, den t ≤ num (den the face normal's
+    component along the ray)."""
     if den < 0.0:
         t_in = wp.max(t_in, num / den)
     elif den > 0.0:
@@ -422,15 +429,7 @@ def world_plane(a: wp.vec3, b: wp.vec3, c: wp.vec3, e: wp.vec3) -> wp.vec4:
 def cut_by_plane(f: wp.vec4, o: wp.vec3, d: wp.vec3, t_in: float, t_out: float):
     """Clip [t_in, t_out] of ray o + t d to the inside of plane ``f`` (:func:`world_plane`)."""
     n = wp.vec3(f[0], f[1], f[2])
-    den = wp.dot(n, d)
-    num = f[3] - wp.dot(n, o)
-    if den < 0.0:
-        t_in = wp.max(t_in, num / den)
-    elif den > 0.0:
-        t_out = wp.min(t_out, num / den)
-    elif num < 0.0:
-        t_out = -1.0e30  # parallel and outside
-    return t_in, t_out
+    return half_space(wp.dot(n, d), f[3] - wp.dot(n, o), t_in, t_out)
 
 
 @wp.func
