@@ -298,3 +298,24 @@ def test_arepo_cells_read_in_shares_draw_the_one_process_image(tmp_path, ranks):
     asked = [f"shares:{files[0]}", str(files[1]), f"whole:{files[2]}"]  # the cutout: read whole by every rank
     _module(ranks, "tests.distributed.cells_check", str(tmp_path), *asked)
     _saved_images_are_one_process_images(tmp_path, files, MODES, scene)
+
+
+def test_mpirun_fieldscope_movie_spreads_whole_frames_over_the_ranks(tmp_path):
+    """``mpirun -n 2 fieldscope movie``: rank r draws frames r, r + 2, … whole (no compositing), rank 0 encodes
+    one MP4 and prints one record; the frames are those one process draws, bit for bit."""
+    import json
+
+    from PIL import Image
+
+    from fieldscope.cli import main
+
+    args = ["movie", "--demo", "shells", "--frames", "4", "--width", "48", "--height", "32", "--no-progress"]
+    done = _cli(2, *args, "--json", "--frames-dir", str(tmp_path / "two"), "-o", str(tmp_path / "two.mp4"))
+    assert done.returncode == 0, done.stderr[-2000:]
+    records = [json.loads(line) for line in done.stdout.splitlines() if line.startswith("{")]
+    assert len(records) == 1 and records[0]["frames"] == 4 and (tmp_path / "two.mp4").exists()
+    assert main([*args, "--frames-dir", str(tmp_path / "one"), "-o", str(tmp_path / "one.mp4")]) == 0
+    for i in range(4):
+        name = f"frame_{i:06d}.png"
+        a, b = (np.asarray(Image.open(tmp_path / d / name).convert("RGB")) for d in ("one", "two"))
+        np.testing.assert_array_equal(a, b)
