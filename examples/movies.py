@@ -45,7 +45,8 @@ def main(argv=None) -> list[Path]:
     size = ["--width", str(a.size), "--height", str(a.size), "--device", a.device]
     # The gallery's opaque transfer function (unit distance 1/250 of the 50 Mpc/h box): the nearest caustics.
     orbit = ["--part", "dm", "--renderer", "psea", "--log", "--opacity", "0:0,0.5:0.05,1:1", "--unit-distance",
-             "200", "--zoom", "1.3", "--path", "orbit", "--elevation", "20", "--frames", str(a.frames), *size]  # fmt: skip
+             "200", "--zoom", "1.3", "--path", "orbit", "--elevation", "20", "--frames", str(a.frames)]  # fmt: skip
+    orbit += size
     series = [str(DM / "arepo_dm_L50n32_snap_00[47].hdf5"), "--part", "dm", "--renderer", "psea", "--mode",
               "projection", "--log", "--tf", "magma", "--path", "orbit", "--turns", "0.25", "--frames-per-snapshot",
               str(max(1, a.frames // 4)), *size]  # fmt: skip
