@@ -46,22 +46,23 @@ def test_a_killed_movie_resumes_to_the_same_frames(tmp_path):
     """A real kill part way: the frames written are kept, and --resume draws only the rest, the same frames
     a run never stopped draws."""
     whole, cut = tmp_path / "whole", tmp_path / "cut"
-    args = ["movie", "--demo", "shells", "--path", "orbit", "--frames", "8", *SMALL]
+    args = ["movie", "--demo", "shells", "--path", "orbit", "--frames", "60", "--width", "96", "--height", "64"]
+    args += ["--no-progress"]
     assert main([*args, "--frames-dir", str(whole), "-o", str(tmp_path / "whole.mp4")]) == 0
     command = [sys.executable, "-m", "fieldscope.cli", *args, "--frames-dir", str(cut), "-o", str(tmp_path / "c.mp4")]
     proc = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env={**os.environ})
     deadline = time.monotonic() + 120
     while len(list(cut.glob("frame_*.png"))) < 2 and proc.poll() is None and time.monotonic() < deadline:
-        time.sleep(0.05)
+        time.sleep(0.01)
     proc.kill()
     proc.wait()
     kept = len(list(cut.glob("frame_*.png")))
-    assert 2 <= kept < 8 and not list(cut.glob("*.part"))  # no half-written frame under a frame's name
+    assert 2 <= kept < 60 and not list(cut.glob("*.part"))  # no half-written frame under a frame's name
     assert not (tmp_path / "c.mp4").exists()
     assert main([*args, "--frames-dir", str(cut), "--resume", "--json", "-o", str(tmp_path / "c.mp4")]) == 0
     for a, b in zip(frames_of(whole), frames_of(cut), strict=True):
         np.testing.assert_array_equal(a, b)
-    assert len(frames_of(cut)) == 8 and (tmp_path / "c.mp4").exists()
+    assert len(frames_of(cut)) == 60 and (tmp_path / "c.mp4").exists()
 
 
 def test_resume_redraws_frames_drawn_for_another_movie(tmp_path, capsys):

@@ -294,3 +294,35 @@ def test_a_compressed_field_opens_and_shows_its_codec_and_ratio(browser, tmp_pat
         page.context.close()
         srv.should_exit = True
         thread.join(10)
+
+
+def test_keyframes_preview_and_a_movie_download(page, tmp_path):
+    """Add two keyframes (the view orbited between them), preview the path, and download the movie: an MP4
+    of the frames asked for at the view's size; the keyframes are in the session."""
+    import imageio.v2 as imageio
+
+    converged(page)
+    assert page.is_disabled("#preview-movie")  # fewer than two keyframes: no path to draw
+    page.click("#add-keyframe")
+    wait_for(page, "document.querySelectorAll('#keyframes li').length === 1")
+    page.fill("#cam-azimuth", "60")
+    page.press("#cam-azimuth", "Enter")
+    page.click("#add-keyframe")
+    wait_for(page, "document.querySelectorAll('#keyframes li').length === 2")
+    page.fill("#movie-frames", "6")
+    page.fill("#movie-fps", "12")
+    page.click("#preview-movie")
+    src = wait_for(page, "document.getElementById('movie-preview').src", timeout=120)
+    assert "/movies/" in src and not page.is_hidden("#movie-preview")
+    with page.expect_download(timeout=120_000) as download:
+        page.click("#render-movie")
+    path = tmp_path / "movie.mp4"
+    download.value.save_as(path)
+    reader = imageio.get_reader(path, format="FFMPEG")
+    frames = [f for f in reader]
+    assert len(frames) == 6 and frames[0].shape[:2] == (256, 256)
+    assert reader.get_meta_data()["fps"] == 12
+    reader.close()
+    assert not np.array_equal(frames[0], frames[-1])  # the camera moved between the keyframes
+    keys = page.evaluate("window.fieldscope.scene.path.keyframes")
+    assert len(keys) == 2

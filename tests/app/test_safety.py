@@ -424,3 +424,37 @@ def test_a_path_with_a_line_break_is_named_on_one_line(tmp_path, path):
     with pytest.raises(DataError) as e:
         under_root(tmp_path.resolve(), path)
     assert "\n" not in str(e.value) and "\r" not in str(e.value) and repr(path) in str(e.value)
+
+
+# ---------------------------------------------------------------------------------------- movies
+def test_movies_are_served_by_their_random_names_only_and_bad_movie_requests_are_one_line(root):
+    client = make_client(SCENE, root)
+    with client.websocket_connect("/ws") as ws:
+        next_frame(ws)
+        send(ws, {"type": "movie", "frames": 4})
+        assert "no camera path" in next_error(ws)
+        send(ws, {"type": "keyframe", "action": "add"})
+        assert len(next_reply(ws, "path")["path"]["keyframes"]) == 1
+        send(ws, {"type": "movie", "frames": 4, "preview": True})
+        assert "at least 2 keyframes" in next_error(ws)
+        for bad, words in (
+            ({"type": "keyframe", "action": "delete", "index": 5}, "the path has 1 keyframes"),
+            ({"type": "keyframe", "action": "rename"}, "action"),
+            ({"type": "movie", "frames": 100_000}, "frames"),
+            ({"type": "movie", "fps": 0}, "fps"),
+        ):
+            send(ws, bad)
+            error = next_error(ws)
+            assert words in error and "\n" not in error
+        send(ws, {"type": "camera", "camera": {"azimuth": 90.0}})
+        send(ws, {"type": "keyframe", "action": "add"})
+        assert len(next_reply(ws, "path")["path"]["keyframes"]) == 2
+        send(ws, {"type": "movie", "frames": 3, "fps": 10, "preview": True})
+        movie = next_reply(ws, "movie")
+        assert movie["frames"] == 3 and movie["width"] <= 160 and movie["url"].startswith("/movies/")
+        still_serving(ws)
+    got = client.get(movie["url"])
+    assert got.status_code == 200 and got.headers["content-type"] == "video/mp4" and got.content[4:8] == b"ftyp"
+    assert "attachment" in client.get(movie["url"] + "?download=1").headers["content-disposition"]
+    for guess in ("/movies/" + "0" * 32 + ".mp4", "/movies/..%2f..%2fetc%2fpasswd", "/movies/%2e%2e/secret.npy"):
+        assert client.get(guess).status_code == 404

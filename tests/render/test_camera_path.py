@@ -93,7 +93,6 @@ def test_a_path_is_saved_in_the_session_and_bad_paths_are_one_line():
     again = fs.Scene.from_json(scene.to_json())
     assert again.path == scene.path and again.path.keyframes[1].up == (0, 0, 1)
     for bad, words in (
-        ({"kind": "keyframes", "keyframes": [KEYS[0].model_dump()]}, "at least 2 keyframes"),
         ({"kind": "flythrough", "points": [(0, 0, 0)]}, "at least 2 points"),
         ({"kind": "orbit", "frames": 0}, "path.frames"),
         ({"kind": "spiral"}, "path"),
@@ -102,3 +101,6 @@ def test_a_path_is_saved_in_the_session_and_bad_paths_are_one_line():
         with pytest.raises(InvalidParameterError, match=words) as e:
             fs.Scene(path=bad)
         assert "\n" not in str(e.value)
+    one = fs.Scene(path={"kind": "keyframes", "keyframes": [KEYS[0].model_dump()]})  # kept while being built
+    with pytest.raises(InvalidParameterError, match="at least 2 keyframes"):
+        camera_path.cameras(one.path, fs.Camera(), BOUNDS, 1.0)

@@ -16,7 +16,11 @@ A client sends JSON text messages, each an object with a ``type``:
 * ``data`` — another ``field`` (or particle type ``part``) of the data shown;
 * ``range`` — rescale a transfer function (of ``phase``, if given) to the ``clip`` … 100 − ``clip``
   percentiles of the values in the field (``to: "data"``) or in view (``to: "visible"``);
-* ``session`` — ask for the resolved scene (the session to save).
+* ``session`` — ask for the resolved scene (the session to save);
+* ``keyframe`` — ``add`` the current view to the scene's camera path (at ``index``, default the end),
+  ``delete`` keyframe ``index``, or ``clear`` them; the reply is the ``path``;
+* ``movie`` — render the path (``frames`` at ``fps``) on the server, at the view's size or, with
+  ``preview``, small; the reply is a ``movie`` message with the URL of the MP4 (``/movies/…``).
 
 The server answers with binary frames — a 4-byte little-endian header length, a JSON header
 (``id``, ``version``, ``frames``, ``converged``, ``ms``, ``width``, ``height``, ``format``) and a JPEG
@@ -54,6 +58,8 @@ MAX_FRAMES = 1024
 MAX_POINTER = 100.0
 #: Longest name accepted (paths, fields, particle types, event types).
 MAX_NAME = 4096
+#: Most frames a movie rendered for a client may have.
+MAX_MOVIE_FRAMES = 3600
 
 _Name = Annotated[str, Field(max_length=MAX_NAME)]
 _Coordinate = Annotated[float, Field(ge=-MAX_POINTER, le=MAX_POINTER, allow_inf_nan=False)]
@@ -133,6 +139,19 @@ class SessionMessage(_Message):
     type: Literal["session"]
 
 
+class KeyframeMessage(_Message):
+    type: Literal["keyframe"]
+    action: Literal["add", "delete", "clear"]
+    index: int | None = Field(None, ge=0, le=10_000)
+
+
+class MovieMessage(_Message):
+    type: Literal["movie"]
+    frames: int = Field(120, ge=1, le=MAX_MOVIE_FRAMES)
+    fps: float = Field(30.0, gt=0, le=120, allow_inf_nan=False)
+    preview: bool = False
+
+
 Message = Annotated[
     SceneMessage
     | CameraMessage
@@ -143,7 +162,9 @@ Message = Annotated[
     | OpenMessage
     | DataMessage
     | RangeMessage
-    | SessionMessage,
+    | SessionMessage
+    | KeyframeMessage
+    | MovieMessage,
     Field(discriminator="type"),
 ]
 #: Messages that load data (the page shows a progress indicator until the reply).

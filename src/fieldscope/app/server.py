@@ -35,6 +35,7 @@ import logging
 import os
 import secrets
 import socket as sockets
+import tempfile
 from collections.abc import Collection
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
@@ -47,7 +48,7 @@ from starlette.datastructures import Headers
 from starlette.requests import cookie_parser
 
 from .. import progress
-from ..errors import FieldscopeError
+from ..errors import FieldscopeError, InvalidParameterError
 from ..scene import Scene
 from . import protocol
 from .viewer import Viewer, public, rooted
@@ -144,6 +145,31 @@ class _Guard:
         await response(scope, receive, send)
 
 
+class MovieStore:
+    """The movies this server rendered for its clients, in a folder of its own, under names it chose (a
+    client names one only by its 128-bit random name: no path of theirs is ever joined); the oldest beyond
+    :data:`KEPT_MOVIES` are deleted."""
+
+    def __init__(self):
+        self.folder = Path(tempfile.mkdtemp(prefix="fieldscope-movies-"))
+        self.files: dict[str, Path] = {}
+
+    def new(self) -> tuple[str, Path]:
+        name = secrets.token_hex(16) + ".mp4"
+        self.files[name] = self.folder / name
+        while len(self.files) > KEPT_MOVIES:
+            self.files.pop(next(iter(self.files))).unlink(missing_ok=True)
+        return name, self.files[name]
+
+    def get(self, name: str) -> Path | None:
+        path = self.files.get(name)
+        return path if path is not None and path.is_file() else None
+
+
+#: Movies a server keeps for download at once.
+KEPT_MOVIES = 16
+
+
 def create_app(
     scene: Scene,
     data_root: Path | str,
@@ -180,6 +206,7 @@ def create_app(
     app.add_middleware(_Guard, access=access)
     app.mount("/static", StaticFiles(directory=STATIC), name="static")
     clients: set[_Client] = set()
+    movies = MovieStore()
 
     @app.get("/")
     def index(request: Request):
@@ -199,6 +226,13 @@ def create_app(
     def files():
         return data_files(root)
 
+    @app.get("/movies/{name}")
+    def movie(name: str, download: int = 0):
+        path = movies.get(name)
+        if path is None:
+            return PlainTextResponse("no such movie", status_code=404)
+        return FileResponse(path, media_type="video/mp4", filename="fieldscope.mp4" if download else None)
+
     @app.websocket("/ws")
     async def socket(ws: WebSocket):
         await ws.accept()
@@ -208,7 +242,7 @@ def create_app(
             )
             await ws.close(code=1013)  # try again later
             return
-        client = _Client(ws, root)
+        client = _Client(ws, root, movies)
         clients.add(client)
         try:
             await client.run(scene, device, frames)
@@ -225,8 +259,8 @@ class _Client:
     client takes no thread from another; they end when the client leaves.
     """
 
-    def __init__(self, ws: WebSocket, root: Path):
-        self.ws, self.root = ws, root
+    def __init__(self, ws: WebSocket, root: Path, movies: MovieStore | None = None):
+        self.ws, self.root, self.movies = ws, root, movies or MovieStore()
         self.viewer: Viewer | None = None
         self.wake = asyncio.Event()
         self.control = ThreadPoolExecutor(1, thread_name_prefix="fieldscope-control")
@@ -296,6 +330,12 @@ class _Client:
         except FieldscopeError as e:
             await self.ws.send_text(_error(str(e)))
             return
+        if message.type == "movie":
+            # Drawn on the client's render thread: its view's frames wait, and no two renders share the field.
+            reply, problem = await self._on(self.renderer, self._movie, message)
+            await self.ws.send_text(_error(problem) if problem is not None else reply)
+            self.wake.set()
+            return
         if message.type in protocol.LOADING:
             await self.ws.send_text(json.dumps({"type": "status", "message": f"loading ({message.type})"}))
         reply, problem = await self._on(self.control, apply, self.viewer, message)
@@ -305,6 +345,25 @@ class _Client:
         if reply is not None:
             await self.ws.send_bytes(reply) if isinstance(reply, bytes) else await self.ws.send_text(reply)
         self.wake.set()
+
+    def _movie(self, message) -> str:
+        """Render the view's camera path as an MP4 in the server's movie folder; the ``movie`` reply."""
+        from ..movie import make_movie
+
+        viewer = self.viewer
+        with viewer.lock:
+            path = viewer.scene.path
+            if path is None:
+                raise InvalidParameterError("no camera path: add two keyframes first")
+            scene = viewer.movie_scene(message.preview)
+            frames = min(message.frames, 48) if message.preview else message.frames
+            path = path.model_copy(update=dict(frames=frames, fps=message.fps))
+            field, device = viewer.field, viewer.device
+        name, out = self.movies.new()
+        result = make_movie(scene, path, out, device=device, field=field)
+        r = scene.render
+        facts = dict(url=f"/movies/{name}", frames=result.frames, seconds=result.seconds, preview=message.preview)
+        return json.dumps({"type": "movie", **facts, "width": r.width, "height": r.height})
 
     async def _frames(self) -> None:
         """Render and send frames while the view changes or refines; idle once it has converged."""
@@ -386,6 +445,8 @@ def _apply(viewer: Viewer, message) -> str | bytes | None:
         return json.dumps(viewer.info(kind))
     elif kind == "session":
         return json.dumps(viewer.session())
+    elif kind == "keyframe":
+        return json.dumps(viewer.keyframe(message.action, message.index))
     return None
 
 

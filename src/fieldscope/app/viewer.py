@@ -310,6 +310,36 @@ class Viewer:
             self.resolved = self._full_size(self._base_scene(self.width, self.height).resolved(self.field))
         return self.resolved
 
+    def keyframe(self, action: str, index: int | None = None) -> dict:
+        """Add the current view as a keyframe of the scene's path (at ``index``, default the end), delete
+        keyframe ``index``, or clear them; returns the ``path`` message (the path, public)."""
+        from ..render.camera_path import Keyframe, KeyframePath
+
+        path = self.scene.path if self.scene.path is not None and self.scene.path.kind == "keyframes" else None
+        keys = list(path.keyframes) if path is not None else []
+        if action == "add":
+            tf = self._resolved().transfer
+            key = Keyframe.of(self._camera(), vmin=tf.vmin, vmax=tf.vmax)
+            keys.insert(len(keys) if index is None else min(index, len(keys)), key)
+        elif action == "delete":
+            if index is None or index >= len(keys):
+                raise InvalidParameterError(f"keyframe {index}: the path has {len(keys)} keyframes")
+            del keys[index]
+        else:
+            keys = []
+        self.scene = self.scene.model_copy(update=dict(path=(path or KeyframePath()).model_copy(update=dict(
+            keyframes=keys))))  # fmt: skip
+        return {"type": "path", "path": self.scene.path.model_dump()}
+
+    def movie_scene(self, preview: bool) -> Scene:
+        """The scene a movie of this view draws: the view's size (even, for H.264) or, for a ``preview``,
+        at most 160 pixels wide."""
+        w, h = self.width, self.height
+        if preview and w > 160:
+            w, h = 160, max(2, round(160 * h / w))
+        w, h = max(2, w - w % 2), max(2, h - h % 2)
+        return self._base_scene(w, h)
+
     def session(self) -> dict:
         """The ``session`` message: the resolved scene, which reproduces the view."""
         return dict(type="session", scene=json.loads(self.public(self._resolved()).to_json()))

@@ -72,16 +72,11 @@ class _Path(Model):
 
 
 class KeyframePath(_Path):
-    """A path through ``keyframes`` (at least two)."""
+    """A path through ``keyframes`` (a session may keep fewer than two while they are being added; drawing
+    the path needs two)."""
 
     kind: Literal["keyframes"] = "keyframes"
-    keyframes: list[Keyframe] = Field(default_factory=list)
-
-    @model_validator(mode="after")
-    def _enough(self) -> KeyframePath:
-        if len(self.keyframes) < 2:
-            raise ValueError(f"path.keyframes: a path needs at least 2 keyframes (got {len(self.keyframes)})")
-        return self
+    keyframes: list[Keyframe] = Field(default_factory=list, max_length=10_000)
 
 
 class OrbitPath(_Path):
@@ -193,9 +188,11 @@ def cameras(path, camera: Camera, bounds: np.ndarray, aspect: float) -> list[tup
     Raises
     ------
     fieldscope.errors.InvalidParameterError
-        The path's points are not finite, or a zoom meets a camera placed at an eye.
+        A keyframe path has fewer than two keyframes, or a zoom meets a camera placed at an eye.
     """
     base = camera.framed(bounds, aspect)
+    if path.kind == "keyframes" and len(path.keyframes) < 2:
+        raise InvalidParameterError(f"path: a movie needs at least 2 keyframes (the path has {len(path.keyframes)})")
     if path.kind == "orbit":
         elevation = base.elevation if path.elevation is None else path.elevation
         steps = np.arange(path.frames) / path.frames * 360.0 * path.turns

@@ -73,6 +73,25 @@ function onText(message) {
       lastSize = `${width}x${height}`;
     }
     populate();
+    showKeyframes(state.scene.path);
+  } else if (message.type === "path") {
+    if (state.scene) state.scene.path = message.path;
+    showKeyframes(message.path);
+  } else if (message.type === "movie") {
+    setStatus(`movie: ${message.frames} frames in ${message.seconds.toFixed(1)} s`);
+    if (message.preview) {
+      const video = $("movie-preview");
+      video.src = message.url;
+      video.hidden = false;
+      video.play().catch(() => {});
+    } else {
+      const link = document.createElement("a");
+      link.href = `${message.url}?download=1`;
+      link.download = "fieldscope.mp4";
+      document.body.appendChild(link);
+      link.click();
+      link.remove();
+    }
   } else if (message.type === "session") {
     if (state.sessionPurpose === "share") {
       const url = session.sessionUrl(message.scene);
@@ -402,6 +421,32 @@ canvas.addEventListener(
   },
   { passive: false },
 );
+
+// ------------------------------------------------------------------ camera path and movies
+function showKeyframes(path) {
+  const list = $("keyframes");
+  list.replaceChildren();
+  const keys = path && path.kind === "keyframes" ? path.keyframes : [];
+  keys.forEach((key, i) => {
+    const item = document.createElement("li");
+    item.textContent = `eye ${key.eye.map((x) => fmt(x)).join(", ")}`;
+    const remove = document.createElement("button");
+    remove.textContent = "×";
+    remove.title = "delete this keyframe";
+    remove.onclick = () => send({ type: "keyframe", action: "delete", index: i });
+    item.appendChild(remove);
+    list.appendChild(item);
+  });
+  $("preview-movie").disabled = $("render-movie").disabled = keys.length < 2;
+}
+$("add-keyframe").onclick = () => send({ type: "keyframe", action: "add" });
+$("clear-keyframes").onclick = () => send({ type: "keyframe", action: "clear" });
+const movie = (preview) => {
+  setStatus(preview ? "rendering a preview…" : "rendering the movie…");
+  send({ type: "movie", preview, frames: Number($("movie-frames").value), fps: Number($("movie-fps").value) });
+};
+$("preview-movie").onclick = () => movie(true);
+$("render-movie").onclick = () => movie(false);
 
 // ------------------------------------------------------------------ sessions and screenshots
 $("save-session").onclick = () => {
