@@ -32,7 +32,7 @@ SHARED = ROOT.parent / "shared" / "data"
 #: name -> (the CLI's data arguments, the scene's render settings)
 CASES = {
     "Visible Male CT (grid)": (
-        [str(SHARED / "grid" / "vis_male_128x256x256_uint8.raw"), "--up", "-z"],
+        [str(SHARED / "grid" / "vis_male_128x256x256_uint8.raw"), "--up=-z"],
         dict(),
     ),
     "bubble 10⁶ SPH (stochastic quality)": (
@@ -68,7 +68,7 @@ def cameras(a) -> list[tuple]:
     for name, (args, render) in CASES.items():
         data = fs.DataSource(demo=args[1]) if args[0] == "--demo" else fs.DataSource(path=args[0])
         scene = fs.Scene(data=data, render=fs.RenderSettings(**render))  # loaded once: later frames reuse it
-        up = "-z" if "--up" in args else "+y"
+        up = "-z" if "--up=-z" in args else "+y"
         side = a.size
         wide = int(round(side * math.sqrt(2))) // 2 * 2
         base = None
