@@ -60,6 +60,8 @@ def movies(a) -> list[tuple]:
                 times.append(time.perf_counter() - t)
         s = statistics.median(times)
         rows.append((name, s, a.frames / s))
+        print(f"  {name}: {s:.1f} s, {a.frames / s:.2f} frames/s (runs: {', '.join(f'{t:.1f}' for t in times)})",
+              flush=True)  # fmt: skip
     return rows
 
 
