@@ -519,6 +519,23 @@ def sphere_pixels(cam: CameraParams, centre: wp.vec3, radius: float) -> wp.vec4:
 
 
 @wp.func
+def box_cuts(s: SheetData, w: WorkList, a: wp.vec3, b: wp.vec3, c: wp.vec3, d: wp.vec3):
+    """Which boxes the tetrahedron (a, b, c, d) needs its chords cut by: ``(outside, in_box, in_clip)``.
+    Only images of tetrahedra that cross the periodic box's faces need clipping by the box; likewise only
+    tetrahedra crossing the clip box's faces are clipped per pixel, and one that at most touches it from
+    outside has no chord inside (``outside``)."""
+    t_lo = wp.min(wp.min(a, b), wp.min(c, d))
+    t_hi = wp.max(wp.max(a, b), wp.max(c, d))
+    in_box = s.periodic == 0 or (wp.min(t_lo - s.lo) >= 0.0 and wp.max(t_hi - s.hi) <= 0.0)
+    outside = False
+    in_clip = True
+    if w.clip != 0:
+        outside = wp.max(t_lo - w.clip_hi) >= 0.0 or wp.max(w.clip_lo - t_hi) >= 0.0
+        in_clip = wp.min(t_lo - w.clip_lo) >= 0.0 and wp.max(t_hi - w.clip_hi) <= 0.0
+    return outside, in_box, in_clip
+
+
+@wp.func
 def sphere_tet(cam: CameraParams, s: SheetData, w: WorkList, tg: EventTargets, act: int, a: wp.vec3, b: wp.vec3,
                c: wp.vec3, d: wp.vec3, v: float, tx0: int, tx1: int, ty0: int, ty1: int):  # fmt: skip
     """One tetrahedron's chords through tile [tx0, tx1] × [ty0, ty1] of a fisheye or equirect view, or of a
@@ -539,14 +556,9 @@ def sphere_tet(cam: CameraParams, s: SheetData, w: WorkList, tg: EventTargets, a
     g1 = world_plane(a, b, d, c)
     g2 = world_plane(a, c, d, b)
     g3 = world_plane(b, c, d, a)
-    t_lo = wp.min(wp.min(a, b), wp.min(c, d))
-    t_hi = wp.max(wp.max(a, b), wp.max(c, d))
-    in_box = s.periodic == 0 or (wp.min(t_lo - s.lo) >= 0.0 and wp.max(t_hi - s.hi) <= 0.0)
-    in_clip = True
-    if w.clip != 0:
-        if wp.max(t_lo - w.clip_hi) >= 0.0 or wp.max(w.clip_lo - t_hi) >= 0.0:
-            return
-        in_clip = wp.min(t_lo - w.clip_lo) >= 0.0 and wp.max(t_hi - w.clip_hi) <= 0.0
+    outside, in_box, in_clip = box_cuts(s, w, a, b, c, d)
+    if outside:
+        return
     table = cam.kind >= FISHEYE
     for py in range(y0, y1 + 1):
         yc = float(py) + 0.5 + 0.5 * RAY_NUDGE
@@ -669,17 +681,9 @@ def sheet_raster_kernel(action: str) -> wp.Kernel:
                 f1 = face_plane(cam, a, b, d, c)
                 f2 = face_plane(cam, a, c, d, b)
                 f3 = face_plane(cam, b, c, d, a)
-                t_lo = wp.min(wp.min(a, b), wp.min(c, d))
-                t_hi = wp.max(wp.max(a, b), wp.max(c, d))
-                # Only images of tetrahedra that cross the periodic box's faces need clipping by the box.
-                in_box = s.periodic == 0 or (wp.min(t_lo - s.lo) >= 0.0 and wp.max(t_hi - s.hi) <= 0.0)
-                # Likewise only tetrahedra crossing the clip box's faces are clipped per pixel; one that at
-                # most touches it from outside has no chord inside.
-                in_clip = True
-                if w.clip != 0:
-                    if wp.max(t_lo - w.clip_hi) >= 0.0 or wp.max(w.clip_lo - t_hi) >= 0.0:
-                        continue
-                    in_clip = wp.min(t_lo - w.clip_lo) >= 0.0 and wp.max(t_hi - w.clip_hi) <= 0.0
+                outside, in_box, in_clip = box_cuts(s, w, a, b, c, d)
+                if outside:
+                    continue
                 for py in range(y0, y1 + 1):
                     # A hair off the pixel centre: an undeformed lattice seen along an axis would put
                     # pixel-centre rays exactly on shared diagonal faces (counted twice or not at all).
