@@ -10,7 +10,8 @@
     cameras, the eye where each frames it (fisheye and equirect: at the data's centre, inside it), at the
     same pixel count (equirect 2:1): seconds and the ratio against perspective, medians of ``--runs``.
 
-    python benchmarks/bench_movie.py [--frames 120] [--size 512] [--runs 3] [--only movies,cameras] [--json OUT]
+    python benchmarks/bench_movie.py [--frames 120] [--size 512] [--runs 3] [--only movies,cameras]
+        [--cases grid,bubble,psea] [--json OUT]
 """
 
 from __future__ import annotations
@@ -46,9 +47,15 @@ CASES = {
 }
 
 
+def chosen(a) -> dict:
+    """The cases whose names hold one of ``--cases``' words."""
+    words = a.cases.split(",")
+    return {name: case for name, case in CASES.items() if any(w in name for w in words)}
+
+
 def movies(a) -> list[tuple]:
     rows = []
-    for name, (args, _) in CASES.items():
+    for name, (args, _) in chosen(a).items():
         times = []
         for _ in range(a.runs):
             with tempfile.TemporaryDirectory() as tmp:
@@ -67,7 +74,7 @@ def movies(a) -> list[tuple]:
 
 def cameras(a) -> list[tuple]:
     rows = []
-    for name, (args, render) in CASES.items():
+    for name, (args, render) in chosen(a).items():
         data = fs.DataSource(demo=args[1]) if args[0] == "--demo" else fs.DataSource(path=args[0])
         scene = fs.Scene(data=data, render=fs.RenderSettings(**render))  # loaded once: later frames reuse it
         up = "-z" if "--up=-z" in args else "+y"
@@ -91,6 +98,7 @@ def main(argv=None) -> None:
     ap.add_argument("--size", type=int, default=512)
     ap.add_argument("--runs", type=int, default=3)
     ap.add_argument("--only", default="movies,cameras")
+    ap.add_argument("--cases", default="grid,bubble,psea", help="cases whose names hold one of these words")
     ap.add_argument("--json")
     a = ap.parse_args(argv)
     out = {}

@@ -295,9 +295,10 @@ def uniform_fields() -> dict:
     }
 
 
-def box_exit(cam: fs.Camera, w: int, h: int) -> np.ndarray:
-    """Each pixel-centre ray's distance to the unit box's faces (the eye inside it)."""
-    d, o, _ = rays(cam, w, h, pixel_grid(w, h))
+def box_exit(cam: fs.Camera, w: int, h: int, offset=(0.0, 0.0)) -> np.ndarray:
+    """Each pixel-centre ray's distance to the unit box's faces (the eye inside it); with ``offset``, each ray
+    through the pixel centre shifted by that many pixels."""
+    d, o, _ = rays(cam, w, h, pixel_grid(w, h) + np.asarray(offset))
     with np.errstate(divide="ignore", invalid="ignore"):
         t = np.where(d > 0, (1 - o) / d, np.where(d < 0, -o / d, np.inf))
     return t.min(axis=1).reshape(h, w)
@@ -338,3 +339,58 @@ BOUNDS_BY_RENDERER = {
     "resampled": (3e-3, 0.15),
     "sph-proxy": (4e-2, 0.35),
 }
+
+
+def test_an_image_offset_shifts_every_pixel_s_ray_and_maps_back():
+    """A rasteriser's sub-pixel sample (``CameraParams.offset``): the ray of pixel position p is the unshifted
+    ray of p + offset for every projection, and :func:`to_pixel` inverts it."""
+    xs = pixel_grid(16, 8)
+    for camera in (fs.Camera(projection=k, azimuth=20, elevation=10) for k in cameras.PROJECTIONS):
+        cam = camera.framed(BOUNDS, 2.0)
+        p = cam.params(16, 8)
+        shift = np.array(cameras.subpixel(5))
+        p.offset = wp.vec2(*shift)
+        out = [wp.zeros(len(xs), dtype=wp.vec3) for _ in range(3)]
+        wp.launch(_round_trip, len(xs), [p, wp.array(xs.astype(np.float32), dtype=wp.vec2), *out])
+        d, o, back = (a.numpy().astype(np.float64) for a in out)
+        d0, o0, _ = rays(cam, 16, 8, xs + shift)
+        np.testing.assert_allclose(d, d0, atol=1e-6)
+        np.testing.assert_allclose(o, o0, atol=1e-6)
+        seen = np.linalg.norm(d, axis=1) > 0
+        np.testing.assert_allclose(back[seen, :2], xs[seen], atol=2e-3)
+
+
+def test_subpixel_offsets_start_at_the_centre_and_fill_the_pixel():
+    offsets = np.array([cameras.subpixel(k) for k in range(64)])
+    assert tuple(offsets[0]) == (0.0, 0.0)
+    assert np.all((offsets >= -0.5) & (offsets < 0.5))
+    cells = np.floor((offsets + 0.5) * 4).astype(int)  # every 4 × 4 sub-cell of the pixel is sampled
+    assert len({tuple(c) for c in cells}) == 16
+    np.testing.assert_allclose(offsets.mean(axis=0), 0.0, atol=0.02)
+
+
+SHEET_VIEWS = [
+    fs.Camera(projection="perspective", eye=INSIDE, azimuth=25, elevation=-15, fov=100),
+    fs.Camera(projection="fisheye", eye=INSIDE, azimuth=25, elevation=-15),
+    fs.Camera(projection="equirect", eye=INSIDE, azimuth=25, elevation=-15),
+]
+
+
+@pytest.mark.parametrize("renderer", ["psea", "psea-exact"])
+@pytest.mark.parametrize("camera", SHEET_VIEWS, ids=[c.projection for c in SHEET_VIEWS])
+def test_rasterised_sheet_frames_average_the_rays_over_each_pixel(camera, renderer, device):
+    """``frames`` N draws the rasterised sheet N times at sub-pixel offsets: each pixel is the mean of ρ₀ ×
+    the box-exit distance of the N shifted rays, through the scan lines (perspective) and the bounding-ball
+    rectangles with the ray table (fisheye, equirect) alike."""
+    field = uniform_fields()["sheet"]
+    w, h = (48, 24) if camera.projection == "equirect" else (32, 32)
+    frames = 3
+    scene = fs.Scene(camera=camera, render=fs.RenderSettings(mode="projection", width=w, height=h, frames=frames,
+                                                             renderer=renderer))  # fmt: skip
+    image = fs.render(scene, field=field, device=device)
+    assert image.extra["block_pairs"] > 0
+    shifted = np.array([box_exit(image.scene.camera, w, h, cameras.subpixel(k)) for k in range(frames)])
+    seen = np.isfinite(shifted)  # a fisheye's shifted rays leave its circle at its rim
+    expected = RHO0 * np.where(seen, shifted, 0.0).mean(axis=0)
+    assert np.array_equal(image.raw > 0, seen.any(axis=0))
+    np.testing.assert_allclose(image.raw, expected, rtol=1e-3)

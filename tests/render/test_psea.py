@@ -244,6 +244,33 @@ def test_lod_draws_far_blocks_coarser_and_keeps_the_mass(device):
         assert r.raw.sum() * (4.0 / 32) ** 2 == pytest.approx(1.0, rel=2e-2)
 
 
+def test_frames_average_each_pixel_over_its_area(device):
+    """Frames at sub-pixel offsets average what a pixel covers: the unit cube's stream-count projection
+    (Σ chord = 1 where a ray crosses it) times the pixel area sums to the cube's face, 1, which pixel
+    centres alone miss by the edge pixels (8 % in this framing); the DVR's interior pixels keep their value."""
+    g = np.linspace(0.0, 1.0, 8)
+    q = np.stack(np.meshgrid(g, g, g, indexing="ij"), axis=-1).reshape(-1, 3)
+    field = SheetField(q, particle_mass=1.0).select("streams")
+    size, height = 20, 1.3  # pixels of 0.065: the cube's edges fall inside pixels
+    cam = fs.Camera(projection="ortho", azimuth=0, elevation=0, target=(0.5, 0.5, 0.5), ortho_height=height,
+                    distance=3)  # fmt: skip
+    area = {}
+    for frames in (1, 64):
+        r = fs.render(scene(size, camera=cam, mode="projection", renderer="psea", frames=frames), field=field,
+                      device=device)  # fmt: skip
+        area[frames] = r.raw.sum() * (height / size) ** 2
+    assert area[1] == pytest.approx(1.04**2, rel=1e-4)  # 16 × 16 pixel centres inside
+    assert area[64] == pytest.approx(1.0, abs=4e-3)
+    dvr = {
+        frames: fs.render(scene(size, ABSORPTION, cam, renderer="psea", frames=frames), field=field, device=device)
+        for frames in (1, 8)
+    }
+    inner = slice(4, 16)  # pixels wholly inside the cube's image
+    np.testing.assert_allclose(dvr[8].raw[inner, inner], dvr[1].raw[inner, inner], rtol=1e-5, atol=1e-7)
+    edge = dvr[8].raw[inner, 2, 3]  # the column straddling x = 0: a fraction of the inside's opacity
+    assert np.all((edge > 0.1 * dvr[1].raw[inner, 5, 3]) & (edge < 0.9 * dvr[1].raw[inner, 5, 3]))
+
+
 def test_stream_count_is_one_on_a_lattice_and_three_through_a_fold(device):
     def fold(q):
         x = q.copy()
@@ -459,3 +486,72 @@ def test_an_explorer_clients_render_thread_leaving_releases_its_kbuffer():
             break
         time.sleep(0.02)
     assert devices.BUFFERS.cached_bytes() == before - kept.result()
+
+
+@wp.kernel
+def _bounds(cam: psea.CameraParams, verts: wp.array(dtype=wp.vec3), tet: wp.array(dtype=wp.vec4),
+            ball: wp.array(dtype=wp.vec4), box: wp.array(dtype=wp.vec4)):  # fmt: skip
+    i = wp.tid()
+    a, b, c, d = verts[4 * i], verts[4 * i + 1], verts[4 * i + 2], verts[4 * i + 3]
+    centre = (a + b + c + d) * 0.25
+    radius = wp.max(wp.max(wp.length(a - centre), wp.length(b - centre)), wp.max(wp.length(c - centre),
+                    wp.length(d - centre)))  # fmt: skip
+    g0 = psea.world_plane(a, b, c, d)
+    g1 = psea.world_plane(a, b, d, c)
+    g2 = psea.world_plane(a, c, d, b)
+    g3 = psea.world_plane(b, c, d, a)
+    tet[i] = psea.tet_pixels(cam, a, b, c, d, g0, g1, g2, g3, radius)
+    ball[i] = psea.sphere_pixels(cam, centre, radius)
+    box[i] = psea.box_pixels(cam, wp.min(wp.min(a, b), wp.min(c, d)), wp.max(wp.max(a, b), wp.max(c, d)))
+
+
+@pytest.mark.parametrize("projection", ["fisheye", "equirect", "perspective"])
+def test_hull_rectangles_hold_every_pixel_whose_ray_meets_the_tetrahedron(projection):
+    """The sphere rasteriser's bounds (:func:`psea.tet_pixels`, and :func:`psea.box_pixels` for the blocks'
+    culling): every pixel whose ray meets a tetrahedron (or its bounding box) lies in its rectangle — needles,
+    slivers and fat ones, near the eye and far, across the poles, the seam and behind a perspective eye — and
+    the needles' rectangles are far smaller than their bounding balls'."""
+    from .test_cameras import pixel_grid, rays
+
+    rng = np.random.default_rng(7)
+    n = 400
+    base = rng.normal(size=(n, 1, 3)) * rng.choice([0.3, 1.0, 3.0], size=(n, 1, 1))
+    shape = rng.normal(size=(n, 4, 3)) * rng.choice([0.02, 0.2, 1.0], size=(n, 1, 3))  # needles and slivers
+    verts = (base + shape).reshape(-1, 3)
+    w, h = (96, 48) if projection == "equirect" else (64, 64)
+    camera = fs.Camera(projection=projection, eye=(0.1, -0.2, 0.05), azimuth=30, elevation=50, fov=120)
+    cam = camera.framed(np.array([[-3.0] * 3, [3.0] * 3]), w / h)
+    p = cam.params(w, h)
+    out = [wp.zeros(n, dtype=wp.vec4) for _ in range(3)]
+    wp.launch(_bounds, n, [p, wp.array(verts.astype(np.float32), dtype=wp.vec3), *out])
+    tet, ball, box = (a.numpy().astype(np.float64) for a in out)
+    xs = pixel_grid(w, h)
+    d, o, _ = rays(cam, w, h, xs)
+    px, py = np.floor(xs[:, 0]), np.floor(xs[:, 1])
+
+    def inside(rect, k):  # the rasteriser's pixels of a rectangle: floor(x0 − ½) … ceil(x1 − ½)
+        return (px >= np.floor(rect[k, 0] - 0.5)) & (px <= np.ceil(rect[k, 1] - 0.5)) & (
+            py >= np.floor(rect[k, 2] - 0.5)) & (py <= np.ceil(rect[k, 3] - 0.5))  # fmt: skip
+
+    def area(rect):
+        return np.clip(rect[:, 1] - rect[:, 0], 0, w) * np.clip(rect[:, 3] - rect[:, 2], 0, h)
+
+    tested = 0
+    for k in range(n):
+        a, b, c, e = verts[4 * k : 4 * k + 4]
+        t_in, t_out = np.zeros(len(d)), np.full(len(d), np.inf)
+        for f in ((a, b, c, e), (a, b, e, c), (a, c, e, b), (b, c, e, a)):
+            normal = np.cross(f[1] - f[0], f[2] - f[0])
+            normal = -normal if normal @ (f[3] - f[0]) > 0 else normal
+            den, num = d @ normal, normal @ f[0] - o @ normal
+            with np.errstate(divide="ignore", invalid="ignore"):
+                t = num / den
+            t_in = np.where(den < 0, np.maximum(t_in, t), t_in)
+            t_out = np.where(den > 0, np.minimum(t_out, t), np.where((den == 0) & (num < 0), -np.inf, t_out))
+        hit = (t_out > t_in * (1 + 1e-4) + 1e-6) & (np.linalg.norm(d, axis=1) > 0)
+        tested += hit.any()
+        assert not (hit & ~inside(tet, k)).any(), k
+        assert not (hit & ~inside(box, k)).any(), k
+    assert tested > n // 4
+    small = (area(ball) > 0) & (area(ball) < w * h / 4)  # not spanning the image either way
+    assert small.sum() > 20 and np.median(area(tet)[small] / area(ball)[small]) < 0.5

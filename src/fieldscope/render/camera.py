@@ -23,7 +23,9 @@ Projections of a pixel position (x, y) (pixels from the top-left corner; W × H 
 
 A pixel of a non-linear camera covers a solid angle, not an area of the image plane: pixel-averaged images
 (projections) average over the rays within it, uniform in the pixel's image coordinates (for equirect,
-uniform in solid angle to the pixel's own cos φ variation).
+uniform in solid angle to the pixel's own cos φ variation). Ray renderers jitter each frame's rays within
+their pixels; rasterisers, which sample pixel centres, draw each frame with the image shifted by
+:func:`subpixel` (``CameraParams.offset``).
 """
 
 from __future__ import annotations
@@ -63,6 +65,7 @@ class CameraParams:
     kind: int  # index in PROJECTIONS
     shift: float  # a perspective stereo eye's image-plane offset along right (per unit depth)
     ods: float  # an equirect stereo eye's signed offset from the eye (field units): the ODS circle's radius
+    offset: wp.vec2  # pixels added to every image position: a rasteriser's sub-pixel samples (:func:`subpixel`)
     width: int
     height: int
 
@@ -71,8 +74,8 @@ class CameraParams:
 def image_plane(cam: CameraParams, x: float, y: float) -> wp.vec2:
     """Image-plane coordinates (u, v) of image position (``x``, ``y``) in pixels from the top-left corner:
     the offsets along right and up (orthographic: field units; perspective: per unit of depth)."""
-    u = (2.0 * x / float(cam.width) - 1.0) * cam.half_w + cam.shift
-    return wp.vec2(u, (1.0 - 2.0 * y / float(cam.height)) * cam.half_h)
+    u = (2.0 * (x + cam.offset[0]) / float(cam.width) - 1.0) * cam.half_w + cam.shift
+    return wp.vec2(u, (1.0 - 2.0 * (y + cam.offset[1]) / float(cam.height)) * cam.half_h)
 
 
 @wp.func
@@ -88,28 +91,31 @@ def to_pixel(cam: CameraParams, p: wp.vec3) -> wp.vec3:
         lateral = wp.sqrt(u * u + v * v)
         r = wp.atan2(lateral, z) / cam.half_h  # in inscribed-circle radii
         scale = 0.5 * float(wp.min(cam.width, cam.height)) * r / wp.max(lateral, 1.0e-30)
-        return wp.vec3(0.5 * float(cam.width) + u * scale, 0.5 * float(cam.height) - v * scale, wp.length(q))
+        x = 0.5 * float(cam.width) + u * scale
+        return wp.vec3(x - cam.offset[0], 0.5 * float(cam.height) - v * scale - cam.offset[1], wp.length(q))
     if cam.kind == EQUIRECT:
         lon = wp.atan2(u, z)
         lat = wp.atan2(v, wp.sqrt(u * u + z * z))
         x = (lon / wp.pi + 1.0) * 0.5 * float(cam.width)
-        return wp.vec3(x, (0.5 - lat / wp.pi) * float(cam.height), wp.length(q))
+        return wp.vec3(x - cam.offset[0], (0.5 - lat / wp.pi) * float(cam.height) - cam.offset[1], wp.length(q))
     if cam.ortho == 0:
         u = u / wp.max(z, 1.0e-30)
         v = v / wp.max(z, 1.0e-30)
     x = ((u - cam.shift) / cam.half_w + 1.0) * 0.5 * float(cam.width)
     y = (1.0 - v / cam.half_h) * 0.5 * float(cam.height)
-    return wp.vec3(x, y, z)
+    return wp.vec3(x - cam.offset[0], y - cam.offset[1], z)
 
 
 @wp.func
 def sphere_ray(cam: CameraParams, x: float, y: float):
     """Fisheye and equirect rays (module docstring): origin and unit direction; a fisheye pixel outside its
     circle gets the direction 0 (no ray)."""
+    xs = x + cam.offset[0]
+    ys = y + cam.offset[1]
     if cam.kind == FISHEYE:
         radius = 0.5 * float(wp.min(cam.width, cam.height))
-        px = (x - 0.5 * float(cam.width)) / radius
-        py = (0.5 * float(cam.height) - y) / radius
+        px = (xs - 0.5 * float(cam.width)) / radius
+        py = (0.5 * float(cam.height) - ys) / radius
         r = wp.sqrt(px * px + py * py)
         if r > 1.0:
             return cam.eye, wp.vec3(0.0)
@@ -118,8 +124,8 @@ def sphere_ray(cam: CameraParams, x: float, y: float):
         if r > 0.0:
             lateral = wp.sin(theta) / r
         return cam.eye, wp.normalize(cam.forward * wp.cos(theta) + (cam.right * px + cam.up * py) * lateral)
-    lon = (2.0 * x / float(cam.width) - 1.0) * wp.pi
-    lat = (0.5 - y / float(cam.height)) * wp.pi
+    lon = (2.0 * xs / float(cam.width) - 1.0) * wp.pi
+    lat = (0.5 - ys / float(cam.height)) * wp.pi
     ahead = cam.right * wp.sin(lon) + cam.forward * wp.cos(lon)
     # ODS: the eye's offset is tangent to its circle, to the right of the ray's horizontal direction.
     o = cam.eye + (cam.right * wp.cos(lon) - cam.forward * wp.sin(lon)) * cam.ods
@@ -141,6 +147,19 @@ def generate_ray(cam: CameraParams, x: float, y: float):
         return cam.eye + cam.right * u + cam.up * v, cam.forward
     d = cam.forward + cam.right * u + cam.up * v
     return cam.eye, wp.normalize(d)
+
+
+#: The plastic number, whose powers give the R2 low-discrepancy sequence in two dimensions (Roberts 2018).
+_PLASTIC = 1.324717957244746
+
+
+def subpixel(frame: int) -> tuple[float, float]:
+    """Sub-pixel offset of a rasterised frame, in pixels in [−½, ½)²: frame 0 samples the pixel centres and
+    later frames fill the pixel by the R2 sequence (Roberts 2018, "The unreasonable effectiveness of
+    quasirandom sequences"), so the mean of N frames is the pixel's average over its area (image coordinates)
+    with an error falling nearly as 1/N."""
+    a = (1.0 / _PLASTIC, 1.0 / _PLASTIC**2)
+    return tuple(float((0.5 + c * frame) % 1.0 - 0.5) for c in a)
 
 
 #: Rotations taking the canonical frame (y up) to one whose up is the named world axis (columns are the
@@ -462,6 +481,7 @@ class Camera(Model):
         p.ortho = int(self.projection == "ortho")
         p.shift = 0.0
         p.ods = 0.0
+        p.offset = wp.vec2(0.0, 0.0)
         aspect = width / height
         if self.projection == "ortho":
             if self.ortho_height is None:

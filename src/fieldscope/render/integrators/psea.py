@@ -448,51 +448,51 @@ def sector_point(cx: float, cy: float, r: float, phi: float, rect: wp.vec4) -> w
 
 
 @wp.func
-def sphere_pixels(cam: CameraParams, centre: wp.vec3, radius: float) -> wp.vec4:
-    """Pixel rectangle (x_min, x_max, y_min, y_max; x_min > x_max: none) that holds every ray of a perspective,
-    fisheye or equirect camera meeting the ball (``centre``, ``radius``): the ball is the cap of directions
-    within α = asin(radius / distance) of its centre's, bounded in latitude and longitude (equirect), or in
-    the polar angle and azimuth about the view (fisheye, perspective), whose sector's bounding box is taken
-    exactly. A ball holding the eye (or an ODS eye's circle) spans the whole image; so does a cap across the
-    equirect seam."""
-    full = wp.vec4(-1.0e9, 1.0e9, -1.0e9, 1.0e9)
-    q = centre - cam.eye
-    dist = wp.length(q)
-    reach = radius * 1.0001 + wp.abs(cam.ods)  # the ODS origins lie within |ods| of the eye
-    if dist <= reach:
-        return full
-    alpha = wp.asin(reach / dist)
-    z = wp.dot(q, cam.forward)
-    u = wp.dot(q, cam.right)
-    v = wp.dot(q, cam.up)
+def view_axes(cam: CameraParams):
+    """The axis angles are measured about and the azimuth's zero and quarter: equirect: up, azimuth the
+    longitude from forward towards right; fisheye and perspective: the view, azimuth from right towards up."""
+    if cam.kind == EQUIRECT:
+        return cam.up, cam.forward, cam.right
+    return cam.forward, cam.right, cam.up
+
+
+@wp.func
+def polar(axis: wp.vec3, q: wp.vec3) -> float:
+    """The angle between ``q`` and the unit ``axis`` (exact near 0 and π, where acos is not)."""
+    return wp.atan2(wp.length(wp.cross(q, axis)), wp.dot(q, axis))
+
+
+@wp.func
+def sector_pixels(cam: CameraParams, theta0: float, theta1: float, phi: float, spread: float) -> wp.vec4:
+    """Pixel rectangle (x_min, x_max, y_min, y_max; x_min > x_max: none) holding the directions at polar
+    angles [``theta0``, ``theta1``] about :func:`view_axes`' axis with azimuths within ``spread`` of ``phi``
+    (``theta0`` ≤ 0, ``theta1`` ≥ π or ``spread`` ≥ π/2: every azimuth). Equirect: latitudes and longitudes
+    (every longitude where a cap crosses the seam behind the eye); fisheye and perspective: the bounding box of
+    the annular sector at image radii r(θ) = θ R / (fov / 2), or tan θ in pixels per unit image plane, taken
+    exactly."""
     W = float(cam.width)
     H = float(cam.height)
+    every = theta0 <= 0.0 or theta1 >= wp.pi or spread >= 0.5 * wp.pi
     if cam.kind == EQUIRECT:
-        lat = wp.asin(wp.clamp(v / dist, -1.0, 1.0))
-        y0 = (0.5 - (lat + alpha) / wp.pi) * H
-        y1 = (0.5 - (lat - alpha) / wp.pi) * H
-        if lat + alpha >= 0.5 * wp.pi or lat - alpha <= -0.5 * wp.pi:  # a pole inside: every longitude
+        y0 = theta0 / wp.pi * H - cam.offset[1]
+        y1 = theta1 / wp.pi * H - cam.offset[1]
+        if every or phi - spread < -wp.pi or phi + spread > wp.pi:
             return wp.vec4(-1.0e9, 1.0e9, y0, y1)
-        spread = wp.asin(wp.min(wp.sin(alpha) / wp.cos(lat), 1.0))
-        lon = wp.atan2(u, z)
-        if lon - spread < -wp.pi or lon + spread > wp.pi:  # across the seam behind the eye
-            return wp.vec4(-1.0e9, 1.0e9, y0, y1)
-        return wp.vec4((lon - spread) / wp.pi * 0.5 * W + 0.5 * W, (lon + spread) / wp.pi * 0.5 * W + 0.5 * W, y0, y1)
-    # Fisheye (and perspective, for balls reaching behind its eye's plane): the cap's polar angles about the
-    # view, [θ − α, θ + α], at image radii r(θ) = θ R / (fov / 2), or tan θ in pixels per unit image plane.
-    theta = wp.atan2(wp.sqrt(u * u + v * v), z)
+        x0 = (phi - spread) / wp.pi * 0.5 * W + 0.5 * W - cam.offset[0]
+        x1 = (phi + spread) / wp.pi * 0.5 * W + 0.5 * W - cam.offset[0]
+        return wp.vec4(x0, x1, y0, y1)
     top = cam.half_h
     per_unit = 0.5 * wp.min(W, H) / cam.half_h
-    cx = 0.5 * W
+    cx = 0.5 * W - cam.offset[0]
     if cam.kind != FISHEYE:
         top = 0.5 * wp.pi
         per_unit = 0.5 * H / cam.half_h
         cx = cx - cam.shift * per_unit
-    cy = 0.5 * H
-    if theta - alpha >= top:  # wholly outside the field of view (or behind the perspective eye)
+    cy = 0.5 * H - cam.offset[1]
+    if theta0 >= top:  # wholly outside the field of view (or behind the perspective eye)
         return wp.vec4(1.0, 0.0, 1.0, 0.0)
-    r1 = wp.min(theta + alpha, top)
-    r0 = theta - alpha
+    r1 = wp.min(theta1, top)
+    r0 = theta0
     if cam.kind == FISHEYE:
         r1 = r1 * per_unit
         r0 = r0 * per_unit
@@ -502,10 +502,8 @@ def sphere_pixels(cam: CameraParams, centre: wp.vec3, radius: float) -> wp.vec4:
     else:
         r1 = wp.tan(r1) * per_unit
         r0 = wp.tan(wp.max(r0, 0.0)) * per_unit
-    if theta - alpha <= 0.0 or theta + alpha >= wp.pi:  # the view's axis (ahead or behind) inside: a disc
+    if every:  # about the view's axis (ahead or behind): a disc
         return wp.vec4(cx - r1, cx + r1, cy - r1, cy + r1)
-    phi = wp.atan2(v, u)
-    spread = wp.asin(wp.min(wp.sin(alpha) / wp.sin(theta), 1.0))
     rect = wp.vec4(1.0e30, -1.0e30, 1.0e30, -1.0e30)
     rect = sector_point(cx, cy, r0, phi - spread, rect)
     rect = sector_point(cx, cy, r0, phi + spread, rect)
@@ -516,6 +514,162 @@ def sphere_pixels(cam: CameraParams, centre: wp.vec3, radius: float) -> wp.vec4:
         if wp.abs(wrap_angle(axis - phi)) <= spread:
             rect = sector_point(cx, cy, r1, axis, rect)
     return rect
+
+
+@wp.func
+def sphere_pixels(cam: CameraParams, centre: wp.vec3, radius: float) -> wp.vec4:
+    """Pixel rectangle (:func:`sector_pixels`) holding every ray of a perspective, fisheye or equirect camera
+    meeting the ball (``centre``, ``radius``): the cap of directions within α = asin(radius / distance) of its
+    centre's. A ball holding the eye (or an ODS eye's circle) spans the whole image."""
+    q = centre - cam.eye
+    dist = wp.length(q)
+    reach = radius * 1.0001 + wp.abs(cam.ods)  # the ODS origins lie within |ods| of the eye
+    if dist <= reach:
+        return wp.vec4(-1.0e9, 1.0e9, -1.0e9, 1.0e9)
+    alpha = wp.asin(reach / dist)
+    axis, e1, e2 = view_axes(cam)
+    theta = polar(axis, q)
+    spread = wp.asin(wp.min(wp.sin(alpha) / wp.max(wp.sin(theta), 1.0e-30), 1.0))
+    return sector_pixels(cam, theta - alpha, theta + alpha, wp.atan2(wp.dot(q, e2), wp.dot(q, e1)), spread)
+
+
+@wp.func
+def arc_polar(axis: wp.vec3, p: wp.vec3, q: wp.vec3, lo: float, hi: float) -> wp.vec2:
+    """[``lo``, ``hi``] widened by the polar angles about ``axis`` of the great-circle arc from direction ``p``
+    to ``q`` (unit vectors less than π apart): its ends, and the circle's points nearest and farthest from the
+    axis where they lie on the arc."""
+    n = wp.cross(p, q)
+    if wp.length_sq(n) < 1.0e-24:
+        return wp.vec2(lo, hi)
+    n = wp.normalize(n)
+    near = axis - n * wp.dot(axis, n)
+    if wp.length_sq(near) < 1.0e-24:  # the circle lies square to the axis: every point at π/2
+        return wp.vec2(lo, hi)
+    near = wp.normalize(near)
+    if wp.dot(wp.cross(p, near), n) >= 0.0 and wp.dot(wp.cross(near, q), n) >= 0.0:
+        lo = wp.min(lo, polar(axis, near))
+    if wp.dot(wp.cross(p, -near), n) >= 0.0 and wp.dot(wp.cross(-near, q), n) >= 0.0:
+        hi = wp.max(hi, polar(axis, -near))
+    return wp.vec2(lo, hi)
+
+
+@wp.func
+def sees_along(o: wp.vec3, d: wp.vec3, g0: wp.vec4, g1: wp.vec4, g2: wp.vec4, g3: wp.vec4) -> bool:
+    """Whether the ray o + t d (t ≥ 0) meets the tetrahedron of faces ``g0``–``g3`` (:func:`world_plane`)."""
+    t_in, t_out = cut_by_plane(g0, o, d, 0.0, 1.0e30)
+    t_in, t_out = cut_by_plane(g1, o, d, t_in, t_out)
+    t_in, t_out = cut_by_plane(g2, o, d, t_in, t_out)
+    t_in, t_out = cut_by_plane(g3, o, d, t_in, t_out)
+    return t_out >= t_in
+
+
+@wp.func
+def tet_pixels(cam: CameraParams, a: wp.vec3, b: wp.vec3, c: wp.vec3, d: wp.vec3, g0: wp.vec4, g1: wp.vec4,
+               g2: wp.vec4, g3: wp.vec4, radius: float) -> wp.vec4:  # fmt: skip
+    """Pixel rectangle (:func:`sector_pixels`) holding every ray of a perspective, fisheye or equirect camera
+    meeting the tetrahedron (a, b, c, d) with faces ``g0``–``g3``: from an eye outside it, the directions it
+    covers are the spherical hull of its vertices' (the segments' images are great-circle arcs), whose polar
+    angles about the view's axis are bounded by its six arcs' (:func:`arc_polar`; 0 or π where the axis's
+    ray meets it) and whose azimuths, the arcs being monotone in azimuth, by its vertices'. Far tighter than
+    its bounding ball's cap for the sheet's needles and slivers. An eye within 10⁻³ of its size of it, an ODS
+    eye (rays from a circle) or a hull wider than a quarter turn in azimuth take the ball's cap."""
+    centre = (a + b + c + d) * 0.25
+    e = cam.eye
+    gap = float(-1.0e30)  # the eye's largest signed distance to a face's plane: > 0 outside
+    gap = wp.max(gap, (wp.dot(wp.vec3(g0[0], g0[1], g0[2]), e) - g0[3]) / wp.length(wp.vec3(g0[0], g0[1], g0[2])))
+    gap = wp.max(gap, (wp.dot(wp.vec3(g1[0], g1[1], g1[2]), e) - g1[3]) / wp.length(wp.vec3(g1[0], g1[1], g1[2])))
+    gap = wp.max(gap, (wp.dot(wp.vec3(g2[0], g2[1], g2[2]), e) - g2[3]) / wp.length(wp.vec3(g2[0], g2[1], g2[2])))
+    gap = wp.max(gap, (wp.dot(wp.vec3(g3[0], g3[1], g3[2]), e) - g3[3]) / wp.length(wp.vec3(g3[0], g3[1], g3[2])))
+    if cam.ods != 0.0 or not (gap > 1.0e-3 * radius):
+        return sphere_pixels(cam, centre, radius)
+    axis, e1, e2 = view_axes(cam)
+    pa = wp.normalize(a - e)
+    pb = wp.normalize(b - e)
+    pc = wp.normalize(c - e)
+    pd = wp.normalize(d - e)
+    lo = wp.min(wp.min(polar(axis, pa), polar(axis, pb)), wp.min(polar(axis, pc), polar(axis, pd)))
+    hi = wp.max(wp.max(polar(axis, pa), polar(axis, pb)), wp.max(polar(axis, pc), polar(axis, pd)))
+    span = arc_polar(axis, pa, pb, lo, hi)
+    span = arc_polar(axis, pa, pc, span[0], span[1])
+    span = arc_polar(axis, pa, pd, span[0], span[1])
+    span = arc_polar(axis, pb, pc, span[0], span[1])
+    span = arc_polar(axis, pb, pd, span[0], span[1])
+    span = arc_polar(axis, pc, pd, span[0], span[1])
+    theta0 = span[0]
+    theta1 = span[1]
+    if sees_along(e, axis, g0, g1, g2, g3):
+        theta0 = 0.0
+    if sees_along(e, -axis, g0, g1, g2, g3):
+        theta1 = wp.pi
+    # Azimuths relative to vertex a's: the hull's range when it holds neither pole.
+    phi_a = wp.atan2(wp.dot(pa, e2), wp.dot(pa, e1))
+    db = wrap_angle(wp.atan2(wp.dot(pb, e2), wp.dot(pb, e1)) - phi_a)
+    dc = wrap_angle(wp.atan2(wp.dot(pc, e2), wp.dot(pc, e1)) - phi_a)
+    dd = wrap_angle(wp.atan2(wp.dot(pd, e2), wp.dot(pd, e1)) - phi_a)
+    a0 = wp.min(wp.min(0.0, db), wp.min(dc, dd))
+    a1 = wp.max(wp.max(0.0, db), wp.max(dc, dd))
+    if a1 - a0 > 0.5 * wp.pi:
+        return sphere_pixels(cam, centre, radius)
+    # A little slack for the float32 angles: the exact per-pixel test decides.
+    slack = 1.0e-5
+    return sector_pixels(cam, theta0 - slack, theta1 + slack, phi_a + 0.5 * (a0 + a1), 0.5 * (a1 - a0) + slack)
+
+
+@wp.func
+def box_corner(lo: wp.vec3, hi: wp.vec3, k: int) -> wp.vec3:
+    """Corner ``k`` (bits x, y, z: 0 low, 1 high) of the box ``lo``–``hi``."""
+    x = lo[0]
+    y = lo[1]
+    z = lo[2]
+    if k & 1:
+        x = hi[0]
+    if k & 2:
+        y = hi[1]
+    if k & 4:
+        z = hi[2]
+    return wp.vec3(x, y, z)
+
+
+@wp.func
+def box_pixels(cam: CameraParams, lo: wp.vec3, hi: wp.vec3) -> wp.vec4:
+    """Pixel rectangle (:func:`sector_pixels`) holding every ray of a perspective, fisheye or equirect camera
+    meeting the box ``lo``–``hi``: the spherical hull of its corners' directions, bounded as
+    :func:`tet_pixels` bounds a tetrahedron's (polar angles over the 28 arcs between corners, which hold the
+    hull's edges; azimuths over the corners), within its bounding ball's cap. An eye within 10⁻³ of its size
+    of the box, an ODS eye or a hull wider than a quarter turn in azimuth take the ball's cap."""
+    centre = 0.5 * (lo + hi)
+    radius = 0.5 * wp.length(hi - lo)
+    ball = sphere_pixels(cam, centre, radius)
+    e = cam.eye
+    if cam.ods != 0.0 or not (wp.length(e - wp.min(wp.max(e, lo), hi)) > 1.0e-3 * radius):
+        return ball
+    axis, e1, e2 = view_axes(cam)
+    p0 = wp.normalize(lo - e)
+    phi0 = wp.atan2(wp.dot(p0, e2), wp.dot(p0, e1))
+    span = wp.vec2(1.0e30, -1.0e30)
+    a0 = float(0.0)
+    a1 = float(0.0)
+    for i in range(8):
+        pi = wp.normalize(box_corner(lo, hi, i) - e)
+        t = polar(axis, pi)
+        span = wp.vec2(wp.min(span[0], t), wp.max(span[1], t))
+        da = wrap_angle(wp.atan2(wp.dot(pi, e2), wp.dot(pi, e1)) - phi0)
+        a0 = wp.min(a0, da)
+        a1 = wp.max(a1, da)
+        for j in range(i + 1, 8):
+            span = arc_polar(axis, pi, wp.normalize(box_corner(lo, hi, j) - e), span[0], span[1])
+    if a1 - a0 > 0.5 * wp.pi:
+        return ball
+    t_in, t_out = ray_box(e, axis, lo, hi)
+    if t_out >= wp.max(t_in, 0.0):
+        span = wp.vec2(0.0, span[1])
+    t_in, t_out = ray_box(e, -axis, lo, hi)
+    if t_out >= wp.max(t_in, 0.0):
+        span = wp.vec2(span[0], wp.pi)
+    slack = 1.0e-5
+    rect = sector_pixels(cam, span[0] - slack, span[1] + slack, phi0 + 0.5 * (a0 + a1), 0.5 * (a1 - a0) + slack)
+    return wp.vec4(wp.max(rect[0], ball[0]), wp.min(rect[1], ball[1]), wp.max(rect[2], ball[2]),
+                   wp.min(rect[3], ball[3]))  # fmt: skip
 
 
 @wp.func
@@ -545,7 +699,7 @@ def sphere_tet(cam: CameraParams, s: SheetData, w: WorkList, tg: EventTargets, a
     centre = (a + b + c + d) * 0.25
     radius = wp.max(wp.max(wp.length(a - centre), wp.length(b - centre)), wp.max(wp.length(c - centre),
                     wp.length(d - centre)))  # fmt: skip
-    rect = sphere_pixels(cam, centre, radius)
+    rect = sphere_pixels(cam, centre, radius)  # cheap: most tetrahedra of a block miss most of its tiles
     x0 = floor_int(rect[0] - 0.5, tx0, tx1 + 1)
     x1 = ceil_int(rect[1] - 0.5, tx0 - 1, tx1)
     y0 = floor_int(rect[2] - 0.5, ty0, ty1 + 1)
@@ -556,6 +710,13 @@ def sphere_tet(cam: CameraParams, s: SheetData, w: WorkList, tg: EventTargets, a
     g1 = world_plane(a, b, d, c)
     g2 = world_plane(a, c, d, b)
     g3 = world_plane(b, c, d, a)
+    rect = tet_pixels(cam, a, b, c, d, g0, g1, g2, g3, radius)
+    x0 = wp.max(x0, floor_int(rect[0] - 0.5, tx0, tx1 + 1))
+    x1 = wp.min(x1, ceil_int(rect[1] - 0.5, tx0 - 1, tx1))
+    y0 = wp.max(y0, floor_int(rect[2] - 0.5, ty0, ty1 + 1))
+    y1 = wp.min(y1, ceil_int(rect[3] - 0.5, ty0 - 1, ty1))
+    if x0 > x1 or y0 > y1:
+        return
     outside, in_box, in_clip = box_cuts(s, w, a, b, c, d)
     if outside:
         return
@@ -599,16 +760,16 @@ def ray_table_kernel() -> wp.Kernel:
 
 
 @kernel_factory(variants=lambda: [()])
-def ball_pixels_kernel() -> wp.Kernel:
-    """Kernel ``(cam, centres, radii, rects)``: :func:`sphere_pixels` of each ball (the blocks' culling)."""
+def box_pixels_kernel() -> wp.Kernel:
+    """Kernel ``(cam, lo, hi, rects)``: :func:`box_pixels` of each box (the blocks' culling)."""
 
     @wp.kernel(module="unique", module_options=KERNEL_OPTIONS)
-    def ball_pixels(cam: CameraParams, centres: wp.array(dtype=wp.vec3), radii: wp.array(dtype=float),
-                    rects: wp.array(dtype=wp.vec4)):  # fmt: skip
+    def box_pixels_of(cam: CameraParams, lo: wp.array(dtype=wp.vec3), hi: wp.array(dtype=wp.vec3),
+                      rects: wp.array(dtype=wp.vec4)):  # fmt: skip
         i = wp.tid()
-        rects[i] = sphere_pixels(cam, centres[i], radii[i])
+        rects[i] = box_pixels(cam, lo[i], hi[i])
 
-    return ball_pixels
+    return box_pixels_of
 
 
 @kernel_factory(variants=product(ACTIONS))

@@ -32,8 +32,8 @@ from .psea import (
     TILE,
     EventTargets,
     WorkList,
-    ball_pixels_kernel,
     block_bounds_kernel,
+    box_pixels_kernel,
     exact_resolve_kernel,
     kbuffer_resolve_kernel,
     ray_table_kernel,
@@ -80,8 +80,8 @@ def _project(cam, width: int, height: int, lo: np.ndarray, hi: np.ndarray):
     eye, right, up, fwd = (np.array(v, dtype=np.float64) for v in (cam.eye, cam.right, cam.up, cam.forward))
     bits = np.array([[(c >> a) & 1 for a in range(3)] for c in range(8)], dtype=bool)
     corners = np.where(bits[None], hi[:, None], lo[:, None]) - eye  # (boxes, 8, 3)
-    if cam.kind >= FISHEYE:  # the boxes' bounding balls, bounded as the rasteriser bounds its tetrahedra
-        rect = _ball_rects(cam, 0.5 * (lo + hi), 0.5 * np.linalg.norm(hi - lo, axis=1))
+    if cam.kind >= FISHEYE:  # the boxes' hulls of directions, bounded as the rasteriser bounds its tetrahedra
+        rect = _box_rects(cam, lo, hi)
         rect = np.stack([np.floor(rect[:, 0] - 0.5), np.ceil(rect[:, 1] - 0.5), np.floor(rect[:, 2] - 0.5),
                          np.ceil(rect[:, 3] - 0.5)], axis=1)  # fmt: skip
         near = np.linalg.norm(np.clip(eye, lo, hi) - eye, axis=1)
@@ -92,8 +92,9 @@ def _project(cam, width: int, height: int, lo: np.ndarray, hi: np.ndarray):
     if not ortho:
         zz = np.where(z > 0, z, 1.0)
         u, v = u / zz, v / zz
-    x = ((u - cam.shift) / cam.half_w + 1.0) * 0.5 * width  # (a stereo eye's frustum is shifted)
-    y = (1.0 - v / cam.half_h) * 0.5 * height
+    # (a stereo eye's frustum is shifted, a sub-pixel sample's image too)
+    x = ((u - cam.shift) / cam.half_w + 1.0) * 0.5 * width - cam.offset[0]
+    y = (1.0 - v / cam.half_h) * 0.5 * height - cam.offset[1]
     rect = np.stack(
         [
             np.floor(x.min(axis=1) - 0.5),
@@ -112,14 +113,14 @@ def _project(cam, width: int, height: int, lo: np.ndarray, hi: np.ndarray):
     return rect, near, far, behind
 
 
-def _ball_rects(cam, centres: np.ndarray, radii: np.ndarray) -> np.ndarray:
-    """:func:`~.psea.sphere_pixels` of each ball, on the CPU (a few thousand blocks)."""
-    if len(centres) == 0:
+def _box_rects(cam, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """:func:`~.psea.box_pixels` of each box, on the CPU (a few thousand blocks)."""
+    if len(lo) == 0:
         return np.zeros((0, 4))
-    rects = wp.empty(len(centres), dtype=wp.vec4, device="cpu")
-    inputs = [cam, wp.array(centres.astype(np.float32), dtype=wp.vec3, device="cpu"),
-              wp.array(radii.astype(np.float32), dtype=float, device="cpu"), rects]  # fmt: skip
-    wp.launch(ball_pixels_kernel(), len(centres), inputs, device="cpu")
+    rects = wp.empty(len(lo), dtype=wp.vec4, device="cpu")
+    inputs = [cam, wp.array(lo.astype(np.float32), dtype=wp.vec3, device="cpu"),
+              wp.array(hi.astype(np.float32), dtype=wp.vec3, device="cpu"), rects]  # fmt: skip
+    wp.launch(box_pixels_kernel(), len(lo), inputs, device="cpu")
     out = rects.numpy().astype(np.float64)
     return np.clip(out, -1e9, 1e9)
 
@@ -295,12 +296,12 @@ def _raster(action: str, cam, field, p: Plan, tg: EventTargets, dev: str, rows=N
     devices.launch(sheet_raster_kernel(action), units * work.split, inputs, dev, cancel=cancel)
 
 
-def column(field, cam, p: Plan, dev: str, streams: bool = False, cancel=None) -> wp.array:
-    """Exact column Σ v × chord per pixel (v = ρ, or 1 for the stream count), as ``width × height`` floats."""
+def column(field, cam, p: Plan, dev: str, accum: wp.array, streams: bool = False, cancel=None) -> None:
+    """Exact column Σ v × chord per pixel (v = ρ, or 1 for the stream count), added into ``accum``
+    (``width × height`` floats)."""
     tg = _targets(dev, streams, cam)
-    tg.column = devices.zeros(cam.width * cam.height, wp.float32, dev, "the sheet's column image")
+    tg.column = accum
     _raster("column", cam, field, p, tg, dev, cancel=cancel)
-    return tg.column
 
 
 def kbuffer_bytes(width: int, height: int, k: int, slices: int) -> int:

@@ -6,6 +6,7 @@ the ``dm`` particles of a file by default.
 
 from __future__ import annotations
 
+import contextlib
 from typing import Literal
 
 from pydantic import Field
@@ -36,24 +37,48 @@ class PseaOptions(RendererOptions):
     cull: bool = CULL
 
 
-def sheet_plan(scene, field, target: Target, cull: bool, lod: bool):
-    """The view's work list (block pairs per tile) and the facts the result reports about it."""
+def sheet_plan(scene, field, target: Target, cull: bool, lod: bool, offset=(0.0, 0.0)):
+    """The view's camera (its image shifted by ``offset`` pixels), its work list (block pairs per tile) and
+    the facts the result reports about it."""
+    import warp as wp
+
     from ..integrators import psea_plan
 
     r = scene.render
     cam = scene.camera.params(r.width, r.height)
+    cam.offset = wp.vec2(*offset)
     p = psea_plan.plan(field, cam, r.width, r.height, target.device, cull=cull, lod=lod, clip=target.clip)
     return cam, p, {"block_pairs": len(p.pair_tile), "coarse_blocks": int((p.inst_stride > 1).sum())}
+
+
+def supersampled(scene, field, target: Target, film, cull: bool, lod: bool, extra: dict, draw) -> None:
+    """``scene.render.frames`` frames into ``film``, each ``draw(cam, plan)`` adding one rasterised at the
+    pixel centres shifted by frame k's :func:`~fieldscope.render.camera.subpixel` offset: their mean is each
+    pixel's average over its area (one frame: its centre's ray), as the ray renderers' jittered frames are."""
+    from ... import progress
+    from ..camera import subpixel
+
+    n = scene.render.frames
+    with progress.stage("frames", total=n) if n > 1 else contextlib.nullcontext() as counted:
+        for frame in range(n):
+            cam, p, facts = sheet_plan(scene, field, target, cull, lod, subpixel(frame))
+            extra.update(facts)
+            draw(cam, p)
+            if counted is not None:
+                counted.update()
+    film.frames = n
 
 
 def column(scene, field, target: Target, film, cull: bool, lod: bool, extra: dict) -> None:
     """The exact column density (or the stream count's Σ chord) into ``film``."""
     from ..integrators import psea_plan
 
-    cam, p, facts = sheet_plan(scene, field, target, cull, lod)
-    extra.update(facts)
-    film.accum = psea_plan.column(field, cam, p, target.device, field.name == "streams", target.cancel)
-    film.frames = 1
+    streams = field.name == "streams"
+
+    def draw(cam, p) -> None:
+        psea_plan.column(field, cam, p, target.device, film.accum, streams, target.cancel)
+
+    supersampled(scene, field, target, film, cull, lod, extra, draw)
 
 
 def prepare(scene, field, options: PseaOptions, target: Target) -> Plan:
@@ -67,15 +92,18 @@ def prepare(scene, field, options: PseaOptions, target: Target) -> Plan:
     def draw(film) -> None:
         from ..integrators import psea_plan
 
-        cam, p, facts = sheet_plan(scene, field, target, options.cull, options.lod)
-        extra.update(facts, k=options.k, voxel_slices=options.voxel_slices)
+        extra.update(k=options.k, voxel_slices=options.voxel_slices)
         tf = scene.transfer.params(target.device, step=r.step)
         mp = march_params(scene, 0, clip=target.clip)
         streams = field.name == "streams"
-        psea_plan.kbuffer(
-            field, cam, p, target.device, tf, mp, film.accum, options.k, options.voxel_slices, streams, target.cancel
-        )
-        film.frames = 1
+
+        def one(cam, p) -> None:
+            psea_plan.kbuffer(
+                field, cam, p, target.device, tf, mp, film.accum, options.k, options.voxel_slices, streams,
+                target.cancel,
+            )  # fmt: skip
+
+        supersampled(scene, field, target, film, options.cull, options.lod, extra, one)
 
     return Plan(draw=draw, finish=lambda: extra)
 

@@ -7,7 +7,7 @@ from typing import Literal
 
 from ... import progress
 from .base import Plan, Renderer, RendererOptions, Target, march_params, register
-from .psea import CULL, column, sheet_plan
+from .psea import CULL, column, supersampled
 
 
 class PseaExactOptions(RendererOptions):
@@ -26,20 +26,22 @@ def prepare(scene, field, options: PseaExactOptions, target: Target) -> Plan:
     def draw(film) -> None:
         from ..integrators import psea_plan
 
-        cam, p, facts = sheet_plan(scene, field, target, options.cull, False)
-        extra.update(facts)
         tf = scene.transfer.params(target.device, step=r.step)
         mp = march_params(scene, 0, clip=target.clip)
         streams = field.name == "streams"
-        with progress.stage("sorting events", total=100) as counted:
+        extra["events"] = 0
 
-            def advance(done: float) -> None:  # the fraction of the image's rows done
-                counted.update(round(100 * done) - counted.done)
+        def one(cam, p) -> None:
+            with progress.stage("sorting events", total=100) as counted:
 
-            extra["events"] = psea_plan.exact(
-                field, cam, p, target.device, tf, mp, film.accum, streams, advance, target.cancel
-            )
-        film.frames = 1
+                def advance(done: float) -> None:  # the fraction of the image's rows done
+                    counted.update(round(100 * done) - counted.done)
+
+                extra["events"] += psea_plan.exact(
+                    field, cam, p, target.device, tf, mp, film.accum, streams, advance, target.cancel
+                )
+
+        supersampled(scene, field, target, film, options.cull, False, extra, one)
 
     return Plan(draw=draw, finish=lambda: extra)
 
