@@ -693,9 +693,10 @@ def box_cuts(s: SheetData, w: WorkList, a: wp.vec3, b: wp.vec3, c: wp.vec3, d: w
 def sphere_tet(cam: CameraParams, s: SheetData, w: WorkList, tg: EventTargets, act: int, a: wp.vec3, b: wp.vec3,
                c: wp.vec3, d: wp.vec3, v: float, tx0: int, tx1: int, ty0: int, ty1: int):  # fmt: skip
     """One tetrahedron's chords through tile [tx0, tx1] × [ty0, ty1] of a fisheye or equirect view, or of a
-    perspective one it reaches behind the eye of: its pixels are bounded by its bounding ball's
-    (:func:`sphere_pixels`; projections that bend lines have no scan-line edges), and each pixel's ray, from
-    :func:`generate_ray`, is cut by its four faces in world space."""
+    perspective one it reaches behind the eye of: its pixels are bounded by its bounding ball's cap
+    (:func:`sphere_pixels`, a cheap first test against the tile), then by the hull of its directions
+    (:func:`tet_pixels`; projections that bend lines have no scan-line edges), and each pixel's ray, from the
+    view's ray table or :func:`generate_ray`, is cut by its four faces in world space."""
     centre = (a + b + c + d) * 0.25
     radius = wp.max(wp.max(wp.length(a - centre), wp.length(b - centre)), wp.max(wp.length(c - centre),
                     wp.length(d - centre)))  # fmt: skip
