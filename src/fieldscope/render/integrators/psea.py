@@ -564,55 +564,78 @@ def sees_along(o: wp.vec3, d: wp.vec3, g0: wp.vec4, g1: wp.vec4, g2: wp.vec4, g3
 
 
 @wp.func
+def hull_add(axis: wp.vec3, e1: wp.vec3, e2: wp.vec3, phi0: float, p: wp.vec3, h: wp.vec4) -> wp.vec4:
+    """Hull bounds ``h`` (polar angles lo, hi about ``axis``; azimuths lo, hi relative to ``phi0``) widened by
+    the unit direction ``p``."""
+    t = polar(axis, p)
+    da = wrap_angle(wp.atan2(wp.dot(p, e2), wp.dot(p, e1)) - phi0)
+    return wp.vec4(wp.min(h[0], t), wp.max(h[1], t), wp.min(h[2], da), wp.max(h[3], da))
+
+
+@wp.func
+def hull_rect(cam: CameraParams, h: wp.vec4, phi0: float, ahead: bool, behind: bool) -> wp.vec4:
+    """Pixel rectangle (:func:`sector_pixels`) of hull bounds ``h`` (:func:`hull_add`, the arcs' polar
+    angles included), the view's axis ``ahead`` or ``behind`` inside the hull or not; the whole image where a
+    hull wider than a quarter turn in azimuth may hold a pole the rays along the axis missed."""
+    if h[3] - h[2] > 0.5 * wp.pi:
+        return wp.vec4(-1.0e9, 1.0e9, -1.0e9, 1.0e9)
+    theta0 = h[0]
+    theta1 = h[1]
+    if ahead:
+        theta0 = 0.0
+    if behind:
+        theta1 = wp.pi
+    slack = 1.0e-5  # for the float32 angles: the exact per-pixel test decides
+    return sector_pixels(cam, theta0 - slack, theta1 + slack, phi0 + 0.5 * (h[2] + h[3]), 0.5 * (h[3] - h[2]) + slack)
+
+
+@wp.func
+def plane_gap(g: wp.vec4, p: wp.vec3) -> float:
+    """Signed distance of ``p`` from face plane ``g`` (:func:`world_plane`): > 0 outside."""
+    n = wp.vec3(g[0], g[1], g[2])
+    return (wp.dot(n, p) - g[3]) / wp.length(n)
+
+
+@wp.func
+def rect_meet(r: wp.vec4, q: wp.vec4) -> wp.vec4:
+    """The intersection of pixel rectangles ``r`` and ``q``."""
+    return wp.vec4(wp.max(r[0], q[0]), wp.min(r[1], q[1]), wp.max(r[2], q[2]), wp.min(r[3], q[3]))
+
+
+@wp.func
 def tet_pixels(cam: CameraParams, a: wp.vec3, b: wp.vec3, c: wp.vec3, d: wp.vec3, g0: wp.vec4, g1: wp.vec4,
                g2: wp.vec4, g3: wp.vec4, radius: float) -> wp.vec4:  # fmt: skip
-    """Pixel rectangle (:func:`sector_pixels`) holding every ray of a perspective, fisheye or equirect camera
-    meeting the tetrahedron (a, b, c, d) with faces ``g0``–``g3``: from an eye outside it, the directions it
-    covers are the spherical hull of its vertices' (the segments' images are great-circle arcs), whose polar
-    angles about the view's axis are bounded by its six arcs' (:func:`arc_polar`; 0 or π where the axis's
-    ray meets it) and whose azimuths, the arcs being monotone in azimuth, by its vertices'. Far tighter than
-    its bounding ball's cap for the sheet's needles and slivers. An eye within 10⁻³ of its size of it, an ODS
-    eye (rays from a circle) or a hull wider than a quarter turn in azimuth take the ball's cap."""
-    centre = (a + b + c + d) * 0.25
+    """Pixel rectangle holding every ray of a perspective, fisheye or equirect camera meeting the tetrahedron
+    (a, b, c, d) with faces ``g0``–``g3`` (``radius``: its bounding ball's): from an eye outside it, the
+    directions it covers are the spherical hull of its vertices' (the segments' images are great-circle
+    arcs), whose polar angles about the view's axis are bounded by its six arcs' (:func:`arc_polar`; 0 or π
+    where the axis's ray meets it) and whose azimuths, the arcs being monotone in azimuth, by its vertices'
+    (:func:`hull_rect`). Far tighter than its bounding ball's cap for the sheet's needles and slivers; an eye
+    within 10⁻³ of its size of it or an ODS eye (rays from a circle) gets the whole image (the caller meets
+    it with the ball's cap)."""
     e = cam.eye
-    gap = float(-1.0e30)  # the eye's largest signed distance to a face's plane: > 0 outside
-    gap = wp.max(gap, (wp.dot(wp.vec3(g0[0], g0[1], g0[2]), e) - g0[3]) / wp.length(wp.vec3(g0[0], g0[1], g0[2])))
-    gap = wp.max(gap, (wp.dot(wp.vec3(g1[0], g1[1], g1[2]), e) - g1[3]) / wp.length(wp.vec3(g1[0], g1[1], g1[2])))
-    gap = wp.max(gap, (wp.dot(wp.vec3(g2[0], g2[1], g2[2]), e) - g2[3]) / wp.length(wp.vec3(g2[0], g2[1], g2[2])))
-    gap = wp.max(gap, (wp.dot(wp.vec3(g3[0], g3[1], g3[2]), e) - g3[3]) / wp.length(wp.vec3(g3[0], g3[1], g3[2])))
+    gap = wp.max(wp.max(plane_gap(g0, e), plane_gap(g1, e)), wp.max(plane_gap(g2, e), plane_gap(g3, e)))
     if cam.ods != 0.0 or not (gap > 1.0e-3 * radius):
-        return sphere_pixels(cam, centre, radius)
+        return wp.vec4(-1.0e9, 1.0e9, -1.0e9, 1.0e9)
     axis, e1, e2 = view_axes(cam)
     pa = wp.normalize(a - e)
     pb = wp.normalize(b - e)
     pc = wp.normalize(c - e)
     pd = wp.normalize(d - e)
-    lo = wp.min(wp.min(polar(axis, pa), polar(axis, pb)), wp.min(polar(axis, pc), polar(axis, pd)))
-    hi = wp.max(wp.max(polar(axis, pa), polar(axis, pb)), wp.max(polar(axis, pc), polar(axis, pd)))
-    span = arc_polar(axis, pa, pb, lo, hi)
+    phi0 = wp.atan2(wp.dot(pa, e2), wp.dot(pa, e1))
+    h = hull_add(axis, e1, e2, phi0, pa, wp.vec4(1.0e30, -1.0e30, 0.0, 0.0))
+    h = hull_add(axis, e1, e2, phi0, pb, h)
+    h = hull_add(axis, e1, e2, phi0, pc, h)
+    h = hull_add(axis, e1, e2, phi0, pd, h)
+    span = arc_polar(axis, pa, pb, h[0], h[1])
     span = arc_polar(axis, pa, pc, span[0], span[1])
     span = arc_polar(axis, pa, pd, span[0], span[1])
     span = arc_polar(axis, pb, pc, span[0], span[1])
     span = arc_polar(axis, pb, pd, span[0], span[1])
     span = arc_polar(axis, pc, pd, span[0], span[1])
-    theta0 = span[0]
-    theta1 = span[1]
-    if sees_along(e, axis, g0, g1, g2, g3):
-        theta0 = 0.0
-    if sees_along(e, -axis, g0, g1, g2, g3):
-        theta1 = wp.pi
-    # Azimuths relative to vertex a's: the hull's range when it holds neither pole.
-    phi_a = wp.atan2(wp.dot(pa, e2), wp.dot(pa, e1))
-    db = wrap_angle(wp.atan2(wp.dot(pb, e2), wp.dot(pb, e1)) - phi_a)
-    dc = wrap_angle(wp.atan2(wp.dot(pc, e2), wp.dot(pc, e1)) - phi_a)
-    dd = wrap_angle(wp.atan2(wp.dot(pd, e2), wp.dot(pd, e1)) - phi_a)
-    a0 = wp.min(wp.min(0.0, db), wp.min(dc, dd))
-    a1 = wp.max(wp.max(0.0, db), wp.max(dc, dd))
-    if a1 - a0 > 0.5 * wp.pi:
-        return sphere_pixels(cam, centre, radius)
-    # A little slack for the float32 angles: the exact per-pixel test decides.
-    slack = 1.0e-5
-    return sector_pixels(cam, theta0 - slack, theta1 + slack, phi_a + 0.5 * (a0 + a1), 0.5 * (a1 - a0) + slack)
+    ahead = sees_along(e, axis, g0, g1, g2, g3)
+    behind = sees_along(e, -axis, g0, g1, g2, g3)
+    return hull_rect(cam, wp.vec4(span[0], span[1], h[2], h[3]), phi0, ahead, behind)
 
 
 @wp.func
@@ -635,41 +658,28 @@ def box_pixels(cam: CameraParams, lo: wp.vec3, hi: wp.vec3) -> wp.vec4:
     """Pixel rectangle (:func:`sector_pixels`) holding every ray of a perspective, fisheye or equirect camera
     meeting the box ``lo``–``hi``: the spherical hull of its corners' directions, bounded as
     :func:`tet_pixels` bounds a tetrahedron's (polar angles over the 28 arcs between corners, which hold the
-    hull's edges; azimuths over the corners), within its bounding ball's cap. An eye within 10⁻³ of its size
-    of the box, an ODS eye or a hull wider than a quarter turn in azimuth take the ball's cap."""
-    centre = 0.5 * (lo + hi)
+    hull's edges; azimuths over the corners), within its bounding ball's cap (alone for an eye within 10⁻³
+    of its size of the box or an ODS eye)."""
     radius = 0.5 * wp.length(hi - lo)
-    ball = sphere_pixels(cam, centre, radius)
+    ball = sphere_pixels(cam, 0.5 * (lo + hi), radius)
     e = cam.eye
     if cam.ods != 0.0 or not (wp.length(e - wp.min(wp.max(e, lo), hi)) > 1.0e-3 * radius):
         return ball
     axis, e1, e2 = view_axes(cam)
     p0 = wp.normalize(lo - e)
     phi0 = wp.atan2(wp.dot(p0, e2), wp.dot(p0, e1))
-    span = wp.vec2(1.0e30, -1.0e30)
-    a0 = float(0.0)
-    a1 = float(0.0)
+    h = wp.vec4(1.0e30, -1.0e30, 0.0, 0.0)
     for i in range(8):
         pi = wp.normalize(box_corner(lo, hi, i) - e)
-        t = polar(axis, pi)
-        span = wp.vec2(wp.min(span[0], t), wp.max(span[1], t))
-        da = wrap_angle(wp.atan2(wp.dot(pi, e2), wp.dot(pi, e1)) - phi0)
-        a0 = wp.min(a0, da)
-        a1 = wp.max(a1, da)
+        h = hull_add(axis, e1, e2, phi0, pi, h)
         for j in range(i + 1, 8):
-            span = arc_polar(axis, pi, wp.normalize(box_corner(lo, hi, j) - e), span[0], span[1])
-    if a1 - a0 > 0.5 * wp.pi:
-        return ball
+            span = arc_polar(axis, pi, wp.normalize(box_corner(lo, hi, j) - e), h[0], h[1])
+            h = wp.vec4(span[0], span[1], h[2], h[3])
     t_in, t_out = ray_box(e, axis, lo, hi)
-    if t_out >= wp.max(t_in, 0.0):
-        span = wp.vec2(0.0, span[1])
+    ahead = t_out >= wp.max(t_in, 0.0)
     t_in, t_out = ray_box(e, -axis, lo, hi)
-    if t_out >= wp.max(t_in, 0.0):
-        span = wp.vec2(span[0], wp.pi)
-    slack = 1.0e-5
-    rect = sector_pixels(cam, span[0] - slack, span[1] + slack, phi0 + 0.5 * (a0 + a1), 0.5 * (a1 - a0) + slack)
-    return wp.vec4(wp.max(rect[0], ball[0]), wp.min(rect[1], ball[1]), wp.max(rect[2], ball[2]),
-                   wp.min(rect[3], ball[3]))  # fmt: skip
+    behind = t_out >= wp.max(t_in, 0.0)
+    return rect_meet(hull_rect(cam, h, phi0, ahead, behind), ball)
 
 
 @wp.func
@@ -711,11 +721,11 @@ def sphere_tet(cam: CameraParams, s: SheetData, w: WorkList, tg: EventTargets, a
     g1 = world_plane(a, b, d, c)
     g2 = world_plane(a, c, d, b)
     g3 = world_plane(b, c, d, a)
-    rect = tet_pixels(cam, a, b, c, d, g0, g1, g2, g3, radius)
-    x0 = wp.max(x0, floor_int(rect[0] - 0.5, tx0, tx1 + 1))
-    x1 = wp.min(x1, ceil_int(rect[1] - 0.5, tx0 - 1, tx1))
-    y0 = wp.max(y0, floor_int(rect[2] - 0.5, ty0, ty1 + 1))
-    y1 = wp.min(y1, ceil_int(rect[3] - 0.5, ty0 - 1, ty1))
+    rect = rect_meet(tet_pixels(cam, a, b, c, d, g0, g1, g2, g3, radius), rect)
+    x0 = floor_int(rect[0] - 0.5, tx0, tx1 + 1)
+    x1 = ceil_int(rect[1] - 0.5, tx0 - 1, tx1)
+    y0 = floor_int(rect[2] - 0.5, ty0, ty1 + 1)
+    y1 = ceil_int(rect[3] - 0.5, ty0 - 1, ty1)
     if x0 > x1 or y0 > y1:
         return
     outside, in_box, in_clip = box_cuts(s, w, a, b, c, d)
